@@ -1,0 +1,34 @@
+"""Eq. 14 solvers.
+
+Every solver is a class built as ``Solver(grid, open_frac, gamma, container=..., **options)``
+and stepped as ``solver.step(fill, up) -> StepResult`` (``base.py``): it takes the fill
+before the step and the step's up vector in the container frame, and keeps whatever it
+warm-starts from between calls.
+"""
+
+from __future__ import annotations
+
+from .base import SolverError, StepResult
+
+
+def _alg2():
+    from .alg2 import Alg2Solver
+
+    return Alg2Solver
+
+
+#: solver name -> loader returning the solver class (loaded lazily: numba compiles on import)
+BUILTIN_SOLVERS = {"alg2": _alg2}
+
+
+def solver_class(kind: str):
+    """The solver class registered under ``kind``."""
+    try:
+        loader = BUILTIN_SOLVERS[kind]
+    except KeyError:
+        known = ", ".join(sorted(BUILTIN_SOLVERS))
+        raise ValueError(f"unknown solver kind {kind!r}; known: {known}") from None
+    return loader()
+
+
+__all__ = ["BUILTIN_SOLVERS", "SolverError", "StepResult", "solver_class"]

@@ -1,0 +1,221 @@
+"""Solver ``alg2``: the paper's 3-D Eq. 14 step by an augmented Lagrangian (ALG2 / ADMM).
+
+The step is solved on the narrow band around the free surface (``band.py``), warm-started
+from the previous step's multipliers (the dual potential ``u`` shifted by ``r . (up_k -
+up_{k-1})`` so it stays consistent with the turned gravity), and stopped on measured
+optimality:
+
+* primal feasibility: the new fill ``c - div F`` lies in [0, open fraction] (``tol_primal``,
+  in cell volumes);
+* dual feasibility: the potential's gradient lies in the friction disc's shadow at every
+  cell (``tol_dual``, in slope units);
+* complementarity: material only where the potential is below zero, void only where it is
+  above (``tol_dual``, cell lengths, weighted by the fill that violates it);
+* friction complementarity: the flux runs where the potential's slope is on the edge of
+  the disc, ``sum sigma(F) - <D u, F>`` per unit flux (``tol_gap``, slope units).
+
+Before iterating, the candidate "nothing moves" (F = 0) is tested with the same measures
+against the warm-started potential; when it passes, the step costs no iteration, which is
+what makes a state with every slope below the angle of repose stay exactly still.
+
+Mass is conserved by construction: the new fill is ``c - div F``.  The box violation that a
+finite tolerance leaves (at most ``tol_primal``) is removed by moving that material among
+the band's partly filled cells, which keeps the total to round-off.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import alg2_kernels as K
+from .band import narrow_band
+from .base import SolverError, StepResult
+
+
+@dataclass
+class Alg2Options:
+    """Tolerances and method parameters (scene keys under ``[solver]``)."""
+
+    tol_primal: float = 1e-4
+    tol_dual: float = 2e-3
+    tol_gap: float = 1e-3
+    max_iterations: int = 20000
+    band_width: int = 3
+    rho: float = 1.0  # penalty on p = D u
+    rho_ratio: float = 0.3  # penalty on w = u, relative to rho
+    check_every: int = 10
+    on_failure: str = "warn"  # "warn" or "raise"
+
+
+class Alg2Solver:
+    """Augmented-Lagrangian solver of Eq. 14 on the container-frame grid."""
+
+    name = "alg2"
+
+    def __init__(self, grid, open_frac, gamma, **options):
+        self.grid = grid
+        self.open_frac = np.asarray(open_frac, dtype=float)
+        self.gamma = float(gamma)
+        self.options = Alg2Options(**options)
+        shape = self.open_frac.shape
+        self._origin_cells = np.asarray(grid.origin) / grid.h
+        nz, ny, nx = shape
+        k, j, i = np.meshgrid(np.arange(nz), np.arange(ny), np.arange(nx), indexing="ij")
+        self._position = np.stack([i, j, k], axis=-1).reshape(-1, 3) + 0.5 + self._origin_cells
+        size = self.open_frac.size
+        self._u = None  # dual potential, cell lengths
+        self._w = np.zeros(size)
+        self._lam = np.zeros(size)
+        self._p = np.zeros((size, 3))
+        self._F = np.zeros((size, 3))
+        self._up = None
+
+    # -- warm start -------------------------------------------------------------------
+    def _initial_potential(self, fill, up):
+        """u = r.up - s: a plane through the material's free surface (level s by volume)."""
+        heights = self._position @ up
+        v = self.open_frac.ravel()
+        order = np.argsort(heights)
+        material = fill.sum()
+        cum = np.cumsum(v[order])
+        idx = min(int(np.searchsorted(cum, material)), len(order) - 1)
+        return heights - heights[order[idx]]
+
+    def _shift_to(self, fill, up):
+        if self._u is None:
+            self._u = self._initial_potential(fill.ravel(), up)
+            self._w = self._u.copy()
+        else:
+            dk = up - self._up
+            shift = self._position @ dk
+            self._u += shift
+            self._w += shift
+            self._p += dk[None, :]
+        self._up = up.copy()
+
+    # -- the step ---------------------------------------------------------------------
+    def step(self, fill: np.ndarray, up: np.ndarray) -> StepResult:
+        """Relax ``fill`` under gravity ``-up`` (container frame); returns the new fill."""
+        up = np.asarray(up, dtype=float)
+        up = up / np.linalg.norm(up)
+        self._shift_to(fill, up)
+        width = self.options.band_width
+        total_iterations = 0
+        while True:
+            band = narrow_band(fill, self.open_frac, width, self._origin_cells)
+            result, iterations, shell_moved = self._solve_band(fill, up, band)
+            total_iterations += iterations
+            grown = width * 2
+            if not shell_moved or band.size == int((self.open_frac > 0).sum()) or grown > max(self.open_frac.shape):
+                break
+            width = grown
+        result.iterations = total_iterations
+        return result
+
+    def _solve_band(self, fill, up, band):
+        o = self.options
+        cells = band.cells
+        fwd, bwd = band.forward, band.backward
+        c = fill.ravel()[cells].copy()
+        v = self.open_frac.ravel()[cells].copy()
+        degree = ((fwd >= 0).sum(axis=1) + (bwd >= 0).sum(axis=1)).astype(float)
+        u = self._u[cells].copy()
+        w = self._w[cells].copy()
+        lam = self._lam[cells].copy()
+        p = self._p[cells].copy()
+        F = self._F[cells].copy()
+        F[fwd < 0] = 0.0
+        g = np.zeros((len(cells), 3))
+        div = np.zeros(len(cells))
+
+        # the candidate "nothing moves"
+        zero = np.zeros_like(F)
+        if self._acceptable(u, zero, band, c, v, up, g, div)[0]:
+            self._store(cells, u, u, np.zeros_like(lam), p, zero)
+            return StepResult(fill.copy(), 0, 0.0, 0.0, 0.0), 0, False
+
+        rho_p = o.rho
+        rho_w = o.rho * o.rho_ratio
+        rhs = np.zeros(len(cells))
+        tmp = np.zeros((len(cells), 3))
+        iterations = 0
+        converged = False
+        residual = math.inf
+        while iterations < o.max_iterations:
+            K.admm_rhs(w, lam, p, F, fwd, bwd, rho_w, rho_p, tmp, rhs)
+            K.conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, rho_p, 1e-6, 200)
+            K.admm_sweep(u, w, lam, p, F, g, fwd, c, v, up, self.gamma, rho_w, rho_p)
+            iterations += 1
+            if iterations % o.check_every == 0:
+                ok, residual, _ = self._acceptable(u, F, band, c, v, up, g, div)
+                if ok:
+                    converged = True
+                    break
+        _, residual, measures = self._acceptable(u, F, band, c, v, up, g, div)
+        if not converged:
+            message = (
+                f"alg2 did not converge in {iterations} iterations: box violation "
+                f"{measures['box']:.2e} (tol {o.tol_primal:g}), dual infeasibility "
+                f"{measures['dual']:.2e} (tol {o.tol_dual:g}), complementarity "
+                f"{measures['comp']:.2e}, relative gap {measures['gap']:.2e} (tol {o.tol_gap:g})"
+            )
+            if o.on_failure == "raise":
+                raise SolverError(message)
+            warnings.warn(message, RuntimeWarning, stacklevel=3)
+        K.grad_t(F, fwd, bwd, div)
+        c_new = repair_box(c + div, v)
+        new_fill = fill.copy()
+        new_fill.ravel()[cells] = c_new
+        self._store(cells, u, w, lam, p, F)
+        shell_moved = bool(np.any(np.abs(c_new - c)[band.shell] > 10 * o.tol_primal))
+        result = StepResult(
+            new_fill, iterations, residual, measures["dissipation"], measures["moved"], converged
+        )
+        return result, iterations, shell_moved
+
+    def _acceptable(self, u, F, band, c, v, up, g, div):
+        """Measured optimality of (u, F); returns (ok, residual, measures)."""
+        o = self.options
+        box, dual, prim, _, diss, moved = K.optimality(
+            u, F, band.forward, band.backward, c, v, up, self.gamma, g, div
+        )
+        c_new = c + div
+        comp_cell = (np.clip(c_new, 0, None) * np.maximum(u, 0) + np.clip(v - c_new, 0, None) * np.maximum(-u, 0)) / v
+        comp = float(comp_cell.max()) if len(comp_cell) else 0.0
+        # friction complementarity: sigma(F) = <D u, F> where material flows, per unit flux
+        flux = float(np.abs(F).sum())
+        gap = abs(prim - float(np.sum(g * F))) / flux if flux > 0 else 0.0
+        measures = dict(box=box, dual=dual, comp=comp, gap=gap, dissipation=diss, moved=moved)
+        ok = box <= o.tol_primal and dual <= o.tol_dual and comp <= o.tol_dual and gap <= o.tol_gap
+        residual = max(box / o.tol_primal, dual / o.tol_dual, comp / o.tol_dual, gap / o.tol_gap)
+        return ok, residual, measures
+
+    def _store(self, cells, u, w, lam, p, F):
+        self._u[cells] = u
+        self._w[cells] = w
+        self._lam[cells] = lam
+        self._p[cells] = p
+        self._F[:] = 0.0
+        self._F[cells] = F
+
+
+def repair_box(c_new: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Clip ``c_new`` into [0, v] and put the clipped volume back where there is room, keeping the sum.
+
+    The clipped excess (or deficit) is spread over the cells that can take it in proportion
+    to their room, so the total changes only by round-off.
+    """
+    clipped = np.clip(c_new, 0.0, v)
+    defect = float(c_new.sum() - clipped.sum())
+    if defect == 0.0:
+        return clipped
+    room = (v - clipped) if defect > 0 else clipped
+    total = float(room.sum())
+    if total <= 0.0:
+        return c_new
+    clipped += defect * room / total
+    return clipped
