@@ -10,7 +10,7 @@ optimality:
 * dual feasibility: the potential's gradient lies in the friction disc's shadow at every
   cell (``tol_dual``, in slope units);
 * complementarity: material only where the potential is below zero, void only where it is
-  above (``tol_dual``, cell lengths, weighted by the fill that violates it);
+  above (``tol_complementarity``, cell lengths, weighted by the fill that violates it);
 * friction complementarity: the flux runs where the potential's slope is on the edge of
   the disc, ``sum sigma(F) - <D u, F>`` per unit flux (``tol_gap``, slope units).
 
@@ -35,6 +35,8 @@ from . import alg2_kernels as K
 from .band import narrow_band
 from .base import SolverError, StepResult
 
+_DEBUG = bool(__import__('os').environ.get('GRANLAB_DEBUG'))
+
 
 @dataclass
 class Alg2Options:
@@ -47,6 +49,8 @@ class Alg2Options:
     band_width: int = 3
     rho: float = 1.0  # penalty on p = D u
     rho_ratio: float = 0.3  # penalty on w = u, relative to rho
+    relax: float = 1.6  # over-relaxation of ADMM, in (0, 2)
+    tol_complementarity: float = 1e-2  # cell lengths
     check_every: int = 10
     on_failure: str = "warn"  # "warn" or "raise"
 
@@ -55,6 +59,7 @@ class Alg2Solver:
     """Augmented-Lagrangian solver of Eq. 14 on the container-frame grid."""
 
     name = "alg2"
+    Options = Alg2Options
 
     def __init__(self, grid, open_frac, gamma, **options):
         self.grid = grid
@@ -148,10 +153,12 @@ class Alg2Solver:
         while iterations < o.max_iterations:
             K.admm_rhs(w, lam, p, F, fwd, bwd, rho_w, rho_p, tmp, rhs)
             K.conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, rho_p, 1e-6, 200)
-            K.admm_sweep(u, w, lam, p, F, g, fwd, c, v, up, self.gamma, rho_w, rho_p)
+            K.admm_sweep(u, w, lam, p, F, g, fwd, c, v, up, self.gamma, rho_w, rho_p, o.relax)
             iterations += 1
             if iterations % o.check_every == 0:
-                ok, residual, _ = self._acceptable(u, F, band, c, v, up, g, div)
+                ok, residual, ms = self._acceptable(u, F, band, c, v, up, g, div)
+                if _DEBUG and iterations % 200 == 0:
+                    print(iterations, band.size, {k: f"{x:.2e}" for k, x in ms.items()})
                 if ok:
                     converged = True
                     break
@@ -167,7 +174,7 @@ class Alg2Solver:
                 raise SolverError(message)
             warnings.warn(message, RuntimeWarning, stacklevel=3)
         K.grad_t(F, fwd, bwd, div)
-        c_new = repair_box(c + div, v)
+        c_new = repair_box(c + div, v, snap=10 * o.tol_primal)
         new_fill = fill.copy()
         new_fill.ravel()[cells] = c_new
         self._store(cells, u, w, lam, p, F)
@@ -190,8 +197,8 @@ class Alg2Solver:
         flux = float(np.abs(F).sum())
         gap = abs(prim - float(np.sum(g * F))) / flux if flux > 0 else 0.0
         measures = dict(box=box, dual=dual, comp=comp, gap=gap, dissipation=diss, moved=moved)
-        ok = box <= o.tol_primal and dual <= o.tol_dual and comp <= o.tol_dual and gap <= o.tol_gap
-        residual = max(box / o.tol_primal, dual / o.tol_dual, comp / o.tol_dual, gap / o.tol_gap)
+        ok = box <= o.tol_primal and dual <= o.tol_dual and comp <= o.tol_complementarity and gap <= o.tol_gap
+        residual = max(box / o.tol_primal, dual / o.tol_dual, comp / o.tol_complementarity, gap / o.tol_gap)
         return ok, residual, measures
 
     def _store(self, cells, u, w, lam, p, F):
@@ -203,19 +210,26 @@ class Alg2Solver:
         self._F[cells] = F
 
 
-def repair_box(c_new: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Clip ``c_new`` into [0, v] and put the clipped volume back where there is room, keeping the sum.
+def repair_box(c_new: np.ndarray, v: np.ndarray, snap: float) -> np.ndarray:
+    """Snap fills within ``snap`` of empty or full, clip into [0, v], and keep the sum.
 
-    The clipped excess (or deficit) is spread over the cells that can take it in proportion
-    to their room, so the total changes only by round-off.
+    A finite tolerance leaves dust: cells a few ``tol_primal`` away from empty or full, and
+    slightly outside [0, v].  Left alone, dust spreads the interface over the whole band.
+    The volume that snapping and clipping remove (or add) is put back into the partly
+    filled cells in proportion to their room (or content), so the total changes only by
+    round-off.
     """
-    clipped = np.clip(c_new, 0.0, v)
-    defect = float(c_new.sum() - clipped.sum())
+    out = np.clip(c_new, 0.0, v)
+    out[out < snap] = 0.0
+    full = out > v - snap
+    out[full] = v[full]
+    defect = float(c_new.sum() - out.sum())
     if defect == 0.0:
-        return clipped
-    room = (v - clipped) if defect > 0 else clipped
-    total = float(room.sum())
-    if total <= 0.0:
-        return c_new
-    clipped += defect * room / total
-    return clipped
+        return out
+    partial = (out > 0.0) & (out < v)
+    for candidates in (partial, np.ones_like(partial)):
+        room = np.where(candidates, (v - out) if defect > 0 else out, 0.0)
+        total = float(room.sum())
+        if total >= abs(defect):
+            return out + defect * room / total
+    return c_new  # nowhere to put it: leave the unclipped values (mass first)

@@ -127,9 +127,11 @@ def prox_g(z, c, v, tau):
 
 
 @numba.njit(cache=True)
-def admm_sweep(u, w, lam, p, F, g, fwd, c, v, up, gamma, rho_w, rho_p):
+def admm_sweep(u, w, lam, p, F, g, fwd, c, v, up, gamma, rho_w, rho_p, relax):
     """Pointwise half of an ALG2 iteration after the u-solve: prox of H and G, multiplier steps.
 
+    ``relax`` in (0, 2) over-relaxes (Eckstein & Bertsekas): the splits see
+    ``relax * (D u) + (1 - relax) * p_old`` instead of ``D u``.
     Returns max |p_new - p_old| (the dual residual's scale) and max |D u - p| (primal).
     """
     grad(u, fwd, g)
@@ -140,29 +142,31 @@ def admm_sweep(u, w, lam, p, F, g, fwd, c, v, up, gamma, rho_w, rho_p):
         m0 = fwd[b, 0] >= 0
         m1 = fwd[b, 1] >= 0
         m2 = fwd[b, 2] >= 0
-        q0 = g[b, 0] + F[b, 0] / rho_p
-        q1 = g[b, 1] + F[b, 1] / rho_p
-        q2 = g[b, 2] + F[b, 2] / rho_p
+        a0 = relax * g[b, 0] + (1.0 - relax) * p[b, 0]
+        a1 = relax * g[b, 1] + (1.0 - relax) * p[b, 1]
+        a2 = relax * g[b, 2] + (1.0 - relax) * p[b, 2]
+        ga = (a0, a1, a2)
+        q0 = a0 + F[b, 0] / rho_p
+        q1 = a1 + F[b, 1] / rho_p
+        q2 = a2 + F[b, 2] / rho_p
         r0, r1, r2 = project(q0, q1, q2, k0, k1, k2, gamma, m0, m1, m2)
         pn = (r0 if m0 else 0.0, r1 if m1 else 0.0, r2 if m2 else 0.0)
         for a in range(3):
             if fwd[b, a] >= 0:
                 dp = max(dp, abs(pn[a] - p[b, a]))
                 p[b, a] = pn[a]
-                e = g[b, a] - pn[a]
-                res = max(res, abs(e))
-                f = F[b, a] + rho_p * e
+                res = max(res, abs(g[b, a] - pn[a]))
+                f = F[b, a] + rho_p * (ga[a] - pn[a])
                 F[b, a] = f if abs(f) > TINY else 0.0
             else:
                 p[b, a] = 0.0
                 F[b, a] = 0.0
-        zb = u[b] + lam[b] / rho_w
-        wb = prox_g(zb, c[b], v[b], 1.0 / rho_w)
+        ur = relax * u[b] + (1.0 - relax) * w[b]
+        wb = prox_g(ur + lam[b] / rho_w, c[b], v[b], 1.0 / rho_w)
         dp = max(dp, abs(wb - w[b]))
         w[b] = wb
-        e = u[b] - wb
-        res = max(res, abs(e))
-        lb = lam[b] + rho_w * e
+        res = max(res, abs(u[b] - wb))
+        lb = lam[b] + rho_w * (ur - wb)
         lam[b] = lb if abs(lb) > TINY else 0.0
     return dp, res
 

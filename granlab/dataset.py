@@ -1,0 +1,226 @@
+"""The run dataset (DESIGN.md, "Run dataset"): one xarray.Dataset per run, one netCDF4 file.
+
+Coordinates: ``time`` (rotation angle of each step, rad; step 0 is the initial state),
+``x``, ``y``, ``z`` (cell centres, container frame), ``frame`` (the step number of each
+fill snapshot) with ``frame_time(frame)`` (its angle), ``component`` (x, y, z).
+
+Variables: ``fill(frame, z, y, x)`` and ``open_fraction(z, y, x)`` (fractions of the cell
+volume), ``orientation(time, row, col)`` (container frame to lab frame, lab z up),
+``up(time, component)`` (the upward unit vector in the container frame), and per step
+``material_volume``, ``potential_energy``, ``dissipation``, ``moved_volume``,
+``solver_iterations``, ``solver_residual``, ``solver_converged``, ``wall_seconds``.
+Step 0 holds zeros for the solver's quantities.
+
+Lengths are in the scene's length unit, written ``m``; energies take rho g = 1, so they
+are volumes times heights (``m4``).  The potential energy is ``sum fill h^3 (r . up)``,
+heights measured from the container-frame origin (``rotation.origin`` only places the
+container in pictures and does not enter it); the dissipation is the work of dry friction
+in the step.
+
+``fill`` is stored as float64: the material volume of every stored snapshot then equals
+the solver's to round-off (float32 would round each cell by ~1e-8 relative).
+"""
+
+from __future__ import annotations
+
+import datetime
+import os
+import platform
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from . import __version__
+
+CONVENTIONS = "CF-1.10"
+REFERENCE = (
+    "T. Elperin, A. Vikhansky, Variational model of granular flow in a three-dimensional "
+    "rotating container, Physica A 303 (2002) 48-56"
+)
+
+
+@dataclass
+class StepRecords:
+    """Per-step arrays, index 0 = the initial state."""
+
+    time: np.ndarray
+    orientation: np.ndarray
+    up: np.ndarray
+    material_volume: np.ndarray
+    potential_energy: np.ndarray
+    dissipation: np.ndarray
+    moved_volume: np.ndarray
+    solver_iterations: np.ndarray
+    solver_residual: np.ndarray
+    solver_converged: np.ndarray
+    wall_seconds: np.ndarray
+
+    @classmethod
+    def empty(cls, n_steps: int) -> "StepRecords":
+        m = n_steps + 1
+        return cls(
+            time=np.zeros(m),
+            orientation=np.zeros((m, 3, 3)),
+            up=np.zeros((m, 3)),
+            material_volume=np.zeros(m),
+            potential_energy=np.zeros(m),
+            dissipation=np.zeros(m),
+            moved_volume=np.zeros(m),
+            solver_iterations=np.zeros(m, dtype=np.int32),
+            solver_residual=np.zeros(m),
+            solver_converged=np.ones(m, dtype=bool),
+            wall_seconds=np.zeros(m),
+        )
+
+
+#: per-step variable -> (units, long_name)
+STEP_VARIABLES = {
+    "material_volume": ("m3", "volume of material (sum of fill times cell volume)"),
+    "potential_energy": ("m4", "potential energy of the material, rho g = 1 (integral of the height r.up)"),
+    "dissipation": ("m4", "work of dry friction in the step, rho g = 1"),
+    "moved_volume": ("m3", "volume of material that changed cell in the step"),
+    "solver_iterations": ("1", "solver iterations of the step"),
+    "solver_residual": ("1", "solver residual: largest optimality violation relative to its tolerance"),
+    "solver_converged": ("1", "whether the solver met its tolerances in the step"),
+    "wall_seconds": ("s", "wall-clock time of the solver step"),
+}
+
+
+def versions() -> dict[str, str]:
+    """Versions of the software that changes a run's numbers or its file."""
+    import netCDF4
+    import numba
+    import scipy
+
+    return {
+        "granlab_version": __version__,
+        "python_version": platform.python_version(),
+        "numpy_version": np.__version__,
+        "numba_version": numba.__version__,
+        "scipy_version": scipy.__version__,
+        "xarray_version": xr.__version__,
+        "netcdf4_version": netCDF4.__version__,
+    }
+
+
+def git_state() -> dict[str, str]:
+    """Commit and dirty flag of the granlab checkout, when granlab runs from one."""
+    root = Path(__file__).resolve().parent.parent
+    if not (root / ".git").exists():
+        return {}
+    try:
+        commit = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True, text=True, timeout=5, check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return {}
+    return {"granlab_git_commit": commit, "granlab_git_dirty": "yes" if dirty else "no"}
+
+
+def build_dataset(scene, grid, open_frac, records: StepRecords, snapshot_steps, snapshots, extra_attrs=None) -> xr.Dataset:
+    """Assemble the run dataset from a finished loop's records and snapshots."""
+    frame_steps = np.asarray(snapshot_steps, dtype=np.int32)
+    coords = {
+        "time": ("time", records.time, {"units": "rad", "long_name": "rotation angle (time with omega = 1)", "axis": "T"}),
+        "x": ("x", grid.axis("x"), {"units": "m", "long_name": "cell centre x, container frame", "axis": "X"}),
+        "y": ("y", grid.axis("y"), {"units": "m", "long_name": "cell centre y, container frame", "axis": "Y"}),
+        "z": ("z", grid.axis("z"), {"units": "m", "long_name": "cell centre z, container frame", "axis": "Z"}),
+        "frame": ("frame", frame_steps, {"units": "1", "long_name": "step number of the fill snapshot"}),
+        "frame_time": ("frame", records.time[frame_steps], {"units": "rad", "long_name": "rotation angle of the fill snapshot"}),
+        "component": ("component", np.array(["x", "y", "z"]), {"long_name": "vector component, container frame"}),
+    }
+    data = {
+        "fill": (
+            ("frame", "z", "y", "x"),
+            np.asarray(snapshots, dtype=np.float64),
+            {"units": "1", "long_name": "material volume fraction of the cell (0..open_fraction)"},
+        ),
+        "open_fraction": (
+            ("z", "y", "x"),
+            np.asarray(open_frac, dtype=np.float64),
+            {"units": "1", "long_name": "fraction of the cell inside the container"},
+        ),
+        "orientation": (
+            ("time", "row", "col"),
+            records.orientation,
+            {"units": "1", "long_name": "rotation matrix from the container frame to the lab frame (lab z up)"},
+        ),
+        "up": (
+            ("time", "component"),
+            records.up,
+            {"units": "1", "long_name": "upward unit vector in the container frame"},
+        ),
+    }
+    for name, (units, long_name) in STEP_VARIABLES.items():
+        data[name] = ("time", getattr(records, name), {"units": units, "long_name": long_name})
+
+    created = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    attrs = {
+        "Conventions": CONVENTIONS,
+        "title": f"granlab run of scene {scene.name}",
+        "source": f"granlab {__version__}",
+        "history": f"{created} created by granlab {__version__}",
+        "references": REFERENCE,
+        "created": created,
+        "scene_source": str(scene.source),
+        "scene_config": scene.config_json(),
+        "scene_sha256": scene.sha256,
+        "container": scene.container.kind,
+        "solver": scene.solver_kind,
+        "gamma": scene.gamma,
+        "n_steps": scene.n_steps,
+        "steps_per_revolution": scene.steps_per_revolution,
+        "grid_h": grid.h,
+        "grid_origin": np.asarray(grid.origin, dtype=float),
+        "container_volume": float(scene.container.volume),
+        "host": platform.node(),
+        "length_unit": "lengths are in the scene's length unit, written m; energies take rho g = 1",
+        **versions(),
+        **git_state(),
+    }
+    attrs.update(extra_attrs or {})
+    return xr.Dataset(data_vars=data, coords=coords, attrs=attrs)
+
+
+def write_dataset(ds: xr.Dataset, path) -> Path:
+    """Write ``ds`` as netCDF4 to ``path`` atomically: a temporary file in the same directory, then ``os.replace``.
+
+    An interrupted write leaves no file at ``path`` (and an existing one untouched).
+    """
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    encoding = {}
+    for name in ("fill", "open_fraction"):
+        if name in ds:
+            var = ds[name]
+            encoding[name] = {"zlib": True, "complevel": 4, "shuffle": True}
+            if name == "fill":
+                encoding[name]["chunksizes"] = (1,) + tuple(var.shape[1:])
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    os.close(fd)
+    try:
+        ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+__all__ = ["StepRecords", "build_dataset", "write_dataset", "versions", "git_state"]

@@ -1,0 +1,473 @@
+"""Scene files: one simulation described in TOML, checked in full before anything runs.
+
+A scene has six sections; every key has a default except ``container.kind``::
+
+    [container]   kind = "pyramid", then the shape's parameters (base, height, ...)
+    [material]    gamma = 0.7 (tan of the angle of repose), fill = 0.5 (of the container volume)
+    [rotation]    kind = "fixed_axis", axis = [0, 1, 0], origin = [0, 0, 0],
+                  revolutions = 1, steps_per_revolution = 1200
+    [grid]        n = 60 (cells along the container's longest side)
+    [solver]      kind = DEFAULT_SOLVER, then the solver's options (tolerances, ...)
+    [output]      every = 10 (keep a fill snapshot every that many steps, plus first and last)
+
+The container parameters default to those of the container class, and the solver options
+to the fields of the solver class's ``Options`` dataclass, so new containers and solvers
+need no change here.  A scene is resolved into a plain dict with every default filled in
+(``Scene.config``): that dict is the run's provenance, and its SHA-256 hash
+(``Scene.sha256``) identifies the configuration.
+
+Every problem is a :class:`SceneError` whose message names the file, the dotted key and
+what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import hashlib
+import inspect
+import json
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping
+
+from .containers import BUILTIN_CONTAINERS, Container, ContainerError
+from .schedules import FixedAxis, ScheduleError
+from .solvers import BUILTIN_SOLVERS, solver_class
+
+#: the solver a scene gets when it names none (will become "auto")
+DEFAULT_SOLVER = "alg2"
+
+#: rotation schedule kind -> class (a frozen dataclass whose init fields are its parameters)
+SCHEDULES = {"fixed_axis": FixedAxis}
+
+#: keys of [rotation] that every schedule has, besides its own parameters
+ROTATION_COMMON = {"kind": "fixed_axis", "revolutions": 1, "steps_per_revolution": 1200}
+
+SECTIONS = ("container", "material", "rotation", "grid", "solver", "output")
+
+#: the defaults of the sections that do not depend on a kind
+DEFAULTS = {
+    "material": {"gamma": 0.7, "fill": 0.5},
+    "grid": {"n": 60},
+    "output": {"every": 10},
+}
+
+#: parameters the solver constructor takes itself, never scene options
+_SOLVER_ARGUMENTS = {"self", "grid", "open_frac", "gamma", "container"}
+
+
+class SceneError(ValueError):
+    """A scene that cannot run: names the file (``source``), the dotted ``key`` and the problem."""
+
+    def __init__(self, source: str, key: str | None, message: str):
+        self.source = source
+        self.key = key
+        self.message = message
+        where = f"{source}: {key}: " if key else f"{source}: "
+        super().__init__(where + message)
+
+
+@dataclass
+class Scene:
+    """A checked scene: the built objects plus the resolved configuration.
+
+    ``config`` holds every key with its default filled in (plain Python values, JSON
+    serialisable); ``source`` names where the scene came from (a path, an embedded scene's
+    name, or ``<dict>``).
+    """
+
+    source: str
+    name: str
+    config: dict
+    container: Container
+    gamma: float
+    fill: float
+    schedule: Any
+    revolutions: float
+    steps_per_revolution: int
+    n: int
+    solver_kind: str
+    solver_options: dict
+    output_every: int
+    overridden: tuple = field(default=(), repr=False)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of time steps of the run."""
+        return round(self.revolutions * self.steps_per_revolution)
+
+    @property
+    def dt(self) -> float:
+        """The angle step, rad."""
+        return 2.0 * math.pi / self.steps_per_revolution
+
+    def config_json(self) -> str:
+        """The resolved configuration as canonical JSON (sorted keys, no spaces): what is hashed."""
+        return canonical_json(self.config)
+
+    @property
+    def sha256(self) -> str:
+        """SHA-256 hex digest of :meth:`config_json`."""
+        return hashlib.sha256(self.config_json().encode()).hexdigest()
+
+
+def canonical_json(config: Mapping) -> str:
+    return json.dumps(config, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+# -- entry points ------------------------------------------------------------------------
+
+
+def embedded_scenes() -> list[str]:
+    """Names of the scenes shipped with granlab (``granlab/scenes/NAME.toml``)."""
+    folder = resources.files("granlab") / "scenes"
+    return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def _embedded_text(name: str) -> str | None:
+    path = resources.files("granlab") / "scenes" / f"{name}.toml"
+    return path.read_text(encoding="utf-8") if path.is_file() else None
+
+
+def load_scene(path_or_str, overrides=None) -> Scene:
+    """Read and check a scene.
+
+    ``path_or_str`` is a path to a TOML file (``str`` or ``Path``), the name of an embedded
+    scene (``"pyramid_diag"``; see :func:`embedded_scenes`), or TOML text itself (a string
+    with a newline in it).  ``overrides`` is a sequence of ``"section.key=value"`` strings
+    (the command line's ``--set``), the value parsed as a TOML value, or a bare string when
+    it does not parse as one; or a mapping of dotted keys to values.
+    """
+    if isinstance(path_or_str, Path) or "\n" not in str(path_or_str):
+        text, source, name = _read_source(path_or_str)
+    else:
+        text, source, name = str(path_or_str), "<string>", "scene"
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise SceneError(source, None, f"not valid TOML: {e}") from None
+    return scene_from_dict(raw, source=source, overrides=overrides, name=name)
+
+
+def _read_source(path_or_str) -> tuple[str, str, str]:
+    path = Path(path_or_str)
+    if path.is_file():
+        try:
+            return path.read_text(encoding="utf-8"), str(path_or_str), path.stem
+        except (OSError, UnicodeDecodeError) as e:
+            raise SceneError(str(path_or_str), None, f"cannot read: {e}") from None
+    if isinstance(path_or_str, str) and "/" not in path_or_str and "\\" not in path_or_str:
+        text = _embedded_text(path_or_str)
+        if text is not None:
+            return text, path_or_str, path_or_str
+    if path.is_dir():
+        raise SceneError(str(path_or_str), None, "is a directory, not a scene file")
+    known = ", ".join(embedded_scenes())
+    raise SceneError(
+        str(path_or_str), None, f"no such file, and no embedded scene of that name (embedded: {known})"
+    )
+
+
+def scene_from_dict(d: Mapping, source: str = "<dict>", overrides=None, name: str | None = None) -> Scene:
+    """Check a scene given as a dict (the parsed TOML) and resolve its defaults."""
+    if not isinstance(d, Mapping):
+        raise SceneError(source, None, f"a scene must be a table (dict), got {type(d).__name__}")
+    raw = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in d.items()}
+    overridden = apply_overrides(raw, overrides, source)
+    return _Checker(source, overridden).scene(raw, name or Path(source).stem.strip("<>") or "scene")
+
+
+# -- overrides ---------------------------------------------------------------------------
+
+
+def parse_override(text: str, source: str = "--set") -> tuple[str, Any]:
+    """``"grid.n=24"`` -> ``("grid.n", 24)``: the value as a TOML value, else as a bare string."""
+    key, sep, value = text.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise SceneError(source, text, "an override must look like section.key=value, e.g. grid.n=24")
+    value = value.strip()
+    try:
+        parsed = tomllib.loads(f"value = {value}")["value"]
+    except tomllib.TOMLDecodeError:
+        parsed = value  # e.g. solver.kind=alg2 without TOML's quotes
+    return key, parsed
+
+
+def apply_overrides(raw: dict, overrides, source: str) -> dict[str, Any]:
+    """Apply dotted-key overrides to ``raw`` in place; returns {dotted key: value} applied."""
+    if not overrides:
+        return {}
+    items = overrides.items() if isinstance(overrides, Mapping) else (parse_override(o, source) for o in overrides)
+    applied = {}
+    for key, value in items:
+        parts = key.split(".")
+        if len(parts) != 2 or not all(parts):
+            raise SceneError(source, key, "an override names section.key, e.g. grid.n=24")
+        section, name = parts
+        if section not in SECTIONS:
+            raise SceneError(source, key, f"unknown section '{section}'{_suggest(section, SECTIONS)}")
+        table = raw.setdefault(section, {})
+        if not isinstance(table, dict):
+            raise SceneError(source, section, f"must be a table, got {_describe(table)}")
+        table[name] = value
+        applied[key] = value
+    return applied
+
+
+# -- checking ----------------------------------------------------------------------------
+
+
+def _suggest(word: str, allowed) -> str:
+    allowed = sorted(allowed)
+    close = difflib.get_close_matches(word, allowed, n=1, cutoff=0.6)
+    hint = f"; did you mean '{close[0]}'?" if close else ""
+    return f"{hint} allowed: {', '.join(allowed)}" if allowed else f"{hint} (none allowed)"
+
+
+def _describe(value) -> str:
+    kind = {bool: "a boolean", str: "a string", int: "an integer", float: "a float", list: "an array", dict: "a table"}
+    return f"{value!r} ({kind.get(type(value), type(value).__name__)})"
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _is_integer(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+class _Checker:
+    """Checks one scene dict; every error carries the source and the dotted key."""
+
+    def __init__(self, source: str, overridden: dict):
+        self.source = source
+        self.overridden = overridden
+
+    def error(self, key: str | None, message: str) -> SceneError:
+        if key in self.overridden:
+            message += f" (set by --set {key}={self.overridden[key]!r})"
+        return SceneError(self.source, key, message)
+
+    def table(self, raw: dict, section: str) -> dict:
+        value = raw.get(section, {})
+        if not isinstance(value, dict):
+            raise self.error(section, f"must be a table ([{section}]), got {_describe(value)}")
+        return dict(value)
+
+    def unknown(self, section: str, table: dict, allowed) -> None:
+        for key in table:
+            if key not in allowed:
+                raise self.error(f"{section}.{key}", f"unknown key{_suggest(key, allowed)}")
+
+    def number(self, key: str, value, lo=None, lo_open=False, hi=None) -> float:
+        rng = _range_text(lo, lo_open, hi)
+        if not _is_number(value):
+            raise self.error(key, f"must be a number{rng}, got {_describe(value)}")
+        if (lo is not None and (value < lo or (lo_open and value == lo))) or (hi is not None and value > hi):
+            raise self.error(key, f"must be a number{rng}, got {value!r}")
+        return float(value)
+
+    def integer(self, key: str, value, lo: int) -> int:
+        if not _is_integer(value) or value < lo:
+            raise self.error(key, f"must be an integer >= {lo}, got {_describe(value)}")
+        return int(value)
+
+    def kind(self, key: str, value, known) -> str:
+        if not isinstance(value, str):
+            raise self.error(key, f"must be a string naming one of: {', '.join(sorted(known))}; got {_describe(value)}")
+        if value not in known:
+            close = difflib.get_close_matches(value, sorted(known), n=1, cutoff=0.6)
+            hint = f"; did you mean '{close[0]}'?" if close else ""
+            raise self.error(key, f"unknown kind '{value}'{hint} known: {', '.join(sorted(known))}")
+        return value
+
+    def vector(self, key: str, value) -> list[float]:
+        if not (isinstance(value, (list, tuple)) and len(value) == 3 and all(_is_number(c) for c in value)):
+            raise self.error(key, f"must be three numbers [x, y, z], got {_describe(value)}")
+        return [float(c) for c in value]
+
+    # -- sections ------------------------------------------------------------------------
+
+    def scene(self, raw: dict, name: str) -> Scene:
+        for section in raw:
+            if section not in SECTIONS:
+                raise self.error(section, f"unknown section{_suggest(section, SECTIONS)}")
+        container, container_cfg = self.container(self.table(raw, "container"))
+        material = self.material(self.table(raw, "material"))
+        schedule, rotation = self.rotation(self.table(raw, "rotation"))
+        grid = self.grid(self.table(raw, "grid"))
+        solver = self.solver(self.table(raw, "solver"))
+        output = self.output(self.table(raw, "output"))
+        config = {
+            "container": container_cfg,
+            "material": material,
+            "rotation": rotation,
+            "grid": grid,
+            "solver": solver,
+            "output": output,
+        }
+        options = {k: v for k, v in solver.items() if k != "kind"}
+        return Scene(
+            source=self.source,
+            name=name,
+            config=config,
+            container=container,
+            gamma=material["gamma"],
+            fill=material["fill"],
+            schedule=schedule,
+            revolutions=rotation["revolutions"],
+            steps_per_revolution=rotation["steps_per_revolution"],
+            n=grid["n"],
+            solver_kind=solver["kind"],
+            solver_options=options,
+            output_every=output["every"],
+            overridden=tuple(self.overridden),
+        )
+
+    def container(self, table: dict):
+        if "kind" not in table:
+            raise self.error("container.kind", f"required; known kinds: {', '.join(sorted(BUILTIN_CONTAINERS))}")
+        kind = self.kind("container.kind", table.pop("kind"), BUILTIN_CONTAINERS)
+        cls = BUILTIN_CONTAINERS[kind]
+        params = [f for f in dataclasses.fields(cls) if f.init]
+        self.unknown("container", table, ["kind"] + [f.name for f in params])
+        values = {}
+        for f in params:
+            key = f"container.{f.name}"
+            if f.name not in table and f.default is dataclasses.MISSING:
+                raise self.error(key, f"required for a {kind} container")
+            values[f.name] = self.number(key, table.get(f.name, f.default))
+        try:
+            container = cls(**values)
+        except ContainerError as e:
+            # the container checks its own ranges; point at the parameter it names
+            message = str(e).removeprefix(f"container '{kind}': ")
+            key = next((f"container.{n}" for n in values if message.startswith(f"{n} ")), "container")
+            raise self.error(key, message.removeprefix(key.rpartition(".")[2]).strip()) from None
+        return container, {"kind": kind, **values}
+
+    def material(self, table: dict) -> dict:
+        defaults = DEFAULTS["material"]
+        self.unknown("material", table, defaults)
+        gamma = self.number("material.gamma", table.get("gamma", defaults["gamma"]), lo=0.0, lo_open=True)
+        fill = self.number("material.fill", table.get("fill", defaults["fill"]), lo=0.0, hi=1.0)
+        return {"gamma": gamma, "fill": fill}
+
+    def rotation(self, table: dict):
+        kind = self.kind("rotation.kind", table.pop("kind", ROTATION_COMMON["kind"]), SCHEDULES)
+        cls = SCHEDULES[kind]
+        params = [f for f in dataclasses.fields(cls) if f.init]
+        self.unknown("rotation", table, [k for k in ROTATION_COMMON] + [f.name for f in params])
+        revolutions = self.number(
+            "rotation.revolutions", table.get("revolutions", ROTATION_COMMON["revolutions"]), lo=0.0, lo_open=True
+        )
+        spr = self.integer(
+            "rotation.steps_per_revolution", table.get("steps_per_revolution", ROTATION_COMMON["steps_per_revolution"]), 1
+        )
+        steps = revolutions * spr
+        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps) or round(steps) < 1:
+            whole = max(1, round(steps))
+            raise self.error(
+                "rotation.revolutions",
+                f"revolutions * steps_per_revolution must be a whole number of steps (>= 1), got "
+                f"{revolutions!r} * {spr} = {steps:g}; e.g. revolutions = {whole / spr:.12g}",
+            )
+        values = {}
+        for f in params:
+            key = f"rotation.{f.name}"
+            default = f.default if f.default is not dataclasses.MISSING else None
+            value = table.get(f.name, list(default) if isinstance(default, tuple) else default)
+            values[f.name] = self.vector(key, value) if isinstance(default, tuple) else value
+        try:
+            schedule = cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+        except ScheduleError as e:
+            message = str(e)
+            key = next((f"rotation.{k}" for k in values if message.startswith(f"rotation.{k} ")), "rotation")
+            raise self.error(key, message.removeprefix(key).strip()) from None
+        config = {"kind": kind, **values, "revolutions": revolutions, "steps_per_revolution": spr}
+        return schedule, config
+
+    def grid(self, table: dict) -> dict:
+        self.unknown("grid", table, DEFAULTS["grid"])
+        return {"n": self.integer("grid.n", table.get("n", DEFAULTS["grid"]["n"]), 4)}
+
+    def output(self, table: dict) -> dict:
+        self.unknown("output", table, DEFAULTS["output"])
+        return {"every": self.integer("output.every", table.get("every", DEFAULTS["output"]["every"]), 1)}
+
+    def solver(self, table: dict) -> dict:
+        kind = self.kind("solver.kind", table.pop("kind", DEFAULT_SOLVER), BUILTIN_SOLVERS)
+        spec = solver_options_spec(solver_class(kind))
+        if spec is not None:
+            self.unknown("solver", table, ["kind"] + list(spec))
+        options = {}
+        for name, (kind_of, default) in (spec or {}).items():
+            key = f"solver.{name}"
+            value = table.get(name, default)
+            options[name] = self.option(key, value, kind_of)
+        if spec is None:
+            options.update(table)
+        return {"kind": kind, **options}
+
+    def option(self, key: str, value, kind_of):
+        if kind_of is float:
+            return self.number(key, value)
+        if kind_of is int:
+            if not _is_integer(value):
+                raise self.error(key, f"must be an integer, got {_describe(value)}")
+            return value
+        if kind_of in (bool, str) and not isinstance(value, kind_of):
+            name = "a boolean (true/false)" if kind_of is bool else "a string"
+            raise self.error(key, f"must be {name}, got {_describe(value)}")
+        if value is None:
+            raise self.error(key, "required")
+        return value
+
+
+def solver_options_spec(cls) -> dict[str, tuple[type | None, Any]] | None:
+    """A solver's options: ``{name: (type, default)}``, or None when it accepts any keyword.
+
+    Read from the class's ``Options`` dataclass when it has one, else from the keyword
+    parameters of its constructor (besides grid, open_frac, gamma and container).
+    """
+    options = getattr(cls, "Options", None)
+    if options is not None and dataclasses.is_dataclass(options):
+        hints = typing.get_type_hints(options)
+        spec = {}
+        for f in dataclasses.fields(options):
+            if not f.init:
+                continue
+            if f.default is not dataclasses.MISSING:
+                default = f.default
+            elif f.default_factory is not dataclasses.MISSING:
+                default = f.default_factory()
+            else:
+                default = None
+            spec[f.name] = (hints.get(f.name), default)
+        return spec
+    spec = {}
+    for p in inspect.signature(cls.__init__).parameters.values():
+        if p.kind is p.VAR_KEYWORD:
+            return None
+        if p.name in _SOLVER_ARGUMENTS or p.kind in (p.VAR_POSITIONAL, p.POSITIONAL_ONLY):
+            continue
+        default = None if p.default is p.empty else p.default
+        spec[p.name] = (type(default) if default is not None else None, default)
+    return spec
+
+
+def _range_text(lo, lo_open, hi) -> str:
+    if lo is None and hi is None:
+        return ""
+    if hi is None:
+        return f" {'>' if lo_open else '>='} {lo:g}"
+    if lo is None:
+        return f" <= {hi:g}"
+    return f" in {'(' if lo_open else '['}{lo:g}, {hi:g}]"

@@ -1,0 +1,188 @@
+"""The time loop: one scene in, one run dataset out (the Python API of ``granlab run``).
+
+::
+
+    from granlab.scene import scene_from_dict
+    from granlab.simulation import run_scene
+
+    scene = scene_from_dict({"container": {"kind": "cylinder"}, "grid": {"n": 12},
+                             "rotation": {"steps_per_revolution": 24, "revolutions": 0.5}})
+    ds = run_scene(scene)          # an xarray.Dataset; nothing is written
+
+Step ``k = 1..N`` turns gravity to ``up(t_k)``, ``t_k = 2 pi k / steps_per_revolution``,
+and lets the solver relax the fill.  Per step the loop records the material volume, the
+potential energy, the solver's dissipation and effort and the wall time; it keeps the fill
+every ``output.every`` steps and always at the first and the last step.
+
+Warnings a solver issues during a step (alg2 warns when it stops short of its
+tolerances) are counted per step, not shown one by one: the dataset records the count and
+the first message, and ``run_scene`` issues one summary warning at the end.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import sys
+import time
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import xarray as xr
+
+from .dataset import StepRecords, build_dataset
+from .geometry import Grid, open_fraction, require_resolved, settled_fill
+from .scene import Scene, SceneError, scene_from_dict
+from .solvers import solver_class
+
+
+class SolverWarningSummary(RuntimeWarning):
+    """Issued once at the end of a run whose solver warned during some steps."""
+
+
+@dataclass
+class Run:
+    """Everything a scene builds before its first step."""
+
+    scene: Scene
+    grid: Grid
+    open_frac: np.ndarray
+    initial_fill: np.ndarray
+    initial_level: float
+    solver: object
+
+
+def build_run(scene: Scene) -> Run:
+    """Grid, open fractions, the settled initial fill and the solver of ``scene``.
+
+    Problems that only show once the grid or the solver exist (a grid too coarse to hold
+    the container, options the solver rejects) are raised as :class:`SceneError`.
+    """
+    grid = Grid.around(scene.container, scene.n)
+    open_frac = open_fraction(scene.container, grid)
+    try:
+        require_resolved(grid, open_frac)
+    except ValueError as e:
+        raise SceneError(scene.source, "grid.n", str(e)) from None
+    fill, level = settled_fill(open_frac, grid, scene.fill)
+    cls = solver_class(scene.solver_kind)
+    kwargs = dict(scene.solver_options)
+    if "container" in inspect.signature(cls.__init__).parameters:
+        kwargs["container"] = scene.container
+    try:
+        solver = cls(grid, open_frac, scene.gamma, **kwargs)
+    except (TypeError, ValueError) as e:
+        raise SceneError(scene.source, "solver", f"{scene.solver_kind}: {e}") from None
+    return Run(scene, grid, open_frac, fill, level, solver)
+
+
+def _progress_bar(scene: Scene, enabled: bool):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(
+        total=scene.n_steps,
+        unit="step",
+        file=sys.stderr,
+        desc=scene.name,
+        dynamic_ncols=True,
+        bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} steps "
+        "[{elapsed}<{remaining}, {rate_fmt}{postfix}]",
+    )
+
+
+def run_scene(scene: Scene | Mapping, progress=None) -> xr.Dataset:
+    """Run ``scene`` (a :class:`Scene` or a scene dict) and return its run dataset.
+
+    ``progress``: true shows a progress bar on stderr (steps, revolutions, time left);
+    the default shows nothing.
+    """
+    if isinstance(scene, Mapping):
+        scene = scene_from_dict(scene)
+    setup_start = time.perf_counter()
+    run = build_run(scene)
+    setup_seconds = time.perf_counter() - setup_start
+
+    grid, n_steps, spr = run.grid, scene.n_steps, scene.steps_per_revolution
+    cell = grid.h**3
+    x, y, z = grid.centres()
+    records = StepRecords.empty(n_steps)
+    snapshot_steps = sorted(set(range(0, n_steps + 1, scene.output_every)) | {n_steps})
+    snapshot_set = set(snapshot_steps)
+    snapshots = []
+    warning_count = 0
+    first_warning = ""
+
+    def record(k, t, up, fill, result, seconds):
+        records.time[k] = t
+        records.orientation[k] = scene.schedule.orientation(t)
+        records.up[k] = up
+        records.material_volume[k] = float(fill.sum()) * cell
+        height = x * up[0] + y * up[1] + z * up[2]
+        records.potential_energy[k] = float(np.sum(fill * height)) * cell
+        if result is not None:
+            records.dissipation[k] = result.dissipation * grid.h**4
+            records.solver_iterations[k] = result.iterations
+            records.solver_residual[k] = result.residual
+            records.solver_converged[k] = bool(result.converged)
+            records.moved_volume[k] = result.moved * cell
+        records.wall_seconds[k] = seconds
+        if k in snapshot_set:
+            snapshots.append(fill.copy())
+
+    fill = run.initial_fill.copy()
+    record(0, 0.0, np.asarray(scene.schedule.up(0.0), dtype=float), fill, None, 0.0)
+    bar = _progress_bar(scene, bool(progress))
+    loop_start = time.perf_counter()
+    try:
+        for k in range(1, n_steps + 1):
+            t = 2.0 * math.pi * k / spr
+            up = np.asarray(scene.schedule.up(t), dtype=float)
+            start = time.perf_counter()
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                result = run.solver.step(fill, up)
+            seconds = time.perf_counter() - start
+            if caught:
+                warning_count += 1
+                if not first_warning:
+                    first_warning = f"step {k}: {caught[0].message}"
+            fill = result.fill
+            record(k, t, up, fill, result, seconds)
+            if bar is not None:
+                bar.update(1)
+                if k % 10 == 0 or k == n_steps:
+                    text = f"rev {k / spr:.2f}/{scene.revolutions:g}"
+                    if warning_count:
+                        text += f", {warning_count} steps warned"
+                    bar.set_postfix_str(text, refresh=False)
+    finally:
+        if bar is not None:
+            bar.close()
+    loop_seconds = time.perf_counter() - loop_start
+
+    ds = build_dataset(
+        scene,
+        grid,
+        run.open_frac,
+        records,
+        snapshot_steps,
+        np.stack(snapshots),
+        extra_attrs={
+            "initial_level": run.initial_level,
+            "setup_seconds": setup_seconds,
+            "loop_seconds": loop_seconds,
+            "solver_warning_steps": warning_count,
+            "solver_first_warning": first_warning,
+        },
+    )
+    if warning_count:
+        warnings.warn(
+            f"{scene.solver_kind}: {warning_count} of {n_steps} steps warned; first at {first_warning}",
+            SolverWarningSummary,
+            stacklevel=2,
+        )
+    return ds
