@@ -116,7 +116,7 @@ def _run(args, argv) -> int:
             file=sys.stderr,
         )
     if not args.quiet:
-        print(f"wrote {out}")
+        print(f"wrote {out.resolve()}")
         print(summary(ds))
     return 0
 

@@ -226,8 +226,8 @@ def apply_overrides(raw: dict, overrides, source: str) -> dict[str, Any]:
 def _suggest(word: str, allowed) -> str:
     allowed = sorted(allowed)
     close = difflib.get_close_matches(word, allowed, n=1, cutoff=0.6)
-    hint = f"; did you mean '{close[0]}'?" if close else ""
-    return f"{hint} allowed: {', '.join(allowed)}" if allowed else f"{hint} (none allowed)"
+    hint = f"; did you mean '{close[0]}'?" if close else ";"
+    return f"{hint} allowed: {', '.join(allowed)}" if allowed else f"{hint} none allowed"
 
 
 def _describe(value) -> str:
@@ -284,7 +284,7 @@ class _Checker:
             raise self.error(key, f"must be a string naming one of: {', '.join(sorted(known))}; got {_describe(value)}")
         if value not in known:
             close = difflib.get_close_matches(value, sorted(known), n=1, cutoff=0.6)
-            hint = f"; did you mean '{close[0]}'?" if close else ""
+            hint = f"; did you mean '{close[0]}'?" if close else ";"
             raise self.error(key, f"unknown kind '{value}'{hint} known: {', '.join(sorted(known))}")
         return value
 

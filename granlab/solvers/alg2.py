@@ -52,6 +52,7 @@ class Alg2Options:
     relax: float = 1.6  # over-relaxation of ADMM, in (0, 2)
     tol_complementarity: float = 1e-2  # cell lengths
     check_every: int = 10
+    adapt_rho: bool = True  # balance primal and dual residuals by rescaling rho (Boyd et al. 2011, 3.4.1)
     on_failure: str = "warn"  # "warn" or "raise"
 
 
@@ -61,7 +62,7 @@ class Alg2Solver:
     name = "alg2"
     Options = Alg2Options
 
-    def __init__(self, grid, open_frac, gamma, **options):
+    def __init__(self, grid, open_frac, gamma, *, container=None, **options):
         self.grid = grid
         self.open_frac = np.asarray(open_frac, dtype=float)
         self.gamma = float(gamma)
@@ -78,6 +79,7 @@ class Alg2Solver:
         self._p = np.zeros((size, 3))
         self._F = np.zeros((size, 3))
         self._up = None
+        self._rho = None  # penalty carried from step to step when adapted
 
     # -- warm start -------------------------------------------------------------------
     def _initial_potential(self, fill, up):
@@ -137,28 +139,52 @@ class Alg2Solver:
         g = np.zeros((len(cells), 3))
         div = np.zeros(len(cells))
 
-        # the candidate "nothing moves"
+        # the candidate "nothing moves", certified by the warm-started potential (shifted with
+        # gravity: right for a surface at rest in the lab) or by the potential of a plane
+        # surface (right for a surface at rest in the container, before the first avalanche)
         zero = np.zeros_like(F)
-        if self._acceptable(u, zero, band, c, v, up, g, div)[0]:
-            self._store(cells, u, u, np.zeros_like(lam), p, zero)
-            return StepResult(fill.copy(), 0, 0.0, 0.0, 0.0), 0, False
+        still = self._planar_candidate(cells, band, c, v, up)
+        best = None
+        for candidate in (u, still):
+            if candidate is None:
+                continue
+            ok, residual, _ = self._acceptable(candidate, zero, band, c, v, up, g, div)
+            if ok:
+                self._store(cells, candidate, candidate, np.zeros_like(lam), p, zero)
+                return StepResult(fill.copy(), 0, 0.0, 0.0, 0.0), 0, False
+            if best is None or residual < best[0]:
+                best = (residual, candidate)
+        if best[1] is not u:  # start from the better candidate
+            u = best[1].copy()
+            w = u.copy()
+            lam[:] = 0.0
+            F[:] = 0.0
 
-        rho_p = o.rho
-        rho_w = o.rho * o.rho_ratio
+        rho_p = self._rho if self._rho is not None else o.rho
         rhs = np.zeros(len(cells))
         tmp = np.zeros((len(cells), 3))
         iterations = 0
         converged = False
         residual = math.inf
+        primal_res = dual_res = 0.0
         while iterations < o.max_iterations:
+            rho_w = rho_p * o.rho_ratio
             K.admm_rhs(w, lam, p, F, fwd, bwd, rho_w, rho_p, tmp, rhs)
             K.conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, rho_p, 1e-6, 200)
-            K.admm_sweep(u, w, lam, p, F, g, fwd, c, v, up, self.gamma, rho_w, rho_p, o.relax)
+            change, primal = K.admm_sweep(u, w, lam, p, F, g, fwd, c, v, up, self.gamma, rho_w, rho_p, o.relax)
+            primal_res = max(primal_res, primal)
+            dual_res = max(dual_res, rho_p * change)
             iterations += 1
+            if o.adapt_rho and iterations % 50 == 0:
+                if primal_res > 10 * dual_res:
+                    rho_p *= 2.0
+                elif dual_res > 10 * primal_res:
+                    rho_p /= 2.0
+                primal_res = dual_res = 0.0
             if iterations % o.check_every == 0:
                 ok, residual, ms = self._acceptable(u, F, band, c, v, up, g, div)
                 if _DEBUG and iterations % 200 == 0:
-                    print(iterations, band.size, {k: f"{x:.2e}" for k, x in ms.items()})
+                    print(iterations, band.size, f'rho {rho_p:.3g}', {k: f"{x:.2e}" for k, x in ms.items()})
                 if ok:
                     converged = True
                     break
@@ -178,11 +204,34 @@ class Alg2Solver:
         new_fill = fill.copy()
         new_fill.ravel()[cells] = c_new
         self._store(cells, u, w, lam, p, F)
+        self._rho = rho_p
         shell_moved = bool(np.any(np.abs(c_new - c)[band.shell] > 10 * o.tol_primal))
         result = StepResult(
             new_fill, iterations, residual, measures["dissipation"], measures["moved"], converged
         )
         return result, iterations, shell_moved
+
+    def _planar_candidate(self, cells, band, c, v, up):
+        """u = (r.n - d) / (n.up) for a free surface that is a plane of partly filled cells.
+
+        Before the first avalanche the surface is the settled plane turning with the
+        container; this potential certifies it exactly (its gradient n / (n.up) lies in the
+        friction disc while the plane is less steep than the angle of repose).
+        """
+        ratio = c / v
+        partial = (ratio > 1e-6) & (ratio < 1 - 1e-6)
+        if partial.sum() < 3:
+            return None
+        pos = band.position[partial]
+        centre = pos.mean(axis=0)
+        _, sv, vt = np.linalg.svd(pos - centre, full_matrices=False)
+        if sv[-1] > 1e-6 * math.sqrt(len(pos)) or sv[1] < 1e-6:
+            return None
+        normal = vt[-1] if vt[-1] @ up > 0 else -vt[-1]
+        along = float(normal @ up)
+        if along <= 1e-9:
+            return None
+        return (band.position - centre) @ normal / along
 
     def _acceptable(self, u, F, band, c, v, up, g, div):
         """Measured optimality of (u, F); returns (ok, residual, measures)."""
