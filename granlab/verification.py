@@ -160,13 +160,23 @@ def creep_case(n: int, solver="alg2", options=None, gamma=0.7, tilt_deg=20.0, st
 
 @dataclass
 class CliffResult:
-    max_slope_ratio: float  # steepest neighbouring column-height slope / gamma, away from the walls
+    mean_slope_ratio: float  # slope of the line fitted to the sloping column heights / gamma
+    max_step_ratio: float  # steepest neighbouring-column slope / gamma (a staircase of cells reaches 1/gamma)
+    max_deviation_cells: float  # largest distance of a sloping column's height from that line
     mass_drift: float
     moved_fraction: float
 
 
 def cliff_case(n: int, solver="alg2", options=None, gamma=0.7, steps=3) -> CliffResult:
-    """Exact result 3b: a vertical cliff of material in a box relaxes to slope gamma, mass conserved."""
+    """Exact result 3b: a vertical cliff of material in a box relaxes to slope gamma, mass conserved.
+
+    The box (1 x 0.25 x 0.5) is full for x < 0 and empty beyond, gravity along -z.  Column
+    heights (material per column, in cells) along x are averaged over y; the sloping part
+    (columns neither full nor empty, one column clear of each end of the slope) is fitted
+    by a line whose slope must be gamma.  The 3-D solver's cells end up full or empty, so
+    its profile is a staircase whose single steps are 1 cell high: the fitted slope, not
+    the steepest step, is the measure for it.
+    """
     box = Box(1.0, 0.25, 0.5)
 
     def half_full(grid, v):
@@ -177,10 +187,15 @@ def cliff_case(n: int, solver="alg2", options=None, gamma=0.7, steps=3) -> Cliff
 
     run = march(box, n, gamma, 0.0, ((0.0, np.eye(3)) for _ in range(steps)), solver, options, initial=half_full)
     profile = run.fills[-1].sum(axis=0).mean(axis=0)  # column height along x, in cells
-    slopes = np.abs(np.diff(profile))[1:-1]
+    top = run.open_frac.shape[0]
+    sloping = np.flatnonzero((profile > 0.5) & (profile < top - 0.5))[1:-1]
+    x = sloping.astype(float)
+    slope, intercept = np.polyfit(x, profile[sloping], 1)
+    deviation = np.abs(profile[sloping] - (slope * x + intercept)).max()
+    steps_ = np.abs(np.diff(profile))
     material = float(run.fills[0].sum())
     moved = float(np.abs(run.fills[-1] - run.fills[0]).sum()) / 2 / material
-    return CliffResult(float(slopes.max()) / gamma, run.mass_drift(), moved)
+    return CliffResult(float(abs(slope)) / gamma, float(steps_.max()) / gamma, float(deviation), run.mass_drift(), moved)
 
 
 @dataclass

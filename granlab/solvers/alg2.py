@@ -54,6 +54,25 @@ class Alg2Options:
     check_every: int = 10
     adapt_rho: bool = True  # balance primal and dual residuals by rescaling rho (Boyd et al. 2011, 3.4.1)
     on_failure: str = "warn"  # "warn" or "raise"
+    groupings: str = "octants"  # "octants" (symmetric, default) or "forward" (one-sided)
+
+
+def grouping_signs(name: str) -> np.ndarray:
+    """Side (+1 or -1) of each axis's face in every grouping: (G, 3)."""
+    if name == "forward":
+        return np.ones((1, 3))
+    if name == "octants":
+        return np.array([[sx, sy, sz] for sx in (1, -1) for sy in (1, -1) for sz in (1, -1)], dtype=float)
+    raise ValueError(f"solver.groupings must be 'octants' or 'forward', got {name!r}")
+
+
+def grouping_neighbours(band, signs: np.ndarray) -> np.ndarray:
+    """nbr[g, b, a]: the band cell across b's face on side signs[g, a] of axis a, or -1."""
+    nbr = np.empty((len(signs), band.size, 3), dtype=np.int32)
+    for gi, s in enumerate(signs):
+        for a in range(3):
+            nbr[gi, :, a] = band.forward[:, a] if s[a] > 0 else band.backward[:, a]
+    return nbr
 
 
 class Alg2Solver:
@@ -73,11 +92,13 @@ class Alg2Solver:
         k, j, i = np.meshgrid(np.arange(nz), np.arange(ny), np.arange(nx), indexing="ij")
         self._position = np.stack([i, j, k], axis=-1).reshape(-1, 3) + 0.5 + self._origin_cells
         size = self.open_frac.size
+        self._signs = grouping_signs(self.options.groupings)
+        G = len(self._signs)
         self._u = None  # dual potential, cell lengths
         self._w = np.zeros(size)
         self._lam = np.zeros(size)
-        self._p = np.zeros((size, 3))
-        self._F = np.zeros((size, 3))
+        self._p = np.zeros((G, size, 3))
+        self._F = np.zeros((G, size, 3))
         self._up = None
         self._rho = None  # penalty carried from step to step when adapted
 
@@ -101,7 +122,7 @@ class Alg2Solver:
             shift = self._position @ dk
             self._u += shift
             self._w += shift
-            self._p += dk[None, :]
+            self._p += dk[None, None, :]
         self._up = up.copy()
 
     # -- the step ---------------------------------------------------------------------
@@ -127,16 +148,19 @@ class Alg2Solver:
         o = self.options
         cells = band.cells
         fwd, bwd = band.forward, band.backward
+        sgn = self._signs
+        nbr = grouping_neighbours(band, sgn)
+        G = len(sgn)
         c = fill.ravel()[cells].copy()
         v = self.open_frac.ravel()[cells].copy()
         degree = ((fwd >= 0).sum(axis=1) + (bwd >= 0).sum(axis=1)).astype(float)
         u = self._u[cells].copy()
         w = self._w[cells].copy()
         lam = self._lam[cells].copy()
-        p = self._p[cells].copy()
-        F = self._F[cells].copy()
-        F[fwd < 0] = 0.0
-        g = np.zeros((len(cells), 3))
+        p = self._p[:, cells].copy()
+        F = self._F[:, cells].copy()
+        F[nbr < 0] = 0.0
+        g = np.zeros((G, len(cells), 3))
         div = np.zeros(len(cells))
 
         # the candidate "nothing moves", certified by the warm-started potential (shifted with
@@ -148,7 +172,7 @@ class Alg2Solver:
         for candidate in (u, still):
             if candidate is None:
                 continue
-            ok, residual, _ = self._acceptable(candidate, zero, band, c, v, up, g, div)
+            ok, residual, _ = self._acceptable(candidate, zero, nbr, c, v, up, g, div)
             if ok:
                 self._store(cells, candidate, candidate, np.zeros_like(lam), p, zero)
                 return StepResult(fill.copy(), 0, 0.0, 0.0, 0.0), 0, False
@@ -162,16 +186,17 @@ class Alg2Solver:
 
         rho_p = self._rho if self._rho is not None else o.rho
         rhs = np.zeros(len(cells))
-        tmp = np.zeros((len(cells), 3))
+        tmp = np.zeros((G, len(cells), 3))
         iterations = 0
         converged = False
         residual = math.inf
         primal_res = dual_res = 0.0
         while iterations < o.max_iterations:
             rho_w = rho_p * o.rho_ratio
-            K.admm_rhs(w, lam, p, F, fwd, bwd, rho_w, rho_p, tmp, rhs)
-            K.conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, rho_p, 1e-6, 200)
-            change, primal = K.admm_sweep(u, w, lam, p, F, g, fwd, c, v, up, self.gamma, rho_w, rho_p, o.relax)
+            K.admm_rhs(w, lam, p, F, nbr, sgn, rho_w, rho_p, tmp, rhs)
+            K.conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, G * rho_p, 1e-6, 200)
+            change, primal = K.admm_sweep(u, w, lam, p, F, g, nbr, sgn, c, v, up, self.gamma, rho_w, rho_p,
+                                          o.relax)
             primal_res = max(primal_res, primal)
             dual_res = max(dual_res, rho_p * change)
             iterations += 1
@@ -182,13 +207,13 @@ class Alg2Solver:
                     rho_p /= 2.0
                 primal_res = dual_res = 0.0
             if iterations % o.check_every == 0:
-                ok, residual, ms = self._acceptable(u, F, band, c, v, up, g, div)
+                ok, residual, ms = self._acceptable(u, F, nbr, c, v, up, g, div)
                 if _DEBUG and iterations % 200 == 0:
                     print(iterations, band.size, f'rho {rho_p:.3g}', {k: f"{x:.2e}" for k, x in ms.items()})
                 if ok:
                     converged = True
                     break
-        _, residual, measures = self._acceptable(u, F, band, c, v, up, g, div)
+        _, residual, measures = self._acceptable(u, F, nbr, c, v, up, g, div)
         if not converged:
             message = (
                 f"alg2 did not converge in {iterations} iterations: box violation "
@@ -199,7 +224,7 @@ class Alg2Solver:
             if o.on_failure == "raise":
                 raise SolverError(message)
             warnings.warn(message, RuntimeWarning, stacklevel=3)
-        K.grad_t(F, fwd, bwd, div)
+        K.grad_t(F, nbr, sgn, div)
         c_new = repair_box(c + div, v, snap=10 * o.tol_primal)
         new_fill = fill.copy()
         new_fill.ravel()[cells] = c_new
@@ -212,17 +237,28 @@ class Alg2Solver:
         return result, iterations, shell_moved
 
     def _planar_candidate(self, cells, band, c, v, up):
-        """u = (r.n - d) / (n.up) for a free surface that is a plane of partly filled cells.
+        """u = (r - r0).n / (n.up) for a free surface that is a plane.
 
         Before the first avalanche the surface is the settled plane turning with the
-        container; this potential certifies it exactly (its gradient n / (n.up) lies in the
-        friction disc while the plane is less steep than the angle of repose).
+        container; this potential certifies it exactly: its gradient n / (n.up) lies in the
+        friction disc while the plane is less steep than the angle of repose, and it
+        vanishes on the surface, which passes through the centres of the partly filled
+        cells and the faces between full and empty neighbours.
         """
         ratio = c / v
         partial = (ratio > 1e-6) & (ratio < 1 - 1e-6)
-        if partial.sum() < 3:
+        full = ratio >= 1 - 1e-6
+        points = [band.position[partial]]
+        for a in range(3):
+            n = band.forward[:, a]
+            has = n >= 0
+            b = np.flatnonzero(has)
+            nb = n[has]
+            step = (full[b] & (ratio[nb] <= 1e-6)) | (full[nb] & (ratio[b] <= 1e-6))
+            points.append(0.5 * (band.position[b[step]] + band.position[nb[step]]))
+        pos = np.concatenate(points)
+        if len(pos) < 3:
             return None
-        pos = band.position[partial]
         centre = pos.mean(axis=0)
         _, sv, vt = np.linalg.svd(pos - centre, full_matrices=False)
         if sv[-1] > 1e-6 * math.sqrt(len(pos)) or sv[1] < 1e-6:
@@ -233,18 +269,17 @@ class Alg2Solver:
             return None
         return (band.position - centre) @ normal / along
 
-    def _acceptable(self, u, F, band, c, v, up, g, div):
+    def _acceptable(self, u, F, nbr, c, v, up, g, div):
         """Measured optimality of (u, F); returns (ok, residual, measures)."""
         o = self.options
-        box, dual, prim, _, diss, moved = K.optimality(
-            u, F, band.forward, band.backward, c, v, up, self.gamma, g, div
+        box, dual, prim, friction_gap, flux, diss, moved = K.optimality(
+            u, F, nbr, self._signs, c, v, up, self.gamma, g, div
         )
         c_new = c + div
         comp_cell = (np.clip(c_new, 0, None) * np.maximum(u, 0) + np.clip(v - c_new, 0, None) * np.maximum(-u, 0)) / v
         comp = float(comp_cell.max()) if len(comp_cell) else 0.0
         # friction complementarity: sigma(F) = <D u, F> where material flows, per unit flux
-        flux = float(np.abs(F).sum())
-        gap = abs(prim - float(np.sum(g * F))) / flux if flux > 0 else 0.0
+        gap = abs(friction_gap) / flux if flux > 0 else 0.0
         measures = dict(box=box, dual=dual, comp=comp, gap=gap, dissipation=diss, moved=moved)
         ok = box <= o.tol_primal and dual <= o.tol_dual and comp <= o.tol_complementarity and gap <= o.tol_gap
         residual = max(box / o.tol_primal, dual / o.tol_dual, comp / o.tol_complementarity, gap / o.tol_gap)
@@ -254,9 +289,9 @@ class Alg2Solver:
         self._u[cells] = u
         self._w[cells] = w
         self._lam[cells] = lam
-        self._p[cells] = p
+        self._p[:, cells] = p
         self._F[:] = 0.0
-        self._F[cells] = F
+        self._F[:, cells] = F
 
 
 def repair_box(c_new: np.ndarray, v: np.ndarray, snap: float) -> np.ndarray:

@@ -3,13 +3,21 @@
 Discrete saddle problem on the band (PHYSICS.md section 3), in cell units (lengths in
 cells, volumes in cell volumes):
 
-    min_u  G(u) + H(D u),   G(u) = sum_i c_i u_i - v_i min(u_i, 0),   H = indicator of the shadows of K,
+    min_u  G(u) + sum_g H(D_g u),   G(u) = sum_i c_i u_i - v_i min(u_i, 0),   H = indicator of the shadows of K,
 
-with ``D`` the forward difference on open band faces.  ALG2 splits ``w = u`` (for G) and
-``p = D u`` (for H) with multipliers ``lam`` and ``F``; ``F`` is the face flux of the step
-and ``c_new = c - div F = c + D^T F`` conserves mass exactly for every iterate.
+where ``D_g`` groups the face differences of the open band faces into cell vectors in
+grouping ``g``: the three faces of a cell on the sides ``s_g`` (one of the eight octants,
+or only the forward one).  Requiring the slope bound in every grouping is the dual of
+letting the flux split freely among the groupings, which makes the discretisation
+symmetric under every mirror of the grid and removes the first-order bias of a one-sided
+grouping, with no checkerboard (PHYSICS.md section 3).
 
-Each iteration: a screened-Poisson solve ``(rho_w I + rho_p D^T D) u = rho_w w - lam + D^T (rho_p p - F)``
+ALG2 splits ``w = u`` (for G) and ``p_g = D_g u`` (for H) with multipliers ``lam`` and
+``F_g``; ``sum_g F_g`` is the face flux of the step and ``c_new = c + sum_g D_g^T F_g``
+conserves mass exactly for every iterate.  Every grouping covers every open face once,
+so ``D_g^T D_g`` is the same graph Laplacian ``L`` for all g.
+
+Each iteration: a screened-Poisson solve ``(rho_w I + G rho_p L) u = rho_w w - lam + sum_g D_g^T (rho_p p_g - F_g)``
 by preconditioned conjugate gradients, then pointwise proximal maps and multiplier steps.
 """
 
@@ -27,26 +35,31 @@ TINY = 1e-30
 
 
 @numba.njit(cache=True)
-def grad(u, fwd, out):
-    """Forward differences on open faces (zero on closed ones)."""
-    for b in range(u.shape[0]):
-        for a in range(3):
-            n = fwd[b, a]
-            out[b, a] = u[n] - u[b] if n >= 0 else 0.0
+def grad(u, nbr, sgn, out):
+    """D_g u for every grouping g: out[g, b, a] = s_ga (u[n] - u[b]) across the face to n = nbr[g, b, a].
+
+    Whatever the grouping, the value is the difference across that face in the +a
+    direction, and zero where the face is closed.
+    """
+    for gi in range(nbr.shape[0]):
+        for b in range(u.shape[0]):
+            for a in range(3):
+                n = nbr[gi, b, a]
+                out[gi, b, a] = sgn[gi, a] * (u[n] - u[b]) if n >= 0 else 0.0
 
 
 @numba.njit(cache=True)
-def grad_t(y, fwd, bwd, out):
-    """D^T y = -div y for a face field y (one value per cell and forward face)."""
-    for b in range(out.shape[0]):
-        s = 0.0
-        for a in range(3):
-            m = bwd[b, a]
-            if m >= 0:
-                s += y[m, a]
-            if fwd[b, a] >= 0:
-                s -= y[b, a]
-        out[b] = s
+def grad_t(y, nbr, sgn, out):
+    """sum_g D_g^T y_g = -div of the total face flux (y[g, b, a]: +a flux through b's face of grouping g)."""
+    out[:] = 0.0
+    for gi in range(nbr.shape[0]):
+        for b in range(out.shape[0]):
+            for a in range(3):
+                n = nbr[gi, b, a]
+                if n >= 0:
+                    f = sgn[gi, a] * y[gi, b, a]
+                    out[n] += f
+                    out[b] -= f
 
 
 @numba.njit(cache=True)
@@ -127,40 +140,40 @@ def prox_g(z, c, v, tau):
 
 
 @numba.njit(cache=True)
-def admm_sweep(u, w, lam, p, F, g, fwd, c, v, up, gamma, rho_w, rho_p, relax):
+def admm_sweep(u, w, lam, p, F, g, nbr, sgn, c, v, up, gamma, rho_w, rho_p, relax):
     """Pointwise half of an ALG2 iteration after the u-solve: prox of H and G, multiplier steps.
 
     ``relax`` in (0, 2) over-relaxes (Eckstein & Bertsekas): the splits see
     ``relax * (D u) + (1 - relax) * p_old`` instead of ``D u``.
     Returns max |p_new - p_old| (the dual residual's scale) and max |D u - p| (primal).
     """
-    grad(u, fwd, g)
+    grad(u, nbr, sgn, g)
     k0, k1, k2 = up[0], up[1], up[2]
     dp = 0.0
     res = 0.0
+    for gi in range(nbr.shape[0]):
+        for b in range(u.shape[0]):
+            m0 = nbr[gi, b, 0] >= 0
+            m1 = nbr[gi, b, 1] >= 0
+            m2 = nbr[gi, b, 2] >= 0
+            a0 = relax * g[gi, b, 0] + (1.0 - relax) * p[gi, b, 0]
+            a1 = relax * g[gi, b, 1] + (1.0 - relax) * p[gi, b, 1]
+            a2 = relax * g[gi, b, 2] + (1.0 - relax) * p[gi, b, 2]
+            ga = (a0, a1, a2)
+            r0, r1, r2 = project(a0 + F[gi, b, 0] / rho_p, a1 + F[gi, b, 1] / rho_p, a2 + F[gi, b, 2] / rho_p,
+                                 k0, k1, k2, gamma, m0, m1, m2)
+            pn = (r0, r1, r2)
+            for a in range(3):
+                if nbr[gi, b, a] >= 0:
+                    dp = max(dp, abs(pn[a] - p[gi, b, a]))
+                    p[gi, b, a] = pn[a]
+                    res = max(res, abs(g[gi, b, a] - pn[a]))
+                    f = F[gi, b, a] + rho_p * (ga[a] - pn[a])
+                    F[gi, b, a] = f if abs(f) > TINY else 0.0
+                else:
+                    p[gi, b, a] = 0.0
+                    F[gi, b, a] = 0.0
     for b in range(u.shape[0]):
-        m0 = fwd[b, 0] >= 0
-        m1 = fwd[b, 1] >= 0
-        m2 = fwd[b, 2] >= 0
-        a0 = relax * g[b, 0] + (1.0 - relax) * p[b, 0]
-        a1 = relax * g[b, 1] + (1.0 - relax) * p[b, 1]
-        a2 = relax * g[b, 2] + (1.0 - relax) * p[b, 2]
-        ga = (a0, a1, a2)
-        q0 = a0 + F[b, 0] / rho_p
-        q1 = a1 + F[b, 1] / rho_p
-        q2 = a2 + F[b, 2] / rho_p
-        r0, r1, r2 = project(q0, q1, q2, k0, k1, k2, gamma, m0, m1, m2)
-        pn = (r0 if m0 else 0.0, r1 if m1 else 0.0, r2 if m2 else 0.0)
-        for a in range(3):
-            if fwd[b, a] >= 0:
-                dp = max(dp, abs(pn[a] - p[b, a]))
-                p[b, a] = pn[a]
-                res = max(res, abs(g[b, a] - pn[a]))
-                f = F[b, a] + rho_p * (ga[a] - pn[a])
-                F[b, a] = f if abs(f) > TINY else 0.0
-            else:
-                p[b, a] = 0.0
-                F[b, a] = 0.0
         ur = relax * u[b] + (1.0 - relax) * w[b]
         wb = prox_g(ur + lam[b] / rho_w, c[b], v[b], 1.0 / rho_w)
         dp = max(dp, abs(wb - w[b]))
@@ -172,55 +185,60 @@ def admm_sweep(u, w, lam, p, F, g, fwd, c, v, up, gamma, rho_w, rho_p, relax):
 
 
 @numba.njit(cache=True)
-def admm_rhs(w, lam, p, F, fwd, bwd, rho_w, rho_p, tmp, out):
-    """rho_w w - lam + D^T (rho_p p - F)."""
-    for b in range(w.shape[0]):
-        for a in range(3):
-            tmp[b, a] = rho_p * p[b, a] - F[b, a]
-    grad_t(tmp, fwd, bwd, out)
+def admm_rhs(w, lam, p, F, nbr, sgn, rho_w, rho_p, tmp, out):
+    """rho_w w - lam + sum_g D_g^T (rho_p p_g - F_g)."""
+    for gi in range(p.shape[0]):
+        for b in range(w.shape[0]):
+            for a in range(3):
+                tmp[gi, b, a] = rho_p * p[gi, b, a] - F[gi, b, a]
+    grad_t(tmp, nbr, sgn, out)
     for b in range(w.shape[0]):
         out[b] += rho_w * w[b] - lam[b]
 
 
 @numba.njit(cache=True)
-def optimality(u, F, fwd, bwd, c, v, up, gamma, g, div):
+def optimality(u, F, nbr, sgn, c, v, up, gamma, g, div):
     """Measured optimality of (u, F): box violation of c + D^T F, dual infeasibility of D u, objectives.
 
-    Returns (box_violation, dual_infeasibility, primal_objective, dual_G, dissipation, moved)
-    where ``primal_objective = sum sigma(F)``, ``dual_G = G(u)`` (the duality gap is their sum),
-    ``dissipation = gamma sum |P_perp F|`` and ``moved = sum |D^T F| / 2``.
+    Returns (box_violation, dual_infeasibility, primal_objective, friction_gap, flux_norm,
+    dissipation, moved) where ``primal_objective = sum sigma(F)``, ``friction_gap =
+    sum sigma(F) - <D u, F>`` (zero at the optimum, where the flux runs along the edge of
+    the disc), ``dissipation = gamma sum |P_perp F|`` and ``moved = sum |D^T F| / 2``.
     """
     k0, k1, k2 = up[0], up[1], up[2]
-    grad(u, fwd, g)
-    grad_t(F, fwd, bwd, div)
+    grad(u, nbr, sgn, g)
+    grad_t(F, nbr, sgn, div)
     box = 0.0
-    dual = 0.0
-    prim = 0.0
-    gval = 0.0
-    diss = 0.0
     moved = 0.0
     for b in range(u.shape[0]):
         cn = c[b] + div[b]
         box = max(box, -cn, cn - v[b])
         moved += abs(div[b])
-        m0 = fwd[b, 0] >= 0
-        m1 = fwd[b, 1] >= 0
-        m2 = fwd[b, 2] >= 0
-        r0, r1, r2 = project(g[b, 0], g[b, 1], g[b, 2], k0, k1, k2, gamma, m0, m1, m2)
-        d = 0.0
-        if m0:
-            d += (g[b, 0] - r0) ** 2
-        if m1:
-            d += (g[b, 1] - r1) ** 2
-        if m2:
-            d += (g[b, 2] - r2) ** 2
-        dual = max(dual, math.sqrt(d))
-        f0, f1, f2 = F[b, 0], F[b, 1], F[b, 2]
-        along = f0 * k0 + f1 * k1 + f2 * k2
-        h0, h1, h2 = f0 - along * k0, f1 - along * k1, f2 - along * k2
-        fr = gamma * math.sqrt(h0 * h0 + h1 * h1 + h2 * h2)
-        prim += along + fr
-        diss += fr
-        ub = u[b]
-        gval += c[b] * ub - v[b] * min(ub, 0.0)
-    return max(box, 0.0), dual, prim, gval, diss, 0.5 * moved
+    dual = 0.0
+    prim = 0.0
+    inner = 0.0
+    norm = 0.0
+    diss = 0.0
+    for gi in range(nbr.shape[0]):
+        for b in range(u.shape[0]):
+            m0 = nbr[gi, b, 0] >= 0
+            m1 = nbr[gi, b, 1] >= 0
+            m2 = nbr[gi, b, 2] >= 0
+            r0, r1, r2 = project(g[gi, b, 0], g[gi, b, 1], g[gi, b, 2], k0, k1, k2, gamma, m0, m1, m2)
+            d = 0.0
+            if m0:
+                d += (g[gi, b, 0] - r0) ** 2
+            if m1:
+                d += (g[gi, b, 1] - r1) ** 2
+            if m2:
+                d += (g[gi, b, 2] - r2) ** 2
+            dual = max(dual, math.sqrt(d))
+            f0, f1, f2 = F[gi, b, 0], F[gi, b, 1], F[gi, b, 2]
+            along = f0 * k0 + f1 * k1 + f2 * k2
+            h0, h1, h2 = f0 - along * k0, f1 - along * k1, f2 - along * k2
+            fr = gamma * math.sqrt(h0 * h0 + h1 * h1 + h2 * h2)
+            prim += along + fr
+            diss += fr
+            inner += g[gi, b, 0] * f0 + g[gi, b, 1] * f1 + g[gi, b, 2] * f2
+            norm += abs(f0) + abs(f1) + abs(f2)
+    return max(box, 0.0), dual, prim, prim - inner, norm, diss, 0.5 * moved
