@@ -55,6 +55,7 @@ class Alg2Options:
     adapt_rho: bool = True  # balance primal and dual residuals by rescaling rho (Boyd et al. 2011, 3.4.1)
     on_failure: str = "warn"  # "warn" or "raise"
     groupings: str = "octants"  # "octants" (symmetric, default) or "forward" (one-sided)
+    cell_energy: str = "stacked"  # "stacked" (material at the bottom of its cell) or "centred"
 
 
 def grouping_signs(name: str) -> np.ndarray:
@@ -150,6 +151,7 @@ class Alg2Solver:
         fwd, bwd = band.forward, band.backward
         sgn = self._signs
         nbr = grouping_neighbours(band, sgn)
+        extent = 1.0 / float(np.abs(up).max()) if o.cell_energy == "stacked" else 0.0
         G = len(sgn)
         c = fill.ravel()[cells].copy()
         v = self.open_frac.ravel()[cells].copy()
@@ -167,12 +169,12 @@ class Alg2Solver:
         # gravity: right for a surface at rest in the lab) or by the potential of a plane
         # surface (right for a surface at rest in the container, before the first avalanche)
         zero = np.zeros_like(F)
-        still = self._planar_candidate(cells, band, c, v, up)
+        still = self._planar_candidate(cells, band, c, v, up, extent)
         best = None
         for candidate in (u, still):
             if candidate is None:
                 continue
-            ok, residual, _ = self._acceptable(candidate, zero, nbr, c, v, up, g, div)
+            ok, residual, _ = self._acceptable(candidate, zero, nbr, c, v, up, g, div, extent)
             if ok:
                 self._store(cells, candidate, candidate, np.zeros_like(lam), p, zero)
                 return StepResult(fill.copy(), 0, 0.0, 0.0, 0.0), 0, False
@@ -196,7 +198,7 @@ class Alg2Solver:
             K.admm_rhs(w, lam, p, F, nbr, sgn, rho_w, rho_p, tmp, rhs)
             K.conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, G * rho_p, 1e-6, 200)
             change, primal = K.admm_sweep(u, w, lam, p, F, g, nbr, sgn, c, v, up, self.gamma, rho_w, rho_p,
-                                          o.relax)
+                                          o.relax, extent)
             primal_res = max(primal_res, primal)
             dual_res = max(dual_res, rho_p * change)
             iterations += 1
@@ -207,13 +209,13 @@ class Alg2Solver:
                     rho_p /= 2.0
                 primal_res = dual_res = 0.0
             if iterations % o.check_every == 0:
-                ok, residual, ms = self._acceptable(u, F, nbr, c, v, up, g, div)
+                ok, residual, ms = self._acceptable(u, F, nbr, c, v, up, g, div, extent)
                 if _DEBUG and iterations % 200 == 0:
                     print(iterations, band.size, f'rho {rho_p:.3g}', {k: f"{x:.2e}" for k, x in ms.items()})
                 if ok:
                     converged = True
                     break
-        _, residual, measures = self._acceptable(u, F, nbr, c, v, up, g, div)
+        _, residual, measures = self._acceptable(u, F, nbr, c, v, up, g, div, extent)
         if not converged:
             message = (
                 f"alg2 did not converge in {iterations} iterations: box violation "
@@ -236,19 +238,21 @@ class Alg2Solver:
         )
         return result, iterations, shell_moved
 
-    def _planar_candidate(self, cells, band, c, v, up):
-        """u = (r - r0).n / (n.up) for a free surface that is a plane.
+    def _planar_candidate(self, cells, band, c, v, up, extent):
+        """The potential of a plane free surface, r.n / (n.up) plus the constant that matches its fills.
 
         Before the first avalanche the surface is the settled plane turning with the
-        container; this potential certifies it exactly: its gradient n / (n.up) lies in the
-        friction disc while the plane is less steep than the angle of repose, and it
-        vanishes on the surface, which passes through the centres of the partly filled
-        cells and the faces between full and empty neighbours.
+        container; this potential certifies it: its gradient n / (n.up) lies in the
+        friction disc while the plane is less steep than the angle of repose.  The plane is
+        fitted through the surface points: in each partly filled cell the top of its
+        material stacked vertically in its layer (or the cell centre, for centred cells),
+        and the faces between full and empty neighbours.  The constant makes
+        the potential ask each partly filled cell for its own fill.
         """
         ratio = c / v
         partial = (ratio > 1e-6) & (ratio < 1 - 1e-6)
         full = ratio >= 1 - 1e-6
-        points = [band.position[partial]]
+        points = [band.position[partial] + extent * (ratio[partial, None] - 0.5) * up[None, :]]
         for a in range(3):
             n = band.forward[:, a]
             has = n >= 0
@@ -267,16 +271,24 @@ class Alg2Solver:
         along = float(normal @ up)
         if along <= 1e-9:
             return None
-        return (band.position - centre) @ normal / along
+        u = (band.position - centre) @ normal / along
+        if partial.any():
+            u -= float(np.mean(u[partial] + extent * ratio[partial]))
+        else:
+            u -= 0.5 * extent
+        return u
 
-    def _acceptable(self, u, F, nbr, c, v, up, g, div):
+    def _acceptable(self, u, F, nbr, c, v, up, g, div, extent):
         """Measured optimality of (u, F); returns (ok, residual, measures)."""
         o = self.options
         box, dual, prim, friction_gap, flux, diss, moved = K.optimality(
             u, F, nbr, self._signs, c, v, up, self.gamma, g, div
         )
         c_new = c + div
-        comp_cell = (np.clip(c_new, 0, None) * np.maximum(u, 0) + np.clip(v - c_new, 0, None) * np.maximum(-u, 0)) / v
+        if extent > 0:  # the fill the potential asks for, against the fill the flux gives (cell lengths)
+            comp_cell = extent * np.abs(np.clip(-u * v / extent, 0, v) - c_new) / v
+        else:  # material only where u <= 0, void only where u >= 0, weighted by the fill at fault
+            comp_cell = (np.clip(c_new, 0, None) * np.maximum(u, 0) + np.clip(v - c_new, 0, None) * np.maximum(-u, 0)) / v
         comp = float(comp_cell.max()) if len(comp_cell) else 0.0
         # friction complementarity: sigma(F) = <D u, F> where material flows, per unit flux
         gap = abs(friction_gap) / flux if flux > 0 else 0.0

@@ -130,17 +130,41 @@ def conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, rho_p, tol, max_iter):
 
 
 @numba.njit(cache=True)
-def prox_g(z, c, v, tau):
-    """argmin_w G_i(w) + (w - z)^2 / (2 tau): a soft threshold with slopes c (w > 0) and c - v (w < 0)."""
-    if z - tau * c > 0.0:
-        return z - tau * c
-    if z - tau * (c - v) < 0.0:
-        return z - tau * (c - v)
-    return 0.0
+def settled_fill_of(u, v, extent):
+    """The fill x*(u) that the potential u asks of a cell: v where u <= -extent, 0 where u >= 0, linear between.
+
+    ``extent`` is the cell's height along gravity (cell units) when its material is stacked
+    (``cell_energy = "stacked"``); zero gives the centred model's step from v to 0.
+    """
+    if u >= 0.0:
+        return 0.0
+    if u <= -extent:
+        return v
+    return -u * v / extent
 
 
 @numba.njit(cache=True)
-def admm_sweep(u, w, lam, p, F, g, nbr, sgn, c, v, up, gamma, rho_w, rho_p, relax):
+def prox_g(z, c, v, tau, extent):
+    """argmin_w G_i(w) + (w - z)^2 / (2 tau), with G_i(w) = c w - min_{x in [0, v]} (x w + extent x^2 / (2 v)).
+
+    The quadratic is the potential energy of material stacked at the bottom of its cell
+    (PHYSICS.md's energy with sub-cell resolution); with ``extent = 0`` G_i is the
+    centred model's kinked c w - v min(w, 0), whose prox is a shifted soft threshold.
+    G_i' (w) = c - x*(w) is monotone and piecewise linear, so one of three pieces holds.
+    """
+    w = z - tau * c
+    if w >= 0.0:
+        return w
+    w = z - tau * (c - v)
+    if w <= -extent:
+        return w
+    if extent <= 0.0:
+        return 0.0
+    return (z - tau * c) / (1.0 + tau * v / extent)
+
+
+@numba.njit(cache=True)
+def admm_sweep(u, w, lam, p, F, g, nbr, sgn, c, v, up, gamma, rho_w, rho_p, relax, extent):
     """Pointwise half of an ALG2 iteration after the u-solve: prox of H and G, multiplier steps.
 
     ``relax`` in (0, 2) over-relaxes (Eckstein & Bertsekas): the splits see
@@ -175,7 +199,7 @@ def admm_sweep(u, w, lam, p, F, g, nbr, sgn, c, v, up, gamma, rho_w, rho_p, rela
                     F[gi, b, a] = 0.0
     for b in range(u.shape[0]):
         ur = relax * u[b] + (1.0 - relax) * w[b]
-        wb = prox_g(ur + lam[b] / rho_w, c[b], v[b], 1.0 / rho_w)
+        wb = prox_g(ur + lam[b] / rho_w, c[b], v[b], 1.0 / rho_w, extent)
         dp = max(dp, abs(wb - w[b]))
         w[b] = wb
         res = max(res, abs(u[b] - wb))
