@@ -15,65 +15,74 @@ from granlab import verification as V
 from granlab.containers import Cylinder
 from granlab.geometry import Grid, open_fraction, settled_fill
 from granlab.schedules import FixedAxis
-from granlab.solvers.alg2 import Alg2Solver, repair_box
+from granlab.solvers.alg2 import Alg2Solver, grouping_neighbours, grouping_signs, repair_box
 from granlab.solvers.band import narrow_band
 
 GAMMA = 0.7
 
 
-def reference_objective(fill, v, grid, up, gamma):
-    """min sum sigma(F) subject to 0 <= c - div F <= v on all open cells, by Clarabel (tiny grids only)."""
+def reference_objective(fill, v, grid, up, gamma, groupings, cell_energy):
+    """The same discrete step as alg2's, on all open cells, solved by Clarabel (tiny grids only).
+
+    min  sum_g sum_cells sigma(F_g) + extent/2 sum (c_new^2 - c^2) / v   over F_g,
+    with c_new = c + sum_g D_g^T F_g in [0, v]; the quadratic is the stacked cell energy
+    (zero for centred cells).  Returns the optimal value.
+    """
     cp = pytest.importorskip("cvxpy")
     band = narrow_band(fill, v, 100, np.asarray(grid.origin) / grid.h)
+    signs = grouping_signs(groupings)
+    nbr = grouping_neighbours(band, signs)
     n = band.size
-    cols = []
-    rows_div = []
-    for a in range(3):
-        for b in range(n):
-            f = band.forward[b, a]
-            if f >= 0:
-                cols.append((b, a))
-                rows_div.append((b, f))
-    m = len(cols)
-    F = cp.Variable(m)
-    # D^T F: the face of (b, a) carries F out of b into its forward neighbour
-    data, ri, ci = [], [], []
-    for j, (b, f) in enumerate(rows_div):
-        ri += [b, f]
-        ci += [j, j]
-        data += [-1.0, 1.0]
-    dt = sp.csr_matrix((data, (ri, ci)), shape=(n, m))
-    comp = []
-    for a in range(3):
-        idx = [j for j, (b, aa) in enumerate(cols) if aa == a]
-        g = sp.csr_matrix(([1.0] * len(idx), ([cols[j][0] for j in idx], idx)), shape=(n, m))
-        comp.append(g @ F)
-    Fc = cp.vstack(comp).T  # (n, 3) cell flux
-    P = np.eye(3) - np.outer(up, up)
     c = fill.ravel()[band.cells]
     vv = v.ravel()[band.cells]
-    objective = cp.sum(Fc @ up) + gamma * cp.sum(cp.norm(Fc @ P, axis=1))
-    problem = cp.Problem(cp.Minimize(objective), [c + dt @ F >= 0, c + dt @ F <= vv])
+    P = np.eye(3) - np.outer(up, up)
+    objective = 0
+    c_new = c
+    for gi in range(len(signs)):
+        faces = [(b, a, nbr[gi, b, a]) for b in range(n) for a in range(3) if nbr[gi, b, a] >= 0]
+        F = cp.Variable(len(faces))
+        ri, ci, data = [], [], []
+        for j, (b, a, m) in enumerate(faces):  # +a flux through the face from b's side s to m
+            s = signs[gi, a]
+            ri += [m, b]
+            ci += [j, j]
+            data += [s, -s]
+        c_new = c_new + sp.csr_matrix((data, (ri, ci)), shape=(n, len(faces))) @ F
+        comps = []
+        for a in range(3):
+            idx = [j for j, f in enumerate(faces) if f[1] == a]
+            gather = sp.csr_matrix(([1.0] * len(idx), ([faces[j][0] for j in idx], idx)), shape=(n, len(faces)))
+            comps.append(gather @ F)
+        Fc = cp.vstack(comps).T  # (n, 3): the grouping's flux vector at each cell
+        objective = objective + cp.sum(Fc @ up) + gamma * cp.sum(cp.norm(Fc @ P, axis=1))
+    extent = 1.0 / np.abs(up).max() if cell_energy == "stacked" else 0.0
+    objective = objective + extent / 2 * cp.sum(cp.multiply(1.0 / vv, cp.square(c_new))) - extent / 2 * np.sum(c**2 / vv)
+    problem = cp.Problem(cp.Minimize(objective), [c_new >= 0, c_new <= vv])
     problem.solve(solver="CLARABEL")
-    assert problem.status == "optimal"
+    assert problem.status in ("optimal", "optimal_inaccurate"), problem.status  # degenerate LP: tolerances loose
     return problem.value
 
 
-def test_one_step_matches_a_conic_reference():
-    """Objective of one supercritical step (energy change plus friction work) equals Clarabel's optimum."""
+@pytest.mark.parametrize("groupings,cell_energy", [("forward", "centred"), ("octants", "stacked")])
+def test_one_step_matches_a_conic_reference(groupings, cell_energy):
+    """The objective of one supercritical step (energy change plus friction work) equals Clarabel's optimum."""
     container = Cylinder(1.0, 1.0)
     grid = Grid.around(container, 10)
     v = open_fraction(container, grid)
     fill, _ = settled_fill(v, grid, 0.5)
     up = FixedAxis((0, 1, 0)).up(math.radians(50))
     solver = Alg2Solver(grid, v, GAMMA, band_width=100, tol_dual=1e-4, tol_complementarity=1e-3,
-                        tol_gap=1e-4, tol_primal=1e-5, max_iterations=100_000)
+                        tol_gap=1e-4, tol_primal=1e-5, max_iterations=100_000, groupings=groupings,
+                        cell_energy=cell_energy)
     result = solver.step(fill, up)
     assert result.converged
     x, y, z = grid.centres()
     height = (x * up[0] + y * up[1] + z * up[2]) / grid.h  # cell units
-    objective = float(((result.fill - fill) * height).sum()) + result.dissipation
-    reference = reference_objective(fill, v, grid, up, GAMMA)
+    extent = 1.0 / np.abs(up).max() if cell_energy == "stacked" else 0.0
+    is_open = v > 0
+    stacked = extent / 2 * float(((result.fill**2 - fill**2)[is_open] / v[is_open]).sum())
+    objective = float(((result.fill - fill) * height).sum()) + result.dissipation + stacked
+    reference = reference_objective(fill, v, grid, up, GAMMA, groupings, cell_energy)
     assert reference < -1.0  # the step releases energy: material must flow
     assert objective == pytest.approx(reference, rel=2e-3)
 
@@ -89,14 +98,22 @@ def test_repair_box_keeps_the_sum_and_snaps_dust():
     assert np.all(out[:20] == 0)
 
 
-def test_plane_surface_in_a_drum():
-    """Exact result 1 at n = 24 (fill 0.5 and 0.3)."""
-    for fill in (0.5, 0.3):
-        r = V.plane_case("cylinder", 24, fill)
-        assert r.max_error_deg < 1.5, r
-        assert r.max_rms_cells < 0.5, r
-        assert r.mass_drift < 1e-12, r
-        assert r.unconverged == 0, r
+@pytest.mark.parametrize("fill", [0.5, 0.3])
+def test_plane_surface_in_a_drum(fill):
+    """Exact result 1 at n = 24: the issue's n = 32 bounds (1.5 degrees, 0.5 cell) hold already."""
+    r = V.plane_case("cylinder", 24, fill)
+    assert r.max_error_deg < 1.5, r
+    assert r.max_rms_cells < 0.5, r
+    assert r.mass_drift < 1e-12, r
+    assert r.unconverged == 0, r
+
+
+def test_plane_surface_in_a_sphere():
+    """Exact result 1 in a sphere at n = 16 (a cell is 1/16 of the diameter: 2 degrees allowed)."""
+    r = V.plane_case("sphere", 16, 0.5)
+    assert r.max_error_deg < 2.0, r
+    assert r.max_rms_cells < 0.5, r
+    assert r.mass_drift < 1e-12, r
 
 
 def test_transient_from_rest_turns_rigidly_then_flows():
@@ -108,7 +125,7 @@ def test_transient_from_rest_turns_rigidly_then_flows():
 
 
 def test_subcritical_state_does_not_creep():
-    r = V.creep_case(16, steps=200)
+    r = V.creep_case(16, steps=500)
     assert r.first_moved_fraction <= 1e-3
     assert r.later_max_change <= 1e-12
     assert r.later_iterations == 0  # certified without iterating
@@ -118,5 +135,41 @@ def test_subcritical_state_does_not_creep():
 def test_cliff_relaxes_to_the_angle_of_repose():
     r = V.cliff_case(24)
     assert 0.95 <= r.mean_slope_ratio <= 1.05, r
+    assert r.max_step_ratio <= 1.05, r  # on column heights, not only on average
     assert r.mass_drift < 1e-12
     assert r.moved_fraction > 0.05
+
+
+def test_pyramid_about_its_diagonal_stays_mirror_symmetric():
+    r = V.symmetry_case(12, steps_per_revolution=60, revolutions=0.5, every=1)
+    assert r.max_asymmetry <= 0.01
+    assert r.mass_drift < 1e-12
+
+
+@pytest.mark.parametrize("fraction", [0.0, 1.0])
+def test_empty_and_full_containers_cost_nothing(fraction):
+    container = Cylinder(1.0, 1.0)
+    grid = Grid.around(container, 10)
+    v = open_fraction(container, grid)
+    fill, _ = settled_fill(v, grid, fraction)
+    solver = Alg2Solver(grid, v, GAMMA)
+    r = solver.step(fill, FixedAxis((0, 1, 0)).up(1.0))
+    assert r.iterations == 0 and r.converged
+    assert np.array_equal(r.fill, fill)
+
+
+def test_forward_grouping_and_centred_cells_still_work():
+    """The one-sided, centred discretisation stays available for comparison (it locks to the grid: 2.6 deg here)."""
+    r = V.plane_case("cylinder", 16, 0.5, options=dict(groupings="forward", cell_energy="centred"),
+                     revolutions=0.5)
+    assert r.mass_drift < 1e-12
+    assert r.max_error_deg < 6.0
+
+
+@pytest.mark.parametrize("bad", [dict(groupings="diagonal"), dict(cell_energy="lumped"), dict(tol_dual=-1.0),
+                                 dict(relax=2.5), dict(on_failure="ignore"), dict(band_width=-1)])
+def test_bad_options_are_refused(bad):
+    container = Cylinder(1.0, 1.0)
+    grid = Grid.around(container, 8)
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        Alg2Solver(grid, open_fraction(container, grid), GAMMA, **bad)

@@ -25,6 +25,7 @@ the band's partly filled cells, which keeps the total to round-off.
 
 from __future__ import annotations
 
+import logging
 import math
 import warnings
 from dataclasses import dataclass
@@ -35,7 +36,7 @@ from . import alg2_kernels as K
 from .band import narrow_band
 from .base import SolverError, StepResult
 
-_DEBUG = bool(__import__('os').environ.get('GRANLAB_DEBUG'))
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -56,6 +57,24 @@ class Alg2Options:
     on_failure: str = "warn"  # "warn" or "raise"
     groupings: str = "octants"  # "octants" (symmetric, default) or "forward" (one-sided)
     cell_energy: str = "stacked"  # "stacked" (material at the bottom of its cell) or "centred"
+
+    def __post_init__(self):
+        positive = ("tol_primal", "tol_dual", "tol_gap", "tol_complementarity", "rho", "rho_ratio")
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"solver.{name} must be a positive number, got {value!r}")
+        for name, low in (("max_iterations", 1), ("band_width", 0), ("check_every", 1)):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= low):
+                raise ValueError(f"solver.{name} must be an integer >= {low}, got {value!r}")
+        if not (isinstance(self.relax, (int, float)) and 0 < self.relax < 2):
+            raise ValueError(f"solver.relax must be in (0, 2), got {self.relax!r}")
+        choices = dict(on_failure=("warn", "raise"), groupings=("octants", "forward"),
+                       cell_energy=("stacked", "centred"))
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"solver.{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}")
 
 
 def grouping_signs(name: str) -> np.ndarray:
@@ -148,6 +167,8 @@ class Alg2Solver:
     def _solve_band(self, fill, up, band):
         o = self.options
         cells = band.cells
+        if band.size == 0:  # no free surface (a full or an empty container): nothing can move
+            return StepResult(fill.copy(), 0, 0.0, 0.0, 0.0), 0, False
         fwd, bwd = band.forward, band.backward
         sgn = self._signs
         nbr = grouping_neighbours(band, sgn)
@@ -210,8 +231,9 @@ class Alg2Solver:
                 primal_res = dual_res = 0.0
             if iterations % o.check_every == 0:
                 ok, residual, ms = self._acceptable(u, F, nbr, c, v, up, g, div, extent)
-                if _DEBUG and iterations % 200 == 0:
-                    print(iterations, band.size, f'rho {rho_p:.3g}', {k: f"{x:.2e}" for k, x in ms.items()})
+                if iterations % 200 == 0 and log.isEnabledFor(logging.DEBUG):
+                    log.debug("iteration %d, band %d cells, rho %.3g: %s", iterations, band.size, rho_p,
+                              {k: f"{x:.2e}" for k, x in ms.items()})
                 if ok:
                     converged = True
                     break
