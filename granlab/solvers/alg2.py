@@ -53,13 +53,14 @@ class Alg2Options:
     relax: float = 1.6  # over-relaxation of ADMM, in (0, 2)
     tol_complementarity: float = 1e-2  # cell lengths
     check_every: int = 10
+    cg_tol: float = 1e-6  # relative residual of the warm-started conjugate-gradient solve
     adapt_rho: bool = True  # balance primal and dual residuals by rescaling rho (Boyd et al. 2011, 3.4.1)
     on_failure: str = "warn"  # "warn" or "raise"
     groupings: str = "octants"  # "octants" (symmetric, default) or "forward" (one-sided)
     cell_energy: str = "stacked"  # "stacked" (material at the bottom of its cell) or "centred"
 
     def __post_init__(self):
-        positive = ("tol_primal", "tol_dual", "tol_gap", "tol_complementarity", "rho", "rho_ratio")
+        positive = ("tol_primal", "tol_dual", "tol_gap", "tol_complementarity", "rho", "rho_ratio", "cg_tol")
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -217,7 +218,7 @@ class Alg2Solver:
         while iterations < o.max_iterations:
             rho_w = rho_p * o.rho_ratio
             K.admm_rhs(w, lam, p, F, nbr, sgn, rho_w, rho_p, tmp, rhs)
-            K.conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, G * rho_p, 1e-6, 200)
+            K.conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, G * rho_p, o.cg_tol, 200)
             change, primal = K.admm_sweep(u, w, lam, p, F, g, nbr, sgn, c, v, up, self.gamma, rho_w, rho_p,
                                           o.relax, extent)
             primal_res = max(primal_res, primal)
