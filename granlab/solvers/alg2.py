@@ -196,7 +196,7 @@ class Alg2Solver:
         for candidate in (u, still):
             if candidate is None:
                 continue
-            ok, residual, _ = self._acceptable(candidate, zero, nbr, c, v, up, g, div, extent)
+            ok, residual, _ = self._acceptable(candidate, zero, band, nbr, c, v, up, g, div, extent)
             if ok:
                 self._store(cells, candidate, candidate, np.zeros_like(lam), p, zero)
                 return StepResult(fill.copy(), 0, 0.0, 0.0, 0.0), 0, False
@@ -217,7 +217,7 @@ class Alg2Solver:
         primal_res = dual_res = 0.0
         while iterations < o.max_iterations:
             rho_w = rho_p * o.rho_ratio
-            K.admm_rhs(w, lam, p, F, nbr, sgn, rho_w, rho_p, tmp, rhs)
+            K.admm_rhs(w, lam, p, F, fwd, bwd, sgn, rho_w, rho_p, tmp, rhs)
             K.conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, G * rho_p, o.cg_tol, 200)
             change, primal = K.admm_sweep(u, w, lam, p, F, g, nbr, sgn, c, v, up, self.gamma, rho_w, rho_p,
                                           o.relax, extent)
@@ -231,14 +231,14 @@ class Alg2Solver:
                     rho_p /= 2.0
                 primal_res = dual_res = 0.0
             if iterations % o.check_every == 0:
-                ok, residual, ms = self._acceptable(u, F, nbr, c, v, up, g, div, extent)
+                ok, residual, ms = self._acceptable(u, F, band, nbr, c, v, up, g, div, extent)
                 if iterations % 200 == 0 and log.isEnabledFor(logging.DEBUG):
                     log.debug("iteration %d, band %d cells, rho %.3g: %s", iterations, band.size, rho_p,
                               {k: f"{x:.2e}" for k, x in ms.items()})
                 if ok:
                     converged = True
                     break
-        _, residual, measures = self._acceptable(u, F, nbr, c, v, up, g, div, extent)
+        _, residual, measures = self._acceptable(u, F, band, nbr, c, v, up, g, div, extent)
         if not converged:
             message = (
                 f"alg2 did not converge in {iterations} iterations: box violation "
@@ -249,7 +249,7 @@ class Alg2Solver:
             if o.on_failure == "raise":
                 raise SolverError(message)
             warnings.warn(message, RuntimeWarning, stacklevel=3)
-        K.grad_t(F, nbr, sgn, div)
+        K.grad_t(F, fwd, bwd, sgn, div)
         c_new = repair_box(c + div, v, snap=10 * o.tol_primal)
         new_fill = fill.copy()
         new_fill.ravel()[cells] = c_new
@@ -301,11 +301,11 @@ class Alg2Solver:
             u -= 0.5 * extent
         return u
 
-    def _acceptable(self, u, F, nbr, c, v, up, g, div, extent):
+    def _acceptable(self, u, F, band, nbr, c, v, up, g, div, extent):
         """Measured optimality of (u, F); returns (ok, residual, measures)."""
         o = self.options
         box, dual, prim, friction_gap, flux, diss, moved = K.optimality(
-            u, F, nbr, self._signs, c, v, up, self.gamma, g, div
+            u, F, nbr, band.forward, band.backward, self._signs, c, v, up, self.gamma, g, div
         )
         c_new = c + div
         if extent > 0:  # the fill the potential asks for, against the fill the flux gives (cell lengths)

@@ -41,25 +41,41 @@ def grad(u, nbr, sgn, out):
     Whatever the grouping, the value is the difference across that face in the +a
     direction, and zero where the face is closed.
     """
-    for gi in range(nbr.shape[0]):
-        for b in range(u.shape[0]):
+    for b in range(u.shape[0]):
+        for gi in range(nbr.shape[0]):
             for a in range(3):
                 n = nbr[gi, b, a]
                 out[gi, b, a] = sgn[gi, a] * (u[n] - u[b]) if n >= 0 else 0.0
 
 
 @numba.njit(cache=True)
-def grad_t(y, nbr, sgn, out):
-    """sum_g D_g^T y_g = -div of the total face flux (y[g, b, a]: +a flux through b's face of grouping g)."""
-    out[:] = 0.0
-    for gi in range(nbr.shape[0]):
-        for b in range(out.shape[0]):
-            for a in range(3):
-                n = nbr[gi, b, a]
-                if n >= 0:
-                    f = sgn[gi, a] * y[gi, b, a]
-                    out[n] += f
-                    out[b] -= f
+def grad_t(y, fwd, bwd, sgn, out):
+    """sum_g D_g^T y_g = -div of the total face flux (y[g, b, a]: +a flux through b's face of grouping g).
+
+    Gathered, not scattered (ready for a parallel loop): first the total +a
+    flux through each cell's forward face (held by the cell itself in the groupings on the
+    + side, by its forward neighbour in the others), then the divergence.
+    """
+    count = out.shape[0]
+    phi = np.zeros((count, 3))
+    for b in range(count):
+        for a in range(3):
+            n = fwd[b, a]
+            if n < 0:
+                continue
+            f = 0.0
+            for gi in range(sgn.shape[0]):
+                f += y[gi, b, a] if sgn[gi, a] > 0 else y[gi, n, a]
+            phi[b, a] = f
+    for b in range(count):
+        s = 0.0
+        for a in range(3):
+            if fwd[b, a] >= 0:
+                s -= phi[b, a]
+            m = bwd[b, a]
+            if m >= 0:
+                s += phi[m, a]
+        out[b] = s
 
 
 @numba.njit(cache=True)
@@ -78,6 +94,35 @@ def _apply(u, fwd, bwd, rho_w, rho_p, out):
 
 
 @numba.njit(cache=True)
+def _dot(a, b):
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
+
+
+@numba.njit(cache=True)
+def _axpy_residual(u, r, d, q, alpha):
+    """u += alpha d, r -= alpha q; returns |r|^2."""
+    rr = 0.0
+    for i in range(u.shape[0]):
+        u[i] += alpha * d[i]
+        r[i] -= alpha * q[i]
+        rr += r[i] * r[i]
+    return rr
+
+
+@numba.njit(cache=True)
+def _precondition(r, degree, rho_w, rho_p, z):
+    """z = r / diag; returns <r, z>."""
+    rz = 0.0
+    for i in range(r.shape[0]):
+        z[i] = r[i] / (rho_w + rho_p * degree[i])
+        rz += r[i] * z[i]
+    return rz
+
+
+@numba.njit(cache=True)
 def conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, rho_p, tol, max_iter):
     """Jacobi-preconditioned CG for (rho_w I + rho_p D^T D) u = rhs, warm-started from ``u``.
 
@@ -85,43 +130,23 @@ def conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, rho_p, tol, max_iter):
     Returns the number of iterations.
     """
     n = u.shape[0]
-    r = np.empty(n)
     z = np.empty(n)
     q = np.empty(n)
     _apply(u, fwd, bwd, rho_w, rho_p, q)
-    rhs_norm = 0.0
-    for i in range(n):
-        r[i] = rhs[i] - q[i]
-        rhs_norm += rhs[i] * rhs[i]
-    limit = tol * tol * max(rhs_norm, 1e-300)
-    rz = 0.0
-    rr = 0.0
-    for i in range(n):
-        z[i] = r[i] / (rho_w + rho_p * degree[i])
-        rz += r[i] * z[i]
-        rr += r[i] * r[i]
-    if rr <= limit:
+    r = rhs - q
+    limit = tol * tol * max(_dot(rhs, rhs), 1e-300)
+    rz = _precondition(r, degree, rho_w, rho_p, z)
+    if _dot(r, r) <= limit:
         return 0
     d = z.copy()
     it = 0
     while it < max_iter:
         it += 1
         _apply(d, fwd, bwd, rho_w, rho_p, q)
-        dq = 0.0
-        for i in range(n):
-            dq += d[i] * q[i]
-        alpha = rz / dq
-        rr = 0.0
-        for i in range(n):
-            u[i] += alpha * d[i]
-            r[i] -= alpha * q[i]
-            rr += r[i] * r[i]
-        if rr <= limit:
+        alpha = rz / _dot(d, q)
+        if _axpy_residual(u, r, d, q, alpha) <= limit:
             break
-        rz_new = 0.0
-        for i in range(n):
-            z[i] = r[i] / (rho_w + rho_p * degree[i])
-            rz_new += r[i] * z[i]
+        rz_new = _precondition(r, degree, rho_w, rho_p, z)
         beta = rz_new / rz
         rz = rz_new
         for i in range(n):
@@ -164,6 +189,42 @@ def prox_g(z, c, v, tau, extent):
 
 
 @numba.njit(cache=True)
+def _sweep_cell(b, u, w, lam, p, F, g, nbr, c, v, k0, k1, k2, gamma, rho_w, rho_p, relax, extent):
+    """One cell's share of admm_sweep; returns (largest change of p or w, largest primal residual)."""
+    dp = 0.0
+    res = 0.0
+    for gi in range(nbr.shape[0]):
+        m0 = nbr[gi, b, 0] >= 0
+        m1 = nbr[gi, b, 1] >= 0
+        m2 = nbr[gi, b, 2] >= 0
+        a0 = relax * g[gi, b, 0] + (1.0 - relax) * p[gi, b, 0]
+        a1 = relax * g[gi, b, 1] + (1.0 - relax) * p[gi, b, 1]
+        a2 = relax * g[gi, b, 2] + (1.0 - relax) * p[gi, b, 2]
+        ga = (a0, a1, a2)
+        r0, r1, r2 = project(a0 + F[gi, b, 0] / rho_p, a1 + F[gi, b, 1] / rho_p, a2 + F[gi, b, 2] / rho_p,
+                             k0, k1, k2, gamma, m0, m1, m2)
+        pn = (r0, r1, r2)
+        for a in range(3):
+            if nbr[gi, b, a] >= 0:
+                dp = max(dp, abs(pn[a] - p[gi, b, a]))
+                p[gi, b, a] = pn[a]
+                res = max(res, abs(g[gi, b, a] - pn[a]))
+                f = F[gi, b, a] + rho_p * (ga[a] - pn[a])
+                F[gi, b, a] = f if abs(f) > TINY else 0.0
+            else:
+                p[gi, b, a] = 0.0
+                F[gi, b, a] = 0.0
+    ur = relax * u[b] + (1.0 - relax) * w[b]
+    wb = prox_g(ur + lam[b] / rho_w, c[b], v[b], 1.0 / rho_w, extent)
+    dp = max(dp, abs(wb - w[b]))
+    w[b] = wb
+    res = max(res, abs(u[b] - wb))
+    lb = lam[b] + rho_w * (ur - wb)
+    lam[b] = lb if abs(lb) > TINY else 0.0
+    return dp, res
+
+
+@numba.njit(cache=True)
 def admm_sweep(u, w, lam, p, F, g, nbr, sgn, c, v, up, gamma, rho_w, rho_p, relax, extent):
     """Pointwise half of an ALG2 iteration after the u-solve: prox of H and G, multiplier steps.
 
@@ -172,56 +233,29 @@ def admm_sweep(u, w, lam, p, F, g, nbr, sgn, c, v, up, gamma, rho_w, rho_p, rela
     Returns max |p_new - p_old| (the dual residual's scale) and max |D u - p| (primal).
     """
     grad(u, nbr, sgn, g)
-    k0, k1, k2 = up[0], up[1], up[2]
-    dp = 0.0
-    res = 0.0
-    for gi in range(nbr.shape[0]):
-        for b in range(u.shape[0]):
-            m0 = nbr[gi, b, 0] >= 0
-            m1 = nbr[gi, b, 1] >= 0
-            m2 = nbr[gi, b, 2] >= 0
-            a0 = relax * g[gi, b, 0] + (1.0 - relax) * p[gi, b, 0]
-            a1 = relax * g[gi, b, 1] + (1.0 - relax) * p[gi, b, 1]
-            a2 = relax * g[gi, b, 2] + (1.0 - relax) * p[gi, b, 2]
-            ga = (a0, a1, a2)
-            r0, r1, r2 = project(a0 + F[gi, b, 0] / rho_p, a1 + F[gi, b, 1] / rho_p, a2 + F[gi, b, 2] / rho_p,
-                                 k0, k1, k2, gamma, m0, m1, m2)
-            pn = (r0, r1, r2)
-            for a in range(3):
-                if nbr[gi, b, a] >= 0:
-                    dp = max(dp, abs(pn[a] - p[gi, b, a]))
-                    p[gi, b, a] = pn[a]
-                    res = max(res, abs(g[gi, b, a] - pn[a]))
-                    f = F[gi, b, a] + rho_p * (ga[a] - pn[a])
-                    F[gi, b, a] = f if abs(f) > TINY else 0.0
-                else:
-                    p[gi, b, a] = 0.0
-                    F[gi, b, a] = 0.0
-    for b in range(u.shape[0]):
-        ur = relax * u[b] + (1.0 - relax) * w[b]
-        wb = prox_g(ur + lam[b] / rho_w, c[b], v[b], 1.0 / rho_w, extent)
-        dp = max(dp, abs(wb - w[b]))
-        w[b] = wb
-        res = max(res, abs(u[b] - wb))
-        lb = lam[b] + rho_w * (ur - wb)
-        lam[b] = lb if abs(lb) > TINY else 0.0
-    return dp, res
+    count = u.shape[0]
+    change = np.zeros(count)
+    primal = np.zeros(count)
+    for b in range(count):
+        change[b], primal[b] = _sweep_cell(b, u, w, lam, p, F, g, nbr, c, v, up[0], up[1], up[2], gamma,
+                                           rho_w, rho_p, relax, extent)
+    return change.max(), primal.max()
 
 
 @numba.njit(cache=True)
-def admm_rhs(w, lam, p, F, nbr, sgn, rho_w, rho_p, tmp, out):
+def admm_rhs(w, lam, p, F, fwd, bwd, sgn, rho_w, rho_p, tmp, out):
     """rho_w w - lam + sum_g D_g^T (rho_p p_g - F_g)."""
     for gi in range(p.shape[0]):
         for b in range(w.shape[0]):
             for a in range(3):
                 tmp[gi, b, a] = rho_p * p[gi, b, a] - F[gi, b, a]
-    grad_t(tmp, nbr, sgn, out)
+    grad_t(tmp, fwd, bwd, sgn, out)
     for b in range(w.shape[0]):
         out[b] += rho_w * w[b] - lam[b]
 
 
 @numba.njit(cache=True)
-def optimality(u, F, nbr, sgn, c, v, up, gamma, g, div):
+def optimality(u, F, nbr, fwd, bwd, sgn, c, v, up, gamma, g, div):
     """Measured optimality of (u, F): box violation of c + D^T F, dual infeasibility of D u, objectives.
 
     Returns (box_violation, dual_infeasibility, primal_objective, friction_gap, flux_norm,
@@ -231,7 +265,7 @@ def optimality(u, F, nbr, sgn, c, v, up, gamma, g, div):
     """
     k0, k1, k2 = up[0], up[1], up[2]
     grad(u, nbr, sgn, g)
-    grad_t(F, nbr, sgn, div)
+    grad_t(F, fwd, bwd, sgn, div)
     box = 0.0
     moved = 0.0
     for b in range(u.shape[0]):
