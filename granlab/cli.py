@@ -3,20 +3,27 @@
 ::
 
     granlab run SCENE [-o OUT.nc] [--set KEY=VALUE ...] [--quiet]
+    granlab plugins [--json]
 
 SCENE is a TOML file or the name of an embedded scene (``granlab/scenes/NAME.toml``).
 Bad input is one line on stderr, ``granlab: error: FILE: KEY: message``, and exit status 2;
 a solver told to raise on failure gives exit status 1; nothing is written in either case.
+``granlab plugins`` lists every registered container, schedule and solver with the
+package (and version) that provides it and its parameters.  A plugin that failed to load
+is one ``granlab: warning:`` line; a broken plugin set (a name registered twice, an
+unknown hook) is one error line and exit status 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import shlex
 import sys
 import warnings
 from pathlib import Path
 
+from . import plugins
 from .containers import ContainerError
 from .schedules import ScheduleError
 from .scene import SceneError, embedded_scenes, load_scene
@@ -49,6 +56,13 @@ def _parser() -> argparse.ArgumentParser:
         help="override a scene key, e.g. --set grid.n=24 (VALUE is a TOML value); repeatable",
     )
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no summary")
+    listing = sub.add_parser(
+        "plugins",
+        help="list containers, schedules and solvers, who provides each, and their parameters",
+        description="List every registered container, schedule and solver with the package and version that "
+        "provides it and its parameters (type and range, default, doc).",
+    )
+    listing.add_argument("--json", action="store_true", help="print the listing as JSON")
     return parser
 
 
@@ -59,9 +73,28 @@ def main(argv=None) -> int:
     if args.command is None:
         parser.print_help(sys.stderr)
         return EXIT_USAGE
+    try:
+        _load_plugins()
+    except plugins.PluginError as e:
+        _error(str(e))
+        return EXIT_USAGE
     if args.command == "run":
         return _run(args, argv)
+    if args.command == "plugins":
+        return _plugins(args)
     return EXIT_USAGE  # pragma: no cover - argparse rejects unknown commands
+
+
+def _load_plugins() -> None:
+    """Build the registry now, so that a plugin that failed to load is one warning line, not a Python warning."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", plugins.PluginLoadWarning)
+        plugins.registry()
+    for w in caught:
+        if issubclass(w.category, plugins.PluginLoadWarning):
+            print(f"granlab: warning: {w.message}", file=sys.stderr)
+        else:  # pragma: no cover - other warnings pass through unchanged
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
 
 
 def _error(message: str) -> None:
@@ -118,6 +151,57 @@ def _run(args, argv) -> int:
     if not args.quiet:
         print(f"wrote {out.resolve()}")
         print(summary(ds))
+    return 0
+
+
+def plugin_listing() -> dict:
+    """Every registered kind: {category: [{name, provider, package, version, doc, parameters | error}]}."""
+    reg = plugins.registry()
+    out = {}
+    for category in plugins.CATEGORIES:
+        rows = []
+        for name in reg.names(category):
+            kind = reg.get(category, name)
+            row = {"name": name, "provider": str(kind.provider), "package": kind.provider.package,
+                   "version": kind.provider.version, "doc": kind.doc}
+            try:
+                params = kind.resolved_parameters() if category == "solver" else kind.parameters
+                if category == "solver":
+                    row["doc"] = kind.resolved_doc()
+            except Exception as e:  # noqa: BLE001 - a solver whose module cannot load is listed with why
+                row["error"] = f"cannot load: {type(e).__name__}: {e}"
+                params = ()
+            if params is None:
+                row["parameters"] = None  # any keyword is passed on
+            else:
+                row["parameters"] = [
+                    {"name": p.name, "type": p.type_name, "allowed": p.allowed(), "default": p.default_text(),
+                     "doc": p.doc}
+                    for p in params
+                ]
+            rows.append(row)
+        out[category + "s"] = rows
+    return out
+
+
+def _plugins(args) -> int:
+    listing = plugin_listing()
+    if args.json:
+        print(json.dumps(listing, indent=2))
+        return 0
+    lines = []
+    for section, rows in listing.items():
+        lines.append(f"{section}:")
+        for row in rows:
+            lines.append(f"  {row['name']}  [{row['provider']}]  {row['doc']}".rstrip())
+            if "error" in row:
+                lines.append(f"      ({row['error']})")
+            elif row["parameters"] is None:
+                lines.append("      (takes any keyword)")
+            for p in row["parameters"] or ():
+                lines.append(f"      {p['name']:<20} {p['allowed']:<30} default {p['default']:<12} {p['doc']}".rstrip())
+        lines.append("")
+    print("\n".join(lines).rstrip())
     return 0
 
 

@@ -10,9 +10,12 @@ A scene has six sections; every key has a default except ``container.kind``::
     [solver]      kind = DEFAULT_SOLVER, then the solver's options (tolerances, ...)
     [output]      every = 10 (keep a fill snapshot every that many steps, plus first and last)
 
-The container parameters default to those of the container class, and the solver options
-to the fields of the solver class's ``Options`` dataclass, so new containers and solvers
-need no change here.  A scene is resolved into a plain dict with every default filled in
+Containers, schedules and solvers are looked up by ``kind`` in the plugin registry
+(:mod:`granlab.plugins`), and their keys are checked against the parameters each one
+declares (type, default, range): a solver's default to the fields of its class's
+``Options`` dataclass.  New containers, schedules and solvers, built in or from a plugin
+package, need no change here.  A ``path`` parameter (a mesh file) is read relative to the
+scene file's folder.  A scene is resolved into a plain dict with every default filled in
 (``Scene.config``): that dict is the run's provenance, and its SHA-256 hash
 (``Scene.sha256``) identifies the configuration.
 
@@ -22,28 +25,29 @@ what is allowed.
 
 from __future__ import annotations
 
-import dataclasses
 import difflib
 import hashlib
-import inspect
 import json
 import math
 import tomllib
-import typing
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
-from .containers import BUILTIN_CONTAINERS, Container, ContainerError
-from .schedules import FixedAxis, ScheduleError
-from .solvers import BUILTIN_SOLVERS, solver_class
+from .containers import Container, ContainerError
+from .plugins import ParameterError, registry, solver_parameters, to_config
+from .plugins import describe as _describe
+from .plugins import is_integer as _is_integer
+from .plugins import is_number as _is_number
+from .plugins import range_text as _range_text_full
+from .schedules import BUILTIN_SCHEDULES, ScheduleError
 
 #: the solver a scene gets when it names none (will become "auto")
 DEFAULT_SOLVER = "alg2"
 
-#: rotation schedule kind -> class (a frozen dataclass whose init fields are its parameters)
-SCHEDULES = {"fixed_axis": FixedAxis}
+#: the built-in rotation schedules (kind -> class); every registered one is in ``plugins.registry()``
+SCHEDULES = BUILTIN_SCHEDULES
 
 #: keys of [rotation] that every schedule has, besides its own parameters
 ROTATION_COMMON = {"kind": "fixed_axis", "revolutions": 1, "steps_per_revolution": 1200}
@@ -57,8 +61,6 @@ DEFAULTS = {
     "output": {"every": 10},
 }
 
-#: parameters the solver constructor takes itself, never scene options
-_SOLVER_ARGUMENTS = {"self", "grid", "open_frac", "gamma", "container"}
 
 
 class SceneError(ValueError):
@@ -179,7 +181,13 @@ def scene_from_dict(d: Mapping, source: str = "<dict>", overrides=None, name: st
         raise SceneError(source, None, f"a scene must be a table (dict), got {type(d).__name__}")
     raw = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in d.items()}
     overridden = apply_overrides(raw, overrides, source)
-    return _Checker(source, overridden).scene(raw, name or Path(source).stem.strip("<>") or "scene")
+    return _Checker(source, overridden, _base_dir(source)).scene(raw, name or Path(source).stem.strip("<>") or "scene")
+
+
+def _base_dir(source: str) -> Path:
+    """The folder relative paths in a scene are read from: the scene file's, else the working directory."""
+    path = Path(source)
+    return path.resolve().parent if path.is_file() else Path.cwd()
 
 
 # -- overrides ---------------------------------------------------------------------------
@@ -230,25 +238,13 @@ def _suggest(word: str, allowed) -> str:
     return f"{hint} allowed: {', '.join(allowed)}" if allowed else f"{hint} none allowed"
 
 
-def _describe(value) -> str:
-    kind = {bool: "a boolean", str: "a string", int: "an integer", float: "a float", list: "an array", dict: "a table"}
-    return f"{value!r} ({kind.get(type(value), type(value).__name__)})"
-
-
-def _is_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def _is_integer(value) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
 class _Checker:
     """Checks one scene dict; every error carries the source and the dotted key."""
 
-    def __init__(self, source: str, overridden: dict):
+    def __init__(self, source: str, overridden: dict, base_dir: Path | None = None):
         self.source = source
         self.overridden = overridden
+        self.base_dir = base_dir or Path.cwd()
 
     def error(self, key: str | None, message: str) -> SceneError:
         if key in self.overridden:
@@ -288,11 +284,6 @@ class _Checker:
             raise self.error(key, f"unknown kind '{value}'{hint} known: {', '.join(sorted(known))}")
         return value
 
-    def vector(self, key: str, value) -> list[float]:
-        if not (isinstance(value, (list, tuple)) and len(value) == 3 and all(_is_number(c) for c in value)):
-            raise self.error(key, f"must be three numbers [x, y, z], got {_describe(value)}")
-        return [float(c) for c in value]
-
     # -- sections ------------------------------------------------------------------------
 
     def scene(self, raw: dict, name: str) -> Scene:
@@ -331,27 +322,48 @@ class _Checker:
             overridden=tuple(self.overridden),
         )
 
-    def container(self, table: dict):
-        if "kind" not in table:
-            raise self.error("container.kind", f"required; known kinds: {', '.join(sorted(BUILTIN_CONTAINERS))}")
-        kind = self.kind("container.kind", table.pop("kind"), BUILTIN_CONTAINERS)
-        cls = BUILTIN_CONTAINERS[kind]
-        params = [f for f in dataclasses.fields(cls) if f.init]
-        self.unknown("container", table, ["kind"] + [f.name for f in params])
+    def parameters(self, section: str, kind: str, params, table: dict) -> dict:
+        """Check ``table`` against declared parameters: {name: resolved value}, defaults filled in."""
         values = {}
-        for f in params:
-            key = f"container.{f.name}"
-            if f.name not in table and f.default is dataclasses.MISSING:
-                raise self.error(key, f"required for a {kind} container")
-            values[f.name] = self.number(key, table.get(f.name, f.default))
+        for p in params:
+            key = f"{section}.{p.name}"
+            if p.name not in table and p.required:
+                raise self.error(key, f"required for a {kind} {section}")
+            value = table[p.name] if p.name in table else to_config(p.default)
+            try:
+                values[p.name] = p.check(value, self.base_dir)
+            except ParameterError as e:
+                raise self.error(key, str(e)) from None
+        return values
+
+    def built(self, section: str, kind: str, factory, params, values: dict, errors):
+        """``factory(**values)``; an error it raises names the parameter its message starts with."""
         try:
-            container = cls(**values)
-        except ContainerError as e:
-            # the container checks its own ranges; point at the parameter it names
-            message = str(e).removeprefix(f"container '{kind}': ")
-            key = next((f"container.{n}" for n in values if message.startswith(f"{n} ")), "container")
-            raise self.error(key, message.removeprefix(key.rpartition(".")[2]).strip()) from None
-        return container, {"kind": kind, **values}
+            return factory(**{p.name: p.value_for(values[p.name]) for p in params})
+        except errors as e:
+            message = str(e)
+            for prefix in (f"container '{kind}': ", f"{section}."):
+                message = message.removeprefix(prefix)
+            name = next((n for n in values if message.startswith(f"{n} ")), None)
+            if name is None:
+                raise self.error(section, message) from None
+            raise self.error(f"{section}.{name}", message.removeprefix(name).strip()) from None
+
+    def container(self, table: dict):
+        reg = registry()
+        known = reg.names("container")
+        if "kind" not in table:
+            raise self.error("container.kind", f"required; known kinds: {', '.join(known)}")
+        kind = self.kind("container.kind", table.pop("kind"), known)
+        spec = reg.container(kind)
+        self.unknown("container", table, ["kind"] + [p.name for p in spec.parameters])
+        values = self.parameters("container", kind, spec.parameters, table)
+        container = self.built("container", kind, spec.factory, spec.parameters, values,
+                               (ContainerError, ValueError, TypeError))
+        # what the container resolved (a mesh's absolute path and file hash) is the provenance
+        resolved = container.params() if callable(getattr(container, "params", None)) else {}
+        config = {"kind": kind, **{n: to_config(resolved.get(n, v)) for n, v in values.items()}}
+        return container, config
 
     def material(self, table: dict) -> dict:
         defaults = DEFAULTS["material"]
@@ -361,10 +373,10 @@ class _Checker:
         return {"gamma": gamma, "fill": fill}
 
     def rotation(self, table: dict):
-        kind = self.kind("rotation.kind", table.pop("kind", ROTATION_COMMON["kind"]), SCHEDULES)
-        cls = SCHEDULES[kind]
-        params = [f for f in dataclasses.fields(cls) if f.init]
-        self.unknown("rotation", table, [k for k in ROTATION_COMMON] + [f.name for f in params])
+        reg = registry()
+        kind = self.kind("rotation.kind", table.pop("kind", ROTATION_COMMON["kind"]), reg.names("schedule"))
+        spec = reg.schedule(kind)
+        self.unknown("rotation", table, [k for k in ROTATION_COMMON] + [p.name for p in spec.parameters])
         revolutions = self.number(
             "rotation.revolutions", table.get("revolutions", ROTATION_COMMON["revolutions"]), lo=0.0, lo_open=True
         )
@@ -379,18 +391,8 @@ class _Checker:
                 f"revolutions * steps_per_revolution must be a whole number of steps (>= 1), got "
                 f"{revolutions!r} * {spr} = {steps:g}; e.g. revolutions = {whole / spr:.12g}",
             )
-        values = {}
-        for f in params:
-            key = f"rotation.{f.name}"
-            default = f.default if f.default is not dataclasses.MISSING else None
-            value = table.get(f.name, list(default) if isinstance(default, tuple) else default)
-            values[f.name] = self.vector(key, value) if isinstance(default, tuple) else value
-        try:
-            schedule = cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
-        except ScheduleError as e:
-            message = str(e)
-            key = next((f"rotation.{k}" for k in values if message.startswith(f"rotation.{k} ")), "rotation")
-            raise self.error(key, message.removeprefix(key).strip()) from None
+        values = self.parameters("rotation", kind, spec.parameters, table)
+        schedule = self.built("rotation", kind, spec.factory, spec.parameters, values, (ScheduleError, ValueError))
         config = {"kind": kind, **values, "revolutions": revolutions, "steps_per_revolution": spr}
         return schedule, config
 
@@ -403,71 +405,26 @@ class _Checker:
         return {"every": self.integer("output.every", table.get("every", DEFAULTS["output"]["every"]), 1)}
 
     def solver(self, table: dict) -> dict:
-        kind = self.kind("solver.kind", table.pop("kind", DEFAULT_SOLVER), BUILTIN_SOLVERS)
-        spec = solver_options_spec(solver_class(kind))
-        if spec is not None:
-            self.unknown("solver", table, ["kind"] + list(spec))
-        options = {}
-        for name, (kind_of, default) in (spec or {}).items():
-            key = f"solver.{name}"
-            value = table.get(name, default)
-            options[name] = self.option(key, value, kind_of)
-        if spec is None:
-            options.update(table)
-        return {"kind": kind, **options}
-
-    def option(self, key: str, value, kind_of):
-        if kind_of is float:
-            return self.number(key, value)
-        if kind_of is int:
-            if not _is_integer(value):
-                raise self.error(key, f"must be an integer, got {_describe(value)}")
-            return value
-        if kind_of in (bool, str) and not isinstance(value, kind_of):
-            name = "a boolean (true/false)" if kind_of is bool else "a string"
-            raise self.error(key, f"must be {name}, got {_describe(value)}")
-        if value is None:
-            raise self.error(key, "required")
-        return value
+        reg = registry()
+        kind = self.kind("solver.kind", table.pop("kind", DEFAULT_SOLVER), reg.names("solver"))
+        params = reg.solver(kind).resolved_parameters()
+        if params is None:  # the solver takes any keyword: pass them on unchecked
+            return {"kind": kind, **table}
+        self.unknown("solver", table, ["kind"] + [p.name for p in params])
+        return {"kind": kind, **self.parameters("solver", kind, params, table)}
 
 
 def solver_options_spec(cls) -> dict[str, tuple[type | None, Any]] | None:
-    """A solver's options: ``{name: (type, default)}``, or None when it accepts any keyword.
+    """A solver class's options as ``{name: (type, default)}``, or None when it accepts any keyword.
 
-    Read from the class's ``Options`` dataclass when it has one, else from the keyword
-    parameters of its constructor (besides grid, open_frac, gamma and container).
+    Kept for callers of the first scene API; :func:`granlab.plugins.solver_parameters` is
+    the declaration itself.
     """
-    options = getattr(cls, "Options", None)
-    if options is not None and dataclasses.is_dataclass(options):
-        hints = typing.get_type_hints(options)
-        spec = {}
-        for f in dataclasses.fields(options):
-            if not f.init:
-                continue
-            if f.default is not dataclasses.MISSING:
-                default = f.default
-            elif f.default_factory is not dataclasses.MISSING:
-                default = f.default_factory()
-            else:
-                default = None
-            spec[f.name] = (hints.get(f.name), default)
-        return spec
-    spec = {}
-    for p in inspect.signature(cls.__init__).parameters.values():
-        if p.kind is p.VAR_KEYWORD:
-            return None
-        if p.name in _SOLVER_ARGUMENTS or p.kind in (p.VAR_POSITIONAL, p.POSITIONAL_ONLY):
-            continue
-        default = None if p.default is p.empty else p.default
-        spec[p.name] = (type(default) if default is not None else None, default)
-    return spec
+    params = solver_parameters(cls)
+    if params is None:
+        return None
+    return {p.name: (p.type, None if p.required else p.default) for p in params}
 
 
 def _range_text(lo, lo_open, hi) -> str:
-    if lo is None and hi is None:
-        return ""
-    if hi is None:
-        return f" {'>' if lo_open else '>='} {lo:g}"
-    if lo is None:
-        return f" <= {hi:g}"
-    return f" in {'(' if lo_open else '['}{lo:g}, {hi:g}]"
+    return _range_text_full(lo, lo_open, hi)

@@ -72,3 +72,20 @@ def fit_plane(points_lab: np.ndarray) -> PlaneFit:
     rms = float(s[-1] / math.sqrt(len(points_lab)))
     incl = math.degrees(math.acos(min(1.0, abs(normal[2]))))
     return PlaneFit(incl, rms, normal, len(points_lab))
+
+
+def surface_normal(fill, open_frac, grid, up, min_wall_distance: float = 1.5) -> np.ndarray:
+    """Unit normal of the plane fitted to the free surface (container frame), on the side of ``up``; NaN if no surface."""
+    pts = surface_points(fill, open_frac, grid, min_wall_distance)
+    normal = fit_plane(pts).normal
+    return -normal if normal @ np.asarray(up, dtype=float) < 0 else normal
+
+
+def tilt_to_axis(normal, axis) -> float:
+    """Angle (degrees) between a plane of unit ``normal`` and the direction ``axis``: 0 when the plane contains it.
+
+    Positive when the plane's normal leans towards ``axis``: the surface falls along it.
+    The angle does not depend on the frame both are given in.
+    """
+    a = np.asarray(axis, dtype=float)
+    return math.degrees(math.asin(float(np.clip(np.asarray(normal) @ (a / np.linalg.norm(a)), -1.0, 1.0))))

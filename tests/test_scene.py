@@ -19,7 +19,13 @@ from granlab.solvers.alg2 import Alg2Options
 
 from conftest import TINY_SCENE_TOML, run_cli
 
-KINDS = "box, cone, cylinder, ellipsoid, pyramid, sphere"
+KINDS = "{KINDS}"  # the registered container kinds, filled in when a test runs (plugins may add some)
+
+
+def known_kinds() -> str:
+    from granlab.plugins import registry
+
+    return ", ".join(registry().names("container"))
 
 # (name, TOML text, dotted key or None, fragments the message must hold)
 BAD_SCENES = [
@@ -33,7 +39,7 @@ BAD_SCENES = [
     ("missing container kind", "[container]\nradius = 1\n", "container.kind", ["required", f"known kinds: {KINDS}"]),
     ("container not a table", "container = 3\n", "container", ["must be a table", "3 (an integer)"]),
     ("non-positive container size", "[container]\nkind = 'sphere'\nradius = -1\n", "container.radius",
-     ["positive number", "-1"]),
+     ["must be a number > 0", "-1"]),
     ("container size a string", "[container]\nkind = 'box'\nlx = 'wide'\n", "container.lx",
      ["must be a number", "'wide' (a string)"]),
     ("gamma zero", "[container]\nkind = 'box'\n[material]\ngamma = 0\n", "material.gamma", ["must be a number > 0", "got 0"]),
@@ -85,6 +91,7 @@ def test_bad_scene_is_one_clear_error(tmp_path, text, key, fragments):
     assert message.startswith(prefix), message
     assert info.value.key == key
     for fragment in fragments:
+        fragment = fragment.replace(KINDS, known_kinds())
         assert fragment in message, (fragment, message)
 
 
@@ -202,7 +209,7 @@ def test_cli_bad_scene_is_one_line_and_exit_2(tmp_path):
     status, stdout, stderr = run_cli(["run", str(path), "-o", str(out)])
     assert status == 2
     assert stdout == ""
-    assert stderr == f"granlab: error: {path}: container.kind: unknown kind 'cube'; known: {KINDS}\n"
+    assert stderr == f"granlab: error: {path}: container.kind: unknown kind 'cube'; known: {known_kinds()}\n"
     assert not out.exists()
 
 

@@ -22,13 +22,14 @@ BUILTIN_SOLVERS = {"alg2": _alg2}
 
 
 def solver_class(kind: str):
-    """The solver class registered under ``kind``."""
-    try:
-        loader = BUILTIN_SOLVERS[kind]
-    except KeyError:
-        known = ", ".join(sorted(BUILTIN_SOLVERS))
-        raise ValueError(f"unknown solver kind {kind!r}; known: {known}") from None
-    return loader()
+    """The solver class registered under ``kind``: a built-in one above or a plugin's (``granlab.plugins``).
+
+    The built-in loaders are registered through the same hook as a plugin's solvers; an
+    unknown kind is a ValueError listing the known ones with the nearest match.
+    """
+    from ..plugins import registry
+
+    return registry().solver(kind).solver_class()
 
 
 __all__ = ["BUILTIN_SOLVERS", "SolverError", "StepResult", "solver_class"]

@@ -1,0 +1,85 @@
+"""The hooks a granlab plugin implements: every one of them, with its documentation.
+
+A plugin is a module (or any object) with functions marked ``@granlab.hookimpl`` whose
+names are hooks below.  granlab's own containers, schedules and solvers are registered
+through these same hooks (``granlab.builtin_plugins``), before the plugins that installed
+packages declare in the entry-point group ``granlab``::
+
+    # pyproject.toml of a plugin package
+    [project.entry-points.granlab]
+    my_shapes = "my_shapes"          # the module that holds the hook implementations
+
+    # my_shapes.py
+    import granlab
+    from granlab.plugins import ContainerKind
+
+    @granlab.hookimpl
+    def granlab_containers():
+        return [ContainerKind.of(Torus)]
+
+Each registry hook returns an iterable of registrations: named values that declare their
+parameters (:class:`granlab.plugins.Parameter`: type, default, allowed range, one-line
+doc).  Scene keys are validated from those declarations, and ``granlab plugins``
+documents them.  A name registered twice, by whatever two plugins, is an error that names
+both; a hook implementation whose name is not one of the hooks here fails loudly when
+granlab loads the plugin (a misspelled hook would otherwise be silently ignored).
+"""
+
+from __future__ import annotations
+
+import pluggy
+
+#: the project name, which is also the entry-point group plugins are found in
+PROJECT = "granlab"
+
+hookspec = pluggy.HookspecMarker(PROJECT)
+#: the marker plugin authors put on their hook implementations (``granlab.hookimpl``)
+hookimpl = pluggy.HookimplMarker(PROJECT)
+
+
+@hookspec
+def granlab_containers():
+    """Container shapes this plugin provides.
+
+    Return an iterable of :class:`granlab.plugins.ContainerKind`.  A container kind has a
+    ``name`` (the scene's ``container.kind``), a ``factory`` called with the scene's
+    parameters as keywords, the ``parameters`` it declares, and a one-line ``doc``.
+    ``ContainerKind.of(cls)`` reads all of it from a frozen dataclass whose fields are
+    declared with :func:`granlab.plugins.parameter`.
+
+    The factory returns a container: a hashable object (open fractions are cached on it)
+    with ``inside(x, y, z) -> bool array`` (arrays of up to ~2 million points of any
+    shape, broadcast together), ``volume`` (exact) and ``bounds`` (``(lower, upper)``
+    3-vectors of the axis-aligned box the grid covers).  A container may say ``convex =
+    True`` (every vertical line meets it in one segment at every orientation), which lets
+    the ``newton`` solver skip its multi-segment bookkeeping.  ``granlab.testing`` checks
+    a new shape.
+    """
+
+
+@hookspec
+def granlab_schedules():
+    """Rotation schedules this plugin provides.
+
+    Return an iterable of :class:`granlab.plugins.ScheduleKind`.  The factory is called
+    with the declared parameters (the scene's ``[rotation]`` keys besides ``kind``,
+    ``revolutions`` and ``steps_per_revolution``) and returns a schedule: an object with
+    ``orientation(t)`` (the 3x3 rotation from the container frame to the lab frame, lab z
+    up, at rotation angle ``t`` in radians), ``up(t) = orientation(t).T @ e_z`` and
+    ``period`` (the angle after which the orientation repeats, or None when it never
+    does).  The orientation at t = 0 should be the identity: the material starts settled
+    under gravity along the container frame's -z.
+    """
+
+
+@hookspec
+def granlab_solvers():
+    """Eq. 14 solvers this plugin provides.
+
+    Return an iterable of :class:`granlab.plugins.SolverKind`: a ``name`` (the scene's
+    ``solver.kind``) and a ``loader``, a function of no arguments returning the solver
+    class, called only when the solver is used (solvers compile kernels on import).  The
+    class is built as ``Solver(grid, open_frac, gamma, container=..., **options)`` and
+    stepped as ``solver.step(fill, up) -> StepResult`` (``granlab.solvers.base``).  Its
+    parameters default to the fields of the class's ``Options`` dataclass.
+    """
