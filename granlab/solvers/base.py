@@ -21,10 +21,11 @@ class SolverError(RuntimeError):
 class StepResult:
     """One step's outcome.
 
-    ``dissipation`` is the work of dry friction gamma * sum |P_perp q| dV (units of volume
-    times length, with rho g = 1); ``residual`` is the largest of the measured optimality
-    violations that the solver stops on; ``moved`` is the volume of material that changed
-    cell (volume units).
+    Quantities are in cell units (lengths in cells, volumes in cell volumes): the run loop
+    scales them by the cell size.  ``dissipation`` is the work of dry friction
+    gamma * sum |P_perp q| dV (cell volumes times cells, with rho g = 1); ``residual`` is
+    the largest of the measured optimality violations over its tolerance (below 1 when
+    converged); ``moved`` is the volume of material that changed cell (cell volumes).
     """
 
     fill: np.ndarray
