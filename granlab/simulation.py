@@ -94,6 +94,19 @@ def _progress_bar(scene: Scene, enabled: bool):
     )
 
 
+def plugin_provenance(scene: Scene) -> dict[str, str]:
+    """The package and version that provided the scene's container, schedule and solver (dataset attributes)."""
+    from .plugins import registry
+
+    reg = registry()
+    out = {}
+    for category, name in (("container", scene.config["container"]["kind"]), ("schedule", scene.config["rotation"]["kind"]),
+                           ("solver", scene.solver_kind)):
+        provider = reg.get(category, name).provider
+        out[f"{category}_provider"] = f"{provider.package} {provider.version}".strip()
+    return out
+
+
 def run_scene(scene: Scene | Mapping, progress=None) -> xr.Dataset:
     """Run ``scene`` (a :class:`Scene` or a scene dict) and return its run dataset.
 
@@ -177,6 +190,7 @@ def run_scene(scene: Scene | Mapping, progress=None) -> xr.Dataset:
             "loop_seconds": loop_seconds,
             "solver_warning_steps": warning_count,
             "solver_first_warning": first_warning,
+            **plugin_provenance(scene),
         },
     )
     if warning_count:

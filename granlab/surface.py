@@ -75,8 +75,15 @@ def fit_plane(points_lab: np.ndarray) -> PlaneFit:
 
 
 def surface_normal(fill, open_frac, grid, up, min_wall_distance: float = 1.5) -> np.ndarray:
-    """Unit normal of the plane fitted to the free surface (container frame), on the side of ``up``; NaN if no surface."""
+    """Unit normal of the plane fitted to the free surface (container frame), on the side of ``up``; NaN if no surface.
+
+    A surface that runs exactly through cell centres (a settled layer of cells half full)
+    has no crossing of 1/2 between neighbours; it is then found in the fill scaled by
+    ``1 - 1e-9``, which puts it at those centres.
+    """
     pts = surface_points(fill, open_frac, grid, min_wall_distance)
+    if len(pts) < 3:
+        pts = surface_points(np.asarray(fill) * (1 - 1e-9), open_frac, grid, min_wall_distance)
     normal = fit_plane(pts).normal
     return -normal if normal @ np.asarray(up, dtype=float) < 0 else normal
 

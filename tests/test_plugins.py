@@ -433,6 +433,8 @@ def test_a_scene_runs_with_the_example_container(polygon_drum_installed, tmp_pat
                                                                      "radius": 0.5, "length": 0.4}
         volume = ds.material_volume.values
         assert abs(volume[-1] / volume[0] - 1) < 1e-12
+        assert ds.attrs["container_provider"] == "granlab-polygon-drum 0.1.0"
+        assert ds.attrs["schedule_provider"] == ds.attrs["solver_provider"] == f"granlab {granlab.__version__}"
 
 
 def test_the_example_plugins_own_tests_pass(polygon_drum_installed):
