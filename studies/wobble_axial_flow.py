@@ -17,6 +17,13 @@ end slides down along the axis in the flowing layer, so the surface tilts toward
 lab horizontal: tau follows psi, smaller and later.  A fit ``tau = A sin(ratio t - lag) +
 c`` over the last wobble period gives the amplitude A (reported with A / beta) and the lag.
 
+**Quasi-static tilt.**  Material stops drifting along the axis when the surface's line of
+steepest descent is perpendicular to the axis: ``sin tau = sin psi / cos(mu)`` (with
+``tan mu = gamma``), so a drum held at elevation psi ends with its surface tilted by
+``asin(sin psi / cos mu)``, more than psi itself (12.2 degrees for psi = 10, gamma = 0.7).
+The plot shows it as a dotted line; a slow wobble approaches it, a fast one lags and falls
+short.
+
 Writes ``OUT/wobble_axial_flow.png`` (the plot) and ``OUT/summary.json`` (the numbers).
 Runs for minutes (about 0.3-1 s a step with alg2 at n = 24 on 2 cores).
 """
@@ -83,7 +90,16 @@ def main(argv=None):
     parser.add_argument("--beta", type=float, default=10.0)
     parser.add_argument("--ratio", type=float, default=0.25)
     parser.add_argument("--out", default=str(Path(__file__).resolve().parent.parent / "reports" / "wobble"))
+    parser.add_argument("--replot", action="store_true", help="redraw the plot from OUT/summary.json only")
     args = parser.parse_args(argv)
+    if args.replot:
+        out = Path(args.out)
+        summary = json.loads((out / "summary.json").read_text())
+        add_quasi_static(summary)
+        (out / "summary.json").write_text(json.dumps(summary, indent=1))
+        plot(summary, out / "wobble_axial_flow.png")
+        print(f"wrote {out / 'wobble_axial_flow.png'}")
+        return
     warnings.simplefilter("ignore")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -117,9 +133,23 @@ def main(argv=None):
     summary = {"drum": DRUM, "gamma": 0.7, "fill": 0.5, "solver": args.solver, "n": args.n,
                "steps_per_revolution": args.steps_per_revolution, "beta_deg": args.beta, "ratio": args.ratio,
                "cases": results}
+    add_quasi_static(summary)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     plot(summary, out / "wobble_axial_flow.png")
     print(f"wrote {out / 'wobble_axial_flow.png'} and {out / 'summary.json'}")
+
+
+def quasi_static_tilt(psi_deg, gamma: float):
+    """asin(sin psi / cos mu): the surface tilt at which nothing drifts along an axis held at elevation psi."""
+    mu = math.atan(gamma)
+    return np.degrees(np.arcsin(np.clip(np.sin(np.radians(psi_deg)) / math.cos(mu), -1, 1)))
+
+
+def add_quasi_static(summary: dict) -> None:
+    summary["quasi_static_tau_amplitude_deg"] = float(quasi_static_tilt(summary["beta_deg"], summary["gamma"]))
+    for name in ("rock", "precess"):
+        case = summary["cases"][name]
+        case["tau_over_quasi_static"] = case["tau_amplitude_deg"] / summary["quasi_static_tau_amplitude_deg"]
 
 
 def plot(summary: dict, path: Path) -> None:
@@ -134,6 +164,8 @@ def plot(summary: dict, path: Path) -> None:
         case = summary["cases"][name]
         t = case["times_rev"]
         ax.plot(t, case["psi_deg"], "--", color="k", lw=1, label=r"spin axis elevation $\psi$")
+        ax.plot(t, quasi_static_tilt(np.array(case["psi_deg"]), summary["gamma"]), ":", color="k", lw=1,
+                label=r"quasi-static tilt $\arcsin(\sin\psi / \cos\mu)$")
         ax.plot(t, case["tau_deg"], color=colours[name], lw=1.8,
                 label=rf"surface tilt along the axis $\tau$ (amplitude {case['tau_amplitude_deg']:.1f}$^\circ$, "
                       rf"lag {case['tau_lag_deg']:.0f}$^\circ$)")
@@ -141,7 +173,7 @@ def plot(summary: dict, path: Path) -> None:
         ax.plot(fixed["times_rev"], fixed["tau_deg"], color=colours["fixed"], lw=1.2,
                 label=r"$\tau$ with a fixed horizontal axis")
         ax.axhline(0, color="k", lw=0.5)
-        top = 1.9 * max(summary["beta_deg"], float(np.nanmax(np.abs(case["tau_deg"]))))
+        top = 1.9 * max(summary["quasi_static_tau_amplitude_deg"], float(np.nanmax(np.abs(case["tau_deg"]))))
         ax.set_ylim(-top / 1.9 * 1.15, top)
         ax.set_ylabel("degrees")
         ax.set_title(f"{name}: beta = {summary['beta_deg']:g} deg, ratio = {summary['ratio']:g} "
