@@ -1,0 +1,229 @@
+"""Diagnostics on synthetic fields with known answers (granlab/diagnostics.py)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from granlab import diagnostics as D
+from granlab.schedules import rotation_matrix
+
+from synthetic import fill_below, run_dataset
+
+
+def _grid_points(k: float, half: float = 0.3, m: int = 21):
+    u = np.linspace(-half, half, m)
+    X, Y = np.meshgrid(u, u)
+    return np.stack([X.ravel(), Y.ravel(), 0.5 * k * (X**2 + Y**2).ravel()], axis=1)
+
+
+@pytest.mark.parametrize("k", [0.8, -0.8, 2.5])
+def test_paraboloid_sign_convention(k):
+    """z = (k/2)(x^2 + y^2): a bowl for k > 0 has H = -k (concave), a hump H = +k... exactly."""
+    fit = D.fit_quadric(_grid_points(k))
+    assert fit.mean_curvature == pytest.approx(-k, rel=1e-9)
+    assert fit.principal_curvatures == pytest.approx((-k, -k), rel=1e-9)
+    assert D.curvature_word(fit.mean_curvature, 1.0) == ("concave" if k > 0 else "convex")
+    assert fit.quadric_rms < 1e-12
+
+
+def test_tilted_paraboloid_keeps_its_curvature():
+    """Turned by 30 degrees, the paraboloid's plane is inclined 30 degrees and its curvature unchanged."""
+    R = rotation_matrix(np.array([1.0, 0.0, 0.0]), math.radians(30))
+    fit = D.fit_quadric(_grid_points(-1.2) @ R.T + [0.1, -0.2, 0.3])
+    assert fit.inclination_deg == pytest.approx(30.0, abs=1e-9)
+    assert fit.mean_curvature == pytest.approx(1.2, rel=1e-9)
+
+
+def test_saddle_has_zero_mean_curvature():
+    u = np.linspace(-0.3, 0.3, 15)
+    X, Y = np.meshgrid(u, u)
+    pts = np.stack([X.ravel(), Y.ravel(), 0.5 * (X**2 - Y**2).ravel()], axis=1)
+    fit = D.fit_quadric(pts)
+    assert abs(fit.mean_curvature) < 1e-9
+    assert fit.principal_curvatures == pytest.approx((1.0, -1.0), abs=1e-9)
+
+
+def test_sphere_cap_is_convex_with_curvature_one_over_radius():
+    R = 2.0
+    u = np.linspace(-0.4, 0.4, 25)
+    X, Y = np.meshgrid(u, u)
+    pts = np.stack([X.ravel(), Y.ravel(), np.sqrt(R**2 - X**2 - Y**2).ravel()], axis=1)
+    fit = D.fit_quadric(pts)
+    assert fit.mean_curvature == pytest.approx(1 / R, rel=0.02)
+
+
+def test_too_few_points_give_nan():
+    fit = D.fit_quadric(np.zeros((4, 3)))
+    assert math.isnan(fit.mean_curvature)
+    assert D.curvature_word(fit.mean_curvature, 1.0) == "unknown"
+
+
+def _one_frame(height_fn, **kw):
+    f = fill_below(height_fn)
+    return run_dataset([f, f], [0, 1], 8, **kw)
+
+
+def test_plane_fill_inclination_and_flat():
+    slope = math.tan(math.radians(20))
+    ds = _one_frame(lambda x, y: 0.05 + slope * x)
+    fit = D.fit_quadric(D.snapshot_surface(ds, 1))
+    assert fit.inclination_deg == pytest.approx(20.0, abs=0.1)
+    assert abs(fit.mean_curvature) * 1.0 < 0.02  # container size 1: flat
+    assert fit.plane_rms < 0.1 / 16  # the linear interpolation of the level set: ~0.05 cell
+
+
+@pytest.mark.parametrize("k", [1.5, -1.5])
+def test_curved_fill_sign_and_size(k):
+    """A bowl (k > 0) and a hump of curvature 1.5/m in a 16-cell box: H = -k within 10 %."""
+    ds = _one_frame(lambda x, y: 0.5 * k * (x**2 + y**2) - k * 0.04)
+    fit = D.fit_quadric(D.snapshot_surface(ds, 1))
+    assert fit.mean_curvature == pytest.approx(-k, rel=0.1)
+
+
+def test_lab_frame_uses_the_orientation():
+    """A surface tilted 20 degrees in the container, seen through R = Rot(y, 20 deg), is level in the lab."""
+    slope = math.tan(math.radians(20))
+    f = fill_below(lambda x, y: slope * x)
+    R = rotation_matrix(np.array([0.0, 1.0, 0.0]), math.radians(20))  # turns +x up by... check the sign below
+    ds = run_dataset([f, f], [0, 1], 8, orientations=np.stack([np.eye(3), R]))
+    incl = D.fit_quadric(D.snapshot_surface(ds, 1)).inclination_deg
+    R2 = rotation_matrix(np.array([0.0, 1.0, 0.0]), math.radians(-20))
+    ds2 = run_dataset([f, f], [0, 1], 8, orientations=np.stack([np.eye(3), R2]))
+    incl2 = D.fit_quadric(D.snapshot_surface(ds2, 1)).inclination_deg
+    assert sorted([incl, incl2]) == pytest.approx([0.0, 40.0], abs=0.15)
+
+
+def test_free_surface_area():
+    flat = fill_below(lambda x, y: 0.013 + 0 * x)  # a partly filled layer
+    assert D.free_surface_area(flat, np.ones_like(flat), 1 / 16) == pytest.approx(1.0, rel=1e-9)
+    tilted = fill_below(lambda x, y: 0.3 * x + 0.02 * y)
+    exact = math.sqrt(1 + 0.3**2 + 0.02**2)
+    assert D.free_surface_area(tilted, np.ones_like(tilted), 1 / 16) == pytest.approx(exact, rel=0.05)
+
+
+def test_distance_is_moved_volume_over_material_volume():
+    a = fill_below(lambda x, y: 0.0 * x)
+    b = fill_below(lambda x, y: 0.0625 + 0.0 * x)  # one cell higher: 1/16 m^3 more material
+    ds = run_dataset([a, b], [0, 8], 8)
+    steps, times, d = D._pair_distance(ds, 8)
+    assert list(steps) == [8]
+    assert d[0] == pytest.approx(0.0625 / (b.sum() / 16**3), rel=1e-12)
+
+
+def _base(k, spr):
+    """The periodic state of phase k: a plane whose tilt swings with the phase."""
+    tilt = math.radians(25 + 5 * math.sin(2 * math.pi * k / spr))
+    return lambda x, y: math.tan(tilt) * x
+
+
+def _transient_run(spr=8, revolutions=4, settle_step=12, offset=0.2, every=1, drift=0.0):
+    steps = list(range(0, spr * revolutions + 1, every))
+    fills = []
+    for k in steps:
+        # a surface that rises by `bump` at x > 0, less and less until settle_step, and by `drift` more each step
+        bump = offset * max(0.0, 1 - k / settle_step) + drift * k
+        base = _base(k, spr)
+        fills.append(fill_below(lambda x, y, base=base, bump=bump: base(x, y) + bump * (x > 0)))
+    return run_dataset(fills, steps, spr)
+
+
+def test_periodic_after_known_revolutions():
+    """States repeat exactly from step 12 = 1.5 revolutions on: d = 0 from step 20, periodic after 2 revolutions."""
+    ds = _transient_run()
+    per = D.periodicity(ds)
+    assert per.period == pytest.approx(2 * math.pi)
+    assert per.period_source == "schedule"
+    assert per.lag_steps == 8
+    late = per.times >= 2 * math.pi * 20 / 8 - 1e-9
+    assert np.all(per.distance[late] < 1e-12)
+    assert per.distance[~late].min() > per.tolerance
+    assert per.periodic_from == pytest.approx(2 * math.pi * 1.5)
+    assert per.periodic_after_revolutions == 2
+    assert per.verdict.startswith("periodic after 2 revolutions")
+
+
+def test_tolerance_is_a_hundredth_of_a_cell_over_the_surface():
+    ds = _transient_run()
+    per = D.periodicity(ds)
+    f = ds.fill[-1].values
+    volume = float(ds.material_volume.values[-1])
+    expected = 0.01 * (1 / 16) * D.free_surface_area(f, np.ones_like(f), 1 / 16) / volume
+    assert per.tolerance == pytest.approx(expected)
+    assert per.tolerance_cells == D.TOLERANCE_CELLS
+
+
+def test_not_periodic_when_still_changing():
+    ds = _transient_run(drift=0.002)  # 0.03 cell a step
+    per = D.periodicity(ds)
+    assert per.periodic_after_revolutions is None
+    assert per.verdict.startswith("not periodic within this run")
+
+
+def test_periodic_only_if_below_for_a_whole_period():
+    """Settling one step before the end is not enough: d must stay below the tolerance for a whole period."""
+    ds = _transient_run(revolutions=3, settle_step=23)  # repeats from step 23: d = 0 only at step 31 > end 24
+    assert D.periodicity(ds).periodic_after_revolutions is None
+
+
+def test_detected_period_when_the_schedule_is_unknown():
+    """A schedule that cannot be rebuilt here: the period is found in the data (half a revolution)."""
+    spr = 8
+    steps = list(range(0, 4 * spr + 1))
+    fills = [fill_below(_base(2 * k, spr)) for k in steps]  # the state repeats every 4 steps
+    ds = run_dataset(fills, steps, spr, rotation={"kind": "no_such_schedule"})
+    assert D.schedule_period(ds) is None
+    per = D.periodicity(ds)
+    assert per.period_source == "detected"
+    assert per.period == pytest.approx(math.pi)
+    assert per.periodic_after_revolutions == 0
+
+
+def test_schedule_periods_from_the_config():
+    ds = _transient_run(revolutions=1)
+    cfg = json.loads(ds.attrs["scene_config"])
+    cfg["rotation"] = {"kind": "wobbled_axis", "ratio": 0.25, "revolutions": 1, "steps_per_revolution": 8}
+    ds.attrs["scene_config"] = json.dumps(cfg)
+    assert D.schedule_period(ds) == pytest.approx(8 * math.pi)
+    cfg["rotation"] = {"kind": "sequence", "revolutions": 1, "steps_per_revolution": 8}
+    ds.attrs["scene_config"] = json.dumps(cfg)
+    assert D.schedule_period(ds) == pytest.approx(3 * math.pi)
+
+
+def test_run_shorter_than_two_periods():
+    ds = _transient_run(revolutions=1)
+    ds.attrs["scene_config"] = ds.attrs["scene_config"].replace('"fixed_axis"', '"wobbled_axis"')
+    per = D.periodicity(ds)  # wobbled with the default ratio 1/4: period 4 revolutions, the run has 1
+    assert per.period == pytest.approx(8 * math.pi)
+    assert len(per.distance) == 0
+    assert per.verdict.startswith("not periodic within this run")
+
+
+def test_diagnose_over_the_last_period():
+    ds = _transient_run()
+    diag = D.diagnose(ds)
+    ph = diag.phase
+    assert ph.start == pytest.approx(2 * math.pi * 3)
+    assert len(ph.frame_index) == 8 and ph.frame_phase[-1] == pytest.approx(2 * math.pi)
+    expected = [25 + 5 * math.sin(2 * math.pi * k / 8) for k in range(25, 33)]
+    # the level set's linear interpolation of volume fractions errs by ~0.1 cell at a wall-clipped edge: ~0.3 deg here
+    assert ph.inclination_deg == pytest.approx(expected, abs=0.5)
+    assert len(ph.step_time) == 8 and list(ph.solver_iterations) == list(range(25, 33))
+    s = diag.scalars
+    assert s["periodic_after_revolutions"] == 2 and s["period_revolutions"] == 1.0
+    assert s["solver_iterations_total"] == sum(range(1, 33))
+    assert s["flat_phases"] == 8
+    summary = diag.summary()
+    json.dumps(summary, allow_nan=False)  # plain JSON
+    assert len(summary["phase_series"]["inclination_deg"]) == 8
+
+
+def test_sweep_table():
+    rows = [{"config": {"material": {"fill": f}, "grid": {"n": 8}}, "diagnostics": {"inclination_mean_deg": f * 10}}
+            for f in (0.3, 0.5)]
+    table = D.sweep_table(rows, ["material.fill", "grid.n", "no.such"], columns=("inclination_mean_deg",))
+    assert table == [{"material.fill": 0.3, "grid.n": 8, "no.such": None, "inclination_mean_deg": 3.0},
+                     {"material.fill": 0.5, "grid.n": 8, "no.such": None, "inclination_mean_deg": 5.0}]
