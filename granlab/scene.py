@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from .containers import Container, ContainerError
-from .plugins import ParameterError, registry, solver_parameters, to_config
+from .plugins import PATH, ParameterError, registry, solver_parameters, to_config
 from .plugins import describe as _describe
 from .plugins import is_integer as _is_integer
 from .plugins import is_number as _is_number
@@ -97,6 +97,8 @@ class Scene:
     solver_options: dict
     output_every: int
     overridden: tuple = field(default=(), repr=False)
+    #: the values a study's sweep gave this run ({dotted key: value}); empty outside a sweep
+    swept: dict = field(default_factory=dict)
 
     @property
     def n_steps(self) -> int:
@@ -116,6 +118,33 @@ class Scene:
     def sha256(self) -> str:
         """SHA-256 hex digest of :meth:`config_json`."""
         return hashlib.sha256(self.config_json().encode()).hexdigest()
+
+    def content_config(self) -> dict:
+        """:attr:`config` with every file named by its content, not its location.
+
+        ``config`` records a mesh (any parameter of type ``path``) by its absolute path,
+        which is provenance; two copies of one file in two folders are the same run, so
+        this form replaces each such value by ``"sha256:<digest of the file's bytes>"``.
+        The result store keys runs on it (:meth:`granlab.store.Store.key`).
+        """
+        config = json.loads(self.config_json())
+        reg = registry()
+        for section, category in (("container", "container"), ("rotation", "schedule"), ("solver", "solver")):
+            table = config[section]
+            kind = reg.get(category, table["kind"])
+            params = kind.resolved_parameters() if category == "solver" else kind.parameters
+            for p in params or ():
+                if p.type is PATH and isinstance(table.get(p.name), str):
+                    table[p.name] = "sha256:" + _file_sha256(table[p.name])
+        return config
+
+
+def _file_sha256(path: str) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def canonical_json(config: Mapping) -> str:
@@ -175,13 +204,21 @@ def _read_source(path_or_str) -> tuple[str, str, str]:
     )
 
 
-def scene_from_dict(d: Mapping, source: str = "<dict>", overrides=None, name: str | None = None) -> Scene:
-    """Check a scene given as a dict (the parsed TOML) and resolve its defaults."""
+def scene_from_dict(d: Mapping, source: str = "<dict>", overrides=None, name: str | None = None,
+                    notes: Mapping[str, str] | None = None, extra_sections=()) -> Scene:
+    """Check a scene given as a dict (the parsed TOML) and resolve its defaults.
+
+    ``notes`` maps dotted keys to where their value came from (a study's sweep): an error
+    about such a key says so, as it says ``set by --set`` for an override.
+    ``extra_sections`` are top-level tables the caller reads itself (a study's ``[study]``,
+    ``[sweep]``, ``[store]``): they are left alone, and offered in suggestions.
+    """
     if not isinstance(d, Mapping):
         raise SceneError(source, None, f"a scene must be a table (dict), got {type(d).__name__}")
-    raw = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in d.items()}
+    raw = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in d.items() if k not in extra_sections}
     overridden = apply_overrides(raw, overrides, source)
-    return _Checker(source, overridden, _base_dir(source)).scene(raw, name or Path(source).stem.strip("<>") or "scene")
+    checker = _Checker(source, overridden, _base_dir(source), notes, extra_sections)
+    return checker.scene(raw, name or Path(source).stem.strip("<>") or "scene")
 
 
 def _base_dir(source: str) -> Path:
@@ -241,14 +278,18 @@ def _suggest(word: str, allowed) -> str:
 class _Checker:
     """Checks one scene dict; every error carries the source and the dotted key."""
 
-    def __init__(self, source: str, overridden: dict, base_dir: Path | None = None):
+    def __init__(self, source: str, overridden: dict, base_dir: Path | None = None, notes=None, extra_sections=()):
         self.source = source
         self.overridden = overridden
         self.base_dir = base_dir or Path.cwd()
+        self.notes = dict(notes or {})
+        self.extra_sections = tuple(extra_sections)
 
     def error(self, key: str | None, message: str) -> SceneError:
         if key in self.overridden:
             message += f" (set by --set {key}={self.overridden[key]!r})"
+        elif key in self.notes:
+            message += f" ({self.notes[key]})"
         return SceneError(self.source, key, message)
 
     def table(self, raw: dict, section: str) -> dict:
@@ -289,7 +330,7 @@ class _Checker:
     def scene(self, raw: dict, name: str) -> Scene:
         for section in raw:
             if section not in SECTIONS:
-                raise self.error(section, f"unknown section{_suggest(section, SECTIONS)}")
+                raise self.error(section, f"unknown section{_suggest(section, SECTIONS + self.extra_sections)}")
         container, container_cfg = self.container(self.table(raw, "container"))
         material = self.material(self.table(raw, "material"))
         schedule, rotation = self.rotation(self.table(raw, "rotation"))

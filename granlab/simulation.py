@@ -21,6 +21,7 @@ the first message, and ``run_scene`` issues one summary warning at the end.
 
 from __future__ import annotations
 
+import datetime
 import inspect
 import math
 import sys
@@ -107,6 +108,11 @@ def plugin_provenance(scene: Scene) -> dict[str, str]:
     return out
 
 
+def _now() -> str:
+    """The time now, UTC, ISO 8601 to the millisecond."""
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="milliseconds")
+
+
 def run_scene(scene: Scene | Mapping, progress=None) -> xr.Dataset:
     """Run ``scene`` (a :class:`Scene` or a scene dict) and return its run dataset.
 
@@ -115,6 +121,7 @@ def run_scene(scene: Scene | Mapping, progress=None) -> xr.Dataset:
     """
     if isinstance(scene, Mapping):
         scene = scene_from_dict(scene)
+    start_time = _now()
     setup_start = time.perf_counter()
     run = build_run(scene)
     setup_seconds = time.perf_counter() - setup_start
@@ -176,6 +183,7 @@ def run_scene(scene: Scene | Mapping, progress=None) -> xr.Dataset:
         if bar is not None:
             bar.close()
     loop_seconds = time.perf_counter() - loop_start
+    end_time = _now()
 
     ds = build_dataset(
         scene,
@@ -186,6 +194,9 @@ def run_scene(scene: Scene | Mapping, progress=None) -> xr.Dataset:
         np.stack(snapshots),
         extra_attrs={
             "initial_level": run.initial_level,
+            "start_time": start_time,
+            "end_time": end_time,
+            "wall_time_seconds": time.perf_counter() - setup_start,
             "setup_seconds": setup_seconds,
             "loop_seconds": loop_seconds,
             "solver_warning_steps": warning_count,
