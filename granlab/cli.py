@@ -4,6 +4,8 @@
 
     granlab run SCENE [-o OUT.nc] [--set KEY=VALUE ...] [--quiet]
     granlab plugins [--json]
+    granlab study FILE.toml [--store DIR] [--force] [--dry-run] [--jobs N] [--scheduler [ADDRESS]]
+                  [--no-report] [--set KEY=VALUE ...] [--quiet]
 
 SCENE is a TOML file or the name of an embedded scene (``granlab/scenes/NAME.toml``).
 Bad input is one line on stderr, ``granlab: error: FILE: KEY: message``, and exit status 2;
@@ -63,6 +65,7 @@ def _parser() -> argparse.ArgumentParser:
         "provides it and its parameters (type and range, default, doc).",
     )
     listing.add_argument("--json", action="store_true", help="print the listing as JSON")
+    _study_parser(sub)
     return parser
 
 
@@ -82,6 +85,8 @@ def main(argv=None) -> int:
         return _run(args, argv)
     if args.command == "plugins":
         return _plugins(args)
+    if args.command == "study":
+        return _study(args)
     return EXIT_USAGE  # pragma: no cover - argparse rejects unknown commands
 
 
@@ -151,6 +156,123 @@ def _run(args, argv) -> int:
     if not args.quiet:
         print(f"wrote {out.resolve()}")
         print(summary(ds))
+    return 0
+
+
+# -- granlab study -------------------------------------------------------------------------
+
+
+def _study_parser(sub) -> None:
+    study = sub.add_parser(
+        "study",
+        help="run every run of a study that is not in the store yet, then write its report",
+        description="Run every run of a study (a scene plus a sweep) that is not complete in the result store, "
+        "then write the study's report. A rerun of a finished study runs nothing.",
+    )
+    study.add_argument("study", metavar="FILE.toml", help="study file (a scene plus [study], [sweep], [store])")
+    study.add_argument("--store", metavar="DIR", help="result store folder (default: [store] path, else ./results)")
+    study.add_argument("--force", action="store_true", help="rerun the runs already in the store")
+    study.add_argument("--dry-run", action="store_true", help="list what would run; run and write nothing")
+    study.add_argument("-j", "--jobs", type=_positive_int, default=1, metavar="N",
+                       help="runs at once, each in its own process (numba threads per run: cores / N)")
+    study.add_argument("--scheduler", nargs="?", const="local", default=None, metavar="ADDRESS",
+                       help="send the runs to the dask.distributed scheduler at ADDRESS (e.g. tcp://host:8786); "
+                       "without ADDRESS, to a local dask cluster of --jobs workers")
+    study.add_argument("--no-report", action="store_true", help="do not write the report at the end")
+    study.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
+                       help="override a scene key of every run, e.g. --set grid.n=24; repeatable")
+    study.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+    return value
+
+
+def _study(args) -> int:
+    from .store import Store, StoreError
+    from .study import StudyError, check_memory, estimated_bytes, load_study, run_study
+
+    try:
+        study = load_study(args.study, overrides=args.overrides)
+        check_memory(study, jobs=1 if args.dry_run else args.jobs)
+    except (SceneError, ContainerError, ScheduleError, ValueError) as e:
+        _error(str(e) if isinstance(e, SceneError) else f"{args.study}: {e}")
+        return EXIT_USAGE
+    store_path = Path(args.store).expanduser().absolute() if args.store else study.store_path
+    if store_path.exists() and not store_path.is_dir():
+        where = "--store" if args.store else ("store.path" if study.store_from_file else "store")
+        _error(f"{args.study}: {where}: the store must be a folder; {store_path} is a file")
+        return EXIT_USAGE
+    store = Store(store_path)
+    total = len(study.runs)
+    if not study.sweep:
+        shape = "no sweep"
+    elif study.mode == "zip":
+        shape = f"zip of {', '.join(study.sweep)} ({len(next(iter(study.sweep.values())))} values each)"
+    else:
+        shape = "product of " + " x ".join(f"{k} ({len(v)})" for k, v in study.sweep.items())
+    print(f"study {study.name}: {total} run{'s' if total != 1 else ''} ({shape}); store {store.path}")
+    keys = [store.key(scene) for scene in study.runs]
+    done = [k for k in keys if store.is_complete(k)]
+
+    if args.dry_run:
+        for scene, key in zip(study.runs, keys):
+            state = "stored " if key in done and not args.force else "would run"
+            print(f"  {state:<9}  {key}  {study.run_label(scene)}  (n = {scene.n}, {scene.n_steps} steps, "
+                  f"solver {scene.solver_kind}, ~{estimated_bytes(scene) / 2**20:.0f} MB)")
+        would = total if args.force else total - len(done)
+        print(f"dry run: {would} would run, {total - would} already in the store; nothing run or written")
+        return 0
+    if len(done) == total and not args.force:
+        print(f"nothing to run: all {total} runs are complete in {store.path} (--force reruns them)")
+        return _study_report(study, store, args)
+
+    todo = total if args.force else total - len(done)
+    how = (f" on dask ({args.scheduler})" if args.scheduler else f", {args.jobs} at once" if args.jobs > 1 else "")
+    print(f"running {todo} run{'s' if todo != 1 else ''}{how}; {total - todo} already in the store", flush=True)
+    try:
+        outcome = run_study(study, store, force=args.force, jobs=args.jobs, scheduler=args.scheduler,
+                            progress=not args.quiet, echo=lambda line: print("  " + line, flush=True))
+    except (StudyError, StoreError) as e:
+        _error(str(e))
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        _error("interrupted; the runs completed so far are in the store, a rerun goes on from there")
+        return 130
+    failed = len(outcome.failed)
+    print(f"ran {len(outcome.ran)} run{'s' if len(outcome.ran) != 1 else ''} in {outcome.seconds:.1f} s; "
+          f"{len(outcome.skipped)} already in the store; {failed} failed")
+    complete = sum(store.is_complete(k) for k in keys)
+    print(f"results: {store.path} ({complete} of {total} runs complete)")
+    status = _study_report(study, store, args)
+    return EXIT_FAILURE if failed else status
+
+
+def _study_report(study, store, args) -> int:
+    """The report stage, when granlab.report provides ``write_report`` and --no-report is not given."""
+    if args.no_report:
+        return 0
+    try:
+        from .report import write_report
+    except ModuleNotFoundError as e:
+        if e.name != f"{__package__}.report":
+            raise
+        return 0
+    except ImportError:  # granlab.report exists but has no write_report (yet)
+        return 0
+    try:
+        written = write_report(study, store, out_dir=None)
+    except Exception as e:  # noqa: BLE001 - the runs are stored; say why the report failed, with no traceback
+        _error(f"{study.path}: report: {type(e).__name__}: {e}")
+        return EXIT_FAILURE
+    if written:
+        print(f"report: {written}")
     return 0
 
 

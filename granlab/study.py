@@ -1,0 +1,583 @@
+"""Studies: one scene plus a sweep, checked in full, run into a result store.
+
+A study file is a scene file (:mod:`granlab.scene`) with up to three more tables::
+
+    [study]
+    name = "exact_planes"                 # default: the file's stem
+    description = "what the study is for"
+
+    [sweep]                               # optional: dotted scene keys -> lists of values
+    "material.fill" = [0.3, 0.5]
+    "container.kind" = ["cylinder", "sphere"]
+    mode = "product"                      # the default; "zip" pairs the i-th values instead
+
+    [store]
+    path = "../results"                   # optional; relative to the study file (default:
+                                          # results/ in the working directory)
+
+``material.fill = [...]`` (a TOML dotted key, a nested table) means the same as
+``"material.fill" = [...]``.  :func:`load_study` checks everything before anything runs:
+the TOML, the study's own keys, every run's scene (through the scene checker, so an error
+about a swept value says which sweep it came from), duplicate runs, and whether the
+largest run fits this machine's memory.  Every problem is a :class:`StudyError` (a
+:class:`~granlab.scene.SceneError`) naming the file, the key and what is allowed.
+
+:func:`run_study` runs the runs that are not in the store yet (:mod:`granlab.store`), in
+this process, in a pool of processes (``jobs``), or on a dask.distributed cluster
+(``scheduler``), and returns a :class:`StudyOutcome`.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import sys
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from .plugins import describe
+from .scene import SECTIONS, Scene, SceneError, _suggest, apply_overrides, canonical_json, parse_override, scene_from_dict
+
+#: the study's own tables, besides the scene's sections
+STUDY_SECTIONS = ("study", "sweep", "store")
+STUDY_KEYS = {"name": str, "description": str}
+STORE_KEYS = {"path": str}
+SWEEP_MODES = ("product", "zip")
+
+#: default store folder, in the working directory
+DEFAULT_STORE = "results"
+
+# Memory a run needs, measured with alg2 (peak RSS over a run, n = 32..96, box and sphere):
+# about 550 bytes a cell for the grid, the open fractions and the solver, plus 16 bytes a
+# cell per kept snapshot (the snapshot list and the stacked dataset array), on top of the
+# ~160 MB an interpreter with numba, xarray and the kernels loaded takes.
+BYTES_PER_CELL = 600
+BYTES_PER_CELL_SNAPSHOT = 16
+BYTES_PROCESS = 200 * 2**20
+
+
+class StudyError(SceneError):
+    """A study that cannot run: names the file, the dotted key and what is allowed."""
+
+
+@dataclass
+class Study:
+    """A checked study: its runs as resolved scenes, in sweep order.
+
+    ``sweep`` maps each swept dotted key to its list of values; each run's ``swept``
+    holds the values it got.  ``store_path`` is ``[store] path`` resolved against the
+    study file, else ``results/`` in the working directory.
+    """
+
+    name: str
+    description: str
+    path: Path
+    sweep: dict[str, list]
+    mode: str
+    runs: list[Scene]
+    store_path: Path
+    store_from_file: bool = False
+    overrides: tuple = ()
+
+    def run_label(self, scene: Scene) -> str:
+        """``name`` plus the swept values, for listings: ``exact_planes_2 [material.fill=0.5]``."""
+        if not scene.swept:
+            return scene.name
+        values = ", ".join(f"{k}={_value_text(v)}" for k, v in scene.swept.items())
+        return f"{scene.name} [{values}]"
+
+
+def _value_text(value) -> str:
+    return canonical_json(value) if not isinstance(value, str) else value
+
+
+# -- loading -----------------------------------------------------------------------------
+
+
+def load_study(path, overrides=(), memory_available: int | None = None) -> Study:
+    """Read and check the study file at ``path``; ``overrides`` are ``--set`` strings (or a mapping).
+
+    Raises :class:`StudyError` (or :class:`~granlab.scene.SceneError`) for any problem;
+    nothing is run or written.  ``memory_available`` (bytes) replaces this machine's
+    available memory in the memory check.
+    """
+    path = Path(path)
+    source = str(path)
+    if path.is_dir():
+        raise StudyError(source, None, "is a directory, not a study file")
+    if not path.is_file():
+        raise StudyError(source, None, "no such study file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise StudyError(source, None, f"cannot read: {e}") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise StudyError(source, None, f"not valid TOML: {e}") from None
+    study = study_from_dict(raw, source, overrides)
+    check_memory(study, jobs=1, available=memory_available)
+    return study
+
+
+def study_from_dict(raw: dict, source: str, overrides=()) -> Study:
+    """Check a parsed study file; ``source`` is its path (relative paths are read from its folder)."""
+    base = Path(source).resolve().parent if Path(source).is_file() else Path.cwd()
+    meta = _table(raw, "study", source)
+    _check_keys(meta, "study", STUDY_KEYS, source)
+    name = meta.get("name", Path(source).stem)
+    if not name.strip() or any(c in name for c in "/\\\0"):
+        raise StudyError(source, "study.name", f"must be a non-empty name without slashes, got {name!r}")
+    description = meta.get("description", "")
+    store_table = _table(raw, "store", source)
+    _check_keys(store_table, "store", STORE_KEYS, source)
+    if "path" in store_table:
+        if not store_table["path"].strip():
+            raise StudyError(source, "store.path", "must name a folder, got an empty string")
+        store_path = (base / Path(store_table["path"]).expanduser()).resolve()
+    else:
+        store_path = (Path.cwd() / DEFAULT_STORE).resolve()
+    mode, sweep = _sweep(_table(raw, "sweep", source), source)
+
+    scene_raw = {k: v for k, v in raw.items() if k not in STUDY_SECTIONS}
+    scene_raw = {k: (dict(v) if isinstance(v, dict) else v) for k, v in scene_raw.items()}
+    overridden = _apply_study_overrides(scene_raw, overrides, sweep, source)
+    points = _points(sweep, mode, source)
+    runs = []
+    width = len(str(len(points)))
+    for i, point in enumerate(points):
+        run_raw = {k: (dict(v) if isinstance(v, dict) else v) for k, v in scene_raw.items()}
+        apply_overrides(run_raw, point, source)
+        notes = {k: f"set by --set {k}={v!r}" for k, v in overridden.items()}
+        notes.update({k: f"run {i + 1} of {len(points)}, from [sweep] {k} = {_value_text(sweep[k])}" for k in point})
+        run_name = name if len(points) == 1 and not sweep else f"{name}_{i + 1:0{width}d}"
+        scene = scene_from_dict(run_raw, source=source, overrides=None, name=run_name, notes=notes,
+                                extra_sections=STUDY_SECTIONS)
+        scene.overridden = tuple(overridden)
+        scene.swept = dict(point)
+        runs.append(scene)
+    _check_duplicates(runs, source)
+    return Study(name=name, description=description, path=Path(source), sweep=sweep, mode=mode, runs=runs,
+                 store_path=store_path, store_from_file="path" in store_table, overrides=tuple(overridden))
+
+
+def _table(raw: dict, section: str, source: str) -> dict:
+    value = raw.get(section, {})
+    if not isinstance(value, dict):
+        raise StudyError(source, section, f"must be a table ([{section}]), got {describe(value)}")
+    return dict(value)
+
+
+def _check_keys(table: dict, section: str, allowed: dict, source: str) -> None:
+    for key, value in table.items():
+        if key not in allowed:
+            raise StudyError(source, f"{section}.{key}", f"unknown key{_suggest(key, allowed)}")
+        if not isinstance(value, allowed[key]):
+            raise StudyError(source, f"{section}.{key}", f"must be a string, got {describe(value)}")
+
+
+def _sweep(table: dict, source: str) -> tuple[str, dict[str, list]]:
+    """``[sweep]`` -> (mode, {dotted key: values}); nested tables (TOML dotted keys) are flattened."""
+    mode = table.pop("mode", "product")
+    if not isinstance(mode, str):
+        raise StudyError(source, "sweep.mode", f"must be 'product' or 'zip', got {describe(mode)}")
+    if mode not in SWEEP_MODES:
+        raise StudyError(source, "sweep.mode", f"unknown sweep mode {mode!r}{_suggest(mode, SWEEP_MODES)}")
+    sweep: dict[str, list] = {}
+    for key, value in table.items():
+        if isinstance(value, dict) and "." not in key:
+            for sub, subvalue in value.items():
+                sweep[f"{key}.{sub}"] = subvalue
+        else:
+            sweep[key] = value
+    for key, values in sweep.items():
+        where = f"sweep.{key}"
+        parts = key.split(".")
+        if len(parts) != 2 or not all(parts):
+            raise StudyError(source, where, "a sweep key names one scene key as section.key, e.g. \"material.fill\" "
+                                            f"(sections: {', '.join(SECTIONS)})")
+        if parts[0] not in SECTIONS:
+            raise StudyError(source, where, f"unknown section '{parts[0]}'{_suggest(parts[0], SECTIONS)}")
+        if isinstance(values, dict):
+            raise StudyError(source, where, f"must be a list of values, got a table {describe(values)}")
+        if not isinstance(values, list):
+            raise StudyError(source, where, f"must be a list of values, e.g. [0.3, 0.5], got {describe(values)}")
+        if not values:
+            raise StudyError(source, where, "must list at least one value, got []")
+    return mode, sweep
+
+
+def _points(sweep: dict[str, list], mode: str, source: str) -> list[dict[str, Any]]:
+    """The sweep's runs as {dotted key: value}: the product of the lists, or their zip."""
+    if not sweep:
+        return [{}]
+    keys = list(sweep)
+    if mode == "zip":
+        lengths = {k: len(v) for k, v in sweep.items()}
+        if len(set(lengths.values())) > 1:
+            listed = ", ".join(f"{k}: {n}" for k, n in lengths.items())
+            raise StudyError(source, "sweep", f"in zip mode every list has the same length; got {listed} values "
+                                              "(or use mode = \"product\")")
+        return [dict(zip(keys, values)) for values in zip(*sweep.values())]
+    return [dict(zip(keys, values)) for values in itertools.product(*sweep.values())]
+
+
+def _apply_study_overrides(scene_raw: dict, overrides, sweep: dict, source: str) -> dict:
+    if not overrides:
+        return {}
+    items = list(overrides.items()) if isinstance(overrides, dict) else [parse_override(o, "--set") for o in overrides]
+    for key, _ in items:
+        if key in sweep:
+            raise StudyError(source, key, f"is swept in [sweep] ({_value_text(sweep[key])}); --set cannot also set it "
+                                          "(change the sweep instead)")
+        if key.split(".")[0] in STUDY_SECTIONS:
+            raise StudyError(source, key, "--set sets scene keys only (use --store DIR for the store)")
+    return apply_overrides(scene_raw, dict(items), "--set")
+
+
+def _check_duplicates(runs: list[Scene], source: str) -> None:
+    seen: dict[str, int] = {}
+    for i, scene in enumerate(runs):
+        digest = canonical_json(scene.content_config())
+        if digest in seen:
+            j = seen[digest]
+            raise StudyError(
+                source, "sweep",
+                f"runs {j + 1} and {i + 1} resolve to the same configuration ({_point_text(runs[j])} and "
+                f"{_point_text(scene)}); remove the duplicate value",
+            )
+        seen[digest] = i
+
+
+def _point_text(scene: Scene) -> str:
+    return ", ".join(f"{k}={_value_text(v)}" for k, v in scene.swept.items()) or "no swept values"
+
+
+# -- memory ------------------------------------------------------------------------------
+
+
+def grid_cells(scene: Scene) -> int:
+    """Cells of the run's grid (as :meth:`granlab.geometry.Grid.around` builds it), without building it."""
+    lo, hi = scene.container.bounds
+    size = [float(b - a) for a, b in zip(lo, hi)]
+    h = max(size) / scene.n
+    return math.prod(max(1, math.ceil(s / h - 1e-9)) for s in size)
+
+
+def snapshot_count(scene: Scene) -> int:
+    steps = scene.n_steps
+    return steps // scene.output_every + 1 + (1 if steps % scene.output_every else 0)
+
+
+def estimated_bytes(scene: Scene) -> int:
+    """Peak memory of one run, estimated from its grid and snapshot count (see ``BYTES_PER_CELL``)."""
+    cells = grid_cells(scene)
+    return BYTES_PROCESS + cells * (BYTES_PER_CELL + BYTES_PER_CELL_SNAPSHOT * snapshot_count(scene))
+
+
+def available_memory() -> int:
+    """Bytes of memory available to new work: /proc/meminfo's MemAvailable, else free physical pages."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not a POSIX system
+        return 1 << 62
+
+
+def _gb(n: float) -> str:
+    return f"{n / 2**30:.3g} GB" if n >= 2**28 else f"{n / 2**20:.0f} MB"
+
+
+def check_memory(study: Study, jobs: int = 1, available: int | None = None) -> None:
+    """Refuse a study whose ``jobs`` largest runs at once would not fit the available memory."""
+    if not study.runs:
+        return
+    available = available_memory() if available is None else available
+    sizes = sorted(((estimated_bytes(s), i) for i, s in enumerate(study.runs)), reverse=True)
+    concurrent = max(1, min(jobs, len(sizes)))
+    need = sum(b for b, _ in sizes[:concurrent])
+    if need <= available:
+        return
+    big, i = sizes[0]
+    scene = study.runs[i]
+    cells, frames = grid_cells(scene), snapshot_count(scene)
+    # the largest n at which this run (times the concurrency) would fit: cells grow as n^3
+    budget = available / concurrent - BYTES_PROCESS
+    per_cell = BYTES_PER_CELL + BYTES_PER_CELL_SNAPSHOT * frames
+    fit = int(scene.n * (max(budget, 0) / (cells * per_cell)) ** (1 / 3)) if budget > 0 else 0
+    at_once = f" x {concurrent} runs at once (--jobs)" if concurrent > 1 else ""
+    key = "grid.n"
+    message = (
+        f"too large for this machine's memory: run {i + 1} ({study.run_label(scene)}) needs about {_gb(big)}{at_once} "
+        f"({cells} cells, {frames} fill snapshots kept) but {_gb(available)} is available; allowed here: "
+        f"grid.n <= {max(fit, 0)} with these snapshots, or fewer snapshots (a larger output.every)"
+    )
+    if "grid.n" in scene.swept:
+        message += f" (run {i + 1}, from [sweep] grid.n)"
+    raise StudyError(study.path.as_posix() if study.path else "<study>", key, message)
+
+
+# -- running -----------------------------------------------------------------------------
+
+
+@dataclass
+class StudyOutcome:
+    """What :func:`run_study` did: keys run, skipped (already complete), failed (with why)."""
+
+    ran: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    failed: dict[str, str] = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+def cores() -> int:
+    """CPU cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def threads_per_job(jobs: int) -> int:
+    """numba threads for each of ``jobs`` concurrent runs, so that jobs x threads <= cores."""
+    return max(1, cores() // max(1, jobs))
+
+
+def run_tasks(study: Study, store, force: bool = False) -> tuple[list[dict], list[str]]:
+    """(tasks to run, keys already complete) for ``study`` in ``store``."""
+    tasks, skipped = [], []
+    for scene in study.runs:
+        key = store.key(scene)
+        if not force and store.is_complete(key):
+            skipped.append(key)
+            continue
+        tasks.append(task_for(study, scene, store, key, force))
+    return tasks, skipped
+
+
+def task_for(study: Study, scene: Scene, store, key: str, force: bool) -> dict:
+    """A run as plain data (picklable, for worker processes): the resolved scene rebuilds from it."""
+    return {
+        "key": key,
+        "store": str(store.path),
+        "config": scene.config,
+        "source": scene.source,
+        "name": scene.name,
+        "swept": scene.swept,
+        "study": study.name,
+        "label": study.run_label(scene),
+        "force": force,
+        "threads": None,
+        "progress": False,
+        "wait": False,
+    }
+
+
+def execute(task: dict) -> dict:
+    """Run one task into its store (in this process or a worker): returns its record.
+
+    The run's lock is taken first; a run another process holds comes back as
+    ``status = "busy"`` when ``task["wait"]`` is false (the caller retries it later,
+    waiting), and one that became complete meanwhile as ``"skipped"``.
+    """
+    from .store import Store
+
+    threads = task.get("threads")
+    if threads:
+        _set_numba_threads(threads)
+    store = Store(task["store"])
+    scene = scene_from_dict(task["config"], source=task["source"], name=task["name"])
+    scene.swept = dict(task["swept"])
+    return store.run(scene, key=task["key"], study=task["study"], force=task["force"],
+                     progress=task["progress"], wait=task["wait"])
+
+
+def _set_numba_threads(threads: int) -> None:
+    import numba
+
+    numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+
+
+def _execute_on_dask_worker(task: dict, threads_by_worker: dict) -> dict:
+    from distributed import get_worker
+
+    task = dict(task, threads=threads_by_worker.get(get_worker().address, 1))
+    return execute(task)
+
+
+def run_study(study: Study, store, force: bool = False, jobs: int = 1, scheduler: str | None = None,
+              progress: bool = False, echo: Callable[[str], None] | None = None) -> StudyOutcome:
+    """Run every run of ``study`` that is not complete in ``store`` (all of them with ``force``).
+
+    ``jobs`` > 1 runs them in that many processes (spawned; numba threads per process so
+    that jobs x threads <= cores); ``scheduler`` sends them to a dask.distributed
+    scheduler at that address, or to a local cluster of ``jobs`` workers when it is
+    ``"local"``.  ``progress`` shows a study bar (runs done, time left) and, in this
+    process, each run's step bar; ``echo`` gets one line per finished run.
+    """
+    start = time.perf_counter()
+    tasks, skipped = run_tasks(study, store, force)
+    outcome = StudyOutcome(skipped=skipped)
+    if not tasks:
+        return outcome
+    bar = _study_bar(study, len(tasks), progress)
+    say = _echo(echo, bar)
+
+    def finished(record: dict) -> None:
+        status = record["status"]
+        if status == "complete":
+            outcome.ran.append(record["key"])
+            say(f"done     {record['key']}  {record.get('label', record['name'])}  "
+                f"({record['n_steps']} steps in {record['wall_seconds']:.1f} s)")
+        elif status == "skipped":
+            outcome.skipped.append(record["key"])
+            say(f"skipped  {record['key']}  {record.get('label', record['name'])}  (completed by another process)")
+        else:
+            outcome.failed[record["key"]] = record.get("error", status)
+            say(f"FAILED   {record['key']}  {record.get('label', record['name'])}: {record.get('error', status)}")
+        if bar is not None:
+            bar.update(1)
+
+    labels = {t["key"]: t["label"] for t in tasks}
+    try:
+        if scheduler:
+            _run_dask(tasks, scheduler, jobs, finished, labels)
+        elif jobs > 1 and len(tasks) > 1:
+            _run_processes(tasks, jobs, finished, labels)
+        else:
+            _run_here(tasks, progress, finished, labels)
+    finally:
+        if bar is not None:
+            bar.close()
+    outcome.seconds = time.perf_counter() - start
+    return outcome
+
+
+def _with_label(record: dict, labels: dict) -> dict:
+    return {**record, "label": labels.get(record["key"], record.get("name", ""))}
+
+
+def _run_here(tasks, progress, finished, labels) -> None:
+    deferred = []
+    for task in tasks:
+        record = execute(dict(task, progress=progress))
+        if record["status"] == "busy":
+            deferred.append(task)
+            continue
+        finished(_with_label(record, labels))
+    for task in deferred:  # held by another process: wait for it, then skip or run
+        finished(_with_label(execute(dict(task, progress=progress, wait=True)), labels))
+
+
+def _run_processes(tasks, jobs, finished, labels) -> None:
+    import concurrent.futures
+    import multiprocessing
+
+    threads = threads_per_job(jobs)
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=context) as pool:
+        pending = {pool.submit(execute, dict(t, threads=threads)): t for t in tasks}
+        try:
+            while pending:
+                done, _ = concurrent.futures.wait(pending, return_when=concurrent.futures.FIRST_COMPLETED)
+                for future in done:
+                    task = pending.pop(future)
+                    record = _result(future, task)
+                    if record["status"] == "busy":
+                        pending[pool.submit(execute, dict(task, threads=threads, wait=True))] = task
+                        continue
+                    finished(_with_label(record, labels))
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+
+
+def _result(future, task) -> dict:
+    try:
+        return future.result()
+    except Exception as e:  # noqa: BLE001 - a worker that died or raised: the run failed, the study goes on
+        return {"key": task["key"], "name": task["name"], "status": "failed", "error": f"{type(e).__name__}: {e}"}
+
+
+def _run_dask(tasks, scheduler, jobs, finished, labels) -> None:
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise StudyError("--scheduler", None, "needs dask.distributed: pip install 'granlab[dask]'") from None
+    cluster = None
+    if scheduler == "local":
+        workers = max(1, min(jobs if jobs > 1 else cores(), len(tasks)))
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+        client = Client(cluster)
+    else:
+        try:
+            client = Client(scheduler, timeout=10)
+        except (OSError, TimeoutError) as e:
+            raise StudyError("--scheduler", None, f"cannot reach the dask scheduler at {scheduler}: {e}") from None
+    try:
+        threads_by_worker = _dask_threads(client)
+        futures = {client.submit(_execute_on_dask_worker, t, threads_by_worker, pure=False): t for t in tasks}
+        queue = as_completed(list(futures))
+        for future in queue:
+            task = futures[future]
+            record = _result(future, task)
+            if record["status"] == "busy":
+                again = client.submit(_execute_on_dask_worker, dict(task, wait=True), threads_by_worker, pure=False)
+                futures[again] = task
+                queue.add(again)
+                continue
+            finished(_with_label(record, labels))
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _dask_threads(client) -> dict[str, int]:
+    """numba threads for each dask worker: its host's cores over the worker threads on that host."""
+    workers = client.scheduler_info().get("workers", {})
+    cpus = client.run(os.cpu_count)
+    by_host: dict[str, int] = {}
+    for info in workers.values():
+        by_host[info.get("host", "")] = by_host.get(info.get("host", ""), 0) + int(info.get("nthreads", 1))
+    return {addr: max(1, int(cpus.get(addr) or 1) // max(1, by_host.get(info.get("host", ""), 1)))
+            for addr, info in workers.items()}
+
+
+def _study_bar(study: Study, total: int, enabled: bool):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="run", file=sys.stderr, desc=f"study {study.name}", dynamic_ncols=True,
+                bar_format="{desc}: {n_fmt}/{total_fmt} runs |{bar}| [{elapsed}<{remaining}]")
+
+
+def _echo(echo, bar):
+    if echo is None:
+        return lambda line: None
+    if bar is None:
+        return echo
+    from tqdm import tqdm
+
+    def say(line):
+        with tqdm.external_write_mode(file=sys.stderr):  # clear the bars, write, redraw
+            echo(line)
+
+    return say
+
+
+__all__ = [
+    "Study", "StudyError", "StudyOutcome", "load_study", "study_from_dict", "check_memory", "estimated_bytes",
+    "run_study", "execute",
+]

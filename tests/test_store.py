@@ -1,0 +1,168 @@
+"""The result store: content keys, atomic writes, records (the index), locks, and the run dataset's provenance."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+import trimesh
+import xarray as xr
+
+import granlab.store
+from granlab.scene import scene_from_dict
+from granlab.store import KEY_LENGTH, Store, StoreError
+
+
+@pytest.fixture
+def scene(tiny_scene_dict):
+    return scene_from_dict(tiny_scene_dict, name="tiny")
+
+
+def mesh_scene(folder, **extra):
+    return scene_from_dict({"container": {"kind": "mesh", "path": str(folder / "box.stl"), **extra},
+                            "grid": {"n": 8}, "rotation": {"steps_per_revolution": 12, "revolutions": 0.5}})
+
+
+# -- keys ------------------------------------------------------------------------------
+
+
+def test_key_follows_the_configuration_and_the_versions(tmp_path, scene, tiny_scene_dict, monkeypatch):
+    store = Store(tmp_path / "store")
+    key = store.key(scene)
+    assert len(key) == KEY_LENGTH and int(key, 16) >= 0
+    assert Store(tmp_path / "elsewhere").key(scene) == key  # the store's location is no part of it
+    assert store.key(scene_from_dict(tiny_scene_dict, source="other.toml", name="other")) == key
+    tiny_scene_dict["material"]["fill"] = 0.4
+    assert store.key(scene_from_dict(tiny_scene_dict)) != key
+    monkeypatch.setattr(granlab.store, "__version__", "99.0")
+    assert store.key(scene) != key  # another granlab: other numbers, another run
+
+
+def test_key_follows_the_plugin_providers_versions(tmp_path, scene, monkeypatch):
+    store = Store(tmp_path)
+    key = store.key(scene)
+    original = granlab.store.code_versions
+
+    def bumped(s):
+        return {**original(s), "container_provider": "granlab 0.2.0"}
+
+    monkeypatch.setattr(granlab.store, "code_versions", bumped)
+    assert store.key(scene) != key
+
+
+def test_mesh_key_depends_on_the_file_content_not_its_location(tmp_path):
+    one, two = tmp_path / "one", tmp_path / "two"
+    one.mkdir()
+    two.mkdir()
+    trimesh.creation.box(extents=(1.0, 0.6, 0.4)).export(one / "box.stl")
+    shutil.copy(one / "box.stl", two / "box.stl")
+    a, b = mesh_scene(one), mesh_scene(two)
+    assert a.config["container"]["path"] != b.config["container"]["path"]  # provenance keeps where it was read
+    assert a.content_config() == b.content_config()
+    assert a.content_config()["container"]["path"] == "sha256:" + a.config["container"]["sha256"]
+    store = Store(tmp_path / "store")
+    assert store.key(a) == store.key(b)
+    trimesh.creation.box(extents=(1.0, 0.6, 0.5)).export(two / "box.stl")
+    assert store.key(mesh_scene(two)) != store.key(a)
+    assert store.key(mesh_scene(one, scale=2.0)) != store.key(a)
+
+
+# -- writing and reading ---------------------------------------------------------------
+
+
+def test_nothing_is_created_until_a_run_is_written(tmp_path, scene):
+    store = Store(tmp_path / "store")
+    key = store.key(scene)
+    assert not store.is_complete(key) and store.records() == [] and store.record(key) is None
+    assert not (tmp_path / "store").exists()
+    with pytest.raises(StoreError, match="is not complete \\(not in the store\\)"):
+        store.open(key)
+
+
+def test_run_writes_dataset_then_record(tmp_path, scene):
+    store = Store(tmp_path / "store")
+    scene.swept = {"material.fill": 0.5}
+    record = store.run(scene, study="tiny")
+    key = store.key(scene)
+    assert record["status"] == "complete" and record["key"] == key
+    assert store.is_complete(key)
+    assert store.path_for(key) == tmp_path / "store" / f"{key}.nc"
+    assert sorted(p.name for p in (tmp_path / "store").iterdir()) == [".locks", f"{key}.json", f"{key}.nc"]
+    (on_disk,) = store.records()
+    assert on_disk == json.loads(store.record_path(key).read_text())
+    assert on_disk["config"] == scene.config and on_disk["swept"] == {"material.fill": 0.5}
+    assert on_disk["study"] == "tiny" and on_disk["n_steps"] == 6
+    for field in ("started", "finished", "wall_seconds", "setup_seconds", "loop_seconds", "host", "pid", "versions"):
+        assert field in on_disk, field
+    with store.open(key) as ds:
+        assert ds.attrs["store_key"] == key and json.loads(ds.attrs["swept"]) == {"material.fill": 0.5}
+        assert ds.attrs["scene_sha256"] == scene.sha256
+    # a complete run is not run again unless forced
+    assert store.run(scene)["status"] == "skipped"
+    assert store.run(scene, force=True)["status"] == "complete"
+
+
+def test_run_dataset_provenance(tmp_path, scene):
+    """Every item of the issue's list: versions of granlab and the plugins, git commit, Python/numpy/numba, host, times."""
+    store = Store(tmp_path)
+    store.run(scene)
+    with store.open(store.key(scene)) as ds:
+        attrs = ds.attrs
+    for name in ("granlab_version", "container_provider", "schedule_provider", "solver_provider", "python_version",
+                 "numpy_version", "numba_version", "host", "start_time", "end_time", "wall_time_seconds", "created"):
+        assert attrs.get(name) not in (None, ""), name
+    if (granlab.store.Path(granlab.__file__).resolve().parent.parent / ".git").exists():
+        assert len(attrs["granlab_git_commit"]) == 40 and attrs["granlab_git_dirty"] in ("yes", "no")
+    assert attrs["start_time"] <= attrs["end_time"]
+    assert attrs["wall_time_seconds"] >= attrs["loop_seconds"]
+
+
+def test_a_dataset_without_its_complete_mark_is_not_complete(tmp_path, scene):
+    store = Store(tmp_path)
+    key = store.key(scene)
+    store.run(scene)
+    record = store.record(key)
+    store.write_record(key, {**record, "status": "running"})  # killed between the rename and the mark
+    assert not store.is_complete(key)
+    assert store.records()[0]["status"] == "interrupted"  # nobody holds its lock
+    assert store.run(scene)["status"] == "complete"
+    store.path_for(key).unlink()  # a lost dataset is not complete either, whatever its record says
+    assert not store.is_complete(key)
+
+
+def test_leftover_temporaries_are_removed_when_the_run_is_taken(tmp_path, scene):
+    store = Store(tmp_path)
+    key = store.key(scene)
+    (tmp_path / f".{key}.nc.x1y2.tmp").write_bytes(b"half a netCDF file")
+    (tmp_path / f".{key}.json.x1y2.tmp").write_text("{")
+    store.run(scene)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".locks", f"{key}.json", f"{key}.nc"]
+    xr.open_dataset(store.path_for(key)).close()
+
+
+def test_a_run_held_by_another_is_busy_or_waited_for(tmp_path, scene):
+    store = Store(tmp_path)
+    key = store.key(scene)
+    with store.lock(key) as held:
+        assert held
+        store.write_record(key, {"key": key, "status": "running"})
+        assert store.records()[0]["status"] == "running"  # its lock is held: really running
+        assert store.run(scene, wait=False)["status"] == "busy"
+    assert store.run(scene, wait=False)["status"] == "complete"
+
+
+def test_failed_run_is_recorded(tmp_path, tiny_scene_dict):
+    tiny_scene_dict["solver"].update(max_iterations=1, on_failure="raise")
+    scene = scene_from_dict(tiny_scene_dict)
+    store = Store(tmp_path)
+    record = store.run(scene)
+    assert record["status"] == "failed" and record["error"].startswith("SolverError")
+    assert store.record(store.key(scene))["status"] == "failed"
+    assert not store.path_for(store.key(scene)).exists()
+
+
+def test_a_store_that_is_a_file_is_refused(tmp_path, scene):
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(StoreError, match="must be a folder"):
+        Store(tmp_path / "file").run(scene)
