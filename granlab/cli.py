@@ -230,7 +230,8 @@ def _study(args) -> int:
         print(f"dry run: {would} would run, {total - would} already in the store; nothing run or written")
         return 0
     if len(done) == total and not args.force:
-        print(f"nothing to run: all {total} runs are complete in {store.path} (--force reruns them)")
+        which = "the run is" if total == 1 else f"all {total} runs are"
+        print(f"nothing to run: {which} complete in {store.path} (--force reruns {'it' if total == 1 else 'them'})")
         return _study_report(study, store, args)
 
     todo = total if args.force else total - len(done)
