@@ -6,6 +6,8 @@
     granlab plugins [--json]
     granlab study FILE.toml [--store DIR] [--force] [--dry-run] [--jobs N] [--scheduler [ADDRESS]]
                   [--no-report] [--set KEY=VALUE ...] [--quiet]
+    granlab report FILE.toml [--store DIR] [--out DIR] [--no-images] [--set KEY=VALUE ...]
+    granlab export RUN.nc --vtk DIR
 
 SCENE is a TOML file or the name of an embedded scene (``granlab/scenes/NAME.toml``).
 Bad input is one line on stderr, ``granlab: error: FILE: KEY: message``, and exit status 2;
@@ -66,6 +68,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     listing.add_argument("--json", action="store_true", help="print the listing as JSON")
     _study_parser(sub)
+    _report_parsers(sub)
     return parser
 
 
@@ -87,6 +90,10 @@ def main(argv=None) -> int:
         return _plugins(args)
     if args.command == "study":
         return _study(args)
+    if args.command == "report":
+        return _report(args)
+    if args.command == "export":
+        return _export(args)
     return EXIT_USAGE  # pragma: no cover - argparse rejects unknown commands
 
 
@@ -274,6 +281,91 @@ def _study_report(study, store, args) -> int:
         return EXIT_FAILURE
     if written:
         print(f"report: {written}")
+    return 0
+
+
+# -- granlab report, granlab export ---------------------------------------------------------
+
+
+def _report_parsers(sub) -> None:
+    report = sub.add_parser(
+        "report",
+        help="(re)write a study's report from the result store alone",
+        description="Write a study's report (index.html, images, summary.json; default reports/<study name>/ here) "
+        "from the runs in the result store; nothing is run. Runs missing from the store are listed as missing.",
+    )
+    report.add_argument("study", metavar="FILE.toml", help="study file")
+    report.add_argument("--store", metavar="DIR", help="result store folder (default: [store] path, else ./results)")
+    report.add_argument("--out", metavar="DIR", help="report folder (default: reports/<study name> here)")
+    report.add_argument("--no-images", action="store_true", help="no 3-D pictures or GIF (the plots are still drawn)")
+    report.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
+                        help="the same --set overrides the study was run with; repeatable")
+    export = sub.add_parser(
+        "export",
+        help="write a run dataset as VTK files that ParaView opens",
+        description="Write every snapshot of a run dataset as VTK image data (.vti: fill and open fraction per "
+        "cell) and its free surface as polydata (.vtp), with a .pvd collection of the series.",
+    )
+    export.add_argument("dataset", metavar="RUN.nc", help="run dataset (from granlab run, or a store's .nc file)")
+    export.add_argument("--vtk", metavar="DIR", required=True, help="folder to write the VTK files into")
+
+
+def _report(args) -> int:
+    from .report import ReportError, write_report
+    from .store import Store
+    from .study import load_study
+
+    try:
+        study = load_study(args.study, overrides=args.overrides)
+    except (SceneError, ContainerError, ScheduleError, ValueError) as e:
+        _error(str(e) if isinstance(e, SceneError) else f"{args.study}: {e}")
+        return EXIT_USAGE
+    store_path = Path(args.store).expanduser().absolute() if args.store else study.store_path
+    if not store_path.is_dir():
+        _error(f"{args.study}: store: {store_path} is not a folder (run `granlab study {args.study}` first, "
+               f"or name the store with --store)")
+        return EXIT_USAGE
+    store = Store(store_path)
+    try:
+        out = write_report(study, store, out_dir=args.out, images=not args.no_images,
+                           progress=lambda line: print("  " + line, flush=True))
+    except ReportError as e:
+        _error(str(e))
+        return EXIT_USAGE
+    except OSError as e:
+        _error(f"{args.study}: report: {e}")
+        return EXIT_FAILURE
+    keys = [store.key(scene) for scene in study.runs]
+    missing = sum(not store.is_complete(k) for k in keys)
+    if missing:
+        print(f"granlab: warning: {missing} of {len(keys)} runs are not complete in {store.path}; "
+              "the report lists them as missing", file=sys.stderr)
+    print(f"report: {out / 'index.html'}")
+    return 0
+
+
+def _export(args) -> int:
+    import xarray as xr
+
+    from .render import export_vtk
+
+    path = Path(args.dataset)
+    try:
+        ds = xr.open_dataset(path, engine="netcdf4")
+    except (OSError, ValueError) as e:
+        _error(f"{path}: cannot open as a run dataset: {e}")
+        return EXIT_USAGE
+    missing = [v for v in ("fill", "open_fraction", "orientation") if v not in ds]
+    if missing or "grid_h" not in ds.attrs:
+        _error(f"{path}: not a granlab run dataset (missing {', '.join(missing or ['grid_h'])})")
+        return EXIT_USAGE
+    try:
+        with ds:
+            pvd = export_vtk(ds.load(), args.vtk, stem=path.stem)
+    except OSError as e:
+        _error(f"{args.vtk}: cannot write: {e}")
+        return EXIT_FAILURE
+    print(f"wrote {len(ds.frame)} snapshots to {Path(args.vtk).resolve()}; open {pvd.resolve()} in ParaView")
     return 0
 
 

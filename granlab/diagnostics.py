@@ -26,9 +26,11 @@ For one run :func:`diagnose` measures
   to 3e-5 against ``d_tol`` = 3e-3, and the transient 0.06 to 0.45.
 
 - over the **phase of the last period**, per snapshot: the inclination of the best-fit
-  plane of the free surface (lab frame), its **mean curvature** (:func:`fit_quadric`),
-  material volume and potential energy; per step: potential energy, dissipation, solver
-  iterations and wall time.
+  plane of the free surface (lab frame), its **mean curvature** (:func:`fit_quadric`), and
+  whether the surface narrows or widens downhill (:func:`downhill_narrowing`, the proxy
+  for converging or diverging flow by which the paper's rule "convex where the flow
+  converges, concave where it diverges" is checked phase by phase); per step: material
+  volume, potential energy, dissipation, solver iterations and wall time.
 
 **Curvature sign convention.**  The free surface's mean curvature is ``H = (1/2) div n``
 with ``n`` the unit normal pointing *out of the material* (upward): **H > 0 is convex**, a
@@ -65,6 +67,9 @@ TOLERANCE_CELLS = 0.01
 
 #: surface points closer than this many cells to a wall are left out of the plane and quadric fits
 WALL_MARGIN = 1.5
+
+#: |downhill_narrowing| below this counts as neither converging nor diverging
+NARROWING_MIN = 0.05
 
 #: fewest surface points a fit needs; with fewer the wall margin is dropped (tiny grids)
 MIN_POINTS = 12
@@ -257,6 +262,37 @@ def fit_quadric(points_lab: np.ndarray) -> QuadricFit:
                       float(np.sqrt(np.mean(resid**2))), len(pts))
 
 
+def downhill_narrowing(points_lab: np.ndarray) -> float:
+    """How much the free surface narrows downhill: ``(w_up - w_down) / (w_up + w_down)``, in [-1, 1].
+
+    ``w_up`` and ``w_down`` are the surface's extents across the slope (2nd to 98th
+    percentile) in its uphill and downhill thirds (along the line of steepest descent of
+    the best-fit plane).  Material flows down that line, so a surface that narrows
+    downhill (> 0) makes the flow converge, one that widens (< 0) makes it diverge: the
+    proxy by which the report checks the paper's "convex where the flow converges,
+    concave where it diverges".  NaN for a level surface or too few points.
+    """
+    pts = np.asarray(points_lab, dtype=float)
+    if len(pts) < 9:
+        return math.nan
+    n = fit_plane(pts).normal
+    down = -(np.array([0.0, 0.0, 1.0]) - n[2] * n)
+    norm = float(np.linalg.norm(down))
+    if not np.isfinite(norm) or norm < math.sin(math.radians(1.0)):
+        return math.nan
+    down /= norm
+    across = np.cross(n, down)
+    s = pts @ down
+    w = pts @ across
+    lo, hi = np.quantile(s, [1 / 3, 2 / 3])
+    up_w, down_w = w[s <= lo], w[s >= hi]
+    if len(up_w) < 3 or len(down_w) < 3:
+        return math.nan
+    wu = float(np.percentile(up_w, 98) - np.percentile(up_w, 2))
+    wd = float(np.percentile(down_w, 98) - np.percentile(down_w, 2))
+    return (wu - wd) / (wu + wd) if wu + wd > 0 else math.nan
+
+
 def snapshot_surface(ds: xr.Dataset, index: int, wall_margin: float = WALL_MARGIN) -> np.ndarray:
     """Lab-frame free-surface points of snapshot ``index`` (at least ``wall_margin`` cells from a wall if enough)."""
     grid = grid_of(ds)
@@ -306,6 +342,7 @@ class PhaseSeries:
     principal_curvature_1: np.ndarray
     principal_curvature_2: np.ndarray
     surface_points: np.ndarray
+    narrowing: np.ndarray  # downhill_narrowing of the whole surface (walls included): > 0 the flow converges
     # per step
     step_time: np.ndarray
     step_phase: np.ndarray
@@ -332,7 +369,7 @@ class RunDiagnostics:
             "distance_series": {"time": _floats(p.times), "d": _floats(p.distance)},
             "phase_series": {k: _floats(v) for k, v in asdict(self.phase).items()
                              if isinstance(v, np.ndarray) and k.startswith(("frame_", "inclination", "plane", "mean",
-                                                                           "principal", "surface"))},
+                                                                           "principal", "surface", "narrowing"))},
         }
         return out
 
@@ -392,6 +429,7 @@ def phase_series(ds: xr.Dataset, length: float | None, wall_margin: float = WALL
     frame_time = np.asarray(ds.frame_time.values)
     idx = np.nonzero(frame_time > start + eps)[0] if t_end > start else np.arange(len(frame_time))[-1:]
     fits = [fit_quadric(snapshot_surface(ds, int(i), wall_margin)) for i in idx]
+    narrowing = [downhill_narrowing(snapshot_surface(ds, int(i), 0.0)) for i in idx]
     step = np.nonzero(t > start + eps)[0] if t_end > start else np.arange(len(t))
     return PhaseSeries(
         start=start, length=length,
@@ -402,6 +440,7 @@ def phase_series(ds: xr.Dataset, length: float | None, wall_margin: float = WALL
         principal_curvature_1=np.array([f.principal_curvatures[0] for f in fits]),
         principal_curvature_2=np.array([f.principal_curvatures[1] for f in fits]),
         surface_points=np.array([f.count for f in fits]),
+        narrowing=np.array(narrowing, dtype=float),
         step_time=t[step], step_phase=t[step] - start,
         material_volume=np.asarray(ds.material_volume.values)[step],
         potential_energy=np.asarray(ds.potential_energy.values)[step],
@@ -436,6 +475,10 @@ def diagnose(ds: xr.Dataset, tolerance_cells: float = TOLERANCE_CELLS, wall_marg
     H = phase.mean_curvature
     finite = np.isfinite(H)
     words = [curvature_word(x, scale) for x in H]
+    # the paper: convex where the flow converges (narrowing > 0), concave where it diverges
+    judged = [(w, q) for w, q in zip(words, phase.narrowing) if w in ("convex", "concave") and np.isfinite(q)
+              and abs(q) >= NARROWING_MIN]
+    agree = sum((w == "convex") == (q > 0) for w, q in judged)
     s = {
         "period": per.period,
         "period_revolutions": None if per.period is None else per.period / TWO_PI,
@@ -467,6 +510,8 @@ def diagnose(ds: xr.Dataset, tolerance_cells: float = TOLERANCE_CELLS, wall_marg
         "concave_phases": int(sum(w == "concave" for w in words)),
         "flat_phases": int(sum(w == "flat" for w in words)),
         "curvature_fits": int(finite.sum()),
+        "paper_rule_phases": len(judged),
+        "paper_rule_agree": int(agree),
         "material_volume": float(volume[-1]),
         "mass_drift": float(np.abs(volume - volume[0]).max() / volume[0]) if volume[0] > 0 else 0.0,
         "potential_energy_mean": float(phase.potential_energy.mean()) if len(phase.potential_energy) else None,
@@ -520,7 +565,7 @@ def sweep_table(rows: list[dict], sweep_keys: list[str], columns=SWEEP_COLUMNS) 
 
 __all__ = [
     "TOLERANCE_CELLS", "WALL_MARGIN", "QuadricFit", "Periodicity", "PhaseSeries", "RunDiagnostics",
-    "diagnose", "periodicity", "phase_series", "fit_quadric", "schedule_period", "detect_period",
+    "diagnose", "periodicity", "downhill_narrowing", "phase_series", "fit_quadric", "schedule_period", "detect_period",
     "free_surface_area", "distance_tolerance", "snapshot_surface", "to_lab", "grid_of", "rotation_origin",
     "frame_orientations", "scene_config", "curvature_word", "sweep_table", "dotted", "SWEEP_COLUMNS",
 ]

@@ -227,3 +227,22 @@ def test_sweep_table():
     table = D.sweep_table(rows, ["material.fill", "grid.n", "no.such"], columns=("inclination_mean_deg",))
     assert table == [{"material.fill": 0.3, "grid.n": 8, "no.such": None, "inclination_mean_deg": 3.0},
                      {"material.fill": 0.5, "grid.n": 8, "no.such": None, "inclination_mean_deg": 5.0}]
+
+
+def test_downhill_narrowing():
+    """A surface shaped like a funnel downhill (flow converges) is > 0; turned the other way < 0; a square ~0."""
+    slope = math.tan(math.radians(30))
+    rng = np.random.default_rng(0)
+    s = rng.uniform(-0.5, 0.5, 4000)  # downhill coordinate along -x (x up the slope)
+    half = 0.5 - 0.4 * (s + 0.5) / 1.0  # half-width: 0.5 at the top (s = -0.5) down to 0.1 at the bottom
+    w = rng.uniform(-1, 1, 4000) * half
+    x = -s
+    pts = np.stack([x, w, slope * x], axis=1)
+    assert D.downhill_narrowing(pts) > 0.3
+    assert D.downhill_narrowing(pts * [-1, 1, 1]) > 0.3  # mirrored: still narrows downhill
+    widening = np.stack([s, w, slope * s], axis=1)  # now the narrow end is uphill
+    assert D.downhill_narrowing(widening) < -0.3
+    square = np.stack([x, rng.uniform(-0.5, 0.5, 4000), slope * x], axis=1)
+    assert abs(D.downhill_narrowing(square)) < 0.03
+    level = square * [1, 1, 0]
+    assert math.isnan(D.downhill_narrowing(level))

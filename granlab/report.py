@@ -1,0 +1,321 @@
+"""The report stage: a study's diagnostics, figures and pages, written from the result store alone.
+
+:func:`write_report` writes ``reports/<study name>/`` (in the working directory, or
+``out_dir``)::
+
+    index.html          the page: the study, a table of runs, per run its verdict,
+                        diagnostics, 3-D pictures, GIF and plots; for a sweep a table and
+                        plots of the diagnostics against the swept values
+    summary.json        the same numbers, machine-readable (and the series behind the plots)
+    sweep_<key>.png     diagnostics against each swept key (sweeps only)
+    run-NN/             per run (NN in sweep order): surface_00..05.png (phases of the last
+                        period), surface_period.gif, distance.png, phase.png, energy.png,
+                        solver.png
+
+The folder is built under a temporary name beside it and renamed into place, so a report
+is never half written and no stale picture survives a rewrite; a folder that exists but
+holds no granlab report is refused rather than replaced.  Runs that are not complete in
+the store are listed as missing.  Pictures need offscreen rendering
+(:func:`granlab.render.rendering_available`); when it fails, or with ``images=False``,
+the report says so and has everything else.
+"""
+
+from __future__ import annotations
+
+import datetime
+import html
+import json
+import math
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from . import diagnostics as D
+from . import plots
+
+GENERATOR = "granlab report"
+
+
+class ReportError(RuntimeError):
+    """A report that cannot be written (the folder is not a report's)."""
+
+
+def default_out_dir(study) -> Path:
+    """``reports/<study name>`` in the working directory."""
+    return Path.cwd() / "reports" / study.name
+
+
+def _json_value(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, np.generic):
+        return _json_value(v.item())
+    if isinstance(v, dict):
+        return {str(k): _json_value(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_json_value(x) for x in v]
+    return v
+
+
+def _run_entry(index: int, scene, key: str, study) -> dict:
+    label = study.run_label(scene) if hasattr(study, "run_label") else scene.name
+    return {"index": index, "key": key, "label": label, "swept": dict(getattr(scene, "swept", {}) or {}),
+            "config": scene.config, "dir": f"run-{index:02d}"}
+
+
+def report_run(ds, run_dir: Path, images: bool, phases: int = 6) -> dict:
+    """Diagnose one run dataset and write its figures into ``run_dir``: {"diagnostics", "files", "attrs"}."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    diag = D.diagnose(ds)
+    files = {
+        "distance": plots.plot_distance(diag, run_dir / "distance.png"),
+        "phase": plots.plot_phase(diag, run_dir / "phase.png"),
+        "energy": plots.plot_energy(diag, run_dir / "energy.png"),
+        "solver": plots.plot_solver(ds, run_dir / "solver.png"),
+    }
+    if images:
+        from .render import render_run
+
+        pictures = render_run(ds, run_dir, diag.phase, count=phases)
+        files["surfaces"] = [{"file": f, "phase_deg": p, "time_rev": t} for f, p, t in pictures["phases"]]
+        files["gif"] = pictures["gif"]
+    attrs = {k: ds.attrs.get(k) for k in ("solver", "created", "granlab_version", "granlab_git_commit",
+                                          "granlab_git_dirty", "scene_sha256", "container_provider",
+                                          "schedule_provider", "solver_provider", "solver_warning_steps")
+             if k in ds.attrs}
+    return {"diagnostics": diag.summary(), "files": files, "attrs": _json_value(attrs)}
+
+
+def write_report(study, store, out_dir=None, images: bool = True, progress=None) -> Path:
+    """Write the report of ``study`` from the runs in ``store``; returns the report folder.
+
+    ``images=False`` skips the 3-D pictures and the GIF (the plots are still drawn).
+    ``progress``: a callable given one line per run as it is reported.
+    """
+    out = Path(out_dir) if out_dir is not None else default_out_dir(study)
+    out = out.absolute()
+    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not _is_report(out))):
+        raise ReportError(f"{out}: exists and is not a granlab report folder; not replacing it")
+    if images:
+        from .render import rendering_available
+
+        ok, why = rendering_available()
+        images_note = "" if ok else f"no 3-D pictures: {why}"
+    else:
+        ok, images_note = False, "no 3-D pictures: switched off (--no-images)"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    try:
+        summary = _build(study, store, tmp, ok, images_note, progress)
+        (tmp / "summary.json").write_text(json.dumps(_json_value(summary), indent=1, allow_nan=False) + "\n",
+                                          encoding="utf-8")
+        (tmp / "index.html").write_text(render_html(summary), encoding="utf-8")
+        os.chmod(tmp, 0o777 & ~_umask())
+        _replace_dir(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+def _is_report(folder: Path) -> bool:
+    try:
+        return json.loads((folder / "summary.json").read_text(encoding="utf-8")).get("generator") == GENERATOR
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def _replace_dir(new: Path, out: Path) -> None:
+    """Put ``new`` at ``out``: the old folder is renamed aside first and removed after."""
+    old = None
+    if out.exists():
+        old = out.parent / f".{out.name}.old-{os.getpid()}"
+        os.replace(out, old)
+    os.replace(new, out)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _build(study, store, folder: Path, images: bool, images_note: str, progress) -> dict:
+    runs = []
+    for index, scene in enumerate(study.runs):
+        key = store.key(scene)
+        entry = _run_entry(index, scene, key, study)
+        if not store.is_complete(key):
+            record = store.record(key) if hasattr(store, "record") else None
+            entry["status"] = (record or {}).get("status", "not in the store")
+            runs.append(entry)
+            continue
+        ds = store.open(key)
+        try:
+            ds.load()
+            entry.update(report_run(ds, folder / entry["dir"], images))
+        finally:
+            ds.close()
+        entry["status"] = "complete"
+        if progress:
+            progress(f"reported {entry['label']}: {entry['diagnostics']['verdict']}")
+        runs.append(entry)
+    sweep_keys = list(getattr(study, "sweep", {}) or {})
+    table = D.sweep_table([r for r in runs if r["status"] == "complete"], sweep_keys)
+    sweep_plots = {}
+    if sweep_keys and table:
+        for key in sweep_keys:
+            name = "sweep_" + "".join(c if c.isalnum() else "_" for c in key) + ".png"
+            sweep_plots[key] = plots.plot_sweep(table, key, D.SWEEP_COLUMNS, folder / name)
+    return {
+        "generator": GENERATOR,
+        "granlab_version": __version__,
+        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "study": {"name": study.name, "description": getattr(study, "description", ""),
+                  "path": str(getattr(study, "path", "")), "sweep": getattr(study, "sweep", {}) or {},
+                  "mode": getattr(study, "mode", "product")},
+        "store": str(getattr(store, "path", "")),
+        "images": images,
+        "images_note": images_note,
+        "tolerance_rule": (f"d(t) = sum|fill(t) - fill(t - T)| h^3 / V below d_tol = {D.TOLERANCE_CELLS} h A / V "
+                           "(the material of a free surface of area A displaced a hundredth of a cell) "
+                           "for at least a whole period to the end of the run"),
+        "curvature_convention": ("mean curvature H = (1/2) div n, n the unit normal out of the material (up): "
+                                 "H > 0 convex (a hump), H < 0 concave (a bowl); 'flat' when |H| L < 0.05"),
+        "runs": runs,
+        "sweep_table": table,
+        "sweep_plots": sweep_plots,
+    }
+
+
+# -- the page -----------------------------------------------------------------------------
+
+_CSS = """
+body { font-family: sans-serif; max-width: 1100px; margin: 1em auto; padding: 0 1em; color: #222; }
+table { border-collapse: collapse; margin: 0.5em 0; font-size: 0.9em; }
+td, th { border: 1px solid #ccc; padding: 0.2em 0.5em; text-align: left; }
+th { background: #f0f0f0; }
+.pics img { width: 32%; margin: 0.3%; border: 1px solid #ddd; }
+.plots img { width: 49%; }
+.note { color: #a33; }
+code { background: #f4f4f4; padding: 0 0.2em; }
+"""
+
+
+def _fmt(v, digits: int = 4) -> str:
+    if v is None:
+        return "&ndash;"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        if v == 0 or 1e-3 <= abs(v) < 1e5:
+            return f"{v:.{digits}g}"
+        return f"{v:.2e}"
+    return html.escape(str(v))
+
+
+def _row(cells, tag="td") -> str:
+    return "<tr>" + "".join(f"<{tag}>{c}</{tag}>" for c in cells) + "</tr>"
+
+
+def _run_html(run: dict) -> list[str]:
+    e = html.escape
+    out = [f'<h2 id="{run["dir"]}">{e(run["label"])}</h2>', f"<p>key <code>{e(run['key'])}</code>"]
+    if run["status"] != "complete":
+        out.append(f' &mdash; <span class="note">{e(run["status"])}: not reported</span></p>')
+        return out
+    d = run["diagnostics"]
+    out.append(f" &mdash; <b>{e(d['verdict'])}</b></p>")
+    period = "none" if d["period_revolutions"] is None else f"{d['period_revolutions']:.4g} rev ({d['period_source']})"
+    rows = [
+        ("period", period),
+        ("distance one period apart at the end, d", _fmt(d["distance_last"])),
+        ("tolerance d_tol", _fmt(d["distance_tolerance"])),
+        ("run", f"{_fmt(d['revolutions'])} rev, {d['steps']} steps ({d['steps_per_revolution']} a revolution), "
+                f"n = {d['grid_n']}, solver {e(d['solver'])}"),
+        ("inclination over the last period (deg)",
+         f"mean {_fmt(d['inclination_mean_deg'])}, {_fmt(d['inclination_min_deg'])} to {_fmt(d['inclination_max_deg'])}"),
+        ("mean curvature H (1/m; > 0 convex)",
+         f"{_fmt(d['mean_curvature_min'])} to {_fmt(d['mean_curvature_max'])}; convex at {d['convex_phases']}, "
+         f"concave at {d['concave_phases']}, flat at {d['flat_phases']} of {d['phase_snapshots']} phases"),
+        ("paper's rule (convex where the flow converges)",
+         f"{d['paper_rule_agree']} of {d['paper_rule_phases']} curved phases with a clear downhill narrowing "
+         f"or widening agree" if d["paper_rule_phases"] else "no curved phase with a clear narrowing or widening"),
+        ("material volume; largest relative drift", f"{_fmt(d['material_volume'])} m^3; {_fmt(d['mass_drift'])}"),
+        ("potential energy, mean over the last period", f"{_fmt(d['potential_energy_mean'])} m^4"),
+        ("dissipation over the last period", f"{_fmt(d['dissipation_per_period'])} m^4"),
+        ("solver iterations per step", f"mean {_fmt(d['solver_iterations_mean'])}, max {d['solver_iterations_max']}, "
+                                       f"{d['solver_unconverged_steps']} steps unconverged"),
+        ("wall time", f"{_fmt(d['wall_seconds_per_step'] * 1e3)} ms a step, {_fmt(d['wall_seconds_total'])} s in all"),
+    ]
+    out.append("<table>" + "".join(_row([e(a), b]) for a, b in rows) + "</table>")
+    files = run["files"]
+    if files.get("surfaces"):
+        out.append('<div class="pics">')
+        for s in files["surfaces"]:
+            src = f"{run['dir']}/{s['file']}"
+            out.append(f'<a href="{src}"><img src="{src}" alt="free surface at phase {s["phase_deg"]:.0f} deg" '
+                       f'title="phase {s["phase_deg"]:.0f} deg, t = {s["time_rev"]:.3g} rev"></a>')
+        out.append("</div>")
+    if files.get("gif"):
+        src = f"{run['dir']}/{files['gif']}"
+        out.append(f'<p>One period: <a href="{src}"><img src="{src}" alt="one period, animated" width="400"></a></p>')
+    out.append('<div class="plots">')
+    for name in ("distance", "phase", "energy", "solver"):
+        src = f"{run['dir']}/{files[name]}"
+        out.append(f'<a href="{src}"><img src="{src}" alt="{name}"></a>')
+    out.append("</div>")
+    return out
+
+
+def render_html(summary: dict) -> str:
+    """The report page from a summary (:func:`write_report`'s ``summary.json``)."""
+    e = html.escape
+    st = summary["study"]
+    out = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+           f"<title>granlab report: {e(st['name'])}</title><style>{_CSS}</style></head><body>",
+           f"<h1>{e(st['name'])}</h1>", f"<p>{e(st['description'])}</p>",
+           f"<p>Study file <code>{e(st['path'])}</code>, store <code>{e(summary['store'])}</code>; written "
+           f"{e(summary['created'])} by granlab {e(summary['granlab_version'])}.</p>"]
+    if summary["images_note"]:
+        out.append(f'<p class="note">{e(summary["images_note"])}</p>')
+    out.append(f"<p><b>Periodic</b> when {e(summary['tolerance_rule'])}. <b>Curvature</b>: "
+               f"{e(summary['curvature_convention'])}. The paper's rule is checked against the downhill narrowing "
+               "of the surface (its width across the slope in the uphill third against the downhill third), "
+               "a geometric proxy for converging flow.</p>")
+    runs = summary["runs"]
+    head = ["run", "status", "verdict", "period (rev)", "inclination (deg)", "H (1/m)", "iterations/step",
+            "ms/step"]
+    rows = []
+    for r in runs:
+        d = r.get("diagnostics", {})
+        rows.append(_row([f'<a href="#{r["dir"]}">{e(r["label"])}</a>', e(r["status"]), e(d.get("verdict", "")),
+                          _fmt(d.get("period_revolutions")), _fmt(d.get("inclination_mean_deg")),
+                          f"{_fmt(d.get('mean_curvature_min'))} to {_fmt(d.get('mean_curvature_max'))}" if d else "",
+                          _fmt(d.get("solver_iterations_mean")),
+                          _fmt(d.get("wall_seconds_per_step", 0) * 1e3) if d else ""]))
+    out.append("<table>" + _row(head, "th") + "".join(rows) + "</table>")
+    if st["sweep"]:
+        out.append(f"<h2>Sweep ({e(st['mode'])})</h2>")
+        table = summary["sweep_table"]
+        if table:
+            cols = list(table[0])
+            out.append("<table>" + _row([e(c) for c in cols], "th")
+                       + "".join(_row([_fmt(row[c]) for c in cols]) for row in table) + "</table>")
+        out.append('<div class="plots">')
+        for key, name in summary["sweep_plots"].items():
+            out.append(f'<a href="{name}"><img src="{name}" alt="diagnostics against {e(key)}"></a>')
+        out.append("</div>")
+    for r in runs:
+        out.extend(_run_html(r))
+    out.append("</body></html>")
+    return "\n".join(out) + "\n"
+
+
+__all__ = ["write_report", "report_run", "render_html", "default_out_dir", "ReportError", "GENERATOR"]
