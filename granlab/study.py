@@ -16,7 +16,18 @@ A study file is a scene file (:mod:`granlab.scene`) with up to three more tables
                                           # results/ in the working directory)
 
 ``material.fill = [...]`` (a TOML dotted key, a nested table) means the same as
-``"material.fill" = [...]``.  :func:`load_study` checks everything before anything runs:
+``"material.fill" = [...]``.  Two more forms of sweep key::
+
+    "grid.n, rotation.steps_per_revolution" = [[16, 96], [32, 192]]   # linked: swept together,
+                                          # one axis of the product (each value lists one
+                                          # entry per key)
+    container = [{kind = "sphere"}, {kind = "box", lx = 2.0}]          # a whole section: each
+                                          # table replaces [container] for its runs
+
+A section's tables are applied first, dotted keys on top of them.  ``[study] report``
+names the report a study gets at the end of ``granlab study``: ``"standard"`` (the
+default, :mod:`granlab.report`), ``"bench"`` (:mod:`granlab.bench`, work precision) or
+``"stress"`` (:mod:`granlab.stress`).  :func:`load_study` checks everything before anything runs:
 the TOML, the study's own keys, every run's scene (through the scene checker, so an error
 about a swept value says which sweep it came from), duplicate runs, and whether the
 largest run fits this machine's memory.  Every problem is a :class:`StudyError` (a
@@ -44,7 +55,9 @@ from .scene import SECTIONS, Scene, SceneError, _suggest, apply_overrides, canon
 
 #: the study's own tables, besides the scene's sections
 STUDY_SECTIONS = ("study", "sweep", "store")
-STUDY_KEYS = {"name": str, "description": str}
+STUDY_KEYS = {"name": str, "description": str, "report": str}
+#: the reports a study can ask for with ``[study] report``
+REPORT_KINDS = ("standard", "bench", "stress")
 STORE_KEYS = {"path": str}
 SWEEP_MODES = ("product", "zip")
 
@@ -82,6 +95,7 @@ class Study:
     store_path: Path
     store_from_file: bool = False
     overrides: tuple = ()
+    report: str = "standard"
 
     def run_label(self, scene: Scene) -> str:
         """``name`` plus the swept values, for listings: ``exact_planes_2 [material.fill=0.5]``."""
@@ -133,6 +147,9 @@ def study_from_dict(raw: dict, source: str, overrides=()) -> Study:
     if not name.strip() or any(c in name for c in "/\\\0"):
         raise StudyError(source, "study.name", f"must be a non-empty name without slashes, got {name!r}")
     description = meta.get("description", "")
+    report = meta.get("report", "standard")
+    if report not in REPORT_KINDS:
+        raise StudyError(source, "study.report", f"unknown report {report!r}{_suggest(report, REPORT_KINDS)}")
     store_table = _table(raw, "store", source)
     _check_keys(store_table, "store", STORE_KEYS, source)
     if "path" in store_table:
@@ -151,9 +168,9 @@ def study_from_dict(raw: dict, source: str, overrides=()) -> Study:
     width = len(str(len(points)))
     for i, point in enumerate(points):
         run_raw = {k: (dict(v) if isinstance(v, dict) else v) for k, v in scene_raw.items()}
-        apply_overrides(run_raw, point, source)
+        _apply_point(run_raw, point, source)
         notes = {k: f"set by --set {k}={v!r}" for k, v in overridden.items()}
-        notes.update({k: f"run {i + 1} of {len(points)}, from [sweep] {k} = {_value_text(sweep[k])}" for k in point})
+        notes.update(_sweep_notes(point, sweep, f"run {i + 1} of {len(points)}"))
         run_name = name if len(points) == 1 and not sweep else f"{name}_{i + 1:0{width}d}"
         scene = scene_from_dict(run_raw, source=source, overrides=None, name=run_name, notes=notes,
                                 extra_sections=STUDY_SECTIONS)
@@ -162,7 +179,8 @@ def study_from_dict(raw: dict, source: str, overrides=()) -> Study:
         runs.append(scene)
     _check_duplicates(runs, source)
     return Study(name=name, description=description, path=Path(source), sweep=sweep, mode=mode, runs=runs,
-                 store_path=store_path, store_from_file="path" in store_table, overrides=tuple(overridden))
+                 store_path=store_path, store_from_file="path" in store_table, overrides=tuple(overridden),
+                 report=report)
 
 
 def _table(raw: dict, section: str, source: str) -> dict:
@@ -196,44 +214,95 @@ def _sweep(table: dict, source: str) -> tuple[str, dict[str, list]]:
             sweep[key] = value
     for key, values in sweep.items():
         where = f"sweep.{key}"
-        parts = key.split(".")
-        if len(parts) != 2 or not all(parts):
-            raise StudyError(source, where, "a sweep key names one scene key as section.key, e.g. \"material.fill\" "
-                                            f"(sections: {', '.join(SECTIONS)})")
-        if parts[0] not in SECTIONS:
-            raise StudyError(source, where, f"unknown section '{parts[0]}'{_suggest(parts[0], SECTIONS)}")
+        parts = linked_keys(key)
+        for part in parts:
+            _check_sweep_key(part, where, source)
         if isinstance(values, dict):
             raise StudyError(source, where, f"must be a list of values, got a table {describe(values)}")
         if not isinstance(values, list):
             raise StudyError(source, where, f"must be a list of values, e.g. [0.3, 0.5], got {describe(values)}")
         if not values:
             raise StudyError(source, where, "must list at least one value, got []")
+        for i, value in enumerate(values):
+            entries = value if len(parts) > 1 else [value]
+            if len(parts) > 1 and (not isinstance(value, list) or len(value) != len(parts)):
+                raise StudyError(source, where, f"value {i + 1}: a linked key of {len(parts)} keys takes lists of "
+                                                f"{len(parts)} values, one per key; got {describe(value)}")
+            for part, entry in zip(parts, entries):
+                if "." not in part and not isinstance(entry, dict):
+                    raise StudyError(source, where, f"value {i + 1}: sweeping the whole section [{part}] takes "
+                                                    f"tables, e.g. {{kind = \"sphere\"}}; got {describe(entry)}")
     return mode, sweep
 
 
+def linked_keys(key: str) -> list[str]:
+    """The scene keys a sweep key names: ``"grid.n, rotation.steps_per_revolution"`` -> both; one for a plain key."""
+    return [part.strip() for part in key.split(",")]
+
+
+def _check_sweep_key(part: str, where: str, source: str) -> None:
+    parts = part.split(".")
+    if not all(parts) or len(parts) > 2 or (len(parts) == 1 and parts[0] not in SECTIONS):
+        raise StudyError(source, where, "a sweep key names one scene key as section.key, e.g. \"material.fill\", "
+                                        "a whole section (\"container\"), or several of them joined by commas "
+                                        f"(sections: {', '.join(SECTIONS)})")
+    if parts[0] not in SECTIONS:
+        raise StudyError(source, where, f"unknown section '{parts[0]}'{_suggest(parts[0], SECTIONS)}")
+
+
 def _points(sweep: dict[str, list], mode: str, source: str) -> list[dict[str, Any]]:
-    """The sweep's runs as {dotted key: value}: the product of the lists, or their zip."""
+    """The sweep's runs as {scene key: value}: the product of the lists, or their zip; linked keys move together."""
     if not sweep:
         return [{}]
-    keys = list(sweep)
     if mode == "zip":
         lengths = {k: len(v) for k, v in sweep.items()}
         if len(set(lengths.values())) > 1:
             listed = ", ".join(f"{k}: {n}" for k, n in lengths.items())
             raise StudyError(source, "sweep", f"in zip mode every list has the same length; got {listed} values "
                                               "(or use mode = \"product\")")
-        return [dict(zip(keys, values)) for values in zip(*sweep.values())]
-    return [dict(zip(keys, values)) for values in itertools.product(*sweep.values())]
+        combos = zip(*sweep.values())
+    else:
+        combos = itertools.product(*sweep.values())
+    points = []
+    for combo in combos:
+        point: dict[str, Any] = {}
+        for key, value in zip(sweep, combo):
+            parts = linked_keys(key)
+            point.update(zip(parts, value if len(parts) > 1 else [value]))
+        points.append(point)
+    return points
+
+
+def _apply_point(run_raw: dict, point: dict, source: str) -> None:
+    """Put one run's swept values into its scene dict: whole sections first, then dotted keys."""
+    for key, value in point.items():
+        if "." not in key:
+            run_raw[key] = dict(value)
+    apply_overrides(run_raw, {k: v for k, v in point.items() if "." in k}, source)
+
+
+def _sweep_notes(point: dict, sweep: dict, run: str) -> dict[str, str]:
+    """{dotted key: where its value came from}, for the scene checker's messages."""
+    origin = {part: key for key in sweep for part in linked_keys(key)}
+    notes = {}
+    for key, value in point.items():
+        note = f"{run}, from [sweep] {origin[key]} = {_value_text(sweep[origin[key]])}"
+        notes[key] = note
+        if "." not in key:
+            notes.update({f"{key}.{sub}": note for sub in value})
+    return notes
 
 
 def _apply_study_overrides(scene_raw: dict, overrides, sweep: dict, source: str) -> dict:
     if not overrides:
         return {}
     items = list(overrides.items()) if isinstance(overrides, dict) else [parse_override(o, "--set") for o in overrides]
+    origin = {part: key for key in sweep for part in linked_keys(key)}
     for key, _ in items:
-        if key in sweep:
-            raise StudyError(source, key, f"is swept in [sweep] ({_value_text(sweep[key])}); --set cannot also set it "
-                                          "(change the sweep instead)")
+        swept = origin.get(key) or origin.get(key.split(".")[0])
+        if swept is not None:
+            raise StudyError(source, key, f"is swept in [sweep] ({swept} = {_value_text(sweep[swept])}); --set cannot "
+                                          "also set it (change the sweep instead)")
         if key.split(".")[0] in STUDY_SECTIONS:
             raise StudyError(source, key, "--set sets scene keys only (use --store DIR for the store)")
     return apply_overrides(scene_raw, dict(items), "--set")
@@ -578,6 +647,6 @@ def _echo(echo, bar):
 
 
 __all__ = [
-    "Study", "StudyError", "StudyOutcome", "load_study", "study_from_dict", "check_memory", "estimated_bytes",
+    "Study", "StudyError", "StudyOutcome", "REPORT_KINDS", "linked_keys", "load_study", "study_from_dict", "check_memory", "estimated_bytes",
     "run_study", "execute",
 ]
