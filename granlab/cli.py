@@ -8,6 +8,8 @@
                   [--no-report] [--set KEY=VALUE ...] [--quiet]
     granlab report FILE.toml [--store DIR] [--out DIR] [--no-images] [--set KEY=VALUE ...]
     granlab export RUN.nc --vtk DIR
+    granlab bench FILE.toml [--store DIR] [--out DIR] [--set KEY=VALUE ...]
+    granlab stress FILE.toml [--store DIR] [--out DIR] [--set KEY=VALUE ...]
 
 SCENE is a TOML file or the name of an embedded scene (``granlab/scenes/NAME.toml``).
 Bad input is one line on stderr, ``granlab: error: FILE: KEY: message``, and exit status 2;
@@ -69,6 +71,7 @@ def _parser() -> argparse.ArgumentParser:
     listing.add_argument("--json", action="store_true", help="print the listing as JSON")
     _study_parser(sub)
     _report_parsers(sub)
+    _bench_parsers(sub)
     return parser
 
 
@@ -94,6 +97,8 @@ def main(argv=None) -> int:
         return _report(args)
     if args.command == "export":
         return _export(args)
+    if args.command in ("bench", "stress"):
+        return _bench(args)
     return EXIT_USAGE  # pragma: no cover - argparse rejects unknown commands
 
 
@@ -266,6 +271,8 @@ def _study_report(study, store, args) -> int:
     """The report stage, when granlab.report provides ``write_report`` and --no-report is not given."""
     if args.no_report:
         return 0
+    if study.report in ("bench", "stress"):  # [study] report: granlab.bench / granlab.stress
+        return _write_bench(study, store, study.report, None)
     try:
         from .report import write_report
     except ModuleNotFoundError as e:
@@ -367,6 +374,74 @@ def _export(args) -> int:
         return EXIT_FAILURE
     print(f"wrote {len(ds.frame)} snapshots to {Path(args.vtk).resolve()}; open {pvd.resolve()} in ParaView")
     return 0
+
+
+# -- granlab bench, granlab stress -----------------------------------------------------------
+
+
+def _bench_parsers(sub) -> None:
+    for name, what, files in (
+        ("bench", "a work-precision report: each run's error against the exact plane and its seconds per revolution",
+         "work_precision.png (log-log, Pareto front marked), table.md, index.html, summary.json"),
+        ("stress", "a stress report: NaN/Inf, mass drift, slopes above gamma, solver non-convergence, wall time per run; "
+         "every failure with its scene",
+         "index.html, failures.md, summary.json; exit status 1 when a run fails"),
+    ):
+        cmd = sub.add_parser(name, help=f"write {what.split(':')[0]} from the result store",
+                             description=f"Write {what}, from the runs in the result store (run them first with "
+                             f"`granlab study FILE.toml`); nothing is run. Writes reports/<study name>/ here: {files}.")
+        cmd.add_argument("study", metavar="FILE.toml", help="study file")
+        cmd.add_argument("--store", metavar="DIR", help="result store folder (default: [store] path, else ./results)")
+        cmd.add_argument("--out", metavar="DIR", help="report folder (default: reports/<study name> here)")
+        cmd.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
+                         help="the same --set overrides the study was run with; repeatable")
+
+
+def _bench(args) -> int:
+    from .store import Store
+    from .study import load_study
+
+    try:
+        study = load_study(args.study, overrides=args.overrides)
+    except (SceneError, ContainerError, ScheduleError, ValueError) as e:
+        _error(str(e) if isinstance(e, SceneError) else f"{args.study}: {e}")
+        return EXIT_USAGE
+    store_path = Path(args.store).expanduser().absolute() if args.store else study.store_path
+    if not store_path.is_dir():
+        _error(f"{args.study}: store: {store_path} is not a folder (run `granlab study {args.study}` first, "
+               f"or name the store with --store)")
+        return EXIT_USAGE
+    return _write_bench(study, Store(store_path), args.command, args.out)
+
+
+def _write_bench(study, store, kind: str, out_dir) -> int:
+    """Write the bench or stress report of ``study``; one line per run measured, then where it is."""
+    from .bench import BenchError
+
+    say = lambda line: print("  " + line, flush=True)  # noqa: E731
+    try:
+        if kind == "bench":
+            from .bench import write_bench_report
+
+            out = write_bench_report(study, store, out_dir, progress=say)
+            status = 0
+        else:
+            from .stress import write_stress_report
+
+            out, counts = write_stress_report(study, store, out_dir, progress=say)
+            for name, scene, why in counts["failures"]:
+                print(f"FAILED {name}: {scene}: {'; '.join(why)}")
+            print(f"stress: {counts['passed']} of {counts['runs']} runs pass, {counts['failed']} fail "
+                  f"({counts['not_complete']} not complete in the store)")
+            status = EXIT_FAILURE if counts["failed"] else 0
+    except BenchError as e:
+        _error(str(e))
+        return EXIT_USAGE
+    except OSError as e:
+        _error(f"{study.path}: {kind} report: {e}")
+        return EXIT_FAILURE
+    print(f"report: {out / 'index.html'}")
+    return status
 
 
 def plugin_listing() -> dict:
