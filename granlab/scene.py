@@ -43,8 +43,8 @@ from .plugins import is_number as _is_number
 from .plugins import range_text as _range_text_full
 from .schedules import BUILTIN_SCHEDULES, ScheduleError
 
-#: the solver a scene gets when it names none (will become "auto")
-DEFAULT_SOLVER = "alg2"
+#: the solver a scene gets when it names none: the reduced form where it applies (granlab/solvers/auto.py)
+DEFAULT_SOLVER = "auto"
 
 #: the built-in rotation schedules (kind -> class); every registered one is in ``plugins.registry()``
 SCHEDULES = BUILTIN_SCHEDULES

@@ -8,6 +8,7 @@ import textwrap
 
 import pytest
 
+from granlab.solvers.newton import NewtonOptions
 from granlab.scene import (
     DEFAULT_SOLVER,
     SceneError,
@@ -71,7 +72,7 @@ BAD_SCENES = [
      ["did you mean 'every'?"]),
     ("unknown solver kind", "[container]\nkind = 'box'\n[solver]\nkind = 'alg3'\n", "solver.kind",
      ["unknown kind 'alg3'", "did you mean 'alg2'?", "known:", "alg2"]),
-    ("unknown solver option", "[container]\nkind = 'box'\n[solver]\ntol_dul = 1e-3\n", "solver.tol_dul",
+    ("unknown solver option", "[container]\nkind = 'box'\n[solver]\nkind = 'alg2'\ntol_dul = 1e-3\n", "solver.tol_dul",
      ["unknown key", "did you mean 'tol_dual'?", "allowed: ", "kind, max_iterations", "tol_dual"]),
     ("solver option of the wrong type", "[container]\nkind = 'box'\n[solver]\nmax_iterations = 'many'\n",
      "solver.max_iterations", ["must be an integer", "'many' (a string)"]),
@@ -129,8 +130,8 @@ def test_bad_override(tiny_scene_file, override, key, fragment):
 
 def test_defaults_of_a_minimal_scene():
     scene = scene_from_dict({"container": {"kind": "sphere"}})
-    alg2_defaults = dataclasses.asdict(Alg2Options())
-    assert DEFAULT_SOLVER == "alg2"
+    auto_defaults = dataclasses.asdict(NewtonOptions())
+    assert DEFAULT_SOLVER == "auto"
     assert scene.config == {
         "container": {"kind": "sphere", "radius": 1.0},
         "material": {"gamma": 0.7, "fill": 0.5},
@@ -142,11 +143,11 @@ def test_defaults_of_a_minimal_scene():
             "steps_per_revolution": 1200,
         },
         "grid": {"n": 60},
-        "solver": {"kind": DEFAULT_SOLVER, **alg2_defaults},
+        "solver": {"kind": DEFAULT_SOLVER, **auto_defaults},
         "output": {"every": 10},
     }
     assert scene.n_steps == 1200
-    assert scene.solver_options == alg2_defaults
+    assert scene.solver_options == auto_defaults
     assert scene.source == "<dict>"
     json.loads(scene.config_json())  # plain JSON
 

@@ -17,8 +17,20 @@ def _alg2():
     return Alg2Solver
 
 
+def _newton():
+    from .newton import NewtonSolver
+
+    return NewtonSolver
+
+
+def _auto():
+    from .auto import AutoSolver
+
+    return AutoSolver
+
+
 #: solver name -> loader returning the solver class (loaded lazily: numba compiles on import)
-BUILTIN_SOLVERS = {"alg2": _alg2}
+BUILTIN_SOLVERS = {"auto": _auto, "alg2": _alg2, "newton": _newton}
 
 
 def solver_class(kind: str):

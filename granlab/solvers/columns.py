@@ -1,0 +1,584 @@
+"""Columns along gravity: the container-frame cells seen as vertical segments of a lab-frame lattice.
+
+The reduced form of Eq. 14 (PHYSICS.md section 2) lives on the segments of vertical lines
+inside the container.  Here a step's lines form a square lattice of spacing ``h`` (the 3-D
+grid's) in the plane perpendicular to gravity, fixed in the lab frame: its axes are carried
+from step to step by parallel transport along the path of ``up``, which for a rotation
+about a fixed horizontal axis keeps them fixed in the lab.  All lengths here are in cells.
+
+**Cells to columns.** Every open cell belongs to the lattice column nearest its centre (the
+cells whose centres project into the column's square), at the height ``z`` of its centre
+along ``up``.  A cell's open volume is taken as spread evenly over ``[zeta - 1/2,
+zeta + 1/2]``, where ``zeta = z - g . d`` is its height relative to the local surface slope
+``g`` (carried from the last step) at its offset ``d`` from the column's axis: a plane
+surface of any tilt is then represented by the columns exactly, whatever the binning (only
+cells near the surface are partly filled, and those sit at different offsets).  Binning a
+rotated grid spaces a column's cells unevenly, so each cell's interval runs from the
+midpoint to the cell below it to the midpoint to the cell above: the intervals tile the
+segment without gaps (a unit interval for evenly spaced cells), and the volume below a
+height grows strictly through the segment.
+
+The material of a column, and the volume below any height, are sums over its cells, so
+refilling a column to the height the step finds conserves its material exactly, and a
+column that no flux reaches keeps its cells untouched (the container-frame fill turns
+with the container exactly, as material at rest does).
+
+**Segments.** A column whose cells leave a vertical gap of two or more cells (a wall of the
+container in between) is cut there into segments, each a node of its own; a segment is
+joined to the segments of the four neighbouring columns that overlap it in height.  For a
+convex container every column is one segment, at every orientation.
+
+**Windows.** Only cells near the surface enter a step: the cells of a segment from ``K``
+cells below its lowest not-full cell to ``K`` above its highest not-empty one (the window).
+Those below are full and those above empty, and stay so while the surface stays inside
+the window's valid range, which the solver checks after each step (and widens the windows
+where it left them).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+#: a column's cells leaving this many empty unit bins in a row are cut into two segments
+GAP_BINS = 2
+#: a segment whose lowest not-full and highest not-empty cells lie this far apart holds a void under material
+UNSETTLED = 2.5
+#: the narrowest height interval a cell's volume is spread over (cells), for cells at nearly one height
+MIN_WIDTH = 1e-3
+
+
+def transport_basis(e1: np.ndarray, e2: np.ndarray, old_up: np.ndarray, new_up: np.ndarray):
+    """Carry the lattice axes ``(e1, e2)`` (perpendicular to ``old_up``) to ``new_up`` by the smallest rotation."""
+    axis = np.cross(old_up, new_up)
+    s = float(np.linalg.norm(axis))
+    c = float(np.dot(old_up, new_up))
+    if s < 1e-15 and c > 0:
+        return e1.copy(), e2.copy()
+    if s < 1e-9:  # turned over: no smallest rotation, start again from the projection
+        return initial_basis(new_up, e1)
+    k = axis / s
+    def rotate(v):
+        return v * c + np.cross(k, v) * s + k * np.dot(k, v) * (1.0 - c)
+    f1 = rotate(e1)
+    f1 -= np.dot(f1, new_up) * new_up
+    f1 /= np.linalg.norm(f1)
+    return f1, np.cross(new_up, f1)
+
+
+def initial_basis(up: np.ndarray, hint=(1.0, 0.0, 0.0)):
+    """Lattice axes for ``up``: the projection of ``hint`` (else of y) and the axis completing a right-handed frame."""
+    for v in (np.asarray(hint, dtype=float), np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])):
+        f1 = v - np.dot(v, up) * up
+        n = float(np.linalg.norm(f1))
+        if n > 1e-6:
+            f1 /= n
+            return f1, np.cross(up, f1)
+    raise ValueError("no lattice axis perpendicular to up")  # pragma: no cover
+
+
+@dataclass
+class OpenCells:
+    """The open cells of the container-frame grid, with their centres in cells from a reference cell centre."""
+
+    index: np.ndarray  # flat index into the grid of each open cell
+    position: np.ndarray  # (3, n) centre minus the reference centre, in cells (x, y, z)
+    volume: np.ndarray  # open fraction
+    half_width: int  # lattice columns span -half_width..half_width along each axis
+
+    @classmethod
+    def of(cls, grid, open_frac: np.ndarray) -> "OpenCells":
+        """The open cells; the reference is the cell centre nearest the container-frame origin.
+
+        Taking a cell centre as the lattice's origin puts the lattice lines through cell
+        centres whenever ``up`` is along a grid axis, so no cell sits on a column boundary.
+        """
+        nz, ny, nx = open_frac.shape
+        flat = np.flatnonzero(open_frac.ravel() > 0)
+        k, j, i = np.unravel_index(flat, open_frac.shape)
+        origin = np.asarray(grid.origin) / grid.h  # cell units
+        ref = np.floor(-origin).astype(int)  # index of the cell holding the origin
+        ref = np.clip(ref, 0, np.array([nx, ny, nz]) - 1)
+        position = np.stack([i - ref[0], j - ref[1], k - ref[2]]).astype(float)
+        reach = float(np.sqrt((position**2).sum(axis=0)).max()) if flat.size else 0.0
+        return cls(flat.astype(np.int64), np.ascontiguousarray(position),
+                   open_frac.ravel()[flat].astype(float), int(math.ceil(reach)) + 2)
+
+
+@dataclass
+class ColumnModel:
+    """One step's segments: their windows of cells, their neighbours, and where their cells are."""
+
+    up: np.ndarray
+    e1: np.ndarray
+    e2: np.ndarray
+    window_k: float
+    seg_col: np.ndarray  # lattice column of each segment
+    seg_b: np.ndarray  # bottom and top of the segment's cells (cells)
+    seg_t: np.ndarray
+    valid_lo: np.ndarray  # the windows describe the segment for surface heights in [valid_lo, valid_hi]
+    valid_hi: np.ndarray
+    unsettled: np.ndarray  # material stands over a void in the segment
+    ptr: np.ndarray  # window cells of segment s: ptr[s]:ptr[s+1], in order of height
+    cell: np.ndarray  # open-cell index of each window cell
+    lo: np.ndarray  # the cell's volume is spread over heights [lo, lo + width]
+    width: np.ndarray
+    vol: np.ndarray
+    fill: np.ndarray
+    xptr: np.ndarray  # neighbours along the lattice's first axis (CSR)
+    xidx: np.ndarray
+    yptr: np.ndarray
+    yidx: np.ndarray
+    col_seg_start: np.ndarray  # segments of lattice column c: col_seg_start[c] : + col_seg_count[c]
+    col_seg_count: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return self.seg_col.shape[0]
+
+
+@numba.njit(cache=True)
+def bin_cells(position, e1, e2, up, half_width, col, z, d1, d2, col_ptr, perm):
+    """Column, height and offset from the column's axis of every open cell; cells sorted by column.
+
+    ``col_ptr``/``perm`` list the cells of each lattice column (a counting sort).
+    """
+    n = position.shape[1]
+    side = 2 * half_width + 1
+    ncol = side * side
+    for c in range(ncol + 1):
+        col_ptr[c] = 0
+    for i in range(n):
+        x, y, w = position[0, i], position[1, i], position[2, i]
+        p1 = x * e1[0] + y * e1[1] + w * e1[2]
+        p2 = x * e2[0] + y * e2[1] + w * e2[2]
+        a = math.floor(p1 + 0.5)
+        b = math.floor(p2 + 0.5)
+        d1[i] = p1 - a
+        d2[i] = p2 - b
+        z[i] = x * up[0] + y * up[1] + w * up[2]
+        c = (int(a) + half_width) * side + (int(b) + half_width)
+        col[i] = c
+        col_ptr[c + 1] += 1
+    for c in range(ncol):
+        col_ptr[c + 1] += col_ptr[c]
+    at = col_ptr[:ncol].copy()
+    for i in range(n):
+        c = col[i]
+        perm[at[c]] = i
+        at[c] += 1
+
+
+@numba.njit(cache=True)
+def _segment_bins(z, cells, lo, hi, multi, bins, seg_of_bin):
+    """Cut one column's cells at runs of ``GAP_BINS`` empty unit bins; returns the number of segments.
+
+    ``seg_of_bin[k]`` is the segment of bin ``k`` (heights ``zmin + k .. zmin + k + 1``).
+    """
+    zmin = math.inf
+    zmax = -math.inf
+    for k in range(lo, hi):
+        zmin = min(zmin, z[cells[k]])
+        zmax = max(zmax, z[cells[k]])
+    nbins = int(zmax - zmin) + 1
+    if not multi or nbins > bins.shape[0]:
+        for k in range(min(nbins, bins.shape[0])):
+            seg_of_bin[k] = 0
+        return 1, zmin, nbins
+    for k in range(nbins):
+        bins[k] = False
+    for k in range(lo, hi):
+        bins[int(z[cells[k]] - zmin)] = True
+    nseg = 0
+    empty = 0
+    for k in range(nbins):
+        if bins[k]:
+            if empty >= GAP_BINS and k > 0:
+                nseg += 1
+            empty = 0
+        else:
+            empty += 1
+        seg_of_bin[k] = nseg
+    return nseg + 1, zmin, nbins
+
+
+@numba.njit(cache=True)
+def build_segments(col_ptr, perm, z, d1, d2, fill, vol, tilt1, tilt2, window_k, multi, seg_col, seg_b, seg_t,
+                   valid_lo, valid_hi, unsettled, win_start, win_count, cell_store, zeta_store, lo_store, width_store,
+                   col_seg_start, col_seg_count, bins, seg_of_bin, zeta_cell):
+    """Cut every column into segments and pick each segment's window of cells; returns the number of segments.
+
+    Window cells are written in order of height in place over the column's slice of
+    ``perm`` order (``cell_store``, their heights in ``zeta_store`` and their intervals in
+    ``lo_store``/``width_store``, at ``win_start[s]``, ``win_count[s]`` of them).
+    """
+    ncol = col_ptr.shape[0] - 1
+    nseg = 0
+    for c in range(ncol):
+        lo, hi = col_ptr[c], col_ptr[c + 1]
+        col_seg_start[c] = nseg
+        col_seg_count[c] = 0
+        if hi == lo:
+            continue
+        g1 = tilt1[c]
+        g2 = tilt2[c]
+        for k in range(lo, hi):
+            i = perm[k]
+            zeta_cell[i] = z[i] - g1 * d1[i] - g2 * d2[i]
+        count, zmin, nbins = _segment_bins(z, perm, lo, hi, multi, bins, seg_of_bin)
+        write = lo
+        for q in range(count):
+            s = nseg
+            nseg += 1
+            col_seg_count[c] += 1
+            seg_col[s] = c
+            b = math.inf
+            t = -math.inf
+            za = math.inf  # lowest not-full cell
+            zb = -math.inf  # highest not-empty cell
+            zlo = math.inf
+            zhi = -math.inf
+            for k in range(lo, hi):
+                i = perm[k]
+                if count > 1 and seg_of_bin[min(int(z[i] - zmin), nbins - 1)] != q:
+                    continue
+                b = min(b, z[i] - 0.5)
+                t = max(t, z[i] + 0.5)
+                zc = zeta_cell[i]
+                zlo = min(zlo, zc)
+                zhi = max(zhi, zc)
+                if fill[i] < vol[i]:
+                    za = min(za, zc)
+                if fill[i] > 0.0:
+                    zb = max(zb, zc)
+            seg_b[s] = b
+            seg_t[s] = t
+            unsettled[s] = za < math.inf and zb > -math.inf and zb - za > UNSETTLED
+            if za == math.inf:
+                za = zhi
+            if zb == -math.inf:
+                zb = zlo
+            wlo = min(za, zb) - window_k
+            whi = max(za, zb) + window_k
+            below = -math.inf
+            above = math.inf
+            win_start[s] = write
+            for k in range(lo, hi):
+                i = perm[k]
+                if count > 1 and seg_of_bin[min(int(z[i] - zmin), nbins - 1)] != q:
+                    continue
+                zc = zeta_cell[i]
+                if zc < wlo:
+                    below = max(below, zc)
+                elif zc > whi:
+                    above = min(above, zc)
+                else:
+                    # insertion into the window, kept in order of height
+                    j = write
+                    while j > win_start[s] and zeta_store[j - 1] > zc:
+                        cell_store[j] = cell_store[j - 1]
+                        zeta_store[j] = zeta_store[j - 1]
+                        j -= 1
+                    cell_store[j] = i
+                    zeta_store[j] = zc
+                    write += 1
+            win_count[s] = write - win_start[s]
+            first = win_start[s]
+            _cell_intervals(zeta_store, first, write, below, above, lo_store, width_store)
+            valid_lo[s] = lo_store[first] if below > -math.inf else -math.inf
+            valid_hi[s] = lo_store[write - 1] + width_store[write - 1] if above < math.inf else math.inf
+    return nseg
+
+
+@numba.njit(cache=True)
+def _cell_intervals(zeta, first, end, below, above, lo, width):
+    """Height interval of each window cell (in order of height): from the midpoint to the cell below to the one above.
+
+    Cells at the segment's bottom or top reach half a cell beyond their centre.  The
+    intervals tile the segment without gaps, so the volume below a height grows strictly
+    through it (a column binned from a rotated grid has its cells unevenly spaced).
+    """
+    for k in range(first, end):
+        prev = zeta[k - 1] if k > first else below
+        nxt = zeta[k + 1] if k + 1 < end else above
+        a = 0.5 * (prev + zeta[k]) if prev > -math.inf else zeta[k] - 0.5
+        b = 0.5 * (zeta[k] + nxt) if nxt < math.inf else zeta[k] + 0.5
+        lo[k] = a
+        width[k] = max(b - a, MIN_WIDTH)
+
+
+@numba.njit(cache=True)
+def compact_windows(win_start, win_count, nseg, cell_store, lo_store, width_store, fill, vol, ptr, cell, lo, width,
+                    wvol, wfill):
+    """Window cells of all segments as one CSR list (``ptr``), with their intervals, open volumes and fills."""
+    ptr[0] = 0
+    for s in range(nseg):
+        ptr[s + 1] = ptr[s] + win_count[s]
+    for s in range(nseg):
+        src = win_start[s]
+        dst = ptr[s]
+        for k in range(win_count[s]):
+            i = cell_store[src + k]
+            cell[dst + k] = i
+            lo[dst + k] = lo_store[src + k]
+            width[dst + k] = width_store[src + k]
+            wvol[dst + k] = vol[i]
+            wfill[dst + k] = fill[i]
+
+
+@numba.njit(cache=True)
+def segment_neighbours(nseg, half_width, seg_col, seg_b, seg_t, col_seg_start, col_seg_count, axis, ptr, idx):
+    """Neighbours of every segment along one lattice axis (0: first, 1: second): overlapping in height.
+
+    Fills the CSR ``ptr``/``idx`` (``idx`` sized for the worst case); returns the count.
+    """
+    side = 2 * half_width + 1
+    ptr[0] = 0
+    n = 0
+    for s in range(nseg):
+        c = seg_col[s]
+        a = c // side
+        b = c - a * side
+        for step in (-1, 1):
+            aa = a + step if axis == 0 else a
+            bb = b + step if axis == 1 else b
+            if aa < 0 or aa >= side or bb < 0 or bb >= side:
+                continue
+            cn = aa * side + bb
+            for q in range(col_seg_start[cn], col_seg_start[cn] + col_seg_count[cn]):
+                if min(seg_t[s], seg_t[q]) - max(seg_b[s], seg_b[q]) > 0.0:
+                    idx[n] = q
+                    n += 1
+        ptr[s + 1] = n
+    return n
+
+
+def build_model(cells: OpenCells, fill_open: np.ndarray, up, e1, e2, tilt1, tilt2, window_k: float,
+                multi: bool, scratch: dict) -> ColumnModel:
+    """The segments of one step: bin the open cells into the lattice's columns, cut and window them.
+
+    ``fill_open`` is the fill of the open cells (their order in ``cells``); ``tilt1``,
+    ``tilt2`` the surface slope carried to each lattice column.
+    """
+    n = cells.volume.shape[0]
+    side = 2 * cells.half_width + 1
+    ncol = side * side
+    if not scratch:
+        scratch.update(
+            col=np.empty(n, np.int64), z=np.empty(n), d1=np.empty(n), d2=np.empty(n),
+            col_ptr=np.empty(ncol + 1, np.int64), perm=np.empty(n, np.int64), zeta_cell=np.empty(n),
+            bins=np.zeros(4 * cells.half_width + 8, np.bool_), seg_of_bin=np.zeros(4 * cells.half_width + 8, np.int64),
+            cell_store=np.empty(n, np.int64), zeta_store=np.empty(n), lo_store=np.empty(n), width_store=np.empty(n),
+        )
+    w = scratch
+    bin_cells(cells.position, e1, e2, up, cells.half_width, w["col"], w["z"], w["d1"], w["d2"], w["col_ptr"], w["perm"])
+    seg_col = np.empty(n, np.int64)
+    seg_b = np.empty(n)
+    seg_t = np.empty(n)
+    valid_lo = np.empty(n)
+    valid_hi = np.empty(n)
+    unsettled = np.empty(n, np.bool_)
+    win_start = np.empty(n, np.int64)
+    win_count = np.empty(n, np.int64)
+    col_seg_start = np.empty(ncol, np.int64)
+    col_seg_count = np.empty(ncol, np.int64)
+    nseg = build_segments(w["col_ptr"], w["perm"], w["z"], w["d1"], w["d2"], fill_open, cells.volume, tilt1, tilt2,
+                          float(window_k), bool(multi), seg_col, seg_b, seg_t, valid_lo, valid_hi, unsettled,
+                          win_start, win_count, w["cell_store"], w["zeta_store"], w["lo_store"], w["width_store"],
+                          col_seg_start, col_seg_count, w["bins"], w["seg_of_bin"], w["zeta_cell"])
+    total = int(win_count[:nseg].sum())
+    ptr = np.empty(nseg + 1, np.int64)
+    cell = np.empty(total, np.int64)
+    lo = np.empty(total)
+    width = np.empty(total)
+    wvol = np.empty(total)
+    wfill = np.empty(total)
+    compact_windows(win_start, win_count, nseg, w["cell_store"], w["lo_store"], w["width_store"], fill_open,
+                    cells.volume, ptr, cell, lo, width, wvol, wfill)
+    lists = []
+    for axis in (0, 1):
+        nptr = np.empty(nseg + 1, np.int64)
+        nidx = np.empty(8 * nseg + 8, np.int64)
+        count = segment_neighbours(nseg, cells.half_width, seg_col, seg_b, seg_t, col_seg_start, col_seg_count,
+                                   axis, nptr, nidx)
+        lists += [nptr, nidx[:count]]
+    return ColumnModel(up.copy(), e1.copy(), e2.copy(), float(window_k), seg_col[:nseg], seg_b[:nseg], seg_t[:nseg],
+                       valid_lo[:nseg], valid_hi[:nseg], unsettled[:nseg], ptr, cell, lo, width, wvol, wfill, *lists,
+                       col_seg_start, col_seg_count)
+
+
+# -- back to cells ----------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def compass_neighbours(seg_b, seg_t, seg_col, side, xptr, xidx, yptr, yidx, nbr):
+    """Each segment's west, east, south and north neighbour (``nbr[s] = (W, E, S, N)``, -1 for none).
+
+    Where a neighbouring column holds several segments overlapping ``s`` in height, the
+    one overlapping most is the neighbour.
+    """
+    for s in range(seg_col.shape[0]):
+        best = np.zeros(4)
+        for axis in range(2):
+            ptr = xptr if axis == 0 else yptr
+            idx = xidx if axis == 0 else yidx
+            for k in range(ptr[s], ptr[s + 1]):
+                q = idx[k]
+                d = seg_col[q] - seg_col[s]
+                forward = d > 0
+                slot = 2 * axis + (1 if forward else 0)
+                o = min(seg_t[s], seg_t[q]) - max(seg_b[s], seg_b[q])
+                if o > best[slot]:
+                    best[slot] = o
+                    nbr[s, slot] = q
+
+
+@numba.njit(cache=True)
+def overlapping(seg_col, seg_b, seg_t, prev_b, prev_t, prev_start, prev_count):
+    """For each segment, the last step's segment in the same column that overlaps it most (-1 for none)."""
+    out = np.full(seg_col.shape[0], -1, np.int64)
+    for s in range(seg_col.shape[0]):
+        c = seg_col[s]
+        overlap = 0.0
+        for q in range(prev_start[c], prev_start[c] + prev_count[c]):
+            o = min(prev_t[q], seg_t[s]) - max(prev_b[q], seg_b[s])
+            if o > overlap:
+                overlap = o
+                out[s] = q
+    return out
+
+
+def flux_pockets(nseg: int, nbr: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    """Label the pockets of material the step's flux connects: segments joined by a constraint carrying flux.
+
+    A constraint with a positive multiplier moves material between its segment and the
+    two neighbours it names, so those share a pocket; each pocket keeps its material.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    s, q = np.nonzero(lam > 0.0)
+    a = nbr[s, np.where(q < 2, 0, 1)]
+    b = nbr[s, np.where(q % 2 == 0, 2, 3)]
+    rows = np.concatenate([s[a >= 0], s[b >= 0]])
+    cols = np.concatenate([a[a >= 0], b[b >= 0]])
+    graph = coo_matrix((np.ones(rows.size), (rows, cols)), shape=(nseg, nseg))
+    return connected_components(graph, directed=False)[1].astype(np.int64)
+
+
+@numba.njit(cache=True)
+def refill(ptr, cell, lo, width, vol, fill, h, touched, new_fill_open):
+    """Fill the window cells of every touched segment bottom-up to its height; returns the volume moved.
+
+    Cells below a window are full and those above empty before and after (the surface stays
+    in the window's valid range), so only window cells change.
+    """
+    moved = 0.0
+    for s in range(h.shape[0]):
+        if not touched[s]:
+            continue
+        for k in range(ptr[s], ptr[s + 1]):
+            x = (h[s] - lo[k]) / width[k]
+            x = 0.0 if x <= 0.0 else (1.0 if x >= 1.0 else x)
+            c = vol[k] * x
+            new_fill_open[cell[k]] = c
+            moved += abs(c - fill[k])
+    return 0.5 * moved
+
+
+@numba.njit(cache=True)
+def repair_pockets(ptr, cell, vol, fill, touched, label, npockets, new_fill_open):
+    """Make every pocket hold exactly the material it held before (the solver stops at a finite tolerance).
+
+    The pocket's defect is spread over its partly filled window cells in proportion to the
+    room each has in the direction needed; full and empty cells stay exact.  A pocket with
+    no partly filled cell (a full segment the flux ends in) hands its defect to the others
+    in proportion to their room.  Returns the largest defect corrected.
+    """
+    defect = np.zeros(npockets)
+    take = np.zeros(npockets)  # material the partly filled cells can give up
+    give = np.zeros(npockets)  # room they have left
+    for s in range(label.shape[0]):
+        if touched[s]:
+            q = label[s]
+            for k in range(ptr[s], ptr[s + 1]):
+                c = new_fill_open[cell[k]]
+                defect[q] += c - fill[k]
+                if 0.0 < c < vol[k]:
+                    take[q] += c
+                    give[q] += vol[k] - c
+    leftover = 0.0
+    for q in range(npockets):
+        if take[q] + give[q] <= 0.0:
+            leftover += defect[q]
+            defect[q] = 0.0
+    if leftover != 0.0:
+        room = 0.0
+        for q in range(npockets):
+            room += take[q] if leftover > 0.0 else give[q]
+        if room > 0.0:
+            for q in range(npockets):
+                defect[q] += leftover * (take[q] if leftover > 0.0 else give[q]) / room
+    worst = 0.0
+    for q in range(npockets):
+        worst = max(worst, abs(defect[q]))
+    for s in range(label.shape[0]):
+        if touched[s]:
+            q = label[s]
+            d = defect[q]
+            room = take[q] if d > 0.0 else give[q]
+            if d == 0.0 or room <= 0.0:
+                continue
+            for k in range(ptr[s], ptr[s + 1]):
+                i = cell[k]
+                c = new_fill_open[i]
+                if 0.0 < c < vol[k]:
+                    r = c if d > 0.0 else vol[k] - c
+                    new_fill_open[i] = c - d * r / room
+    return worst
+
+
+@numba.njit(cache=True)
+def surface_slopes(h, seg_col, seg_b, seg_t, half_width, xptr, xidx, yptr, yidx, g1, g2):
+    """Slope of the surface at each segment along the lattice's two axes (NaN where it cannot be told).
+
+    Central differences between neighbouring segments whose surface lies inside them
+    (``b < h < t``), one-sided where only one side has one.
+    """
+    side = 2 * half_width + 1
+    for s in range(h.shape[0]):
+        g1[s] = np.nan
+        g2[s] = np.nan
+        if not (seg_b[s] < h[s] < seg_t[s]):
+            continue
+        for axis in range(2):
+            ptr = xptr if axis == 0 else yptr
+            idx = xidx if axis == 0 else yidx
+            lo = np.nan
+            hi = np.nan
+            for k in range(ptr[s], ptr[s + 1]):
+                q = idx[k]
+                if not (seg_b[q] < h[q] < seg_t[q]):
+                    continue
+                d = seg_col[q] - seg_col[s]
+                if axis == 0:
+                    d //= side
+                if d < 0:
+                    lo = h[q]
+                else:
+                    hi = h[q]
+            if lo == lo and hi == hi:
+                g = 0.5 * (hi - lo)
+            elif hi == hi:
+                g = hi - h[s]
+            elif lo == lo:
+                g = h[s] - lo
+            else:
+                g = np.nan
+            if axis == 0:
+                g1[s] = g
+            else:
+                g2[s] = g

@@ -1,0 +1,268 @@
+"""Solver ``newton``: each Eq. 14 step in its reduced form, the free-surface height of every column segment.
+
+PHYSICS.md section 2: through its dual, a step is a problem on the vertical segments of the
+container, one free-surface height per segment, subject to the surface's slope never
+exceeding ``gamma``.  This solver
+
+1. bins the container-frame cells into a lab-frame lattice of vertical columns of the 3-D
+   grid's spacing, cut into segments where a column crosses the container more than once
+   (``columns.py``: exact in material, and a column no flux reaches keeps its cells);
+2. solves for the heights (``heights.py``): the slope bound on the four one-sided
+   gradients of every segment (exact for planes of any tilt, mirror-symmetric), a
+   weighted projection solved by a warm-started, diagonally preconditioned primal-dual
+   method (``heights.py`` says why not Newton's method, which the issue named and which
+   stalled on this degenerate problem: the name stays for the reduced form);
+3. refills the segments whose material changed bottom-up to their new heights.
+
+**Stopping.** On measured optimality, in cell units: the mass balance of every segment the
+surface crosses (``tol_mass``, cell volumes) and the slope excess (``tol_slope``, cells per
+cell).  A step that stops short says so (``converged = False``, the residual relative to
+the tolerances) and warns, or raises with ``on_failure = "raise"``.  The default
+``tol_mass = 1e-3`` is a surface height error of 1e-3 cell where it matters, 0.002 degrees
+of slope at n = 32: far below the discretisation's error, and what makes the sphere's
+steps converge within ``max_iterations``.
+
+**Mass.** Each pocket of material that the step's flux connects holds exactly the
+material it held: the solver's tolerance is removed by spreading the pocket's defect over
+its partly filled cells; cells the flux does not reach are not touched.
+
+**Limits, refused with a message.** Walls thinner than three cells (the columns cannot tell
+their two sides apart); gamma not positive.  The reduced form, like Eq. 14 itself, lets
+material cross a ridge of the container when the two sides' levels differ by more than
+gamma times the horizontal path between them (the step is a transport problem with no
+cost for moving material up through void and back down): that is the model, not a limit
+of this solver.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import columns as C
+from . import heights as Hs
+from .base import SolverError, StepResult
+
+#: container kinds known to be convex (one segment per column at every orientation)
+CONVEX_KINDS = frozenset({"box", "cylinder", "sphere", "ellipsoid", "cone", "pyramid"})
+#: the steepest surface slope carried from one step to the next (cells per cell)
+MAX_TILT = 3.0
+
+
+@dataclass
+class NewtonOptions:
+    """Tolerances and method parameters (scene keys under ``[solver]``)."""
+
+    tol_mass: float = 1e-3  # stationarity: mass balance of the segments the surface crosses, cell volumes
+    tol_slope: float = 1e-4  # slope excess over gamma, cells per cell
+    max_iterations: int = 5000  # primal-dual iterations per step
+    rho: float = 100.0  # initial penalty of the augmented Lagrangian (raised while the slope excess falls slowly)
+    window: float = 2.0  # cells around the surface a step sees, beyond how far the turn can move it
+    on_failure: str = "warn"  # "warn" or "raise"
+
+    def __post_init__(self):
+        for name in ("tol_mass", "tol_slope", "window", "rho"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
+        for name in ("max_iterations",):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, int) and value > 0):
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if self.on_failure not in ("warn", "raise"):
+            raise ValueError(f"on_failure must be 'warn' or 'raise', got {self.on_failure!r}")
+
+
+class ReducedFormLimit(ValueError):
+    """A scene the reduced form cannot express at this grid (solver ``auto`` then runs ``alg2``)."""
+
+
+def is_convex(container) -> bool:
+    """Whether every vertical line meets the container in one segment, at every orientation."""
+    if container is None:
+        return False
+    declared = getattr(container, "convex", None)
+    if declared is not None:
+        return bool(declared)
+    return getattr(container, "kind", None) in CONVEX_KINDS and type(container).__module__ == "granlab.containers"
+
+
+def thin_walls(open_frac: np.ndarray, thickness: int = 3) -> int:
+    """Closed cells with open cells on both sides, closer than ``thickness`` cells apart along a grid direction.
+
+    The columns of the reduced form cannot tell such a wall's two sides apart, so a
+    container with one is refused.  Returns how many closed cells lie in such walls.
+    """
+    solid = open_frac <= 0.0
+    inside = np.pad(open_frac >= 0.5, thickness)
+    shape = open_frac.shape
+    found = np.zeros(shape, dtype=bool)
+    directions = [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1) if (a, b, c) > (0, 0, 0)]
+
+    def shifted(k, d):
+        sl = tuple(slice(thickness + k * d[i], thickness + k * d[i] + shape[i]) for i in range(3))
+        return inside[sl]
+
+    for d in directions:
+        for back in range(1, thickness):
+            for ahead in range(1, thickness - back + 1):
+                found |= solid & shifted(-back, d) & shifted(ahead, d)
+    return int(found.sum())
+
+
+class NewtonSolver:
+    """The reduced form of Eq. 14 on lab-frame columns, by projected Newton (see the module docstring)."""
+
+    name = "newton"
+    Options = NewtonOptions
+
+    def __init__(self, grid, open_frac, gamma, *, container=None, **options):
+        gamma = float(gamma)
+        if not (math.isfinite(gamma) and gamma > 0):
+            raise ValueError(f"newton: gamma must be positive, got {gamma!r}")
+        self.grid = grid
+        self.open_frac = np.asarray(open_frac, dtype=float)
+        self.gamma = gamma
+        self.options = NewtonOptions(**options)
+        self.multi_segment = not is_convex(container)
+        if self.multi_segment:
+            walls = thin_walls(self.open_frac)
+            if walls:
+                raise ReducedFormLimit(
+                    f"newton: the container has walls thinner than 3 cells at this grid ({walls} cells); "
+                    "the reduced form cannot tell their two sides apart: raise grid.n or use solver 'alg2'"
+                )
+        self.cells = C.OpenCells.of(grid, self.open_frac)
+        side = 2 * self.cells.half_width + 1
+        self._normal = np.full((side * side, 3), np.nan)  # surface normal per lattice column, container frame
+        self._scratch: dict = {}
+        self._up = None
+        self._e1 = self._e2 = None
+        self._prev = None  # (seg_col, seg_b, seg_t, h, flux, col_seg_start, col_seg_count) of the last step
+        self._model = None
+
+    # -- the lattice and what is carried between steps ---------------------------------
+    def _basis(self, up):
+        if self._up is None:
+            return C.initial_basis(up)
+        return C.transport_basis(self._e1, self._e2, self._up, up)
+
+    def _tilt(self, up, e1, e2):
+        """The last surface's slope in the new lattice, per column (zero where there was none)."""
+        n = self._normal
+        nz = n @ up
+        with np.errstate(invalid="ignore", divide="ignore"):
+            g1 = -(n @ e1) / nz
+            g2 = -(n @ e2) / nz
+        bad = ~np.isfinite(g1) | ~np.isfinite(g2) | (nz <= 0)
+        g1[bad] = 0.0
+        g2[bad] = 0.0
+        return np.clip(g1, -MAX_TILT, MAX_TILT), np.clip(g2, -MAX_TILT, MAX_TILT)
+
+    def _remember_normals(self, model, h):
+        g1 = np.empty(model.size)
+        g2 = np.empty(model.size)
+        C.surface_slopes(h, model.seg_col, model.seg_b, model.seg_t, self.cells.half_width, model.xptr, model.xidx,
+                         model.yptr, model.yidx, g1, g2)
+        known = np.isfinite(g1) | np.isfinite(g2)
+        old = self._tilt(model.up, model.e1, model.e2)
+        col = model.seg_col[known]
+        a = np.where(np.isfinite(g1[known]), g1[known], old[0][col])
+        b = np.where(np.isfinite(g2[known]), g2[known], old[1][col])
+        normal = -a[:, None] * model.e1 - b[:, None] * model.e2 + model.up
+        self._normal[col] = normal / np.linalg.norm(normal, axis=1)[:, None]
+
+    def _warm_start(self, model):
+        """Heights and fluxes from the last step's segment in the same column overlapping most; else settled."""
+        S = model.size
+        h = np.empty(S)
+        flux = np.zeros((S, 4, 2))
+        have = np.zeros(S, dtype=bool)
+        if self._prev is not None:
+            pcol, pb, pt, ph, pflux, pstart, pcount = self._prev
+            best = C.overlapping(model.seg_col, model.seg_b, model.seg_t, pb, pt, pstart, pcount)
+            have = best >= 0
+            h[have] = ph[best[have]]
+            flux[have] = pflux[best[have]]
+        for s in np.flatnonzero(~have):
+            mid = 0.5 * (model.seg_b[s] + model.seg_t[s])
+            h[s] = Hs.settle(model.ptr, model.lo, model.width, model.vol, model.fill, s, mid)
+        return h, flux
+
+    def _build(self, fill_open, up, e1, e2, window):
+        tilt = self._tilt(up, e1, e2)
+        model = C.build_model(self.cells, fill_open, up, e1, e2, tilt[0], tilt[1], window, self.multi_segment,
+                              self._scratch)
+        nbr = np.full((model.size, 4), -1, np.int64)
+        C.compass_neighbours(model.seg_b, model.seg_t, model.seg_col, 2 * self.cells.half_width + 1, model.xptr,
+                             model.xidx, model.yptr, model.yidx, nbr)
+        return model, nbr
+
+    # -- the step -----------------------------------------------------------------------
+    def step(self, fill: np.ndarray, up: np.ndarray) -> StepResult:
+        """Relax ``fill`` under gravity ``-up`` (container frame); returns the new fill."""
+        up = np.asarray(up, dtype=float)
+        up = up / np.linalg.norm(up)
+        e1, e2 = self._basis(up)
+        fill_open = np.ascontiguousarray(fill.ravel()[self.cells.index], dtype=float)
+        turn = 0.0 if self._up is None else math.acos(min(1.0, max(-1.0, float(up @ self._up))))
+        window = self.options.window + turn * self.cells.half_width
+        if np.isnan(self._normal).all():
+            # no surface yet to carry: take the slope from the material itself first
+            model, _ = self._build(fill_open, up, e1, e2, window)
+            h, _ = self._warm_start(model)
+            self._remember_normals(model, h)
+        o = self.options
+        iterations = 0
+        while True:
+            model, nbr = self._build(fill_open, up, e1, e2, window)
+            h, flux = self._warm_start(model)
+            out = np.zeros(4)
+            Hs.primal_dual(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr, self.gamma,
+                           o.tol_mass, o.tol_slope, o.max_iterations, 10, out)
+            result = Hs.HeightResult(h, flux, int(out[0]), out[1], out[2], bool(out[3]))
+            iterations += result.iterations
+            outside = (h < model.valid_lo - 1e-9) | (h > model.valid_hi + 1e-9)
+            if not outside.any():
+                break
+            # the surface left some windows: widen them all and solve again
+            window = 4.0 * window
+        converged = result.converged
+        residual = max(result.stationarity / o.tol_mass, result.slope_excess / o.tol_slope)
+        if not converged:
+            message = (f"newton did not converge: stationarity {result.stationarity:.2e} (tol {o.tol_mass:g} cell "
+                       f"volumes), slope excess {result.slope_excess:.2e} (tol {o.tol_slope:g}) after "
+                       f"{result.iterations} iterations")
+            if o.on_failure == "raise":
+                raise SolverError(message)
+            warnings.warn(message, RuntimeWarning, stacklevel=2)
+        new_fill, moved = self._refill(fill, fill_open, model, nbr, h, flux)
+        dissipation = self.gamma * float(np.sqrt((flux**2).sum(axis=2)).sum())
+        self._prev = (model.seg_col, model.seg_b, model.seg_t, h.copy(), flux.copy(), model.col_seg_start,
+                      model.col_seg_count)
+        self._remember_normals(model, h)
+        self._up, self._e1, self._e2 = up, e1, e2
+        self._model = model
+        return StepResult(new_fill, iterations, residual, dissipation, moved, converged)
+
+    def _refill(self, fill, fill_open, model, nbr, h, flux):
+        """The new fill: segments whose material changed (or holding a void) refilled, each pocket's material exact."""
+        S = model.size
+        value = np.empty(S)
+        excess = np.empty(S)
+        curv = np.empty(S)
+        Hs.excess(h, model.ptr, model.lo, model.width, model.vol, model.fill, value, excess, curv)
+        threshold = 10.0 * self.options.tol_mass
+        touched = (np.abs(excess) > threshold) | model.unsettled
+        if not touched.any():
+            return fill.copy(), 0.0
+        label = C.flux_pockets(S, nbr, np.sqrt((flux**2).sum(axis=2)))
+        new_open = fill_open.copy()
+        moved = C.refill(model.ptr, model.cell, model.lo, model.width, model.vol, model.fill, h, touched, new_open)
+        C.repair_pockets(model.ptr, model.cell, model.vol, model.fill, touched, label, int(label.max()) + 1, new_open)
+        new_fill = fill.copy()
+        new_fill.ravel()[self.cells.index] = new_open
+        return new_fill, moved
