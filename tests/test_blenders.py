@@ -106,8 +106,6 @@ def test_every_blender_runs_with_both_solvers(kind, axis, solver):
     assert float(ds.moved_volume.sum()) > 0  # a quarter revolution makes it flow
 
 
-@pytest.mark.xfail(strict=True, reason="measured 4.1 % of the material (bar 2 %) at frame 8, surfaces 0.53 cell "
-                   "apart (bar 1 cell): the newton/alg2 agreement on a v_blender is not yet met; issue 4 stays open")
 def test_newton_and_alg2_agree_on_a_v_blender():
     """At every snapshot: sum |fill_newton - fill_alg2| <= 2 % of the material, surfaces within 1 cell inside the V.
 

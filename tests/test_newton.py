@@ -122,8 +122,6 @@ def test_thin_walls_are_refused_and_auto_runs_alg2():
     assert isinstance(s, Alg2Solver)
 
 
-@pytest.mark.xfail(strict=True, reason="measured 2.07 % of the material at n = 24 (bar 2 %), surfaces 0.49 cell "
-                   "apart: newton's surface is rougher (RMS 0.21 cell from the plane, alg2 0.07); issue 3 stays open")
 def test_newton_and_alg2_agree_on_a_drum():
     """The two methods of the same model: at n = 24, 60 steps a revolution, half a revolution, at every 5th step."""
     from granlab.testing import agreement

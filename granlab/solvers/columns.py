@@ -295,19 +295,19 @@ def build_segments(col_ptr, perm, z, d1, d2, fill, vol, tilt1, tilt2, window_k, 
 
 @numba.njit(cache=True)
 def _cell_intervals(zeta, first, end, below, above, lo, width):
-    """Height interval of each window cell (in order of height): from the midpoint to the cell below to the one above.
+    """Height interval of each window cell: the unit interval around its height relative to the local slope.
 
-    Cells at the segment's bottom or top reach half a cell beyond their centre.  The
-    intervals tile the segment without gaps, so the volume below a height grows strictly
-    through it (a column binned from a rotated grid has its cells unevenly spaced).
+    A cell is filled from the bottom of its vertical slab up to the surface (the stacked
+    cell of the 3-D solver): the fill of a cell under a plane surface is then the fraction
+    of its slab below that plane, whatever the binning, so the 3-D fill field carries the
+    surface's sub-cell position exactly.  (Intervals tiling the segment, from midpoint to
+    midpoint between a column's cells, kept the volume below a height strictly increasing
+    but made each cell's fill depend on its neighbours in the column: the surface came out
+    rough, 0.21 cell RMS from the plane in the drum.)
     """
     for k in range(first, end):
-        prev = zeta[k - 1] if k > first else below
-        nxt = zeta[k + 1] if k + 1 < end else above
-        a = 0.5 * (prev + zeta[k]) if prev > -math.inf else zeta[k] - 0.5
-        b = 0.5 * (zeta[k] + nxt) if nxt < math.inf else zeta[k] + 0.5
-        lo[k] = a
-        width[k] = max(b - a, MIN_WIDTH)
+        lo[k] = zeta[k] - 0.5
+        width[k] = 1.0
 
 
 @numba.njit(cache=True)
