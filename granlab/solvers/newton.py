@@ -61,12 +61,11 @@ class NewtonOptions:
     tol_mass: float = 1e-3  # stationarity: mass balance of the segments the surface crosses, cell volumes
     tol_slope: float = 1e-4  # slope excess over gamma, cells per cell
     max_iterations: int = 5000  # primal-dual iterations per step
-    rho: float = 100.0  # initial penalty of the augmented Lagrangian (raised while the slope excess falls slowly)
     window: float = 2.0  # cells around the surface a step sees, beyond how far the turn can move it
     on_failure: str = "warn"  # "warn" or "raise"
 
     def __post_init__(self):
-        for name in ("tol_mass", "tol_slope", "window", "rho"):
+        for name in ("tol_mass", "tol_slope", "window"):
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
