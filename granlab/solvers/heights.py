@@ -179,6 +179,28 @@ def _prox_segment(ptr, lo, width, vol, fill, s, z, tau, h0):
     return x
 
 
+#: over-relaxation of the primal-dual iterates (1 is the plain method; below 2): 1.8 took half the
+#: iterations of the plain method on a flowing step of the pyramid at 60 columns (1450 against 2750 at 1.9)
+RELAXATION = 1.8
+
+
+@numba.njit(cache=True)
+def _transpose(y, nbr, kty):
+    """``K^T y``: the net flux out of every segment."""
+    for s in range(kty.shape[0]):
+        kty[s] = 0.0
+    for s in range(kty.shape[0]):
+        for q in range(4):
+            ia = nbr[s, 0] if q < 2 else nbr[s, 1]
+            ib = nbr[s, 2] if q % 2 == 0 else nbr[s, 3]
+            if ia >= 0:
+                kty[s] += y[s, q, 0]
+                kty[ia] -= y[s, q, 0]
+            if ib >= 0:
+                kty[s] += y[s, q, 1]
+                kty[ib] -= y[s, q, 1]
+
+
 @numba.njit(cache=True)
 def primal_dual(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_slope, max_iterations, check_every, out):
     """Chambolle-Pock on ``min sum F_s(h_s) + indicator(|K_q h| <= gamma)`` with Pock-Chambolle diagonal steps.
@@ -203,50 +225,39 @@ def primal_dual(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_slope
     for s in range(S):
         tau[s] = 1.0 / tau[s]
     sigma = 0.5
-    hbar = h.copy()
     kty = np.zeros(S)
+    trial = np.zeros(S)  # the primal step before relaxation
+    extrapolated = np.zeros(S)
     stationarity = math.inf
     excess_max = math.inf
     it = 0
     converged = False
+    _transpose(y, nbr, kty)
     while it < max_iterations:
-        # dual step: y <- prox of sigma g* at y + sigma K hbar (g* = gamma |.|: shrink each 2-vector)
+        # primal step: the prox of tau F at h - tau K^T y, and its extrapolation 2 trial - h
+        for s in range(S):
+            trial[s] = _prox_segment(ptr, lo, width, vol, fill, s, h[s] - tau[s] * kty[s], tau[s], h[s])
+            extrapolated[s] = 2.0 * trial[s] - h[s]
+        # dual step: y <- prox of sigma g* at y + sigma K (extrapolated) (g* = gamma |.|: shrink each
+        # 2-vector), over-relaxed, as is the primal step
         for s in range(S):
             for q in range(4):
                 ia = nbr[s, 0] if q < 2 else nbr[s, 1]
                 ib = nbr[s, 2] if q % 2 == 0 else nbr[s, 3]
-                gx = hbar[s] - hbar[ia] if ia >= 0 else 0.0
-                gy = hbar[s] - hbar[ib] if ib >= 0 else 0.0
+                gx = extrapolated[s] - extrapolated[ia] if ia >= 0 else 0.0
+                gy = extrapolated[s] - extrapolated[ib] if ib >= 0 else 0.0
                 vx = y[s, q, 0] + sigma * gx
                 vy = y[s, q, 1] + sigma * gy
                 nrm = math.sqrt(vx * vx + vy * vy)
                 shrink = 0.0 if nrm <= sigma * gamma else 1.0 - sigma * gamma / nrm
-                vx *= shrink
-                vy *= shrink
-                if abs(vx) < 1e-300:
-                    vx = 0.0
-                if abs(vy) < 1e-300:
-                    vy = 0.0
-                y[s, q, 0] = vx
-                y[s, q, 1] = vy
-        # K^T y
+                vx = y[s, q, 0] + RELAXATION * (vx * shrink - y[s, q, 0])
+                vy = y[s, q, 1] + RELAXATION * (vy * shrink - y[s, q, 1])
+                # flush tiny values to zero: denormals slow the loop down tenfold (PHYSICS.md section 2)
+                y[s, q, 0] = vx if abs(vx) >= 1e-300 else 0.0
+                y[s, q, 1] = vy if abs(vy) >= 1e-300 else 0.0
         for s in range(S):
-            kty[s] = 0.0
-        for s in range(S):
-            for q in range(4):
-                ia = nbr[s, 0] if q < 2 else nbr[s, 1]
-                ib = nbr[s, 2] if q % 2 == 0 else nbr[s, 3]
-                if ia >= 0:
-                    kty[s] += y[s, q, 0]
-                    kty[ia] -= y[s, q, 0]
-                if ib >= 0:
-                    kty[s] += y[s, q, 1]
-                    kty[ib] -= y[s, q, 1]
-        # primal step: h <- prox of tau F at h - tau K^T y; extrapolate
-        for s in range(S):
-            old = h[s]
-            h[s] = _prox_segment(ptr, lo, width, vol, fill, s, old - tau[s] * kty[s], tau[s], old)
-            hbar[s] = 2.0 * h[s] - old
+            h[s] += RELAXATION * (trial[s] - h[s])
+        _transpose(y, nbr, kty)
         it += 1
         if it % check_every == 0 or it == max_iterations:
             stationarity = 0.0
