@@ -50,6 +50,8 @@ from .base import SolverError, StepResult
 CONVEX_KINDS = frozenset({"box", "cylinder", "sphere", "ellipsoid", "cone", "pyramid"})
 #: solves again with the slope the step found, this many times at most (see ``NewtonSolver.step``)
 SLOPE_SWEEPS = 1
+#: the tolerances of the solves that only find the step's new slope, relative to the final one's
+LOOSE = 10.0
 #: the steepest surface slope carried from one step to the next (cells per cell)
 MAX_TILT = 3.0
 
@@ -219,7 +221,10 @@ class NewtonSolver:
         o = self.options
         iterations = 0
         carried = None
-        for sweep in range(SLOPE_SWEEPS + 1):
+        final = False
+        for sweep in range(SLOPE_SWEEPS + 2):
+            # every solve but the last stops at ten times the tolerances: it only finds the new slope
+            loose = 1.0 if final else LOOSE
             while True:
                 model, nbr = self._build(fill_open, up, e1, e2, window)
                 if carried is not None and carried[0].shape[0] == model.size:
@@ -228,7 +233,7 @@ class NewtonSolver:
                     h, flux = self._warm_start(model)
                 out = np.zeros(4)
                 Hs.primal_dual(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr, self.gamma,
-                               o.tol_mass, o.tol_slope, o.max_iterations, 10, out)
+                               loose * o.tol_mass, loose * o.tol_slope, o.max_iterations, 10, out)
                 result = Hs.HeightResult(h, flux, int(out[0]), out[1], out[2], bool(out[3]))
                 iterations += result.iterations
                 outside = (h < model.valid_lo - 1e-9) | (h > model.valid_hi + 1e-9)
@@ -236,7 +241,7 @@ class NewtonSolver:
                     break
                 # the surface left some windows: widen them all and solve again
                 window = 4.0 * window
-            if sweep == SLOPE_SWEEPS:
+            if final:
                 break
             # the cells were placed in their columns with the slope of the surface before the step;
             # where the step changed it, place them with the new slope and solve again (warm), so that
@@ -244,9 +249,10 @@ class NewtonSolver:
             before = self._tilt(up, e1, e2)
             self._remember_normals(model, h)
             after = self._tilt(up, e1, e2)
-            if max(float(np.abs(after[0] - before[0]).max()), float(np.abs(after[1] - before[1]).max())) < 1e-3:
-                break
             carried = (h, flux)
+            if sweep >= SLOPE_SWEEPS - 1 or max(float(np.abs(after[0] - before[0]).max()),
+                                                float(np.abs(after[1] - before[1]).max())) < 1e-3:
+                final = True
         converged = result.converged
         residual = max(result.stationarity / o.tol_mass, result.slope_excess / o.tol_slope)
         if not converged:
