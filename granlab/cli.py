@@ -317,8 +317,8 @@ def _report_parsers(sub) -> None:
     export.add_argument("--vtk", metavar="DIR", required=True, help="folder to write the VTK files into")
 
 
-def _report(args) -> int:
-    from .report import ReportError, write_report
+def _stored_study(args):
+    """The study of ``args.study`` and its existing store, or None after one error line (bad study, no store)."""
     from .store import Store
     from .study import load_study
 
@@ -326,13 +326,22 @@ def _report(args) -> int:
         study = load_study(args.study, overrides=args.overrides)
     except (SceneError, ContainerError, ScheduleError, ValueError) as e:
         _error(str(e) if isinstance(e, SceneError) else f"{args.study}: {e}")
-        return EXIT_USAGE
+        return None
     store_path = Path(args.store).expanduser().absolute() if args.store else study.store_path
     if not store_path.is_dir():
         _error(f"{args.study}: store: {store_path} is not a folder (run `granlab study {args.study}` first, "
                f"or name the store with --store)")
+        return None
+    return study, Store(store_path)
+
+
+def _report(args) -> int:
+    from .report import ReportError, write_report
+
+    found = _stored_study(args)
+    if found is None:
         return EXIT_USAGE
-    store = Store(store_path)
+    study, store = found
     try:
         out = write_report(study, store, out_dir=args.out, images=not args.no_images,
                            progress=lambda line: print("  " + line, flush=True))
@@ -398,20 +407,10 @@ def _bench_parsers(sub) -> None:
 
 
 def _bench(args) -> int:
-    from .store import Store
-    from .study import load_study
-
-    try:
-        study = load_study(args.study, overrides=args.overrides)
-    except (SceneError, ContainerError, ScheduleError, ValueError) as e:
-        _error(str(e) if isinstance(e, SceneError) else f"{args.study}: {e}")
+    found = _stored_study(args)
+    if found is None:
         return EXIT_USAGE
-    store_path = Path(args.store).expanduser().absolute() if args.store else study.store_path
-    if not store_path.is_dir():
-        _error(f"{args.study}: store: {store_path} is not a folder (run `granlab study {args.study}` first, "
-               f"or name the store with --store)")
-        return EXIT_USAGE
-    return _write_bench(study, Store(store_path), args.command, args.out)
+    return _write_bench(*found, args.command, args.out)
 
 
 def _write_bench(study, store, kind: str, out_dir) -> int:
