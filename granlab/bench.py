@@ -35,6 +35,8 @@ import numpy as np
 
 from . import __version__
 from .accuracy import AccuracyError, measure
+from .dataset import _umask
+from .report import _replace_dir
 
 GENERATOR = "granlab bench"
 
@@ -228,12 +230,6 @@ def plot_work_precision(rows: list[dict], configs: list[dict], path: Path) -> st
 # -- the folder ---------------------------------------------------------------------------
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 def _generator(folder: Path):
     try:
         return json.loads((folder / "summary.json").read_text(encoding="utf-8")).get("generator")
@@ -255,13 +251,7 @@ def write_folder(out: Path, build) -> Path:
     try:
         build(tmp)
         os.chmod(tmp, 0o777 & ~_umask())
-        old = None
-        if out.exists():
-            old = out.parent / f".{out.name}.old-{os.getpid()}"
-            os.replace(out, old)
-        os.replace(tmp, out)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        _replace_dir(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -36,6 +36,7 @@ import numpy as np
 from . import __version__
 from . import diagnostics as D
 from . import plots
+from .dataset import _umask
 
 GENERATOR = "granlab report"
 
@@ -138,12 +139,6 @@ def _replace_dir(new: Path, out: Path) -> None:
     os.replace(new, out)
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def _build(study, store, folder: Path, images: bool, images_note: str, progress) -> dict:
