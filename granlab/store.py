@@ -45,6 +45,7 @@ import warnings
 from pathlib import Path
 
 from . import __version__
+from .dataset import _umask
 from .scene import Scene, canonical_json
 
 #: hex digits of the SHA-256 kept as the key (96 bits)
@@ -67,12 +68,6 @@ def code_versions(scene: Scene) -> dict[str, str]:
 
 def _now() -> str:
     return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="milliseconds")
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 class Store:
