@@ -141,3 +141,81 @@ def test_newton_and_alg2_agree_on_a_drum():
 def test_bad_options_are_refused(bad):
     with pytest.raises(ValueError):
         NewtonOptions(**bad)
+
+
+def test_cone_keeps_its_material_in_every_step():
+    """The paper's cone (Fig. 4) at n = 24 with the default solver.
+
+    Step 62 refilled the only two segments of a pocket whose change was above the refill threshold; they came
+    out with no partly filled cell, the pocket's other segments, which had fed them, were left as they were, and
+    their 0.04 cell volumes were made out of nothing (2.1e-5 of the material; 8.3e-7 in step 99 at n = 60).
+    """
+    from granlab.simulation import run_scene
+
+    ds = run_scene({"container": {"kind": "cone", "radius": 0.5, "height": 1.0},
+                    "material": {"gamma": 0.7, "fill": 0.5},
+                    "rotation": {"kind": "fixed_axis", "axis": [1.0, 0.0, 0.0], "origin": [0.0, 0.0, 0.25],
+                                 "steps_per_revolution": 1200, "revolutions": 64 / 1200},
+                    "grid": {"n": 24}})
+    volume = ds.material_volume.values
+    assert np.abs(volume / volume[0] - 1.0).max() < 1e-12
+    assert ds.moved_volume.values.sum() > 0.0  # the steps do move material
+
+
+def _window_pocket(fills, vols, heights, flux_of_first):
+    """A model of segments of three window cells each (unit intervals from 0), the first joined to the others by flux."""
+    from types import SimpleNamespace
+
+    S = len(fills)
+    model = SimpleNamespace(ptr=np.arange(0, 3 * S + 1, 3), cell=np.arange(3 * S), lo=np.tile([0.0, 1.0, 2.0], S),
+                            width=np.ones(3 * S), vol=np.array(vols, float).ravel(), fill=np.array(fills, float).ravel(),
+                            unsettled=np.zeros(S, bool), size=S)
+    nbr = np.full((S, 4), -1, np.int64)
+    nbr[0, 1], nbr[0, 2] = 1, 2  # east and south of the first
+    flux = np.zeros((S, 4, 2))
+    flux[0, 2] = flux_of_first  # its (east, south) quadrant carries the flux
+    return model, nbr, np.array(heights, float), flux
+
+
+def test_a_pocket_refilled_full_takes_its_material_from_the_rest_of_the_pocket():
+    """A segment the step fills (its change above the refill threshold, 0.012) fed by two neighbours whose changes
+    (0.005, 0.008) are below it: the whole pocket is refilled, and its material stays exact."""
+    c = Box(1.0, 1.0, 1.0)
+    grid = Grid.around(c, 4)
+    v = open_fraction(c, grid)
+    s = NewtonSolver(grid, v, 0.7, container=c)
+    model, nbr, h, flux = _window_pocket(
+        fills=[[1.0, 1.0, 0.128], [1.0, 1.0, 0.02], [1.0, 1.0, 0.19]],
+        vols=[[1.0, 1.0, 0.14], [1.0, 1.0, 0.05], [1.0, 1.0, 0.2]],
+        heights=[3.2, 2.3, 2.91], flux_of_first=(-0.005, -0.007))
+    fill_open = np.zeros(s.cells.index.size)
+    fill_open[:model.cell.size] = model.fill
+    fill = np.zeros(v.shape)
+    fill.ravel()[s.cells.index] = fill_open
+    new_fill, moved = s._refill(fill, fill_open, model, nbr, h, flux)
+    new = new_fill.ravel()[s.cells.index][:model.cell.size]
+    assert abs(new.sum() - model.fill.sum()) < 1e-14
+    assert new[2] == 0.14  # the first segment is full
+    assert new[5] < 0.02 and new[8] < 0.19  # its neighbours gave the material
+    assert np.all((new >= 0.0) & (new <= model.vol))
+    assert moved > 0.01
+
+
+def test_repair_keeps_each_pockets_defect_in_the_pocket():
+    """A pocket whose refilled cells came out full or empty gives its defect back next to its own surface, not to
+    another pocket; a defect larger than the partly filled cells' room empties them and goes on to the next cell."""
+    from granlab.solvers.columns import repair_pockets
+
+    ptr = np.array([0, 3, 6, 9])
+    vol = np.array([1.0, 1.0, 0.14, 1.0, 1.0, 0.5, 1.0, 0.6, 0.3])
+    old = np.array([1.0, 1.0, 0.128, 1.0, 0.5, 0.0, 1.0, 0.55, 0.0])
+    new = np.array([1.0, 1.0, 0.14, 1.0, 0.5, 0.0, 1.0, 0.6, 0.02])  # pockets 0 and 2 gained 0.012 and 0.07
+    label = np.array([0, 1, 2])
+    left = repair_pockets(ptr, np.arange(9), vol, old, np.ones(3, bool), label, 3, new)
+    for q in range(3):
+        assert abs(new[3 * q:3 * q + 3].sum() - old[3 * q:3 * q + 3].sum()) < 1e-15
+    assert left == 0.0  # nothing left unplaced
+    assert new[2] == pytest.approx(0.128, abs=1e-15)  # from the cell at the surface of pocket 0
+    assert new[8] == 0.0 and new[7] == pytest.approx(0.55, abs=1e-15)  # pocket 2: its partly filled cell, then the next
+    assert np.array_equal(new[3:6], old[3:6])  # pocket 1 had nothing to give or take
+    assert np.all((new >= 0.0) & (new <= vol))

@@ -493,52 +493,141 @@ def refill(ptr, cell, lo, width, vol, fill, h, touched, new_fill_open):
 def repair_pockets(ptr, cell, vol, fill, touched, label, npockets, new_fill_open):
     """Make every pocket hold exactly the material it held before (the solver stops at a finite tolerance).
 
-    The pocket's defect is spread over its partly filled window cells in proportion to the
-    room each has in the direction needed; full and empty cells stay exact.  A pocket with
-    no partly filled cell (a full segment the flux ends in) hands its defect to the others
-    in proportion to their room.  Returns the largest defect corrected.
+    ``touched`` must hold whole pockets (the solver refills every segment of a pocket it
+    refills one of), so that a pocket's defect is only the solver's tolerance on the
+    segments that exchanged the material.  The defect is spread over the pocket's partly
+    filled window cells (``_spread_over_partial``); what they cannot hold, as in a pocket
+    whose refilled cells all came out full or empty, goes to the cells next to its surface
+    (``_place_at_surface``).  No pocket's defect is handed to another: each keeps its own
+    material.  Returns the largest defect left unplaced, zero unless a pocket's windows
+    have no room at all, which the refill cannot cause (see ``_place_at_surface``).
     """
     defect = np.zeros(npockets)
+    for s in range(label.shape[0]):
+        if touched[s]:
+            for k in range(ptr[s], ptr[s + 1]):
+                defect[label[s]] += new_fill_open[cell[k]] - fill[k]
+    _spread_over_partial(ptr, cell, vol, touched, label, defect, new_fill_open)
+    _place_at_surface(ptr, cell, vol, touched, label, defect, new_fill_open)
+    left = 0.0
+    for q in range(npockets):
+        left = max(left, abs(defect[q]))
+    return left
+
+
+@numba.njit(cache=True)
+def _moved_share(c, v, share):
+    """Cell fill ``c`` (open volume ``v``) less ``share`` of its room: of its material if positive, of its void if not.
+
+    A share of one empties the cell and of minus one fills it, exactly.
+    """
+    if share >= 1.0:
+        return 0.0
+    if share <= -1.0:
+        return v
+    return c - share * c if share > 0.0 else c - share * (v - c)
+
+
+@numba.njit(cache=True)
+def _spread_over_partial(ptr, cell, vol, touched, label, defect, new_fill_open):
+    """Take each pocket's defect out of its partly filled cells, in proportion to the room each has in the direction needed.
+
+    Full and empty cells stay exact.  No cell is pushed past empty or full: a defect
+    larger than the partly filled cells' room uses all of it and the rest stays in
+    ``defect``.
+    """
+    npockets = defect.shape[0]
     take = np.zeros(npockets)  # material the partly filled cells can give up
     give = np.zeros(npockets)  # room they have left
     for s in range(label.shape[0]):
         if touched[s]:
-            q = label[s]
             for k in range(ptr[s], ptr[s + 1]):
                 c = new_fill_open[cell[k]]
-                defect[q] += c - fill[k]
                 if 0.0 < c < vol[k]:
-                    take[q] += c
-                    give[q] += vol[k] - c
-    leftover = 0.0
-    for q in range(npockets):
-        if take[q] + give[q] <= 0.0:
-            leftover += defect[q]
-            defect[q] = 0.0
-    if leftover != 0.0:
-        room = 0.0
-        for q in range(npockets):
-            room += take[q] if leftover > 0.0 else give[q]
-        if room > 0.0:
-            for q in range(npockets):
-                defect[q] += leftover * (take[q] if leftover > 0.0 else give[q]) / room
-    worst = 0.0
-    for q in range(npockets):
-        worst = max(worst, abs(defect[q]))
+                    take[label[s]] += c
+                    give[label[s]] += vol[k] - c
+    share = _shares(defect, take, give)
     for s in range(label.shape[0]):
-        if touched[s]:
-            q = label[s]
-            d = defect[q]
-            room = take[q] if d > 0.0 else give[q]
-            if d == 0.0 or room <= 0.0:
-                continue
+        f = share[label[s]]
+        if touched[s] and f != 0.0:
             for k in range(ptr[s], ptr[s + 1]):
                 i = cell[k]
-                c = new_fill_open[i]
-                if 0.0 < c < vol[k]:
-                    r = c if d > 0.0 else vol[k] - c
-                    new_fill_open[i] = c - d * r / room
-    return worst
+                if 0.0 < new_fill_open[i] < vol[k]:
+                    new_fill_open[i] = _moved_share(new_fill_open[i], vol[k], f)
+
+
+@numba.njit(cache=True)
+def _shares(defect, take, give):
+    """Per pocket, the share of its room that removes its defect (signed as the defect, at most one in size).
+
+    ``take`` is the material the chosen cells can give up, ``give`` the room they have
+    left; ``defect`` keeps what the share leaves over (zero when the room suffices).
+    """
+    share = np.zeros(defect.shape[0])
+    for q in range(defect.shape[0]):
+        d = defect[q]
+        room = take[q] if d > 0.0 else give[q]
+        if d == 0.0 or room <= 0.0:
+            continue
+        if abs(d) <= room:
+            share[q] = d / room
+            defect[q] = 0.0
+        else:
+            share[q] = 1.0 if d > 0.0 else -1.0
+            defect[q] = d - share[q] * room
+    return share
+
+
+@numba.njit(cache=True)
+def _surface_cell(ptr, cell, vol, s, remove, new_fill_open):
+    """The window cell of segment ``s`` next to its surface: the highest non-empty one, or the lowest non-full (-1: none)."""
+    if remove:
+        for k in range(ptr[s + 1] - 1, ptr[s] - 1, -1):
+            if new_fill_open[cell[k]] > 0.0:
+                return k
+    else:
+        for k in range(ptr[s], ptr[s + 1]):
+            if new_fill_open[cell[k]] < vol[k]:
+                return k
+    return -1
+
+
+@numba.njit(cache=True)
+def _place_at_surface(ptr, cell, vol, touched, label, defect, new_fill_open):
+    """Put what is left of each pocket's defect into the cells next to its surface, cell by cell.
+
+    Material in excess is taken from the highest non-empty window cell of each of the
+    pocket's refilled segments, material lacking is added to the lowest non-full one, in
+    proportion to what each can give or hold, going on to the next cell while some is
+    left: no void is left under material, no material over a void.  The refilled windows
+    held the pocket's material before the refill, so they have room for all of its
+    defect, and this ends with every pocket exact.
+    """
+    npockets = defect.shape[0]
+    take = np.zeros(npockets)
+    give = np.zeros(npockets)
+    for _ in range(ptr[-1] + 1):
+        take[:] = 0.0
+        give[:] = 0.0
+        for s in range(label.shape[0]):
+            d = defect[label[s]]
+            if touched[s] and d != 0.0:
+                k = _surface_cell(ptr, cell, vol, s, d > 0.0, new_fill_open)
+                if k >= 0:
+                    c = new_fill_open[cell[k]]
+                    take[label[s]] += c
+                    give[label[s]] += vol[k] - c
+        share = _shares(defect, take, give)
+        placed = False
+        for s in range(label.shape[0]):
+            f = share[label[s]]
+            if touched[s] and f != 0.0:
+                k = _surface_cell(ptr, cell, vol, s, f > 0.0, new_fill_open)
+                if k >= 0:
+                    new_fill_open[cell[k]] = _moved_share(new_fill_open[cell[k]], vol[k], f)
+                    placed = True
+        if not placed:
+            break
 
 
 @numba.njit(cache=True)

@@ -23,8 +23,10 @@ of slope at n = 32: far below the discretisation's error, and what makes the sph
 steps converge within ``max_iterations``.
 
 **Mass.** Each pocket of material that the step's flux connects holds exactly the
-material it held: the solver's tolerance is removed by spreading the pocket's defect over
-its partly filled cells; cells the flux does not reach are not touched.
+material it held: a pocket is refilled whole or not at all (its segments exchanged the
+material), and the solver's tolerance is removed by spreading the pocket's defect over its
+partly filled cells, else over the cells next to its surface; cells the flux does not
+reach are not touched.
 
 **Limits, refused with a message.** Walls thinner than three cells (the columns cannot tell
 their two sides apart); gamma not positive.  The reduced form, like Eq. 14 itself, lets
@@ -272,7 +274,7 @@ class NewtonSolver:
         return StepResult(new_fill, iterations, residual, dissipation, moved, converged)
 
     def _refill(self, fill, fill_open, model, nbr, h, flux):
-        """The new fill: segments whose material changed (or holding a void) refilled, each pocket's material exact."""
+        """The new fill: the pockets of segments whose material changed (or holding a void) refilled, each exact."""
         S = model.size
         value = np.empty(S)
         excess = np.empty(S)
@@ -283,9 +285,20 @@ class NewtonSolver:
         if not touched.any():
             return fill.copy(), 0.0
         label = C.flux_pockets(S, nbr, np.sqrt((flux**2).sum(axis=2)))
+        # refill every segment of a pocket that has one to refill: a segment's new material came from (or went
+        # to) the others of its pocket, whose own change can be below the threshold; left as they were, their
+        # share would be made (or lost) and the repair would have to find it room in the refilled cells, of
+        # which there is none where they all came out full or empty (the cone at n = 60, step 99)
+        pockets = int(label.max()) + 1
+        refilled = np.zeros(pockets, dtype=bool)
+        refilled[label[touched]] = True
+        touched = refilled[label]
         new_open = fill_open.copy()
         moved = C.refill(model.ptr, model.cell, model.lo, model.width, model.vol, model.fill, h, touched, new_open)
-        C.repair_pockets(model.ptr, model.cell, model.vol, model.fill, touched, label, int(label.max()) + 1, new_open)
+        left = C.repair_pockets(model.ptr, model.cell, model.vol, model.fill, touched, label, pockets, new_open)
+        if left > 1e-12:  # pragma: no cover - the refilled windows always have room for their own defect
+            warnings.warn(f"newton: a pocket's mass defect of {left:.3e} cell volumes found no room in its cells",
+                          RuntimeWarning, stacklevel=3)
         new_fill = fill.copy()
         new_fill.ravel()[self.cells.index] = new_open
         return new_fill, moved
