@@ -383,7 +383,7 @@ def solver_parameters(cls) -> tuple[Parameter, ...] | None:
         comments = _field_comments(options)
         return tuple(dataclasses.replace(p, doc=p.doc or comments.get(p.name, "")) for p in parameters_of(options))
     out = []
-    for p in inspect.signature(cls.__init__).parameters.values():
+    for p in inspect.signature(cls).parameters.values():  # the call: __init__, or __new__ where that is the constructor
         if p.kind is p.VAR_KEYWORD:
             return None
         if p.name in _SOLVER_ARGUMENTS or p.kind in (p.VAR_POSITIONAL, p.POSITIONAL_ONLY):

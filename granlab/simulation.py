@@ -70,7 +70,7 @@ def build_run(scene: Scene) -> Run:
     fill, level = settled_fill(open_frac, grid, scene.fill)
     cls = solver_class(scene.solver_kind)
     kwargs = dict(scene.solver_options)
-    if "container" in inspect.signature(cls.__init__).parameters:
+    if "container" in inspect.signature(cls).parameters:  # the call: __init__ or, as for auto, __new__
         kwargs["container"] = scene.container
     try:
         solver = cls(grid, open_frac, scene.gamma, **kwargs)

@@ -215,3 +215,68 @@ def symmetry_case(n: int, solver="alg2", options=None, gamma=0.7, steps_per_revo
         mirrored = np.transpose(f, (0, 2, 1))[:, ::-1, ::-1]  # f(-y, -x, z) on the [z, y, x] grid
         worst = max(worst, float(np.abs(f - mirrored).sum()) / material)
     return SymmetryResult(worst, run.mass_drift())
+
+
+@dataclass
+class CurvedResult:
+    sideways_fraction: float  # material carried between lab columns / material volume
+    largest_column_change: float  # cells
+    dissipation: float  # friction work the solver reports, cell units
+    energy_released: float  # potential energy given up, cell units (material volume x cells of height)
+    mass_drift: float
+
+
+def lab_column_material(fill: np.ndarray, grid: Grid, R: np.ndarray, per_cell: int = 2, sub: int = 8) -> np.ndarray:
+    """Material on each vertical line of the lab frame (cells), sampled ``per_cell`` lines a cell across.
+
+    Trilinear samples of the fill every ``1/sub`` cell along the line: the difference of two
+    fields sampled alike is the material that crossed between lab columns, which is what
+    friction pays for (a rearrangement inside a column is free).
+    """
+    from scipy.ndimage import map_coordinates
+
+    reach = grid.h * max(fill.shape) * 0.9
+    across = np.arange(-reach, reach + 1e-12, grid.h / per_cell)
+    along = np.arange(-reach, reach + 1e-12, grid.h / sub)
+    X, Y, Z = np.meshgrid(across, across, along, indexing="ij")
+    index = (np.stack([X, Y, Z], -1) @ R - np.asarray(grid.origin)) / grid.h - 0.5  # lab -> container cells
+    sampled = map_coordinates(fill, [index[..., 2], index[..., 1], index[..., 0]], order=1, mode="constant")
+    return sampled.sum(-1) / sub / per_cell**2
+
+
+def curved_still_case(n: int, solver="newton", options=None, gamma=0.7, tilt_deg=25.0, ratio=0.9,
+                      steps=2) -> CurvedResult:
+    """Exact result 3 on a curved surface: a parabolic trough, nowhere steeper than ``ratio`` gamma, stays still.
+
+    A unit cube turned by ``tilt_deg`` about (1, 2, 0) (gravity oblique to every grid axis)
+    holds material under ``z = -0.1 + k x^2 / 2`` (lab frame), ``k`` chosen so that the
+    slope reaches ``ratio * gamma`` only at the cube's farthest lab x.  Gravity is held
+    fixed for ``steps`` steps.  Nothing may cross between lab columns: the fill is sampled
+    along lab verticals (``lab_column_material``) before and after.
+    """
+    cube = Box(1.0, 1.0, 1.0)
+    R = rotation_matrix((1.0, 2.0, 0.0), math.radians(tilt_deg))
+    reach = float(np.abs(np.array([[sx, sy, sz] for sx in (-.5, .5) for sy in (-.5, .5) for sz in (-.5, .5)]) @ R.T)[:, 0].max())
+    k = ratio * gamma / reach
+
+    def trough(grid, v, sub=4):
+        offsets = (np.arange(sub) + 0.5) / sub - 0.5
+        x, y, z = grid.centres()
+        below = np.zeros(v.shape)
+        for a in offsets:
+            for b in offsets:
+                for c in offsets:
+                    p = np.stack(np.broadcast_arrays(x + a * grid.h, y + b * grid.h, z + c * grid.h), -1) @ R.T
+                    below += p[..., 2] < -0.1 + 0.5 * k * p[..., 0] ** 2
+        return np.minimum(below / sub**3, v)
+
+    run = march(cube, n, gamma, 0.0, ((0.0, R) for _ in range(steps)), solver, options, initial=trough)
+    before = lab_column_material(run.fills[0], run.grid, R)
+    after = lab_column_material(run.fills[-1], run.grid, R)
+    material = float(run.fills[0].sum())
+    up = R.T @ np.array([0.0, 0.0, 1.0])
+    x, y, z = run.grid.centres()
+    height = (x * up[0] + y * up[1] + z * up[2]) / run.grid.h
+    released = -float(((run.fills[-1] - run.fills[0]) * height).sum())
+    return CurvedResult(float(np.abs(after - before).sum()) / 2 / material, float(np.abs(after - before).max()),
+                        float(sum(run.dissipation)), released, run.mass_drift())

@@ -1,6 +1,6 @@
 """Verification study: the exact results of PHYSICS.md section 5 at n = 24, 32 and 48.
 
-Usage:  python studies/verify_exact.py [--solver alg2] [--n 24 32 48] [--cases plane transient creep cliff symmetry]
+Usage:  python studies/verify_exact.py [--solver alg2] [--n 24 32 48] [--cases plane transient creep cliff symmetry curved]
 
 Prints one line per case and grid: the measured numbers the issue's tolerances apply to
 (inclination error in degrees, RMS distance from the plane in cells, mass drift,
@@ -21,7 +21,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--solver", default="alg2")
     parser.add_argument("--n", type=int, nargs="+", default=[24, 32, 48])
-    parser.add_argument("--cases", nargs="+", default=["plane", "transient", "creep", "cliff", "symmetry"])
+    parser.add_argument("--cases", nargs="+", default=["plane", "transient", "creep", "cliff", "symmetry", "curved"])
     args = parser.parse_args(argv)
     warnings.simplefilter("default")
     for n in args.n:
@@ -44,6 +44,11 @@ def main(argv=None):
                 r = V.cliff_case(n, args.solver)
             elif case == "symmetry":
                 r = V.symmetry_case(n, args.solver)
+            elif case == "curved":  # gravity oblique to the grid (25 degrees), then along it
+                for tilt in (25.0, 0.0):
+                    r = V.curved_still_case(n, args.solver, tilt_deg=tilt)
+                    print(f"{args.solver} n={n} curved tilt={tilt:g}: {r} ({time.perf_counter() - start:.0f} s)", flush=True)
+                continue
             else:
                 parser.error(f"unknown case {case!r}")
             print(f"{args.solver} n={n} {case}: {r} ({time.perf_counter() - start:.0f} s)", flush=True)

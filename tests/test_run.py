@@ -234,3 +234,15 @@ def test_write_is_atomic(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["run.nc"]  # no temporary left behind
     with xr.open_dataset(path) as back:  # and the previous result intact
         np.testing.assert_array_equal(back.a, [0.0, 1.0, 2.0])
+
+
+@pytest.mark.parametrize("kind,convex", [("auto", True), ("newton", True)])
+def test_the_default_solver_is_told_the_container(kind, convex):
+    # auto's constructor is __new__: it must still get the container, or newton treats a
+    # pyramid as non-convex (found with the cone's mass defect)
+    from granlab.scene import load_scene
+    from granlab.simulation import build_run
+
+    scene = load_scene("pyramid_diag", overrides=["grid.n=12", f"solver.kind={kind}"])
+    run = build_run(scene)
+    assert run.solver.multi_segment is (not convex)
