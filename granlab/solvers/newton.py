@@ -96,16 +96,21 @@ def is_convex(container) -> bool:
 
 
 def thin_walls(open_frac: np.ndarray, thickness: int = 3) -> int:
-    """Closed cells with open cells on both sides, closer than ``thickness`` cells apart along a grid direction.
+    """Closed cells with open cells on both sides, closer than ``thickness`` cells apart along a grid axis.
 
     The columns of the reduced form cannot tell such a wall's two sides apart, so a
     container with one is refused.  Returns how many closed cells lie in such walls.
+    Only the three axes are looked along: along a diagonal every corner of a wall of any
+    thickness (the tip of a shelf) has open cells on both sides one step away, and a
+    column that cuts such a corner crosses a sliver of it, not the wall.  A wall oblique
+    to the grid is still found: its thickness along some axis is at most sqrt(3) times
+    its true thickness.
     """
     solid = open_frac <= 0.0
     inside = np.pad(open_frac >= 0.5, thickness)
     shape = open_frac.shape
     found = np.zeros(shape, dtype=bool)
-    directions = [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1) if (a, b, c) > (0, 0, 0)]
+    directions = [(1, 0, 0), (0, 1, 0), (0, 0, 1)]
 
     def shifted(k, d):
         sl = tuple(slice(thickness + k * d[i], thickness + k * d[i] + shape[i]) for i in range(3))
