@@ -144,18 +144,21 @@ def test_bad_options_are_refused(bad):
 
 
 def test_cone_keeps_its_material_in_every_step():
-    """The paper's cone (Fig. 4) at n = 24 with the default solver.
+    """The paper's cone (Fig. 4) at n = 24 with the default solver, from rest past the angle of repose.
 
     Step 62 refilled the only two segments of a pocket whose change was above the refill threshold; they came
     out with no partly filled cell, the pocket's other segments, which had fed them, were left as they were, and
     their 0.04 cell volumes were made out of nothing (2.1e-5 of the material; 8.3e-7 in step 99 at n = 60).
+    That was the first-order solver, whose tolerance moved material before the surface reached the angle of
+    repose; the interior-point solver moves none there (steps 0-116) and flows from step 117 on, so the run
+    goes to step 160.
     """
     from granlab.simulation import run_scene
 
     ds = run_scene({"container": {"kind": "cone", "radius": 0.5, "height": 1.0},
                     "material": {"gamma": 0.7, "fill": 0.5},
                     "rotation": {"kind": "fixed_axis", "axis": [1.0, 0.0, 0.0], "origin": [0.0, 0.0, 0.25],
-                                 "steps_per_revolution": 1200, "revolutions": 64 / 1200},
+                                 "steps_per_revolution": 1200, "revolutions": 160 / 1200},
                     "grid": {"n": 24}})
     volume = ds.material_volume.values
     assert np.abs(volume / volume[0] - 1.0).max() < 1e-12

@@ -17,28 +17,35 @@ optimum keeps every pocket's material by itself.
 one, each have length at most gamma.  Exact for a plane of any tilt and azimuth (each
 one-sided gradient of a plane is its gradient), mirror-symmetric in both lattice axes (no
 upwind bias, the lesson of the 3-D solver's octants), and it bounds every neighbouring
-difference by gamma (a cliff relaxes to slope gamma column by column).  Written as
-``c = (|g|^2 - gamma^2) / (2 gamma) <= 0`` each constraint is a smooth convex quadratic
-whose gradient at the bound is that of ``|g|``.  A missing neighbour (a wall) drops that
-difference.
+difference by gamma (a cliff relaxes to slope gamma column by column).  Each constraint
+is the second-order cone ``(gamma, g) in Q3``, linear in ``h``.  A missing neighbour (a
+wall) drops that difference.
 
-**The method.**  The diagonally preconditioned primal-dual method of Chambolle and Pock
-(Pock & Chambolle 2011 steps): the dual variables are the fluxes down each quadrant's two
-differences (a shrink onto the slope bound), the primal step is each segment's exact
-proximal step of ``F_s`` (a monotone piecewise-linear equation), both warm-started from
-the previous step, whose flowing set and fluxes change little.  Why not Newton: a
-semismooth Newton method on an augmented Lagrangian of the same constraints was built
-and measured here first; on a plane at the angle of repose the four quadrant constraints
-of a segment are all at their bound together (the problem is degenerate), and segments
-that are full or empty have no curvature of their own, so its active set switched
-between iterations and it stalled at a residual of 1e-3 to 1e-2 in the sphere (it
-converged in the drum, ~20 iterations a step).  The first-order method is indifferent
-to both.
+**The method.**  A primal-dual interior-point method on these cones (Nesterov-Todd
+scaling, Mehrotra's predictor-corrector, as in CVXOPT and ECOS): each iteration factors
+one S x S matrix, a weighted 9-point Laplacian on the lattice of segments, by a Cholesky
+on dense 8 x 8 tiles of its band.  Interior-point methods do not mind the two things that
+stalled a semismooth Newton method on an augmented Lagrangian of the same constraints
+(built and measured here first): on a plane at the angle of repose the four quadrant
+constraints of a segment are all at their bound together (the problem is degenerate), and
+full or empty segments have no curvature of their own.  Its iterations do not grow with
+n: 10-17 a solve on flowing pyramid steps at n = 32 and at n = 60, about 19 a step (two
+solves), 3.7 ms each at n = 60.  The kinks of ``F_s'`` (a cell filling up or emptying)
+are rounded over a width that shrinks with the iteration (``_smooth_clip``).
 
-**Stopping** on measured optimality in cell units: the mass balance ``F_s'(h_s) + (K^T y)_s``
-of every segment the surface crosses (cell volumes, ``tol_mass``) and the slope excess
-``|g| - gamma`` (cells per cell, ``tol_slope``).  The flux ``y`` of a quadrant moves
-``|y|`` cell volumes one cell sideways, so its work of friction is ``gamma |y|``.
+It replaced a warm-started, diagonally preconditioned, over-relaxed Chambolle-Pock method
+(584 iterations a flowing pyramid step at n = 32, 1,800 at n = 60, growing with n), which
+stopped on the mass balance and the slope excess alone: its heights were 0.04-0.3 cell from
+the optimum where the surface crosses (this method's: within 5e-4 cell).  On 30 flowing
+pyramid steps at n = 60 a step took 130 ms with it and 83 ms with this one (same process).
+
+**Stopping** on measured optimality in cell units (``measure``): the mass balance
+``F_s'(h_s) + (K^T y)_s`` of every segment the surface crosses (cell volumes,
+``tol_mass``), the slope excess ``|g| - gamma`` (cells per cell, ``tol_slope``) and the
+friction gap ``gamma |y| - y . g`` (``tol_mass * tol_slope``).  The flux ``y`` of a
+quadrant moves ``|y|`` cell volumes one cell sideways, so its work of friction is
+``gamma |y|``; the gap is the work it does beyond the potential energy it releases,
+zero where material runs down a slope of gamma.
 """
 
 from __future__ import annotations
@@ -63,6 +70,7 @@ class HeightResult:
     stationarity: float  # largest |gradient of the Lagrangian|, cell volumes
     slope_excess: float  # largest |g| - gamma over the constraints, cells per cell
     converged: bool
+    friction_gap: float = 0.0  # largest gamma |y| - y . g over the quadrants, cell volumes times cells per cell
 
 
 @numba.njit(cache=True)
@@ -150,142 +158,617 @@ def settle(ptr, lo, width, vol, fill, s, h0):
     return 0.5 * (a + b)
 
 
-# -- a first-order method: diagonally preconditioned primal-dual (Chambolle-Pock) ----------
+# -- the method: a primal-dual interior-point method on second-order cones -----------------
+#
+# Each constraint j (a segment's quadrant with at least one neighbour) is the cone
+# (gamma, g_j) in Q3, g_j = G_j h = (h_s - h_a, h_s - h_b) (a missing neighbour's row is
+# zero), with the slack s_j = (gamma, g_j) and the dual z_j = (|flux|, -flux) in Q3.  Each
+# iteration is a Mehrotra predictor-corrector step (Nesterov-Todd scaling W_j, as in
+# CVXOPT and ECOS) on
+#
+#     F'(h) - sum_j G_j^T z_j1 = 0,   s_j = (gamma, G_j h),   s_j o z_j = mu e,
+#
+# reduced to an S x S system (F'' + sum_j G_j^T [W_j^-2]_11 G_j) dh = rhs: a weighted 9-point
+# Laplacian on the lattice of segments, factored by a Cholesky on dense 8 x 8 tiles of its
+# band.  Slopes stay linear in h, so a step never overshoots them (a first version on the
+# constraints c_j = (|g|^2 - gamma^2) / (2 gamma) <= 0 saw no slope where g = 0 and, from a
+# flat start, jumped to slopes of 48 and stalled; this one converged from all 112 starts
+# tried: the captured warm starts, noise of 0.5 and 3 cells, flat).
+
+#: the size of the dense tiles of the band Cholesky factorisation
+TILE = 8
+#: the start of the dual variables: z_j = (START + |flux|, -flux) from the warm flux; the slacks: gamma above the steeper
+#: of gamma and the warm slope by START gamma
+START = 0.03
+#: the fraction of the way to the cones' boundaries an iteration may go
+TO_BOUNDARY = 0.99
+#: the width of the rounding of F's kinks, relative to the square root of the mean complementarity
+SMOOTHING = 1.0
+#: the weight of the diagonal added to the Newton matrix (keeps a pocket without a crossed segment definite)
+REGULARISATION = 1e-9
 
 
 @numba.njit(cache=True)
-def _prox_segment(ptr, lo, width, vol, fill, s, z, tau, h0):
-    """The height ``x`` with ``tau (V_s(x) - m_s) + x = z``: the proximal step of ``F_s`` (exact, by Newton on pieces)."""
-    x = h0
-    for _ in range(60):
-        v = 0.0
-        d = 0.0
-        for k in range(ptr[s], ptr[s + 1]):
-            u = (x - lo[k]) / width[k]
-            if u >= 1.0:
-                v += vol[k] - fill[k]
-            elif u > 0.0:
-                v += vol[k] * u - fill[k]
-                d += vol[k] / width[k]
-            else:
-                v -= fill[k]
-        r = tau * v + x - z
-        if abs(r) <= 1e-15 * (1.0 + abs(z)):
-            return x
-        x_new = x - r / (tau * d + 1.0)
-        if x_new == x:
-            return x
-        x = x_new
-    return x
-
-
-#: over-relaxation of the primal-dual iterates (1 is the plain method; below 2): 1.8 took half the
-#: iterations of the plain method on a flowing step of the pyramid at 60 columns (1450 against 2750 at 1.9)
-RELAXATION = 1.8
-
-
-@numba.njit(cache=True)
-def _transpose(y, nbr, kty):
-    """``K^T y``: the net flux out of every segment."""
-    for s in range(kty.shape[0]):
-        kty[s] = 0.0
-    for s in range(kty.shape[0]):
+def _constraints(nbr):
+    """The quadrant constraints with at least one neighbour: segment, west or east neighbour, south or north one (-1: none), quadrant."""
+    S = nbr.shape[0]
+    m = 0
+    for s in range(S):
         for q in range(4):
-            ia = nbr[s, 0] if q < 2 else nbr[s, 1]
-            ib = nbr[s, 2] if q % 2 == 0 else nbr[s, 3]
-            if ia >= 0:
-                kty[s] += y[s, q, 0]
-                kty[ia] -= y[s, q, 0]
-            if ib >= 0:
-                kty[s] += y[s, q, 1]
-                kty[ib] -= y[s, q, 1]
+            if nbr[s, 0 if q < 2 else 1] >= 0 or nbr[s, 2 if q % 2 == 0 else 3] >= 0:
+                m += 1
+    js = np.empty(m, np.int64)
+    ja = np.empty(m, np.int64)
+    jb = np.empty(m, np.int64)
+    jq = np.empty(m, np.int64)
+    j = 0
+    for s in range(S):
+        for q in range(4):
+            a = nbr[s, 0 if q < 2 else 1]
+            b = nbr[s, 2 if q % 2 == 0 else 3]
+            if a >= 0 or b >= 0:
+                js[j] = s
+                ja[j] = a
+                jb[j] = b
+                jq[j] = q
+                j += 1
+    return js, ja, jb, jq
 
 
 @numba.njit(cache=True)
-def primal_dual(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_slope, max_iterations, check_every, out):
-    """Chambolle-Pock on ``min sum F_s(h_s) + indicator(|K_q h| <= gamma)`` with Pock-Chambolle diagonal steps.
+def _lattice_order(nbr, js, ja, jb):
+    """Positions of the segments in rows of the lattice, along whichever axis gives the narrower band.
 
-    ``y`` (S, 4, 2) holds the dual variables of the four quadrant gradients; they are the
-    flux of material down each difference.  Stops when the slope excess and the
-    stationarity of ``F'(h) + K^T y`` are within the tolerances.  ``out`` receives
-    (iterations, stationarity, slope excess, converged).
+    The lattice coordinates come from the neighbours (a breadth-first walk, each pocket of
+    connected segments after the other).  Returns (position of each segment, the band's
+    width in tiles).  Rows along the shorter axis: 70 at n = 60 on the pyramid (the
+    segments' own order: 3049).
+    """
+    S = nbr.shape[0]
+    x = np.zeros(S, np.int64)
+    y = np.zeros(S, np.int64)
+    comp = np.full(S, -1, np.int64)
+    queue = np.empty(S, np.int64)
+    nc = 0
+    for s0 in range(S):
+        if comp[s0] >= 0:
+            continue
+        comp[s0] = nc
+        head = 0
+        tail = 1
+        queue[0] = s0
+        while head < tail:
+            s = queue[head]
+            head += 1
+            for d in range(4):
+                t = nbr[s, d]
+                if t >= 0 and comp[t] < 0:
+                    comp[t] = nc
+                    x[t] = x[s] + (-1 if d == 0 else (1 if d == 1 else 0))
+                    y[t] = y[s] + (-1 if d == 2 else (1 if d == 3 else 0))
+                    queue[tail] = t
+                    tail += 1
+        nc += 1
+    x -= x.min()
+    y -= y.min()
+    span = max(x.max(), y.max()) + 1
+    best = np.arange(S)
+    best_width = S
+    pos = np.empty(S, np.int64)
+    for major in range(2):
+        key = (comp * span + (y if major == 0 else x)) * span + (x if major == 0 else y)
+        order = np.argsort(key, kind="mergesort")
+        for i in range(S):
+            pos[order[i]] = i
+        width = 0
+        for j in range(js.shape[0]):
+            ps = pos[js[j]]
+            pa = pos[ja[j]] if ja[j] >= 0 else ps
+            pb = pos[jb[j]] if jb[j] >= 0 else ps
+            width = max(width, abs(ps // TILE - pa // TILE), abs(ps // TILE - pb // TILE), abs(pa // TILE - pb // TILE))
+        if width < best_width:
+            best_width = width
+            best[:] = pos
+    return best, best_width
+
+
+@numba.njit(cache=True)
+def _envelope(pos, js, ja, jb, NB):
+    """The first tile column of every tile row of the Newton matrix (its envelope, which the Cholesky factor keeps)."""
+    first = np.arange(NB)
+    for j in range(js.shape[0]):
+        ps = pos[js[j]]
+        hi = ps
+        low = ps
+        if ja[j] >= 0:
+            hi = max(hi, pos[ja[j]])
+            low = min(low, pos[ja[j]])
+        if jb[j] >= 0:
+            hi = max(hi, pos[jb[j]])
+            low = min(low, pos[jb[j]])
+        first[hi // TILE] = min(first[hi // TILE], low // TILE)
+    return first
+
+
+@numba.njit(cache=True)
+def _smooth_clip(u, eps):
+    """``clip(u, 0, 1)`` with its two kinks rounded over ``|u| < eps`` and ``|u - 1| < eps`` (quadratics), and its slope.
+
+    ``F_s'`` sums ``vol clip(u, 0, 1)`` over the window cells; its kinks (a cell filling up
+    or emptying) made Newton's steps cycle between the two sides of a kink (no convergence
+    in 100 iterations from some starts).  Rounded over a width that shrinks with the
+    iteration's ``mu`` (``eps = sqrt(mu)``) they do not.
+    """
+    if u <= -eps:
+        return 0.0, 0.0
+    if u >= 1.0 + eps:
+        return 1.0, 0.0
+    if u < eps:
+        return (u + eps) * (u + eps) / (4.0 * eps), (u + eps) / (2.0 * eps)
+    if u > 1.0 - eps:
+        return 1.0 - (1.0 + eps - u) * (1.0 + eps - u) / (4.0 * eps), (1.0 + eps - u) / (2.0 * eps)
+    return u, 1.0
+
+
+@numba.njit(cache=True)
+def _residuals(h, s, z, js, ja, jb, ptr, lo, width, vol, fill, gamma, eps, curv, rd, rp):
+    """The residuals ``rd = F'(h) - sum G^T z_1`` (F's kinks rounded over ``eps``) and ``rp = s - (gamma, G h)``; ``F''`` (curv).
+
+    Returns (mean of s . z, largest |rd| where the surface crosses, largest slope excess).
+    """
+    for i in range(h.shape[0]):
+        g = 0.0
+        d = 0.0
+        for k in range(ptr[i], ptr[i + 1]):
+            v, dv = _smooth_clip((h[i] - lo[k]) / width[k], eps)
+            g += vol[k] * v - fill[k]
+            d += vol[k] / width[k] * dv
+        curv[i] = d
+        rd[i] = g
+    mu = 0.0
+    top = 0.0
+    for j in range(js.shape[0]):
+        t = js[j]
+        a = ja[j]
+        b = jb[j]
+        ux = h[t] - h[a] if a >= 0 else 0.0
+        uy = h[t] - h[b] if b >= 0 else 0.0
+        top = max(top, math.sqrt(ux * ux + uy * uy) - gamma)
+        rp[j, 0] = s[j, 0] - gamma
+        rp[j, 1] = s[j, 1] - ux
+        rp[j, 2] = s[j, 2] - uy
+        fx = -z[j, 1] if a >= 0 else 0.0
+        fy = -z[j, 2] if b >= 0 else 0.0
+        rd[t] += fx + fy
+        if a >= 0:
+            rd[a] -= fx
+        if b >= 0:
+            rd[b] -= fy
+        mu += s[j, 0] * z[j, 0] + s[j, 1] * z[j, 1] + s[j, 2] * z[j, 2]
+    stat = 0.0
+    for i in range(h.shape[0]):
+        if curv[i] > 1e-3:
+            stat = max(stat, abs(rd[i]))
+    return mu / max(js.shape[0], 1), stat, max(top, 0.0)
+
+
+@numba.njit(cache=True)
+def _scaling(s, z, W, Winv, lam):
+    """The Nesterov-Todd scaling of every cone: ``W`` with ``W z = W^-1 s = lam``, and ``W^-1`` (3 x 3 each)."""
+    for j in range(s.shape[0]):
+        sn = math.sqrt(max(s[j, 0] ** 2 - s[j, 1] ** 2 - s[j, 2] ** 2, 1e-300))
+        zn = math.sqrt(max(z[j, 0] ** 2 - z[j, 1] ** 2 - z[j, 2] ** 2, 1e-300))
+        s0 = s[j, 0] / sn
+        s1 = s[j, 1] / sn
+        s2 = s[j, 2] / sn
+        z0 = z[j, 0] / zn
+        z1 = z[j, 1] / zn
+        z2 = z[j, 2] / zn
+        g = math.sqrt(max(0.5 * (1.0 + s0 * z0 + s1 * z1 + s2 * z2), 1e-300))
+        w0 = (s0 + z0) / (2.0 * g)
+        w1 = (s1 - z1) / (2.0 * g)
+        w2 = (s2 - z2) / (2.0 * g)
+        eta = math.sqrt(sn / zn)
+        c = 1.0 / (1.0 + w0)
+        # W = eta [[w0, w1 w2], [w1 w2, I + (w1 w2)^T (w1 w2) / (1 + w0)]]; W^-1 the same with -w1, -w2, / eta
+        W[j, 0, 0] = eta * w0
+        W[j, 0, 1] = W[j, 1, 0] = eta * w1
+        W[j, 0, 2] = W[j, 2, 0] = eta * w2
+        W[j, 1, 1] = eta * (1.0 + c * w1 * w1)
+        W[j, 1, 2] = W[j, 2, 1] = eta * c * w1 * w2
+        W[j, 2, 2] = eta * (1.0 + c * w2 * w2)
+        Winv[j, 0, 0] = w0 / eta
+        Winv[j, 0, 1] = Winv[j, 1, 0] = -w1 / eta
+        Winv[j, 0, 2] = Winv[j, 2, 0] = -w2 / eta
+        Winv[j, 1, 1] = (1.0 + c * w1 * w1) / eta
+        Winv[j, 1, 2] = Winv[j, 2, 1] = c * w1 * w2 / eta
+        Winv[j, 2, 2] = (1.0 + c * w2 * w2) / eta
+        for r in range(3):
+            lam[j, r] = W[j, r, 0] * z[j, 0] + W[j, r, 1] * z[j, 1] + W[j, r, 2] * z[j, 2]
+
+
+@numba.njit(cache=True)
+def _add(T, p, q, value):
+    """Add ``value`` to entry (p, q) of the symmetric tiled matrix (its lower part)."""
+    if p < q:
+        p, q = q, p
+    T[p // TILE, p // TILE - q // TILE, p % TILE, q % TILE] += value
+
+
+@numba.njit(cache=True)
+def _assemble(pos, js, ja, jb, curv, Winv, T):
+    """The Newton matrix ``F'' + sum_j G_j^T [W_j^-2]_11 G_j`` into the tiles ``T`` (rows and columns in band order)."""
+    T[:] = 0.0
+    S = curv.shape[0]
+    for i in range(S):
+        _add(T, pos[i], pos[i], curv[i] + REGULARISATION)
+    for i in range(S, T.shape[0] * TILE):
+        _add(T, i, i, 1.0)  # the padding of the last tile
+    for j in range(js.shape[0]):
+        a = ja[j]
+        b = jb[j]
+        m11 = Winv[j, 1, 0] ** 2 + Winv[j, 1, 1] ** 2 + Winv[j, 1, 2] ** 2
+        m22 = Winv[j, 2, 0] ** 2 + Winv[j, 2, 1] ** 2 + Winv[j, 2, 2] ** 2
+        m12 = Winv[j, 1, 0] * Winv[j, 2, 0] + Winv[j, 1, 1] * Winv[j, 2, 1] + Winv[j, 1, 2] * Winv[j, 2, 2]
+        mxx = m11 if a >= 0 else 0.0
+        myy = m22 if b >= 0 else 0.0
+        mxy = m12 if (a >= 0 and b >= 0) else 0.0
+        ps = pos[js[j]]
+        _add(T, ps, ps, mxx + 2.0 * mxy + myy)
+        if a >= 0:
+            _add(T, pos[a], pos[a], mxx)
+            _add(T, ps, pos[a], -mxx - mxy)
+        if b >= 0:
+            _add(T, pos[b], pos[b], myy)
+            _add(T, ps, pos[b], -mxy - myy)
+        if a >= 0 and b >= 0:
+            _add(T, pos[a], pos[b], mxy)
+
+
+@numba.njit(cache=True, fastmath={"contract"})
+def _tile_cholesky(T, Tt, P, first):
+    """Cholesky factor, in place, of the symmetric positive definite matrix whose tile (I, I - K) is ``T[I, K]``.
+
+    Left-looking on dense TILE x TILE tiles of the band (K = 0..P; a diagonal tile's upper
+    part is ignored) within the envelope (tile row I starts at tile column ``first[I]``); ``Tt`` receives the factor's tiles transposed, so that the inner loop
+    runs along rows.  1.6 ms at 3050 unknowns and a band of 70 (n = 60; 2.4 ms without the
+    envelope), against 5.5 ms for a scalar band Cholesky and 1.4 ms for LAPACK's
+    single-threaded (its threads took 10-200 ms on this shared machine).  Returns False if
+    the matrix is not positive definite.
+    """
+    NB = T.shape[0]
+    C = np.empty((TILE, TILE))
+    for J in range(NB):
+        for I in range(J, min(J + P, NB - 1) + 1):
+            if first[I] > J:
+                continue
+            for r in range(TILE):
+                for c in range(TILE):
+                    C[r, c] = T[I, I - J, r, c]
+            for K in range(max(first[I], first[J]), J):
+                a = T[I, I - K]
+                bt = Tt[J, J - K]
+                for r in range(TILE):
+                    for k in range(TILE):
+                        f = a[r, k]
+                        for c in range(TILE):
+                            C[r, c] -= f * bt[k, c]
+            if I == J:
+                for c in range(TILE):
+                    s = C[c, c]
+                    for k in range(c):
+                        s -= C[c, k] * C[c, k]
+                    if not s > 0.0:
+                        return False
+                    d = math.sqrt(s)
+                    C[c, c] = d
+                    for r in range(c + 1, TILE):
+                        s = C[r, c]
+                        for k in range(c):
+                            s -= C[r, k] * C[c, k]
+                        C[r, c] = s / d
+                    for r in range(c):
+                        C[r, c] = 0.0
+            else:
+                L = T[J, 0]
+                for r in range(TILE):
+                    for c in range(TILE):
+                        s = C[r, c]
+                        for k in range(c):
+                            s -= C[r, k] * L[c, k]
+                        C[r, c] = s / L[c, c]
+            for r in range(TILE):
+                for c in range(TILE):
+                    T[I, I - J, r, c] = C[r, c]
+                    Tt[I, I - J, c, r] = C[r, c]
+    return True
+
+
+@numba.njit(cache=True)
+def _tile_solve(T, first, b):
+    """Solve ``L L^T x = b`` in place with the factor of ``_tile_cholesky`` (``b`` as long as the tiles)."""
+    NB = T.shape[0]
+    for I in range(NB):
+        for K in range(1, I - first[I] + 1):
+            t = T[I, K]
+            o = (I - K) * TILE
+            for r in range(TILE):
+                s = 0.0
+                for c in range(TILE):
+                    s += t[r, c] * b[o + c]
+                b[I * TILE + r] -= s
+        L = T[I, 0]
+        for r in range(TILE):
+            s = b[I * TILE + r]
+            for c in range(r):
+                s -= L[r, c] * b[I * TILE + c]
+            b[I * TILE + r] = s / L[r, r]
+    for I in range(NB - 1, -1, -1):
+        L = T[I, 0]
+        for r in range(TILE - 1, -1, -1):
+            s = b[I * TILE + r]
+            for c in range(r + 1, TILE):
+                s -= L[c, r] * b[I * TILE + c]
+            b[I * TILE + r] = s / L[r, r]
+        for K in range(1, I - first[I] + 1):
+            t = T[I, K]
+            o = (I - K) * TILE
+            for r in range(TILE):
+                x = b[I * TILE + r]
+                for c in range(TILE):
+                    b[o + c] -= t[r, c] * x
+
+
+@numba.njit(cache=True)
+def _cone_step(x0, x1, x2, d0, d1, d2):
+    """The largest t >= 0 keeping x + t d in the second-order cone (x interior)."""
+    a = d0 * d0 - d1 * d1 - d2 * d2
+    b = x0 * d0 - x1 * d1 - x2 * d2
+    c = x0 * x0 - x1 * x1 - x2 * x2
+    best = math.inf
+    if d0 < 0.0:
+        best = -x0 / d0
+    if a == 0.0:
+        if b < 0.0:
+            best = min(best, -c / (2.0 * b))
+        return best
+    disc = b * b - a * c
+    if disc < 0.0:
+        return best
+    r = math.sqrt(disc)
+    q = -(b + (r if b >= 0.0 else -r))
+    t1 = q / a
+    if t1 > 0.0:
+        best = min(best, t1)
+    if q != 0.0:
+        t2 = c / q
+        if t2 > 0.0:
+            best = min(best, t2)
+    return best
+
+
+@numba.njit(cache=True)
+def _times(M, j, v0, v1, v2):
+    """The 3 x 3 matrix ``M[j]`` times (v0, v1, v2)."""
+    return (M[j, 0, 0] * v0 + M[j, 0, 1] * v1 + M[j, 0, 2] * v2,
+            M[j, 1, 0] * v0 + M[j, 1, 1] * v1 + M[j, 1, 2] * v2,
+            M[j, 2, 0] * v0 + M[j, 2, 1] * v1 + M[j, 2, 2] * v2)
+
+
+@numba.njit(cache=True)
+def _direction(pos, js, ja, jb, Winv, lam, rd, rp, rc, s, z, T, first, rhs, dh, ds, dz, u):
+    """The Newton step for ``lam o (W dz + W^-1 ds) = -rc``, with ``ds = -rp - A dh`` (A h = (0, -G h)).
+
+    ``u = lam \\ rc``; ``(F'' + A^T W^-2 A) dh = -rd - A^T W^-2 (rp - W u)``;
+    ``dz = W^-2 (A dh + rp - W u)``.  Returns the longest step that keeps s and z in their cones.
+    """
+    for j in range(js.shape[0]):
+        l0 = lam[j, 0]
+        l1 = lam[j, 1]
+        l2 = lam[j, 2]
+        u0 = (l0 * rc[j, 0] - l1 * rc[j, 1] - l2 * rc[j, 2]) / (l0 * l0 - l1 * l1 - l2 * l2)
+        u[j, 0] = u0
+        u[j, 1] = (rc[j, 1] - u0 * l1) / l0
+        u[j, 2] = (rc[j, 2] - u0 * l2) / l0
+    rhs[:] = 0.0
+    for i in range(rd.shape[0]):
+        rhs[pos[i]] = -rd[i]
+    for j in range(js.shape[0]):
+        v0, v1, v2 = _times(Winv, j, rp[j, 0], rp[j, 1], rp[j, 2])
+        t0, t1, t2 = _times(Winv, j, v0 - u[j, 0], v1 - u[j, 1], v2 - u[j, 2])
+        a = ja[j]
+        b = jb[j]
+        fx = t1 if a >= 0 else 0.0
+        fy = t2 if b >= 0 else 0.0
+        rhs[pos[js[j]]] += fx + fy
+        if a >= 0:
+            rhs[pos[a]] -= fx
+        if b >= 0:
+            rhs[pos[b]] -= fy
+    _tile_solve(T, first, rhs)
+    for i in range(dh.shape[0]):
+        dh[i] = rhs[pos[i]]
+    step = 1.0
+    for j in range(js.shape[0]):
+        t = js[j]
+        a = ja[j]
+        b = jb[j]
+        e1 = -(dh[t] - dh[a]) if a >= 0 else 0.0
+        e2 = -(dh[t] - dh[b]) if b >= 0 else 0.0
+        v0, v1, v2 = _times(Winv, j, rp[j, 0], e1 + rp[j, 1], e2 + rp[j, 2])
+        dz[j, 0], dz[j, 1], dz[j, 2] = _times(Winv, j, v0 - u[j, 0], v1 - u[j, 1], v2 - u[j, 2])
+        ds[j, 0] = -rp[j, 0]
+        ds[j, 1] = -rp[j, 1] - e1
+        ds[j, 2] = -rp[j, 2] - e2
+        step = min(step, _cone_step(s[j, 0], s[j, 1], s[j, 2], ds[j, 0], ds[j, 1], ds[j, 2]),
+                   _cone_step(z[j, 0], z[j, 1], z[j, 2], dz[j, 0], dz[j, 1], dz[j, 2]))
+    return step
+
+
+@numba.njit(cache=True)
+def _flux(js, jq, s, z, y):
+    """The flux down every quadrant, ``-z_1`` where its cone is active (``z_0`` above the slope's slack), zero elsewhere."""
+    y[:] = 0.0
+    for j in range(js.shape[0]):
+        if z[j, 0] > s[j, 0] - math.sqrt(s[j, 1] ** 2 + s[j, 2] ** 2):
+            y[js[j], jq[j], 0] = -z[j, 1]
+            y[js[j], jq[j], 1] = -z[j, 2]
+
+
+@numba.njit(cache=True)
+def measure(h, y, ptr, lo, width, vol, fill, nbr, gamma):
+    """The optimality of heights and fluxes, in cell units: (mass balance, slope excess, friction gap).
+
+    mass balance: the largest ``|V_s(h_s) - m_s + (K^T y)_s|`` over the segments the surface
+    crosses (a full or an empty segment's height does not enter the fill, and what its
+    balance lacks the pocket repair puts back); slope excess: the largest ``|g| - gamma``;
+    friction gap: the largest ``gamma |y| - y . g`` over the quadrants, the work of friction
+    a flux does beyond the potential energy it releases (zero where material runs down a
+    slope of gamma; with the other two zero, (h, y) is optimal).  The first-order method
+    this replaced stopped on the first two only: its heights were 0.04-0.3 cell from the
+    optimum where the surface crosses (its gaps 2e-5 to 4e-4).
     """
     S = h.shape[0]
-    # row sums of |K|: each quadrant row is (e_s - e_a) (2 entries, or 1 where the neighbour is missing)
-    tau = np.zeros(S)
+    kty = np.zeros(S)
+    top = 0.0
+    gap = 0.0
     for s in range(S):
         for q in range(4):
-            ia = nbr[s, 0] if q < 2 else nbr[s, 1]
-            ib = nbr[s, 2] if q % 2 == 0 else nbr[s, 3]
-            tau[s] += 2.0
-            if ia >= 0:
-                tau[ia] += 1.0
-            if ib >= 0:
-                tau[ib] += 1.0
+            a = nbr[s, 0] if q < 2 else nbr[s, 1]
+            b = nbr[s, 2] if q % 2 == 0 else nbr[s, 3]
+            ux = h[s] - h[a] if a >= 0 else 0.0
+            uy = h[s] - h[b] if b >= 0 else 0.0
+            fx = y[s, q, 0] if a >= 0 else 0.0
+            fy = y[s, q, 1] if b >= 0 else 0.0
+            kty[s] += fx + fy
+            if a >= 0:
+                kty[a] -= fx
+            if b >= 0:
+                kty[b] -= fy
+            top = max(top, math.sqrt(ux * ux + uy * uy) - gamma)
+            gap = max(gap, gamma * math.sqrt(fx * fx + fy * fy) - (fx * ux + fy * uy))
+    stat = 0.0
     for s in range(S):
-        tau[s] = 1.0 / tau[s]
-    sigma = 0.5
-    kty = np.zeros(S)
-    trial = np.zeros(S)  # the primal step before relaxation
-    extrapolated = np.zeros(S)
-    stationarity = math.inf
-    excess_max = math.inf
+        v = 0.0
+        section = 0.0
+        for k in range(ptr[s], ptr[s + 1]):
+            u = (h[s] - lo[k]) / width[k]
+            if 0.0 < u < 1.0:
+                section += vol[k]
+            u = 0.0 if u <= 0.0 else (1.0 if u >= 1.0 else u)
+            v += vol[k] * u - fill[k]
+        if section > 0.0:
+            stat = max(stat, abs(v + kty[s]))
+    return stat, max(top, 0.0), gap
+
+
+@numba.njit(cache=True)
+def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_slope, max_iterations, out):
+    """Heights and fluxes of the step, in place in ``h`` and ``y`` (S, 4, 2), from their warm start.
+
+    Stops when ``measure`` finds the mass balance within ``tol_mass``, the slope excess
+    within ``tol_slope`` and the friction gap within ``tol_mass * tol_slope``; the warm start
+    itself is accepted when it passes (a step where nothing slides costs no iteration).
+    Each iteration: the residuals, the scaling, the Newton matrix and its factor, a
+    predictor and a corrector solve.  ``out`` receives (iterations, mass balance, slope
+    excess, converged, friction gap).
+    """
+    S = h.shape[0]
+    tol_gap = tol_mass * tol_slope
+    stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
     it = 0
-    converged = False
-    _transpose(y, nbr, kty)
-    while it < max_iterations:
-        # primal step: the prox of tau F at h - tau K^T y, and its extrapolation 2 trial - h
-        for s in range(S):
-            trial[s] = _prox_segment(ptr, lo, width, vol, fill, s, h[s] - tau[s] * kty[s], tau[s], h[s])
-            extrapolated[s] = 2.0 * trial[s] - h[s]
-        # dual step: y <- prox of sigma g* at y + sigma K (extrapolated) (g* = gamma |.|: shrink each
-        # 2-vector), over-relaxed, as is the primal step
-        for s in range(S):
-            for q in range(4):
-                ia = nbr[s, 0] if q < 2 else nbr[s, 1]
-                ib = nbr[s, 2] if q % 2 == 0 else nbr[s, 3]
-                gx = extrapolated[s] - extrapolated[ia] if ia >= 0 else 0.0
-                gy = extrapolated[s] - extrapolated[ib] if ib >= 0 else 0.0
-                vx = y[s, q, 0] + sigma * gx
-                vy = y[s, q, 1] + sigma * gy
-                nrm = math.sqrt(vx * vx + vy * vy)
-                shrink = 0.0 if nrm <= sigma * gamma else 1.0 - sigma * gamma / nrm
-                vx = y[s, q, 0] + RELAXATION * (vx * shrink - y[s, q, 0])
-                vy = y[s, q, 1] + RELAXATION * (vy * shrink - y[s, q, 1])
-                # flush tiny values to zero: denormals slow the loop down tenfold (PHYSICS.md section 2)
-                y[s, q, 0] = vx if abs(vx) >= 1e-300 else 0.0
-                y[s, q, 1] = vy if abs(vy) >= 1e-300 else 0.0
-        for s in range(S):
-            h[s] += RELAXATION * (trial[s] - h[s])
-        _transpose(y, nbr, kty)
-        it += 1
-        if it % check_every == 0 or it == max_iterations:
-            stationarity = 0.0
-            for s in range(S):
-                v = 0.0
-                section = 0.0
-                for k in range(ptr[s], ptr[s + 1]):
-                    u = (h[s] - lo[k]) / width[k]
-                    if 0.0 < u < 1.0:
-                        section += vol[k]
-                    u = 0.0 if u <= 0.0 else (1.0 if u >= 1.0 else u)
-                    v += vol[k] * u - fill[k]
-                # the mass balance where the surface crosses the segment; a full or an empty segment's
-                # height does not enter the fill, and what its balance lacks the pocket repair puts back
-                if section > 0.0:
-                    stationarity = max(stationarity, abs(v + kty[s]))
-            excess_max = 0.0
-            for s in range(S):
-                for q in range(4):
-                    ia = nbr[s, 0] if q < 2 else nbr[s, 1]
-                    ib = nbr[s, 2] if q % 2 == 0 else nbr[s, 3]
-                    gx = h[s] - h[ia] if ia >= 0 else 0.0
-                    gy = h[s] - h[ib] if ib >= 0 else 0.0
-                    excess_max = max(excess_max, math.sqrt(gx * gx + gy * gy) - gamma)
-            if stationarity <= tol_mass and excess_max <= tol_slope:
-                converged = True
+    converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
+    js, ja, jb, jq = _constraints(nbr)
+    m = js.shape[0]
+    if not converged and m == 0:
+        # no segment has a neighbour: each settles on its own
+        for i in range(S):
+            h[i] = settle(ptr, lo, width, vol, fill, i, h[i])
+        y[:] = 0.0
+        stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
+        converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
+    if not converged and m > 0:
+        pos, P = _lattice_order(nbr, js, ja, jb)
+        NB = (S + TILE - 1) // TILE
+        first = _envelope(pos, js, ja, jb, NB)
+        T = np.zeros((NB, P + 1, TILE, TILE))
+        Tt = np.zeros((NB, P + 1, TILE, TILE))
+        rhs = np.zeros(NB * TILE)
+        curv = np.empty(S)
+        rd = np.empty(S)
+        dh = np.empty(S)
+        s = np.empty((m, 3))
+        z = np.empty((m, 3))
+        rp = np.empty((m, 3))
+        rc = np.empty((m, 3))
+        ds = np.empty((m, 3))
+        dz = np.empty((m, 3))
+        ds_aff = np.empty((m, 3))
+        dz_aff = np.empty((m, 3))
+        u = np.empty((m, 3))
+        lam = np.empty((m, 3))
+        W = np.empty((m, 3, 3))
+        Winv = np.empty((m, 3, 3))
+        mu = 0.0
+        for j in range(m):
+            t = js[j]
+            a = ja[j]
+            b = jb[j]
+            ux = h[t] - h[a] if a >= 0 else 0.0
+            uy = h[t] - h[b] if b >= 0 else 0.0
+            fx = y[t, jq[j], 0] if a >= 0 else 0.0
+            fy = y[t, jq[j], 1] if b >= 0 else 0.0
+            s[j, 0] = max(gamma, math.sqrt(ux * ux + uy * uy)) + START * gamma
+            s[j, 1] = ux
+            s[j, 2] = uy
+            z[j, 0] = START + math.sqrt(fx * fx + fy * fy)
+            z[j, 1] = -fx
+            z[j, 2] = -fy
+            mu += s[j, 0] * z[j, 0] + s[j, 1] * z[j, 1] + s[j, 2] * z[j, 2]
+        mu /= m
+        while True:
+            mu, stat_ipm, top_ipm = _residuals(h, s, z, js, ja, jb, ptr, lo, width, vol, fill, gamma,
+                                               min(SMOOTHING * math.sqrt(mu), 0.25), curv, rd, rp)
+            if stat_ipm <= tol_mass and top_ipm <= tol_slope and mu <= tol_gap or it >= max_iterations:
+                _flux(js, jq, s, z, y)
+                stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
+                converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
+                if converged or it >= max_iterations:
+                    break
+            _scaling(s, z, W, Winv, lam)
+            _assemble(pos, js, ja, jb, curv, Winv, T)
+            if not _tile_cholesky(T, Tt, P, first):
+                _flux(js, jq, s, z, y)
+                stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
                 break
+            # predictor: the affine step, rc = lam o lam
+            for j in range(m):
+                rc[j, 0] = lam[j, 0] ** 2 + lam[j, 1] ** 2 + lam[j, 2] ** 2
+                rc[j, 1] = 2.0 * lam[j, 0] * lam[j, 1]
+                rc[j, 2] = 2.0 * lam[j, 0] * lam[j, 2]
+            step = _direction(pos, js, ja, jb, Winv, lam, rd, rp, rc, s, z, T, first, rhs, dh, ds_aff, dz_aff, u)
+            mu_aff = 0.0
+            for j in range(m):
+                for r in range(3):
+                    mu_aff += (s[j, r] + step * ds_aff[j, r]) * (z[j, r] + step * dz_aff[j, r])
+            sigma = (mu_aff / m / mu) ** 3
+            # corrector: rc = lam o lam + (W^-1 ds_aff) o (W dz_aff) - sigma mu e
+            for j in range(m):
+                a0, a1, a2 = _times(Winv, j, ds_aff[j, 0], ds_aff[j, 1], ds_aff[j, 2])
+                b0, b1, b2 = _times(W, j, dz_aff[j, 0], dz_aff[j, 1], dz_aff[j, 2])
+                rc[j, 0] += a0 * b0 + a1 * b1 + a2 * b2 - sigma * mu
+                rc[j, 1] += a0 * b1 + b0 * a1
+                rc[j, 2] += a0 * b2 + b0 * a2
+            step = TO_BOUNDARY * _direction(pos, js, ja, jb, Winv, lam, rd, rp, rc, s, z, T, first, rhs, dh, ds, dz, u)
+            for i in range(S):
+                h[i] += step * dh[i]
+            for j in range(m):
+                for r in range(3):
+                    s[j, r] += step * ds[j, r]
+                    z[j, r] += step * dz[j, r]
+            it += 1
     out[0] = it
-    out[1] = stationarity
-    out[2] = max(excess_max, 0.0)
+    out[1] = stat
+    out[2] = top
     out[3] = 1.0 if converged else 0.0
+    out[4] = gap

@@ -9,18 +9,18 @@ exceeding ``gamma``.  This solver
    (``columns.py``: exact in material, and a column no flux reaches keeps its cells);
 2. solves for the heights (``heights.py``): the slope bound on the four one-sided
    gradients of every segment (exact for planes of any tilt, mirror-symmetric), a
-   weighted projection solved by a warm-started, diagonally preconditioned primal-dual
-   method (``heights.py`` says why not Newton's method, which the issue named and which
-   stalled on this degenerate problem: the name stays for the reduced form);
+   weighted projection solved by a primal-dual interior-point method on second-order
+   cones, Newton's method on the barrier problem (``heights.py`` says why not a
+   semismooth Newton method, which stalled on this degenerate problem);
 3. refills the segments whose material changed bottom-up to their new heights.
 
 **Stopping.** On measured optimality, in cell units: the mass balance of every segment the
-surface crosses (``tol_mass``, cell volumes) and the slope excess (``tol_slope``, cells per
-cell).  A step that stops short says so (``converged = False``, the residual relative to
-the tolerances) and warns, or raises with ``on_failure = "raise"``.  The default
-``tol_mass = 1e-3`` is a surface height error of 1e-3 cell where it matters, 0.002 degrees
-of slope at n = 32: far below the discretisation's error, and what makes the sphere's
-steps converge within ``max_iterations``.
+surface crosses (``tol_mass``, cell volumes), the slope excess (``tol_slope``, cells per
+cell) and the friction gap (``tol_mass * tol_slope``).  A step that stops short says so
+(``converged = False``, the residual relative to the tolerances) and warns, or raises with
+``on_failure = "raise"``.  The default ``tol_mass = 1e-3`` is a surface height error of
+about 1e-3 cell where it matters (5e-4 measured on flowing pyramid steps), 0.002 degrees of
+slope at n = 32: far below the discretisation's error.
 
 **Mass.** Each pocket of material that the step's flux connects holds exactly the
 material it held: a pocket is refilled whole or not at all (its segments exchanged the
@@ -64,7 +64,7 @@ class NewtonOptions:
 
     tol_mass: float = 1e-3  # stationarity: mass balance of the segments the surface crosses, cell volumes
     tol_slope: float = 1e-4  # slope excess over gamma, cells per cell
-    max_iterations: int = 5000  # primal-dual iterations per step
+    max_iterations: int = 100  # interior-point iterations per solve of the heights
     window: float = 2.0  # cells around the surface a step sees, beyond how far the turn can move it
     on_failure: str = "warn"  # "warn" or "raise"
 
@@ -124,7 +124,7 @@ def thin_walls(open_frac: np.ndarray, thickness: int = 3) -> int:
 
 
 class NewtonSolver:
-    """The reduced form of Eq. 14 on lab-frame columns, by projected Newton (see the module docstring)."""
+    """The reduced form of Eq. 14 on lab-frame columns, by an interior-point method (see the module docstring)."""
 
     name = "newton"
     Options = NewtonOptions
@@ -238,10 +238,10 @@ class NewtonSolver:
                     h, flux = carried[0].copy(), carried[1].copy()
                 else:
                     h, flux = self._warm_start(model)
-                out = np.zeros(4)
-                Hs.primal_dual(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr, self.gamma,
-                               loose * o.tol_mass, loose * o.tol_slope, o.max_iterations, 10, out)
-                result = Hs.HeightResult(h, flux, int(out[0]), out[1], out[2], bool(out[3]))
+                out = np.zeros(5)
+                Hs.interior_point(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr, self.gamma,
+                                  loose * o.tol_mass, loose * o.tol_slope, o.max_iterations, out)
+                result = Hs.HeightResult(h, flux, int(out[0]), out[1], out[2], bool(out[3]), out[4])
                 iterations += result.iterations
                 outside = (h < model.valid_lo - 1e-9) | (h > model.valid_hi + 1e-9)
                 if not outside.any():
@@ -261,11 +261,13 @@ class NewtonSolver:
                                                 float(np.abs(after[1] - before[1]).max())) < 1e-3:
                 final = True
         converged = result.converged
-        residual = max(result.stationarity / o.tol_mass, result.slope_excess / o.tol_slope)
+        residual = max(result.stationarity / o.tol_mass, result.slope_excess / o.tol_slope,
+                       result.friction_gap / (o.tol_mass * o.tol_slope))
         if not converged:
             message = (f"newton did not converge: stationarity {result.stationarity:.2e} (tol {o.tol_mass:g} cell "
-                       f"volumes), slope excess {result.slope_excess:.2e} (tol {o.tol_slope:g}) after "
-                       f"{result.iterations} iterations")
+                       f"volumes), slope excess {result.slope_excess:.2e} (tol {o.tol_slope:g}), friction gap "
+                       f"{result.friction_gap:.2e} (tol {o.tol_mass * o.tol_slope:g}) after {result.iterations} "
+                       "iterations")
             if o.on_failure == "raise":
                 raise SolverError(message)
             warnings.warn(message, RuntimeWarning, stacklevel=2)
