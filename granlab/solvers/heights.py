@@ -24,20 +24,20 @@ wall) drops that difference.
 **The method.**  A primal-dual interior-point method on these cones (Nesterov-Todd
 scaling, Mehrotra's predictor-corrector, as in CVXOPT and ECOS): each iteration factors
 one S x S matrix, a weighted 9-point Laplacian on the lattice of segments, by a Cholesky
-on dense 8 x 8 tiles of its band.  Interior-point methods do not mind the two things that
+of its band in tiles of 8 x 8 (``_band_cholesky``).  Interior-point methods do not mind the two things that
 stalled a semismooth Newton method on an augmented Lagrangian of the same constraints
 (built and measured here first): on a plane at the angle of repose the four quadrant
 constraints of a segment are all at their bound together (the problem is degenerate), and
 full or empty segments have no curvature of their own.  Its iterations do not grow with
 n: 10-17 a solve on flowing pyramid steps at n = 32 and at n = 60, about 19 a step (two
-solves), 3.7 ms each at n = 60.  The kinks of ``F_s'`` (a cell filling up or emptying)
+solves), 2.5 ms each at n = 60 (0.9 of it the Cholesky).  The kinks of ``F_s'`` (a cell filling up or emptying)
 are rounded over a width that shrinks with the iteration (``_smooth_clip``).
 
 It replaced a warm-started, diagonally preconditioned, over-relaxed Chambolle-Pock method
 (584 iterations a flowing pyramid step at n = 32, 1,800 at n = 60, growing with n), which
 stopped on the mass balance and the slope excess alone: its heights were 0.04-0.3 cell from
 the optimum where the surface crosses (this method's: within 5e-4 cell).  On 30 flowing
-pyramid steps at n = 60 a step took 130 ms with it and 83 ms with this one (same process).
+pyramid steps at n = 60 a step took 130 ms with it and 59 ms with this one (same process).
 
 **Stopping** on measured optimality in cell units (``measure``): the mass balance
 ``F_s'(h_s) + (K^T y)_s`` of every segment the surface crosses (cell volumes,
@@ -169,8 +169,8 @@ def settle(ptr, lo, width, vol, fill, s, h0):
 #     F'(h) - sum_j G_j^T z_j1 = 0,   s_j = (gamma, G_j h),   s_j o z_j = mu e,
 #
 # reduced to an S x S system (F'' + sum_j G_j^T [W_j^-2]_11 G_j) dh = rhs: a weighted 9-point
-# Laplacian on the lattice of segments, factored by a Cholesky on dense 8 x 8 tiles of its
-# band.  Slopes stay linear in h, so a step never overshoots them (a first version on the
+# Laplacian on the lattice of segments, factored by a Cholesky of its band in tiles of
+# 8 x 8.  Slopes stay linear in h, so a step never overshoots them (a first version on the
 # constraints c_j = (|g|^2 - gamma^2) / (2 gamma) <= 0 saw no slope where g = 0 and, from a
 # flat start, jumped to slopes of 48 and stalled; this one converged from all 112 starts
 # tried: the captured warm starts, noise of 0.5 and 3 cells, flat).
@@ -311,12 +311,27 @@ def _smooth_clip(u, eps):
 
 
 @numba.njit(cache=True)
-def _residuals(h, s, z, js, ja, jb, ptr, lo, width, vol, fill, gamma, eps, curv, rd, rp):
-    """The residuals ``rd = F'(h) - sum G^T z_1`` (F's kinks rounded over ``eps``) and ``rp = s - (gamma, G h)``; ``F''`` (curv).
+def _add(L, P, p, q, value):
+    """Add ``value`` to entry (p, q) of the symmetric matrix stored by rows of its band in ``L`` (its lower part)."""
+    if p < q:
+        p, q = q, p
+    L[p, q - (p // TILE - P) * TILE] += value
 
-    Returns (mean of s . z, largest |rd| where the surface crosses, largest slope excess).
+
+@numba.njit(cache=True)
+def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, curv, rd, rp, sc, lam, L, P):
+    """Everything a Newton step needs at (h, s, z), in one pass over the segments and one over the cones.
+
+    The residuals ``rd = F'(h) - sum G^T z_1`` (F's kinks rounded over ``eps``; ``F''`` in
+    curv) and ``rp = s - (gamma, G h)``; each cone's Nesterov-Todd scaling ``sc = (w, eta)``
+    (``W = eta [[w0, w1^T], [w1, I + w1 w1^T / (1 + w0)]]``, w0^2 - |w1|^2 = 1) and
+    ``lam = W z``; the Newton matrix ``F'' + sum G^T [W^-2]_11 G`` into ``L``, where
+    ``[W^-2]_11 = (I + 2 w1 w1^T) / eta^2``.  Returns (mean of s . z, largest |rd| where the
+    surface crosses, largest slope excess).
     """
-    for i in range(h.shape[0]):
+    L[:] = 0.0
+    S = h.shape[0]
+    for i in range(S):
         g = 0.0
         d = 0.0
         for k in range(ptr[i], ptr[i + 1]):
@@ -325,6 +340,9 @@ def _residuals(h, s, z, js, ja, jb, ptr, lo, width, vol, fill, gamma, eps, curv,
             d += vol[k] / width[k] * dv
         curv[i] = d
         rd[i] = g
+        _add(L, P, pos[i], pos[i], d + REGULARISATION)
+    for i in range(S, L.shape[0]):
+        _add(L, P, i, i, 1.0)  # the padding of the last tile
     mu = 0.0
     top = 0.0
     for j in range(js.shape[0]):
@@ -334,200 +352,225 @@ def _residuals(h, s, z, js, ja, jb, ptr, lo, width, vol, fill, gamma, eps, curv,
         ux = h[t] - h[a] if a >= 0 else 0.0
         uy = h[t] - h[b] if b >= 0 else 0.0
         top = max(top, math.sqrt(ux * ux + uy * uy) - gamma)
-        rp[j, 0] = s[j, 0] - gamma
-        rp[j, 1] = s[j, 1] - ux
-        rp[j, 2] = s[j, 2] - uy
-        fx = -z[j, 1] if a >= 0 else 0.0
-        fy = -z[j, 2] if b >= 0 else 0.0
+        s0 = s[j, 0]
+        s1 = s[j, 1]
+        s2 = s[j, 2]
+        z0 = z[j, 0]
+        z1 = z[j, 1]
+        z2 = z[j, 2]
+        rp[j, 0] = s0 - gamma
+        rp[j, 1] = s1 - ux
+        rp[j, 2] = s2 - uy
+        fx = -z1 if a >= 0 else 0.0
+        fy = -z2 if b >= 0 else 0.0
         rd[t] += fx + fy
         if a >= 0:
             rd[a] -= fx
         if b >= 0:
             rd[b] -= fy
-        mu += s[j, 0] * z[j, 0] + s[j, 1] * z[j, 1] + s[j, 2] * z[j, 2]
+        mu += s0 * z0 + s1 * z1 + s2 * z2
+        # the scaling point w of s / |s| and z / |z| (|x| = sqrt(x0^2 - x1^2 - x2^2))
+        sn = math.sqrt(max(s0 * s0 - s1 * s1 - s2 * s2, 1e-300))
+        zn = math.sqrt(max(z0 * z0 - z1 * z1 - z2 * z2, 1e-300))
+        q = math.sqrt(max(0.5 * (1.0 + (s0 * z0 + s1 * z1 + s2 * z2) / (sn * zn)), 1e-300))
+        w0 = (s0 / sn + z0 / zn) / (2.0 * q)
+        w1 = (s1 / sn - z1 / zn) / (2.0 * q)
+        w2 = (s2 / sn - z2 / zn) / (2.0 * q)
+        eta = math.sqrt(sn / zn)
+        sc[j, 0] = w0
+        sc[j, 1] = w1
+        sc[j, 2] = w2
+        sc[j, 3] = eta
+        sc[j, 4] = 1.0 / (1.0 + w0)
+        sc[j, 5] = 1.0 / eta
+        lam[j, 0], lam[j, 1], lam[j, 2] = _w_times(sc, j, z0, z1, z2)
+        e2 = 1.0 / (eta * eta)
+        mxx = (1.0 + 2.0 * w1 * w1) * e2 if a >= 0 else 0.0
+        myy = (1.0 + 2.0 * w2 * w2) * e2 if b >= 0 else 0.0
+        mxy = 2.0 * w1 * w2 * e2 if (a >= 0 and b >= 0) else 0.0
+        ps = pos[t]
+        _add(L, P, ps, ps, mxx + 2.0 * mxy + myy)
+        if a >= 0:
+            _add(L, P, pos[a], pos[a], mxx)
+            _add(L, P, ps, pos[a], -mxx - mxy)
+        if b >= 0:
+            _add(L, P, pos[b], pos[b], myy)
+            _add(L, P, ps, pos[b], -mxy - myy)
+        if a >= 0 and b >= 0:
+            _add(L, P, pos[a], pos[b], mxy)
     stat = 0.0
-    for i in range(h.shape[0]):
+    for i in range(S):
         if curv[i] > 1e-3:
             stat = max(stat, abs(rd[i]))
     return mu / max(js.shape[0], 1), stat, max(top, 0.0)
 
 
-@numba.njit(cache=True)
-def _scaling(s, z, W, Winv, lam):
-    """The Nesterov-Todd scaling of every cone: ``W`` with ``W z = W^-1 s = lam``, and ``W^-1`` (3 x 3 each)."""
-    for j in range(s.shape[0]):
-        sn = math.sqrt(max(s[j, 0] ** 2 - s[j, 1] ** 2 - s[j, 2] ** 2, 1e-300))
-        zn = math.sqrt(max(z[j, 0] ** 2 - z[j, 1] ** 2 - z[j, 2] ** 2, 1e-300))
-        s0 = s[j, 0] / sn
-        s1 = s[j, 1] / sn
-        s2 = s[j, 2] / sn
-        z0 = z[j, 0] / zn
-        z1 = z[j, 1] / zn
-        z2 = z[j, 2] / zn
-        g = math.sqrt(max(0.5 * (1.0 + s0 * z0 + s1 * z1 + s2 * z2), 1e-300))
-        w0 = (s0 + z0) / (2.0 * g)
-        w1 = (s1 - z1) / (2.0 * g)
-        w2 = (s2 - z2) / (2.0 * g)
-        eta = math.sqrt(sn / zn)
-        c = 1.0 / (1.0 + w0)
-        # W = eta [[w0, w1 w2], [w1 w2, I + (w1 w2)^T (w1 w2) / (1 + w0)]]; W^-1 the same with -w1, -w2, / eta
-        W[j, 0, 0] = eta * w0
-        W[j, 0, 1] = W[j, 1, 0] = eta * w1
-        W[j, 0, 2] = W[j, 2, 0] = eta * w2
-        W[j, 1, 1] = eta * (1.0 + c * w1 * w1)
-        W[j, 1, 2] = W[j, 2, 1] = eta * c * w1 * w2
-        W[j, 2, 2] = eta * (1.0 + c * w2 * w2)
-        Winv[j, 0, 0] = w0 / eta
-        Winv[j, 0, 1] = Winv[j, 1, 0] = -w1 / eta
-        Winv[j, 0, 2] = Winv[j, 2, 0] = -w2 / eta
-        Winv[j, 1, 1] = (1.0 + c * w1 * w1) / eta
-        Winv[j, 1, 2] = Winv[j, 2, 1] = c * w1 * w2 / eta
-        Winv[j, 2, 2] = (1.0 + c * w2 * w2) / eta
-        for r in range(3):
-            lam[j, r] = W[j, r, 0] * z[j, 0] + W[j, r, 1] * z[j, 1] + W[j, r, 2] * z[j, 2]
+@numba.njit(cache=True, fastmath=True)
+def _dots(L, i, oi, j, oj, g0, n):
+    """Sums over g in [g0, g0 + 8 n) of ``L[i + r, g - oi] L[j + c, g - oj]`` for r < 2, c < 4 (8 at once).
+
+    Eight products a load of the two rows' entries; the trip count a multiple of 8 and the
+    reordering of the sums allowed (fastmath) let LLVM vectorise the loop (numba does not
+    vectorise straight-line code: NUMBA_SLP_VECTORIZE is off by default).
+    """
+    a00 = 0.0
+    a01 = 0.0
+    a02 = 0.0
+    a03 = 0.0
+    a10 = 0.0
+    a11 = 0.0
+    a12 = 0.0
+    a13 = 0.0
+    x0 = L[i, g0 - oi:]
+    x1 = L[i + 1, g0 - oi:]
+    y0 = L[j, g0 - oj:]
+    y1 = L[j + 1, g0 - oj:]
+    y2 = L[j + 2, g0 - oj:]
+    y3 = L[j + 3, g0 - oj:]
+    for g in range(TILE * n):
+        a00 += x0[g] * y0[g]
+        a01 += x0[g] * y1[g]
+        a02 += x0[g] * y2[g]
+        a03 += x0[g] * y3[g]
+        a10 += x1[g] * y0[g]
+        a11 += x1[g] * y1[g]
+        a12 += x1[g] * y2[g]
+        a13 += x1[g] * y3[g]
+    return a00, a01, a02, a03, a10, a11, a12, a13
 
 
 @numba.njit(cache=True)
-def _add(T, p, q, value):
-    """Add ``value`` to entry (p, q) of the symmetric tiled matrix (its lower part)."""
-    if p < q:
-        p, q = q, p
-    T[p // TILE, p // TILE - q // TILE, p % TILE, q % TILE] += value
+def _band_cholesky(L, P, first, inv):
+    """Cholesky factor, in place, of the symmetric positive definite matrix stored by rows of its band.
 
-
-@numba.njit(cache=True)
-def _assemble(pos, js, ja, jb, curv, Winv, T):
-    """The Newton matrix ``F'' + sum_j G_j^T [W_j^-2]_11 G_j`` into the tiles ``T`` (rows and columns in band order)."""
-    T[:] = 0.0
-    S = curv.shape[0]
-    for i in range(S):
-        _add(T, pos[i], pos[i], curv[i] + REGULARISATION)
-    for i in range(S, T.shape[0] * TILE):
-        _add(T, i, i, 1.0)  # the padding of the last tile
-    for j in range(js.shape[0]):
-        a = ja[j]
-        b = jb[j]
-        m11 = Winv[j, 1, 0] ** 2 + Winv[j, 1, 1] ** 2 + Winv[j, 1, 2] ** 2
-        m22 = Winv[j, 2, 0] ** 2 + Winv[j, 2, 1] ** 2 + Winv[j, 2, 2] ** 2
-        m12 = Winv[j, 1, 0] * Winv[j, 2, 0] + Winv[j, 1, 1] * Winv[j, 2, 1] + Winv[j, 1, 2] * Winv[j, 2, 2]
-        mxx = m11 if a >= 0 else 0.0
-        myy = m22 if b >= 0 else 0.0
-        mxy = m12 if (a >= 0 and b >= 0) else 0.0
-        ps = pos[js[j]]
-        _add(T, ps, ps, mxx + 2.0 * mxy + myy)
-        if a >= 0:
-            _add(T, pos[a], pos[a], mxx)
-            _add(T, ps, pos[a], -mxx - mxy)
-        if b >= 0:
-            _add(T, pos[b], pos[b], myy)
-            _add(T, ps, pos[b], -mxy - myy)
-        if a >= 0 and b >= 0:
-            _add(T, pos[a], pos[b], mxy)
-
-
-@numba.njit(cache=True, fastmath={"contract"})
-def _tile_cholesky(T, Tt, P, first):
-    """Cholesky factor, in place, of the symmetric positive definite matrix whose tile (I, I - K) is ``T[I, K]``.
-
-    Left-looking on dense TILE x TILE tiles of the band (K = 0..P; a diagonal tile's upper
-    part is ignored) within the envelope (tile row I starts at tile column ``first[I]``); ``Tt`` receives the factor's tiles transposed, so that the inner loop
-    runs along rows.  1.6 ms at 3050 unknowns and a band of 70 (n = 60; 2.4 ms without the
-    envelope), against 5.5 ms for a scalar band Cholesky and 1.4 ms for LAPACK's
+    Row i of ``L`` holds the matrix's row i from column ``(i // TILE - P) * TILE`` on (its
+    lower part); row tile I starts at column tile ``first[I]`` (the envelope, which the
+    factor keeps).  Left-looking by tiles of TILE x TILE: each tile's update from the tiles
+    to its left is 2 x 4 blocks of dot products (``_dots``), then the diagonal tile is
+    factored or the tile divided by it.  ``inv`` receives the diagonal's inverses.  0.9 ms
+    at 3050 unknowns and a band of 70 (n = 60), against 1.6 ms for the same on 8 x 8 tiles
+    with scalar updates, 5.5 ms for a scalar band Cholesky and 1.4 ms for LAPACK's
     single-threaded (its threads took 10-200 ms on this shared machine).  Returns False if
     the matrix is not positive definite.
     """
-    NB = T.shape[0]
-    C = np.empty((TILE, TILE))
+    NB = L.shape[0] // TILE
     for J in range(NB):
+        oj = (J - P) * TILE
+        b = J * TILE
         for I in range(J, min(J + P, NB - 1) + 1):
             if first[I] > J:
                 continue
-            for r in range(TILE):
-                for c in range(TILE):
-                    C[r, c] = T[I, I - J, r, c]
-            for K in range(max(first[I], first[J]), J):
-                a = T[I, I - K]
-                bt = Tt[J, J - K]
-                for r in range(TILE):
-                    for k in range(TILE):
-                        f = a[r, k]
-                        for c in range(TILE):
-                            C[r, c] -= f * bt[k, c]
+            oi = (I - P) * TILE
+            k0 = max(first[I], first[J])
+            if k0 < J:
+                for r in range(0, TILE, 2):
+                    i = I * TILE + r
+                    for c in range(0, TILE, 4):
+                        t = b + c - oi
+                        a00, a01, a02, a03, a10, a11, a12, a13 = _dots(L, i, oi, b + c, oj, k0 * TILE, J - k0)
+                        L[i, t] -= a00
+                        L[i, t + 1] -= a01
+                        L[i, t + 2] -= a02
+                        L[i, t + 3] -= a03
+                        L[i + 1, t] -= a10
+                        L[i + 1, t + 1] -= a11
+                        L[i + 1, t + 2] -= a12
+                        L[i + 1, t + 3] -= a13
             if I == J:
                 for c in range(TILE):
-                    s = C[c, c]
+                    row = L[b + c]
+                    s = row[b + c - oi]
                     for k in range(c):
-                        s -= C[c, k] * C[c, k]
+                        s -= row[b + k - oi] * row[b + k - oi]
                     if not s > 0.0:
                         return False
                     d = math.sqrt(s)
-                    C[c, c] = d
+                    row[b + c - oi] = d
+                    inv[b + c] = 1.0 / d
                     for r in range(c + 1, TILE):
-                        s = C[r, c]
+                        other = L[b + r]
+                        s = other[b + c - oi]
                         for k in range(c):
-                            s -= C[r, k] * C[c, k]
-                        C[r, c] = s / d
-                    for r in range(c):
-                        C[r, c] = 0.0
+                            s -= other[b + k - oi] * row[b + k - oi]
+                        other[b + c - oi] = s * inv[b + c]
             else:
-                L = T[J, 0]
                 for r in range(TILE):
+                    row = L[I * TILE + r]
                     for c in range(TILE):
-                        s = C[r, c]
+                        diag = L[b + c]
+                        s = row[b + c - oi]
                         for k in range(c):
-                            s -= C[r, k] * L[c, k]
-                        C[r, c] = s / L[c, c]
-            for r in range(TILE):
-                for c in range(TILE):
-                    T[I, I - J, r, c] = C[r, c]
-                    Tt[I, I - J, c, r] = C[r, c]
+                            s -= row[b + k - oi] * diag[b + k - oj]
+                        row[b + c - oi] = s * inv[b + c]
     return True
 
 
-@numba.njit(cache=True)
-def _tile_solve(T, first, b):
-    """Solve ``L L^T x = b`` in place with the factor of ``_tile_cholesky`` (``b`` as long as the tiles)."""
-    NB = T.shape[0]
+@numba.njit(cache=True, fastmath=True)
+def _band_solve(L, P, first, inv, x):
+    """Solve ``L L^T x = b`` in place (``x`` holds b) with the factor of ``_band_cholesky``, a row tile at a time.
+
+    Forward: each row's sum over the tiles to its left (a dot product), then the diagonal
+    tile; backward: the diagonal tile transposed, then its eight rows' contributions to the
+    entries on their left in one pass.
+    """
+    NB = L.shape[0] // TILE
     for I in range(NB):
-        for K in range(1, I - first[I] + 1):
-            t = T[I, K]
-            o = (I - K) * TILE
-            for r in range(TILE):
-                s = 0.0
-                for c in range(TILE):
-                    s += t[r, c] * b[o + c]
-                b[I * TILE + r] -= s
-        L = T[I, 0]
+        o = (I - P) * TILE
+        g0 = first[I] * TILE
+        g1 = I * TILE
         for r in range(TILE):
-            s = b[I * TILE + r]
-            for c in range(r):
-                s -= L[r, c] * b[I * TILE + c]
-            b[I * TILE + r] = s / L[r, r]
+            row = L[g1 + r]
+            s = x[g1 + r]
+            for g in range(g0, g1 + r):
+                s -= row[g - o] * x[g]
+            x[g1 + r] = s * inv[g1 + r]
     for I in range(NB - 1, -1, -1):
-        L = T[I, 0]
+        o = (I - P) * TILE
+        g0 = first[I] * TILE
+        g1 = I * TILE
         for r in range(TILE - 1, -1, -1):
-            s = b[I * TILE + r]
-            for c in range(r + 1, TILE):
-                s -= L[c, r] * b[I * TILE + c]
-            b[I * TILE + r] = s / L[r, r]
-        for K in range(1, I - first[I] + 1):
-            t = T[I, K]
-            o = (I - K) * TILE
-            for r in range(TILE):
-                x = b[I * TILE + r]
-                for c in range(TILE):
-                    b[o + c] -= t[r, c] * x
+            s = x[g1 + r]
+            for k in range(r + 1, TILE):
+                s -= L[g1 + k, g1 + r - o] * x[g1 + k]
+            x[g1 + r] = s * inv[g1 + r]
+        v0 = x[g1]
+        v1 = x[g1 + 1]
+        v2 = x[g1 + 2]
+        v3 = x[g1 + 3]
+        v4 = x[g1 + 4]
+        v5 = x[g1 + 5]
+        v6 = x[g1 + 6]
+        v7 = x[g1 + 7]
+        r0 = L[g1, g0 - o:]
+        r1 = L[g1 + 1, g0 - o:]
+        r2 = L[g1 + 2, g0 - o:]
+        r3 = L[g1 + 3, g0 - o:]
+        r4 = L[g1 + 4, g0 - o:]
+        r5 = L[g1 + 5, g0 - o:]
+        r6 = L[g1 + 6, g0 - o:]
+        r7 = L[g1 + 7, g0 - o:]
+        for g in range(g1 - g0):
+            x[g0 + g] -= (r0[g] * v0 + r1[g] * v1 + r2[g] * v2 + r3[g] * v3 + r4[g] * v4 + r5[g] * v5
+                          + r6[g] * v6 + r7[g] * v7)
 
 
 @numba.njit(cache=True)
-def _cone_step(x0, x1, x2, d0, d1, d2):
-    """The largest t >= 0 keeping x + t d in the second-order cone (x interior)."""
+def _cone_step(x0, x1, x2, d0, d1, d2, bound):
+    """The largest t in [0, bound] keeping x + t d in the second-order cone (x interior).
+
+    ``bound`` itself when x + bound d is inside (the cone is convex): no division for the
+    many cones that do not limit the step.
+    """
+    y0 = x0 + bound * d0
+    if y0 > 0.0 and y0 * y0 - (x1 + bound * d1) ** 2 - (x2 + bound * d2) ** 2 > 0.0:
+        return bound
+    # the first root of |x + t d|^2 = a t^2 + 2 b t + c (and of x0 + t d0) beyond 0
     a = d0 * d0 - d1 * d1 - d2 * d2
     b = x0 * d0 - x1 * d1 - x2 * d2
     c = x0 * x0 - x1 * x1 - x2 * x2
-    best = math.inf
+    best = bound
     if d0 < 0.0:
-        best = -x0 / d0
+        best = min(best, -x0 / d0)
     if a == 0.0:
         if b < 0.0:
             best = min(best, -c / (2.0 * b))
@@ -548,34 +591,61 @@ def _cone_step(x0, x1, x2, d0, d1, d2):
 
 
 @numba.njit(cache=True)
-def _times(M, j, v0, v1, v2):
-    """The 3 x 3 matrix ``M[j]`` times (v0, v1, v2)."""
-    return (M[j, 0, 0] * v0 + M[j, 0, 1] * v1 + M[j, 0, 2] * v2,
-            M[j, 1, 0] * v0 + M[j, 1, 1] * v1 + M[j, 1, 2] * v2,
-            M[j, 2, 0] * v0 + M[j, 2, 1] * v1 + M[j, 2, 2] * v2)
+def _w_times(sc, j, v0, v1, v2):
+    """``W_j v`` from the scaling ``sc[j] = (w0, w1, w2, eta, 1 / (1 + w0), 1 / eta)``."""
+    w0 = sc[j, 0]
+    w1 = sc[j, 1]
+    w2 = sc[j, 2]
+    eta = sc[j, 3]
+    k = v0 + (w1 * v1 + w2 * v2) * sc[j, 4]
+    return eta * (w0 * v0 + w1 * v1 + w2 * v2), eta * (v1 + k * w1), eta * (v2 + k * w2)
 
 
 @numba.njit(cache=True)
-def _direction(pos, js, ja, jb, Winv, lam, rd, rp, rc, s, z, T, first, rhs, dh, ds, dz, u):
-    """The Newton step for ``lam o (W dz + W^-1 ds) = -rc``, with ``ds = -rp - A dh`` (A h = (0, -G h)).
+def _winv_times(sc, j, v0, v1, v2):
+    """``W_j^-1 v`` (the scaling of w = (w0, -w1, -w2), divided by eta)."""
+    w0 = sc[j, 0]
+    w1 = sc[j, 1]
+    w2 = sc[j, 2]
+    e = sc[j, 5]
+    k = v0 - (w1 * v1 + w2 * v2) * sc[j, 4]
+    return (w0 * v0 - w1 * v1 - w2 * v2) * e, (v1 - k * w1) * e, (v2 - k * w2) * e
 
-    ``u = lam \\ rc``; ``(F'' + A^T W^-2 A) dh = -rd - A^T W^-2 (rp - W u)``;
-    ``dz = W^-2 (A dh + rp - W u)``.  Returns the longest step that keeps s and z in their cones.
+
+@numba.njit(cache=True)
+def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, s, z, L, P, first, inv, rhs, dh, ds, dz, u,
+               ds_aff, dz_aff):
+    """A Newton step for ``lam o (W dz + W^-1 ds) = -rc``, ``ds = -rp - A dh`` (A h = (0, -G h)); returns the longest step
+    that keeps s and z in their cones.
+
+    The predictor's ``rc`` is ``lam o lam`` (so ``u = lam \\ rc = lam``); the corrector's
+    ``lam o lam + (W^-1 ds_aff) o (W dz_aff) - sigma mu e``.  Then
+    ``(F'' + A^T W^-2 A) dh = -rd - A^T W^-1 (W^-1 rp - u)`` and
+    ``dz = W^-1 (W^-1 (A dh + rp) - u)``.
     """
-    for j in range(js.shape[0]):
-        l0 = lam[j, 0]
-        l1 = lam[j, 1]
-        l2 = lam[j, 2]
-        u0 = (l0 * rc[j, 0] - l1 * rc[j, 1] - l2 * rc[j, 2]) / (l0 * l0 - l1 * l1 - l2 * l2)
-        u[j, 0] = u0
-        u[j, 1] = (rc[j, 1] - u0 * l1) / l0
-        u[j, 2] = (rc[j, 2] - u0 * l2) / l0
     rhs[:] = 0.0
     for i in range(rd.shape[0]):
         rhs[pos[i]] = -rd[i]
     for j in range(js.shape[0]):
-        v0, v1, v2 = _times(Winv, j, rp[j, 0], rp[j, 1], rp[j, 2])
-        t0, t1, t2 = _times(Winv, j, v0 - u[j, 0], v1 - u[j, 1], v2 - u[j, 2])
+        l0 = lam[j, 0]
+        l1 = lam[j, 1]
+        l2 = lam[j, 2]
+        if corrector:
+            a0, a1, a2 = _winv_times(sc, j, ds_aff[j, 0], ds_aff[j, 1], ds_aff[j, 2])
+            b0, b1, b2 = _w_times(sc, j, dz_aff[j, 0], dz_aff[j, 1], dz_aff[j, 2])
+            r0 = l0 * l0 + l1 * l1 + l2 * l2 + a0 * b0 + a1 * b1 + a2 * b2 - sigma_mu
+            r1 = 2.0 * l0 * l1 + a0 * b1 + b0 * a1
+            r2 = 2.0 * l0 * l2 + a0 * b2 + b0 * a2
+            u0 = (l0 * r0 - l1 * r1 - l2 * r2) / (l0 * l0 - l1 * l1 - l2 * l2)
+            u[j, 0] = u0
+            u[j, 1] = (r1 - u0 * l1) / l0
+            u[j, 2] = (r2 - u0 * l2) / l0
+        else:
+            u[j, 0] = l0
+            u[j, 1] = l1
+            u[j, 2] = l2
+        v0, v1, v2 = _winv_times(sc, j, rp[j, 0], rp[j, 1], rp[j, 2])
+        _, t1, t2 = _winv_times(sc, j, v0 - u[j, 0], v1 - u[j, 1], v2 - u[j, 2])
         a = ja[j]
         b = jb[j]
         fx = t1 if a >= 0 else 0.0
@@ -585,7 +655,7 @@ def _direction(pos, js, ja, jb, Winv, lam, rd, rp, rc, s, z, T, first, rhs, dh, 
             rhs[pos[a]] -= fx
         if b >= 0:
             rhs[pos[b]] -= fy
-    _tile_solve(T, first, rhs)
+    _band_solve(L, P, first, inv, rhs)
     for i in range(dh.shape[0]):
         dh[i] = rhs[pos[i]]
     step = 1.0
@@ -595,13 +665,13 @@ def _direction(pos, js, ja, jb, Winv, lam, rd, rp, rc, s, z, T, first, rhs, dh, 
         b = jb[j]
         e1 = -(dh[t] - dh[a]) if a >= 0 else 0.0
         e2 = -(dh[t] - dh[b]) if b >= 0 else 0.0
-        v0, v1, v2 = _times(Winv, j, rp[j, 0], e1 + rp[j, 1], e2 + rp[j, 2])
-        dz[j, 0], dz[j, 1], dz[j, 2] = _times(Winv, j, v0 - u[j, 0], v1 - u[j, 1], v2 - u[j, 2])
+        v0, v1, v2 = _winv_times(sc, j, rp[j, 0], e1 + rp[j, 1], e2 + rp[j, 2])
+        dz[j, 0], dz[j, 1], dz[j, 2] = _winv_times(sc, j, v0 - u[j, 0], v1 - u[j, 1], v2 - u[j, 2])
         ds[j, 0] = -rp[j, 0]
         ds[j, 1] = -rp[j, 1] - e1
         ds[j, 2] = -rp[j, 2] - e2
-        step = min(step, _cone_step(s[j, 0], s[j, 1], s[j, 2], ds[j, 0], ds[j, 1], ds[j, 2]),
-                   _cone_step(z[j, 0], z[j, 1], z[j, 2], dz[j, 0], dz[j, 1], dz[j, 2]))
+        step = _cone_step(s[j, 0], s[j, 1], s[j, 2], ds[j, 0], ds[j, 1], ds[j, 2], step)
+        step = _cone_step(z[j, 0], z[j, 1], z[j, 2], dz[j, 0], dz[j, 1], dz[j, 2], step)
     return step
 
 
@@ -691,8 +761,8 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         pos, P = _lattice_order(nbr, js, ja, jb)
         NB = (S + TILE - 1) // TILE
         first = _envelope(pos, js, ja, jb, NB)
-        T = np.zeros((NB, P + 1, TILE, TILE))
-        Tt = np.zeros((NB, P + 1, TILE, TILE))
+        L = np.zeros((NB * TILE, (P + 1) * TILE))
+        inv = np.empty(NB * TILE)
         rhs = np.zeros(NB * TILE)
         curv = np.empty(S)
         rd = np.empty(S)
@@ -700,15 +770,13 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         s = np.empty((m, 3))
         z = np.empty((m, 3))
         rp = np.empty((m, 3))
-        rc = np.empty((m, 3))
         ds = np.empty((m, 3))
         dz = np.empty((m, 3))
         ds_aff = np.empty((m, 3))
         dz_aff = np.empty((m, 3))
         u = np.empty((m, 3))
         lam = np.empty((m, 3))
-        W = np.empty((m, 3, 3))
-        Winv = np.empty((m, 3, 3))
+        sc = np.empty((m, 6))
         mu = 0.0
         for j in range(m):
             t = js[j]
@@ -727,39 +795,28 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
             mu += s[j, 0] * z[j, 0] + s[j, 1] * z[j, 1] + s[j, 2] * z[j, 2]
         mu /= m
         while True:
-            mu, stat_ipm, top_ipm = _residuals(h, s, z, js, ja, jb, ptr, lo, width, vol, fill, gamma,
-                                               min(SMOOTHING * math.sqrt(mu), 0.25), curv, rd, rp)
+            mu, stat_ipm, top_ipm = _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma,
+                                               min(SMOOTHING * math.sqrt(mu), 0.25), curv, rd, rp, sc, lam, L, P)
             if stat_ipm <= tol_mass and top_ipm <= tol_slope and mu <= tol_gap or it >= max_iterations:
                 _flux(js, jq, s, z, y)
                 stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
                 converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
                 if converged or it >= max_iterations:
                     break
-            _scaling(s, z, W, Winv, lam)
-            _assemble(pos, js, ja, jb, curv, Winv, T)
-            if not _tile_cholesky(T, Tt, P, first):
+            if not _band_cholesky(L, P, first, inv):
                 _flux(js, jq, s, z, y)
                 stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
                 break
-            # predictor: the affine step, rc = lam o lam
-            for j in range(m):
-                rc[j, 0] = lam[j, 0] ** 2 + lam[j, 1] ** 2 + lam[j, 2] ** 2
-                rc[j, 1] = 2.0 * lam[j, 0] * lam[j, 1]
-                rc[j, 2] = 2.0 * lam[j, 0] * lam[j, 2]
-            step = _direction(pos, js, ja, jb, Winv, lam, rd, rp, rc, s, z, T, first, rhs, dh, ds_aff, dz_aff, u)
+            # predictor: the affine step; corrector: centred by sigma = (mu_aff / mu)^3, with the second-order term
+            step = _direction(False, 0.0, pos, js, ja, jb, sc, lam, rd, rp, s, z, L, P, first, inv, rhs, dh, ds_aff,
+                              dz_aff, u, ds_aff, dz_aff)
             mu_aff = 0.0
             for j in range(m):
                 for r in range(3):
                     mu_aff += (s[j, r] + step * ds_aff[j, r]) * (z[j, r] + step * dz_aff[j, r])
             sigma = (mu_aff / m / mu) ** 3
-            # corrector: rc = lam o lam + (W^-1 ds_aff) o (W dz_aff) - sigma mu e
-            for j in range(m):
-                a0, a1, a2 = _times(Winv, j, ds_aff[j, 0], ds_aff[j, 1], ds_aff[j, 2])
-                b0, b1, b2 = _times(W, j, dz_aff[j, 0], dz_aff[j, 1], dz_aff[j, 2])
-                rc[j, 0] += a0 * b0 + a1 * b1 + a2 * b2 - sigma * mu
-                rc[j, 1] += a0 * b1 + b0 * a1
-                rc[j, 2] += a0 * b2 + b0 * a2
-            step = TO_BOUNDARY * _direction(pos, js, ja, jb, Winv, lam, rd, rp, rc, s, z, T, first, rhs, dh, ds, dz, u)
+            step = TO_BOUNDARY * _direction(True, sigma * mu, pos, js, ja, jb, sc, lam, rd, rp, s, z, L, P, first, inv,
+                                            rhs, dh, ds, dz, u, ds_aff, dz_aff)
             for i in range(S):
                 h[i] += step * dh[i]
             for j in range(m):
