@@ -36,7 +36,10 @@ are rounded over a width that shrinks with the iteration (``_smooth_clip``).
 It replaced a warm-started, diagonally preconditioned, over-relaxed Chambolle-Pock method
 (584 iterations a flowing pyramid step at n = 32, 1,800 at n = 60, growing with n), which
 stopped on the mass balance and the slope excess alone: its heights were 0.04-0.3 cell from
-the optimum where the surface crosses (this method's: within 5e-4 cell).  On 30 flowing
+the optimum where the surface crosses.  This method's fills are within the mass tolerance
+of the optimum's (8e-4 cell volumes on the captured steps), its heights within 1.2e-3 cell
+in open columns and 3e-3 in quarter-open ones at the walls (1e-4 at tol_mass = 1e-4, two
+iterations more).  On 30 flowing
 pyramid steps at n = 60 a step took 130 ms with it and 59 ms with this one (same process).
 
 **Stopping** on measured optimality in cell units (``measure``): the mass balance

@@ -19,8 +19,9 @@ surface crosses (``tol_mass``, cell volumes), the slope excess (``tol_slope``, c
 cell) and the friction gap (``tol_mass * tol_slope``).  A step that stops short says so
 (``converged = False``, the residual relative to the tolerances) and warns, or raises with
 ``on_failure = "raise"``.  The default ``tol_mass = 1e-3`` is a surface height error of
-about 1e-3 cell where it matters (5e-4 measured on flowing pyramid steps), 0.002 degrees of
-slope at n = 32: far below the discretisation's error.
+about 1e-3 cell where it matters (measured on flowing pyramid steps: 1.2e-3 cell in open
+columns, 3e-3 in quarter-open ones at the walls), 0.002 degrees of slope at n = 32: far
+below the discretisation's error.
 
 **Mass.** Each pocket of material that the step's flux connects holds exactly the
 material it held: a pocket is refilled whole or not at all (its segments exchanged the
