@@ -53,8 +53,11 @@ from .base import SolverError, StepResult
 CONVEX_KINDS = frozenset({"box", "cylinder", "sphere", "ellipsoid", "cone", "pyramid"})
 #: solves again with the slope the step found, this many times at most (see ``NewtonSolver.step``)
 SLOPE_SWEEPS = 1
-#: the tolerances of the solves that only find the step's new slope, relative to the final one's
-LOOSE = 10.0
+#: the tolerances of the solves that only find the step's new slope, relative to the final one's: at 30 the
+#: interior-point method leaves those heights 0.01-0.04 cell from their optimum and takes 16.3 iterations a flowing
+#: pyramid step at n = 60 instead of 18.6 at 10 (52 against 58 ms a step; the fill after 30 steps differs by 4e-5 of
+#: the material, verify_exact's numbers agree to 3 digits)
+LOOSE = 30.0
 #: the steepest surface slope carried from one step to the next (cells per cell)
 MAX_TILT = 3.0
 
@@ -231,7 +234,7 @@ class NewtonSolver:
         carried = None
         final = False
         for sweep in range(SLOPE_SWEEPS + 2):
-            # every solve but the last stops at ten times the tolerances: it only finds the new slope
+            # every solve but the last stops at LOOSE times the tolerances: it only finds the new slope
             loose = 1.0 if final else LOOSE
             while True:
                 model, nbr = self._build(fill_open, up, e1, e2, window)
