@@ -29,8 +29,8 @@ stalled a semismooth Newton method on an augmented Lagrangian of the same constr
 (built and measured here first): on a plane at the angle of repose the four quadrant
 constraints of a segment are all at their bound together (the problem is degenerate), and
 full or empty segments have no curvature of their own.  Its iterations do not grow with
-n: 10-17 a solve on flowing pyramid steps at n = 32 and at n = 60, about 16 a step (two
-solves, the first at looser tolerances), 2.5 ms each at n = 60 (0.9 of it the Cholesky).  The kinks of ``F_s'`` (a cell filling up or emptying)
+n: 10-17 a solve on flowing pyramid steps at n = 32 and at n = 60, about 14 a step (two
+solves: the first at looser tolerances, the second from where it ended), 2.5 ms each at n = 60 (0.9 of it the Cholesky).  The kinks of ``F_s'`` (a cell filling up or emptying)
 are rounded over a width that shrinks with the iteration (``_smooth_clip``).
 
 It replaced a warm-started, diagonally preconditioned, over-relaxed Chambolle-Pock method
@@ -40,7 +40,7 @@ the optimum where the surface crosses.  This method's fills are within the mass 
 of the optimum's (8e-4 cell volumes on the captured steps), its heights within 1.2e-3 cell
 in open columns and 3e-3 in quarter-open ones at the walls (1e-4 at tol_mass = 1e-4, two
 iterations more).  On 30 flowing
-pyramid steps at n = 60 a step took 133-143 ms with it and 54 ms with this one (same process).
+pyramid steps at n = 60 a step took 131 ms with it and 49 ms with this one (same process).
 
 **Stopping** on measured optimality in cell units (``measure``): the mass balance
 ``F_s'(h_s) + (K^T y)_s`` of every segment the surface crosses (cell volumes,
@@ -736,7 +736,7 @@ def measure(h, y, ptr, lo, width, vol, fill, nbr, gamma):
 
 
 @numba.njit(cache=True)
-def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_slope, max_iterations, out):
+def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_slope, max_iterations, out, cones):
     """Heights and fluxes of the step, in place in ``h`` and ``y`` (S, 4, 2), from their warm start.
 
     Stops when ``measure`` finds the mass balance within ``tol_mass``, the slope excess
@@ -745,6 +745,12 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
     Each iteration: the residuals, the scaling, the Newton matrix and its factor, a
     predictor and a corrector solve.  ``out`` receives (iterations, mass balance, slope
     excess, converged, friction gap).
+
+    Returns the cones' slacks and duals at the end, (m, 6), or an empty array where no
+    iteration ran.  ``cones``, such an array from a solve with the same ``nbr`` and these
+    ``h``, is the start of the cones instead of one made from ``h`` and ``y`` (empty: none):
+    the final solve of a step from its loose solve's end took 10.4 iterations instead of
+    15.3 on the captured pyramid steps at n = 60 (n = 32: 9.5 instead of 11).
     """
     S = h.shape[0]
     tol_gap = tol_mass * tol_slope
@@ -796,6 +802,18 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
             z[j, 1] = -fx
             z[j, 2] = -fy
             mu += s[j, 0] * z[j, 0] + s[j, 1] * z[j, 1] + s[j, 2] * z[j, 2]
+        if cones.shape[0] == m:
+            inside = True
+            for j in range(m):
+                inside = inside and cones[j, 0] ** 2 > cones[j, 1] ** 2 + cones[j, 2] ** 2 and cones[j, 0] > 0.0
+                inside = inside and cones[j, 3] ** 2 > cones[j, 4] ** 2 + cones[j, 5] ** 2 and cones[j, 3] > 0.0
+            if inside:
+                mu = 0.0
+                for j in range(m):
+                    for r in range(3):
+                        s[j, r] = cones[j, r]
+                        z[j, r] = cones[j, 3 + r]
+                        mu += s[j, r] * z[j, r]
         mu /= m
         while True:
             mu, stat_ipm, top_ipm = _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma,
@@ -827,8 +845,14 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                     s[j, r] += step * ds[j, r]
                     z[j, r] += step * dz[j, r]
             it += 1
+        kept = np.empty((m, 6))
+        kept[:, :3] = s
+        kept[:, 3:] = z
+    else:
+        kept = np.empty((0, 6))
     out[0] = it
     out[1] = stat
     out[2] = top
     out[3] = 1.0 if converged else 0.0
     out[4] = gap
+    return kept

@@ -238,13 +238,17 @@ class NewtonSolver:
             loose = 1.0 if final else LOOSE
             while True:
                 model, nbr = self._build(fill_open, up, e1, e2, window)
+                cones = np.empty((0, 6))
                 if carried is not None and carried[0].shape[0] == model.size:
                     h, flux = carried[0].copy(), carried[1].copy()
+                    if np.array_equal(carried[2], nbr):
+                        cones = carried[3]  # the same constraints: go on from where the last solve ended
                 else:
                     h, flux = self._warm_start(model)
                 out = np.zeros(5)
-                Hs.interior_point(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr, self.gamma,
-                                  loose * o.tol_mass, loose * o.tol_slope, o.max_iterations, out)
+                cones = Hs.interior_point(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr,
+                                          self.gamma, loose * o.tol_mass, loose * o.tol_slope, o.max_iterations, out,
+                                          cones)
                 result = Hs.HeightResult(h, flux, int(out[0]), out[1], out[2], bool(out[3]), out[4])
                 iterations += result.iterations
                 outside = (h < model.valid_lo - 1e-9) | (h > model.valid_hi + 1e-9)
@@ -260,7 +264,7 @@ class NewtonSolver:
             before = self._tilt(up, e1, e2)
             self._remember_normals(model, h)
             after = self._tilt(up, e1, e2)
-            carried = (h, flux)
+            carried = (h, flux, nbr, cones)
             if sweep >= SLOPE_SWEEPS - 1 or max(float(np.abs(after[0] - before[0]).max()),
                                                 float(np.abs(after[1] - before[1]).max())) < 1e-3:
                 final = True
