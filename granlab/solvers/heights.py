@@ -375,19 +375,21 @@ def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, 
         # the scaling point w of s / |s| and z / |z| (|x| = sqrt(x0^2 - x1^2 - x2^2))
         sn = math.sqrt(max(s0 * s0 - s1 * s1 - s2 * s2, 1e-300))
         zn = math.sqrt(max(z0 * z0 - z1 * z1 - z2 * z2, 1e-300))
-        q = math.sqrt(max(0.5 * (1.0 + (s0 * z0 + s1 * z1 + s2 * z2) / (sn * zn)), 1e-300))
-        w0 = (s0 / sn + z0 / zn) / (2.0 * q)
-        w1 = (s1 / sn - z1 / zn) / (2.0 * q)
-        w2 = (s2 / sn - z2 / zn) / (2.0 * q)
-        eta = math.sqrt(sn / zn)
+        isn = 1.0 / sn
+        izn = 1.0 / zn
+        q = math.sqrt(max(0.5 * (1.0 + (s0 * z0 + s1 * z1 + s2 * z2) * isn * izn), 1e-300))
+        h2q = 0.5 / q
+        w0 = (s0 * isn + z0 * izn) * h2q
+        w1 = (s1 * isn - z1 * izn) * h2q
+        w2 = (s2 * isn - z2 * izn) * h2q
         sc[j, 0] = w0
         sc[j, 1] = w1
         sc[j, 2] = w2
-        sc[j, 3] = eta
+        sc[j, 3] = math.sqrt(sn * izn)  # eta
         sc[j, 4] = 1.0 / (1.0 + w0)
-        sc[j, 5] = 1.0 / eta
+        sc[j, 5] = math.sqrt(zn * isn)  # 1 / eta
         lam[j, 0], lam[j, 1], lam[j, 2] = _w_times(sc, j, z0, z1, z2)
-        e2 = 1.0 / (eta * eta)
+        e2 = zn * isn  # 1 / eta^2
         mxx = (1.0 + 2.0 * w1 * w1) * e2 if a >= 0 else 0.0
         myy = (1.0 + 2.0 * w2 * w2) * e2 if b >= 0 else 0.0
         mxy = 2.0 * w1 * w2 * e2 if (a >= 0 and b >= 0) else 0.0
@@ -410,22 +412,19 @@ def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, 
 
 @numba.njit(cache=True, fastmath=True)
 def _dots(L, i, oi, j, oj, g0, n):
-    """Sums over g in [g0, g0 + 8 n) of ``L[i + r, g - oi] L[j + c, g - oj]`` for r < 2, c < 4 (8 at once).
+    """Sums over g in [g0, g0 + 8 n) of ``L[i + r, g - oi] L[j + c, g - oj]`` for r, c < 4 (16 at once).
 
-    Eight products a load of the two rows' entries; the trip count a multiple of 8 and the
+    Sixteen products a load of the rows' entries; the trip count a multiple of 8 and the
     reordering of the sums allowed (fastmath) let LLVM vectorise the loop (numba does not
-    vectorise straight-line code: NUMBA_SLP_VECTORIZE is off by default).
+    vectorise straight-line code: NUMBA_SLP_VECTORIZE is off by default).  4 x 4 blocks took
+    0.84 ms for the n = 60 factor, 2 x 4 blocks 0.92 ms.
     """
-    a00 = 0.0
-    a01 = 0.0
-    a02 = 0.0
-    a03 = 0.0
-    a10 = 0.0
-    a11 = 0.0
-    a12 = 0.0
-    a13 = 0.0
+    a00 = a01 = a02 = a03 = a10 = a11 = a12 = a13 = 0.0
+    a20 = a21 = a22 = a23 = a30 = a31 = a32 = a33 = 0.0
     x0 = L[i, g0 - oi:]
     x1 = L[i + 1, g0 - oi:]
+    x2 = L[i + 2, g0 - oi:]
+    x3 = L[i + 3, g0 - oi:]
     y0 = L[j, g0 - oj:]
     y1 = L[j + 1, g0 - oj:]
     y2 = L[j + 2, g0 - oj:]
@@ -439,7 +438,15 @@ def _dots(L, i, oi, j, oj, g0, n):
         a11 += x1[g] * y1[g]
         a12 += x1[g] * y2[g]
         a13 += x1[g] * y3[g]
-    return a00, a01, a02, a03, a10, a11, a12, a13
+        a20 += x2[g] * y0[g]
+        a21 += x2[g] * y1[g]
+        a22 += x2[g] * y2[g]
+        a23 += x2[g] * y3[g]
+        a30 += x3[g] * y0[g]
+        a31 += x3[g] * y1[g]
+        a32 += x3[g] * y2[g]
+        a33 += x3[g] * y3[g]
+    return (a00, a01, a02, a03), (a10, a11, a12, a13), (a20, a21, a22, a23), (a30, a31, a32, a33)
 
 
 @numba.njit(cache=True)
@@ -449,8 +456,8 @@ def _band_cholesky(L, P, first, inv):
     Row i of ``L`` holds the matrix's row i from column ``(i // TILE - P) * TILE`` on (its
     lower part); row tile I starts at column tile ``first[I]`` (the envelope, which the
     factor keeps).  Left-looking by tiles of TILE x TILE: each tile's update from the tiles
-    to its left is 2 x 4 blocks of dot products (``_dots``), then the diagonal tile is
-    factored or the tile divided by it.  ``inv`` receives the diagonal's inverses.  0.9 ms
+    to its left is 4 x 4 blocks of dot products (``_dots``), then the diagonal tile is
+    factored or the tile divided by it.  ``inv`` receives the diagonal's inverses.  0.84 ms
     at 3050 unknowns and a band of 70 (n = 60), against 1.6 ms for the same on 8 x 8 tiles
     with scalar updates, 5.5 ms for a scalar band Cholesky and 1.4 ms for LAPACK's
     single-threaded (its threads took 10-200 ms on this shared machine).  Returns False if
@@ -466,19 +473,17 @@ def _band_cholesky(L, P, first, inv):
             oi = (I - P) * TILE
             k0 = max(first[I], first[J])
             if k0 < J:
-                for r in range(0, TILE, 2):
+                for r in range(0, TILE, 4):
                     i = I * TILE + r
                     for c in range(0, TILE, 4):
                         t = b + c - oi
-                        a00, a01, a02, a03, a10, a11, a12, a13 = _dots(L, i, oi, b + c, oj, k0 * TILE, J - k0)
-                        L[i, t] -= a00
-                        L[i, t + 1] -= a01
-                        L[i, t + 2] -= a02
-                        L[i, t + 3] -= a03
-                        L[i + 1, t] -= a10
-                        L[i + 1, t + 1] -= a11
-                        L[i + 1, t + 2] -= a12
-                        L[i + 1, t + 3] -= a13
+                        blocks = _dots(L, i, oi, b + c, oj, k0 * TILE, J - k0)
+                        for rr in range(4):
+                            row = blocks[rr]
+                            L[i + rr, t] -= row[0]
+                            L[i + rr, t + 1] -= row[1]
+                            L[i + rr, t + 2] -= row[2]
+                            L[i + rr, t + 3] -= row[3]
             if I == J:
                 for c in range(TILE):
                     row = L[b + c]
@@ -640,9 +645,10 @@ def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, s, z, L, P
             r1 = 2.0 * l0 * l1 + a0 * b1 + b0 * a1
             r2 = 2.0 * l0 * l2 + a0 * b2 + b0 * a2
             u0 = (l0 * r0 - l1 * r1 - l2 * r2) / (l0 * l0 - l1 * l1 - l2 * l2)
+            il0 = 1.0 / l0
             u[j, 0] = u0
-            u[j, 1] = (r1 - u0 * l1) / l0
-            u[j, 2] = (r2 - u0 * l2) / l0
+            u[j, 1] = (r1 - u0 * l1) * il0
+            u[j, 2] = (r2 - u0 * l2) * il0
         else:
             u[j, 0] = l0
             u[j, 1] = l1
