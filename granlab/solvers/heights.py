@@ -300,7 +300,9 @@ def _smooth_clip(u, eps):
     ``F_s'`` sums ``vol clip(u, 0, 1)`` over the window cells; its kinks (a cell filling up
     or emptying) made Newton's steps cycle between the two sides of a kink (no convergence
     in 100 iterations from some starts).  Rounded over a width that shrinks with the
-    iteration's ``mu`` (``eps = sqrt(mu)``) they do not.
+    iteration's ``mu`` they do not: ``eps = max(sqrt(mu), 2 tol_mass)``, which moves a cell's
+    fill by at most ``vol eps / 4``, half the mass tolerance (without the floor the final
+    solves of 240 flowing pyramid steps at n = 60 took 12.9 iterations, with it 11.5).
     """
     if u <= -eps:
         return 0.0, 0.0
@@ -644,8 +646,9 @@ def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, s, z, L, P
             r0 = l0 * l0 + l1 * l1 + l2 * l2 + a0 * b0 + a1 * b1 + a2 * b2 - sigma_mu
             r1 = 2.0 * l0 * l1 + a0 * b1 + b0 * a1
             r2 = 2.0 * l0 * l2 + a0 * b2 + b0 * a2
-            u0 = (l0 * r0 - l1 * r1 - l2 * r2) / (l0 * l0 - l1 * l1 - l2 * l2)
-            il0 = 1.0 / l0
+            # (guarded: lam on its cone's boundary, to round-off, must not stop the run)
+            u0 = (l0 * r0 - l1 * r1 - l2 * r2) / max(l0 * l0 - l1 * l1 - l2 * l2, 1e-300)
+            il0 = 1.0 / max(l0, 1e-300)
             u[j, 0] = u0
             u[j, 1] = (r1 - u0 * l1) * il0
             u[j, 2] = (r2 - u0 * l2) * il0
@@ -738,6 +741,8 @@ def measure(h, y, ptr, lo, width, vol, fill, nbr, gamma):
             v += vol[k] * u - fill[k]
         if section > 0.0:
             stat = max(stat, abs(v + kty[s]))
+    if not (np.isfinite(h).all() and np.isfinite(y).all()):
+        return math.inf, math.inf, math.inf
     return stat, max(top, 0.0), gap
 
 
@@ -760,6 +765,8 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
     """
     S = h.shape[0]
     tol_gap = tol_mass * tol_slope
+    h_start = h.copy()
+    y_start = y.copy()
     stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
     it = 0
     converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
@@ -822,15 +829,17 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                         mu += s[j, r] * z[j, r]
         mu /= m
         while True:
-            mu, stat_ipm, top_ipm = _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma,
-                                               min(SMOOTHING * math.sqrt(mu), 0.25), curv, rd, rp, sc, lam, L, P)
+            eps = min(max(SMOOTHING * math.sqrt(mu), 2.0 * tol_mass), 0.25)
+            mu, stat_ipm, top_ipm = _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, curv,
+                                               rd, rp, sc, lam, L, P)
             if stat_ipm <= tol_mass and top_ipm <= tol_slope and mu <= tol_gap or it >= max_iterations:
                 _flux(js, jq, s, z, y)
                 stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
                 converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
                 if converged or it >= max_iterations:
                     break
-            if not _band_cholesky(L, P, first, inv):
+            factored = _band_cholesky(L, P, first, inv)
+            if not factored:
                 _flux(js, jq, s, z, y)
                 stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
                 break
@@ -856,6 +865,12 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         kept[:, 3:] = z
     else:
         kept = np.empty((0, 6))
+    if not (np.isfinite(h).all() and np.isfinite(y).all() and np.isfinite(kept).all()):
+        # never hand on what round-off broke: the warm start, reported as not converged
+        h[:] = h_start
+        y[:] = y_start
+        kept = np.empty((0, 6))
+        converged = False
     out[0] = it
     out[1] = stat
     out[2] = top
