@@ -277,19 +277,18 @@ def _lattice_order(nbr, js, ja, jb):
 
 @numba.njit(cache=True)
 def _envelope(pos, js, ja, jb, NB):
-    """The first tile column of every tile row of the Newton matrix (its envelope, which the Cholesky factor keeps)."""
+    """The first tile column of every tile row of the Newton matrix (its envelope, which the Cholesky factor keeps).
+
+    Every pair of a constraint's segments is an entry: (s, a), (s, b) and (a, b).
+    """
     first = np.arange(NB)
     for j in range(js.shape[0]):
         ps = pos[js[j]]
-        hi = ps
-        low = ps
-        if ja[j] >= 0:
-            hi = max(hi, pos[ja[j]])
-            low = min(low, pos[ja[j]])
-        if jb[j] >= 0:
-            hi = max(hi, pos[jb[j]])
-            low = min(low, pos[jb[j]])
-        first[hi // TILE] = min(first[hi // TILE], low // TILE)
+        pa = pos[ja[j]] if ja[j] >= 0 else ps
+        pb = pos[jb[j]] if jb[j] >= 0 else ps
+        for p, q in ((ps, pa), (ps, pb), (pa, pb)):
+            hi = max(p, q) // TILE
+            first[hi] = min(first[hi], min(p, q) // TILE)
     return first
 
 
