@@ -29,8 +29,9 @@ stalled a semismooth Newton method on an augmented Lagrangian of the same constr
 (built and measured here first): on a plane at the angle of repose the four quadrant
 constraints of a segment are all at their bound together (the problem is degenerate), and
 full or empty segments have no curvature of their own.  Its iterations do not grow with
-n: 10-17 a solve on flowing pyramid steps at n = 32 and at n = 60, about 14 a step (two
-solves: the first at looser tolerances, the second from where it ended), 2.5 ms each at n = 60 (0.9 of it the Cholesky).  The kinks of ``F_s'`` (a cell filling up or emptying)
+n: 7-19 a solve on flowing pyramid steps at n = 32 and at n = 60, 12-20 a step (two solves:
+the first at looser tolerances, the second from where it ended), ~2.5 ms each at n = 60
+(0.85 ms of it the Cholesky).  The kinks of ``F_s'`` (a cell filling up or emptying)
 are rounded over a width that shrinks with the iteration (``_smooth_clip``).
 
 It replaced a warm-started, diagonally preconditioned, over-relaxed Chambolle-Pock method
@@ -40,7 +41,8 @@ the optimum where the surface crosses.  This method's fills are within the mass 
 of the optimum's (8e-4 cell volumes on the captured steps), its heights within 1.2e-3 cell
 in open columns and 3e-3 in quarter-open ones at the walls (1e-4 at tol_mass = 1e-4, two
 iterations more).  On 30 flowing
-pyramid steps at n = 60 a step took 131 ms with it and 49 ms with this one (same process).
+pyramid steps at n = 60 a step took 132 ms with it and 45 ms with this one, on 240 steps
+187 ms against 64 ms (same process, 1067 against 20 iterations a step).
 
 **Stopping** on measured optimality in cell units (``measure``): the mass balance
 ``F_s'(h_s) + (K^T y)_s`` of every segment the surface crosses (cell volumes,
