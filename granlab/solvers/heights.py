@@ -182,8 +182,8 @@ def settle(ptr, lo, width, vol, fill, s, h0):
 
 #: the size of the dense tiles of the band Cholesky factorisation
 TILE = 8
-#: the start of the dual variables: z_j = (START + |flux|, -flux) from the warm flux; the slacks: gamma above the steeper
-#: of gamma and the warm slope by START gamma
+#: the start of a solve: each cone's slack START gamma beyond the steeper of gamma and its warm slope, each dual
+#: (START + |flux|, -flux) from the warm flux
 START = 0.03
 #: the fraction of the way to the cones' boundaries an iteration may go
 TO_BOUNDARY = 0.99
@@ -195,7 +195,10 @@ REGULARISATION = 1e-9
 
 @numba.njit(cache=True)
 def _constraints(nbr):
-    """The quadrant constraints with at least one neighbour: segment, west or east neighbour, south or north one (-1: none), quadrant."""
+    """The quadrant constraints with at least one neighbour.
+
+    Returns (segment, west or east neighbour, south or north neighbour (-1: none), quadrant) per constraint.
+    """
     S = nbr.shape[0]
     m = 0
     for s in range(S):
@@ -296,7 +299,7 @@ def _envelope(pos, js, ja, jb, NB):
 
 @numba.njit(cache=True)
 def _smooth_clip(u, eps):
-    """``clip(u, 0, 1)`` with its two kinks rounded over ``|u| < eps`` and ``|u - 1| < eps`` (quadratics), and its slope.
+    """``clip(u, 0, 1)`` with its kinks rounded over ``|u| < eps`` and ``|u - 1| < eps`` (quadratics), and its slope.
 
     ``F_s'`` sums ``vol clip(u, 0, 1)`` over the window cells; its kinks (a cell filling up
     or emptying) made Newton's steps cycle between the two sides of a kink (no convergence
@@ -626,8 +629,9 @@ def _winv_times(sc, j, v0, v1, v2):
 @numba.njit(cache=True)
 def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, s, z, L, P, first, inv, rhs, dh, ds, dz, u,
                ds_aff, dz_aff):
-    """A Newton step for ``lam o (W dz + W^-1 ds) = -rc``, ``ds = -rp - A dh`` (A h = (0, -G h)); returns the longest step
-    that keeps s and z in their cones.
+    """A Newton step for ``lam o (W dz + W^-1 ds) = -rc``, ``ds = -rp - A dh`` (A h = (0, -G h)).
+
+    Returns the longest step that keeps s and z in their cones.
 
     The predictor's ``rc`` is ``lam o lam`` (so ``u = lam \\ rc = lam``); the corrector's
     ``lam o lam + (W^-1 ds_aff) o (W dz_aff) - sigma mu e``.  Then
@@ -690,7 +694,7 @@ def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, s, z, L, P
 
 @numba.njit(cache=True)
 def _flux(js, jq, s, z, y):
-    """The flux down every quadrant, ``-z_1`` where its cone is active (``z_0`` above the slope's slack), zero elsewhere."""
+    """The flux down every quadrant: ``-z_1`` where its cone is active (``z_0`` above the slope's slack), else zero."""
     y[:] = 0.0
     for j in range(js.shape[0]):
         if z[j, 0] > s[j, 0] - math.sqrt(s[j, 1] ** 2 + s[j, 2] ** 2):
