@@ -244,6 +244,27 @@ def lab_column_material(fill: np.ndarray, grid: Grid, R: np.ndarray, per_cell: i
     return sampled.sum(-1) / sub / per_cell**2
 
 
+@dataclass(frozen=True)
+class _BelowTrough(Container):
+    """The part of the unit cube turned by ``tilt_deg`` about (1, 2, 0) below the lab surface z = -0.1 + k x^2 / 2.
+
+    A container only so that ``open_fraction``'s sampling gives the cells' fills.
+    """
+
+    tilt_deg: float = 25.0
+    k: float = 1.0
+    kind = "below_trough"
+
+    def inside(self, x, y, z):
+        R = rotation_matrix((1.0, 2.0, 0.0), math.radians(self.tilt_deg))
+        lab = np.stack(np.broadcast_arrays(x, y, z), -1) @ R.T
+        return Box(1.0, 1.0, 1.0).inside(x, y, z) & (lab[..., 2] < -0.1 + 0.5 * self.k * lab[..., 0] ** 2)
+
+    @property
+    def bounds(self):
+        return Box(1.0, 1.0, 1.0).bounds
+
+
 def curved_still_case(n: int, solver="newton", options=None, gamma=0.7, tilt_deg=25.0, ratio=0.9,
                       steps=2) -> CurvedResult:
     """Exact result 3 on a curved surface: a parabolic trough, nowhere steeper than ``ratio`` gamma, stays still.
@@ -259,24 +280,16 @@ def curved_still_case(n: int, solver="newton", options=None, gamma=0.7, tilt_deg
     reach = float(np.abs(np.array([[sx, sy, sz] for sx in (-.5, .5) for sy in (-.5, .5) for sz in (-.5, .5)]) @ R.T)[:, 0].max())
     k = ratio * gamma / reach
 
-    def trough(grid, v, sub=4):
-        offsets = (np.arange(sub) + 0.5) / sub - 0.5
-        x, y, z = grid.centres()
-        below = np.zeros(v.shape)
-        for a in offsets:
-            for b in offsets:
-                for c in offsets:
-                    p = np.stack(np.broadcast_arrays(x + a * grid.h, y + b * grid.h, z + c * grid.h), -1) @ R.T
-                    below += p[..., 2] < -0.1 + 0.5 * k * p[..., 0] ** 2
-        return np.minimum(below / sub**3, v)
+    material = _BelowTrough(tilt_deg, k)
 
-    run = march(cube, n, gamma, 0.0, ((0.0, R) for _ in range(steps)), solver, options, initial=trough)
+    run = march(cube, n, gamma, 0.0, ((0.0, R) for _ in range(steps)), solver, options,
+                initial=lambda grid, v: np.array(open_fraction(material, grid)))
     before = lab_column_material(run.fills[0], run.grid, R)
     after = lab_column_material(run.fills[-1], run.grid, R)
-    material = float(run.fills[0].sum())
+    volume = float(run.fills[0].sum())
     up = R.T @ np.array([0.0, 0.0, 1.0])
     x, y, z = run.grid.centres()
     height = (x * up[0] + y * up[1] + z * up[2]) / run.grid.h
     released = -float(((run.fills[-1] - run.fills[0]) * height).sum())
-    return CurvedResult(float(np.abs(after - before).sum()) / 2 / material, float(np.abs(after - before).max()),
+    return CurvedResult(float(np.abs(after - before).sum()) / 2 / volume, float(np.abs(after - before).max()),
                         float(sum(run.dissipation)), released, run.mass_drift())
