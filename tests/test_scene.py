@@ -191,6 +191,8 @@ def test_toml_text_and_scene_name(tiny_scene_file):
 def test_embedded_scenes_are_the_papers():
     assert embedded_scenes() == ["cone", "pyramid_diag", "pyramid_edge"]
     diag, edge, cone = (load_scene(name) for name in ("pyramid_diag", "pyramid_edge", "cone"))
+    for name in ("pyramid_diag", "pyramid_edge", "cone"):  # no solver named: the default, whatever it is
+        assert load_scene(name).config["solver"] == load_scene(name, overrides=["solver.kind=auto"]).config["solver"]
     for scene in (diag, edge, cone):
         assert (scene.gamma, scene.fill, scene.n) == (0.7, 0.5, 60)
         assert (scene.steps_per_revolution, scene.revolutions) == (1200, 4.0)
