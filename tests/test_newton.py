@@ -222,3 +222,46 @@ def test_repair_keeps_each_pockets_defect_in_the_pocket():
     assert new[8] == 0.0 and new[7] == pytest.approx(0.55, abs=1e-15)  # pocket 2: its partly filled cell, then the next
     assert np.array_equal(new[3:6], old[3:6])  # pocket 1 had nothing to give or take
     assert np.all((new >= 0.0) & (new <= vol))
+
+
+def test_steps_where_nothing_slides_cost_no_iteration():
+    """Before the angle of repose the pyramid turns rigidly: the step finds heights at rest and keeps the fill."""
+    from granlab.containers import Pyramid
+
+    container = Pyramid(1.0, 1.0)
+    grid = Grid.around(container, 20)
+    v = open_fraction(container, grid)
+    fill = settled_fill(v, grid, 0.5)[0]
+    s = NewtonSolver(grid, v, 0.7, container=container)
+    at_rest = 0
+    for t, R in V.rotating((1, 1, 0), 120, 5 / 120):  # 15 degrees, below the angle of repose (35)
+        r = s.step(fill, R.T @ np.array([0.0, 0.0, 1.0]))
+        assert r.converged and r.residual <= 1.0
+        if r.iterations == 0:
+            at_rest += 1
+            assert np.array_equal(r.fill, fill) and r.moved == 0.0 and r.dissipation == 0.0
+        fill = r.fill
+    assert at_rest >= 4
+
+
+def test_rest_heights_are_settled_and_no_steeper_than_gamma():
+    """``rest_heights``: every segment's window holds its own material to within tau, every quadrant within gamma."""
+    from granlab.solvers.heights import rest_heights, steepest
+
+    # a 1 x 3 row of unit columns of 4 cells: material 2.0, 2.2 and 4 (full, a top that may go anywhere above 4)
+    ptr = np.array([0, 4, 8, 12])
+    lo = np.tile(np.arange(4.0), 3)
+    width = np.ones(12)
+    vol = np.ones(12)
+    fill = np.array([1, 1, 0, 0, 1, 1, 0.2, 0, 1, 1, 1, 1.0])
+    nbr = np.array([[-1, 1, -1, -1], [0, 2, -1, -1], [1, -1, -1, -1]])
+    h = np.array([0.0, 0.0, 10.0])
+    steep = rest_heights(ptr, lo, width, vol, fill, nbr, 0.7, 0.0, h, 20)
+    assert h[0] == pytest.approx(2.0) and h[1] == pytest.approx(2.2)
+    assert h[2] >= 4.0 - 1e-9  # the full column stands at its top or above
+    assert steep == pytest.approx(steepest(h, nbr))
+    assert steep > 0.7  # 4 - 2.2 = 1.8: no heights at rest; the step must solve
+    fill[8:] = [1, 1, 0.5, 0]  # material 2.5: all partly filled, slopes 0.2 and 0.3
+    h[:] = 0.0
+    assert rest_heights(ptr, lo, width, vol, fill, nbr, 0.7, 0.0, h, 20) <= 0.7
+    assert np.allclose(h, [2.0, 2.2, 2.5])

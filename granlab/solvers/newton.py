@@ -14,6 +14,13 @@ exceeding ``gamma``.  This solver
    semismooth Newton method, which stalled on this degenerate problem);
 3. refills the segments whose material changed bottom-up to their new heights.
 
+**Steps where nothing slides** (``NewtonSolver._at_rest``): after a step that moved nothing,
+heights are sought, each within half the mass tolerance of its segment's own material,
+with no quadrant steeper than gamma; where they exist the step is at rest (zero flux, the
+fill kept, no iteration).  On the pyramid of issue 7 at n = 60 (rotated about its base
+diagonal, 1200 steps a revolution) that is all 106 steps before the first avalanche, 5 ms
+each instead of 24 (the fills identical to those of two solves a step).
+
 **Stopping.** On measured optimality, in cell units: the mass balance of every segment the
 surface crosses (``tol_mass``, cell volumes), the slope excess (``tol_slope``, cells per
 cell) and the friction gap (``tol_mass * tol_slope``).  A step that stops short says so
@@ -58,6 +65,12 @@ SLOPE_SWEEPS = 1
 #: pyramid step at n = 60 instead of 18.6 at 10 (52 against 58 ms a step; the fill after 30 steps differs by 4e-5 of
 #: the material, verify_exact's numbers agree to 3 digits)
 LOOSE = 30.0
+#: a step where nothing slides: Gauss-Seidel sweeps of the heights looking for a surface no steeper than gamma, and
+#: how far from its own material (times tol_mass) each segment's height may be
+REST_SWEEPS = 20
+REST_TOL = 0.5
+#: how much wider the windows grow where the surface left one (2: 4.4 iterations a widened solve instead of 8)
+WIDEN = 2.0
 #: the steepest surface slope carried from one step to the next (cells per cell)
 MAX_TILT = 3.0
 
@@ -157,6 +170,7 @@ class NewtonSolver:
         self._e1 = self._e2 = None
         self._prev = None  # (seg_col, seg_b, seg_t, h, flux, col_seg_start, col_seg_count) of the last step
         self._model = None
+        self._still = True  # the last step moved nothing: this one may be a step where nothing slides
 
     # -- the lattice and what is carried between steps ---------------------------------
     def _basis(self, up):
@@ -230,6 +244,16 @@ class NewtonSolver:
             h, _ = self._warm_start(model)
             self._remember_normals(model, h)
         o = self.options
+        built = self._build(fill_open, up, e1, e2, window)
+        rest = self._at_rest(*built) if self._still else None
+        if rest is not None:
+            model, nbr = built
+            h, flux = rest, np.zeros((model.size, 4, 2))
+            stat, top, gap = Hs.measure(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr,
+                                        self.gamma)
+            residual = max(stat / o.tol_mass, top / o.tol_slope, gap / (o.tol_mass * o.tol_slope))
+            return self._finish(fill.copy(), model, h, flux, up, e1, e2,
+                                StepResult(fill.copy(), 0, residual, 0.0, 0.0, True))
         iterations = 0
         carried = None
         final = False
@@ -237,7 +261,10 @@ class NewtonSolver:
             # every solve but the last stops at LOOSE times the tolerances: it only finds the new slope
             loose = 1.0 if final else LOOSE
             while True:
-                model, nbr = self._build(fill_open, up, e1, e2, window)
+                if built is None:
+                    built = self._build(fill_open, up, e1, e2, window)
+                model, nbr = built
+                built = None
                 cones = np.empty((0, 6))
                 if carried is not None and carried[0].shape[0] == model.size:
                     h, flux = carried[0].copy(), carried[1].copy()
@@ -246,16 +273,21 @@ class NewtonSolver:
                 else:
                     h, flux = self._warm_start(model)
                 out = np.zeros(5)
+                start = cones
                 cones = Hs.interior_point(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr,
                                           self.gamma, loose * o.tol_mass, loose * o.tol_slope, o.max_iterations, out,
                                           cones)
                 result = Hs.HeightResult(h, flux, int(out[0]), out[1], out[2], bool(out[3]), out[4])
+                if result.iterations == 0 and result.converged:
+                    cones = start  # accepted as it came: (h, flux) are still where those cones left them
                 iterations += result.iterations
                 outside = (h < model.valid_lo - 1e-9) | (h > model.valid_hi + 1e-9)
                 if not outside.any():
                     break
-                # the surface left some windows: widen them all and solve again
-                window = 4.0 * window
+                # the surface left some windows: widen them all and solve again, from where this solve ended
+                # (the segments and their constraints are the same, only some windows are wider)
+                window = WIDEN * window
+                carried = (h, flux, nbr, cones)
             if final:
                 break
             # the cells were placed in their columns with the slope of the surface before the step;
@@ -281,12 +313,70 @@ class NewtonSolver:
             warnings.warn(message, RuntimeWarning, stacklevel=2)
         new_fill, moved = self._refill(fill, fill_open, model, nbr, h, flux)
         dissipation = self.gamma * float(np.sqrt((flux**2).sum(axis=2)).sum())
+        return self._finish(new_fill, model, h, flux, up, e1, e2,
+                            StepResult(new_fill, iterations, residual, dissipation, moved, converged))
+
+    def _finish(self, new_fill, model, h, flux, up, e1, e2, result):
+        """Carry the step's segments, heights, fluxes and surface slope to the next step; returns ``result``."""
         self._prev = (model.seg_col, model.seg_b, model.seg_t, h.copy(), flux.copy(), model.col_seg_start,
                       model.col_seg_count)
         self._remember_normals(model, h)
         self._up, self._e1, self._e2 = up, e1, e2
         self._model = model
-        return StepResult(new_fill, iterations, residual, dissipation, moved, converged)
+        self._still = result.moved == 0.0
+        return result
+
+    def _plane_guess(self, model, h):
+        """Where the surface is a plane to within half a cell (at rest, as before the first avalanche), put the
+        heights of the full and empty segments on it (in place in ``h``, from the settled heights of the others)."""
+        total = np.add.reduceat(model.vol, model.ptr[:-1]) if model.ptr[-1] else np.zeros(model.size)
+        held = np.add.reduceat(model.fill, model.ptr[:-1]) if model.ptr[-1] else np.zeros(model.size)
+        empty_window = model.ptr[1:] == model.ptr[:-1]
+        total[empty_window] = 0.0
+        held[empty_window] = 0.0
+        crossed = np.flatnonzero((held > 0.0) & (held < total))
+        if crossed.size < 3:
+            return
+        side = 2 * self.cells.half_width + 1
+        a = (model.seg_col // side).astype(float)
+        b = (model.seg_col % side).astype(float)
+        settled = Hs.settled_heights(model.ptr, model.lo, model.width, model.vol, model.fill, crossed, h)
+        A = np.stack([np.ones(crossed.size), a[crossed], b[crossed]], axis=1)
+        coef, *_ = np.linalg.lstsq(A, settled, rcond=None)
+        if np.abs(A @ coef - settled).max() > 0.5:
+            return
+        free = np.ones(model.size, dtype=bool)
+        free[crossed] = False
+        h[free] = coef[0] + coef[1] * a[free] + coef[2] * b[free]
+
+    def _at_rest(self, model, nbr):
+        """Heights at which nothing slides this step, else None (the step then solves for them).
+
+        ``Hs.rest_heights`` looks for heights each within ``tau = REST_TOL * tol_mass`` cell
+        volumes of its segment's own material (a full segment anywhere above, an empty one
+        anywhere below) with no quadrant steeper than gamma.  With zero flux they are
+        feasible, the friction gap is zero and the mass balance is met to within ``tau``:
+        the solver's stopping test passes (``interior_point`` would accept them as its
+        start with no iteration), and since no segment's balance is off by the refill's
+        threshold (10 tol_mass) none is refilled: the fill as it stands is the step's
+        answer.  With ``tau = 0`` this is the exact condition (KKT: every ``F_s'`` zero,
+        slopes feasible, zero flux is the optimum iff such heights exist); on the pyramid
+        of issue 7 at n = 60 it holds on 42 of the 106 steps before the first avalanche, the
+        others held up by full columns at the walls whose top cell, of a small open volume,
+        stands above the neighbouring surface by 0.5 cell (the exact optimum moves a sliver
+        of it; the solver's answer on those steps was the unchanged fill as well).  Not
+        where a segment holds a void under material (the refill would settle it) or a
+        height leaves its window.
+        """
+        if model.size == 0 or model.unsettled.any():
+            return None
+        h, _ = self._warm_start(model)
+        self._plane_guess(model, h)
+        steep = Hs.rest_heights(model.ptr, model.lo, model.width, model.vol, model.fill, nbr, self.gamma,
+                                REST_TOL * self.options.tol_mass, h, REST_SWEEPS)
+        if steep > self.gamma or ((h < model.valid_lo) | (h > model.valid_hi)).any():
+            return None
+        return h
 
     def _refill(self, fill, fill_open, model, nbr, h, flux):
         """The new fill: the pockets of segments whose material changed (or holding a void) refilled, each exact."""
