@@ -20,13 +20,18 @@ edges of the parameter space.  :func:`measure_run` reads one run dataset and
   gradient of the fill ratio ``fill / open_fraction``, smoothed by a Gaussian of
   :data:`SIGMA` = 1.5 cells (normalised by the smoothed open fraction, so the walls do not
   pull it), and the up vector, at the cells where the smoothed ratio is between 0.3 and
-  0.7 (the surface) and more than ``SIGMA + WALL_MARGIN`` = 2.5 cells from a wall.  On
-  an exact plane sampled cell by cell (sphere and drum, 10 to 80 degrees) it reads at
-  most 1.6 degrees steeper than the plane at n = 8 to 20: the noise that
-  :data:`SLOPE_LIMIT_DEG` = 3 clears (``tests/test_stress.py``); a surface that the
-  solver leaves steeper than gamma reads more.  Closer to a wall the smoothing sees the
-  wall (a cone at rest at gamma = 3, n = 8, read 4.6 degrees too steep 1.5 cells from
-  its wall), so a container only a few cells across is "not measured" (counted).  ``static_slope_excess_deg`` is the same over the snapshots whose step
+  0.7 (the surface) and more than ``SIGMA + WALL_MARGIN`` = 4.25 cells from a wall, so
+  that the smoothing's whole stencil (2.5 sigma = 3.75 cells) lies inside the container.
+  On exact planes sampled cell by cell (a sphere, a drum, a cube and a cone; gamma 0.05
+  to 3, fills 0.02 to 0.5, n = 24 and 40, two azimuths) it reads at most 1.65 degrees
+  steeper than the plane: the noise that :data:`SLOPE_LIMIT_DEG` = 3 clears
+  (``tests/test_stress.py``); a surface that the solver leaves steeper than gamma reads
+  more.  With a margin of 2.5 cells (the stencil crossing the wall) the same planes read
+  up to 8.5 degrees too steep at fills 0.1 and 0.9, where most of the surface is near a
+  wall: the normalisation by the smoothed open fraction is exact only for a level
+  surface.  A thin layer or a container a few cells across therefore has no cell to
+  measure and counts as "not measured" (88 of those 320 planes, all thin layers at
+  n = 24).  ``static_slope_excess_deg`` is the same over the snapshots whose step
   moved no material (``moved_volume`` <= :data:`STATIC_MOVED` of the material): where
   nothing flows, nothing may be steeper than gamma.  NaN when no cell qualifies (a
   container a few cells across);
@@ -62,8 +67,9 @@ GENERATOR = "granlab stress"
 SIGMA = 1.5
 #: the smoothed fill ratio that counts as surface
 SURFACE_BAND = (0.3, 0.7)
-#: cells from a wall, beyond the smoothing's width, that a measured surface cell keeps
-WALL_MARGIN = 1.0
+#: cells from a wall, beyond the smoothing's width, that a measured surface cell keeps: SIGMA + WALL_MARGIN exceeds
+#: the stencil's reach (2.5 SIGMA, scipy's truncate) by half a cell
+WALL_MARGIN = 2.75
 
 #: a step moved nothing when its moved volume is at most this fraction of the material
 STATIC_MOVED = 1e-9

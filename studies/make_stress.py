@@ -128,22 +128,24 @@ FULL_HEADER = """\
 
 SMOKE_HEADER = """\
 # The stress study's smoke subset (tests/test_stress.py runs it in the default suite):
-# 10 scenes on tiny grids, written by `python studies/make_stress.py`.  gamma 0.05..3,
+# 10 scenes on small grids, written by `python studies/make_stress.py`.  gamma 0.05..3,
 # fill 0.02..0.98, a sphere, an aspect-20 needle drum, a cube, the paper's pyramid and
-# the V-blender, tilted and wobbled axes, 12..24 steps a revolution, 2 revolutions, alg2
-# named (the measures, not the solver's speed, are under test).  About 30 s here.
+# the V-blender, tilted and wobbled axes, 12..24 steps a revolution, 2 revolutions, the
+# default solver (as the full study).  Three scenes (two spheres and the pyramid, n = 20
+# and 24) are large enough for the slope measure (surface cells more than 4.25 cells
+# from a wall).  About 30 s here.
 #
 #   granlab study studies/stress_smoke.toml --store /tmp/stress_smoke
 """
 
 SMOKE = [
-    ({"kind": "sphere", "radius": 0.5}, {"kind": "fixed_axis", "axis": [1, 2, 1]}, 0.05, 0.5, 8, 12),
-    ({"kind": "sphere", "radius": 0.5}, {"kind": "fixed_axis", "axis": [0, 1, 0]}, 3.0, 0.3, 8, 24),
+    ({"kind": "sphere", "radius": 0.5}, {"kind": "fixed_axis", "axis": [1, 2, 1]}, 0.05, 0.5, 20, 12),
+    ({"kind": "sphere", "radius": 0.5}, {"kind": "fixed_axis", "axis": [0, 1, 0]}, 3.0, 0.3, 24, 24),
     ({"kind": "cylinder", "radius": 0.05, "length": 2.0}, {"kind": "fixed_axis", "axis": [0, 1, 0]}, 0.7, 0.5, 120, 12),
     ({"kind": "box", "lx": 1.0, "ly": 1.0, "lz": 1.0},
      {"kind": "wobbled_axis", "axis": [0, 1, 0], "beta": 15.0, "ratio": 0.5, "mode": "rock"}, 0.7, 0.98, 8, 12),
     ({"kind": "box", "lx": 1.0, "ly": 1.0, "lz": 1.0}, {"kind": "fixed_axis", "axis": [1, 1, 1]}, 1.5, 0.02, 10, 12),
-    ({"kind": "pyramid", "base": 1.0, "height": 1.0}, {"kind": "fixed_axis", "axis": [1, 1, 0]}, 0.7, 0.1, 10, 24),
+    ({"kind": "pyramid", "base": 1.0, "height": 1.0}, {"kind": "fixed_axis", "axis": [1, 1, 0]}, 0.7, 0.3, 24, 24),
     ({"kind": "pyramid", "base": 1.0, "height": 1.0},
      {"kind": "wobbled_axis", "axis": [1, 0, 0], "beta": 20.0, "ratio": 0.5, "mode": "precess"}, 0.3, 0.9, 8, 24),
     ({"kind": "v_blender", "radius": 0.25, "length": 1.0, "angle": 80.0}, {"kind": "fixed_axis", "axis": [0, 1, 0]},
@@ -170,8 +172,8 @@ def main() -> None:
         FULL_HEADER.format(steps=sum(r[1]["revolutions"] * r[1]["steps_per_revolution"] for r in full)), full, None),
         encoding="utf-8")
     (HERE / "stress_smoke.toml").write_text(study_text(
-        "stress_smoke", "Stress smoke subset: 10 scenes at the extremes on tiny grids, 2 revolutions, alg2; ~30 s",
-        SMOKE_HEADER, list(smoke_rows()), "alg2"), encoding="utf-8")
+        "stress_smoke", "Stress smoke subset: 10 scenes at the extremes on small grids, 2 revolutions, default solver; "
+                        "~30 s", SMOKE_HEADER, list(smoke_rows()), None), encoding="utf-8")
 
 
 if __name__ == "__main__":

@@ -34,6 +34,43 @@ def test_surface_inclinations_read_an_exact_plane_within_the_limit(n, angle):
         assert abs(float(np.median(incl)) - angle) < 1.0
 
 
+def _plane_fill(container, n, slope_deg, fill, azimuth_deg=30.0):
+    """The exact plane of lab inclination ``slope_deg`` holding ``fill`` of ``container``, sampled cell by cell."""
+    from granlab.geometry import Grid, open_fraction
+    from granlab.scene import scene_from_dict
+    from test_accuracy import below
+
+    scene = scene_from_dict({"container": container, "grid": {"n": n}})
+    grid = Grid.around(scene.container, n)
+    v = np.asarray(open_fraction(scene.container, grid))
+    normal = tilted(slope_deg, azimuth_deg)
+    lo, hi = -2.0, 2.0
+    for _ in range(30):
+        c = 0.5 * (lo + hi)
+        lo, hi = (c, hi) if below(grid, v, normal, c, sub=3).sum() < fill * v.sum() else (lo, c)
+    return below(grid, v, normal, c, sub=5), v
+
+
+@pytest.mark.parametrize("container", [{"kind": "sphere", "radius": 0.5}, {"kind": "box", "lx": 1, "ly": 1, "lz": 1}])
+@pytest.mark.parametrize("fill", [0.1, 0.3, 0.9])
+@pytest.mark.parametrize("angle", [3.0, 35.0, 71.6])
+def test_surface_inclinations_read_an_exact_plane_near_the_walls_within_the_limit(container, fill, angle):
+    # at fills far from one half most of the surface is near a wall
+    fill_cells, open_frac = _plane_fill(container, 32, angle, fill)
+    incl = stress.surface_inclinations(fill_cells, open_frac, np.array([0.0, 0.0, 1.0]))
+    assert len(incl) > 10
+    assert incl.max() - angle < 2.0 < stress.SLOPE_LIMIT_DEG
+
+
+def test_the_wall_margin_keeps_the_smoothing_inside_the_container():
+    # the stress study's first run flagged 8 of 12 runs (thin layers, fills 0.9-0.98): with the smoothing's stencil
+    # crossing the wall (1 + 1.5 cells from it) an exact plane at fill 0.1 reads too steep by more than the limit
+    fill_cells, open_frac = _plane_fill({"kind": "sphere", "radius": 0.5}, 24, 35.0, 0.1)
+    up = np.array([0.0, 0.0, 1.0])
+    assert stress.surface_inclinations(fill_cells, open_frac, up, wall_margin=1.0).max() - 35.0 > stress.SLOPE_LIMIT_DEG
+    assert stress.surface_inclinations(fill_cells, open_frac, up).max() - 35.0 < 2.0
+
+
 def _steep_static_run(angle=50.0):
     ds = plane_run(scene_of("sphere", n=16, spr=12, revolutions=0.5, every=2), lambda t: tilted(angle))
     ds.attrs.update(solver_warning_steps=0, solver_first_warning="")
@@ -98,7 +135,7 @@ def test_the_stress_smoke_study_has_no_nan_or_drift(smoke_store, tmp_path):
         assert m["steps"] > 0 and m["loop_seconds"] > 0 and m["iterations_mean"] >= 0
         assert isinstance(m["unconverged_steps"], int)
     measured = [r for r in runs if r["measures"]["slope_cells"] > 0]
-    assert len(measured) >= 3  # the slope measure needs cells > 2.5 from a wall: the larger smoke scenes
+    assert len(measured) >= 3  # the slope measure needs cells > 4.25 from a wall: the two spheres and the pyramid
     assert all(r["measures"]["slope_excess_deg"] < stress.SLOPE_LIMIT_DEG for r in measured)
     counts = summary["counts"]
     assert counts["with_nonfinite"] == 0 and counts["with_mass_drift"] == 0
@@ -119,7 +156,7 @@ def test_a_missing_run_is_listed_as_a_failure_with_its_scene(smoke_store, tmp_pa
                                 "--out", str(tmp_path / "report")])
     assert status == 1, err
     line = next(line for line in out.splitlines() if line.startswith("FAILED"))
-    assert "run not in the store" in line and "solver alg2" in line
+    assert "run not in the store" in line and "solver auto" in line
     text = (tmp_path / "report" / "failures.md").read_text()
     assert key in text and "run not in the store" in text
 
@@ -142,4 +179,4 @@ def test_the_committed_stress_study_covers_the_ranges():
                  for s in study.runs)
     assert aspect == pytest.approx(20.0)
     smoke = load_study(STUDIES / "stress_smoke.toml")
-    assert len(smoke.runs) == 10 and all(s.solver_kind == "alg2" for s in smoke.runs)
+    assert len(smoke.runs) == 10 and all(s.solver_kind == "auto" for s in smoke.runs)  # as the full study
