@@ -44,6 +44,10 @@ GAMMAS = [0.05, 0.3, 0.7, 1.5, 3.0]
 FILLS = [0.02, 0.1, 0.3, 0.5, 0.7, 0.9, 0.98]
 STEPS = [12, 36, 120, 360, 1200, 60, 24, 6000, 240, 120]
 REVOLUTIONS = 20
+#: the runs at 6000 steps a revolution turn this many revolutions (12,000 steps each, still the most of any run): at 20
+#: they held 1.44 million of the study's 1.96 million steps, 15 minutes a run with newton here (the pyramid at n = 24,
+#: measured), about 3 hours for the 12
+FINE_STEPS_REVOLUTIONS = 2
 
 
 def schedule(i: int, axes) -> dict:
@@ -71,7 +75,8 @@ def scenes(count: int = 120, revolutions: float = REVOLUTIONS, grid=None, steps=
         if rotation["kind"] == "sequence":
             # a cycle turns 180 degrees: keep whole cycles and whole steps in each segment
             spr = max(4, spr - spr % 4)
-        rotation = {**rotation, "revolutions": revolutions, "steps_per_revolution": spr}
+        turns = min(revolutions, FINE_STEPS_REVOLUTIONS) if spr >= 6000 else revolutions
+        rotation = {**rotation, "revolutions": turns, "steps_per_revolution": spr}
         gamma = GAMMAS[i % len(GAMMAS)]
         fill = FILLS[(i // 2) % len(FILLS)]
         every = max(1, spr // 2)
@@ -108,7 +113,8 @@ def study_text(name: str, description: str, header: str, rows, solver: str | Non
 
 FULL_HEADER = """\
 # Stress study (issue 7): 120 scenes at the edges of the parameter space, 20 revolutions
-# each, written by `python studies/make_stress.py` (edit that script, not this file).
+# each (2 for the 12 at 6000 steps a revolution), written by `python
+# studies/make_stress.py` (edit that script, not this file).
 # gamma 0.05..3, fill 0.02..0.98, 12..6000 steps a revolution; sphere, drums (aspect 1 and
 # 20 both ways), a needle ellipsoid and a long box (aspect 20), a cube, pyramids (the
 # paper's and a slender one), a cone, the V- and bin blenders; horizontal, tilted and
@@ -121,9 +127,10 @@ FULL_HEADER = """\
 #   granlab study studies/stress.toml --jobs 2      # runs what is not stored, then the report
 #   granlab stress studies/stress.toml              # the report again, from the store
 #
-# 120 runs, 20 revolutions each: {steps} steps in all (the 12 runs at 6000 steps a
-# revolution hold 1.44 million of them).  With alg2 that is days; it is sized for newton
-# (its target, 1 s a revolution at 60 columns and 1200 steps, would make it ~1-2 hours).
+# 120 runs: {steps} steps in all.  The 12 runs at 6000 steps a revolution turn 2
+# revolutions (12,000 steps each), not 20: at 20 they held 1.44 million of 1.96 million
+# steps, and one took 15 minutes with newton here (the pyramid at n = 24).  With alg2 the
+# study is days; it is sized for newton.
 """
 
 SMOKE_HEADER = """\
@@ -167,8 +174,8 @@ def main() -> None:
     full = scenes()
     (HERE / "stress.toml").write_text(study_text(
         "stress", f"Stress: {len(full)} scenes over gamma 0.05-3, fill 0.02-0.98, 12-6000 steps a revolution, aspect "
-                  "ratios up to 20, sharp corners, tilted and wobbled axes, 20 revolutions each; default solver; "
-                  "sized for newton (days with alg2)",
+                  "ratios up to 20, sharp corners, tilted and wobbled axes, 20 revolutions each (2 at 6000 steps a "
+                  "revolution); default solver; sized for newton (days with alg2)",
         FULL_HEADER.format(steps=sum(r[1]["revolutions"] * r[1]["steps_per_revolution"] for r in full)), full, None),
         encoding="utf-8")
     (HERE / "stress_smoke.toml").write_text(study_text(

@@ -170,7 +170,7 @@ def test_the_committed_stress_study_covers_the_ranges():
     assert min(s.fill for s in study.runs) == 0.02 and max(s.fill for s in study.runs) == 0.98
     assert min(s.steps_per_revolution for s in study.runs) == 12
     assert max(s.steps_per_revolution for s in study.runs) == 6000
-    assert all(s.revolutions == 20 for s in study.runs)
+    assert all(s.revolutions == (2 if s.steps_per_revolution == 6000 else 20) for s in study.runs)  # make_stress.py
     kinds = {s.container.kind for s in study.runs}
     assert {"pyramid", "v_blender", "ellipsoid", "box", "cylinder"} <= kinds
     schedules = {s.config["rotation"]["kind"] for s in study.runs}
