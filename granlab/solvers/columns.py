@@ -374,7 +374,12 @@ def build_model(cells: OpenCells, fill_open: np.ndarray, up, e1, e2, tilt1, tilt
             cell_store=np.empty(n, np.int64), zeta_store=np.empty(n), lo_store=np.empty(n), width_store=np.empty(n),
         )
     w = scratch
-    bin_cells(cells.position, e1, e2, up, cells.half_width, w["col"], w["z"], w["d1"], w["d2"], w["col_ptr"], w["perm"])
+    axes = np.concatenate([up, e1, e2])
+    if not np.array_equal(w.get("axes"), axes):
+        # the cells' columns, heights and offsets depend on the axes alone: a step's builds share them
+        bin_cells(cells.position, e1, e2, up, cells.half_width, w["col"], w["z"], w["d1"], w["d2"], w["col_ptr"],
+                  w["perm"])
+        w["axes"] = axes
     seg_col = np.empty(n, np.int64)
     seg_b = np.empty(n)
     seg_t = np.empty(n)

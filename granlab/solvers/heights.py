@@ -245,28 +245,71 @@ def rest_heights(ptr, lo, width, vol, fill, nbr, gamma, tau, h, sweeps):
             h[s] = settle(ptr, lo, width, vol, fill, s, h[s])
         h[s] = min(max(h[s], hlo[s]), hhi[s])
     steep = steepest(h, nbr)
+    every = np.ones(S, np.bool_)
     for _ in range(sweeps):
         if steep <= gamma:
             break
-        for s in range(S):
-            total = 0.0
-            count = 0
-            for axis in range(2):
-                a = nbr[s, 2 * axis]
-                b = nbr[s, 2 * axis + 1]
-                if a >= 0 and b >= 0:
-                    total += 0.5 * (h[a] + h[b])
-                    count += 1
-                elif a >= 0:
-                    total += h[a]
-                    count += 1
-                elif b >= 0:
-                    total += h[b]
-                    count += 1
-            if count > 0:
-                h[s] = min(max(total / count, hlo[s]), hhi[s])
+        _level(h, nbr, hlo, hhi, every)
         steep = steepest(h, nbr)
     return steep
+
+
+@numba.njit(cache=True)
+def _level(h, nbr, hlo, hhi, which):
+    """A Gauss-Seidel sweep over the segments ``which``: each height to the mean, clipped to ``[hlo, hhi]``, of the
+    midpoints of its neighbours along each lattice axis that has both (else of the neighbour there is)."""
+    for s in range(h.shape[0]):
+        if not which[s]:
+            continue
+        total = 0.0
+        count = 0
+        for axis in range(2):
+            a = nbr[s, 2 * axis]
+            b = nbr[s, 2 * axis + 1]
+            if a >= 0 and b >= 0:
+                total += 0.5 * (h[a] + h[b])
+                count += 1
+            elif a >= 0:
+                total += h[a]
+                count += 1
+            elif b >= 0:
+                total += h[b]
+                count += 1
+        if count > 0:
+            h[s] = min(max(total / count, hlo[s]), hhi[s])
+
+
+@numba.njit(cache=True)
+def level_new(ptr, vol, fill, nbr, h, new, sweeps):
+    """Heights for the full and empty segments among ``new`` (no warm start of their own), after their neighbours'.
+
+    ``h`` holds ``settle``'s heights for them (a full segment at its top, an empty one at
+    its bottom), which can lie tens of cells from their neighbours' surface; any height
+    above the top (below the bottom) is as settled, so ``sweeps`` sweeps of ``_level``
+    move them to their neighbours' level within that range.  The interior-point method
+    started from such slopes took two or three short steps first.
+    """
+    S = h.shape[0]
+    hlo = np.full(S, -math.inf)
+    hhi = np.full(S, math.inf)
+    which = np.zeros(S, np.bool_)
+    for s in range(S):
+        if not new[s] or ptr[s + 1] == ptr[s]:
+            continue
+        m = 0.0
+        total = 0.0
+        for k in range(ptr[s], ptr[s + 1]):
+            m += fill[k]
+            total += vol[k]
+        if m >= total:
+            hlo[s] = h[s]
+            which[s] = True
+        elif m <= 0.0:
+            hhi[s] = h[s]
+            which[s] = True
+    if which.any():
+        for _ in range(sweeps):
+            _level(h, nbr, hlo, hhi, which)
 
 
 @numba.njit(cache=True)
@@ -440,25 +483,56 @@ def _smooth_clip(u, eps):
 
 
 @numba.njit(cache=True)
-def _add(L, P, p, q, value):
-    """Add ``value`` to entry (p, q) of the symmetric matrix stored by rows of its band in ``L`` (its lower part)."""
+def _flat(P, ncols, p, q):
+    """Where entry (p, q) of the symmetric matrix stored by rows of its band lies in the flat ``L`` (its lower part:
+    row p from column ``(p // TILE - P) * TILE`` on)."""
     if p < q:
         p, q = q, p
-    L[p, q - (p // TILE - P) * TILE] += value
+    return p * ncols + q - (p // TILE - P) * TILE
 
 
 @numba.njit(cache=True)
-def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, curv, rd, rp, sc, lam, L, P):
+def _entries(pos, js, ja, jb, P, ncols, n):
+    """The flat places in ``L`` of every entry the assembly adds to, computed once a solve.
+
+    Per constraint (ss, aa, bb, sa, sb, ab), -1 where a neighbour is missing; and the
+    diagonal of each of the ``n`` rows (the segments at their positions, then the padding).
+    """
+    m = js.shape[0]
+    ent = np.full((m, 6), -1, np.int64)
+    for j in range(m):
+        ps = pos[js[j]]
+        ent[j, 0] = _flat(P, ncols, ps, ps)
+        if ja[j] >= 0:
+            pa = pos[ja[j]]
+            ent[j, 1] = _flat(P, ncols, pa, pa)
+            ent[j, 3] = _flat(P, ncols, ps, pa)
+        if jb[j] >= 0:
+            pb = pos[jb[j]]
+            ent[j, 2] = _flat(P, ncols, pb, pb)
+            ent[j, 4] = _flat(P, ncols, ps, pb)
+            if ja[j] >= 0:
+                ent[j, 5] = _flat(P, ncols, pos[ja[j]], pb)
+    diag = np.empty(n, np.int64)
+    for i in range(n):
+        diag[i] = _flat(P, ncols, i, i)
+    return ent, diag
+
+
+@numba.njit(cache=True)
+def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, curv, rd, rp, vr, sc, lam, Lf, ent,
+               diag):
     """Everything a Newton step needs at (h, s, z), in one pass over the segments and one over the cones.
 
     The residuals ``rd = F'(h) - sum G^T z_1`` (F's kinks rounded over ``eps``; ``F''`` in
     curv) and ``rp = s - (gamma, G h)``; each cone's Nesterov-Todd scaling ``sc = (w, eta)``
     (``W = eta [[w0, w1^T], [w1, I + w1 w1^T / (1 + w0)]]``, w0^2 - |w1|^2 = 1) and
     ``lam = W z``; the Newton matrix ``F'' + sum G^T [W^-2]_11 G`` into ``L``, where
-    ``[W^-2]_11 = (I + 2 w1 w1^T) / eta^2``.  Returns (mean of s . z, largest |rd| where the
-    surface crosses, largest slope excess).
+    ``[W^-2]_11 = (I + 2 w1 w1^T) / eta^2``, at the flat places ``ent`` and ``diag``
+    (``_entries``); ``vr = W^-1 rp``, which both of the iteration's directions use.  Returns
+    (mean of s . z, largest |rd| where the surface crosses, largest slope excess).
     """
-    L[:] = 0.0
+    Lf[:] = 0.0
     S = h.shape[0]
     for i in range(S):
         g = 0.0
@@ -469,9 +543,9 @@ def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, 
             d += vol[k] / width[k] * dv
         curv[i] = d
         rd[i] = g
-        _add(L, P, pos[i], pos[i], d + REGULARISATION)
-    for i in range(S, L.shape[0]):
-        _add(L, P, i, i, 1.0)  # the padding of the last tile
+        Lf[diag[pos[i]]] += d + REGULARISATION
+    for i in range(S, diag.shape[0]):
+        Lf[diag[i]] += 1.0  # the padding of the last tile
     mu = 0.0
     top = 0.0
     for j in range(js.shape[0]):
@@ -515,20 +589,20 @@ def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, 
         sc[j, 4] = 1.0 / (1.0 + w0)
         sc[j, 5] = math.sqrt(zn * isn)  # 1 / eta
         lam[j, 0], lam[j, 1], lam[j, 2] = _w_times(sc, j, z0, z1, z2)
+        vr[j, 0], vr[j, 1], vr[j, 2] = _winv_times(sc, j, rp[j, 0], rp[j, 1], rp[j, 2])
         e2 = zn * isn  # 1 / eta^2
         mxx = (1.0 + 2.0 * w1 * w1) * e2 if a >= 0 else 0.0
         myy = (1.0 + 2.0 * w2 * w2) * e2 if b >= 0 else 0.0
         mxy = 2.0 * w1 * w2 * e2 if (a >= 0 and b >= 0) else 0.0
-        ps = pos[t]
-        _add(L, P, ps, ps, mxx + 2.0 * mxy + myy)
+        Lf[ent[j, 0]] += mxx + 2.0 * mxy + myy
         if a >= 0:
-            _add(L, P, pos[a], pos[a], mxx)
-            _add(L, P, ps, pos[a], -mxx - mxy)
+            Lf[ent[j, 1]] += mxx
+            Lf[ent[j, 3]] -= mxx + mxy
         if b >= 0:
-            _add(L, P, pos[b], pos[b], myy)
-            _add(L, P, ps, pos[b], -mxy - myy)
+            Lf[ent[j, 2]] += myy
+            Lf[ent[j, 4]] -= mxy + myy
         if a >= 0 and b >= 0:
-            _add(L, P, pos[a], pos[b], mxy)
+            Lf[ent[j, 5]] += mxy
     stat = 0.0
     for i in range(S):
         if curv[i] > 1e-3:
@@ -747,8 +821,8 @@ def _winv_times(sc, j, v0, v1, v2):
 
 
 @numba.njit(cache=True)
-def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, s, z, L, P, first, inv, rhs, dh, ds, dz, u,
-               ds_aff, dz_aff):
+def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, L, P, first, inv, rhs, dh, ds, dz,
+               u, ds_aff, dz_aff):
     """A Newton step for ``lam o (W dz + W^-1 ds) = -rc``, ``ds = -rp - A dh`` (A h = (0, -G h)).
 
     Returns the longest step that keeps s and z in their cones.
@@ -781,8 +855,7 @@ def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, s, z, L, P
             u[j, 0] = l0
             u[j, 1] = l1
             u[j, 2] = l2
-        v0, v1, v2 = _winv_times(sc, j, rp[j, 0], rp[j, 1], rp[j, 2])
-        _, t1, t2 = _winv_times(sc, j, v0 - u[j, 0], v1 - u[j, 1], v2 - u[j, 2])
+        _, t1, t2 = _winv_times(sc, j, vr[j, 0] - u[j, 0], vr[j, 1] - u[j, 1], vr[j, 2] - u[j, 2])
         a = ja[j]
         b = jb[j]
         fx = t1 if a >= 0 else 0.0
@@ -909,6 +982,8 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         NB = (S + TILE - 1) // TILE
         first = _envelope(pos, js, ja, jb, NB)
         L = np.zeros((NB * TILE, (P + 1) * TILE))
+        Lf = L.reshape(L.size)  # the same memory, flat
+        ent, diag = _entries(pos, js, ja, jb, P, L.shape[1], L.shape[0])
         inv = np.empty(NB * TILE)
         rhs = np.zeros(NB * TILE)
         curv = np.empty(S)
@@ -917,6 +992,7 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         s = np.empty((m, 3))
         z = np.empty((m, 3))
         rp = np.empty((m, 3))
+        vr = np.empty((m, 3))
         ds = np.empty((m, 3))
         dz = np.empty((m, 3))
         ds_aff = np.empty((m, 3))
@@ -956,7 +1032,7 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         while True:
             eps = min(max(SMOOTHING * math.sqrt(mu), 2.0 * tol_mass), 0.25)
             mu, stat_ipm, top_ipm = _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, curv,
-                                               rd, rp, sc, lam, L, P)
+                                               rd, rp, vr, sc, lam, Lf, ent, diag)
             if stat_ipm <= tol_mass and top_ipm <= tol_slope and mu <= tol_gap or it >= max_iterations:
                 _flux(js, jq, s, z, y)
                 stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
@@ -969,15 +1045,15 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                 stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
                 break
             # predictor: the affine step; corrector: centred by sigma = (mu_aff / mu)^3, with the second-order term
-            step = _direction(False, 0.0, pos, js, ja, jb, sc, lam, rd, rp, s, z, L, P, first, inv, rhs, dh, ds_aff,
-                              dz_aff, u, ds_aff, dz_aff)
+            step = _direction(False, 0.0, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, L, P, first, inv, rhs, dh,
+                              ds_aff, dz_aff, u, ds_aff, dz_aff)
             mu_aff = 0.0
             for j in range(m):
                 for r in range(3):
                     mu_aff += (s[j, r] + step * ds_aff[j, r]) * (z[j, r] + step * dz_aff[j, r])
             sigma = (mu_aff / m / mu) ** 3
-            step = TO_BOUNDARY * _direction(True, sigma * mu, pos, js, ja, jb, sc, lam, rd, rp, s, z, L, P, first, inv,
-                                            rhs, dh, ds, dz, u, ds_aff, dz_aff)
+            step = TO_BOUNDARY * _direction(True, sigma * mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, L, P, first,
+                                            inv, rhs, dh, ds, dz, u, ds_aff, dz_aff)
             for i in range(S):
                 h[i] += step * dh[i]
             for j in range(m):

@@ -71,6 +71,8 @@ REST_SWEEPS = 20
 REST_TOL = 0.5
 #: how much wider the windows grow where the surface left one (2: 4.4 iterations a widened solve instead of 8)
 WIDEN = 2.0
+#: Gauss-Seidel sweeps that bring the warm heights of new full and empty segments to their neighbours' level
+NEW_SWEEPS = 10
 #: the steepest surface slope carried from one step to the next (cells per cell)
 MAX_TILT = 3.0
 
@@ -203,8 +205,9 @@ class NewtonSolver:
         normal = -a[:, None] * model.e1 - b[:, None] * model.e2 + model.up
         self._normal[col] = normal / np.linalg.norm(normal, axis=1)[:, None]
 
-    def _warm_start(self, model):
-        """Heights and fluxes from the last step's segment in the same column overlapping most; else settled."""
+    def _warm_start(self, model, nbr=None):
+        """Heights and fluxes from the last step's segment in the same column overlapping most; else settled (a full
+        or an empty segment at its neighbours' level, ``Hs.level_new``, where ``nbr`` is given)."""
         S = model.size
         h = np.empty(S)
         flux = np.zeros((S, 4, 2))
@@ -218,6 +221,8 @@ class NewtonSolver:
         for s in np.flatnonzero(~have):
             mid = 0.5 * (model.seg_b[s] + model.seg_t[s])
             h[s] = Hs.settle(model.ptr, model.lo, model.width, model.vol, model.fill, s, mid)
+        if nbr is not None and not have.all():
+            Hs.level_new(model.ptr, model.vol, model.fill, nbr, h, ~have, NEW_SWEEPS)
         return h, flux
 
     def _build(self, fill_open, up, e1, e2, window):
@@ -271,7 +276,7 @@ class NewtonSolver:
                     if np.array_equal(carried[2], nbr):
                         cones = carried[3]  # the same constraints: go on from where the last solve ended
                 else:
-                    h, flux = self._warm_start(model)
+                    h, flux = self._warm_start(model, nbr)
                 out = np.zeros(5)
                 start = cones
                 cones = Hs.interior_point(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr,
@@ -370,7 +375,7 @@ class NewtonSolver:
         """
         if model.size == 0 or model.unsettled.any():
             return None
-        h, _ = self._warm_start(model)
+        h, _ = self._warm_start(model, nbr)
         self._plane_guess(model, h)
         steep = Hs.rest_heights(model.ptr, model.lo, model.width, model.vol, model.fill, nbr, self.gamma,
                                 REST_TOL * self.options.tol_mass, h, REST_SWEEPS)
