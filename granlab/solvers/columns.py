@@ -225,10 +225,13 @@ def build_segments(col_ptr, perm, z, d1, d2, fill, vol, tilt1, tilt2, window_k, 
             continue
         g1 = tilt1[c]
         g2 = tilt2[c]
-        for k in range(lo, hi):
-            i = perm[k]
-            zeta_cell[i] = z[i] - g1 * d1[i] - g2 * d2[i]
-        count, zmin, nbins = _segment_bins(z, perm, lo, hi, multi, bins, seg_of_bin)
+        if multi:
+            for k in range(lo, hi):
+                i = perm[k]
+                zeta_cell[i] = z[i] - g1 * d1[i] - g2 * d2[i]
+            count, zmin, nbins = _segment_bins(z, perm, lo, hi, multi, bins, seg_of_bin)
+        else:
+            count, zmin, nbins = 1, 0.0, 1  # one segment a column: its cells' heights are found below
         write = lo
         for q in range(count):
             s = nseg
@@ -247,7 +250,11 @@ def build_segments(col_ptr, perm, z, d1, d2, fill, vol, tilt1, tilt2, window_k, 
                     continue
                 b = min(b, z[i] - 0.5)
                 t = max(t, z[i] + 0.5)
-                zc = zeta_cell[i]
+                if multi:
+                    zc = zeta_cell[i]
+                else:
+                    zc = z[i] - g1 * d1[i] - g2 * d2[i]
+                    zeta_cell[i] = zc
                 zlo = min(zlo, zc)
                 zhi = max(zhi, zc)
                 if fill[i] < vol[i]:

@@ -945,7 +945,8 @@ def measure(h, y, ptr, lo, width, vol, fill, nbr, gamma):
 
 
 @numba.njit(cache=True)
-def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_slope, max_iterations, out, cones):
+def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_slope, max_iterations, out, cones,
+                   order):
     """Heights and fluxes of the step, in place in ``h`` and ``y`` (S, 4, 2), from their warm start.
 
     Stops when ``measure`` finds the mass balance within ``tol_mass``, the slope excess
@@ -960,6 +961,11 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
     ``h``, is the start of the cones instead of one made from ``h`` and ``y`` (empty: none):
     the final solve of a step from its loose solve's end took 10.4 iterations instead of
     15.3 on the captured pyramid steps at n = 60 (n = 32: 9.5 instead of 11).
+
+    ``order`` (S + 1 integers) is the segments' order in the Newton matrix and its band
+    (``_lattice_order``: positions, then the band's width in tiles), which depends on
+    ``nbr`` alone: where its last entry is negative it is computed and written there, so
+    that a later solve with the same ``nbr`` can hand it back (0.3-0.4 ms a solve at n = 60).
     """
     S = h.shape[0]
     tol_gap = tol_mass * tol_slope
@@ -978,7 +984,12 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
         converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
     if not converged and m > 0:
-        pos, P = _lattice_order(nbr, js, ja, jb)
+        if order[S] < 0:
+            pos, P = _lattice_order(nbr, js, ja, jb)
+            order[:S] = pos
+            order[S] = P
+        pos = order[:S]
+        P = order[S]
         NB = (S + TILE - 1) // TILE
         first = _envelope(pos, js, ja, jb, NB)
         L = np.zeros((NB * TILE, (P + 1) * TILE))

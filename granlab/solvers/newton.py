@@ -168,6 +168,8 @@ class NewtonSolver:
         side = 2 * self.cells.half_width + 1
         self._normal = np.full((side * side, 3), np.nan)  # surface normal per lattice column, container frame
         self._scratch: dict = {}
+        self._normals_made = 0  # how often _normal was written (the key of _tilt's cache, with the axes)
+        self._tilt_cache = None
         self._up = None
         self._e1 = self._e2 = None
         self._prev = None  # (seg_col, seg_b, seg_t, h, flux, col_seg_start, col_seg_count) of the last step
@@ -182,6 +184,12 @@ class NewtonSolver:
 
     def _tilt(self, up, e1, e2):
         """The last surface's slope in the new lattice, per column (zero where there was none)."""
+        key = (self._normals_made, up.tobytes(), e1.tobytes(), e2.tobytes())
+        if self._tilt_cache is None or self._tilt_cache[0] != key:
+            self._tilt_cache = (key, self._tilt_of(up, e1, e2))
+        return self._tilt_cache[1]
+
+    def _tilt_of(self, up, e1, e2):
         n = self._normal
         nz = n @ up
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -204,6 +212,7 @@ class NewtonSolver:
         b = np.where(np.isfinite(g2[known]), g2[known], old[1][col])
         normal = -a[:, None] * model.e1 - b[:, None] * model.e2 + model.up
         self._normal[col] = normal / np.linalg.norm(normal, axis=1)[:, None]
+        self._normals_made += 1
 
     def _warm_start(self, model, nbr=None):
         """Heights and fluxes from the last step's segment in the same column overlapping most; else settled (a full
@@ -257,10 +266,9 @@ class NewtonSolver:
             stat, top, gap = Hs.measure(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr,
                                         self.gamma)
             residual = max(stat / o.tol_mass, top / o.tol_slope, gap / (o.tol_mass * o.tol_slope))
-            return self._finish(fill.copy(), model, h, flux, up, e1, e2,
-                                StepResult(fill.copy(), 0, residual, 0.0, 0.0, True))
+            return self._finish(model, h, flux, up, e1, e2, StepResult(fill.copy(), 0, residual, 0.0, 0.0, True))
         iterations = 0
-        carried = None
+        carried = order = None
         final = False
         for sweep in range(SLOPE_SWEEPS + 2):
             # every solve but the last stops at LOOSE times the tolerances: it only finds the new slope
@@ -271,6 +279,8 @@ class NewtonSolver:
                 model, nbr = built
                 built = None
                 cones = np.empty((0, 6))
+                if order is None or not np.array_equal(order[0], nbr):
+                    order = (nbr, np.full(model.size + 1, -1, np.int64))  # the matrix's order, made by the solve
                 if carried is not None and carried[0].shape[0] == model.size:
                     h, flux = carried[0].copy(), carried[1].copy()
                     if np.array_equal(carried[2], nbr):
@@ -281,7 +291,7 @@ class NewtonSolver:
                 start = cones
                 cones = Hs.interior_point(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr,
                                           self.gamma, loose * o.tol_mass, loose * o.tol_slope, o.max_iterations, out,
-                                          cones)
+                                          cones, order[1])
                 result = Hs.HeightResult(h, flux, int(out[0]), out[1], out[2], bool(out[3]), out[4])
                 if result.iterations == 0 and result.converged:
                     cones = start  # accepted as it came: (h, flux) are still where those cones left them
@@ -318,10 +328,10 @@ class NewtonSolver:
             warnings.warn(message, RuntimeWarning, stacklevel=2)
         new_fill, moved = self._refill(fill, fill_open, model, nbr, h, flux)
         dissipation = self.gamma * float(np.sqrt((flux**2).sum(axis=2)).sum())
-        return self._finish(new_fill, model, h, flux, up, e1, e2,
+        return self._finish(model, h, flux, up, e1, e2,
                             StepResult(new_fill, iterations, residual, dissipation, moved, converged))
 
-    def _finish(self, new_fill, model, h, flux, up, e1, e2, result):
+    def _finish(self, model, h, flux, up, e1, e2, result):
         """Carry the step's segments, heights, fluxes and surface slope to the next step; returns ``result``."""
         self._prev = (model.seg_col, model.seg_b, model.seg_t, h.copy(), flux.copy(), model.col_seg_start,
                       model.col_seg_count)
