@@ -343,6 +343,9 @@ def steepest(h, nbr):
 # flat start, jumped to slopes of 48 and stalled; this one converged from all 112 starts
 # tried: the captured warm starts, noise of 0.5 and 3 cells, flat).
 
+#: the floating-point licences of the per-cone kernels: reassociation, reciprocals, contraction to FMA, fast
+#: library functions, but not the assumption of no NaN or infinity (the guards must stay)
+FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 #: the size of the dense tiles of the band Cholesky factorisation
 TILE = 8
 #: the start of a solve: each cone's slack START gamma beyond the steeper of gamma and its warm slope, each dual
@@ -460,7 +463,7 @@ def _envelope(pos, js, ja, jb, NB):
     return first
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=FAST)
 def _smooth_clip(u, eps):
     """``clip(u, 0, 1)`` with its kinks rounded over ``|u| < eps`` and ``|u - 1| < eps`` (quadratics), and its slope.
 
@@ -519,7 +522,7 @@ def _entries(pos, js, ja, jb, P, ncols, n):
     return ent, diag
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=FAST)
 def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, curv, rd, rp, vr, sc, lam, Lf, ent,
                diag):
     """Everything a Newton step needs at (h, s, z), in one pass over the segments and one over the cones.
@@ -762,7 +765,7 @@ def _band_solve(L, P, first, inv, x):
                           + r6[g] * v6 + r7[g] * v7)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=FAST)
 def _cone_step(x0, x1, x2, d0, d1, d2, bound):
     """The largest t in [0, bound] keeping x + t d in the second-order cone (x interior).
 
@@ -798,7 +801,7 @@ def _cone_step(x0, x1, x2, d0, d1, d2, bound):
     return best
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=FAST)
 def _w_times(sc, j, v0, v1, v2):
     """``W_j v`` from the scaling ``sc[j] = (w0, w1, w2, eta, 1 / (1 + w0), 1 / eta)``."""
     w0 = sc[j, 0]
@@ -809,7 +812,7 @@ def _w_times(sc, j, v0, v1, v2):
     return eta * (w0 * v0 + w1 * v1 + w2 * v2), eta * (v1 + k * w1), eta * (v2 + k * w2)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=FAST)
 def _winv_times(sc, j, v0, v1, v2):
     """``W_j^-1 v`` (the scaling of w = (w0, -w1, -w2), divided by eta)."""
     w0 = sc[j, 0]
@@ -820,7 +823,7 @@ def _winv_times(sc, j, v0, v1, v2):
     return (w0 * v0 - w1 * v1 - w2 * v2) * e, (v1 - k * w1) * e, (v2 - k * w2) * e
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=FAST)
 def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, L, P, first, inv, rhs, dh, ds, dz,
                u, ds_aff, dz_aff):
     """A Newton step for ``lam o (W dz + W^-1 ds) = -rc``, ``ds = -rp - A dh`` (A h = (0, -G h)).
