@@ -13,7 +13,10 @@ sweep of whole [container] and [rotation] tables (granlab.study: a sweep key nam
 section replaces it) with material, grid and output keys.
 
 Grids: 24 cells along the longest side of a compact container, 120 along an aspect-20
-one (6 cells across its short sides: the slope measure needs more than 2.5 from a wall).  A fill snapshot every half revolution (41 a run).  The
+one (6 cells across its short sides), 40 across the disc drum (2 cells thick: at 120 its
+runs held 85 % of the study's time).  None of the aspect-20 ones has a surface cell more
+than 4.25 cells from a wall, so their slopes are "not measured".  A fill snapshot every
+half revolution (41 a run).  The
 solver is the scene default (``granlab study ... --set solver.kind=alg2`` for another).
 """
 
@@ -29,7 +32,9 @@ CONTAINERS = [
     ({"kind": "sphere", "radius": 0.5}, 24, ([0, 1, 0], [1, 2, 1])),
     ({"kind": "cylinder", "radius": 0.5, "length": 1.0}, 24, ([0, 1, 0], [1, 0, 0])),
     ({"kind": "cylinder", "radius": 0.05, "length": 2.0}, 120, ([0, 1, 0], [1, 0, 0])),   # needle drum, aspect 20
-    ({"kind": "cylinder", "radius": 0.5, "length": 0.05}, 120, ([0, 1, 0], [1, 0, 0])),   # disc drum, aspect 20
+    # disc drum, aspect 20, 2 cells thick: at n = 120 (6 cells) a step of the disc lying flat took 0.75 s (14,400
+    # columns), 38 ms at n = 40, and its 10 runs would have held 85 % of the study's time
+    ({"kind": "cylinder", "radius": 0.5, "length": 0.05}, 40, ([0, 1, 0], [1, 0, 0])),
     ({"kind": "ellipsoid", "a": 1.0, "b": 0.05, "c": 0.05}, 120, ([0, 1, 0], [1, 0, 1])),  # needle, aspect 20
     ({"kind": "box", "lx": 2.0, "ly": 0.1, "lz": 0.2}, 120, ([0, 1, 0], [1, 0, 0])),     # long box, aspect 20
     ({"kind": "box", "lx": 1.0, "ly": 1.0, "lz": 1.0}, 24, ([0, 1, 0], [1, 1, 1])),     # cube: corners
@@ -119,7 +124,8 @@ FULL_HEADER = """\
 # 20 both ways), a needle ellipsoid and a long box (aspect 20), a cube, pyramids (the
 # paper's and a slender one), a cone, the V- and bin blenders; horizontal, tilted and
 # wobbled axes and a biaxial sequence.  24 cells along a compact container's longest
-# side, 120 along an aspect-20 one (6 cells across).  The default solver.  The report
+# side, 120 along an aspect-20 one (6 cells across), 40 across the disc drum (2 cells
+# thick; at 120 a step of it lying flat took 0.75 s).  The default solver.  The report
 # lists every run with NaN/Inf, mass drift, fill out of bounds, a slope above gamma
 # (where nothing flows, and anywhere), solver non-convergence, and its wall time
 # (granlab/stress.py).
