@@ -387,6 +387,13 @@ def build_model(cells: OpenCells, fill_open: np.ndarray, up, e1, e2, tilt1, tilt
         bin_cells(cells.position, e1, e2, up, cells.half_width, w["col"], w["z"], w["d1"], w["d2"], w["col_ptr"],
                   w["perm"])
         w["axes"] = axes
+        # the cells' data in column order: the passes over a column's cells read memory in order (1.6 -> 1.0 ms a
+        # build at n = 60); build_segments then sees the identity as its permutation
+        perm = w["perm"]
+        w["zs"], w["d1s"], w["d2s"], w["vols"] = w["z"][perm], w["d1"][perm], w["d2"][perm], cells.volume[perm]
+        if "ident" not in w:
+            w["ident"] = np.arange(n, dtype=np.int64)
+    fills = fill_open[w["perm"]]
     seg_col = np.empty(n, np.int64)
     seg_b = np.empty(n)
     seg_t = np.empty(n)
@@ -397,7 +404,7 @@ def build_model(cells: OpenCells, fill_open: np.ndarray, up, e1, e2, tilt1, tilt
     win_count = np.empty(n, np.int64)
     col_seg_start = np.empty(ncol, np.int64)
     col_seg_count = np.empty(ncol, np.int64)
-    nseg = build_segments(w["col_ptr"], w["perm"], w["z"], w["d1"], w["d2"], fill_open, cells.volume, tilt1, tilt2,
+    nseg = build_segments(w["col_ptr"], w["ident"], w["zs"], w["d1s"], w["d2s"], fills, w["vols"], tilt1, tilt2,
                           float(window_k), bool(multi), seg_col, seg_b, seg_t, valid_lo, valid_hi, unsettled,
                           win_start, win_count, w["cell_store"], w["zeta_store"], w["lo_store"], w["width_store"],
                           col_seg_start, col_seg_count, w["bins"], w["seg_of_bin"], w["zeta_cell"])
@@ -408,8 +415,9 @@ def build_model(cells: OpenCells, fill_open: np.ndarray, up, e1, e2, tilt1, tilt
     width = np.empty(total)
     wvol = np.empty(total)
     wfill = np.empty(total)
-    compact_windows(win_start, win_count, nseg, w["cell_store"], w["lo_store"], w["width_store"], fill_open,
-                    cells.volume, ptr, cell, lo, width, wvol, wfill)
+    compact_windows(win_start, win_count, nseg, w["cell_store"], w["lo_store"], w["width_store"], fills, w["vols"],
+                    ptr, cell, lo, width, wvol, wfill)
+    cell = w["perm"][cell]  # from places in column order back to open cells
     lists = []
     for axis in (0, 1):
         nptr = np.empty(nseg + 1, np.int64)
@@ -468,17 +476,42 @@ def flux_pockets(nseg: int, nbr: np.ndarray, lam: np.ndarray) -> np.ndarray:
 
     A constraint with a positive multiplier moves material between its segment and the
     two neighbours it names, so those share a pocket; each pocket keeps its material.
+    Labels 0, 1, ... in order of each pocket's first segment.
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
+    return _pockets(nseg, nbr, lam)
 
-    s, q = np.nonzero(lam > 0.0)
-    a = nbr[s, np.where(q < 2, 0, 1)]
-    b = nbr[s, np.where(q % 2 == 0, 2, 3)]
-    rows = np.concatenate([s[a >= 0], s[b >= 0]])
-    cols = np.concatenate([a[a >= 0], b[b >= 0]])
-    graph = coo_matrix((np.ones(rows.size), (rows, cols)), shape=(nseg, nseg))
-    return connected_components(graph, directed=False)[1].astype(np.int64)
+
+@numba.njit(cache=True)
+def _root(parent, s):
+    while parent[s] != s:
+        parent[s] = parent[parent[s]]
+        s = parent[s]
+    return s
+
+
+@numba.njit(cache=True)
+def _pockets(nseg, nbr, lam):
+    """``flux_pockets`` by union-find (scipy's connected components on a sparse graph took 0.9 ms at n = 60)."""
+    parent = np.arange(nseg)
+    for s in range(nseg):
+        for q in range(4):
+            if not lam[s, q] > 0.0:
+                continue
+            for t in (nbr[s, 0 if q < 2 else 1], nbr[s, 2 if q % 2 == 0 else 3]):
+                if t >= 0:
+                    a = _root(parent, s)
+                    b = _root(parent, t)
+                    if a != b:
+                        parent[max(a, b)] = min(a, b)
+    label = np.full(nseg, -1, np.int64)
+    count = 0
+    for s in range(nseg):
+        r = _root(parent, s)
+        if label[r] < 0:
+            label[r] = count
+            count += 1
+        label[s] = label[r]
+    return label
 
 
 @numba.njit(cache=True)
