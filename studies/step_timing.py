@@ -4,8 +4,9 @@ Usage:  python studies/step_timing.py [--solver alg2] [--n 32 48 60] [--steps-pe
 
 Each scene starts at rest and turns (the drum about its axis y, the half-filled pyramid
 about its base diagonal, gamma = 0.7) until material has flowed for ``--flowing`` steps;
-it reports the mean and largest milliseconds per flowing step and the mean iterations.
-The rigid first part costs no iterations and is left out of the mean.  Timings are of
+it reports the mean and largest milliseconds per flowing step and the mean iterations,
+and the mean milliseconds of the steps of the rigid first part (left out of the mean;
+its first step, which also compiles, left out of this one).  Timings are of
 this machine under its current load: compare solvers in one run.
 """
 
@@ -32,7 +33,8 @@ def time_scene(name, n, solver, steps_per_revolution, flowing):
                   solver)
     ms = 1e3 * np.array(run.seconds[rigid:])
     its = np.array(run.iterations[rigid:])
-    return ms.mean(), ms.max(), its.mean(), run.converged.count(False), run.grid.shape
+    still = 1e3 * np.array(run.seconds[1:rigid])  # the first step also compiles what is not cached
+    return ms.mean(), ms.max(), its.mean(), run.converged.count(False), run.grid.shape, still.mean()
 
 
 def main(argv=None):
@@ -47,9 +49,11 @@ def main(argv=None):
     for n in args.n:
         for name in args.scenes:
             start = time.perf_counter()
-            mean, worst, its, bad, shape = time_scene(name, n, args.solver, args.steps_per_revolution, args.flowing)
+            mean, worst, its, bad, shape, still = time_scene(name, n, args.solver, args.steps_per_revolution,
+                                                             args.flowing)
             print(f"{args.solver} {name} n={n} grid {shape} {args.steps_per_revolution} steps/rev: "
-                  f"{mean:.0f} ms/step mean, {worst:.0f} max, {its:.0f} iterations/step, {bad} unconverged "
+                  f"{mean:.1f} ms/step mean, {worst:.0f} max, {its:.1f} iterations/step, {bad} unconverged, "
+                  f"{still:.1f} ms/step before the first flow "
                   f"(s/rev at this rate: {mean * args.steps_per_revolution / 1e3:.0f}; {time.perf_counter() - start:.0f} s)",
                   flush=True)
 

@@ -265,3 +265,21 @@ def test_rest_heights_are_settled_and_no_steeper_than_gamma():
     h[:] = 0.0
     assert rest_heights(ptr, lo, width, vol, fill, nbr, 0.7, 0.0, h, 20) <= 0.7
     assert np.allclose(h, [2.0, 2.2, 2.5])
+
+
+def test_level_new_brings_new_full_and_empty_segments_to_their_neighbours():
+    """``level_new``: a new empty segment's warm height (its bottom, far above) comes down to its neighbours' level."""
+    from granlab.solvers.heights import level_new
+
+    # a row of three unit columns of 4 cells: partly filled (2.0), empty (new), partly filled (2.4)
+    ptr = np.array([0, 4, 8, 12])
+    vol = np.ones(12)
+    fill = np.array([1, 1, 0, 0, 0, 0, 0, 0, 1, 1, 0.4, 0.0])
+    nbr = np.array([[-1, 1, -1, -1], [0, 2, -1, -1], [1, -1, -1, -1]])
+    h = np.array([2.0, 40.0, 2.4])  # settle() put the empty one at the bottom of its window, here 40
+    level_new(ptr, vol, fill, nbr, h, np.array([False, True, False]), 10)
+    assert h[1] == pytest.approx(2.2)  # the midpoint of its neighbours, below its bottom
+    assert h[0] == 2.0 and h[2] == 2.4  # the others are not moved
+    h = np.array([2.0, 1.0, 2.4])  # an empty segment may not rise above its bottom
+    level_new(ptr, vol, fill, nbr, h, np.array([False, True, False]), 10)
+    assert h[1] == 1.0

@@ -31,8 +31,12 @@ constraints of a segment are all at their bound together (the problem is degener
 full or empty segments have no curvature of their own.  Its iterations do not grow with
 n: 7-19 a solve on flowing pyramid steps at n = 32 and at n = 60, 12-20 a step (two solves:
 the first at looser tolerances, the second from where it ended), ~2.5 ms each at n = 60
-(0.85 ms of it the Cholesky).  The kinks of ``F_s'`` (a cell filling up or emptying)
-are rounded over a width that shrinks with the iteration (``_smooth_clip``).
+(0.85 ms of it the Cholesky).  With the warm starts of ``level_new`` 12.5 a flowing step of
+the pyramid of issue 7 at n = 60 (about 4 in the loose solve, 7-8 in the final one), 2.46 ms
+each on 20 captured solves (0.88 ms the Cholesky, 0.40 the linearisation, 0.40 and 0.49 the
+two directions, of which 0.18 each the band solves; 2 cores shared with two other jobs).
+The kinks of ``F_s'`` (a cell filling up or emptying) are rounded over a width that shrinks
+with the iteration (``_smooth_clip``).
 
 It replaced a warm-started, diagonally preconditioned, over-relaxed Chambolle-Pock method
 (584 iterations a flowing pyramid step at n = 32, 1,800 at n = 60, growing with n), which
@@ -224,11 +228,12 @@ def rest_heights(ptr, lo, width, vol, fill, nbr, gamma, tau, h, sweeps):
     ``m_s - tau`` and ``m_s + tau`` below it (a full segment anywhere above, an empty one
     anywhere below: its ``F_s'`` is zero there).  ``h`` holds a guess on entry; it starts
     each segment at its own settled height (``settle``), one whose range is open above or
-    below (full or empty, to within ``tau``) at the guess clipped to its range, then Gauss-Seidel sweeps set each height to
-    the mean, clipped to its range, of the midpoints of its neighbours along each lattice
-    axis that has both (else of the neighbour there is), which a plane keeps, until no
-    quadrant is steeper than ``gamma`` or after ``sweeps`` sweeps.  Returns the steepest
-    quadrant (``steepest``) of the heights left in ``h``.
+    below (full or empty, to within ``tau``) at the guess clipped to its range, then
+    Gauss-Seidel sweeps (``_level``) set each height to the mean, clipped to its range, of
+    the midpoints of its neighbours along each lattice axis that has both (else of the
+    neighbour there is), which a plane keeps, until no quadrant is steeper than ``gamma``
+    or after ``sweeps`` sweeps.  Returns the steepest quadrant (``steepest``) of the
+    heights left in ``h``.
     """
     S = h.shape[0]
     hlo = np.empty(S)

@@ -63,13 +63,16 @@ SLOPE_SWEEPS = 1
 #: the tolerances of the solves that only find the step's new slope, relative to the final one's: at 30 the
 #: interior-point method leaves those heights 0.01-0.04 cell from their optimum and takes 16.3 iterations a flowing
 #: pyramid step at n = 60 instead of 18.6 at 10 (52 against 58 ms a step; the fill after 30 steps differs by 4e-5 of
-#: the material, verify_exact's numbers agree to 3 digits)
+#: the material, verify_exact's numbers agree to 3 digits); with the warm starts of level_new and the widened solves
+#: going on, 12.5 iterations a step at 30, 12.7 at 10, 12.6 at 60, 16.8 at 100, 17.0 at 300
 LOOSE = 30.0
 #: a step where nothing slides: Gauss-Seidel sweeps of the heights looking for a surface no steeper than gamma, and
 #: how far from its own material (times tol_mass) each segment's height may be
 REST_SWEEPS = 20
 REST_TOL = 0.5
-#: how much wider the windows grow where the surface left one (2: 4.4 iterations a widened solve instead of 8)
+#: how much wider the windows grow where the surface left one (was 4; the widened solve goes on from where the last
+#: ended and accepted that at once on all 11 widened solves of 30 flowing pyramid steps at n = 60, against 8
+#: iterations from the warm start before)
 WIDEN = 2.0
 #: Gauss-Seidel sweeps that bring the warm heights of new full and empty segments to their neighbours' level
 NEW_SWEEPS = 10
