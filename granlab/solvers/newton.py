@@ -379,7 +379,7 @@ class NewtonSolver:
         threshold (10 tol_mass) none is refilled: the fill as it stands is the step's
         answer.  With ``tau = 0`` this is the exact condition (KKT: every ``F_s'`` zero,
         slopes feasible, zero flux is the optimum iff such heights exist); on the pyramid
-        of issue 7 at n = 60 it holds on 42 of the 106 steps before the first avalanche, the
+        of issue 7 at n = 60 it holds on 41 of the 106 steps before the first avalanche, the
         others held up by full columns at the walls whose top cell, of a small open volume,
         stands above the neighbouring surface by 0.5 cell (the exact optimum moves a sliver
         of it; the solver's answer on those steps was the unchanged fill as well).  Not
