@@ -283,3 +283,32 @@ def test_level_new_brings_new_full_and_empty_segments_to_their_neighbours():
     h = np.array([2.0, 1.0, 2.4])  # an empty segment may not rise above its bottom
     level_new(ptr, vol, fill, nbr, h, np.array([False, True, False]), 10)
     assert h[1] == 1.0
+
+
+def test_a_warm_solve_that_stalls_is_restarted_with_cones_of_its_own():
+    # the final solve of one step the stress study caught stalling (the slender pyramid, base 0.2, gamma 1.5, rocked,
+    # n = 40, step 978): started from the loose solve's cones it cycles across F's kinks for all its iterations
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    from granlab.solvers.heights import interior_point
+    from granlab.solvers.newton import solve_heights
+
+    d = dict(np.load(Path(__file__).parent / "data" / "stalled_warm_solve.npz"))
+    model = SimpleNamespace(ptr=d["ptr"], lo=d["lo"], width=d["width"], vol=d["vol"], fill=d["fill"])
+    tol_mass, tol_slope, budget = float(d["tol_mass"]), float(d["tol_slope"]), int(d["max_iterations"])
+    args = (d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"], float(d["gamma"]), tol_mass, tol_slope,
+            budget)
+    out = np.zeros(5)
+    order = np.full(d["h"].size + 1, -1, np.int64)
+    interior_point(d["h"].copy(), d["flux"].copy(), *args, out, d["cones"], order.copy())
+    assert not out[3] and out[0] == budget and out[1] > tol_mass  # the stall, as captured
+    h, flux = d["h"].copy(), d["flux"].copy()
+    result, _ = solve_heights(h, flux, model, d["nbr"], float(d["gamma"]), tol_mass, tol_slope, budget, d["cones"],
+                              order.copy())
+    assert result.converged, result
+    assert result.stationarity <= tol_mass and result.slope_excess <= tol_slope
+    assert budget < result.iterations <= budget + 30  # both solves counted; the restart took 7
+    cold_h, cold_flux = d["h"].copy(), d["flux"].copy()
+    interior_point(cold_h, cold_flux, *args, out, np.empty((0, 6)), order.copy())
+    assert out[3] and np.abs(h - cold_h).max() < 1e-12  # the restart is the solve from cones of its own

@@ -86,7 +86,7 @@ class NewtonOptions:
 
     tol_mass: float = 1e-3  # stationarity: mass balance of the segments the surface crosses, cell volumes
     tol_slope: float = 1e-4  # slope excess over gamma, cells per cell
-    max_iterations: int = 100  # interior-point iterations per solve of the heights
+    max_iterations: int = 100  # interior-point iterations per solve of the heights (a stalled one: 4x, restarted)
     window: float = 2.0  # cells around the surface a step sees, beyond how far the turn can move it
     on_failure: str = "warn"  # "warn" or "raise"
 
@@ -143,6 +143,44 @@ def thin_walls(open_frac: np.ndarray, thickness: int = 3) -> int:
             for ahead in range(1, thickness - back + 1):
                 found |= solid & shifted(-back, d) & shifted(ahead, d)
     return int(found.sum())
+
+
+#: a solve that stalls is restarted from cones of its own with this many times the iterations (see ``solve_heights``)
+RESTART_BUDGET = 4
+
+
+def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iterations, cones, order):
+    """The step's heights and fluxes, in place in ``h`` and ``flux``, by ``heights.interior_point``.
+
+    ``cones`` (the slacks and duals a solve with the same constraints ended on, or empty)
+    start the cones where they are given; ``order`` is the matrix order of these
+    constraints (``interior_point`` makes it on first use).  A solve can stall on the mass
+    balance with the slope bound and the friction gap met: from warm cones the
+    complementarity is already small, so the rounding of ``F_s'``'s kinks is at once at
+    its narrowest and Newton's steps cycle across a kink.  The stress study found such
+    steps in thin and narrow containers (needles, a long box and a disc at n = 120, a
+    slender pyramid, a cone at gamma = 3, a sphere at fill 0.98), the mass balance stuck
+    at 0.007-1.5 cell volumes after 100 iterations.  A solve that stops short is
+    restarted from the same heights and fluxes with cones of its own, whose
+    complementarity starts large and narrows the rounding as the solve converges, with
+    ``RESTART_BUDGET`` times the iterations: on the 13 stalled steps captured (code of
+    1cda9a3) it converged in 7-137 iterations, in 12 of them within 100.  Returns the
+    :class:`heights.HeightResult` (the iterations of both solves) and the cones the last
+    solve ended on.
+    """
+    h_start, flux_start = h.copy(), flux.copy()
+    out = np.zeros(5)
+    ended = Hs.interior_point(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr, gamma, tol_mass,
+                              tol_slope, max_iterations, out, cones, order)
+    iterations = int(out[0])
+    if not out[3]:
+        h[:] = h_start
+        flux[:] = flux_start
+        out = np.zeros(5)
+        ended = Hs.interior_point(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr, gamma,
+                                  tol_mass, tol_slope, RESTART_BUDGET * max_iterations, out, np.empty((0, 6)), order)
+        iterations += int(out[0])
+    return Hs.HeightResult(h, flux, iterations, out[1], out[2], bool(out[3]), out[4]), ended
 
 
 class NewtonSolver:
@@ -290,12 +328,9 @@ class NewtonSolver:
                         cones = carried[3]  # the same constraints: go on from where the last solve ended
                 else:
                     h, flux = self._warm_start(model, nbr)
-                out = np.zeros(5)
                 start = cones
-                cones = Hs.interior_point(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr,
-                                          self.gamma, loose * o.tol_mass, loose * o.tol_slope, o.max_iterations, out,
-                                          cones, order[1])
-                result = Hs.HeightResult(h, flux, int(out[0]), out[1], out[2], bool(out[3]), out[4])
+                result, cones = solve_heights(h, flux, model, nbr, self.gamma, loose * o.tol_mass, loose * o.tol_slope,
+                                              o.max_iterations, cones, order[1])
                 if result.iterations == 0 and result.converged:
                     cones = start  # accepted as it came: (h, flux) are still where those cones left them
                 iterations += result.iterations
