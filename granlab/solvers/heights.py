@@ -1086,10 +1086,12 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
     else:
         kept = np.empty((0, 6))
     if not (np.isfinite(h).all() and np.isfinite(y).all() and np.isfinite(kept).all()):
-        # never hand on what round-off broke: the warm start, reported as not converged
+        # never hand on what round-off broke: the warm start, reported as not converged with its own residuals (the
+        # broken iterate's are infinite: the stress study's needle drum at gamma = 3 reported an infinite residual)
         h[:] = h_start
         y[:] = y_start
         kept = np.empty((0, 6))
+        stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
         converged = False
     out[0] = it
     out[1] = stat
