@@ -30,8 +30,7 @@ edges of the parameter space.  :func:`measure_run` reads one run dataset and
   up to 8.5 degrees too steep at fills 0.1 and 0.9, where most of the surface is near a
   wall: the normalisation by the smoothed open fraction is exact only for a level
   surface.  A thin layer or a container a few cells across therefore has no cell to
-  measure and counts as "not measured" (88 of those 320 planes, all thin layers at
-  n = 24).  ``static_slope_excess_deg`` is the same over the snapshots whose step
+  measure and counts as "not measured" (88 of those 320 planes).  ``static_slope_excess_deg`` is the same over the snapshots whose step
   moved no material (``moved_volume`` <= :data:`STATIC_MOVED` of the material): where
   nothing flows, nothing may be steeper than gamma.  NaN when no cell qualifies (a
   container a few cells across);
