@@ -114,7 +114,7 @@ def excess(h, ptr, lo, width, vol, fill, value, grad, curv):
 def settle(ptr, lo, width, vol, fill, s, h0):
     """The height segment ``s``'s own material reaches: a zero of ``V_s(h) - m_s`` (nearest ``h0`` if an interval).
 
-    Bisection on the breakpoints then exact on the linear piece.
+    Between empty and full, ``height_of`` of the segment's own material.
     """
     m = 0.0
     bottom = math.inf
@@ -132,39 +132,7 @@ def settle(ptr, lo, width, vol, fill, s, h0):
         return min(h0, bottom)
     if m >= total:
         return max(h0, top)
-    a = bottom
-    b = top
-    for _ in range(200):
-        mid = 0.5 * (a + b)
-        v = 0.0
-        d = 0.0
-        for k in range(ptr[s], ptr[s + 1]):
-            x = (mid - lo[k]) / width[k]
-            if x >= 1.0:
-                v += vol[k]
-            elif x > 0.0:
-                v += vol[k] * x
-                d += vol[k] / width[k]
-        e = v - m
-        if d > 0.0:
-            guess = mid - e / d
-            # the linear piece around mid holds the zero when guess stays within it
-            ok = True
-            for k in range(ptr[s], ptr[s + 1]):
-                for bp in (lo[k], lo[k] + width[k]):
-                    if (mid < bp < guess) or (guess < bp < mid):
-                        ok = False
-            if ok and a <= guess <= b:
-                return guess
-        if e > 0.0:
-            b = mid
-        elif e < 0.0:
-            a = mid
-        else:
-            return mid
-        if b - a < 1e-14:
-            break
-    return 0.5 * (a + b)
+    return height_of(ptr, lo, width, vol, s, m)
 
 
 @numba.njit(cache=True)
