@@ -312,3 +312,68 @@ def test_a_warm_solve_that_stalls_is_restarted_with_cones_of_its_own():
     cold_h, cold_flux = d["h"].copy(), d["flux"].copy()
     interior_point(cold_h, cold_flux, *args, out, np.empty((0, 6)), order.copy())
     assert out[3] and np.abs(h - cold_h).max() < 1e-12  # the restart is the solve from cones of its own
+
+
+def test_a_pocket_whose_heights_all_leave_their_windows_does_not_jump_away():
+    # a loose solve the stress study caught (stress_057: slender pyramid, base 0.2, gamma 0.3, fill 0.02, n = 40,
+    # captured with d3bdff6): after 12 iterations every height had left the window of cells where F_s curves, so the
+    # Newton matrix was the regularisation alone along the pocket's constant mode and one step threw all 100 heights
+    # 2e5 cells down (later 2e7 up), where the friction gap stayed at 0.1-0.3 for the remaining 400 iterations
+    from pathlib import Path
+
+    import cvxpy as cp
+
+    from granlab.solvers.heights import MAX_MOVE, QUADRANTS, interior_point
+
+    d = dict(np.load(Path(__file__).parent / "data" / "flat_pocket_solve.npz"))
+    ptr, lo, width, vol, fill, nbr = d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"]
+    gamma, tol_mass, S = float(d["gamma"]), float(d["tol_mass"]), d["h"].size
+    h, flux, out = d["h"].copy(), d["flux"].copy(), np.zeros(5)
+    interior_point(h, flux, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, float(d["tol_slope"]), 100, out,
+                   np.empty((0, 6)), np.full(S + 1, -1, np.int64))
+    assert out[3] and out[0] <= 30, out
+    window_lo = np.minimum.reduceat(lo, ptr[:-1])
+    window_hi = np.maximum.reduceat(lo + width, ptr[:-1])
+    assert (h > window_lo.min() - MAX_MOVE).all() and (h < window_hi.max() + MAX_MOVE).all()
+
+    # the same problem by a conic solver: F_s(h) = sum_k vol_k width_k r((h - lo_k) / width_k) - m_s h, with
+    # r(x) = huber(pos(x), 1) / 2 (0 below the cell, x^2 / 2 across it, x - 1/2 above)
+    seg = np.repeat(np.arange(S), np.diff(ptr))
+    hv = cp.Variable(S)
+    objective = cp.sum(cp.multiply(vol * width, 0.5 * cp.huber(cp.pos((hv[seg] - lo) / width), 1.0)))
+    objective -= cp.sum(cp.multiply(fill, hv[seg]))
+    constraints = []
+    for s in range(S):
+        for a, b in QUADRANTS:
+            parts = [hv[s] - hv[i] for i in (nbr[s, a], nbr[s, b]) if i >= 0]
+            if parts:
+                constraints.append(cp.norm(cp.hstack(parts)) <= gamma)
+    cp.Problem(cp.Minimize(objective), constraints).solve(solver="CLARABEL")
+
+    def held(heights):  # each segment's material below its height
+        return np.add.reduceat(vol * np.clip((heights[seg] - lo) / width, 0.0, 1.0), ptr[:-1])
+
+    # each segment within the solve's mass tolerance of the optimum's material
+    assert np.abs(held(h) - held(hv.value)).max() < tol_mass
+
+
+def test_a_segment_no_constraint_reaches_settles_on_its_own():
+    # a lone segment (no neighbour, none lists it) beside a pair: its height starts below its cells, where F_s is
+    # flat; the Newton step would be |F_s'| / regularisation (the long box of stress_114 at n = 120: 0.89 cell volumes
+    # in such a segment held the whole solve still for 500 iterations)
+    from granlab.solvers.heights import interior_point
+
+    ptr = np.array([0, 2, 4, 6])
+    lo = np.array([0.0, 1.0, 0.0, 1.0, 0.0, 1.0])
+    width = np.ones(6)
+    vol = np.ones(6)
+    fill = np.array([0.9, 0.0, 1.0, 0.6, 1.0, 0.2])
+    nbr = np.array([[-1, -1, -1, -1], [-1, 2, -1, -1], [1, -1, -1, -1]])
+    h = np.array([-3.0, 1.5, 1.5])
+    flux = np.zeros((3, 4, 2))
+    out = np.zeros(5)
+    interior_point(h, flux, ptr, lo, width, vol, fill, nbr, 0.1, 1e-6, 1e-6, 100, out, np.empty((0, 6)),
+                   np.full(4, -1, np.int64))
+    assert out[3], out
+    assert h[0] == pytest.approx(0.9, abs=1e-12)  # its own material, settled
+    assert abs(h[1] - h[2]) <= 0.1 + 1e-6 and h[1] + h[2] == pytest.approx(2.0 + 0.8, abs=1e-5)  # the pair levels

@@ -49,12 +49,26 @@ pyramid steps at n = 60 a step took 132 ms with it and 45 ms with this one, on 2
 187 ms against 64 ms (same process, 1067 against 20 iterations a step).
 
 **Stopping** on measured optimality in cell units (``measure``): the mass balance
-``F_s'(h_s) + (K^T y)_s`` of every segment the surface crosses (cell volumes,
+``F_s'(h_s) + (K^T y)_s`` of every segment, full and empty ones too (cell volumes,
 ``tol_mass``), the slope excess ``|g| - gamma`` (cells per cell, ``tol_slope``) and the
 friction gap ``gamma |y| - y . g`` (``tol_mass * tol_slope``).  The flux ``y`` of a
 quadrant moves ``|y|`` cell volumes one cell sideways, so its work of friction is
 ``gamma |y|``; the gap is the work it does beyond the potential energy it releases,
-zero where material runs down a slope of gamma.
+zero where material runs down a slope of gamma.  The test runs on every iterate (it costs
+O(S) against the iteration's Cholesky), and a solve that runs out of iterations hands on the
+best iterate it met.
+
+**Safeguards found by the stress study** (thin layers and narrow containers, each a
+captured solve): a segment no constraint reaches is settled on its own before the
+iteration (``settle``); no height moves more than ``MAX_MOVE`` cells in one iteration,
+so a pocket whose heights have all left their windows' cells (its Newton matrix then the
+regularisation alone along the pocket's constant mode) cannot be thrown 1e5-1e7 cells
+away; and the Newton matrix's diagonal carries ``REGULARISATION`` = 1e-6 (a proximal
+term on the direction, not on the problem), so that an empty segment with a small
+residual does not ask for a step of 1e6 cells that holds every other height still.
+Measuring the balance of full and empty segments too closes a hole: a pocket whose
+heights had all left their windows passed the old test (stationarity measured only where
+the surface crosses) with 1.7 cell volumes of material made up.
 """
 
 from __future__ import annotations
@@ -328,8 +342,11 @@ START = 0.03
 TO_BOUNDARY = 0.99
 #: the width of the rounding of F's kinks, relative to the square root of the mean complementarity
 SMOOTHING = 1.0
-#: the weight of the diagonal added to the Newton matrix (keeps a pocket without a crossed segment definite)
-REGULARISATION = 1e-9
+#: the weight of the diagonal added to the Newton matrix: keeps a pocket without a crossed segment definite and a
+#: lone empty segment's step finite (1e-9 let the needle drum's empty segments ask for 1e6-cell steps)
+REGULARISATION = 1e-6
+#: the most a height moves in one iteration, cells (see ``interior_point``)
+MAX_MOVE = 4.0
 
 
 @numba.njit(cache=True)
@@ -875,9 +892,10 @@ def _flux(js, jq, s, z, y):
 def measure(h, y, ptr, lo, width, vol, fill, nbr, gamma):
     """The optimality of heights and fluxes, in cell units: (mass balance, slope excess, friction gap).
 
-    mass balance: the largest ``|V_s(h_s) - m_s + (K^T y)_s|`` over the segments the surface
-    crosses (a full or an empty segment's height does not enter the fill, and what its
-    balance lacks the pocket repair puts back); slope excess: the largest ``|g| - gamma``;
+    mass balance: the largest ``|V_s(h_s) - m_s + (K^T y)_s|`` over all segments (until
+    2026-12-17 only those the surface crosses: a pocket whose heights had all left their
+    windows then passed with material made up, which the pocket repair took from the
+    others); slope excess: the largest ``|g| - gamma``;
     friction gap: the largest ``gamma |y| - y . g`` over the quadrants, the work of friction
     a flux does beyond the potential energy it releases (zero where material runs down a
     slope of gamma; with the other two zero, (h, y) is optimal).  The first-order method
@@ -906,15 +924,11 @@ def measure(h, y, ptr, lo, width, vol, fill, nbr, gamma):
     stat = 0.0
     for s in range(S):
         v = 0.0
-        section = 0.0
         for k in range(ptr[s], ptr[s + 1]):
             u = (h[s] - lo[k]) / width[k]
-            if 0.0 < u < 1.0:
-                section += vol[k]
             u = 0.0 if u <= 0.0 else (1.0 if u >= 1.0 else u)
             v += vol[k] * u - fill[k]
-        if section > 0.0:
-            stat = max(stat, abs(v + kty[s]))
+        stat = max(stat, abs(v + kty[s]))
     if not (np.isfinite(h).all() and np.isfinite(y).all()):
         return math.inf, math.inf, math.inf
     return stat, max(top, 0.0), gap
@@ -947,11 +961,24 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
     tol_gap = tol_mass * tol_slope
     h_start = h.copy()
     y_start = y.copy()
+    js, ja, jb, jq = _constraints(nbr)
+    m = js.shape[0]
+    # a segment no constraint reaches settles on its own, exactly: left to the iteration, its Newton row is the
+    # regularisation alone wherever its height is off its window's cells, and its step of |F'| / 1e-9 cells holds
+    # every other height still (stress_114, a long box at n = 120: 0.89 cell volumes in a lone segment)
+    linked = np.zeros(S, np.bool_)
+    for j in range(m):
+        linked[js[j]] = True
+        if ja[j] >= 0:
+            linked[ja[j]] = True
+        if jb[j] >= 0:
+            linked[jb[j]] = True
+    for i in range(S):
+        if not linked[i]:
+            h[i] = settle(ptr, lo, width, vol, fill, i, h[i])
     stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
     it = 0
     converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
-    js, ja, jb, jq = _constraints(nbr)
-    m = js.shape[0]
     if not converged and m == 0:
         # no segment has a neighbour: each settles on its own
         for i in range(S):
@@ -1016,16 +1043,26 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                         z[j, r] = cones[j, 3 + r]
                         mu += s[j, r] * z[j, r]
         mu /= m
+        best = math.inf
+        h_best = h.copy()
+        y_best = y.copy()
         while True:
             eps = min(max(SMOOTHING * math.sqrt(mu), 2.0 * tol_mass), 0.25)
-            mu, stat_ipm, top_ipm = _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, curv,
+            mu, _, _ = _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, curv,
                                                rd, rp, vr, sc, lam, Lf, ent, diag)
-            if stat_ipm <= tol_mass and top_ipm <= tol_slope and mu <= tol_gap or it >= max_iterations:
-                _flux(js, jq, s, z, y)
-                stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
-                converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
-                if converged or it >= max_iterations:
-                    break
+            # the stopping test on every iterate (O(S), against the iteration's factorisation): an iterate can pass
+            # it before the complementarity mu is down to tol_gap, and a solve that then wanders (the needle drum of
+            # the stress study passed at iteration 30 and was off again at 100) hands on the best it met
+            _flux(js, jq, s, z, y)
+            stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
+            converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
+            score = max(stat / tol_mass, top / tol_slope, gap / tol_gap)
+            if score < best:
+                best = score
+                h_best[:] = h
+                y_best[:] = y
+            if converged or it >= max_iterations:
+                break
             factored = _band_cholesky(L, P, first, inv)
             if not factored:
                 _flux(js, jq, s, z, y)
@@ -1041,6 +1078,11 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
             sigma = (mu_aff / m / mu) ** 3
             step = TO_BOUNDARY * _direction(True, sigma * mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, L, P, first,
                                             inv, rhs, dh, ds, dz, u, ds_aff, dz_aff)
+            reach = 0.0
+            for i in range(S):
+                reach = max(reach, abs(dh[i]))
+            if step * reach > MAX_MOVE:
+                step = MAX_MOVE / reach
             for i in range(S):
                 h[i] += step * dh[i]
             for j in range(m):
@@ -1051,6 +1093,11 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         kept = np.empty((m, 6))
         kept[:, :3] = s
         kept[:, 3:] = z
+        if not converged and best < max(stat / tol_mass, top / tol_slope, gap / tol_gap):
+            h[:] = h_best
+            y[:] = y_best
+            kept = np.empty((0, 6))  # the cones of the last iterate, not of this one
+            stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
     else:
         kept = np.empty((0, 6))
     if not (np.isfinite(h).all() and np.isfinite(y).all() and np.isfinite(kept).all()):
