@@ -68,7 +68,11 @@ term on the direction, not on the problem), so that an empty segment with a smal
 residual does not ask for a step of 1e6 cells that holds every other height still.
 Measuring the balance of full and empty segments too closes a hole: a pocket whose
 heights had all left their windows passed the old test (stationarity measured only where
-the surface crosses) with 1.7 cell volumes of material made up.
+the surface crosses) with 1.7 cell volumes of material made up.  When no iterate has
+improved on the best for ``STALL`` iterations the step is halved (to 1/16, in turn): a
+height sitting in a gap of its segment's cross-section (its cells' unit intervals need not
+meet: the long box of stress_114, a gap of 0.34 cell) otherwise cycles across the gap's
+kinks for good; damped, that solve converged in 29 iterations.
 """
 
 from __future__ import annotations
@@ -347,6 +351,8 @@ SMOOTHING = 1.0
 REGULARISATION = 1e-6
 #: the most a height moves in one iteration, cells (see ``interior_point``)
 MAX_MOVE = 4.0
+#: iterations without a better iterate after which the steps are damped
+STALL = 8
 
 
 @numba.njit(cache=True)
@@ -1044,6 +1050,7 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                         mu += s[j, r] * z[j, r]
         mu /= m
         best = math.inf
+        since = 0
         h_best = h.copy()
         y_best = y.copy()
         while True:
@@ -1061,6 +1068,9 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                 best = score
                 h_best[:] = h
                 y_best[:] = y
+                since = 0
+            else:
+                since += 1
             if converged or it >= max_iterations:
                 break
             factored = _band_cholesky(L, P, first, inv)
@@ -1083,6 +1093,8 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                 reach = max(reach, abs(dh[i]))
             if step * reach > MAX_MOVE:
                 step = MAX_MOVE / reach
+            if since >= STALL:
+                step *= 0.5 ** (1 + (since - STALL) % 4)
             for i in range(S):
                 h[i] += step * dh[i]
             for j in range(m):
