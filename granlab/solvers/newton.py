@@ -164,7 +164,8 @@ def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iteration
     restarted from the same heights and fluxes with cones of its own, whose
     complementarity starts large and narrows the rounding as the solve converges, with
     ``RESTART_BUDGET`` times the iterations: on the 13 stalled steps captured (code of
-    1cda9a3) it converged in 7-137 iterations, in 12 of them within 100.  Returns the
+    1cda9a3) it converged in 7-137 iterations, in 12 of them within 100.  A solve that
+    started from cones of its own already goes on instead, from the best iterate it met.  Returns the
     :class:`heights.HeightResult` (the iterations of both solves) and the cones the last
     solve ended on.
     """
@@ -174,8 +175,11 @@ def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iteration
                               tol_slope, max_iterations, out, cones, order)
     iterations = int(out[0])
     if not out[3]:
-        h[:] = h_start
-        flux[:] = flux_start
+        if cones.shape[0]:
+            h[:] = h_start
+            flux[:] = flux_start
+        # else the solve was already one from cones of its own: going on from the best iterate it handed back,
+        # with fresh cones, is not a repeat of its first ``max_iterations``
         out = np.zeros(5)
         ended = Hs.interior_point(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr, gamma,
                                   tol_mass, tol_slope, RESTART_BUDGET * max_iterations, out, np.empty((0, 6)), order)
