@@ -285,9 +285,12 @@ def test_level_new_brings_new_full_and_empty_segments_to_their_neighbours():
     assert h[1] == 1.0
 
 
-def test_a_warm_solve_that_stalls_is_restarted_with_cones_of_its_own():
+def test_a_warm_solve_that_stalled_converges_to_the_cold_solves_answer():
     # the final solve of one step the stress study caught stalling (the slender pyramid, base 0.2, gamma 1.5, rocked,
-    # n = 40, step 978): started from the loose solve's cones it cycles across F's kinks for all its iterations
+    # n = 40, step 978): started from the loose solve's cones it cycled across F's kinks for all its 100 iterations
+    # (code of ce09d25; a fresh numba build sometimes converged, a cached one did not); the restart with cones of its
+    # own (solve_heights) caught it, and since the damping of stalled solves and the bridging of gaps between a
+    # segment's cells (d107131 and after) the warm solve itself converges
     from pathlib import Path
     from types import SimpleNamespace
 
@@ -297,21 +300,23 @@ def test_a_warm_solve_that_stalls_is_restarted_with_cones_of_its_own():
     d = dict(np.load(Path(__file__).parent / "data" / "stalled_warm_solve.npz"))
     model = SimpleNamespace(ptr=d["ptr"], lo=d["lo"], width=d["width"], vol=d["vol"], fill=d["fill"])
     tol_mass, tol_slope, budget = float(d["tol_mass"]), float(d["tol_slope"]), int(d["max_iterations"])
-    args = (d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"], float(d["gamma"]), tol_mass, tol_slope,
-            budget)
-    out = np.zeros(5)
     order = np.full(d["h"].size + 1, -1, np.int64)
-    interior_point(d["h"].copy(), d["flux"].copy(), *args, out, d["cones"], order.copy())
-    assert not out[3] and out[0] == budget and out[1] > tol_mass  # the stall, as captured
     h, flux = d["h"].copy(), d["flux"].copy()
     result, _ = solve_heights(h, flux, model, d["nbr"], float(d["gamma"]), tol_mass, tol_slope, budget, d["cones"],
                               order.copy())
     assert result.converged, result
     assert result.stationarity <= tol_mass and result.slope_excess <= tol_slope
-    assert budget < result.iterations <= budget + 30  # both solves counted; the restart took 7
-    cold_h, cold_flux = d["h"].copy(), d["flux"].copy()
-    interior_point(cold_h, cold_flux, *args, out, np.empty((0, 6)), order.copy())
-    assert out[3] and np.abs(h - cold_h).max() < 1e-12  # the restart is the solve from cones of its own
+    cold_h, cold_flux, out = d["h"].copy(), d["flux"].copy(), np.zeros(5)
+    interior_point(cold_h, cold_flux, d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"], float(d["gamma"]),
+                   tol_mass, tol_slope, budget, out, np.empty((0, 6)), order.copy())
+    assert out[3]
+    # the same optimum within the tolerances: each segment's material within tol_mass
+    seg = np.repeat(np.arange(h.size), np.diff(d["ptr"]))
+
+    def held(heights):
+        return np.add.reduceat(d["vol"] * np.clip((heights[seg] - d["lo"]) / d["width"], 0.0, 1.0), d["ptr"][:-1])
+
+    assert np.abs(held(h) - held(cold_h)).max() < 2 * tol_mass
 
 
 def test_a_pocket_whose_heights_all_leave_their_windows_does_not_jump_away():

@@ -72,7 +72,12 @@ the surface crosses) with 1.7 cell volumes of material made up.  When no iterate
 improved on the best for ``STALL`` iterations the step is halved (to 1/16, in turn): a
 height sitting in a gap of its segment's cross-section (its cells' unit intervals need not
 meet: the long box of stress_114, a gap of 0.34 cell) otherwise cycles across the gap's
-kinks for good; damped, that solve converged in 29 iterations.
+kinks for good; damped, that solve converged in 29 iterations.  And a height in such a gap
+whose balance is off by more than ``tol_mass`` gets, in the Newton matrix only, the
+cross-section of the cell below (``_linearise``), so that its step walks out of the gap
+instead of jumping across it: the long box of stress_018 (fill 0.1, n = 120) left 37 of
+12,000 steps unconverged without it, once the stopping test measured the gap segments'
+balance (their material had been 0.026 cell volumes off, unmeasured, before).
 """
 
 from __future__ import annotations
@@ -349,6 +354,8 @@ SMOOTHING = 1.0
 #: the weight of the diagonal added to the Newton matrix: keeps a pocket without a crossed segment definite and a
 #: lone empty segment's step finite (1e-9 let the needle drum's empty segments ask for 1e6-cell steps)
 REGULARISATION = 1e-6
+#: below this curvature a height inside its window's span is in a gap between the cells (see ``_linearise``)
+GAP_CURVATURE = 1e-6
 #: the most a height moves in one iteration, cells (see ``interior_point``)
 MAX_MOVE = 4.0
 #: iterations without a better iterate after which the steps are damped
@@ -520,7 +527,7 @@ def _entries(pos, js, ja, jb, P, ncols, n):
 
 @numba.njit(cache=True, fastmath=FAST)
 def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, curv, rd, rp, vr, sc, lam, Lf, ent,
-               diag):
+               diag, bridge_above):
     """Everything a Newton step needs at (h, s, z), in one pass over the segments and one over the cones.
 
     The residuals ``rd = F'(h) - sum G^T z_1`` (F's kinks rounded over ``eps``; ``F''`` in
@@ -536,12 +543,26 @@ def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, 
     for i in range(S):
         g = 0.0
         d = 0.0
+        span_lo = math.inf
+        span_hi = -math.inf
+        bridge = 0.0  # the cross-section of the nearest cell below h
+        below = -math.inf
         for k in range(ptr[i], ptr[i + 1]):
             v, dv = _smooth_clip((h[i] - lo[k]) / width[k], eps)
             g += vol[k] * v - fill[k]
             d += vol[k] / width[k] * dv
+            span_lo = min(span_lo, lo[k])
+            span_hi = max(span_hi, lo[k] + width[k])
+            if below < lo[k] + width[k] <= h[i]:
+                below = lo[k] + width[k]
+                bridge = vol[k] / width[k]
         curv[i] = d
         rd[i] = g
+        if d < GAP_CURVATURE and abs(g) > bridge_above and span_lo < h[i] < span_hi:
+            # h sits in a gap between its window's cells (their unit intervals need not meet), where F_s is flat:
+            # the Newton matrix takes the cross-section of the cell below, as if the gap were that cell, so that the
+            # step walks out of the gap instead of jumping across it (rd, the residual, is F_s' itself)
+            d = max(d, bridge)
         Lf[diag[pos[i]]] += d + REGULARISATION
     for i in range(S, diag.shape[0]):
         Lf[diag[i]] += 1.0  # the padding of the last tile
@@ -1056,7 +1077,7 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         while True:
             eps = min(max(SMOOTHING * math.sqrt(mu), 2.0 * tol_mass), 0.25)
             mu, _, _ = _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, curv,
-                                               rd, rp, vr, sc, lam, Lf, ent, diag)
+                                  rd, rp, vr, sc, lam, Lf, ent, diag, tol_mass)
             # the stopping test on every iterate (O(S), against the iteration's factorisation): an iterate can pass
             # it before the complementarity mu is down to tol_gap, and a solve that then wanders (the needle drum of
             # the stress study passed at iteration 30 and was off again at 100) hands on the best it met
