@@ -636,10 +636,16 @@ def _band_cholesky(L, P, first, inv):
     factored or the tile divided by it.  ``inv`` receives the diagonal's inverses.  0.84 ms
     at 3050 unknowns and a band of 70 (n = 60), against 1.6 ms for the same on 8 x 8 tiles
     with scalar updates, 5.5 ms for a scalar band Cholesky and 1.4 ms for LAPACK's
-    single-threaded (its threads took 10-200 ms on this shared machine).  Returns False if
-    the matrix is not positive definite.
+    single-threaded (its threads took 10-200 ms on this shared machine).  The diagonal tiles
+    are factored and the others divided by them in local copies, column by column, so that
+    each column's sums run along the tile's eight rows at once (row by row each sum waited on
+    the last): 1.09 instead of 1.25 ms on a captured n = 60 matrix (same process, interleaved,
+    on a loaded machine), the factor bitwise the same.  Returns False if the matrix is not
+    positive definite.
     """
     NB = L.shape[0] // TILE
+    X = np.empty((TILE, TILE))
+    D = np.empty((TILE, TILE))
     for J in range(NB):
         oj = (J - P) * TILE
         b = J * TILE
@@ -661,31 +667,44 @@ def _band_cholesky(L, P, first, inv):
                             L[i + rr, t + 2] -= row[2]
                             L[i + rr, t + 3] -= row[3]
             if I == J:
+                # factored in a copy, its transpose (column c in D[c]): each column's update runs along the
+                # rows below it (the same operations in the same order per entry as row by row)
+                for r in range(TILE):
+                    for c in range(r + 1):
+                        D[c, r] = L[b + r, b + c - oi]
                 for c in range(TILE):
-                    row = L[b + c]
-                    s = row[b + c - oi]
                     for k in range(c):
-                        s -= row[b + k - oi] * row[b + k - oi]
+                        d = D[k, c]
+                        for r in range(c, TILE):
+                            D[c, r] -= D[k, r] * d
+                    s = D[c, c]
                     if not s > 0.0:
                         return False
                     d = math.sqrt(s)
-                    row[b + c - oi] = d
+                    D[c, c] = d
                     inv[b + c] = 1.0 / d
                     for r in range(c + 1, TILE):
-                        other = L[b + r]
-                        s = other[b + c - oi]
-                        for k in range(c):
-                            s -= other[b + k - oi] * row[b + k - oi]
-                        other[b + c - oi] = s * inv[b + c]
-            else:
+                        D[c, r] *= inv[b + c]
                 for r in range(TILE):
-                    row = L[I * TILE + r]
+                    for c in range(r + 1):
+                        L[b + r, b + c - oi] = D[c, r]
+            else:
+                # the tile divided by the diagonal one, in a copy (its transpose), a column at a time: the eight
+                # rows' sums are independent; the same operations in the same order per entry as row by row
+                for r in range(TILE):
                     for c in range(TILE):
-                        diag = L[b + c]
-                        s = row[b + c - oi]
-                        for k in range(c):
-                            s -= row[b + k - oi] * diag[b + k - oj]
-                        row[b + c - oi] = s * inv[b + c]
+                        X[c, r] = L[I * TILE + r, b + c - oi]
+                for c in range(TILE):
+                    for k in range(c):
+                        d = D[k, c]
+                        for r in range(TILE):
+                            X[c, r] -= X[k, r] * d
+                    ic = inv[b + c]
+                    for r in range(TILE):
+                        X[c, r] *= ic
+                for r in range(TILE):
+                    for c in range(TILE):
+                        L[I * TILE + r, b + c - oi] = X[c, r]
     return True
 
 
