@@ -712,8 +712,10 @@ def _band_cholesky(L, P, first, inv):
 def _band_solve(L, P, first, inv, x):
     """Solve ``L L^T x = b`` in place (``x`` holds b) with the factor of ``_band_cholesky``, a row tile at a time.
 
-    Forward: each row's sum over the tiles to its left (a dot product), then the diagonal
-    tile; backward: the diagonal tile transposed, then its eight rows' contributions to the
+    Forward: the eight rows' sums over the tiles to their left in one pass (one row's sum
+    after the other, each over its row and the diagonal tile, took 0.177 ms at n = 60
+    against 0.102; the sums reassociated: 2e-16 relative), then the diagonal tile;
+    backward: the diagonal tile transposed, then its eight rows' contributions to the
     entries on their left in one pass.
     """
     NB = L.shape[0] // TILE
@@ -721,10 +723,38 @@ def _band_solve(L, P, first, inv, x):
         o = (I - P) * TILE
         g0 = first[I] * TILE
         g1 = I * TILE
+        # the eight rows' sums over the tiles to the left in one pass (independent of each other), then the tile
+        r0 = L[g1, g0 - o:]
+        r1 = L[g1 + 1, g0 - o:]
+        r2 = L[g1 + 2, g0 - o:]
+        r3 = L[g1 + 3, g0 - o:]
+        r4 = L[g1 + 4, g0 - o:]
+        r5 = L[g1 + 5, g0 - o:]
+        r6 = L[g1 + 6, g0 - o:]
+        r7 = L[g1 + 7, g0 - o:]
+        a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
+        for g in range(g1 - g0):
+            v = x[g0 + g]
+            a0 += r0[g] * v
+            a1 += r1[g] * v
+            a2 += r2[g] * v
+            a3 += r3[g] * v
+            a4 += r4[g] * v
+            a5 += r5[g] * v
+            a6 += r6[g] * v
+            a7 += r7[g] * v
+        x[g1] -= a0
+        x[g1 + 1] -= a1
+        x[g1 + 2] -= a2
+        x[g1 + 3] -= a3
+        x[g1 + 4] -= a4
+        x[g1 + 5] -= a5
+        x[g1 + 6] -= a6
+        x[g1 + 7] -= a7
         for r in range(TILE):
             row = L[g1 + r]
             s = x[g1 + r]
-            for g in range(g0, g1 + r):
+            for g in range(g1, g1 + r):
                 s -= row[g - o] * x[g]
             x[g1 + r] = s * inv[g1 + r]
     for I in range(NB - 1, -1, -1):
