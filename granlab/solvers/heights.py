@@ -847,7 +847,7 @@ def _winv_times(sc, j, v0, v1, v2):
 
 @numba.njit(cache=True, fastmath=FAST)
 def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, L, P, first, inv, rhs, dh, ds, dz,
-               u, ds_aff, dz_aff):
+               u, wv):
     """A Newton step for ``lam o (W dz + W^-1 ds) = -rc``, ``ds = -rp - A dh`` (A h = (0, -G h)).
 
     Returns the longest step that keeps s and z in their cones.
@@ -855,7 +855,9 @@ def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, 
     The predictor's ``rc`` is ``lam o lam`` (so ``u = lam \\ rc = lam``); the corrector's
     ``lam o lam + (W^-1 ds_aff) o (W dz_aff) - sigma mu e``.  Then
     ``(F'' + A^T W^-2 A) dh = -rd - A^T W^-1 (W^-1 rp - u)`` and
-    ``dz = W^-1 (W^-1 (A dh + rp) - u)``.
+    ``dz = W^-1 (W^-1 (A dh + rp) - u)``.  The predictor keeps ``v = W^-1 (A dh + rp)`` in
+    ``wv``, from which the corrector has ``W^-1 ds_aff = -v`` and ``W dz_aff = v - lam``
+    (instead of two scalings a cone).
     """
     rhs[:] = 0.0
     for i in range(rd.shape[0]):
@@ -865,8 +867,13 @@ def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, 
         l1 = lam[j, 1]
         l2 = lam[j, 2]
         if corrector:
-            a0, a1, a2 = _winv_times(sc, j, ds_aff[j, 0], ds_aff[j, 1], ds_aff[j, 2])
-            b0, b1, b2 = _w_times(sc, j, dz_aff[j, 0], dz_aff[j, 1], dz_aff[j, 2])
+            # W^-1 ds_aff = -v and W dz_aff = v - lam, v = W^-1 (rp + A dh_aff) of the predictor
+            a0 = -wv[j, 0]
+            a1 = -wv[j, 1]
+            a2 = -wv[j, 2]
+            b0 = wv[j, 0] - l0
+            b1 = wv[j, 1] - l1
+            b2 = wv[j, 2] - l2
             r0 = l0 * l0 + l1 * l1 + l2 * l2 + a0 * b0 + a1 * b1 + a2 * b2 - sigma_mu
             r1 = 2.0 * l0 * l1 + a0 * b1 + b0 * a1
             r2 = 2.0 * l0 * l2 + a0 * b2 + b0 * a2
@@ -901,6 +908,10 @@ def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, 
         e1 = -(dh[t] - dh[a]) if a >= 0 else 0.0
         e2 = -(dh[t] - dh[b]) if b >= 0 else 0.0
         v0, v1, v2 = _winv_times(sc, j, rp[j, 0], e1 + rp[j, 1], e2 + rp[j, 2])
+        if not corrector:
+            wv[j, 0] = v0
+            wv[j, 1] = v1
+            wv[j, 2] = v2
         dz[j, 0], dz[j, 1], dz[j, 2] = _winv_times(sc, j, v0 - u[j, 0], v1 - u[j, 1], v2 - u[j, 2])
         ds[j, 0] = -rp[j, 0]
         ds[j, 1] = -rp[j, 1] - e1
@@ -1034,6 +1045,7 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         ds_aff = np.empty((m, 3))
         dz_aff = np.empty((m, 3))
         u = np.empty((m, 3))
+        wv = np.empty((m, 3))
         lam = np.empty((m, 3))
         sc = np.empty((m, 6))
         mu = 0.0
@@ -1082,14 +1094,14 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                 break
             # predictor: the affine step; corrector: centred by sigma = (mu_aff / mu)^3, with the second-order term
             step = _direction(False, 0.0, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, L, P, first, inv, rhs, dh,
-                              ds_aff, dz_aff, u, ds_aff, dz_aff)
+                              ds_aff, dz_aff, u, wv)
             mu_aff = 0.0
             for j in range(m):
                 for r in range(3):
                     mu_aff += (s[j, r] + step * ds_aff[j, r]) * (z[j, r] + step * dz_aff[j, r])
             sigma = (mu_aff / m / mu) ** 3
             step = TO_BOUNDARY * _direction(True, sigma * mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, L, P, first,
-                                            inv, rhs, dh, ds, dz, u, ds_aff, dz_aff)
+                                            inv, rhs, dh, ds, dz, u, wv)
             for i in range(S):
                 h[i] += step * dh[i]
             for j in range(m):
