@@ -588,19 +588,19 @@ def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, 
 
 @numba.njit(cache=True, fastmath=True)
 def _dots(L, i, oi, j, oj, g0, n):
-    """Sums over g in [g0, g0 + 8 n) of ``L[i + r, g - oi] L[j + c, g - oj]`` for r, c < 4 (16 at once).
+    """Sums over g in [g0, g0 + 8 n) of ``L[i + r, g - oi] L[j + c, g - oj]`` for r < 2, c < 4 (8 at once).
 
-    Sixteen products a load of the rows' entries; the trip count a multiple of 8 and the
+    Eight products a load of the rows' entries; the trip count a multiple of 8 and the
     reordering of the sums allowed (fastmath) let LLVM vectorise the loop (numba does not
-    vectorise straight-line code: NUMBA_SLP_VECTORIZE is off by default).  4 x 4 blocks took
-    0.84 ms for the n = 60 factor, 2 x 4 blocks 0.92 ms.
+    vectorise straight-line code: NUMBA_SLP_VECTORIZE is off by default).  4 x 4 blocks
+    took 0.84 ms for the n = 60 factor and 2 x 4 blocks 0.92 ms when the tiles were divided
+    row by row; with the divisions column by column 2 x 4 blocks take 1.00 ms against
+    1.05-1.06 (same process, interleaved, the factor bitwise the same): the 4 x 4 loop's
+    16 accumulators and 8 rows do not fit AVX2's 16 registers (42 spills and reloads).
     """
     a00 = a01 = a02 = a03 = a10 = a11 = a12 = a13 = 0.0
-    a20 = a21 = a22 = a23 = a30 = a31 = a32 = a33 = 0.0
     x0 = L[i, g0 - oi:]
     x1 = L[i + 1, g0 - oi:]
-    x2 = L[i + 2, g0 - oi:]
-    x3 = L[i + 3, g0 - oi:]
     y0 = L[j, g0 - oj:]
     y1 = L[j + 1, g0 - oj:]
     y2 = L[j + 2, g0 - oj:]
@@ -614,15 +614,7 @@ def _dots(L, i, oi, j, oj, g0, n):
         a11 += x1[g] * y1[g]
         a12 += x1[g] * y2[g]
         a13 += x1[g] * y3[g]
-        a20 += x2[g] * y0[g]
-        a21 += x2[g] * y1[g]
-        a22 += x2[g] * y2[g]
-        a23 += x2[g] * y3[g]
-        a30 += x3[g] * y0[g]
-        a31 += x3[g] * y1[g]
-        a32 += x3[g] * y2[g]
-        a33 += x3[g] * y3[g]
-    return (a00, a01, a02, a03), (a10, a11, a12, a13), (a20, a21, a22, a23), (a30, a31, a32, a33)
+    return (a00, a01, a02, a03), (a10, a11, a12, a13)
 
 
 @numba.njit(cache=True)
@@ -632,7 +624,7 @@ def _band_cholesky(L, P, first, inv):
     Row i of ``L`` holds the matrix's row i from column ``(i // TILE - P) * TILE`` on (its
     lower part); row tile I starts at column tile ``first[I]`` (the envelope, which the
     factor keeps).  Left-looking by tiles of TILE x TILE: each tile's update from the tiles
-    to its left is 4 x 4 blocks of dot products (``_dots``), then the diagonal tile is
+    to its left is 2 x 4 blocks of dot products (``_dots``), then the diagonal tile is
     factored or the tile divided by it.  ``inv`` receives the diagonal's inverses.  0.84 ms
     at 3050 unknowns and a band of 70 (n = 60), against 1.6 ms for the same on 8 x 8 tiles
     with scalar updates, 5.5 ms for a scalar band Cholesky and 1.4 ms for LAPACK's
@@ -655,12 +647,12 @@ def _band_cholesky(L, P, first, inv):
             oi = (I - P) * TILE
             k0 = max(first[I], first[J])
             if k0 < J:
-                for r in range(0, TILE, 4):
+                for r in range(0, TILE, 2):
                     i = I * TILE + r
                     for c in range(0, TILE, 4):
                         t = b + c - oi
                         blocks = _dots(L, i, oi, b + c, oj, k0 * TILE, J - k0)
-                        for rr in range(4):
+                        for rr in range(2):
                             row = blocks[rr]
                             L[i + rr, t] -= row[0]
                             L[i + rr, t + 1] -= row[1]
