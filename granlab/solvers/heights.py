@@ -632,19 +632,19 @@ def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, 
 
 @numba.njit(cache=True, fastmath=True)
 def _dots(L, i, oi, j, oj, g0, n):
-    """Sums over g in [g0, g0 + 8 n) of ``L[i + r, g - oi] L[j + c, g - oj]`` for r, c < 4 (16 at once).
+    """Sums over g in [g0, g0 + 8 n) of ``L[i + r, g - oi] L[j + c, g - oj]`` for r < 2, c < 4 (8 at once).
 
-    Sixteen products a load of the rows' entries; the trip count a multiple of 8 and the
+    Eight products a load of the rows' entries; the trip count a multiple of 8 and the
     reordering of the sums allowed (fastmath) let LLVM vectorise the loop (numba does not
-    vectorise straight-line code: NUMBA_SLP_VECTORIZE is off by default).  4 x 4 blocks took
-    0.84 ms for the n = 60 factor, 2 x 4 blocks 0.92 ms.
+    vectorise straight-line code: NUMBA_SLP_VECTORIZE is off by default).  4 x 4 blocks
+    took 0.84 ms for the n = 60 factor and 2 x 4 blocks 0.92 ms when the tiles were divided
+    row by row; with the divisions column by column 2 x 4 blocks take 1.00 ms against
+    1.05-1.06 (same process, interleaved, the factor bitwise the same): the 4 x 4 loop's
+    16 accumulators and 8 rows do not fit AVX2's 16 registers (42 spills and reloads).
     """
     a00 = a01 = a02 = a03 = a10 = a11 = a12 = a13 = 0.0
-    a20 = a21 = a22 = a23 = a30 = a31 = a32 = a33 = 0.0
     x0 = L[i, g0 - oi:]
     x1 = L[i + 1, g0 - oi:]
-    x2 = L[i + 2, g0 - oi:]
-    x3 = L[i + 3, g0 - oi:]
     y0 = L[j, g0 - oj:]
     y1 = L[j + 1, g0 - oj:]
     y2 = L[j + 2, g0 - oj:]
@@ -658,15 +658,7 @@ def _dots(L, i, oi, j, oj, g0, n):
         a11 += x1[g] * y1[g]
         a12 += x1[g] * y2[g]
         a13 += x1[g] * y3[g]
-        a20 += x2[g] * y0[g]
-        a21 += x2[g] * y1[g]
-        a22 += x2[g] * y2[g]
-        a23 += x2[g] * y3[g]
-        a30 += x3[g] * y0[g]
-        a31 += x3[g] * y1[g]
-        a32 += x3[g] * y2[g]
-        a33 += x3[g] * y3[g]
-    return (a00, a01, a02, a03), (a10, a11, a12, a13), (a20, a21, a22, a23), (a30, a31, a32, a33)
+    return (a00, a01, a02, a03), (a10, a11, a12, a13)
 
 
 @numba.njit(cache=True)
@@ -676,14 +668,20 @@ def _band_cholesky(L, P, first, inv):
     Row i of ``L`` holds the matrix's row i from column ``(i // TILE - P) * TILE`` on (its
     lower part); row tile I starts at column tile ``first[I]`` (the envelope, which the
     factor keeps).  Left-looking by tiles of TILE x TILE: each tile's update from the tiles
-    to its left is 4 x 4 blocks of dot products (``_dots``), then the diagonal tile is
+    to its left is 2 x 4 blocks of dot products (``_dots``), then the diagonal tile is
     factored or the tile divided by it.  ``inv`` receives the diagonal's inverses.  0.84 ms
     at 3050 unknowns and a band of 70 (n = 60), against 1.6 ms for the same on 8 x 8 tiles
     with scalar updates, 5.5 ms for a scalar band Cholesky and 1.4 ms for LAPACK's
-    single-threaded (its threads took 10-200 ms on this shared machine).  Returns False if
-    the matrix is not positive definite.
+    single-threaded (its threads took 10-200 ms on this shared machine).  The diagonal tiles
+    are factored and the others divided by them in local copies, column by column, so that
+    each column's sums run along the tile's eight rows at once (row by row each sum waited on
+    the last): 1.09 instead of 1.25 ms on a captured n = 60 matrix (same process, interleaved,
+    on a loaded machine), the factor bitwise the same.  Returns False if the matrix is not
+    positive definite.
     """
     NB = L.shape[0] // TILE
+    X = np.empty((TILE, TILE))
+    D = np.empty((TILE, TILE))
     for J in range(NB):
         oj = (J - P) * TILE
         b = J * TILE
@@ -693,43 +691,56 @@ def _band_cholesky(L, P, first, inv):
             oi = (I - P) * TILE
             k0 = max(first[I], first[J])
             if k0 < J:
-                for r in range(0, TILE, 4):
+                for r in range(0, TILE, 2):
                     i = I * TILE + r
                     for c in range(0, TILE, 4):
                         t = b + c - oi
                         blocks = _dots(L, i, oi, b + c, oj, k0 * TILE, J - k0)
-                        for rr in range(4):
+                        for rr in range(2):
                             row = blocks[rr]
                             L[i + rr, t] -= row[0]
                             L[i + rr, t + 1] -= row[1]
                             L[i + rr, t + 2] -= row[2]
                             L[i + rr, t + 3] -= row[3]
             if I == J:
+                # factored in a copy, its transpose (column c in D[c]): each column's update runs along the
+                # rows below it (the same operations in the same order per entry as row by row)
+                for r in range(TILE):
+                    for c in range(r + 1):
+                        D[c, r] = L[b + r, b + c - oi]
                 for c in range(TILE):
-                    row = L[b + c]
-                    s = row[b + c - oi]
                     for k in range(c):
-                        s -= row[b + k - oi] * row[b + k - oi]
+                        d = D[k, c]
+                        for r in range(c, TILE):
+                            D[c, r] -= D[k, r] * d
+                    s = D[c, c]
                     if not s > 0.0:
                         return False
                     d = math.sqrt(s)
-                    row[b + c - oi] = d
+                    D[c, c] = d
                     inv[b + c] = 1.0 / d
                     for r in range(c + 1, TILE):
-                        other = L[b + r]
-                        s = other[b + c - oi]
-                        for k in range(c):
-                            s -= other[b + k - oi] * row[b + k - oi]
-                        other[b + c - oi] = s * inv[b + c]
-            else:
+                        D[c, r] *= inv[b + c]
                 for r in range(TILE):
-                    row = L[I * TILE + r]
+                    for c in range(r + 1):
+                        L[b + r, b + c - oi] = D[c, r]
+            else:
+                # the tile divided by the diagonal one, in a copy (its transpose), a column at a time: the eight
+                # rows' sums are independent; the same operations in the same order per entry as row by row
+                for r in range(TILE):
                     for c in range(TILE):
-                        diag = L[b + c]
-                        s = row[b + c - oi]
-                        for k in range(c):
-                            s -= row[b + k - oi] * diag[b + k - oj]
-                        row[b + c - oi] = s * inv[b + c]
+                        X[c, r] = L[I * TILE + r, b + c - oi]
+                for c in range(TILE):
+                    for k in range(c):
+                        d = D[k, c]
+                        for r in range(TILE):
+                            X[c, r] -= X[k, r] * d
+                    ic = inv[b + c]
+                    for r in range(TILE):
+                        X[c, r] *= ic
+                for r in range(TILE):
+                    for c in range(TILE):
+                        L[I * TILE + r, b + c - oi] = X[c, r]
     return True
 
 
@@ -737,8 +748,10 @@ def _band_cholesky(L, P, first, inv):
 def _band_solve(L, P, first, inv, x):
     """Solve ``L L^T x = b`` in place (``x`` holds b) with the factor of ``_band_cholesky``, a row tile at a time.
 
-    Forward: each row's sum over the tiles to its left (a dot product), then the diagonal
-    tile; backward: the diagonal tile transposed, then its eight rows' contributions to the
+    Forward: the eight rows' sums over the tiles to their left in one pass (one row's sum
+    after the other, each over its row and the diagonal tile, took 0.177 ms at n = 60
+    against 0.102; the sums reassociated: 2e-16 relative), then the diagonal tile;
+    backward: the diagonal tile transposed, then its eight rows' contributions to the
     entries on their left in one pass.
     """
     NB = L.shape[0] // TILE
@@ -746,10 +759,38 @@ def _band_solve(L, P, first, inv, x):
         o = (I - P) * TILE
         g0 = first[I] * TILE
         g1 = I * TILE
+        # the eight rows' sums over the tiles to the left in one pass (independent of each other), then the tile
+        r0 = L[g1, g0 - o:]
+        r1 = L[g1 + 1, g0 - o:]
+        r2 = L[g1 + 2, g0 - o:]
+        r3 = L[g1 + 3, g0 - o:]
+        r4 = L[g1 + 4, g0 - o:]
+        r5 = L[g1 + 5, g0 - o:]
+        r6 = L[g1 + 6, g0 - o:]
+        r7 = L[g1 + 7, g0 - o:]
+        a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
+        for g in range(g1 - g0):
+            v = x[g0 + g]
+            a0 += r0[g] * v
+            a1 += r1[g] * v
+            a2 += r2[g] * v
+            a3 += r3[g] * v
+            a4 += r4[g] * v
+            a5 += r5[g] * v
+            a6 += r6[g] * v
+            a7 += r7[g] * v
+        x[g1] -= a0
+        x[g1 + 1] -= a1
+        x[g1 + 2] -= a2
+        x[g1 + 3] -= a3
+        x[g1 + 4] -= a4
+        x[g1 + 5] -= a5
+        x[g1 + 6] -= a6
+        x[g1 + 7] -= a7
         for r in range(TILE):
             row = L[g1 + r]
             s = x[g1 + r]
-            for g in range(g0, g1 + r):
+            for g in range(g1, g1 + r):
                 s -= row[g - o] * x[g]
             x[g1 + r] = s * inv[g1 + r]
     for I in range(NB - 1, -1, -1):
@@ -842,7 +883,7 @@ def _winv_times(sc, j, v0, v1, v2):
 
 @numba.njit(cache=True, fastmath=FAST)
 def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, L, P, first, inv, rhs, dh, ds, dz,
-               u, ds_aff, dz_aff):
+               u, wv):
     """A Newton step for ``lam o (W dz + W^-1 ds) = -rc``, ``ds = -rp - A dh`` (A h = (0, -G h)).
 
     Returns the longest step that keeps s and z in their cones.
@@ -850,7 +891,9 @@ def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, 
     The predictor's ``rc`` is ``lam o lam`` (so ``u = lam \\ rc = lam``); the corrector's
     ``lam o lam + (W^-1 ds_aff) o (W dz_aff) - sigma mu e``.  Then
     ``(F'' + A^T W^-2 A) dh = -rd - A^T W^-1 (W^-1 rp - u)`` and
-    ``dz = W^-1 (W^-1 (A dh + rp) - u)``.
+    ``dz = W^-1 (W^-1 (A dh + rp) - u)``.  The predictor keeps ``v = W^-1 (A dh + rp)`` in
+    ``wv``, from which the corrector has ``W^-1 ds_aff = -v`` and ``W dz_aff = v - lam``
+    (instead of two scalings a cone).
     """
     rhs[:] = 0.0
     for i in range(rd.shape[0]):
@@ -860,8 +903,13 @@ def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, 
         l1 = lam[j, 1]
         l2 = lam[j, 2]
         if corrector:
-            a0, a1, a2 = _winv_times(sc, j, ds_aff[j, 0], ds_aff[j, 1], ds_aff[j, 2])
-            b0, b1, b2 = _w_times(sc, j, dz_aff[j, 0], dz_aff[j, 1], dz_aff[j, 2])
+            # W^-1 ds_aff = -v and W dz_aff = v - lam, v = W^-1 (rp + A dh_aff) of the predictor
+            a0 = -wv[j, 0]
+            a1 = -wv[j, 1]
+            a2 = -wv[j, 2]
+            b0 = wv[j, 0] - l0
+            b1 = wv[j, 1] - l1
+            b2 = wv[j, 2] - l2
             r0 = l0 * l0 + l1 * l1 + l2 * l2 + a0 * b0 + a1 * b1 + a2 * b2 - sigma_mu
             r1 = 2.0 * l0 * l1 + a0 * b1 + b0 * a1
             r2 = 2.0 * l0 * l2 + a0 * b2 + b0 * a2
@@ -896,6 +944,10 @@ def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, 
         e1 = -(dh[t] - dh[a]) if a >= 0 else 0.0
         e2 = -(dh[t] - dh[b]) if b >= 0 else 0.0
         v0, v1, v2 = _winv_times(sc, j, rp[j, 0], e1 + rp[j, 1], e2 + rp[j, 2])
+        if not corrector:
+            wv[j, 0] = v0
+            wv[j, 1] = v1
+            wv[j, 2] = v2
         dz[j, 0], dz[j, 1], dz[j, 2] = _winv_times(sc, j, v0 - u[j, 0], v1 - u[j, 1], v2 - u[j, 2])
         ds[j, 0] = -rp[j, 0]
         ds[j, 1] = -rp[j, 1] - e1
@@ -1039,6 +1091,7 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         ds_aff = np.empty((m, 3))
         dz_aff = np.empty((m, 3))
         u = np.empty((m, 3))
+        wv = np.empty((m, 3))
         lam = np.empty((m, 3))
         sc = np.empty((m, 6))
         mu = 0.0
@@ -1101,14 +1154,14 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                 break
             # predictor: the affine step; corrector: centred by sigma = (mu_aff / mu)^3, with the second-order term
             step = _direction(False, 0.0, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, L, P, first, inv, rhs, dh,
-                              ds_aff, dz_aff, u, ds_aff, dz_aff)
+                              ds_aff, dz_aff, u, wv)
             mu_aff = 0.0
             for j in range(m):
                 for r in range(3):
                     mu_aff += (s[j, r] + step * ds_aff[j, r]) * (z[j, r] + step * dz_aff[j, r])
             sigma = (mu_aff / m / mu) ** 3
             step = TO_BOUNDARY * _direction(True, sigma * mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, L, P, first,
-                                            inv, rhs, dh, ds, dz, u, ds_aff, dz_aff)
+                                            inv, rhs, dh, ds, dz, u, wv)
             reach = 0.0
             for i in range(S):
                 reach = max(reach, abs(dh[i]))
