@@ -74,10 +74,12 @@ height sitting in a gap of its segment's cross-section (its cells' unit interval
 meet: the long box of stress_114, a gap of 0.34 cell) otherwise cycles across the gap's
 kinks for good; damped, that solve converged in 29 iterations.  And a height in such a gap
 whose balance is off by more than ``tol_mass`` gets, in the Newton matrix only, the
-cross-section of the cell below (``_linearise``), so that its step walks out of the gap
-instead of jumping across it: the long box of stress_018 (fill 0.1, n = 120) left 37 of
+curvature whose step would carry it to the gap's edge its residual points to
+(``_linearise``), so that it leaves the gap there instead of jumping across it: the long box of stress_018 (fill 0.1, n = 120) left 37 of
 12,000 steps unconverged without it, once the stopping test measured the gap segments'
-balance (their material had been 0.026 cell volumes off, unmeasured, before).
+balance (their material had been 0.026 cell volumes off, unmeasured, before).  (With the
+cell's own cross-section instead, a height 0.18 cell into a gap with a residual of
+1.3e-3 crawled 1.3e-3 cell an iteration: the cone of stress_118.)
 """
 
 from __future__ import annotations
@@ -545,8 +547,8 @@ def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, 
         d = 0.0
         span_lo = math.inf
         span_hi = -math.inf
-        bridge = 0.0  # the cross-section of the nearest cell below h
-        below = -math.inf
+        below = -math.inf  # the nearest kink below h (a cell's top) and above it (a cell's bottom)
+        above = math.inf
         for k in range(ptr[i], ptr[i + 1]):
             v, dv = _smooth_clip((h[i] - lo[k]) / width[k], eps)
             g += vol[k] * v - fill[k]
@@ -555,14 +557,17 @@ def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, 
             span_hi = max(span_hi, lo[k] + width[k])
             if below < lo[k] + width[k] <= h[i]:
                 below = lo[k] + width[k]
-                bridge = vol[k] / width[k]
+            if h[i] <= lo[k] < above:
+                above = lo[k]
         curv[i] = d
         rd[i] = g
         if d < GAP_CURVATURE and abs(g) > bridge_above and span_lo < h[i] < span_hi:
             # h sits in a gap between its window's cells (their unit intervals need not meet), where F_s is flat:
-            # the Newton matrix takes the cross-section of the cell below, as if the gap were that cell, so that the
-            # step walks out of the gap instead of jumping across it (rd, the residual, is F_s' itself)
-            d = max(d, bridge)
+            # the Newton matrix takes the curvature whose step alone would carry h across the gap to the kink its
+            # residual points to (just past it, into the rounding), so that h leaves the gap there instead of
+            # jumping across it or crawling (rd, the residual, is F_s' itself)
+            reach = (h[i] - below if g > 0.0 else above - h[i]) + eps
+            d = max(d, abs(g) / reach)
         Lf[diag[pos[i]]] += d + REGULARISATION
     for i in range(S, diag.shape[0]):
         Lf[diag[i]] += 1.0  # the padding of the last tile
