@@ -1165,6 +1165,10 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                 for r in range(3):
                     mu_aff += (s[j, r] + step * ds_aff[j, r]) * (z[j, r] + step * dz_aff[j, r])
             sigma = (mu_aff / m / mu) ** 3
+            # the complementarity need not go far below the friction gap's tolerance: at mu ~ 1e-15 the cones'
+            # weights outgrow double precision and the factor fails (a drum plane at n = 24, the mass balance then
+            # still 1.8 tol_mass off at a gap segment)
+            sigma = max(sigma, 1e-3 * tol_gap / mu)
             step = TO_BOUNDARY * _direction(True, sigma * mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, L, P, first,
                                             inv, rhs, dh, ds, dz, u, wv)
             reach = 0.0
