@@ -75,9 +75,10 @@ meet: the long box of stress_114, a gap of 0.34 cell) otherwise cycles across th
 kinks for good; damped, that solve converged in 29 iterations.  And a height in such a gap
 whose balance is off by more than ``tol_mass`` gets, in the Newton matrix only, the
 curvature whose step would carry it to the gap's edge its residual points to
-(``_linearise``), so that it leaves the gap there instead of jumping across it: the long box of stress_018 (fill 0.1, n = 120) left 37 of
-12,000 steps unconverged without it, once the stopping test measured the gap segments'
-balance (their material had been 0.026 cell volumes off, unmeasured, before).  (With the
+(``_linearise``), so that it leaves the gap there instead of jumping across it: the long
+box of stress_018 (fill 0.1, n = 120) left 37 of 12,000 steps unconverged without it,
+once the stopping test measured the gap segments' balance (their material had been 0.026
+cell volumes off, unmeasured, before).  (With the
 cell's own cross-section instead, a height 0.18 cell into a gap with a residual of
 1.3e-3 crawled 1.3e-3 cell an iteration: the cone of stress_118.)
 """
