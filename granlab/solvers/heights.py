@@ -539,7 +539,7 @@ def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, 
     ``lam = W z``; the Newton matrix ``F'' + sum G^T [W^-2]_11 G`` into ``L``, where
     ``[W^-2]_11 = (I + 2 w1 w1^T) / eta^2``, at the flat places ``ent`` and ``diag``
     (``_entries``); ``vr = W^-1 rp``, which both of the iteration's directions use.  Returns
-    (mean of s . z, largest |rd| where the surface crosses, largest slope excess).
+    the mean of s . z (the stopping test is ``measure``'s, on every iterate).
     """
     Lf[:] = 0.0
     S = h.shape[0]
@@ -573,14 +573,12 @@ def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, 
     for i in range(S, diag.shape[0]):
         Lf[diag[i]] += 1.0  # the padding of the last tile
     mu = 0.0
-    top = 0.0
     for j in range(js.shape[0]):
         t = js[j]
         a = ja[j]
         b = jb[j]
         ux = h[t] - h[a] if a >= 0 else 0.0
         uy = h[t] - h[b] if b >= 0 else 0.0
-        top = max(top, math.sqrt(ux * ux + uy * uy) - gamma)
         s0 = s[j, 0]
         s1 = s[j, 1]
         s2 = s[j, 2]
@@ -629,11 +627,7 @@ def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, 
             Lf[ent[j, 4]] -= mxy + myy
         if a >= 0 and b >= 0:
             Lf[ent[j, 5]] += mxy
-    stat = 0.0
-    for i in range(S):
-        if curv[i] > 1e-3:
-            stat = max(stat, abs(rd[i]))
-    return mu / max(js.shape[0], 1), stat, max(top, 0.0)
+    return mu / max(js.shape[0], 1)
 
 
 @numba.njit(cache=True, fastmath=True)
@@ -1065,9 +1059,7 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
     it = 0
     converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
     if not converged and m == 0:
-        # no segment has a neighbour: each settles on its own
-        for i in range(S):
-            h[i] = settle(ptr, lo, width, vol, fill, i, h[i])
+        # no segment has a neighbour: each has settled on its own (above), and no flux moves
         y[:] = 0.0
         stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
         converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
@@ -1135,7 +1127,7 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         y_best = y.copy()
         while True:
             eps = min(max(SMOOTHING * math.sqrt(mu), 2.0 * tol_mass), 0.25)
-            mu, _, _ = _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, curv,
+            mu = _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, curv,
                                   rd, rp, vr, sc, lam, Lf, ent, diag, tol_mass)
             # the stopping test on every iterate (O(S), against the iteration's factorisation): an iterate can pass
             # it before the complementarity mu is down to tol_gap, and a solve that then wanders (the needle drum of
