@@ -7,6 +7,7 @@ transient rigid and the creep test exact.
 """
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -137,7 +138,8 @@ def test_newton_and_alg2_agree_on_a_drum():
 
 
 @pytest.mark.parametrize("bad", [dict(tol_mass=0.0), dict(tol_slope=-1.0), dict(max_iterations=0),
-                                 dict(max_iterations=2.5), dict(window=float("nan")), dict(on_failure="ignore")])
+                                 dict(max_iterations=2.5), dict(window=float("nan")), dict(on_failure="ignore"),
+                                 dict(wall_section=1.5), dict(wall_section=-0.1)])
 def test_bad_options_are_refused(bad):
     with pytest.raises(ValueError):
         NewtonOptions(**bad)
@@ -382,3 +384,47 @@ def test_a_segment_no_constraint_reaches_settles_on_its_own():
     assert out[3], out
     assert h[0] == pytest.approx(0.9, abs=1e-12)  # its own material, settled
     assert abs(h[1] - h[2]) <= 0.1 + 1e-6 and h[1] + h[2] == pytest.approx(2.0 + 0.8, abs=1e-5)  # the pair levels
+
+
+def test_cut_cells_below_the_wall_section_are_concentrated_about_their_height():
+    from granlab.solvers.columns import MIN_WIDTH, _cell_intervals
+
+    zeta = np.array([3.0, 4.0, 5.0, 6.0])
+    vol = np.array([1.0, 0.2, 0.05, 1e-6])
+    cell = np.arange(4)
+    lo = np.empty(4)
+    width = np.empty(4)
+    _cell_intervals(zeta, 0, 4, lo, width, cell, vol, 0.2)
+    # the open volume below wall_section is spread over v / wall_section about the cell's height
+    np.testing.assert_allclose(width, [1.0, 1.0, 0.25, MIN_WIDTH])
+    np.testing.assert_allclose(lo + 0.5 * width, zeta)
+    _cell_intervals(zeta, 0, 4, lo, width, cell, vol, 0.0)
+    np.testing.assert_allclose(width, 1.0)
+    np.testing.assert_allclose(lo, zeta - 0.5)
+
+
+def test_a_full_sphere_on_a_tilted_axis_converges_at_every_step():
+    """A sphere at fill 0.98 turned about (1, 2, 1) (a stress scene): with every cut cell over its unit interval
+    (wall_section = 0) step 101 stalled with the balance of a segment whose surface lies in a sliver of a wall cell
+    off by 1.7 tolerances; with the default the columns' sections stay >= 0.2 and every step converges, its fill
+    within 0.1 % of the material of the unit-interval run's (the two discretisations of the cut cells differ)."""
+    from granlab.containers import Sphere
+
+    grid = Grid.around(Sphere(0.5), 24)
+    v = open_fraction(Sphere(0.5), grid)
+    fills = {}
+    for section in (0.0, 0.2):
+        solver = NewtonSolver(grid, v, 0.7, container=Sphere(0.5), wall_section=section)
+        fill = settled_fill(v, grid, 0.98)[0]
+        converged = []
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the unit-interval run warns at the step that stalls
+            for t, R in V.rotating((1, 2, 1), 120, 110 / 120):
+                r = solver.step(fill, R.T @ np.array([0.0, 0.0, 1.0]))
+                fill = r.fill
+                converged.append(r.converged)
+        fills[section] = (fill, converged)
+    assert all(fills[0.2][1])
+    a, b = fills[0.0][0], fills[0.2][0]
+    assert abs(a.sum() - b.sum()) < 1e-10 * a.sum()
+    assert np.abs(a - b).sum() < 1e-3 * a.sum()

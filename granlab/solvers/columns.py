@@ -208,7 +208,7 @@ def _segment_bins(z, cells, lo, hi, multi, bins, seg_of_bin):
 @numba.njit(cache=True)
 def build_segments(col_ptr, perm, z, d1, d2, fill, vol, tilt1, tilt2, window_k, multi, seg_col, seg_b, seg_t,
                    valid_lo, valid_hi, unsettled, win_start, win_count, cell_store, zeta_store, lo_store, width_store,
-                   col_seg_start, col_seg_count, bins, seg_of_bin, zeta_cell):
+                   col_seg_start, col_seg_count, bins, seg_of_bin, zeta_cell, wall_section):
     """Cut every column into segments and pick each segment's window of cells; returns the number of segments.
 
     Window cells are written in order of height in place over the column's slice of
@@ -294,15 +294,15 @@ def build_segments(col_ptr, perm, z, d1, d2, fill, vol, tilt1, tilt2, window_k, 
                     write += 1
             win_count[s] = write - win_start[s]
             first = win_start[s]
-            _cell_intervals(zeta_store, first, write, below, above, lo_store, width_store)
+            _cell_intervals(zeta_store, first, write, lo_store, width_store, cell_store, vol, wall_section)
             valid_lo[s] = lo_store[first] if below > -math.inf else -math.inf
             valid_hi[s] = lo_store[write - 1] + width_store[write - 1] if above < math.inf else math.inf
     return nseg
 
 
 @numba.njit(cache=True)
-def _cell_intervals(zeta, first, end, below, above, lo, width):
-    """Height interval of each window cell: the unit interval around its height relative to the local slope.
+def _cell_intervals(zeta, first, end, lo, width, cell, vol, wall_section):
+    """Height interval of each window cell: around its height relative to the local slope, a unit one where it can.
 
     A cell is filled from the bottom of its vertical slab up to the surface (the stacked
     cell of the 3-D solver): the fill of a cell under a plane surface is then the fraction
@@ -311,10 +311,24 @@ def _cell_intervals(zeta, first, end, below, above, lo, width):
     midpoint between a column's cells, kept the volume below a height strictly increasing
     but made each cell's fill depend on its neighbours in the column: the surface came out
     rough, 0.21 cell RMS from the plane in the drum.)
+
+    A wall cell whose open volume ``v`` is below ``wall_section`` (cell volumes) has it
+    concentrated over the interval of width ``v / wall_section`` about its centre height
+    instead, so that no height of a segment sees a cross-section between 0 and
+    ``wall_section``: over a unit interval such a sliver (a corner of a cell the container
+    cuts) made ``F_s`` all but flat while its segment's balance was off by about the
+    sliver's volume, which the interior-point method could settle only through a cone it
+    held away from its bound, and it stalled there for hundreds of iterations.  Where in
+    its slab a cut cell's open part lies is not known to the columns either way; a gap of
+    zero cross-section is what the interior-point method's gap curvature handles.  With
+    ``wall_section = 0`` every cell keeps its unit interval.
     """
     for k in range(first, end):
-        lo[k] = zeta[k] - 0.5
-        width[k] = 1.0
+        w = 1.0
+        if wall_section > 0.0:
+            w = min(1.0, max(vol[cell[k]] / wall_section, MIN_WIDTH))
+        lo[k] = zeta[k] - 0.5 * w
+        width[k] = w
 
 
 @numba.njit(cache=True)
@@ -364,11 +378,12 @@ def segment_neighbours(nseg, half_width, seg_col, seg_b, seg_t, col_seg_start, c
 
 
 def build_model(cells: OpenCells, fill_open: np.ndarray, up, e1, e2, tilt1, tilt2, window_k: float,
-                multi: bool, scratch: dict) -> ColumnModel:
+                multi: bool, scratch: dict, wall_section: float = 0.0) -> ColumnModel:
     """The segments of one step: bin the open cells into the lattice's columns, cut and window them.
 
     ``fill_open`` is the fill of the open cells (their order in ``cells``); ``tilt1``,
-    ``tilt2`` the surface slope carried to each lattice column.
+    ``tilt2`` the surface slope carried to each lattice column; ``wall_section`` the smallest
+    cross-section a cell's interval gives its segment (``_cell_intervals``).
     """
     n = cells.volume.shape[0]
     side = 2 * cells.half_width + 1
@@ -407,7 +422,8 @@ def build_model(cells: OpenCells, fill_open: np.ndarray, up, e1, e2, tilt1, tilt
     nseg = build_segments(w["col_ptr"], w["ident"], w["zs"], w["d1s"], w["d2s"], fills, w["vols"], tilt1, tilt2,
                           float(window_k), bool(multi), seg_col, seg_b, seg_t, valid_lo, valid_hi, unsettled,
                           win_start, win_count, w["cell_store"], w["zeta_store"], w["lo_store"], w["width_store"],
-                          col_seg_start, col_seg_count, w["bins"], w["seg_of_bin"], w["zeta_cell"])
+                          col_seg_start, col_seg_count, w["bins"], w["seg_of_bin"], w["zeta_cell"],
+                          float(wall_section))
     total = int(win_count[:nseg].sum())
     ptr = np.empty(nseg + 1, np.int64)
     cell = np.empty(total, np.int64)

@@ -21,8 +21,8 @@ fill kept, no iteration).  On the pyramid of issue 7 at n = 60 (rotated about it
 diagonal, 1200 steps a revolution) that is all 106 steps before the first avalanche, 5 ms
 each instead of 24 (the fills identical to those of two solves a step).
 
-**Stopping.** On measured optimality, in cell units: the mass balance of every segment the
-surface crosses (``tol_mass``, cell volumes), the slope excess (``tol_slope``, cells per
+**Stopping.** On measured optimality, in cell units: the mass balance of every segment
+(``tol_mass``, cell volumes), the slope excess (``tol_slope``, cells per
 cell) and the friction gap (``tol_mass * tol_slope``).  A step that stops short says so
 (``converged = False``, the residual relative to the tolerances) and warns, or raises with
 ``on_failure = "raise"``.  The default ``tol_mass = 1e-3`` is a surface height error of
@@ -84,10 +84,11 @@ MAX_TILT = 3.0
 class NewtonOptions:
     """Tolerances and method parameters (scene keys under ``[solver]``)."""
 
-    tol_mass: float = 1e-3  # stationarity: mass balance of the segments the surface crosses, cell volumes
+    tol_mass: float = 1e-3  # stationarity: mass balance of every segment, cell volumes
     tol_slope: float = 1e-4  # slope excess over gamma, cells per cell
     max_iterations: int = 100  # interior-point iterations per solve of the heights (a stalled one: 4x, restarted)
     window: float = 2.0  # cells around the surface a step sees, beyond how far the turn can move it
+    wall_section: float = 0.2  # a cut cell with less open volume (cell volumes) is concentrated about its centre height
     on_failure: str = "warn"  # "warn" or "raise"
 
     def __post_init__(self):
@@ -95,6 +96,9 @@ class NewtonOptions:
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
+        value = self.wall_section
+        if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and 0 <= value <= 1):
+            raise ValueError(f"wall_section must be a number in [0, 1], got {value!r}")
         for name in ("max_iterations",):
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, int) and value > 0):
@@ -282,7 +286,7 @@ class NewtonSolver:
     def _build(self, fill_open, up, e1, e2, window):
         tilt = self._tilt(up, e1, e2)
         model = C.build_model(self.cells, fill_open, up, e1, e2, tilt[0], tilt[1], window, self.multi_segment,
-                              self._scratch)
+                              self._scratch, self.options.wall_section)
         nbr = np.full((model.size, 4), -1, np.int64)
         C.compass_neighbours(model.seg_b, model.seg_t, model.seg_col, 2 * self.cells.half_width + 1, model.xptr,
                              model.xidx, model.yptr, model.yidx, nbr)
