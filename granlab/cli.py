@@ -191,6 +191,8 @@ def _study_parser(sub) -> None:
                        help="send the runs to the dask.distributed scheduler at ADDRESS (e.g. tcp://host:8786); "
                        "without ADDRESS, to a local dask cluster of --jobs workers")
     study.add_argument("--no-report", action="store_true", help="do not write the report at the end")
+    study.add_argument("--verify", action="store_true",
+                       help="check every stored dataset against its recorded SHA-256 (default: its size and header)")
     study.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
                        help="override a scene key of every run, e.g. --set grid.n=24; repeatable")
     study.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
@@ -221,7 +223,7 @@ def _study(args) -> int:
         where = "--store" if args.store else ("store.path" if study.store_from_file else "store")
         _error(f"{args.study}: {where}: the store must be a folder; {store_path} is a file")
         return EXIT_USAGE
-    store = Store(store_path)
+    store = Store(store_path, verify=args.verify)
     total = len(study.runs)
     if not study.sweep:
         shape = "no sweep"
@@ -231,11 +233,17 @@ def _study(args) -> int:
         shape = "product of " + " x ".join(f"{k} ({len(v)})" for k, v in study.sweep.items())
     print(f"study {study.name}: {total} run{'s' if total != 1 else ''} ({shape}); store {store.path}")
     keys = [store.key(scene) for scene in study.runs]
-    done = [k for k in keys if store.is_complete(k)]
+    records = {k: store.record(k) or {} for k in keys}
+    done = [k for k in keys if records[k].get("status") == "complete"]
+    broken = [k for k in keys if records[k].get("status") == "broken"]
+    for k in broken:
+        print(f"  broken   {k}  {records[k]['error']}")
 
     if args.dry_run:
         for scene, key in zip(study.runs, keys):
             state = "stored " if key in done and not args.force else "would run"
+            if key in broken:
+                state = "rerun"
             print(f"  {state:<9}  {key}  {study.run_label(scene)}  (n = {scene.n}, {scene.n_steps} steps, "
                   f"solver {scene.solver_kind}, ~{estimated_bytes(scene) / 2**20:.0f} MB)")
         would = total if args.force else total - len(done)
@@ -248,7 +256,8 @@ def _study(args) -> int:
 
     todo = total if args.force else total - len(done)
     how = (f" on dask ({args.scheduler})" if args.scheduler else f", {args.jobs} at once" if args.jobs > 1 else "")
-    print(f"running {todo} run{'s' if todo != 1 else ''}{how}; {total - todo} already in the store", flush=True)
+    rerun = f"; {len(broken)} broken (its dataset is damaged; rerun)" if broken and not args.force else ""
+    print(f"running {todo} run{'s' if todo != 1 else ''}{how}; {total - todo} already in the store{rerun}", flush=True)
     try:
         outcome = run_study(study, store, force=args.force, jobs=args.jobs, scheduler=args.scheduler,
                             progress=not args.quiet, echo=lambda line: print("  " + line, flush=True))
@@ -305,6 +314,8 @@ def _report_parsers(sub) -> None:
     report.add_argument("--store", metavar="DIR", help="result store folder (default: [store] path, else ./results)")
     report.add_argument("--out", metavar="DIR", help="report folder (default: reports/<study name> here)")
     report.add_argument("--no-images", action="store_true", help="no 3-D pictures or GIF (the plots are still drawn)")
+    report.add_argument("--verify", action="store_true",
+                        help="check every stored dataset against its recorded SHA-256 (default: its size and header)")
     report.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
                         help="the same --set overrides the study was run with; repeatable")
     export = sub.add_parser(
@@ -332,7 +343,7 @@ def _stored_study(args):
         _error(f"{args.study}: store: {store_path} is not a folder (run `granlab study {args.study}` first, "
                f"or name the store with --store)")
         return None
-    return study, Store(store_path)
+    return study, Store(store_path, verify=getattr(args, "verify", False))
 
 
 def _report(args) -> int:

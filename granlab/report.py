@@ -37,6 +37,7 @@ from . import __version__
 from . import diagnostics as D
 from . import plots
 from .dataset import _umask
+from .store import StoreError
 
 GENERATOR = "granlab report"
 
@@ -149,12 +150,23 @@ def _build(study, store, folder: Path, images: bool, images_note: str, progress)
         if not store.is_complete(key):
             record = store.record(key) if hasattr(store, "record") else None
             entry["status"] = (record or {}).get("status", "not in the store")
+            if entry["status"] == "broken":
+                entry["status"] += f" ({record.get('error', 'damaged dataset')})"
             runs.append(entry)
             continue
-        ds = store.open(key)
+        try:
+            ds = store.open(key)
+        except (OSError, StoreError) as e:  # damaged after the check: report the others
+            entry["status"] = f"broken ({e})"
+            runs.append(entry)
+            continue
         try:
             ds.load()
             entry.update(report_run(ds, folder / entry["dir"], images))
+        except OSError as e:
+            entry["status"] = f"broken ({store.path_for(key).name} cannot be read: {e})"
+            runs.append(entry)
+            continue
         finally:
             ds.close()
         entry["status"] = "complete"

@@ -24,9 +24,17 @@ index); a store of thousands of runs reads in well under a second.
 releases it when the process dies, so a SIGKILL leaves no stale lock), removes the
 temporary files a killed predecessor left, records ``status = "running"``, runs, writes
 the dataset to a temporary name and renames it into place, and only then records
-``status = "complete"``: :meth:`Store.is_complete` is true only for a run whose record
-says so and whose dataset exists.  A record still saying ``running`` whose lock nobody
-holds is reported as ``interrupted``.  Nothing is created until the first run is written.
+``status = "complete"`` together with the dataset's size and SHA-256 (``file_size``,
+``file_sha256``).  A record still saying ``running`` whose lock nobody holds is reported
+as ``interrupted``.  Nothing is created until the first run is written.
+
+**A damaged dataset is never trusted.**  :meth:`Store.is_complete` is true only for a run
+whose record says ``complete`` and whose dataset exists, has the recorded size and opens
+as netCDF (and, for a store opened with ``verify=True``, has the recorded SHA-256).  A
+run that fails one of these reads ``broken`` (with ``error`` saying why) in
+:meth:`Store.record` and :meth:`Store.records`; a study reruns it and a report lists it
+as broken.  The size and the open are cheap (a stat and a header read); the checksum
+reads the whole file, hence ``verify``.
 """
 
 from __future__ import annotations
@@ -52,7 +60,10 @@ from .scene import Scene, canonical_json
 KEY_LENGTH = 24
 
 #: statuses a record can hold
-STATUSES = ("running", "complete", "failed", "interrupted")
+STATUSES = ("running", "complete", "failed", "interrupted", "broken")
+
+#: bytes read at a time for a checksum
+_CHUNK = 1 << 20
 
 
 class StoreError(RuntimeError):
@@ -66,15 +77,31 @@ def code_versions(scene: Scene) -> dict[str, str]:
     return {"granlab": __version__, **plugin_provenance(scene)}
 
 
+def file_digest(path) -> tuple[int, str]:
+    """(size in bytes, SHA-256 hex digest) of the file at ``path``."""
+    digest, size = hashlib.sha256(), 0
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(_CHUNK), b""):
+            digest.update(chunk)
+            size += len(chunk)
+    return size, digest.hexdigest()
+
+
 def _now() -> str:
     return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="milliseconds")
 
 
 class Store:
-    """A result store at ``path`` (a folder; created when the first run is written)."""
+    """A result store at ``path`` (a folder; created when the first run is written).
 
-    def __init__(self, path):
+    ``verify``: check every complete run's dataset against its recorded SHA-256 (reads
+    each file once per change), not only its size and header.
+    """
+
+    def __init__(self, path, verify: bool = False):
         self.path = Path(path).expanduser().absolute()
+        self.verify = verify
+        self._checked: dict[tuple, str | None] = {}
 
     def __repr__(self):
         return f"Store({str(self.path)!r})"
@@ -98,29 +125,82 @@ class Store:
 
     # -- reading ---------------------------------------------------------------------
 
-    def record(self, key: str) -> dict | None:
-        """The record of ``key``, or None when there is none."""
+    def _read_record(self, path: Path) -> dict | None:
         try:
-            return json.loads(self.record_path(key).read_text(encoding="utf-8"))
+            return json.loads(path.read_text(encoding="utf-8"))
         except FileNotFoundError:
             return None
         except (OSError, ValueError) as e:
-            raise StoreError(f"{self.record_path(key)}: unreadable record: {e}") from None
+            raise StoreError(f"{path}: unreadable record: {e}") from None
+
+    def record(self, key: str) -> dict | None:
+        """The record of ``key``, or None when there is none; a damaged dataset's reads ``broken``."""
+        record = self._read_record(self.record_path(key))
+        return None if record is None else self._checked_record(key, record)
+
+    def _checked_record(self, key: str, record: dict) -> dict:
+        if record.get("status") != "complete":
+            return record
+        why = self.damage(key, record)
+        return record if why is None else {**record, "status": "broken", "error": why}
+
+    def damage(self, key: str, record: dict | None = None, verify: bool | None = None) -> str | None:
+        """Why the dataset of the complete run ``key`` cannot be trusted, or None when it can.
+
+        Missing, another size than recorded, not readable as netCDF, or (``verify``,
+        default the store's) another SHA-256 than recorded.  Records written before sizes
+        were recorded are checked for existence and readability only.
+        """
+        record = self._read_record(self.record_path(key)) if record is None else record
+        verify = self.verify if verify is None else verify
+        path = self.path_for(key)
+        try:
+            stat = path.stat()
+        except FileNotFoundError:
+            return f"dataset {path.name} is missing"
+        except OSError as e:
+            return f"dataset {path.name} cannot be read: {e}"
+        size = (record or {}).get("file_size")
+        if size is not None and stat.st_size != size:
+            return f"dataset {path.name} is {stat.st_size} bytes, its record says {size} (truncated or replaced)"
+        memo = (key, stat.st_size, stat.st_mtime_ns, verify and (record or {}).get("file_sha256"))
+        if memo not in self._checked:
+            self._checked[memo] = self._content_damage(path, record or {}, verify)
+        return self._checked[memo]
+
+    @staticmethod
+    def _content_damage(path: Path, record: dict, verify: bool) -> str | None:
+        import netCDF4
+
+        try:
+            netCDF4.Dataset(path, "r").close()
+        except OSError as e:
+            return f"dataset {path.name} is not readable as netCDF ({e})"
+        if verify and record.get("file_sha256"):
+            _, digest = file_digest(path)
+            if digest != record["file_sha256"]:
+                return f"dataset {path.name} does not match its recorded SHA-256 (changed since it was written)"
+        return None
 
     def is_complete(self, key: str) -> bool:
-        """Whether ``key`` is stored complete: its record says so and its dataset exists."""
+        """Whether ``key`` is stored complete: its record says so and its dataset is whole (:meth:`damage`)."""
         record = self.record(key)
-        return bool(record) and record.get("status") == "complete" and self.path_for(key).is_file()
+        return bool(record) and record.get("status") == "complete"
 
     def open(self, key: str):
         """The run dataset of a complete run (``xarray.open_dataset``, lazy; close it when done)."""
         import xarray as xr
 
-        if not self.is_complete(key):
-            record = self.record(key)
+        record = self.record(key)
+        if not record or record.get("status") != "complete":
             status = record.get("status") if record else "not in the store"
+            if record and record.get("status") == "broken":
+                status += f": {record['error']}"
             raise StoreError(f"{self.path}: run {key} is not complete ({status})")
-        return xr.open_dataset(self.path_for(key), engine="netcdf4")
+        try:
+            return xr.open_dataset(self.path_for(key), engine="netcdf4")
+        except (OSError, ValueError) as e:
+            raise StoreError(f"{self.path}: run {key} is broken: cannot open {self.path_for(key).name}: {e}") from None
 
     def records(self) -> list[dict]:
         """Every run's record (the index), sorted by key; a dead run's ``running`` reads ``interrupted``."""
@@ -128,15 +208,12 @@ class Store:
             return []
         out = []
         for path in sorted(self.path.glob("*.json")):
-            try:
-                record = json.loads(path.read_text(encoding="utf-8"))
-            except FileNotFoundError:  # pragma: no cover - removed while listing
+            record = self._read_record(path)
+            if record is None:  # pragma: no cover - removed while listing
                 continue
-            except (OSError, ValueError) as e:
-                raise StoreError(f"{path}: unreadable record: {e}") from None
             if record.get("status") == "running" and not self._held(record.get("key", path.stem)):
                 record["status"] = "interrupted"
-            out.append(record)
+            out.append(self._checked_record(record.get("key", path.stem), record))
         return out
 
     def _held(self, key: str) -> bool:
@@ -250,6 +327,7 @@ class Store:
                     ds = run_scene(scene, progress=progress)
                 ds.attrs.update(store_key=key, study=study, swept=canonical_json(scene.swept))
                 write_dataset(ds, self.path_for(key))
+                size, digest = file_digest(self.path_for(key))
             except KeyboardInterrupt:
                 self.write_record(key, {**record, "status": "interrupted", "finished": _now()})
                 raise
@@ -261,6 +339,8 @@ class Store:
             record.update(
                 status="complete",  # last: the mark that the dataset above is whole
                 finished=_now(),
+                file_size=size,
+                file_sha256=digest,
                 wall_seconds=time.perf_counter() - start,
                 setup_seconds=float(ds.attrs["setup_seconds"]),
                 loop_seconds=float(ds.attrs["loop_seconds"]),
@@ -272,4 +352,4 @@ class Store:
             return record
 
 
-__all__ = ["Store", "StoreError", "KEY_LENGTH", "code_versions"]
+__all__ = ["Store", "StoreError", "KEY_LENGTH", "STATUSES", "code_versions", "file_digest"]

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 
+import netCDF4
 import pytest
 import trimesh
 import xarray as xr
@@ -166,3 +168,80 @@ def test_a_store_that_is_a_file_is_refused(tmp_path, scene):
     (tmp_path / "file").write_text("x")
     with pytest.raises(StoreError, match="must be a folder"):
         Store(tmp_path / "file").run(scene)
+
+
+# -- damaged datasets --------------------------------------------------------------------
+
+
+def _truncate(path, keep=0.5):
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * keep)])
+
+
+def test_the_record_holds_the_datasets_size_and_checksum(tmp_path, scene):
+    store = Store(tmp_path)
+    record = store.run(scene)
+    path = store.path_for(record["key"])
+    assert record["file_size"] == path.stat().st_size
+    assert record["file_sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+    assert store.damage(record["key"]) is None and store.damage(record["key"], verify=True) is None
+
+
+def test_a_truncated_dataset_is_broken_and_is_rerun(tmp_path, scene):
+    store = Store(tmp_path)
+    key = store.run(scene)["key"]
+    _truncate(store.path_for(key))
+    assert not store.is_complete(key)
+    record = store.record(key)
+    assert record["status"] == "broken" and "truncated or replaced" in record["error"]
+    assert [r["status"] for r in store.records()] == ["broken"]
+    with pytest.raises(StoreError, match="is not complete \\(broken: dataset .* bytes, its record says"):
+        store.open(key)
+    assert store.run(scene)["status"] == "complete"  # rerun, not skipped
+    assert store.is_complete(key)
+
+
+def test_a_missing_or_unreadable_dataset_is_broken(tmp_path, scene):
+    store = Store(tmp_path)
+    key = store.run(scene)["key"]
+    path = store.path_for(key)
+    size = path.stat().st_size
+    path.write_bytes(b"\0" * size)  # the recorded size, but not netCDF
+    assert store.record(key)["status"] == "broken" and "not readable as netCDF" in store.record(key)["error"]
+    path.unlink()
+    assert store.record(key)["status"] == "broken" and "is missing" in store.record(key)["error"]
+
+
+def test_verify_compares_the_checksum(tmp_path, scene):
+    store = Store(tmp_path)
+    key = store.run(scene)["key"]
+    path = store.path_for(key)
+    size = path.stat().st_size
+    with netCDF4.Dataset(path, "a") as nc:  # edited in place: same size, still opens; only the checksum sees it
+        nc["material_volume"][0] = 123.0
+    assert path.stat().st_size == size
+    assert Store(tmp_path).is_complete(key)
+    verified = Store(tmp_path, verify=True)
+    assert not verified.is_complete(key)
+    assert "SHA-256" in verified.record(key)["error"]
+
+
+def test_study_reruns_a_broken_run_and_report_lists_it(tmp_path, tiny_scene_file):
+    from conftest import run_cli
+
+    study = tmp_path / "tiny.toml"
+    study.write_text(tiny_scene_file.read_text() + '\n[sweep]\n"material.fill" = [0.3, 0.5]\n[store]\npath = "store"\n')
+    status, out, err = run_cli(["study", str(study), "--quiet", "--no-report"])
+    assert status == 0, err
+    store = Store(tmp_path / "store")
+    first = sorted(store.path.glob("*.nc"))[0]
+    _truncate(first)
+    status, out, err = run_cli(["report", str(study), "--no-images", "--out", str(tmp_path / "report")])
+    assert status == 0, err
+    assert "1 of 2 runs are not complete" in err
+    page = (tmp_path / "report" / "index.html").read_text()
+    assert "broken" in page and "truncated or replaced" in page
+    status, out, err = run_cli(["study", str(study), "--quiet", "--no-report"])
+    assert status == 0, err
+    assert "1 broken (its dataset is damaged; rerun)" in out and "ran 1 run" in out
+    assert all(store.is_complete(store.key(s)) for s in __import__("granlab.study").study.load_study(study).runs)
