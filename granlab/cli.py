@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shlex
 import sys
 import warnings
@@ -128,8 +129,9 @@ def _run(args, argv) -> int:
         _error(str(e) if isinstance(e, SceneError) else f"{args.scene}: {e}")
         return EXIT_USAGE
     out = Path(args.output) if args.output else Path.cwd() / f"{scene.name}.nc"
-    if not out.parent.is_dir():
-        _error(f"{out}: output directory {out.parent} does not exist")
+    problem = output_problem(out) or _memory_problem(scene)
+    if problem:
+        _error(problem)
         return EXIT_USAGE
 
     try:
@@ -169,6 +171,44 @@ def _run(args, argv) -> int:
         print(f"wrote {out.resolve()}")
         print(summary(ds))
     return 0
+
+
+def output_problem(out: Path) -> str | None:
+    """Why ``out`` cannot take the run's dataset, found before the run (one line), or None.
+
+    A temporary file is created beside ``out`` and removed: the dataset is written the
+    same way (:func:`granlab.dataset.write_dataset`), so a folder that takes it takes the
+    dataset.
+    """
+    import tempfile
+
+    if out.is_dir():
+        return f"{out}: -o: is a directory; name the dataset file, e.g. {out / 'run.nc'}"
+    parent = out.parent
+    if parent.exists() and not parent.is_dir():
+        return f"{out}: -o: {parent} is a file, not a folder"
+    if not parent.is_dir():
+        return f"{out}: -o: output directory {parent} does not exist"
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".probe", dir=parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        return f"{out}: -o: cannot write in {parent}: {e.strerror or e}"
+    return None
+
+
+def _memory_problem(scene) -> str | None:
+    """The study's memory check for this one run (before its first step), as one line, or None."""
+    from .study import Study, StudyError, check_memory
+
+    one = Study(name=scene.name, description="", path=Path(str(scene.source)), sweep={}, mode="product",
+                runs=[scene], store_path=Path.cwd())
+    try:
+        check_memory(one)
+    except StudyError as e:
+        return str(e)
+    return None
 
 
 # -- granlab study -------------------------------------------------------------------------

@@ -246,3 +246,66 @@ def test_the_default_solver_is_told_the_container(kind, convex):
     scene = load_scene("pyramid_diag", overrides=["grid.n=12", f"solver.kind={kind}"])
     run = build_run(scene)
     assert run.solver.multi_segment is (not convex)
+
+
+# -- checks before the first step ----------------------------------------------------------
+
+
+def _no_step(monkeypatch):
+    """Make any step a failure: a refusal must come before the run."""
+    import granlab.simulation
+
+    def boom(*args, **kwargs):
+        raise AssertionError("the run started")
+
+    monkeypatch.setattr(granlab.simulation, "run_scene", boom)
+
+
+def test_an_existing_directory_as_output_is_refused_before_the_run(tmp_path, tiny_scene_file, monkeypatch):
+    _no_step(monkeypatch)
+    folder = tmp_path / "results"
+    folder.mkdir()
+    status, _, stderr = run_cli(["run", str(tiny_scene_file), "-q", "-o", str(folder)])
+    assert status == 2
+    assert stderr == f"granlab: error: {folder}: -o: is a directory; name the dataset file, e.g. {folder / 'run.nc'}\n"
+
+
+def test_an_output_under_a_file_is_refused_before_the_run(tmp_path, tiny_scene_file, monkeypatch):
+    _no_step(monkeypatch)
+    (tmp_path / "notes.txt").write_text("a file")
+    out = tmp_path / "notes.txt" / "run.nc"
+    status, _, stderr = run_cli(["run", str(tiny_scene_file), "-q", "-o", str(out)])
+    assert status == 2
+    assert stderr == f"granlab: error: {out}: -o: {tmp_path / 'notes.txt'} is a file, not a folder\n"
+
+
+def test_an_unwritable_output_folder_is_refused_before_the_run(tmp_path, tiny_scene_file, monkeypatch):
+    import tempfile
+
+    _no_step(monkeypatch)
+
+    def denied(*args, **kwargs):  # root writes through chmod, so the refusal is simulated at the probe
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(tempfile, "mkstemp", denied)
+    out = tmp_path / "run.nc"
+    status, _, stderr = run_cli(["run", str(tiny_scene_file), "-q", "-o", str(out)])
+    assert status == 2
+    assert stderr == f"granlab: error: {out}: -o: cannot write in {tmp_path}: Permission denied\n"
+    assert list(tmp_path.iterdir()) == [tiny_scene_file]  # the probe leaves nothing
+
+
+def test_the_probe_file_is_removed(tmp_path, tiny_scene_file):
+    from granlab.cli import output_problem
+
+    assert output_problem(tmp_path / "run.nc") is None
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny.toml"]
+
+
+def test_a_run_too_large_for_memory_is_refused_before_the_run(tmp_path, tiny_scene_file, monkeypatch):
+    _no_step(monkeypatch)
+    status, _, stderr = run_cli(["run", str(tiny_scene_file), "--set", "grid.n=100000", "-q",
+                                 "-o", str(tmp_path / "big.nc")])
+    assert status == 2
+    assert stderr.startswith(f"granlab: error: {tiny_scene_file}: grid.n: too large for this machine's memory:")
+    assert "allowed here: grid.n <= " in stderr and stderr.count("\n") == 1 and "Traceback" not in stderr
