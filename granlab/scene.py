@@ -8,7 +8,8 @@ A scene has six sections; every key has a default except ``container.kind``::
                   revolutions = 1, steps_per_revolution = 1200
     [grid]        n = 60 (cells along the container's longest side)
     [solver]      kind = DEFAULT_SOLVER, then the solver's options (tolerances, ...)
-    [output]      every = 10 (keep a fill snapshot every that many steps, plus first and last)
+    [output]      every = about a twelfth of steps_per_revolution (keep a fill snapshot every
+                  that many steps, plus first and last; see default_snapshot_spacing)
 
 Containers, schedules and solvers are looked up by ``kind`` in the plugin registry
 (:mod:`granlab.plugins`), and their keys are checked against the parameters each one
@@ -58,8 +59,23 @@ SECTIONS = ("container", "material", "rotation", "grid", "solver", "output")
 DEFAULTS = {
     "material": {"gamma": 0.7, "fill": 0.5},
     "grid": {"n": 60},
-    "output": {"every": 10},
 }
+
+#: fill snapshots a revolution when ``output.every`` is not given (one every 30 degrees)
+SNAPSHOTS_PER_REVOLUTION = 12
+
+
+def default_snapshot_spacing(steps_per_revolution: int, per_revolution: int = SNAPSHOTS_PER_REVOLUTION) -> int:
+    """``output.every`` when the scene gives none: at least ``per_revolution`` snapshots a revolution.
+
+    The largest divisor of ``steps_per_revolution`` that is at most
+    ``steps_per_revolution / per_revolution``: a divisor, so that snapshots fall at the
+    same phases every revolution and a snapshot one period earlier exists for each one
+    (the periodicity diagnostic compares such pairs); 1200 steps give 100, 120 give 10,
+    24 give 2, fewer than 24 give 1.
+    """
+    target = max(1, steps_per_revolution // per_revolution)
+    return next(d for d in range(target, 0, -1) if steps_per_revolution % d == 0)
 
 
 
@@ -336,7 +352,7 @@ class _Checker:
         schedule, rotation = self.rotation(self.table(raw, "rotation"))
         grid = self.grid(self.table(raw, "grid"))
         solver = self.solver(self.table(raw, "solver"))
-        output = self.output(self.table(raw, "output"))
+        output = self.output(self.table(raw, "output"), rotation["steps_per_revolution"])
         config = {
             "container": container_cfg,
             "material": material,
@@ -441,9 +457,10 @@ class _Checker:
         self.unknown("grid", table, DEFAULTS["grid"])
         return {"n": self.integer("grid.n", table.get("n", DEFAULTS["grid"]["n"]), 4)}
 
-    def output(self, table: dict) -> dict:
-        self.unknown("output", table, DEFAULTS["output"])
-        return {"every": self.integer("output.every", table.get("every", DEFAULTS["output"]["every"]), 1)}
+    def output(self, table: dict, steps_per_revolution: int) -> dict:
+        self.unknown("output", table, ["every"])
+        every = table.get("every", default_snapshot_spacing(steps_per_revolution))
+        return {"every": self.integer("output.every", every, 1)}
 
     def solver(self, table: dict) -> dict:
         reg = registry()

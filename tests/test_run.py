@@ -309,3 +309,19 @@ def test_a_run_too_large_for_memory_is_refused_before_the_run(tmp_path, tiny_sce
     assert status == 2
     assert stderr.startswith(f"granlab: error: {tiny_scene_file}: grid.n: too large for this machine's memory:")
     assert "allowed here: grid.n <= " in stderr and stderr.count("\n") == 1 and "Traceback" not in stderr
+
+
+@pytest.mark.slow
+def test_the_readme_first_command_shows_periodicity(tmp_path):
+    """README's first command: enough snapshots (12 a revolution by default) and revolutions for a verdict."""
+    from granlab import diagnostics
+
+    out = tmp_path / "pyramid_diag.nc"
+    status, _, stderr = run_cli(["run", "pyramid_diag", "--set", "grid.n=12", "--set", "rotation.steps_per_revolution=24",
+                                 "--set", "rotation.revolutions=3", "-q", "-o", str(out)])
+    assert status == 0, stderr
+    with xr.open_dataset(out) as ds:
+        ds.load()
+    assert list(ds.frame.values) == list(range(0, 73, 2))
+    verdict = diagnostics.diagnose(ds).summary()["verdict"]
+    assert verdict.startswith("periodic after 1 revolution"), verdict

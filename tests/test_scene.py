@@ -144,7 +144,7 @@ def test_defaults_of_a_minimal_scene():
         },
         "grid": {"n": 60},
         "solver": {"kind": DEFAULT_SOLVER, **auto_defaults},
-        "output": {"every": 10},
+        "output": {"every": 100},  # 12 snapshots a revolution
     }
     assert scene.n_steps == 1200
     assert scene.solver_options == auto_defaults
@@ -253,3 +253,19 @@ def test_no_subcommand_prints_help():
     status, _, stderr = run_cli([])
     assert status == 2
     assert "run" in stderr
+
+
+@pytest.mark.parametrize("steps, every", [(1200, 100), (120, 10), (24, 2), (100, 5), (97, 1), (12, 1), (7, 1)])
+def test_default_snapshot_spacing_divides_the_revolution(steps, every):
+    from granlab.scene import default_snapshot_spacing
+
+    assert default_snapshot_spacing(steps) == every
+    assert steps % every == 0 and steps // every >= min(12, steps)
+
+
+def test_embedded_scenes_keep_12_snapshots_a_revolution_at_any_step():
+    scene = load_scene("pyramid_diag", overrides=["rotation.steps_per_revolution=120", "rotation.revolutions=1"])
+    assert scene.output_every == 10
+    assert load_scene("pyramid_diag").output_every == 100
+    assert load_scene("cone", overrides=["rotation.steps_per_revolution=24"]).output_every == 2
+    assert load_scene("pyramid_diag", overrides=["output.every=7"]).output_every == 7
