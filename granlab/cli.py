@@ -2,10 +2,11 @@
 
 ::
 
-    granlab run SCENE [-o OUT.nc] [--set KEY=VALUE ...] [--quiet]
+    granlab --version
+    granlab run SCENE [-o OUT.nc] [--set KEY=VALUE ...] [--quiet] [--progress auto|always|never] [--json]
     granlab plugins [--json]
     granlab study FILE.toml [--store DIR] [--force] [--dry-run] [--jobs N] [--scheduler [ADDRESS]]
-                  [--no-report] [--set KEY=VALUE ...] [--quiet]
+                  [--no-report] [--verify] [--set KEY=VALUE ...] [--quiet] [--progress auto|always|never]
     granlab report FILE.toml [--store DIR] [--out DIR] [--no-images] [--set KEY=VALUE ...]
     granlab export RUN.nc --vtk DIR
     granlab bench FILE.toml [--store DIR] [--out DIR] [--set KEY=VALUE ...]
@@ -30,7 +31,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from . import plugins
+from . import __version__, plugins
 from .containers import ContainerError
 from .schedules import ScheduleError
 from .scene import SceneError, embedded_scenes, load_scene
@@ -45,6 +46,7 @@ def _parser() -> argparse.ArgumentParser:
         prog="granlab",
         description="Granular flow in slowly rotating containers (Elperin & Vikhansky 2002).",
     )
+    parser.add_argument("--version", action="version", version=f"granlab {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     run = sub.add_parser(
         "run",
@@ -63,6 +65,10 @@ def _parser() -> argparse.ArgumentParser:
         help="override a scene key, e.g. --set grid.n=24 (VALUE is a TOML value); repeatable",
     )
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no summary")
+    _progress_option(run)
+    run.add_argument("--json", action="store_true",
+                     help="print the summary as one line of JSON (the dataset's path, steps, wall time, mass drift, "
+                     "solver effort) instead of the text lines")
     listing = sub.add_parser(
         "plugins",
         help="list containers, schedules and solvers, who provides each, and their parameters",
@@ -74,6 +80,24 @@ def _parser() -> argparse.ArgumentParser:
     _report_parsers(sub)
     _bench_parsers(sub)
     return parser
+
+
+PROGRESS_CHOICES = ("auto", "always", "never")
+
+
+def _progress_option(parser) -> None:
+    parser.add_argument("--progress", choices=PROGRESS_CHOICES, default="auto",
+                        help="progress bars on stderr: auto (the default) draws them only when stderr is a terminal")
+
+
+def show_progress(args) -> bool:
+    """Whether to draw progress bars: ``--progress`` (auto: only on a terminal), and never with ``--quiet``."""
+    if getattr(args, "quiet", False) or args.progress == "never":
+        return False
+    if args.progress == "always":
+        return True
+    isatty = getattr(sys.stderr, "isatty", None)
+    return bool(isatty and isatty())
 
 
 def main(argv=None) -> int:
@@ -138,7 +162,7 @@ def _run(args, argv) -> int:
         with warnings.catch_warnings():
             # the run's summary is printed below from the dataset, not as a Python warning
             warnings.simplefilter("ignore", SolverWarningSummary)
-            ds = run_scene(scene, progress=not args.quiet)
+            ds = run_scene(scene, progress=show_progress(args))
     except SceneError as e:
         _error(str(e))
         return EXIT_USAGE
@@ -167,7 +191,9 @@ def _run(args, argv) -> int:
             f"({int((~ds.solver_converged).sum())} did not converge); first at {ds.attrs['solver_first_warning']}",
             file=sys.stderr,
         )
-    if not args.quiet:
+    if args.json:
+        print(json.dumps({"output": str(out.resolve()), **summary_fields(ds)}, allow_nan=False))
+    elif not args.quiet:
         print(f"wrote {out.resolve()}")
         print(summary(ds))
     return 0
@@ -236,6 +262,7 @@ def _study_parser(sub) -> None:
     study.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
                        help="override a scene key of every run, e.g. --set grid.n=24; repeatable")
     study.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    _progress_option(study)
 
 
 def _positive_int(text: str) -> int:
@@ -300,7 +327,7 @@ def _study(args) -> int:
     print(f"running {todo} run{'s' if todo != 1 else ''}{how}; {total - todo} already in the store{rerun}", flush=True)
     try:
         outcome = run_study(study, store, force=args.force, jobs=args.jobs, scheduler=args.scheduler,
-                            progress=not args.quiet, echo=lambda line: print("  " + line, flush=True))
+                            progress=show_progress(args), echo=lambda line: print("  " + line, flush=True))
     except (StudyError, StoreError) as e:
         _error(str(e))
         return EXIT_USAGE
@@ -545,19 +572,36 @@ def _plugins(args) -> int:
     return 0
 
 
-def summary(ds) -> str:
-    """One line: steps, wall time, mass drift, solver effort."""
+def summary_fields(ds) -> dict:
+    """The run's summary as plain values: steps, revolutions, wall time (s), relative mass drift, solver effort."""
     volume = ds.material_volume.values
     drift = float(abs(volume - volume[0]).max() / volume[0]) if volume[0] > 0 else 0.0
     iterations = ds.solver_iterations.values[1:]
     steps = int(ds.attrs["n_steps"])
-    revolutions = steps / int(ds.attrs["steps_per_revolution"])
-    wall = float(ds.attrs["setup_seconds"]) + float(ds.attrs["loop_seconds"])
-    unconverged = int((~ds.solver_converged.values).sum())
+    return {
+        "steps": steps,
+        "revolutions": steps / int(ds.attrs["steps_per_revolution"]),
+        "wall_seconds": float(ds.attrs["setup_seconds"]) + float(ds.attrs["loop_seconds"]),
+        "setup_seconds": float(ds.attrs["setup_seconds"]),
+        "loop_seconds": float(ds.attrs["loop_seconds"]),
+        "mass_drift": drift,
+        "solver": str(ds.attrs.get("solver", "")),
+        "solver_iterations": int(iterations.sum()),
+        "solver_iterations_mean": float(iterations.mean()) if len(iterations) else 0.0,
+        "solver_iterations_max": int(iterations.max()) if len(iterations) else 0,
+        "unconverged_steps": int((~ds.solver_converged.values.astype(bool)).sum()),
+        "solver_warning_steps": int(ds.attrs.get("solver_warning_steps", 0)),
+        "snapshots": int(ds.sizes["frame"]),
+    }
+
+
+def summary(ds) -> str:
+    """One line: steps, wall time, mass drift, solver effort."""
+    f = summary_fields(ds)
     return (
-        f"{steps} steps ({revolutions:g} rev) in {wall:.1f} s; mass drift {drift:.1e} (relative); "
-        f"solver iterations {int(iterations.sum())} total, {iterations.mean():.0f} mean, "
-        f"{int(iterations.max()) if len(iterations) else 0} max per step; {unconverged} steps unconverged"
+        f"{f['steps']} steps ({f['revolutions']:g} rev) in {f['wall_seconds']:.1f} s; mass drift {f['mass_drift']:.1e} "
+        f"(relative); solver iterations {f['solver_iterations']} total, {f['solver_iterations_mean']:.0f} mean, "
+        f"{f['solver_iterations_max']} max per step; {f['unconverged_steps']} steps unconverged"
     )
 
 

@@ -78,5 +78,5 @@ def tiny_run(tmp_path_factory):
     scene_path = folder / "tiny.toml"
     scene_path.write_text(TINY_SCENE_TOML)
     out = folder / "tiny_out.nc"
-    status, stdout, stderr = run_cli(["run", str(scene_path), "-o", str(out)])
+    status, stdout, stderr = run_cli(["run", str(scene_path), "--progress", "always", "-o", str(out)])
     return out, scene_path, status, stdout, stderr

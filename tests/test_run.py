@@ -178,7 +178,7 @@ def test_embedded_scene_runs_with_overrides(tmp_path):
     assert status == 0, stderr
     with xr.open_dataset(out) as ds:
         assert ds.attrs["scene_source"] == "cone"
-        assert list(ds.frame.values) == [0, 3]
+        assert list(ds.frame.values) == [0, 1, 2, 3]  # 12 snapshots a revolution by default: every step at 12
 
 
 def test_run_scene_from_a_dict_touches_no_file(tmp_path, tiny_scene_dict, monkeypatch):
@@ -325,3 +325,65 @@ def test_the_readme_first_command_shows_periodicity(tmp_path):
     assert list(ds.frame.values) == list(range(0, 73, 2))
     verdict = diagnostics.diagnose(ds).summary()["verdict"]
     assert verdict.startswith("periodic after 1 revolution"), verdict
+
+
+# -- version, progress, JSON -----------------------------------------------------------------
+
+
+def test_version(capsys):
+    from granlab import cli
+
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out == f"granlab {__version__}\n"
+
+
+def test_progress_bar_only_on_a_terminal_unless_asked(tmp_path, tiny_scene_file):
+    args = ["run", str(tiny_scene_file), "--set", "rotation.revolutions=0.25"]
+    status, _, stderr = run_cli(args + ["-o", str(tmp_path / "a.nc")])  # stderr is a StringIO, not a terminal
+    assert status == 0 and "steps" not in stderr and stderr == ""
+    status, _, stderr = run_cli(args + ["--progress", "always", "-o", str(tmp_path / "b.nc")])
+    assert status == 0 and "3/3 steps" in stderr
+    status, _, stderr = run_cli(args + ["--progress", "never", "-o", str(tmp_path / "c.nc")])
+    assert status == 0 and stderr == ""
+
+
+def test_progress_auto_follows_isatty():
+    import argparse
+    import io
+
+    from granlab.cli import show_progress
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    import sys
+
+    saved = sys.stderr
+    try:
+        sys.stderr = Terminal()
+        assert show_progress(argparse.Namespace(progress="auto", quiet=False))
+        assert not show_progress(argparse.Namespace(progress="auto", quiet=True))
+        sys.stderr = io.StringIO()
+        assert not show_progress(argparse.Namespace(progress="auto", quiet=False))
+        assert show_progress(argparse.Namespace(progress="always", quiet=False))
+    finally:
+        sys.stderr = saved
+
+
+def test_run_json_prints_the_summary_as_one_json_line(tmp_path, tiny_scene_file):
+    out = tmp_path / "j.nc"
+    status, stdout, stderr = run_cli(["run", str(tiny_scene_file), "--json", "-o", str(out)])
+    assert status == 0, stderr
+    assert stdout.count("\n") == 1
+    summary = json.loads(stdout)
+    assert summary["output"] == str(out.resolve())
+    assert summary["steps"] == N_STEPS and summary["revolutions"] == 0.5 and summary["snapshots"] == len(FRAMES)
+    with xr.open_dataset(out) as ds:
+        volume = ds.material_volume.values
+        assert summary["mass_drift"] == pytest.approx(abs(volume - volume[0]).max() / volume[0], abs=1e-18)
+        assert summary["solver_iterations"] == int(ds.solver_iterations.sum())
+        assert summary["unconverged_steps"] == int((~ds.solver_converged.values).sum())
+        assert summary["wall_seconds"] == pytest.approx(ds.attrs["setup_seconds"] + ds.attrs["loop_seconds"])

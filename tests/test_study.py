@@ -294,11 +294,14 @@ def test_dry_run_run_skip_force_and_resume(tmp_path):
 
 def test_progress_is_shown_for_the_study_and_each_run(tmp_path):
     path = write(tmp_path, BASE + SWEEP)
-    status, out, err = run_cli(["study", str(path), "--store", str(tmp_path / "s"), "--no-report"])
+    status, out, err = run_cli(["study", str(path), "--store", str(tmp_path / "s"), "--no-report",
+                                "--progress", "always"])
     assert status == 0
     assert "study tiny: 2/2 runs" in err  # the study bar: runs done / total, [elapsed<remaining]
     assert "tiny_1: 100%" in err and "6/6 steps" in err  # each run's step bar
     assert "done     " in out
+    status, out, err = run_cli(["study", str(path), "--store", str(tmp_path / "t"), "--no-report"])
+    assert status == 0 and err == ""  # stderr is no terminal here: no bars by default
 
 
 def test_failed_run_is_recorded_and_the_study_goes_on(tmp_path):
