@@ -11,6 +11,12 @@ volume), ``orientation(time, row, col)`` (container frame to lab frame, lab z up
 ``solver_iterations``, ``solver_residual``, ``solver_converged``, ``wall_seconds``.
 Step 0 holds zeros for the solver's quantities.
 
+CF-1.10 metadata: ``time`` is the rotation angle (``rad``, no ``axis = "T"``: it is an
+angle; with omega = 1 it equals the time in units of 1/omega), ``solver_converged`` is a
+flag variable (``flag_values`` 0, 1; ``flag_meanings``), coordinates have no
+``_FillValue``.  No variable has a CF standard name: none of the CF table's names
+describes a container-frame coordinate, a fill fraction or a solver's effort.
+
 Lengths are in the scene's length unit, written ``m``; energies take rho g = 1, so they
 are volumes times heights (``m4``).  The potential energy is ``sum fill h^3 (r . up)``,
 heights measured from the container-frame origin (``rotation.origin`` only places the
@@ -85,8 +91,17 @@ STEP_VARIABLES = {
     "moved_volume": ("m3", "volume of material that changed cell in the step"),
     "solver_iterations": ("1", "solver iterations of the step"),
     "solver_residual": ("1", "solver residual: largest optimality violation relative to its tolerance"),
-    "solver_converged": ("1", "whether the solver met its tolerances in the step"),
+    "solver_converged": (None, "whether the solver met its tolerances in the step"),
     "wall_seconds": ("s", "wall-clock time of the solver step"),
+}
+
+
+#: the ``time`` coordinate's long name: an angle, so its units are ``rad`` and it carries no time axis
+ROTATION_ANGLE = "rotation angle of the container since the start (the time in units of 1/omega)"
+
+#: flag variables (CF 3.5): values as stored (a bool is written as a byte) and their meanings
+FLAGS = {
+    "solver_converged": {"flag_values": np.array([0, 1], dtype=np.int8), "flag_meanings": "not_converged converged"},
 }
 
 
@@ -129,10 +144,10 @@ def build_dataset(scene, grid, open_frac, records: StepRecords, snapshot_steps, 
     """Assemble the run dataset from a finished loop's records and snapshots."""
     frame_steps = np.asarray(snapshot_steps, dtype=np.int32)
     coords = {
-        "time": ("time", records.time, {"units": "rad", "long_name": "rotation angle (time with omega = 1)", "axis": "T"}),
-        "x": ("x", grid.axis("x"), {"units": "m", "long_name": "cell centre x, container frame", "axis": "X"}),
-        "y": ("y", grid.axis("y"), {"units": "m", "long_name": "cell centre y, container frame", "axis": "Y"}),
-        "z": ("z", grid.axis("z"), {"units": "m", "long_name": "cell centre z, container frame", "axis": "Z"}),
+        "time": ("time", records.time, {"units": "rad", "long_name": ROTATION_ANGLE}),
+        "x": ("x", grid.axis("x"), {"units": "m", "long_name": "cell centre x, container frame"}),
+        "y": ("y", grid.axis("y"), {"units": "m", "long_name": "cell centre y, container frame"}),
+        "z": ("z", grid.axis("z"), {"units": "m", "long_name": "cell centre z, container frame"}),
         "frame": ("frame", frame_steps, {"units": "1", "long_name": "step number of the fill snapshot"}),
         "frame_time": ("frame", records.time[frame_steps], {"units": "rad", "long_name": "rotation angle of the fill snapshot"}),
         "component": ("component", np.array(["x", "y", "z"]), {"long_name": "vector component, container frame"}),
@@ -160,7 +175,8 @@ def build_dataset(scene, grid, open_frac, records: StepRecords, snapshot_steps, 
         ),
     }
     for name, (units, long_name) in STEP_VARIABLES.items():
-        data[name] = ("time", getattr(records, name), {"units": units, "long_name": long_name})
+        attrs = {"units": units, "long_name": long_name} if units is not None else {"long_name": long_name}
+        data[name] = ("time", getattr(records, name), {**attrs, **FLAGS.get(name, {})})
 
     created = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
     attrs = {
@@ -197,7 +213,7 @@ def write_dataset(ds: xr.Dataset, path) -> Path:
     """
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
-    encoding = {}
+    encoding = {name: {"_FillValue": None} for name in ds.coords}  # CF 2.5.1: no fill value on coordinates
     for name in ("fill", "open_fraction"):
         if name in ds:
             var = ds[name]

@@ -64,8 +64,8 @@ def test_dimensions_and_coordinates(ds, tiny_run):
     np.testing.assert_allclose(ds.time, 2 * math.pi * np.arange(N_STEPS + 1) / 12)
     for name in "xyz":
         np.testing.assert_allclose(ds[name], grid.axis(name))
-        assert ds[name].attrs["axis"] == name.upper()
-    assert ds.time.attrs["axis"] == "T" and ds.time.attrs["units"] == "rad"
+        assert "axis" not in ds[name].attrs  # container frame: not the lab's vertical, no CF axis (test_cf.py)
+    assert "axis" not in ds.time.attrs and ds.time.attrs["units"] == "rad"  # an angle, not a time axis
     assert list(ds.frame.values) == FRAMES  # first and last kept
     np.testing.assert_allclose(ds.frame_time, ds.time.values[FRAMES])
     assert ds.frame_time.dims == ("frame",)
@@ -94,7 +94,7 @@ def test_cf_attributes(ds):
     assert "granlab run" in ds.attrs["history"]
     for name, var in ds.variables.items():
         assert var.attrs.get("long_name"), name
-        if var.dtype.kind in "fiub":
+        if var.dtype.kind in "fiub" and "flag_values" not in var.attrs:  # a flag variable has no units (CF 3.5)
             assert "units" in var.attrs, name
     units = {name: ds[name].attrs["units"] for name in ("material_volume", "potential_energy", "dissipation",
                                                         "wall_seconds", "fill", "open_fraction")}
