@@ -7,6 +7,7 @@
     granlab plugins [--json]
     granlab study FILE.toml [--store DIR] [--force] [--dry-run] [--jobs N] [--scheduler [ADDRESS]]
                   [--no-report] [--verify] [--set KEY=VALUE ...] [--quiet] [--progress auto|always|never]
+    granlab store ls|show|verify|rm STORE [KEY ...] [--yes]
     granlab report FILE.toml [--store DIR] [--out DIR] [--no-images] [--set KEY=VALUE ...]
     granlab export RUN.nc --vtk DIR
     granlab bench FILE.toml [--store DIR] [--out DIR] [--set KEY=VALUE ...]
@@ -31,7 +32,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from . import __version__, plugins
+from . import __version__, plugins, store_command
 from .containers import ContainerError
 from .schedules import ScheduleError
 from .scene import SceneError, embedded_scenes, load_scene
@@ -77,6 +78,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     listing.add_argument("--json", action="store_true", help="print the listing as JSON")
     _study_parser(sub)
+    store_command.add_parser(sub)
     _report_parsers(sub)
     _bench_parsers(sub)
     return parser
@@ -118,6 +120,8 @@ def main(argv=None) -> int:
         return _plugins(args)
     if args.command == "study":
         return _study(args)
+    if args.command == "store":
+        return store_command.main(args)
     if args.command == "report":
         return _report(args)
     if args.command == "export":

@@ -232,7 +232,33 @@ class Store:
             os.close(fd)  # closing drops the lock if we got it
         return False
 
+    def find(self, prefix: str) -> str:
+        """The key that starts with ``prefix`` (at least 4 hex digits); StoreError when none or several do."""
+        prefix = prefix.strip().lower()
+        if len(prefix) < 4 or any(c not in "0123456789abcdef" for c in prefix):
+            raise StoreError(f"{self.path}: {prefix!r} is not a run key (the hex digits of a key, 4 or more)")
+        keys = sorted(p.stem for p in self.path.glob(f"{prefix}*.json")) if self.path.is_dir() else []
+        if not keys:
+            raise StoreError(f"{self.path}: no run with a key starting {prefix}")
+        if len(keys) > 1:
+            raise StoreError(f"{self.path}: {len(keys)} runs have keys starting {prefix} ({', '.join(keys)}); "
+                             "give more digits")
+        return keys[0]
+
     # -- writing ---------------------------------------------------------------------
+
+    def remove(self, key: str) -> bool:
+        """Remove the run ``key`` (dataset, record, lock); False, removing nothing, when another process holds it."""
+        with self.lock(key, wait=False) as held:
+            if not held:
+                return False
+            self._remove_leftovers(key)
+            for path in (self.path_for(key), self.record_path(key)):
+                with contextlib.suppress(FileNotFoundError):
+                    path.unlink()
+        with contextlib.suppress(FileNotFoundError):
+            self._lock_path(key).unlink()
+        return True
 
     def _ensure(self) -> None:
         if self.path.exists() and not self.path.is_dir():

@@ -245,3 +245,101 @@ def test_study_reruns_a_broken_run_and_report_lists_it(tmp_path, tiny_scene_file
     assert status == 0, err
     assert "1 broken (its dataset is damaged; rerun)" in out and "ran 1 run" in out
     assert all(store.is_complete(store.key(s)) for s in __import__("granlab.study").study.load_study(study).runs)
+
+
+# -- granlab store ----------------------------------------------------------------------------
+
+
+@pytest.fixture
+def two_runs(tmp_path, tiny_scene_file):
+    from conftest import run_cli
+
+    study = tmp_path / "pair.toml"
+    study.write_text(tiny_scene_file.read_text() + '\n[sweep]\n"material.fill" = [0.3, 0.5]\n[store]\npath = "store"\n')
+    status, _, err = run_cli(["study", str(study), "--quiet", "--no-report"])
+    assert status == 0, err
+    store = Store(tmp_path / "store")
+    return store, sorted(store.records(), key=lambda r: r["name"])
+
+
+def test_store_ls_lists_runs_with_keys_status_size_and_scene(two_runs):
+    from conftest import run_cli
+
+    store, records = two_runs
+    status, out, err = run_cli(["store", "ls", str(store.path)])
+    assert status == 0, err
+    lines = out.splitlines()
+    assert lines[0].startswith(f"{records[0]['key']}  complete") and "pair_1 [material.fill=0.3]" in lines[0]
+    assert "cylinder n=8 0.5 rev x 12 steps alg2 fill=0.3" in lines[0]
+    assert lines[-1].startswith(f"2 runs in {store.path}: 2 complete; ")
+    status, out, _ = run_cli(["store", "ls", str(store.path), "--json"])
+    assert [r["key"] for r in json.loads(out)] == [r["key"] for r in records]  # by study and name, like the lines
+
+
+def test_store_show_takes_a_key_prefix(two_runs):
+    from conftest import run_cli
+
+    store, records = two_runs
+    key = records[1]["key"]
+    status, out, err = run_cli(["store", "show", str(store.path), key[:6]])
+    assert status == 0, err
+    assert f"key                {key}" in out and "status             complete" in out
+    assert f"file_sha256        {records[1]['file_sha256']}" in out and "dataset" in out
+    status, _, err = run_cli(["store", "show", str(store.path), "ffffffff"])
+    assert status == 2 and err == f"granlab: error: {store.path}: no run with a key starting ffffffff\n"
+
+
+def test_store_verify_finds_a_changed_dataset(two_runs):
+    from conftest import run_cli
+
+    store, records = two_runs
+    status, out, _ = run_cli(["store", "verify", str(store.path)])
+    assert status == 0 and out.splitlines()[-1] == f"verified 2 datasets in {store.path}: 2 ok, 0 broken"
+    with netCDF4.Dataset(store.path_for(records[0]["key"]), "a") as nc:
+        nc["material_volume"][0] = 1.0  # same size: only the checksum tells
+    status, out, _ = run_cli(["store", "verify", str(store.path)])
+    assert status == 1
+    assert f"BROKEN  {records[0]['key']}  pair_1: dataset" in out and "SHA-256" in out
+    assert "1 ok, 1 broken" in out
+
+
+def test_store_rm_asks_or_takes_yes(two_runs, monkeypatch):
+    import io
+
+    from conftest import run_cli
+
+    store, records = two_runs
+    key = records[0]["key"]
+    status, _, err = run_cli(["store", "rm", str(store.path), key[:8]])  # stdin is no terminal: refuse
+    assert status == 2 and "give --yes to confirm" in err and store.is_complete(key)
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    monkeypatch.setattr("sys.stdin", Terminal("n\n"))
+    status, out, _ = run_cli(["store", "rm", str(store.path), key])
+    assert status == 0 and "nothing removed" in out and store.is_complete(key)
+    monkeypatch.setattr("sys.stdin", Terminal("y\n"))
+    status, out, _ = run_cli(["store", "rm", str(store.path), key])
+    assert status == 0 and f"removed 1 run from {store.path}" in out
+    assert store.record(key) is None and not store.path_for(key).exists()
+    assert store.is_complete(records[1]["key"])  # the other run is untouched
+
+
+def test_store_rm_by_status(two_runs):
+    from conftest import run_cli
+
+    store, records = two_runs
+    path = store.path_for(records[1]["key"])
+    path.write_bytes(path.read_bytes()[:100])
+    status, out, err = run_cli(["store", "rm", str(store.path), "--status", "broken", "--yes"])
+    assert status == 0, err
+    assert [r["key"] for r in store.records()] == [records[0]["key"]]
+
+
+def test_store_command_on_a_missing_folder_is_one_line(tmp_path):
+    from conftest import run_cli
+
+    status, _, err = run_cli(["store", "ls", str(tmp_path / "none")])
+    assert status == 2 and err == f"granlab: error: {tmp_path / 'none'}: not a result store folder (no such folder)\n"
