@@ -132,3 +132,18 @@ def test_bad_sources_are_one_clear_error(product, tmp_path):
         granlab.records(tmp_path / "empty")
     with pytest.raises(ResultsError, match="no runs of study 'other'"):
         granlab.open_study(product.parent / "store", study="other")
+
+
+def test_a_linked_key_is_one_dimension_and_unequal_steps_keep_time_per_run(tmp_path):
+    path = _study(tmp_path, '[sweep]\n"rotation.steps_per_revolution, output.every" = [[12, 3], [24, 6]]\n'
+                            '"material.fill" = [0.3, 0.5]\n', "linked")
+    status, _, err = run_cli(["study", str(path), "-q", "--no-report"])
+    assert status == 0, err
+    ds = granlab.open_study(path, diagnostics=False)
+    assert ds.material_volume.dims == ("rotation.steps_per_revolution", "material.fill", "step")
+    assert list(ds["output.every"].values) == [3, 6] and ds["output.every"].dims == ("rotation.steps_per_revolution",)
+    assert ds.sizes["step"] == 13  # half a revolution of 24 steps; the 12-step runs are padded
+    assert ds.time.dims == ("rotation.steps_per_revolution", "material.fill", "step")
+    short = ds.sel({"rotation.steps_per_revolution": 12, "material.fill": 0.3})
+    assert np.isfinite(short.material_volume[:7]).all() and np.isnan(short.material_volume[7:]).all()
+    np.testing.assert_allclose(short.time[:7], np.pi * np.arange(7) / 6)
