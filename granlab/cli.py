@@ -262,7 +262,7 @@ def _study_parser(sub) -> None:
                        "without ADDRESS, to a local dask cluster of --jobs workers")
     study.add_argument("--no-report", action="store_true", help="do not write the report at the end")
     study.add_argument("--verify", action="store_true",
-                       help="check every stored dataset against its recorded SHA-256 (default: its size and header)")
+                       help="check every stored dataset against its recorded SHA-256 (default: its size and netCDF signature)")
     study.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
                        help="override a scene key of every run, e.g. --set grid.n=24; repeatable")
     study.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
@@ -386,7 +386,7 @@ def _report_parsers(sub) -> None:
     report.add_argument("--out", metavar="DIR", help="report folder (default: reports/<study name> here)")
     report.add_argument("--no-images", action="store_true", help="no 3-D pictures or GIF (the plots are still drawn)")
     report.add_argument("--verify", action="store_true",
-                        help="check every stored dataset against its recorded SHA-256 (default: its size and header)")
+                        help="check every stored dataset against its recorded SHA-256 (default: its size and netCDF signature)")
     report.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
                         help="the same --set overrides the study was run with; repeatable")
     export = sub.add_parser(
@@ -437,7 +437,7 @@ def _report(args) -> int:
     missing = sum(not store.is_complete(k) for k in keys)
     if missing:
         print(f"granlab: warning: {missing} of {len(keys)} runs are not complete in {store.path}; "
-              "the report lists them as missing", file=sys.stderr)
+              "the report lists each with its status (missing, failed, broken)", file=sys.stderr)
     print(f"report: {out / 'index.html'}")
     return 0
 

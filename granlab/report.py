@@ -163,7 +163,7 @@ def _build(study, store, folder: Path, images: bool, images_note: str, progress)
         try:
             ds.load()
             entry.update(report_run(ds, folder / entry["dir"], images))
-        except OSError as e:
+        except (OSError, RuntimeError) as e:  # netCDF4's HDF errors
             entry["status"] = f"broken ({store.path_for(key).name} cannot be read: {e})"
             runs.append(entry)
             continue

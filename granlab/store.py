@@ -29,12 +29,13 @@ the dataset to a temporary name and renames it into place, and only then records
 as ``interrupted``.  Nothing is created until the first run is written.
 
 **A damaged dataset is never trusted.**  :meth:`Store.is_complete` is true only for a run
-whose record says ``complete`` and whose dataset exists, has the recorded size and opens
-as netCDF (and, for a store opened with ``verify=True``, has the recorded SHA-256).  A
+whose record says ``complete`` and whose dataset exists, has the recorded size and starts
+with a netCDF signature (and, for a store opened with ``verify=True``, has the recorded
+SHA-256).  A
 run that fails one of these reads ``broken`` (with ``error`` saying why) in
 :meth:`Store.record` and :meth:`Store.records`; a study reruns it and a report lists it
-as broken.  The size and the open are cheap (a stat and a header read); the checksum
-reads the whole file, hence ``verify``.
+as broken.  The size and the signature are cheap (a stat and 8 bytes); the checksum reads
+the whole file, hence ``verify``.
 """
 
 from __future__ import annotations
@@ -61,6 +62,9 @@ KEY_LENGTH = 24
 
 #: statuses a record can hold
 STATUSES = ("running", "complete", "failed", "interrupted", "broken")
+
+#: the first bytes of a netCDF-4 (HDF5) file, as granlab writes them; classic netCDF starts with b"CDF"
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 #: bytes read at a time for a checksum
 _CHUNK = 1 << 20
@@ -95,7 +99,7 @@ class Store:
     """A result store at ``path`` (a folder; created when the first run is written).
 
     ``verify``: check every complete run's dataset against its recorded SHA-256 (reads
-    each file once per change), not only its size and header.
+    each file once per change), not only its size and netCDF signature.
     """
 
     def __init__(self, path, verify: bool = False):
@@ -147,9 +151,12 @@ class Store:
     def damage(self, key: str, record: dict | None = None, verify: bool | None = None) -> str | None:
         """Why the dataset of the complete run ``key`` cannot be trusted, or None when it can.
 
-        Missing, another size than recorded, not readable as netCDF, or (``verify``,
-        default the store's) another SHA-256 than recorded.  Records written before sizes
-        were recorded are checked for existence and readability only.
+        Missing, another size than recorded, not starting with a netCDF signature, or
+        (``verify``, default the store's) another SHA-256 than recorded.  These checks
+        read a few bytes a run (a store of thousands lists in about a second); damage in
+        the middle of a file of the right size is found by ``verify``, or when the
+        dataset is opened.  Records written before sizes were recorded are checked for
+        existence and the signature only.
         """
         record = self._read_record(self.record_path(key)) if record is None else record
         verify = self.verify if verify is None else verify
@@ -170,12 +177,13 @@ class Store:
 
     @staticmethod
     def _content_damage(path: Path, record: dict, verify: bool) -> str | None:
-        import netCDF4
-
         try:
-            netCDF4.Dataset(path, "r").close()
+            with open(path, "rb") as f:
+                head = f.read(len(HDF5_SIGNATURE))
         except OSError as e:
-            return f"dataset {path.name} is not readable as netCDF ({e})"
+            return f"dataset {path.name} cannot be read: {e}"
+        if head != HDF5_SIGNATURE and head[:3] != b"CDF":
+            return f"dataset {path.name} is not readable as netCDF (it does not start with a netCDF signature)"
         if verify and record.get("file_sha256"):
             _, digest = file_digest(path)
             if digest != record["file_sha256"]:

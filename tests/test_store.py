@@ -343,3 +343,23 @@ def test_store_command_on_a_missing_folder_is_one_line(tmp_path):
 
     status, _, err = run_cli(["store", "ls", str(tmp_path / "none")])
     assert status == 2 and err == f"granlab: error: {tmp_path / 'none'}: not a result store folder (no such folder)\n"
+
+
+def test_report_lists_a_run_damaged_inside_and_reports_the_others(tmp_path, tiny_scene_file):
+    from conftest import run_cli
+
+    study = tmp_path / "tiny.toml"
+    study.write_text(tiny_scene_file.read_text() + '\n[sweep]\n"material.fill" = [0.3, 0.5]\n[store]\npath = "store"\n')
+    assert run_cli(["study", str(study), "--quiet", "--no-report"])[0] == 0
+    store = Store(tmp_path / "store")
+    path = sorted(store.path.glob("*.nc"))[0]
+    data = bytearray(path.read_bytes())
+    a, b = len(data) // 3, 2 * len(data) // 3
+    data[a:b] = bytes(b - a)  # the middle third zeroed
+    path.write_bytes(bytes(data))  # the recorded size and signature: only opening it, or --verify, tells
+    assert store.is_complete(path.stem) and not Store(store.path, verify=True).is_complete(path.stem)
+    status, out, err = run_cli(["report", str(study), "--no-images", "--out", str(tmp_path / "report")])
+    assert status == 0, err
+    summary = json.loads((tmp_path / "report" / "summary.json").read_text())
+    statuses = sorted(r["status"].split(" ")[0] for r in summary["runs"])
+    assert statuses == ["broken", "complete"]
