@@ -363,3 +363,14 @@ def test_report_lists_a_run_damaged_inside_and_reports_the_others(tmp_path, tiny
     summary = json.loads((tmp_path / "report" / "summary.json").read_text())
     statuses = sorted(r["status"].split(" ")[0] for r in summary["runs"])
     assert statuses == ["broken", "complete"]
+
+
+def test_a_record_from_before_sizes_were_recorded_is_still_complete(tmp_path, scene):
+    store = Store(tmp_path)
+    record = store.run(scene)
+    key = record["key"]
+    old = {k: v for k, v in store.record(key).items() if k not in ("file_size", "file_sha256")}
+    store.write_record(key, old)
+    assert store.is_complete(key) and Store(tmp_path, verify=True).is_complete(key)
+    store.path_for(key).write_bytes(b"not netCDF at all")  # the signature is still checked
+    assert store.record(key)["status"] == "broken"
