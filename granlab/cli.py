@@ -2,10 +2,12 @@
 
 ::
 
-    granlab run SCENE [-o OUT.nc] [--set KEY=VALUE ...] [--quiet]
+    granlab --version
+    granlab run SCENE [-o OUT.nc] [--set KEY=VALUE ...] [--quiet] [--progress auto|always|never] [--json]
     granlab plugins [--json]
     granlab study FILE.toml [--store DIR] [--force] [--dry-run] [--jobs N] [--scheduler [ADDRESS]]
-                  [--no-report] [--set KEY=VALUE ...] [--quiet]
+                  [--no-report] [--verify] [--set KEY=VALUE ...] [--quiet] [--progress auto|always|never]
+    granlab store ls|show|verify|rm STORE [KEY ...] [--yes]
     granlab report FILE.toml [--store DIR] [--out DIR] [--no-images] [--set KEY=VALUE ...]
     granlab export RUN.nc --vtk DIR
     granlab bench FILE.toml [--store DIR] [--out DIR] [--set KEY=VALUE ...]
@@ -24,12 +26,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shlex
 import sys
 import warnings
 from pathlib import Path
 
-from . import plugins
+from . import __version__, plugins, store_command
 from .containers import ContainerError
 from .schedules import ScheduleError
 from .scene import SceneError, embedded_scenes, load_scene
@@ -44,6 +47,7 @@ def _parser() -> argparse.ArgumentParser:
         prog="granlab",
         description="Granular flow in slowly rotating containers (Elperin & Vikhansky 2002).",
     )
+    parser.add_argument("--version", action="version", version=f"granlab {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     run = sub.add_parser(
         "run",
@@ -62,6 +66,10 @@ def _parser() -> argparse.ArgumentParser:
         help="override a scene key, e.g. --set grid.n=24 (VALUE is a TOML value); repeatable",
     )
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no summary")
+    _progress_option(run)
+    run.add_argument("--json", action="store_true",
+                     help="print the summary as one line of JSON (the dataset's path, steps, wall time, mass drift, "
+                     "solver effort) instead of the text lines")
     listing = sub.add_parser(
         "plugins",
         help="list containers, schedules and solvers, who provides each, and their parameters",
@@ -70,9 +78,28 @@ def _parser() -> argparse.ArgumentParser:
     )
     listing.add_argument("--json", action="store_true", help="print the listing as JSON")
     _study_parser(sub)
+    store_command.add_parser(sub)
     _report_parsers(sub)
     _bench_parsers(sub)
     return parser
+
+
+PROGRESS_CHOICES = ("auto", "always", "never")
+
+
+def _progress_option(parser) -> None:
+    parser.add_argument("--progress", choices=PROGRESS_CHOICES, default="auto",
+                        help="progress bars on stderr: auto (the default) draws them only when stderr is a terminal")
+
+
+def show_progress(args) -> bool:
+    """Whether to draw progress bars: ``--progress`` (auto: only on a terminal), and never with ``--quiet``."""
+    if getattr(args, "quiet", False) or args.progress == "never":
+        return False
+    if args.progress == "always":
+        return True
+    isatty = getattr(sys.stderr, "isatty", None)
+    return bool(isatty and isatty())
 
 
 def main(argv=None) -> int:
@@ -93,6 +120,8 @@ def main(argv=None) -> int:
         return _plugins(args)
     if args.command == "study":
         return _study(args)
+    if args.command == "store":
+        return store_command.main(args)
     if args.command == "report":
         return _report(args)
     if args.command == "export":
@@ -128,15 +157,16 @@ def _run(args, argv) -> int:
         _error(str(e) if isinstance(e, SceneError) else f"{args.scene}: {e}")
         return EXIT_USAGE
     out = Path(args.output) if args.output else Path.cwd() / f"{scene.name}.nc"
-    if not out.parent.is_dir():
-        _error(f"{out}: output directory {out.parent} does not exist")
+    problem = output_problem(out) or _memory_problem(scene)
+    if problem:
+        _error(problem)
         return EXIT_USAGE
 
     try:
         with warnings.catch_warnings():
             # the run's summary is printed below from the dataset, not as a Python warning
             warnings.simplefilter("ignore", SolverWarningSummary)
-            ds = run_scene(scene, progress=not args.quiet)
+            ds = run_scene(scene, progress=show_progress(args))
     except SceneError as e:
         _error(str(e))
         return EXIT_USAGE
@@ -165,10 +195,50 @@ def _run(args, argv) -> int:
             f"({int((~ds.solver_converged).sum())} did not converge); first at {ds.attrs['solver_first_warning']}",
             file=sys.stderr,
         )
-    if not args.quiet:
+    if args.json:
+        print(json.dumps({"output": str(out.resolve()), **summary_fields(ds)}, allow_nan=False))
+    elif not args.quiet:
         print(f"wrote {out.resolve()}")
         print(summary(ds))
     return 0
+
+
+def output_problem(out: Path) -> str | None:
+    """Why ``out`` cannot take the run's dataset, found before the run (one line), or None.
+
+    A temporary file is created beside ``out`` and removed: the dataset is written the
+    same way (:func:`granlab.dataset.write_dataset`), so a folder that takes it takes the
+    dataset.
+    """
+    import tempfile
+
+    if out.is_dir():
+        return f"{out}: -o: is a directory; name the dataset file, e.g. {out / 'run.nc'}"
+    parent = out.parent
+    if parent.exists() and not parent.is_dir():
+        return f"{out}: -o: {parent} is a file, not a folder"
+    if not parent.is_dir():
+        return f"{out}: -o: output directory {parent} does not exist"
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".probe", dir=parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        return f"{out}: -o: cannot write in {parent}: {e.strerror or e}"
+    return None
+
+
+def _memory_problem(scene) -> str | None:
+    """The study's memory check for this one run (before its first step), as one line, or None."""
+    from .study import Study, StudyError, check_memory
+
+    one = Study(name=scene.name, description="", path=Path(str(scene.source)), sweep={}, mode="product",
+                runs=[scene], store_path=Path.cwd())
+    try:
+        check_memory(one)
+    except StudyError as e:
+        return str(e)
+    return None
 
 
 # -- granlab study -------------------------------------------------------------------------
@@ -191,9 +261,12 @@ def _study_parser(sub) -> None:
                        help="send the runs to the dask.distributed scheduler at ADDRESS (e.g. tcp://host:8786); "
                        "without ADDRESS, to a local dask cluster of --jobs workers")
     study.add_argument("--no-report", action="store_true", help="do not write the report at the end")
+    study.add_argument("--verify", action="store_true",
+                       help="check every stored dataset against its recorded SHA-256 (default: its size and netCDF signature)")
     study.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
                        help="override a scene key of every run, e.g. --set grid.n=24; repeatable")
     study.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    _progress_option(study)
 
 
 def _positive_int(text: str) -> int:
@@ -221,7 +294,7 @@ def _study(args) -> int:
         where = "--store" if args.store else ("store.path" if study.store_from_file else "store")
         _error(f"{args.study}: {where}: the store must be a folder; {store_path} is a file")
         return EXIT_USAGE
-    store = Store(store_path)
+    store = Store(store_path, verify=args.verify)
     total = len(study.runs)
     if not study.sweep:
         shape = "no sweep"
@@ -231,11 +304,17 @@ def _study(args) -> int:
         shape = "product of " + " x ".join(f"{k} ({len(v)})" for k, v in study.sweep.items())
     print(f"study {study.name}: {total} run{'s' if total != 1 else ''} ({shape}); store {store.path}")
     keys = [store.key(scene) for scene in study.runs]
-    done = [k for k in keys if store.is_complete(k)]
+    records = {k: store.record(k) or {} for k in keys}
+    done = [k for k in keys if records[k].get("status") == "complete"]
+    broken = [k for k in keys if records[k].get("status") == "broken"]
+    for k in broken:
+        print(f"  broken   {k}  {records[k]['error']}")
 
     if args.dry_run:
         for scene, key in zip(study.runs, keys):
             state = "stored " if key in done and not args.force else "would run"
+            if key in broken:
+                state = "rerun"
             print(f"  {state:<9}  {key}  {study.run_label(scene)}  (n = {scene.n}, {scene.n_steps} steps, "
                   f"solver {scene.solver_kind}, ~{estimated_bytes(scene) / 2**20:.0f} MB)")
         would = total if args.force else total - len(done)
@@ -248,10 +327,11 @@ def _study(args) -> int:
 
     todo = total if args.force else total - len(done)
     how = (f" on dask ({args.scheduler})" if args.scheduler else f", {args.jobs} at once" if args.jobs > 1 else "")
-    print(f"running {todo} run{'s' if todo != 1 else ''}{how}; {total - todo} already in the store", flush=True)
+    rerun = f"; {len(broken)} broken (its dataset is damaged; rerun)" if broken and not args.force else ""
+    print(f"running {todo} run{'s' if todo != 1 else ''}{how}; {total - todo} already in the store{rerun}", flush=True)
     try:
         outcome = run_study(study, store, force=args.force, jobs=args.jobs, scheduler=args.scheduler,
-                            progress=not args.quiet, echo=lambda line: print("  " + line, flush=True))
+                            progress=show_progress(args), echo=lambda line: print("  " + line, flush=True))
     except (StudyError, StoreError) as e:
         _error(str(e))
         return EXIT_USAGE
@@ -305,6 +385,8 @@ def _report_parsers(sub) -> None:
     report.add_argument("--store", metavar="DIR", help="result store folder (default: [store] path, else ./results)")
     report.add_argument("--out", metavar="DIR", help="report folder (default: reports/<study name> here)")
     report.add_argument("--no-images", action="store_true", help="no 3-D pictures or GIF (the plots are still drawn)")
+    report.add_argument("--verify", action="store_true",
+                        help="check every stored dataset against its recorded SHA-256 (default: its size and netCDF signature)")
     report.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
                         help="the same --set overrides the study was run with; repeatable")
     export = sub.add_parser(
@@ -332,7 +414,7 @@ def _stored_study(args):
         _error(f"{args.study}: store: {store_path} is not a folder (run `granlab study {args.study}` first, "
                f"or name the store with --store)")
         return None
-    return study, Store(store_path)
+    return study, Store(store_path, verify=getattr(args, "verify", False))
 
 
 def _report(args) -> int:
@@ -355,7 +437,7 @@ def _report(args) -> int:
     missing = sum(not store.is_complete(k) for k in keys)
     if missing:
         print(f"granlab: warning: {missing} of {len(keys)} runs are not complete in {store.path}; "
-              "the report lists them as missing", file=sys.stderr)
+              "the report lists each with its status (missing, failed, broken)", file=sys.stderr)
     print(f"report: {out / 'index.html'}")
     return 0
 
@@ -494,19 +576,36 @@ def _plugins(args) -> int:
     return 0
 
 
-def summary(ds) -> str:
-    """One line: steps, wall time, mass drift, solver effort."""
+def summary_fields(ds) -> dict:
+    """The run's summary as plain values: steps, revolutions, wall time (s), relative mass drift, solver effort."""
     volume = ds.material_volume.values
     drift = float(abs(volume - volume[0]).max() / volume[0]) if volume[0] > 0 else 0.0
     iterations = ds.solver_iterations.values[1:]
     steps = int(ds.attrs["n_steps"])
-    revolutions = steps / int(ds.attrs["steps_per_revolution"])
-    wall = float(ds.attrs["setup_seconds"]) + float(ds.attrs["loop_seconds"])
-    unconverged = int((~ds.solver_converged.values).sum())
+    return {
+        "steps": steps,
+        "revolutions": steps / int(ds.attrs["steps_per_revolution"]),
+        "wall_seconds": float(ds.attrs["setup_seconds"]) + float(ds.attrs["loop_seconds"]),
+        "setup_seconds": float(ds.attrs["setup_seconds"]),
+        "loop_seconds": float(ds.attrs["loop_seconds"]),
+        "mass_drift": drift,
+        "solver": str(ds.attrs.get("solver", "")),
+        "solver_iterations": int(iterations.sum()),
+        "solver_iterations_mean": float(iterations.mean()) if len(iterations) else 0.0,
+        "solver_iterations_max": int(iterations.max()) if len(iterations) else 0,
+        "unconverged_steps": int((~ds.solver_converged.values.astype(bool)).sum()),
+        "solver_warning_steps": int(ds.attrs.get("solver_warning_steps", 0)),
+        "snapshots": int(ds.sizes["frame"]),
+    }
+
+
+def summary(ds) -> str:
+    """One line: steps, wall time, mass drift, solver effort."""
+    f = summary_fields(ds)
     return (
-        f"{steps} steps ({revolutions:g} rev) in {wall:.1f} s; mass drift {drift:.1e} (relative); "
-        f"solver iterations {int(iterations.sum())} total, {iterations.mean():.0f} mean, "
-        f"{int(iterations.max()) if len(iterations) else 0} max per step; {unconverged} steps unconverged"
+        f"{f['steps']} steps ({f['revolutions']:g} rev) in {f['wall_seconds']:.1f} s; mass drift {f['mass_drift']:.1e} "
+        f"(relative); solver iterations {f['solver_iterations']} total, {f['solver_iterations_mean']:.0f} mean, "
+        f"{f['solver_iterations_max']} max per step; {f['unconverged_steps']} steps unconverged"
     )
 
 

@@ -64,8 +64,8 @@ def test_dimensions_and_coordinates(ds, tiny_run):
     np.testing.assert_allclose(ds.time, 2 * math.pi * np.arange(N_STEPS + 1) / 12)
     for name in "xyz":
         np.testing.assert_allclose(ds[name], grid.axis(name))
-        assert ds[name].attrs["axis"] == name.upper()
-    assert ds.time.attrs["axis"] == "T" and ds.time.attrs["units"] == "rad"
+        assert "axis" not in ds[name].attrs  # container frame: not the lab's vertical, no CF axis (test_cf.py)
+    assert "axis" not in ds.time.attrs and ds.time.attrs["units"] == "rad"  # an angle, not a time axis
     assert list(ds.frame.values) == FRAMES  # first and last kept
     np.testing.assert_allclose(ds.frame_time, ds.time.values[FRAMES])
     assert ds.frame_time.dims == ("frame",)
@@ -94,7 +94,7 @@ def test_cf_attributes(ds):
     assert "granlab run" in ds.attrs["history"]
     for name, var in ds.variables.items():
         assert var.attrs.get("long_name"), name
-        if var.dtype.kind in "fiub":
+        if var.dtype.kind in "fiub" and "flag_values" not in var.attrs:  # a flag variable has no units (CF 3.5)
             assert "units" in var.attrs, name
     units = {name: ds[name].attrs["units"] for name in ("material_volume", "potential_energy", "dissipation",
                                                         "wall_seconds", "fill", "open_fraction")}
@@ -178,7 +178,7 @@ def test_embedded_scene_runs_with_overrides(tmp_path):
     assert status == 0, stderr
     with xr.open_dataset(out) as ds:
         assert ds.attrs["scene_source"] == "cone"
-        assert list(ds.frame.values) == [0, 3]
+        assert list(ds.frame.values) == [0, 1, 2, 3]  # 12 snapshots a revolution by default: every step at 12
 
 
 def test_run_scene_from_a_dict_touches_no_file(tmp_path, tiny_scene_dict, monkeypatch):
@@ -246,3 +246,144 @@ def test_the_default_solver_is_told_the_container(kind, convex):
     scene = load_scene("pyramid_diag", overrides=["grid.n=12", f"solver.kind={kind}"])
     run = build_run(scene)
     assert run.solver.multi_segment is (not convex)
+
+
+# -- checks before the first step ----------------------------------------------------------
+
+
+def _no_step(monkeypatch):
+    """Make any step a failure: a refusal must come before the run."""
+    import granlab.simulation
+
+    def boom(*args, **kwargs):
+        raise AssertionError("the run started")
+
+    monkeypatch.setattr(granlab.simulation, "run_scene", boom)
+
+
+def test_an_existing_directory_as_output_is_refused_before_the_run(tmp_path, tiny_scene_file, monkeypatch):
+    _no_step(monkeypatch)
+    folder = tmp_path / "results"
+    folder.mkdir()
+    status, _, stderr = run_cli(["run", str(tiny_scene_file), "-q", "-o", str(folder)])
+    assert status == 2
+    assert stderr == f"granlab: error: {folder}: -o: is a directory; name the dataset file, e.g. {folder / 'run.nc'}\n"
+
+
+def test_an_output_under_a_file_is_refused_before_the_run(tmp_path, tiny_scene_file, monkeypatch):
+    _no_step(monkeypatch)
+    (tmp_path / "notes.txt").write_text("a file")
+    out = tmp_path / "notes.txt" / "run.nc"
+    status, _, stderr = run_cli(["run", str(tiny_scene_file), "-q", "-o", str(out)])
+    assert status == 2
+    assert stderr == f"granlab: error: {out}: -o: {tmp_path / 'notes.txt'} is a file, not a folder\n"
+
+
+def test_an_unwritable_output_folder_is_refused_before_the_run(tmp_path, tiny_scene_file, monkeypatch):
+    import tempfile
+
+    _no_step(monkeypatch)
+
+    def denied(*args, **kwargs):  # root writes through chmod, so the refusal is simulated at the probe
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(tempfile, "mkstemp", denied)
+    out = tmp_path / "run.nc"
+    status, _, stderr = run_cli(["run", str(tiny_scene_file), "-q", "-o", str(out)])
+    assert status == 2
+    assert stderr == f"granlab: error: {out}: -o: cannot write in {tmp_path}: Permission denied\n"
+    assert list(tmp_path.iterdir()) == [tiny_scene_file]  # the probe leaves nothing
+
+
+def test_the_probe_file_is_removed(tmp_path, tiny_scene_file):
+    from granlab.cli import output_problem
+
+    assert output_problem(tmp_path / "run.nc") is None
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny.toml"]
+
+
+def test_a_run_too_large_for_memory_is_refused_before_the_run(tmp_path, tiny_scene_file, monkeypatch):
+    _no_step(monkeypatch)
+    status, _, stderr = run_cli(["run", str(tiny_scene_file), "--set", "grid.n=100000", "-q",
+                                 "-o", str(tmp_path / "big.nc")])
+    assert status == 2
+    assert stderr.startswith(f"granlab: error: {tiny_scene_file}: grid.n: too large for this machine's memory:")
+    assert "allowed here: grid.n <= " in stderr and stderr.count("\n") == 1 and "Traceback" not in stderr
+
+
+@pytest.mark.slow
+def test_the_readme_first_command_shows_periodicity(tmp_path):
+    """README's first command: enough snapshots (12 a revolution by default) and revolutions for a verdict."""
+    from granlab import diagnostics
+
+    out = tmp_path / "pyramid_diag.nc"
+    status, _, stderr = run_cli(["run", "pyramid_diag", "--set", "grid.n=12", "--set", "rotation.steps_per_revolution=24",
+                                 "--set", "rotation.revolutions=3", "-q", "-o", str(out)])
+    assert status == 0, stderr
+    with xr.open_dataset(out) as ds:
+        ds.load()
+    assert list(ds.frame.values) == list(range(0, 73, 2))
+    verdict = diagnostics.diagnose(ds).summary()["verdict"]
+    assert verdict.startswith("periodic after 1 revolution"), verdict
+
+
+# -- version, progress, JSON -----------------------------------------------------------------
+
+
+def test_version(capsys):
+    from granlab import cli
+
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out == f"granlab {__version__}\n"
+
+
+def test_progress_bar_only_on_a_terminal_unless_asked(tmp_path, tiny_scene_file):
+    args = ["run", str(tiny_scene_file), "--set", "rotation.revolutions=0.25"]
+    status, _, stderr = run_cli(args + ["-o", str(tmp_path / "a.nc")])  # stderr is a StringIO, not a terminal
+    assert status == 0 and "steps" not in stderr and stderr == ""
+    status, _, stderr = run_cli(args + ["--progress", "always", "-o", str(tmp_path / "b.nc")])
+    assert status == 0 and "3/3 steps" in stderr
+    status, _, stderr = run_cli(args + ["--progress", "never", "-o", str(tmp_path / "c.nc")])
+    assert status == 0 and stderr == ""
+
+
+def test_progress_auto_follows_isatty():
+    import argparse
+    import io
+
+    from granlab.cli import show_progress
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    import sys
+
+    saved = sys.stderr
+    try:
+        sys.stderr = Terminal()
+        assert show_progress(argparse.Namespace(progress="auto", quiet=False))
+        assert not show_progress(argparse.Namespace(progress="auto", quiet=True))
+        sys.stderr = io.StringIO()
+        assert not show_progress(argparse.Namespace(progress="auto", quiet=False))
+        assert show_progress(argparse.Namespace(progress="always", quiet=False))
+    finally:
+        sys.stderr = saved
+
+
+def test_run_json_prints_the_summary_as_one_json_line(tmp_path, tiny_scene_file):
+    out = tmp_path / "j.nc"
+    status, stdout, stderr = run_cli(["run", str(tiny_scene_file), "--json", "-o", str(out)])
+    assert status == 0, stderr
+    assert stdout.count("\n") == 1
+    summary = json.loads(stdout)
+    assert summary["output"] == str(out.resolve())
+    assert summary["steps"] == N_STEPS and summary["revolutions"] == 0.5 and summary["snapshots"] == len(FRAMES)
+    with xr.open_dataset(out) as ds:
+        volume = ds.material_volume.values
+        assert summary["mass_drift"] == pytest.approx(abs(volume - volume[0]).max() / volume[0], abs=1e-18)
+        assert summary["solver_iterations"] == int(ds.solver_iterations.sum())
+        assert summary["unconverged_steps"] == int((~ds.solver_converged.values).sum())
+        assert summary["wall_seconds"] == pytest.approx(ds.attrs["setup_seconds"] + ds.attrs["loop_seconds"])
