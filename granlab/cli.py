@@ -7,7 +7,7 @@
     granlab study FILE.toml [--store DIR] [--force] [--dry-run] [--jobs N] [--scheduler [ADDRESS]]
                   [--no-report] [--set KEY=VALUE ...] [--quiet]
     granlab report FILE.toml [--store DIR] [--out DIR] [--no-images] [--set KEY=VALUE ...]
-    granlab export RUN.nc --vtk DIR
+    granlab export RUN.nc --vtk DIR [--frame lab|container]
     granlab bench FILE.toml [--store DIR] [--out DIR] [--set KEY=VALUE ...]
     granlab stress FILE.toml [--store DIR] [--out DIR] [--set KEY=VALUE ...]
 
@@ -309,12 +309,17 @@ def _report_parsers(sub) -> None:
                         help="the same --set overrides the study was run with; repeatable")
     export = sub.add_parser(
         "export",
-        help="write a run dataset as VTK files that ParaView opens",
-        description="Write every snapshot of a run dataset as VTK image data (.vti: fill and open fraction per "
-        "cell) and its free surface as polydata (.vtp), with a .pvd collection of the series.",
+        help="write a run dataset as VTK files that ParaView opens as one time series",
+        description="Write every snapshot of a run dataset as VTK files: the cells (fill and open fraction), the "
+        "free surface, the container wall, gravity and the rotation axis, in the lab frame (the container turns, "
+        "gravity points down) or the container frame, with a .pvd collection whose time is in revolutions: open "
+        "it in ParaView and press play.",
     )
     export.add_argument("dataset", metavar="RUN.nc", help="run dataset (from granlab run, or a store's .nc file)")
     export.add_argument("--vtk", metavar="DIR", required=True, help="folder to write the VTK files into")
+    export.add_argument("--frame", choices=("lab", "container"), default="lab",
+                        help="lab: as the container turns in the lab (default); container: the container's own "
+                        "frame, where gravity turns")
 
 
 def _stored_study(args):
@@ -363,9 +368,14 @@ def _report(args) -> int:
 def _export(args) -> int:
     import xarray as xr
 
-    from .render import export_vtk
+    from .export import ExportError, check_out_dir, export_vtk
 
     path = Path(args.dataset)
+    try:
+        check_out_dir(args.vtk)
+    except ExportError as e:
+        _error(str(e))
+        return EXIT_USAGE
     try:
         ds = xr.open_dataset(path, engine="netcdf4")
     except (OSError, ValueError) as e:
@@ -377,11 +387,15 @@ def _export(args) -> int:
         return EXIT_USAGE
     try:
         with ds:
-            pvd = export_vtk(ds.load(), args.vtk, stem=path.stem)
+            pvd = export_vtk(ds.load(), args.vtk, stem=path.stem, frame=args.frame)
+    except ExportError as e:
+        _error(str(e))
+        return EXIT_USAGE
     except OSError as e:
         _error(f"{args.vtk}: cannot write: {e}")
         return EXIT_FAILURE
-    print(f"wrote {len(ds.frame)} snapshots to {Path(args.vtk).resolve()}; open {pvd.resolve()} in ParaView")
+    print(f"wrote {len(ds.frame)} snapshots ({args.frame} frame) to {Path(args.vtk).resolve()}; "
+          f"open {pvd.resolve()} in ParaView")
     return 0
 
 

@@ -1,4 +1,4 @@
-"""3-D pictures of the free surface (pyvista, offscreen), a GIF of one period, and VTK export.
+"""3-D pictures of the free surface (pyvista, offscreen) and a GIF of one period (VTK files: :mod:`granlab.export`).
 
 **What is drawn.**  The fill is a cell-centred field; it is put on the lattice of cell
 centres (:func:`cell_image`).  The *container* is the ``open_fraction = 1/2`` contour of the
@@ -349,75 +349,7 @@ def render_run(ds, out_dir, phase: D.PhaseSeries, count: int = 6, gif: bool = Tr
     return {"phases": phases, "gif": gif_name}
 
 
-# -- VTK export --------------------------------------------------------------------------
-
-
-def _height_above_plane(points, fill, open_frac, grid) -> np.ndarray:
-    """Height (cells) of container-frame ``points`` above the best-fit plane of the snapshot's surface points."""
-    from .surface import surface_points
-
-    pts = surface_points(fill, open_frac, grid, D.WALL_MARGIN)
-    if len(pts) < D.MIN_POINTS:
-        pts = surface_points(fill, open_frac, grid, 0.0)
-    if len(pts) < 3:
-        return np.zeros(len(points))
-    fit = D.fit_plane(pts)
-    return (points - pts.mean(axis=0)) @ fit.normal / grid.h
-
-
-def export_vtk(ds, out_dir, stem: str = "run") -> Path:
-    """Write the fill of every snapshot as VTK image data and its free surface as polydata, plus a .pvd collection.
-
-    ``out_dir/stem_fill_NNNN.vti``: the cells as VTK cells (container frame, cell data
-    ``fill`` and ``open_fraction``; ParaView's "Cell Data to Point Data" then "Contour" at
-    0.5 of ``fill`` redraws the surface); ``stem_surface_NNNN.vtp``: the free surface as
-    drawn by :func:`free_surface_mesh` (container frame, point data ``height`` in cells
-    above its best-fit plane); ``stem_container.vtp``: the container wall;
-    ``stem.pvd``: both series with the rotation angle as their time, which ParaView opens
-    as one time series.  Each file's field data holds ``time`` (rad), ``step`` and the
-    snapshot's ``orientation`` (container to lab, row-major).
-    """
-    import pyvista
-
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    grid = D.grid_of(ds)
-    open_frac = np.asarray(ds.open_fraction.values)
-    nz, ny, nx = open_frac.shape
-    orientations = D.frame_orientations(ds)
-    times = np.asarray(ds.frame_time.values)
-    steps = np.asarray(ds.frame.values)
-    entries = []
-    for i in range(len(steps)):
-        fill = np.asarray(ds.fill[i].values)
-        img = pyvista.ImageData(dimensions=(nx + 1, ny + 1, nz + 1), spacing=(grid.h,) * 3, origin=grid.origin)
-        img.cell_data["fill"] = fill.ravel(order="C")
-        img.cell_data["open_fraction"] = open_frac.ravel(order="C")
-        surf = free_surface_mesh(fill, open_frac, grid.origin, grid.h)
-        if surf.n_points:
-            surf.point_data["height"] = _height_above_plane(np.asarray(surf.points), fill, open_frac, grid)
-        for mesh in (img, surf):
-            mesh.field_data["time"] = np.array([times[i]])
-            mesh.field_data["step"] = np.array([int(steps[i])])
-            mesh.field_data["orientation"] = orientations[i].ravel()
-        fill_name = f"{stem}_fill_{i:04d}.vti"
-        surf_name = f"{stem}_surface_{i:04d}.vtp"
-        img.save(out_dir / fill_name)
-        surf.save(out_dir / surf_name)
-        entries.append((times[i], fill_name, surf_name))
-    container_mesh(open_frac, grid.origin, grid.h).save(out_dir / f"{stem}_container.vtp")
-    lines = ['<?xml version="1.0"?>', '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">',
-             "  <Collection>"]
-    for t, fill_name, surf_name in entries:
-        lines.append(f'    <DataSet timestep="{t:.12g}" group="" part="0" file="{fill_name}"/>')
-        lines.append(f'    <DataSet timestep="{t:.12g}" group="" part="1" file="{surf_name}"/>')
-    lines += ["  </Collection>", "</VTKFile>", ""]
-    pvd = out_dir / f"{stem}.pvd"
-    pvd.write_text("\n".join(lines), encoding="utf-8")
-    return pvd
-
-
 __all__ = [
     "configure_headless", "rendering_available", "cell_image", "free_surface_mesh", "container_mesh",
-    "view_direction", "RunPictures", "choose_phases", "render_run", "export_vtk",
+    "view_direction", "RunPictures", "choose_phases", "render_run",
 ]

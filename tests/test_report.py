@@ -185,10 +185,10 @@ def test_cli_report_and_export(regression_store, tmp_path):
 
     ds = store.open(store.key(study.runs[1])).load()
     pvd = tmp_path / "vtk" / f"{run.stem}.pvd"
-    assert pvd.is_file() and pvd.read_text().count("<DataSet") == 2 * len(ds.frame)
-    img = pyvista.read(tmp_path / "vtk" / f"{run.stem}_fill_{len(ds.frame) - 1:04d}.vti")
+    assert pvd.is_file() and pvd.read_text().count("<DataSet") == 5 * len(ds.frame)
+    cells = pyvista.read(tmp_path / "vtk" / f"{run.stem}_material_{len(ds.frame) - 1:04d}.vts")
     h = ds.attrs["grid_h"]
-    assert img.cell_data["fill"].sum() * h**3 == pytest.approx(float(ds.material_volume[-1]), rel=1e-12)
+    assert cells.cell_data["fill"].sum() * h**3 == pytest.approx(float(ds.material_volume[-1]), rel=1e-12)
     surf = pyvista.read(tmp_path / "vtk" / f"{run.stem}_surface_0000.vtp")
     assert surf.n_points > 0 and "height" in surf.point_data
     status, _, stderr = run_cli(["export", str(tmp_path / "nothing.nc"), "--vtk", str(tmp_path / "v2")])
