@@ -6,7 +6,7 @@
     granlab plugins [--json]
     granlab study FILE.toml [--store DIR] [--force] [--dry-run] [--jobs N] [--scheduler [ADDRESS]]
                   [--no-report] [--set KEY=VALUE ...] [--quiet]
-    granlab report FILE.toml [--store DIR] [--out DIR] [--no-images] [--set KEY=VALUE ...]
+    granlab report FILE.toml [--store DIR] [--out DIR] [--no-images] [--no-3d-view] [--set KEY=VALUE ...]
     granlab export RUN.nc --vtk DIR [--frame lab|container]
     granlab bench FILE.toml [--store DIR] [--out DIR] [--set KEY=VALUE ...]
     granlab stress FILE.toml [--store DIR] [--out DIR] [--set KEY=VALUE ...]
@@ -305,6 +305,8 @@ def _report_parsers(sub) -> None:
     report.add_argument("--store", metavar="DIR", help="result store folder (default: [store] path, else ./results)")
     report.add_argument("--out", metavar="DIR", help="report folder (default: reports/<study name> here)")
     report.add_argument("--no-images", action="store_true", help="no 3-D pictures or GIF (the plots are still drawn)")
+    report.add_argument("--no-3d-view", dest="view3d", action="store_false",
+                        help="no interactive 3-D view (and no copy of plotly's JavaScript, 4.8 MB, in the folder)")
     report.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
                         help="the same --set overrides the study was run with; repeatable")
     export = sub.add_parser(
@@ -348,7 +350,7 @@ def _report(args) -> int:
         return EXIT_USAGE
     study, store = found
     try:
-        out = write_report(study, store, out_dir=args.out, images=not args.no_images,
+        out = write_report(study, store, out_dir=args.out, images=not args.no_images, view3d=args.view3d,
                            progress=lambda line: print("  " + line, flush=True))
     except ReportError as e:
         _error(str(e))

@@ -95,8 +95,53 @@ def plot_solver(ds, path: Path) -> str:
     return _save(fig, path)
 
 
+#: what each sweep column is, with its unit, and the factor from the summary's unit to the plotted one
+SWEEP_LABELS = {
+    "periodic_after_revolutions": ("periodic after (rev)", 1.0),
+    "distance_last": ("d one period apart at the end (fraction of V)", 1.0),
+    "inclination_mean_deg": ("inclination, mean over last period (deg)", 1.0),
+    "mean_curvature_mean": ("mean curvature H, mean (1/m; > 0 convex)", 1.0),
+    "dissipation_per_period": ("dissipation over last period (m^4)", 1.0),
+    "potential_energy_mean": ("potential energy, mean (m^4)", 1.0),
+    "mass_drift": ("largest relative mass drift (1)", 1.0),
+    "solver_iterations_mean": ("solver iterations a step, mean", 1.0),
+    "step_seconds": ("wall time a step, median (ms)", 1e3),
+    "wall_seconds_per_step": ("wall time a step, mean (ms)", 1e3),
+}
+
+#: units of swept scene keys that are not lengths (lengths are in the scene's unit, written m)
+KEY_UNITS = {
+    "material.fill": "fraction of the container",
+    "material.gamma": "tan of the friction angle",
+    "grid.n": "cells across",
+    "rotation.steps_per_revolution": "steps a revolution",
+    "rotation.revolutions": "rev",
+    "rotation.beta": "deg",
+    "rotation.ratio": "of the spin frequency",
+    "container.angle": "deg",
+    "solver.tol_complementarity": "cells",
+}
+
+#: container keys that are no lengths
+_NOT_LENGTHS = ("container.kind", "container.path", "container.sha256", "container.rotate", "container.angle",
+                "container.scale")
+
+
+def key_label(key: str) -> str:
+    """Axis label of a swept scene key, with its unit where it has one."""
+    if key in KEY_UNITS:
+        return f"{key} ({KEY_UNITS[key]})"
+    if key.startswith("container.") and key not in _NOT_LENGTHS:
+        return f"{key} (m)"
+    return key
+
+
 def plot_sweep(table: list[dict], key: str, columns, path: Path) -> str:
-    """Each of ``columns`` against the swept ``key``; runs that differ in other swept keys are separate lines."""
+    """Each of ``columns`` against the swept ``key``; runs that differ in other swept keys are separate lines.
+
+    Panels are titled by :data:`SWEEP_LABELS` (what and unit) and the x axis by
+    :func:`key_label`.
+    """
     others = [k for k in (table[0] if table else {}) if k not in columns and k != key]
     groups: dict[tuple, list[dict]] = {}
     for row in table:
@@ -109,14 +154,16 @@ def plot_sweep(table: list[dict], key: str, columns, path: Path) -> str:
     axes = np.atleast_1d(fig.subplots(nrows, ncols)).ravel()
     for ax, col in zip(axes, cols):
         for label, rows in groups.items():
-            pts = [(r[key], r[col]) for r in rows if isinstance(r.get(col), (int, float)) and _numeric(r[key])]
+            title, factor = SWEEP_LABELS.get(col, (col, 1.0))
+            pts = [(r[key], r[col] * factor) for r in rows
+                   if isinstance(r.get(col), (int, float)) and _numeric(r[key])]
             pts.sort()
             if pts:
                 x, y = zip(*pts)
                 name = ", ".join(f"{k}={v}" for k, v in zip(others, label)) or None
                 ax.plot(x, y, "o-", ms=4, label=name)
-        ax.set_xlabel(key, fontsize=8)
-        ax.set_title(col, fontsize=8)
+        ax.set_xlabel(key_label(key), fontsize=8)
+        ax.set_title(SWEEP_LABELS.get(col, (col, 1.0))[0], fontsize=8)
         ax.tick_params(labelsize=7)
         if len(groups) > 1:
             ax.legend(fontsize=6)
@@ -129,4 +176,4 @@ def _numeric(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
-__all__ = ["plot_distance", "plot_phase", "plot_energy", "plot_solver", "plot_sweep"]
+__all__ = ["plot_distance", "plot_phase", "plot_energy", "plot_solver", "plot_sweep", "key_label", "SWEEP_LABELS"]

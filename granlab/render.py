@@ -315,22 +315,30 @@ def choose_phases(frame_phase: np.ndarray, count: int = 6) -> np.ndarray:
     return np.unique([int(np.argmin(np.abs(phase - t))) for t in targets])
 
 
+def report_phases(phase: D.PhaseSeries, count: int = 6) -> list[int]:
+    """Snapshot indices of the ``count`` phases the report shows (:func:`choose_phases` over the last period)."""
+    all_idx = [int(i) for i in phase.frame_index]
+    return [all_idx[k] for k in choose_phases(phase.frame_phase, count)] if all_idx else []
+
+
 def render_run(ds, out_dir, phase: D.PhaseSeries, count: int = 6, gif: bool = True, window=WINDOW,
-               prefix: str = "surface") -> dict:
+               prefix: str = "surface", pictures: RunPictures | None = None) -> dict:
     """Write ``count`` phase pictures (PNG) of the last period and a GIF of every snapshot in it.
 
-    Returns {"phases": [(file name, phase in degrees, time in rev)], "gif": file name or None}.
+    ``pictures``: the run's :class:`RunPictures` when the caller has one (its meshes are
+    reused), else one is made.  Returns {"phases": [(file name, phase in degrees, time in
+    rev)], "gif": file name or None}.
     """
     from PIL import Image
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    pics = RunPictures(ds, window)
+    pics = pictures if pictures is not None else RunPictures(ds, window)
     all_idx = [int(i) for i in phase.frame_index]
     if not all_idx:
         return {"phases": [], "gif": None}
     limit = pics.height_limit(all_idx)
-    chosen = set(int(all_idx[k]) for k in choose_phases(phase.frame_phase, count))
+    chosen = set(report_phases(phase, count))
     phases, frames = [], []
     for i, img in pics.images(all_idx, phase.start, limit):
         if i in chosen:
@@ -351,5 +359,5 @@ def render_run(ds, out_dir, phase: D.PhaseSeries, count: int = 6, gif: bool = Tr
 
 __all__ = [
     "configure_headless", "rendering_available", "cell_image", "free_surface_mesh", "container_mesh",
-    "view_direction", "RunPictures", "choose_phases", "render_run",
+    "view_direction", "RunPictures", "choose_phases", "report_phases", "render_run",
 ]

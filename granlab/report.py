@@ -3,21 +3,27 @@
 :func:`write_report` writes ``reports/<study name>/`` (in the working directory, or
 ``out_dir``)::
 
-    index.html          the page: the study, a table of runs, per run its verdict,
-                        diagnostics, 3-D pictures, GIF and plots; for a sweep a table and
-                        plots of the diagnostics against the swept values
+    index.html          the page: the study, the settings the runs used (read from their
+                        datasets), a table of runs, per run its verdict, diagnostics, 3-D
+                        pictures, GIF, interactive 3-D view and plots; for a sweep a table
+                        and plots of the diagnostics against the swept values
+    plotly.min.js       plotly's JavaScript, copied from the installed package (the 3-D
+                        view works offline, from the folder alone)
     summary.json        the same numbers, machine-readable (and the series behind the plots)
     sweep_<key>.png     diagnostics against each swept key (sweeps only)
     run-NN/             per run (NN in sweep order): surface_00..05.png (phases of the last
-                        period), surface_period.gif, distance.png, phase.png, energy.png,
-                        solver.png
+                        period), surface_period.gif, view3d.js (the 3-D view's figure),
+                        distance.png, phase.png, energy.png, solver.png
 
 The folder is built under a temporary name beside it and renamed into place, so a report
 is never half written and no stale picture survives a rewrite; a folder that exists but
 holds no granlab report is refused rather than replaced.  Runs that are not complete in
 the store are listed as missing.  Pictures need offscreen rendering
 (:func:`granlab.render.rendering_available`); when it fails, or with ``images=False``,
-the report says so and has everything else.
+the report says so and has everything else.  The interactive view (:mod:`granlab.webview`)
+needs no rendering here: the browser draws it.  A step's wall time is reported as the
+median over the run's steps (:func:`step_seconds`), so numba's compilation in the first
+steps does not count as step time.
 """
 
 from __future__ import annotations
@@ -39,6 +45,14 @@ from . import plots
 from .dataset import _umask
 
 GENERATOR = "granlab report"
+
+#: the scalar diagnostics a sweep is tabulated and plotted by: the diagnostics' own, the
+#: wall time a step as the median (:func:`step_seconds`) rather than the mean
+SWEEP_COLUMNS = tuple("step_seconds" if c == "wall_seconds_per_step" else c for c in D.SWEEP_COLUMNS)
+
+#: run attributes (the dataset's provenance) shown in the report's settings
+PROVENANCE_ATTRS = ("granlab_version", "granlab_git_commit", "granlab_git_dirty", "solver_provider",
+                    "container_provider", "schedule_provider")
 
 
 class ReportError(RuntimeError):
@@ -68,33 +82,103 @@ def _run_entry(index: int, scene, key: str, study) -> dict:
             "config": scene.config, "dir": f"run-{index:02d}"}
 
 
-def report_run(ds, run_dir: Path, images: bool, phases: int = 6) -> dict:
-    """Diagnose one run dataset and write its figures into ``run_dir``: {"diagnostics", "files", "attrs"}."""
+def step_seconds(ds) -> float:
+    """Wall time a solver step takes, seconds: the median over the run's steps.
+
+    The first steps of a process also compile numba code on first use (seconds each,
+    against milliseconds for a step); the median leaves those few steps out where a mean
+    would spread them over the run.
+    """
+    wall = np.asarray(ds.wall_seconds.values, dtype=float)[1:]
+    return float(np.median(wall)) if len(wall) else 0.0
+
+
+def report_run(ds, run_dir: Path, images: bool, phases: int = 6, view3d: bool = False) -> dict:
+    """Diagnose one run dataset and write its figures into ``run_dir``: {"diagnostics", "files", "attrs"}.
+
+    ``images``: the phase pictures and the GIF (need offscreen rendering); ``view3d``:
+    the interactive 3-D view's figure script (:mod:`granlab.webview`; no rendering here).
+    """
     run_dir.mkdir(parents=True, exist_ok=True)
     diag = D.diagnose(ds)
+    summary = diag.summary()
+    summary["step_seconds"] = step_seconds(ds)
     files = {
         "distance": plots.plot_distance(diag, run_dir / "distance.png"),
         "phase": plots.plot_phase(diag, run_dir / "phase.png"),
         "energy": plots.plot_energy(diag, run_dir / "energy.png"),
         "solver": plots.plot_solver(ds, run_dir / "solver.png"),
     }
+    pics = None
+    if images or view3d:
+        from .render import RunPictures
+
+        pics = RunPictures(ds)
     if images:
         from .render import render_run
 
-        pictures = render_run(ds, run_dir, diag.phase, count=phases)
+        pictures = render_run(ds, run_dir, diag.phase, count=phases, pictures=pics)
         files["surfaces"] = [{"file": f, "phase_deg": p, "time_rev": t} for f, p, t in pictures["phases"]]
         files["gif"] = pictures["gif"]
+    if view3d:
+        from .render import report_phases
+        from .webview import write_run_view
+
+        chosen = report_phases(diag.phase, phases)
+        if chosen:
+            limit = pics.height_limit([int(i) for i in diag.phase.frame_index])
+            files["view3d"] = write_run_view(pics, chosen, diag.phase.start, run_dir, key=run_dir.name, limit=limit)
     attrs = {k: ds.attrs.get(k) for k in ("solver", "created", "granlab_version", "granlab_git_commit",
                                           "granlab_git_dirty", "scene_sha256", "container_provider",
                                           "schedule_provider", "solver_provider", "solver_warning_steps")
              if k in ds.attrs}
-    return {"diagnostics": diag.summary(), "files": files, "attrs": _json_value(attrs)}
+    return {"diagnostics": summary, "files": files, "attrs": _json_value(attrs),
+            "settings": D.scene_config(ds)}
 
 
-def write_report(study, store, out_dir=None, images: bool = True, progress=None) -> Path:
+def _flatten(config: dict, prefix: str = "") -> dict:
+    """{"a.b": value} of a nested dict (lists are values)."""
+    out = {}
+    for k, v in config.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def run_settings(runs: list[dict]) -> dict:
+    """The settings the reported runs used, from their datasets: those all share, and those that differ.
+
+    ``runs``: report entries with ``settings`` (the dataset's resolved ``scene_config``,
+    defaults included) and ``attrs`` (its provenance).  Returns ``{"common": {dotted key:
+    value}, "differing": {dotted key: [value of each run]}, "runs": [labels]}``, the
+    provenance attributes (:data:`PROVENANCE_ATTRS`) under the key ``granlab``.
+    """
+    flat = []
+    for r in runs:
+        f = _flatten(r.get("settings") or {})
+        attrs = r.get("attrs") or {}
+        f.update({f"granlab.{k.removeprefix('granlab_')}": attrs[k] for k in PROVENANCE_ATTRS if k in attrs})
+        flat.append(f)
+    keys = sorted(set().union(*flat)) if flat else []
+    common, differing = {}, {}
+    for key in keys:
+        values = [f.get(key) for f in flat]
+        texts = {json.dumps(_json_value(v), sort_keys=True) for v in values}
+        if len(texts) == 1:
+            common[key] = values[0]
+        else:
+            differing[key] = values
+    return {"common": common, "differing": differing, "runs": [r["label"] for r in runs]}
+
+
+def write_report(study, store, out_dir=None, images: bool = True, progress=None, view3d: bool = True) -> Path:
     """Write the report of ``study`` from the runs in ``store``; returns the report folder.
 
-    ``images=False`` skips the 3-D pictures and the GIF (the plots are still drawn).
+    ``images=False`` skips the 3-D pictures and the GIF (the plots are still drawn);
+    ``view3d=False`` the interactive 3-D view (and the copy of plotly's JavaScript).
     ``progress``: a callable given one line per run as it is reported.
     """
     out = Path(out_dir) if out_dir is not None else default_out_dir(study)
@@ -111,7 +195,7 @@ def write_report(study, store, out_dir=None, images: bool = True, progress=None)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
     try:
-        summary = _build(study, store, tmp, ok, images_note, progress)
+        summary = _build(study, store, tmp, ok, images_note, progress, view3d)
         (tmp / "summary.json").write_text(json.dumps(_json_value(summary), indent=1, allow_nan=False) + "\n",
                                           encoding="utf-8")
         (tmp / "index.html").write_text(render_html(summary), encoding="utf-8")
@@ -141,7 +225,7 @@ def _replace_dir(new: Path, out: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
-def _build(study, store, folder: Path, images: bool, images_note: str, progress) -> dict:
+def _build(study, store, folder: Path, images: bool, images_note: str, progress, view3d: bool = False) -> dict:
     runs = []
     for index, scene in enumerate(study.runs):
         key = store.key(scene)
@@ -154,7 +238,7 @@ def _build(study, store, folder: Path, images: bool, images_note: str, progress)
         ds = store.open(key)
         try:
             ds.load()
-            entry.update(report_run(ds, folder / entry["dir"], images))
+            entry.update(report_run(ds, folder / entry["dir"], images, view3d=view3d))
         finally:
             ds.close()
         entry["status"] = "complete"
@@ -162,12 +246,17 @@ def _build(study, store, folder: Path, images: bool, images_note: str, progress)
             progress(f"reported {entry['label']}: {entry['diagnostics']['verdict']}")
         runs.append(entry)
     sweep_keys = list(getattr(study, "sweep", {}) or {})
-    table = D.sweep_table([r for r in runs if r["status"] == "complete"], sweep_keys)
+    table = D.sweep_table([r for r in runs if r["status"] == "complete"], sweep_keys, SWEEP_COLUMNS)
     sweep_plots = {}
     if sweep_keys and table:
         for key in sweep_keys:
             name = "sweep_" + "".join(c if c.isalnum() else "_" for c in key) + ".png"
-            sweep_plots[key] = plots.plot_sweep(table, key, D.SWEEP_COLUMNS, folder / name)
+            sweep_plots[key] = plots.plot_sweep(table, key, SWEEP_COLUMNS, folder / name)
+    plotly_js = None
+    if view3d and any(r.get("files", {}).get("view3d") for r in runs):
+        from .webview import copy_plotly_js
+
+        plotly_js = copy_plotly_js(folder)
     return {
         "generator": GENERATOR,
         "granlab_version": __version__,
@@ -183,9 +272,11 @@ def _build(study, store, folder: Path, images: bool, images_note: str, progress)
                            "for at least a whole period to the end of the run"),
         "curvature_convention": ("mean curvature H = (1/2) div n, n the unit normal out of the material (up): "
                                  "H > 0 convex (a hump), H < 0 concave (a bowl); 'flat' when |H| L < 0.05"),
+        "settings": run_settings([r for r in runs if r["status"] == "complete"]),
         "runs": runs,
         "sweep_table": table,
         "sweep_plots": sweep_plots,
+        "plotly_js": plotly_js,
     }
 
 
@@ -199,6 +290,7 @@ th { background: #f0f0f0; }
 .pics img { width: 32%; margin: 0.3%; border: 1px solid #ddd; }
 .plots img { width: 49%; }
 .note { color: #a33; }
+.view3d { width: 100%; height: 560px; border: 1px solid #ddd; }
 code { background: #f4f4f4; padding: 0 0.2em; }
 """
 
@@ -217,6 +309,48 @@ def _fmt(v, digits: int = 4) -> str:
 
 def _row(cells, tag="td") -> str:
     return "<tr>" + "".join(f"<{tag}>{c}</{tag}>" for c in cells) + "</tr>"
+
+
+def _wall_text(d: dict) -> str:
+    """A run's wall time: a step's median, and the whole loop (which includes numba's compilation)."""
+    step = d.get("step_seconds", d["wall_seconds_per_step"])
+    return (f"{_fmt(step * 1e3)} ms a step (median over the steps); {_fmt(d['wall_seconds_total'])} s for all "
+            f"steps, with any compilation of numba code in the first ones")
+
+
+def _setting_text(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple, dict)):
+        return json.dumps(_json_value(v), separators=(", ", " = ") if isinstance(v, dict) else (", ", ": "))
+    return _fmt(v, 6)
+
+
+def _settings_html(settings: dict) -> list[str]:
+    """The header's table of the settings the runs used: one row a section, differing values marked."""
+    e = html.escape
+    if not settings or not (settings["common"] or settings["differing"]):
+        return []
+    sections: dict[str, list[str]] = {}
+    for key, value in settings["common"].items():
+        section, _, name = key.partition(".")
+        sections.setdefault(section, []).append(f"{e(name)} = {e(_setting_text(value))}")
+    for key, values in settings["differing"].items():
+        section, _, name = key.partition(".")
+        shown = " | ".join(e(_setting_text(v)) if v is not None else "&ndash;" for v in values)
+        sections.setdefault(section, []).append(f"<b>{e(name)} = {shown}</b>")
+    n = len(settings["runs"])
+    out = [f"<h2>Settings</h2><p>What the {n} reported run{'s' if n != 1 else ''} used, read from "
+           f"{'their datasets' if n != 1 else 'its dataset'} (defaults and <code>--set</code> overrides "
+           "included)" + ("; <b>bold</b>: differs between runs, one value a run in the order of the table "
+                          "below" if settings["differing"] else "") + ".</p>", "<table>"]
+    order = ["container", "material", "rotation", "grid", "solver", "output", "granlab"]
+    for section in sorted(sections, key=lambda x: (order.index(x) if x in order else len(order), x)):
+        out.append(_row([e(section), "; ".join(sorted(sections[section], key=lambda t: t.removeprefix("<b>")))]))
+    out.append("</table>")
+    return out
 
 
 def _run_html(run: dict) -> list[str]:
@@ -247,7 +381,7 @@ def _run_html(run: dict) -> list[str]:
         ("dissipation over the last period", f"{_fmt(d['dissipation_per_period'])} m^4"),
         ("solver iterations per step", f"mean {_fmt(d['solver_iterations_mean'])}, max {d['solver_iterations_max']}, "
                                        f"{d['solver_unconverged_steps']} steps unconverged"),
-        ("wall time", f"{_fmt(d['wall_seconds_per_step'] * 1e3)} ms a step, {_fmt(d['wall_seconds_total'])} s in all"),
+        ("wall time", _wall_text(d)),
     ]
     out.append("<table>" + "".join(_row([e(a), b]) for a, b in rows) + "</table>")
     files = run["files"]
@@ -261,6 +395,10 @@ def _run_html(run: dict) -> list[str]:
     if files.get("gif"):
         src = f"{run['dir']}/{files['gif']}"
         out.append(f'<p>One period: <a href="{src}"><img src="{src}" alt="one period, animated" width="400"></a></p>')
+    if files.get("view3d"):
+        from .webview import view_html
+
+        out.append(view_html(run["dir"], f"{run['dir']}/{files['view3d']}"))
     out.append('<div class="plots">')
     for name in ("distance", "phase", "energy", "solver"):
         src = f"{run['dir']}/{files[name]}"
@@ -269,15 +407,36 @@ def _run_html(run: dict) -> list[str]:
     return out
 
 
+def _column_label(column: str) -> str:
+    """A sweep table's column: a diagnostic (what and unit) or a swept key (with its unit)."""
+    return plots.SWEEP_LABELS[column][0] if column in plots.SWEEP_LABELS else plots.key_label(column)
+
+
+def _scaled(column: str, value):
+    """``value`` in the unit of :func:`_column_label` (seconds to ms)."""
+    factor = plots.SWEEP_LABELS.get(column, ("", 1.0))[1]
+    return value * factor if factor != 1.0 and isinstance(value, (int, float)) and not isinstance(value, bool) \
+        else value
+
+
+def _view_scripts(plotly_js: str) -> list[str]:
+    from .webview import PAGE_SCRIPT
+
+    return [f'<script src="{html.escape(plotly_js)}"></script>', f"<script>{PAGE_SCRIPT}</script>"]
+
+
 def render_html(summary: dict) -> str:
     """The report page from a summary (:func:`write_report`'s ``summary.json``)."""
     e = html.escape
     st = summary["study"]
     out = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
-           f"<title>granlab report: {e(st['name'])}</title><style>{_CSS}</style></head><body>",
+           f"<title>granlab report: {e(st['name'])}</title><style>{_CSS}</style>",
+           *(_view_scripts(summary["plotly_js"]) if summary.get("plotly_js") else []),
+           "</head><body>",
            f"<h1>{e(st['name'])}</h1>", f"<p>{e(st['description'])}</p>",
            f"<p>Study file <code>{e(st['path'])}</code>, store <code>{e(summary['store'])}</code>; written "
            f"{e(summary['created'])} by granlab {e(summary['granlab_version'])}.</p>"]
+    out.extend(_settings_html(summary.get("settings")))
     if summary["images_note"]:
         out.append(f'<p class="note">{e(summary["images_note"])}</p>')
     out.append(f"<p><b>Periodic</b> when {e(summary['tolerance_rule'])}. <b>Curvature</b>: "
@@ -286,7 +445,7 @@ def render_html(summary: dict) -> str:
                "a geometric proxy for converging flow.</p>")
     runs = summary["runs"]
     head = ["run", "status", "verdict", "period (rev)", "inclination (deg)", "H (1/m)", "iterations/step",
-            "ms/step"]
+            "ms/step (median)"]
     rows = []
     for r in runs:
         d = r.get("diagnostics", {})
@@ -294,15 +453,15 @@ def render_html(summary: dict) -> str:
                           _fmt(d.get("period_revolutions")), _fmt(d.get("inclination_mean_deg")),
                           f"{_fmt(d.get('mean_curvature_min'))} to {_fmt(d.get('mean_curvature_max'))}" if d else "",
                           _fmt(d.get("solver_iterations_mean")),
-                          _fmt(d.get("wall_seconds_per_step", 0) * 1e3) if d else ""]))
+                          _fmt(d.get("step_seconds", d.get("wall_seconds_per_step", 0)) * 1e3) if d else ""]))
     out.append("<table>" + _row(head, "th") + "".join(rows) + "</table>")
     if st["sweep"]:
         out.append(f"<h2>Sweep ({e(st['mode'])})</h2>")
         table = summary["sweep_table"]
         if table:
             cols = list(table[0])
-            out.append("<table>" + _row([e(c) for c in cols], "th")
-                       + "".join(_row([_fmt(row[c]) for c in cols]) for row in table) + "</table>")
+            out.append("<table>" + _row([e(_column_label(c)) for c in cols], "th")
+                       + "".join(_row([_fmt(_scaled(c, row[c])) for c in cols]) for row in table) + "</table>")
         out.append('<div class="plots">')
         for key, name in summary["sweep_plots"].items():
             out.append(f'<a href="{name}"><img src="{name}" alt="diagnostics against {e(key)}"></a>')

@@ -2,8 +2,8 @@
 
 The study (a pyramid about its base diagonal at n = 10, 24 steps a revolution, 3
 revolutions, fill 0.3 and 0.5, solver alg2 named explicitly so a change of the default
-solver does not move the baselines) runs once per session (~15 s), its report once with
-pictures (~8 s) and once without.
+solver does not move the baselines) runs once per session, its report once with pictures
+and the interactive 3-D view (which a headless browser then opens) and once without.
 """
 
 from __future__ import annotations
@@ -144,11 +144,11 @@ def test_picture_regression(regression_store, image_regression):
 def test_report_without_images_and_rewrite(regression_store, tmp_path):
     study, store = regression_store
     out = tmp_path / "rep"
-    write_report(study, store, out_dir=out, images=False)
-    assert not list(out.glob("run-*/surface_*"))
+    write_report(study, store, out_dir=out, images=False, view3d=False)
+    assert not list(out.glob("run-*/surface_*")) and not (out / "plotly.min.js").exists()
     assert "switched off" in _summary(out)["images_note"]
     (out / "stale.png").write_bytes(b"x")
-    write_report(study, store, out_dir=out, images=False)  # a rewrite replaces the whole folder
+    write_report(study, store, out_dir=out, images=False, view3d=False)  # a rewrite replaces the whole folder
     assert not (out / "stale.png").exists() and (out / "index.html").is_file()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary folder left
 
@@ -172,9 +172,11 @@ def test_report_lists_missing_runs(tmp_path):
 def test_cli_report_and_export(regression_store, tmp_path):
     study, store = regression_store
     status, stdout, stderr = run_cli(["report", str(STUDY), "--store", str(store.path), "--out",
-                                      str(tmp_path / "rep"), "--no-images"])
+                                      str(tmp_path / "rep"), "--no-images", "--no-3d-view"])
     assert status == 0, stderr
     assert "report: " in stdout and (tmp_path / "rep" / "index.html").is_file()
+    assert not (tmp_path / "rep" / "plotly.min.js").exists()
+    assert 'id="view3d-' not in (tmp_path / "rep" / "index.html").read_text()
     status, _, stderr = run_cli(["report", str(STUDY), "--store", str(tmp_path / "none")])
     assert status == 2 and "is not a folder" in stderr
 
@@ -217,3 +219,99 @@ def test_choose_phases():
     ph = np.radians(np.arange(30, 361, 30.0))
     assert list(render.choose_phases(ph, 6)) == [1, 3, 5, 7, 9, 11]
     assert list(render.choose_phases(ph[:4], 6)) == [0, 1, 2, 3]
+
+
+def _coloured_fraction(png: bytes) -> tuple[float, float]:
+    """(fraction of pixels not near white, fraction clearly red or blue) of a screenshot."""
+    from PIL import Image
+
+    rgb = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=int)
+    not_white = (np.abs(rgb - 255).max(axis=2) > 30).mean()
+    red_or_blue = (np.abs(rgb[..., 0] - rgb[..., 2]) > 80).mean()
+    return float(not_white), float(red_or_blue)
+
+
+def test_view3d_in_a_headless_browser(regression_report):
+    """The report's 3-D view in a real headless Chromium, offline.
+
+    The page loads with no console error (the browser's proxy refuses every network
+    request, so a fetch would log one) and reads only files; the first run's view draws a
+    canvas that is not blank (over 5 % of its pixels not white; over 0.2 % clearly red or
+    blue: the surface's height colours, which the axes and the grey container are not); a
+    mouse drag turns the camera; opening the second run's view releases the first's WebGL
+    context.
+    """
+    import browser
+
+    browser.require_browser()
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    folder, _ = regression_report
+    assert (folder / "plotly.min.js").stat().st_size > 1_000_000
+    eye = ("var v = document.getElementById(arguments[0]); return v && v._fullLayout && v.querySelector('canvas')"
+           " ? JSON.stringify(v._fullLayout.scene.camera.eye) : null")
+    driver = browser.start()
+    try:
+        driver.get((folder / "index.html").as_uri())
+        start = WebDriverWait(driver, 120, poll_frequency=0.2).until(lambda d: d.execute_script(eye, "view3d-run-00"))
+        view = driver.find_element("id", "view3d-run-00")
+        driver.execute_script("arguments[0].scrollIntoView()", view)
+        shot = WebDriverWait(driver, 60, poll_frequency=0.5).until(
+            lambda d: (lambda png: png if _coloured_fraction(png)[1] > 0.002 else None)(view.screenshot_as_png))
+        not_white, coloured = _coloured_fraction(shot)
+        assert not_white > 0.05 and coloured > 0.002, (not_white, coloured)
+        ActionChains(driver).move_to_element(view).click_and_hold().move_by_offset(150, 40).release().perform()
+        turned = WebDriverWait(driver, 30, poll_frequency=0.2).until(
+            lambda d: (lambda e: e if e != start else None)(d.execute_script(eye, "view3d-run-00")))
+        assert json.loads(turned) != json.loads(start)
+        driver.execute_script("granlabShowView('run-01')")
+        WebDriverWait(driver, 60, poll_frequency=0.2).until(lambda d: d.execute_script(eye, "view3d-run-01"))
+        counts = driver.execute_script("return [...document.querySelectorAll('div.view3d')]"
+                                       ".map(v => v.querySelectorAll('canvas').length)")
+        assert counts[0] == 0 and counts[1] > 0
+        resources = driver.execute_script("return performance.getEntriesByType('resource').map(e => e.name)")
+        assert all(name.startswith("file:") for name in resources), resources
+        errors = [entry for entry in driver.get_log("browser") if entry["level"] == "SEVERE"]
+        assert errors == []
+    finally:
+        driver.quit()
+
+
+def test_header_shows_the_settings_the_runs_used(regression_report):
+    """Read from the datasets: the swept fill differs, the solver's defaults (not in the study file) are there."""
+    folder, _ = regression_report
+    settings = _summary(folder)["settings"]
+    assert settings["differing"] == {"material.fill": [0.3, 0.5]}
+    common = settings["common"]
+    assert common["grid.n"] == 10 and common["rotation.steps_per_revolution"] == 24 and common["output.every"] == 2
+    assert "solver.tol_primal" in common and "tol_primal" not in STUDY.read_text()
+    assert common["granlab.version"] and "granlab.git_commit" in common
+    page = (folder / "index.html").read_text()
+    assert "<h2>Settings</h2>" in page and "<b>fill = 0.3 | 0.5</b>" in page and "steps_per_revolution = 24" in page
+
+
+def test_step_time_leaves_compilation_out():
+    """Two compiling steps of 5 s among 0.01 s steps: the median is a step's time, the mean is not."""
+    from granlab.report import SWEEP_COLUMNS, step_seconds
+
+    f = fill_below(lambda x, y: 0.0 * x, n=8)
+    ds = run_dataset([f] * 25, list(range(25)), 24, n=8)
+    wall = np.full(25, 0.01)
+    wall[0], wall[1], wall[3] = 0.0, 5.0, 5.0
+    ds["wall_seconds"] = ("time", wall)
+    assert step_seconds(ds) == pytest.approx(0.01)
+    assert float(wall[1:].mean()) > 0.4
+    assert "step_seconds" in SWEEP_COLUMNS and "wall_seconds_per_step" not in SWEEP_COLUMNS
+
+
+def test_sweep_plot_labels_have_units():
+    from granlab import plots
+    from granlab.report import SWEEP_COLUMNS
+
+    assert set(SWEEP_COLUMNS) <= set(plots.SWEEP_LABELS)
+    assert plots.SWEEP_LABELS["step_seconds"] == ("wall time a step, median (ms)", 1e3)
+    assert plots.key_label("material.fill") == "material.fill (fraction of the container)"
+    assert plots.key_label("container.radius") == "container.radius (m)"
+    assert plots.key_label("container.angle") == "container.angle (deg)"
+    assert plots.key_label("solver.relax") == "solver.relax"
