@@ -17,9 +17,10 @@ beside a page opened from disk) that registers the figure under the run's folder
 page draws one run's view at a time: the first run's when the page opens, another's when
 its button is pressed (the one shown before is released).
 
-**Size.**  Meshes of more than :data:`MAX_TRIANGLES` triangles are thinned with VTK's
-``vtkDecimatePro`` (topology kept; it only removes vertices, so the heights of those left
-are the drawn ones), and coordinates go as float32.
+**Size.**  A surface of more than :data:`MAX_TRIANGLES` triangles, and a wall of more
+than :data:`MAX_WALL_TRIANGLES`, is thinned with VTK's ``vtkDecimatePro`` (topology kept;
+it only removes vertices, so the heights of those left are the drawn ones); coordinates go
+as float32, vertex numbers as int16 where they fit.
 """
 
 from __future__ import annotations
@@ -39,15 +40,31 @@ PLOTLY_JS = "plotly.min.js"
 #: a run's figure script, in its run folder
 VIEW_JS = "view3d.js"
 
-#: the most triangles a drawn mesh keeps (surface and container, each phase)
+#: the most triangles the drawn free surface keeps (each phase)
 MAX_TRIANGLES = 6000
+
+#: the most triangles the drawn container wall keeps (translucent context: coarser than the surface)
+MAX_WALL_TRIANGLES = 2500
 
 #: the container's opacity and colour (as in the pictures)
 CONTAINER_OPACITY = 0.18
 CONTAINER_COLOUR = "#8fa8c8"
 
-#: red for humps, blue for bowls (plotly's "RdBu" runs from blue at the low end to red at the high end)
-COLOURSCALE = "RdBu"
+#: points of the colour scale: the pictures' map (matplotlib's coolwarm: blue bowls, red humps), sampled
+COLOURSCALE_POINTS = 11
+
+
+def colourscale(name: str = "coolwarm", points: int = COLOURSCALE_POINTS) -> list:
+    """A plotly colour scale ``[[position, "#rrggbb"], ...]`` sampled from matplotlib's map ``name``.
+
+    Given as explicit colours, so the view's colours are the pictures' whatever names
+    plotly.py and plotly.js give their own scales.
+    """
+    from matplotlib import colormaps
+    from matplotlib.colors import to_hex
+
+    cmap = colormaps[name]
+    return [[k / (points - 1), to_hex(cmap(k / (points - 1)))] for k in range(points)]
 
 
 def plotly_js_source() -> Path:
@@ -66,11 +83,11 @@ def copy_plotly_js(folder) -> str:
     return PLOTLY_JS
 
 
-def _thinned(mesh):
-    """``mesh`` as triangles, decimated (vertices removed, topology kept) to at most :data:`MAX_TRIANGLES`."""
+def _thinned(mesh, most: int):
+    """``mesh`` as triangles, decimated (vertices removed, topology kept) to at most ``most`` of them."""
     tri = mesh.triangulate()
-    if tri.n_cells > MAX_TRIANGLES:
-        tri = tri.decimate_pro(1.0 - MAX_TRIANGLES / tri.n_cells, preserve_topology=True)
+    if tri.n_cells > most:
+        tri = tri.decimate_pro(1.0 - most / tri.n_cells, preserve_topology=True)
     return tri
 
 
@@ -78,7 +95,7 @@ def _mesh3d(mesh, **style) -> dict:
     """A plotly ``mesh3d`` trace (as a dict) of a triangle mesh."""
     pts = np.asarray(mesh.points, dtype=np.float32)
     faces = np.asarray(mesh.faces).reshape(-1, 4)[:, 1:] if mesh.n_cells else np.zeros((0, 3), dtype=int)
-    faces = faces.astype(np.int32)
+    faces = faces.astype(np.int16 if len(pts) <= np.iinfo(np.int16).max else np.int32)
     return dict(type="mesh3d", x=pts[:, 0], y=pts[:, 1], z=pts[:, 2], i=faces[:, 0], j=faces[:, 1], k=faces[:, 2],
                 **style)
 
@@ -93,16 +110,16 @@ def run_figure(pics, indices, phase_start: float, limit: float | None = None) ->
     indices = [int(i) for i in indices]
     limit = pics.height_limit(indices) if limit is None else float(limit)
     axis_dir = pics.axis / np.linalg.norm(pics.axis)
-    wall = _thinned(pics.container) if pics.container.n_points else None
+    wall = _thinned(pics.container, MAX_WALL_TRIANGLES) if pics.container.n_points else None
     data, labels = [], []
     for n, i in enumerate(indices):
         R = pics.orientations[i]
         visible = n == 0
         surf = pics.surface(i)
         if surf.n_points:
-            surf = _thinned(surf)
+            surf = _thinned(surf, MAX_TRIANGLES)
             data.append(_mesh3d(surf, intensity=np.asarray(surf.point_data["height"], dtype=np.float32),
-                                colorscale=COLOURSCALE, cmin=-limit, cmax=limit,
+                                colorscale=colourscale(), cmin=-limit, cmax=limit,
                                 colorbar=dict(title=dict(text="height above plane (cells)", side="right"),
                                               len=0.6, thickness=14),
                                 name="free surface", showscale=True, flatshading=False, visible=visible,
@@ -154,10 +171,12 @@ def _view_direction(axis) -> np.ndarray:
 
 def write_run_view(pics, indices, phase_start: float, run_dir, key: str, limit: float | None = None) -> str:
     """Write ``run_dir/view3d.js``, registering the figure of :func:`run_figure` as ``granlabViews[key]``; its name."""
+    import plotly.graph_objects as go
     import plotly.io as pio
 
-    figure = run_figure(pics, indices, phase_start, limit)
-    text = pio.to_json(figure, validate=False, pretty=False)
+    figure = go.Figure(run_figure(pics, indices, phase_start, limit))  # validated; arrays go as base64 typed arrays
+    figure.layout.template = "none"  # plotly.js's own defaults, not plotly.py's default template
+    text = pio.to_json(figure, pretty=False)
     path = Path(run_dir) / VIEW_JS
     path.write_text(f"window.granlabViews = window.granlabViews || {{}};\n"
                     f"window.granlabViews[{json.dumps(key)}] = {text};\n", encoding="utf-8")
@@ -201,5 +220,5 @@ def view_html(key: str, script: str) -> str:
             f'<script src="{script}"></script>')
 
 
-__all__ = ["PLOTLY_JS", "VIEW_JS", "MAX_TRIANGLES", "copy_plotly_js", "plotly_js_source", "run_figure",
+__all__ = ["colourscale", "PLOTLY_JS", "VIEW_JS", "MAX_TRIANGLES", "MAX_WALL_TRIANGLES", "copy_plotly_js", "plotly_js_source", "run_figure",
            "write_run_view", "PAGE_SCRIPT", "view_html"]

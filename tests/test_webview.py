@@ -44,6 +44,8 @@ def test_figure_phases_colours_and_lab_frame(turning_plane):
     for n, i in enumerate(indices):
         surface, wall = data[3 * n], data[3 * n + 1]
         assert surface["cmin"] == -limit and surface["cmax"] == limit
+        low, high = surface["colorscale"][0][1], surface["colorscale"][-1][1]
+        assert low == "#3b4cc0" and high == "#b40426"  # coolwarm, as the pictures: bowls blue, humps red
         assert len(surface["intensity"]) == len(surface["x"]) > 0
         # the surface drawn is RunPictures' lab-frame surface, the wall the container turned by R about the
         # origin (float32 in the page: 1e-6 m)
@@ -60,9 +62,16 @@ def test_figure_phases_colours_and_lab_frame(turning_plane):
 def test_meshes_are_thinned(turning_plane, monkeypatch):
     _, pics = turning_plane
     monkeypatch.setattr(webview, "MAX_TRIANGLES", 100)
+    monkeypatch.setattr(webview, "MAX_WALL_TRIANGLES", 60)
     fig = webview.run_figure(pics, [2], phase_start=0.0)
-    for trace in fig["data"][:2]:
-        assert 0 < len(trace["i"]) <= 100
+    surface, wall = fig["data"][:2]
+    assert pics.surface(2).n_cells > 100 and pics.container.n_cells > 60
+    assert 0 < len(surface["i"]) <= 100 and 0 < len(wall["i"]) <= 60
+    assert len(surface["intensity"]) == len(surface["x"])
+    # decimate_pro keeps vertices: every drawn surface point is one of the full surface's
+    full = np.asarray(pics.surface(2).points, dtype=np.float32)
+    kept = np.column_stack([surface["x"], surface["y"], surface["z"]])
+    assert all(np.any(np.all(full == p, axis=1)) for p in kept)
 
 
 def test_view_script_and_page_pieces(turning_plane, tmp_path):
