@@ -79,7 +79,7 @@ def plot_energy(diag: RunDiagnostics, path: Path) -> str:
 
 
 def plot_solver(ds, path: Path) -> str:
-    """Solver iterations and wall time per step over the whole run."""
+    """Solver iterations and wall time per step over the whole run (log scale, with the median step's time)."""
     t = np.asarray(ds.time.values)[1:] / TWO_PI
     fig = Figure(figsize=(6.4, 4.2), layout="constrained")
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
@@ -90,7 +90,14 @@ def plot_solver(ds, path: Path) -> str:
         ax1.legend(fontsize=8)
     ax1.set(ylabel="iterations / step", title=f"solver effort ({ds.attrs.get('solver', '')})")
     ax1.title.set_fontsize(10)
-    ax2.plot(t, 1e3 * np.asarray(ds.wall_seconds.values)[1:], lw=0.8, color="tab:green")
+    wall_ms = 1e3 * np.asarray(ds.wall_seconds.values, dtype=float)[1:]
+    ax2.plot(t, wall_ms, lw=0.8, color="tab:green")
+    if len(wall_ms) and np.all(wall_ms > 0):
+        # log scale: the first steps of a process also compile numba code (seconds, against ms a step)
+        ax2.set_yscale("log")
+        median = float(np.median(wall_ms))
+        ax2.axhline(median, color="0.4", lw=0.8, ls="--", label=f"median {median:.3g} ms")
+        ax2.legend(fontsize=8)
     ax2.set(xlabel="t (revolutions)", ylabel="wall time / step (ms)")
     return _save(fig, path)
 
