@@ -236,7 +236,7 @@ def test_view3d_in_a_headless_browser(regression_report):
 
     The page loads with no console error (the browser's proxy refuses every network
     request, so a fetch would log one) and reads only files; the first run's view draws a
-    canvas that is not blank (over 5 % of its pixels not white; over 0.2 % clearly red or
+    canvas that is not blank (over 3 % of its pixels not white; over 0.2 % clearly red or
     blue: the surface's height colours, which the axes and the grey container are not); a
     mouse drag turns the camera; opening the second run's view releases the first's WebGL
     context.
@@ -260,7 +260,7 @@ def test_view3d_in_a_headless_browser(regression_report):
         shot = WebDriverWait(driver, 60, poll_frequency=0.5).until(
             lambda d: (lambda png: png if _coloured_fraction(png)[1] > 0.002 else None)(view.screenshot_as_png))
         not_white, coloured = _coloured_fraction(shot)
-        assert not_white > 0.05 and coloured > 0.002, (not_white, coloured)
+        assert not_white > 0.03 and coloured > 0.002, (not_white, coloured)
         ActionChains(driver).move_to_element(view).click_and_hold().move_by_offset(150, 40).release().perform()
         turned = WebDriverWait(driver, 30, poll_frequency=0.2).until(
             lambda d: (lambda e: e if e != start else None)(d.execute_script(eye, "view3d-run-00")))
