@@ -8,8 +8,8 @@
     granlab study FILE.toml [--store DIR] [--force] [--dry-run] [--jobs N] [--scheduler [ADDRESS]]
                   [--no-report] [--verify] [--set KEY=VALUE ...] [--quiet] [--progress auto|always|never]
     granlab store ls|show|verify|rm STORE [KEY ...] [--yes]
-    granlab report FILE.toml [--store DIR] [--out DIR] [--no-images] [--set KEY=VALUE ...]
-    granlab export RUN.nc --vtk DIR
+    granlab report FILE.toml [--store DIR] [--out DIR] [--no-images] [--no-3d-view] [--verify] [--set KEY=VALUE ...]
+    granlab export RUN.nc --vtk DIR [--frame lab|container]
     granlab bench FILE.toml [--store DIR] [--out DIR] [--set KEY=VALUE ...]
     granlab stress FILE.toml [--store DIR] [--out DIR] [--set KEY=VALUE ...]
 
@@ -387,16 +387,23 @@ def _report_parsers(sub) -> None:
     report.add_argument("--no-images", action="store_true", help="no 3-D pictures or GIF (the plots are still drawn)")
     report.add_argument("--verify", action="store_true",
                         help="check every stored dataset against its recorded SHA-256 (default: its size and netCDF signature)")
+    report.add_argument("--no-3d-view", dest="view3d", action="store_false",
+                        help="no interactive 3-D view (and no copy of plotly's JavaScript, 4.8 MB, in the folder)")
     report.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
                         help="the same --set overrides the study was run with; repeatable")
     export = sub.add_parser(
         "export",
-        help="write a run dataset as VTK files that ParaView opens",
-        description="Write every snapshot of a run dataset as VTK image data (.vti: fill and open fraction per "
-        "cell) and its free surface as polydata (.vtp), with a .pvd collection of the series.",
+        help="write a run dataset as VTK files that ParaView opens as one time series",
+        description="Write every snapshot of a run dataset as VTK files: the cells (fill and open fraction), the "
+        "free surface, the container wall, gravity and the rotation axis, in the lab frame (the container turns, "
+        "gravity points down) or the container frame, with a .pvd collection whose time is in revolutions: open "
+        "it in ParaView and press play.",
     )
     export.add_argument("dataset", metavar="RUN.nc", help="run dataset (from granlab run, or a store's .nc file)")
     export.add_argument("--vtk", metavar="DIR", required=True, help="folder to write the VTK files into")
+    export.add_argument("--frame", choices=("lab", "container"), default="lab",
+                        help="lab: as the container turns in the lab (default); container: the container's own "
+                        "frame, where gravity turns")
 
 
 def _stored_study(args):
@@ -425,7 +432,7 @@ def _report(args) -> int:
         return EXIT_USAGE
     study, store = found
     try:
-        out = write_report(study, store, out_dir=args.out, images=not args.no_images,
+        out = write_report(study, store, out_dir=args.out, images=not args.no_images, view3d=args.view3d,
                            progress=lambda line: print("  " + line, flush=True))
     except ReportError as e:
         _error(str(e))
@@ -445,9 +452,14 @@ def _report(args) -> int:
 def _export(args) -> int:
     import xarray as xr
 
-    from .render import export_vtk
+    from .export import ExportError, check_out_dir, export_vtk
 
     path = Path(args.dataset)
+    try:
+        check_out_dir(args.vtk)
+    except ExportError as e:
+        _error(str(e))
+        return EXIT_USAGE
     try:
         ds = xr.open_dataset(path, engine="netcdf4")
     except (OSError, ValueError) as e:
@@ -459,11 +471,15 @@ def _export(args) -> int:
         return EXIT_USAGE
     try:
         with ds:
-            pvd = export_vtk(ds.load(), args.vtk, stem=path.stem)
+            pvd = export_vtk(ds.load(), args.vtk, stem=path.stem, frame=args.frame)
+    except ExportError as e:
+        _error(str(e))
+        return EXIT_USAGE
     except OSError as e:
         _error(f"{args.vtk}: cannot write: {e}")
         return EXIT_FAILURE
-    print(f"wrote {len(ds.frame)} snapshots to {Path(args.vtk).resolve()}; open {pvd.resolve()} in ParaView")
+    print(f"wrote {len(ds.frame)} snapshots ({args.frame} frame) to {Path(args.vtk).resolve()}; "
+          f"open {pvd.resolve()} in ParaView")
     return 0
 
 

@@ -79,7 +79,7 @@ def plot_energy(diag: RunDiagnostics, path: Path) -> str:
 
 
 def plot_solver(ds, path: Path) -> str:
-    """Solver iterations and wall time per step over the whole run."""
+    """Solver iterations and wall time per step over the whole run (log scale, with the median step's time)."""
     t = np.asarray(ds.time.values)[1:] / TWO_PI
     fig = Figure(figsize=(6.4, 4.2), layout="constrained")
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
@@ -90,13 +90,65 @@ def plot_solver(ds, path: Path) -> str:
         ax1.legend(fontsize=8)
     ax1.set(ylabel="iterations / step", title=f"solver effort ({ds.attrs.get('solver', '')})")
     ax1.title.set_fontsize(10)
-    ax2.plot(t, 1e3 * np.asarray(ds.wall_seconds.values)[1:], lw=0.8, color="tab:green")
+    wall_ms = 1e3 * np.asarray(ds.wall_seconds.values, dtype=float)[1:]
+    ax2.plot(t, wall_ms, lw=0.8, color="tab:green")
+    if len(wall_ms) and np.all(wall_ms > 0):
+        # log scale: the first steps of a process also compile numba code (seconds, against ms a step)
+        ax2.set_yscale("log")
+        median = float(np.median(wall_ms))
+        ax2.axhline(median, color="0.4", lw=0.8, ls="--", label=f"median {median:.3g} ms")
+        ax2.legend(fontsize=8)
     ax2.set(xlabel="t (revolutions)", ylabel="wall time / step (ms)")
     return _save(fig, path)
 
 
+#: what each sweep column is, with its unit, and the factor from the summary's unit to the plotted one
+SWEEP_LABELS = {
+    "periodic_after_revolutions": ("periodic after (rev)", 1.0),
+    "distance_last": ("d one period apart at the end (fraction of V)", 1.0),
+    "inclination_mean_deg": ("inclination, mean over last period (deg)", 1.0),
+    "mean_curvature_mean": ("mean curvature H, mean (1/m; > 0 convex)", 1.0),
+    "dissipation_per_period": ("dissipation over last period (m^4)", 1.0),
+    "potential_energy_mean": ("potential energy, mean (m^4)", 1.0),
+    "mass_drift": ("largest relative mass drift (1)", 1.0),
+    "solver_iterations_mean": ("solver iterations a step, mean", 1.0),
+    "step_seconds": ("wall time a step, median (ms)", 1e3),
+    "wall_seconds_per_step": ("wall time a step, mean (ms)", 1e3),
+}
+
+#: units of swept scene keys that are not lengths (lengths are in the scene's unit, written m)
+KEY_UNITS = {
+    "material.fill": "fraction of the container",
+    "material.gamma": "tan of the friction angle",
+    "grid.n": "cells across",
+    "rotation.steps_per_revolution": "steps a revolution",
+    "rotation.revolutions": "rev",
+    "rotation.beta": "deg",
+    "rotation.ratio": "of the spin frequency",
+    "container.angle": "deg",
+    "solver.tol_complementarity": "cells",
+}
+
+#: container keys that are no lengths
+_NOT_LENGTHS = ("container.kind", "container.path", "container.sha256", "container.rotate", "container.angle",
+                "container.scale")
+
+
+def key_label(key: str) -> str:
+    """Axis label of a swept scene key, with its unit where it has one."""
+    if key in KEY_UNITS:
+        return f"{key} ({KEY_UNITS[key]})"
+    if key.startswith("container.") and key not in _NOT_LENGTHS:
+        return f"{key} (m)"
+    return key
+
+
 def plot_sweep(table: list[dict], key: str, columns, path: Path) -> str:
-    """Each of ``columns`` against the swept ``key``; runs that differ in other swept keys are separate lines."""
+    """Each of ``columns`` against the swept ``key``; runs that differ in other swept keys are separate lines.
+
+    Panels are titled by :data:`SWEEP_LABELS` (what and unit) and the x axis by
+    :func:`key_label`.
+    """
     others = [k for k in (table[0] if table else {}) if k not in columns and k != key]
     groups: dict[tuple, list[dict]] = {}
     for row in table:
@@ -109,14 +161,16 @@ def plot_sweep(table: list[dict], key: str, columns, path: Path) -> str:
     axes = np.atleast_1d(fig.subplots(nrows, ncols)).ravel()
     for ax, col in zip(axes, cols):
         for label, rows in groups.items():
-            pts = [(r[key], r[col]) for r in rows if isinstance(r.get(col), (int, float)) and _numeric(r[key])]
+            title, factor = SWEEP_LABELS.get(col, (col, 1.0))
+            pts = [(r[key], r[col] * factor) for r in rows
+                   if isinstance(r.get(col), (int, float)) and _numeric(r[key])]
             pts.sort()
             if pts:
                 x, y = zip(*pts)
                 name = ", ".join(f"{k}={v}" for k, v in zip(others, label)) or None
                 ax.plot(x, y, "o-", ms=4, label=name)
-        ax.set_xlabel(key, fontsize=8)
-        ax.set_title(col, fontsize=8)
+        ax.set_xlabel(key_label(key), fontsize=8)
+        ax.set_title(SWEEP_LABELS.get(col, (col, 1.0))[0], fontsize=8)
         ax.tick_params(labelsize=7)
         if len(groups) > 1:
             ax.legend(fontsize=6)
@@ -129,4 +183,4 @@ def _numeric(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
-__all__ = ["plot_distance", "plot_phase", "plot_energy", "plot_solver", "plot_sweep"]
+__all__ = ["plot_distance", "plot_phase", "plot_energy", "plot_solver", "plot_sweep", "key_label", "SWEEP_LABELS"]
