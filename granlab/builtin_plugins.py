@@ -1,4 +1,4 @@
-"""granlab's own plugin: the built-in containers, schedules and solvers, registered through the public hooks.
+"""granlab's own plugin: the built-in containers, schedules, solvers and species patterns, registered through the public hooks.
 
 The plugin manager registers this module first, exactly as it then registers the entry
 points of installed packages (``granlab.plugins.build_plugin_manager``).
@@ -7,7 +7,7 @@ points of installed packages (``granlab.plugins.build_plugin_manager``).
 from __future__ import annotations
 
 from .hookspecs import hookimpl
-from .plugins import ContainerKind, ScheduleKind, SolverKind
+from .plugins import ContainerKind, ScheduleKind, SolverKind, SpeciesPatternKind
 
 
 @hookimpl
@@ -31,3 +31,10 @@ def granlab_solvers():
     from .solvers import BUILTIN_SOLVERS
 
     return [SolverKind(name=name, loader=loader) for name, loader in BUILTIN_SOLVERS.items()]
+
+
+@hookimpl
+def granlab_species_patterns():
+    from .species import BUILTIN_PATTERNS
+
+    return [SpeciesPatternKind.of(cls) for cls in BUILTIN_PATTERNS.values()]

@@ -19,11 +19,21 @@ in the step.
 
 ``fill`` is stored as float64: the material volume of every stored snapshot then equals
 the solver's to round-off (float32 would round each cell by ~1e-8 relative).
+
+A run with species (a scene's ``[species]``, ``docs/mixing.md``) adds the coordinate
+``species`` (the species' names), ``concentration(frame, species, z, y, x)`` (float32,
+compressed: each species' share of the cell's material, 0 in empty cells; xarray lets no
+variable but the coordinate carry the name of its dimension), and per step
+``species_volume(time, species)``, ``segregation_intensity``, ``lacey_index``,
+``unreached_volume`` and ``pooled_volume`` (:func:`species_variables`), with the
+attributes ``species_config``, ``lacey_sample_cells``, ``mixing_tau`` (revolutions) and
+``mixing_bias``.
 """
 
 from __future__ import annotations
 
 import datetime
+import json
 import os
 import platform
 import subprocess
@@ -125,8 +135,39 @@ def git_state() -> dict[str, str]:
     return {"granlab_git_commit": commit, "granlab_git_dirty": "yes" if dirty else "no"}
 
 
-def build_dataset(scene, grid, open_frac, records: StepRecords, snapshot_steps, snapshots, extra_attrs=None) -> xr.Dataset:
-    """Assemble the run dataset from a finished loop's records and snapshots."""
+#: per-step mixing variable -> (units, long_name); lengths scaled by the cell volume where the unit is m3
+MIXING_VARIABLES = {
+    "segregation_intensity": ("1", "intensity of segregation: concentration variance at the cell scale over its initial value"),
+    "lacey_index": ("1", "Lacey index at the sample scale lacey_sample_cells (random-mixture variance 0)"),
+    "unreached_volume": ("m3", "volume of material no step has yet moved"),
+    "pooled_volume": ("m3", "volume the step's species routing put through its pools (round-off)"),
+}
+
+
+def species_variables(names, mixing, snapshots, sample: int, config: dict, cell: float, tau_bias) -> dict:
+    """The species part of a run dataset: {"coords", "data", "attrs"} for :func:`build_dataset`.
+
+    ``mixing`` is the run's :class:`granlab.mixing.MixingRecords`, ``snapshots`` the
+    species' concentrations (frame, species, z, y, x), ``cell`` the cell volume.
+    """
+    data = {
+        "concentration": (("frame", "species", "z", "y", "x"), np.asarray(snapshots, dtype=np.float32),
+                    {"units": "1", "long_name": "share of the cell's material that is each species (0 in empty cells)"}),
+        "species_volume": (("time", "species"), mixing.species_volume * cell,
+                           {"units": "m3", "long_name": "volume of each species"}),
+    }
+    for name, (units, long_name) in MIXING_VARIABLES.items():
+        values = getattr(mixing, name) * (cell if units == "m3" else 1.0)
+        data[name] = ("time", values, {"units": units, "long_name": long_name})
+    coords = {"species": ("species", np.asarray(names, dtype=str), {"long_name": "species name"})}
+    attrs = {"species_config": json.dumps(config, sort_keys=True), "lacey_sample_cells": int(sample),
+             "mixing_tau": float(tau_bias[0]), "mixing_bias": float(tau_bias[1])}
+    return {"coords": coords, "data": data, "attrs": attrs}
+
+
+def build_dataset(scene, grid, open_frac, records: StepRecords, snapshot_steps, snapshots, extra_attrs=None,
+                  species=None) -> xr.Dataset:
+    """Assemble the run dataset from a finished loop's records and snapshots (``species``: :func:`species_variables`)."""
     frame_steps = np.asarray(snapshot_steps, dtype=np.int32)
     coords = {
         "time": ("time", records.time, {"units": "rad", "long_name": "rotation angle (time with omega = 1)", "axis": "T"}),
@@ -187,6 +228,10 @@ def build_dataset(scene, grid, open_frac, records: StepRecords, snapshot_steps, 
         **git_state(),
     }
     attrs.update(extra_attrs or {})
+    if species is not None:
+        coords.update(species["coords"])
+        data.update(species["data"])
+        attrs.update(species["attrs"])
     return xr.Dataset(data_vars=data, coords=coords, attrs=attrs)
 
 
@@ -198,12 +243,14 @@ def write_dataset(ds: xr.Dataset, path) -> Path:
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
     encoding = {}
-    for name in ("fill", "open_fraction"):
+    for name in ("fill", "open_fraction", "concentration"):
         if name in ds:
             var = ds[name]
             encoding[name] = {"zlib": True, "complevel": 4, "shuffle": True}
             if name == "fill":
                 encoding[name]["chunksizes"] = (1,) + tuple(var.shape[1:])
+            if name == "concentration":
+                encoding[name]["chunksizes"] = (1, 1) + tuple(var.shape[2:])
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
     os.close(fd)
     try:
@@ -223,4 +270,4 @@ def _umask() -> int:
     return mask
 
 
-__all__ = ["StepRecords", "build_dataset", "write_dataset", "versions", "git_state"]
+__all__ = ["StepRecords", "build_dataset", "species_variables", "write_dataset", "versions", "git_state"]

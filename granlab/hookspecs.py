@@ -83,3 +83,19 @@ def granlab_solvers():
     stepped as ``solver.step(fill, up) -> StepResult`` (``granlab.solvers.base``).  Its
     parameters default to the fields of the class's ``Options`` dataclass.
     """
+
+
+@hookspec
+def granlab_species_patterns():
+    """Initial patterns of species (a scene's ``[species]`` section) this plugin provides.
+
+    Return an iterable of :class:`granlab.plugins.SpeciesPatternKind`: a ``name`` (the
+    scene's ``species.kind``), a ``factory`` called with the scene's parameters as
+    keywords, the ``parameters`` it declares and a one-line ``doc``;
+    ``SpeciesPatternKind.of(cls)`` reads them from a frozen dataclass, as for containers.
+    The factory returns a pattern: an object with ``count`` (how many species, at most
+    8), ``names`` (one string per species) and ``labels(points, fill)``, which returns
+    the species (an integer in ``0..count-1``) of the material of each cell, given the
+    cell centres ``points`` of shape (3, n) in the container frame and their settled
+    fill (n,).  ``granlab.species`` holds the built-in patterns as examples.
+    """

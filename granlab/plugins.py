@@ -35,8 +35,9 @@ import pluggy
 from . import __version__, hookspecs
 from .hookspecs import PROJECT
 
-CATEGORIES = ("container", "schedule", "solver")
-HOOKS = {"container": "granlab_containers", "schedule": "granlab_schedules", "solver": "granlab_solvers"}
+CATEGORIES = ("container", "schedule", "solver", "species_pattern")
+HOOKS = {"container": "granlab_containers", "schedule": "granlab_schedules", "solver": "granlab_solvers",
+         "species_pattern": "granlab_species_patterns"}
 
 
 class PluginError(RuntimeError):
@@ -342,6 +343,20 @@ class ScheduleKind(_Kind):
 
 
 @dataclass(frozen=True)
+class SpeciesPatternKind(_Kind):
+    """An initial pattern of species (``[species]``, :mod:`granlab.species`): ``factory(**parameters)`` builds one."""
+
+    factory: Callable[..., Any] | None = None
+    parameters: tuple[Parameter, ...] = ()
+    category = "species_pattern"
+
+    @classmethod
+    def of(cls, pattern_class, name: str | None = None, doc: str | None = None) -> "SpeciesPatternKind":
+        return cls(name=name or pattern_class.kind, doc=doc if doc is not None else first_line(pattern_class.__doc__),
+                   factory=pattern_class, parameters=parameters_of(pattern_class))
+
+
+@dataclass(frozen=True)
 class SolverKind(_Kind):
     """A solver: ``loader()`` returns its class (called only when the solver is used).
 
@@ -512,7 +527,8 @@ class Registry:
     def __init__(self, pm: PluginManager):
         self.plugin_manager = pm
         self.kinds: dict[str, dict[str, _Kind]] = {c: {} for c in CATEGORIES}
-        expected = {"container": ContainerKind, "schedule": ScheduleKind, "solver": SolverKind}
+        expected = {"container": ContainerKind, "schedule": ScheduleKind, "solver": SolverKind,
+                    "species_pattern": SpeciesPatternKind}
         for category, hook in HOOKS.items():
             caller = getattr(pm.hook, hook)
             for impl in caller.get_hookimpls():  # in registration order: built-ins first
@@ -564,6 +580,9 @@ class Registry:
 
     def solver(self, name) -> SolverKind:
         return self.get("solver", name)
+
+    def species_pattern(self, name) -> SpeciesPatternKind:
+        return self.get("species_pattern", name)
 
 
 _state: dict[str, Any] = {}

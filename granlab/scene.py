@@ -9,6 +9,8 @@ A scene has six sections; every key has a default except ``container.kind``::
     [grid]        n = 60 (cells along the container's longest side)
     [solver]      kind = DEFAULT_SOLVER, then the solver's options (tolerances, ...)
     [output]      every = 10 (keep a fill snapshot every that many steps, plus first and last)
+    [species]     optional: kind = "halves", then the pattern's parameters, names, sample
+                  (granlab.species); a scene without it carries no species
 
 Containers, schedules and solvers are looked up by ``kind`` in the plugin registry
 (:mod:`granlab.plugins`), and their keys are checked against the parameters each one
@@ -52,7 +54,7 @@ SCHEDULES = BUILTIN_SCHEDULES
 #: keys of [rotation] that every schedule has, besides its own parameters
 ROTATION_COMMON = {"kind": "fixed_axis", "revolutions": 1, "steps_per_revolution": 1200}
 
-SECTIONS = ("container", "material", "rotation", "grid", "solver", "output")
+SECTIONS = ("container", "material", "rotation", "grid", "solver", "output", "species")
 
 #: the defaults of the sections that do not depend on a kind
 DEFAULTS = {
@@ -99,6 +101,8 @@ class Scene:
     overridden: tuple = field(default=(), repr=False)
     #: the values a study's sweep gave this run ({dotted key: value}); empty outside a sweep
     swept: dict = field(default_factory=dict)
+    #: the checked [species] section (granlab.species.SpeciesSpec), None when the scene has none
+    species: Any = None
 
     @property
     def n_steps(self) -> int:
@@ -345,6 +349,9 @@ class _Checker:
             "solver": solver,
             "output": output,
         }
+        species = None
+        if "species" in raw:  # only a scene that declares species has the key: others hash as before
+            species, config["species"] = self.species(self.table(raw, "species"))
         options = {k: v for k, v in solver.items() if k != "kind"}
         return Scene(
             source=self.source,
@@ -361,6 +368,7 @@ class _Checker:
             solver_options=options,
             output_every=output["every"],
             overridden=tuple(self.overridden),
+            species=species,
         )
 
     def parameters(self, section: str, kind: str, params, table: dict) -> dict:
@@ -444,6 +452,30 @@ class _Checker:
     def output(self, table: dict) -> dict:
         self.unknown("output", table, DEFAULTS["output"])
         return {"every": self.integer("output.every", table.get("every", DEFAULTS["output"]["every"]), 1)}
+
+    def species(self, table: dict):
+        """The [species] section: (SpeciesSpec, its resolved config)."""
+        from .species import COMMON_KEYS, MAX_SPECIES, PatternError, SpeciesSpec
+
+        reg = registry()
+        kind = self.kind("species.kind", table.pop("kind", COMMON_KEYS["kind"]), reg.names("species_pattern"))
+        spec = reg.species_pattern(kind)
+        names = table.pop("names", None)
+        sample = self.integer("species.sample", table.pop("sample", COMMON_KEYS["sample"]), 1)
+        self.unknown("species", table, list(COMMON_KEYS) + [p.name for p in spec.parameters])
+        values = self.parameters("species", kind, spec.parameters, table)
+        pattern = self.built("species", kind, spec.factory, spec.parameters, values, (PatternError, ValueError))
+        count = int(pattern.count)
+        if not 1 <= count <= MAX_SPECIES:
+            raise self.error("species.kind", f"pattern {kind!r} makes {count} species; 1 to {MAX_SPECIES} allowed")
+        if names is None:
+            names = [str(n) for n in pattern.names]
+        elif not (isinstance(names, list) and all(isinstance(n, str) and n for n in names)
+                  and len(set(names)) == len(names) == count):
+            raise self.error("species.names", f"must be {count} distinct non-empty strings (one per species of "
+                                              f"pattern {kind!r}), got {_describe(names)}")
+        config = {"kind": kind, **values, "names": list(names), "sample": sample}
+        return SpeciesSpec(pattern, tuple(names), sample), config
 
     def solver(self, table: dict) -> dict:
         reg = registry()

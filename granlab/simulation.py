@@ -37,6 +37,7 @@ from .dataset import StepRecords, build_dataset
 from .geometry import Grid, open_fraction, require_resolved, settled_fill
 from .scene import Scene, SceneError, scene_from_dict
 from .solvers import solver_class
+from .species_run import species_run
 
 
 class SolverWarningSummary(RuntimeWarning):
@@ -154,7 +155,10 @@ def run_scene(scene: Scene | Mapping, progress=None) -> xr.Dataset:
             snapshots.append(fill.copy())
 
     fill = run.initial_fill.copy()
+    species = species_run(scene, run)  # None without [species]
     record(0, 0.0, np.asarray(scene.schedule.up(0.0), dtype=float), fill, None, 0.0)
+    if species is not None:
+        species.keep(fill.ravel()[species.index])
     bar = _progress_bar(scene, bool(progress))
     loop_start = time.perf_counter()
     try:
@@ -172,6 +176,8 @@ def run_scene(scene: Scene | Mapping, progress=None) -> xr.Dataset:
                     first_warning = f"step {k}: {caught[0].message}"
             fill = result.fill
             record(k, t, up, fill, result, seconds)
+            if species is not None:
+                species.after_step(k, fill, k in snapshot_set)
             if bar is not None:
                 bar.update(1)
                 if k % 10 == 0 or k == n_steps:
@@ -203,6 +209,7 @@ def run_scene(scene: Scene | Mapping, progress=None) -> xr.Dataset:
             "solver_first_warning": first_warning,
             **plugin_provenance(scene),
         },
+        species=None if species is None else species.dataset_part(records, cell),
     )
     if warning_count:
         warnings.warn(

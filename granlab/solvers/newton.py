@@ -220,6 +220,8 @@ class NewtonSolver:
         self._prev = None  # (seg_col, seg_b, seg_t, h, flux, col_seg_start, col_seg_count) of the last step
         self._model = None
         self._still = True  # the last step moved nothing: this one may be a step where nothing slides
+        #: (model, nbr, flux, touched, h) of the last step that refilled segments, else None (granlab.transport)
+        self.last_transport = None
 
     # -- the lattice and what is carried between steps ---------------------------------
     def _basis(self, up):
@@ -291,6 +293,7 @@ class NewtonSolver:
     # -- the step -----------------------------------------------------------------------
     def step(self, fill: np.ndarray, up: np.ndarray) -> StepResult:
         """Relax ``fill`` under gravity ``-up`` (container frame); returns the new fill."""
+        self.last_transport = None
         up = np.asarray(up, dtype=float)
         up = up / np.linalg.norm(up)
         e1, e2 = self._basis(up)
@@ -463,4 +466,5 @@ class NewtonSolver:
                           RuntimeWarning, stacklevel=3)
         new_fill = fill.copy()
         new_fill.ravel()[self.cells.index] = new_open
+        self.last_transport = (model, nbr, flux, touched, h)
         return new_fill, moved

@@ -1,0 +1,167 @@
+"""Mixing measures of a species field: intensity of segregation, Lacey index, unreached volume, tau and bias.
+
+All measures weigh a cell by its material (volume fraction ``fill``); ``c_i`` is the
+concentration of species ``i`` (its share of a cell's material) and ``p_i`` its share of
+all the material.
+
+* **Variance** ``sigma^2 = sum_i sum_k f_k (c_ki - p_i)^2 / sum_k f_k`` over the cells:
+  for a field of pure cells (every cell one species, as every pattern starts) it is
+  ``sigma_0^2 = sum_i p_i (1 - p_i)``, the fully segregated value.
+* **Intensity of segregation** (Danckwerts): ``sigma^2`` at the cell scale over its value
+  in the initial state, so 1 at the start and 0 for a uniform mixture.
+* **Lacey index** ``M = (sigma_0^2 - sigma_b^2) / (sigma_0^2 - sigma_R^2)`` with
+  ``sigma_b^2`` the variance over samples of ``b x b x b`` cells (``[species] sample``,
+  default 2: the sample scale is ``b`` cells, ``b h`` in length), each sample's
+  concentration its species' volume over its material, samples weighted by their
+  material.  The continuum has no finite particle count, so the random-mixture variance
+  ``sigma_R^2`` is 0: ``M = 1 - sigma_b^2 / sigma_0^2``, 0 for segregated samples and 1 for
+  a mixture uniform at the sample scale.
+* **Unreached volume**: the volume of material no step has yet moved
+  (:mod:`granlab.transport`).
+* **tau and bias**: the fit ``I(t) = bias + (I_0 - bias) exp(-t / tau)`` of the intensity
+  of segregation against revolutions from the first step that moved material, the time
+  constant and asymptotic value by which Christov, Lueptow and Ottino compare the
+  protocols of bi-axial spherical tumblers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def segregated_variance(totals: np.ndarray) -> float:
+    """``sum_i p_i (1 - p_i)``: the variance of a field of pure cells with species totals ``totals``."""
+    total = float(totals.sum())
+    if total <= 0:
+        return 0.0
+    p = totals / total
+    return float((p * (1.0 - p)).sum())
+
+
+def variance(volume: np.ndarray, fill: np.ndarray) -> float:
+    """The material-weighted variance of the concentrations of species volumes ``volume`` (count, n), fill (n,)."""
+    full = fill > 0
+    v, f = volume[:, full], fill[full]
+    total = float(f.sum())
+    if total <= 0:
+        return 0.0
+    p = v.sum(axis=1) / total
+    c = v / f
+    return float((((c - p[:, None]) ** 2) * f).sum() / total)
+
+
+def block_sums(a: np.ndarray, b: int) -> np.ndarray:
+    """Sums of the last three axes of ``a`` over blocks of ``b`` cells a side (the last, partial block included)."""
+    shape = a.shape[-3:]
+    pad = [(0, 0)] * (a.ndim - 3) + [(0, (-n) % b) for n in shape]
+    a = np.pad(a, pad)
+    nz, ny, nx = a.shape[-3:]
+    lead = a.shape[:-3]
+    return a.reshape(*lead, nz // b, b, ny // b, b, nx // b, b).sum(axis=(-5, -3, -1))
+
+
+class MixingMeter:
+    """The measures of one run's species field (open cells ``index`` of a grid of ``shape``)."""
+
+    def __init__(self, shape, index: np.ndarray, sample: int, initial_volume: np.ndarray):
+        self.shape = tuple(shape)
+        self.index = index
+        self.sample = int(sample)
+        self.totals = initial_volume.sum(axis=1)
+        self.sigma0 = segregated_variance(self.totals)
+        self.initial = variance(initial_volume, initial_volume.sum(axis=0))
+        k, j, i = np.unravel_index(index, self.shape)
+        b = self.sample
+        nb = [-(-n // b) for n in self.shape]
+        block = (k // b * nb[1] + j // b) * nb[2] + i // b
+        self._block = np.unique(block, return_inverse=True)[1]
+        self._nblocks = int(self._block.max()) + 1 if index.size else 0
+
+    def grid(self, a: np.ndarray) -> np.ndarray:
+        """Open-cell values (..., n_open) on the full grid (..., nz, ny, nx), zero outside."""
+        out = np.zeros(a.shape[:-1] + (int(np.prod(self.shape)),))
+        out[..., self.index] = a
+        return out.reshape(a.shape[:-1] + self.shape)
+
+    def intensity(self, volume: np.ndarray, fill: np.ndarray) -> float:
+        """The intensity of segregation: the cell-scale variance over the initial state's (1 at the start)."""
+        return variance(volume, fill) / self.initial if self.initial > 0 else 0.0
+
+    def lacey(self, volume: np.ndarray, fill: np.ndarray) -> float:
+        """The Lacey index at the sample scale (``sample`` cells a side)."""
+        if self.sigma0 <= 0:
+            return 1.0
+        v = np.stack([np.bincount(self._block, w, minlength=self._nblocks) for w in volume])
+        f = np.bincount(self._block, fill, minlength=self._nblocks)
+        return 1.0 - variance(v, f) / self.sigma0
+
+
+def fit_tau_bias(revolutions: np.ndarray, intensity: np.ndarray, moved: np.ndarray | None = None) -> tuple[float, float]:
+    """``(tau, bias)`` of ``I = bias + (I_0 - bias) exp(-t / tau)`` fitted by least squares, t in revolutions.
+
+    The fit starts at the first step that moved material (``moved > 0``; the whole series
+    without ``moved``), ``t`` counted from there.  ``tau`` is in revolutions and ``bias`` in
+    [0, 1]; NaN where too few steps moved (fewer than 4) or the curve does not fall.
+    """
+    from scipy.optimize import curve_fit
+
+    t = np.asarray(revolutions, dtype=float)
+    y = np.asarray(intensity, dtype=float)
+    start = 0
+    if moved is not None:
+        flowing = np.flatnonzero(np.asarray(moved) > 0)
+        if flowing.size == 0:
+            return math.nan, math.nan
+        start = max(int(flowing[0]) - 1, 0)
+    t, y = t[start:] - t[start], y[start:]
+    if t.size < 4 or not np.isfinite(y).all() or y[-1] >= y[0]:
+        return math.nan, math.nan
+    y0 = float(y[0])
+
+    def model(t, tau, bias):
+        return bias + (y0 - bias) * np.exp(-t / tau)
+
+    guess_bias = float(min(max(y[-1], 0.0), 1.0))
+    drop = y0 - guess_bias
+    half = np.flatnonzero(y <= guess_bias + 0.37 * drop)
+    guess_tau = float(t[half[0]]) if half.size and t[half[0]] > 0 else float(t[-1]) / 2 or 1.0
+    try:
+        (tau, bias), _ = curve_fit(model, t, y, p0=(max(guess_tau, 1e-3), guess_bias),
+                                   bounds=([1e-6, 0.0], [np.inf, 1.0]), maxfev=20000)
+    except (RuntimeError, ValueError):
+        return math.nan, math.nan
+    return float(tau), float(bias)
+
+
+@dataclass
+class MixingRecords:
+    """Per-step mixing series (index 0 = the initial state), filled in by the run loop."""
+
+    species_volume: np.ndarray  # (steps + 1, count), cell volumes
+    segregation_intensity: np.ndarray
+    lacey_index: np.ndarray
+    unreached_volume: np.ndarray  # cell volumes
+    pooled_volume: np.ndarray  # cell volumes routed through the pools (granlab.transport)
+
+    @classmethod
+    def empty(cls, n_steps: int, count: int) -> "MixingRecords":
+        m = n_steps + 1
+        return cls(np.zeros((m, count)), np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(m))
+
+    def record(self, k: int, meter: MixingMeter, field, fill_open: np.ndarray, changed: bool) -> None:
+        """The measures after step ``k``; a step that moved nothing repeats the last (at no cost)."""
+        if k > 0 and not changed:
+            for a in (self.species_volume, self.segregation_intensity, self.lacey_index, self.unreached_volume):
+                a[k] = a[k - 1]
+            return
+        self.species_volume[k] = field.volume.sum(axis=1)
+        self.segregation_intensity[k] = meter.intensity(field.volume, fill_open)
+        self.lacey_index[k] = meter.lacey(field.volume, fill_open)
+        self.unreached_volume[k] = float(field.unreached.sum())
+        self.pooled_volume[k] = field.pooled if k > 0 else 0.0
+
+
+__all__ = ["segregated_variance", "variance", "block_sums", "MixingMeter", "fit_tau_bias", "MixingRecords"]

@@ -1,0 +1,66 @@
+"""A run's species through the time loop: the field, its measures per step and its snapshots.
+
+:func:`species_run` builds one for a scene with ``[species]`` (None without: the loop then
+does nothing more); ``after_step`` moves the species with the solver's step and records
+the measures, ``dataset_part`` hands the dataset its species variables
+(:func:`granlab.dataset.species_variables`).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .dataset import species_variables
+from .mixing import MixingMeter, MixingRecords, fit_tau_bias
+from .scene import SceneError
+from .transport import SpeciesError, SpeciesField
+
+
+class SpeciesRun:
+    """The species of one run: moved after every step, measured, kept at the snapshot steps."""
+
+    def __init__(self, scene, run):
+        spec = scene.species
+        try:
+            self.field = SpeciesField.initial(run.solver, spec.pattern, spec.count, run.initial_fill, run.grid)
+        except SpeciesError as e:
+            raise SceneError(scene.source, "species", str(e)) from None
+        self.spec = spec
+        self.config = scene.config["species"]
+        self.shape = run.initial_fill.shape
+        self.index = self.field.index
+        self.meter = MixingMeter(self.shape, self.index, spec.sample, self.field.volume)
+        self.records = MixingRecords.empty(scene.n_steps, spec.count)
+        self.snapshots = []
+        self.seconds = 0.0  # spent moving and measuring the species, all steps
+        self.records.record(0, self.meter, self.field, run.initial_fill.ravel()[self.index], True)
+
+    def after_step(self, k: int, fill: np.ndarray, snapshot: bool) -> None:
+        """Move the species with step ``k`` (new fill ``fill``) and record the measures; keep a snapshot if asked."""
+        start = time.perf_counter()
+        changed = self.field.advance(fill)
+        fill_open = fill.ravel()[self.index] if changed or snapshot else None
+        self.records.record(k, self.meter, self.field, fill_open, changed)
+        self.seconds += time.perf_counter() - start
+        if snapshot:
+            self.keep(fill_open)
+
+    def keep(self, fill_open: np.ndarray) -> None:
+        """Keep the concentrations now (float32, full grid)."""
+        self.snapshots.append(self.meter.grid(self.field.concentration(fill_open)).astype(np.float32))
+
+    def dataset_part(self, records, cell: float) -> dict:
+        """The species variables of the run dataset (``records``: the loop's StepRecords, for the fit's time axis)."""
+        revolutions = records.time / (2.0 * np.pi)
+        tau_bias = fit_tau_bias(revolutions, self.records.segregation_intensity, records.moved_volume)
+        part = species_variables(self.spec.names, self.records, np.stack(self.snapshots), self.spec.sample,
+                                 self.config, cell, tau_bias)
+        part["attrs"]["species_seconds"] = self.seconds
+        return part
+
+
+def species_run(scene, run) -> SpeciesRun | None:
+    """The species of ``scene``'s run, None when the scene declares none."""
+    return SpeciesRun(scene, run) if getattr(scene, "species", None) is not None else None

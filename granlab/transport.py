@@ -1,0 +1,402 @@
+"""Moving the species with a step of the reduced form (solver ``newton``).
+
+**The rule.**  A step of Eq. 14 moves material only in a layer of zero thickness at the
+free surface: a column segment the step refills changes only in the cells near its
+surface (``granlab.solvers.columns``), and the flux between segments runs down the
+surface.  So, per refilled segment ``s``:
+
+* the cells whose fill drops lose material from their top: what they lose, ``E_s`` in
+  all, leaves with the composition of each such cell (the cell keeps its composition);
+* the cells whose fill rises gain ``D_s`` in all, material arriving at the segment's top;
+* the material flowing over ``s`` is what flows in from its upstream neighbours plus
+  ``E_s``, mixed: ``D_s`` of it is laid down on ``s`` (shared among its gaining cells in
+  proportion to what each gains), and the rest flows on to its downstream neighbours in
+  proportion to the step's flux to each (``flux (S, 4, 2)``, positive from ``s`` to the
+  neighbour a quadrant names).
+
+The flux runs downhill, so the segments are swept once in order of decreasing surface
+height, and material is only ever routed down that order (a flux up the order, round-off
+of the interior-point method, is left out of the routing).  The solver's fluxes balance
+the segments' changes only to its tolerance; the routing does not rely on them for
+volumes: what reaches a segment with nowhere further to go, and what a segment lacks to
+lay down ``D_s``, are booked in a pool per pocket (the segments a step's flux connects,
+each of which keeps its material exactly), and the pool's material is laid down where it
+was lacking at the end of the sweep.  Every pocket lays down exactly what it eroded, so
+every species' volume is conserved to round-off.
+
+**Exact by construction.** Each changed cell's species are made to sum to its new fill
+(to round-off); cells whose fill the step leaves as it was keep their species bit for bit,
+and a step that refills nothing (``solver.last_transport is None``) costs nothing.
+
+**The untouched volume.**  A hidden tracer, the material no step has yet moved, starts as
+all of the material and is carried like a species that no deposit replenishes: its volume
+is the volume never yet reached by the flow (``granlab.mixing``).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from .solvers import columns as C
+from .solvers.heights import QUADRANTS
+
+
+
+class SpeciesError(ValueError):
+    """Species asked of a solver that cannot carry them."""
+
+
+class SpeciesField:
+    """The species' volumes on a newton solver's open cells, moved along by each step's refill.
+
+    ``volume`` (count, n_open): cell volumes of each species in each open cell (order of
+    ``solver.cells.index``); ``unreached`` (n_open,): the volume of each cell's material that
+    no step has moved.
+    """
+
+    def __init__(self, solver, volume: np.ndarray):
+        if not hasattr(solver, "last_transport") or not hasattr(solver, "cells"):
+            name = getattr(solver, "name", type(solver).__name__)
+            raise SpeciesError(f"species need solver newton (the reduced form); this run's solver is {name!r}")
+        self.solver = solver
+        self.index = solver.cells.index
+        self.volume = np.ascontiguousarray(volume, dtype=float)
+        self.unreached = self.volume.sum(axis=0)
+        self.pooled = 0.0  # what the last step routed through the pools (cell volumes; see ``carry``)
+
+    @classmethod
+    def initial(cls, solver, pattern, count: int, fill: np.ndarray, grid) -> "SpeciesField":
+        """The pattern's species over the fill ``fill`` (z, y, x) of ``solver``'s grid."""
+        from .species import initial_volumes
+
+        if not hasattr(solver, "cells"):
+            cls(solver, np.zeros((count, 0)))  # raises the clear error
+        index = solver.cells.index
+        x, y, z = grid.centres()
+        shape = fill.shape
+        points = np.stack([np.broadcast_to(a, shape).ravel()[index] for a in (x, y, z)])
+        return cls(solver, initial_volumes(pattern, points, fill.ravel()[index].astype(float), count))
+
+    def advance(self, fill: np.ndarray) -> bool:
+        """Move the species with the solver's last step, whose new fill (z, y, x) is ``fill``.
+
+        Returns whether anything changed (False, at no cost, after a step that refilled nothing).
+        """
+        last = self.solver.last_transport
+        if last is None:
+            return False
+        model, nbr, flux, touched, h = last
+        new_open = np.ascontiguousarray(fill.ravel()[self.index], dtype=float)
+        self.pooled = carry(model, nbr, flux, touched, h, new_open, self.volume, self.unreached)
+        return True
+
+    def concentration(self, fill_open: np.ndarray) -> np.ndarray:
+        """Concentrations (count, n_open): each species' share of a cell's material, zero in empty cells."""
+        out = np.zeros_like(self.volume)
+        full = fill_open > 0
+        out[:, full] = self.volume[:, full] / self.volume[:, full].sum(axis=0)
+        return out
+
+
+#: the quadrants (q, component) whose flux runs to the neighbour in each compass slot (west, east, south, north)
+_SLOT_FLUX = tuple(tuple((q, c) for q, pair in enumerate(QUADRANTS) for c in (0, 1) if pair[c] == slot)
+                   for slot in range(4))
+#: the weight every neighbour pair gets in the balancing of the flows besides its own flux (cell volumes)
+BALANCE_FLOOR = 1e-3
+
+
+def edge_flows(nbr, flux, touched):
+    """The net flow between neighbouring refilled segments: (a, b, flow from a to b, |flux| on the pair), a < b."""
+    keys, flows, sizes = [], [], []
+    S = nbr.shape[0]
+    for slot in range(4):
+        t = nbr[:, slot]
+        f = sum(flux[:, q, c] for q, c in _SLOT_FLUX[slot])
+        s = np.flatnonzero(touched & (t >= 0))
+        s = s[touched[t[s]]]
+        t = t[s]
+        a, b = np.minimum(s, t), np.maximum(s, t)
+        keys.append(a * S + b)
+        flows.append(np.where(s == a, f[s], -f[s]))
+        sizes.append(np.abs(f[s]))
+    keys = np.concatenate(keys)
+    pair, inverse = np.unique(keys, return_inverse=True)
+    flow = np.bincount(inverse, np.concatenate(flows), minlength=pair.size)
+    size = np.bincount(inverse, np.concatenate(sizes), minlength=pair.size)
+    return pair // S, pair % S, flow, size
+
+
+def balanced_flows(a, b, flow, size, change, S):
+    """The flows made to balance every segment's change of material exactly (to the linear solve's round-off).
+
+    The solver's fluxes move what the segments gain and lose only to its tolerance.  The
+    smallest correction in the norm weighted by ``1 / w`` (``w`` = the pair's flux plus
+    ``BALANCE_FLOOR``) is ``w (phi_a - phi_b)`` with ``L_w phi = r``, ``L_w`` the graph
+    Laplacian of the pairs and ``r`` each segment's imbalance: it runs mostly where the
+    material already flows, and a pair the step moves nothing across gets next to none.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    div = np.bincount(a, flow, minlength=S) - np.bincount(b, flow, minlength=S)
+    r = -change - div
+    nodes = np.unique(np.concatenate([a, b]))
+    if nodes.size == 0:
+        return flow
+    local = np.full(S, -1, np.int64)
+    local[nodes] = np.arange(nodes.size)
+    la, lb = local[a], local[b]
+    w = size + BALANCE_FLOOR
+    m = nodes.size
+    L = sp.coo_matrix((np.concatenate([w, w, -w, -w]), (np.concatenate([la, lb, la, lb]),
+                                                         np.concatenate([la, lb, lb, la]))), shape=(m, m)).tocsc()
+    L = L + sp.identity(m, format="csc") * (1e-9 * float(w.max()))  # each pocket's constant mode: r sums to 0
+    phi = spsolve(L, r[nodes])
+    return flow + w * (phi[la] - phi[lb])
+
+
+def carry(model, nbr, flux, touched, h, new_open, volume, unreached) -> float:
+    """Move ``volume`` (count, n_open) and ``unreached`` with one refill, in place (the module's rule).
+
+    Returns the volume that went through the pools (cell volumes): what the balanced flows
+    could not route down the sweep's order, round-off where the flows are consistent.
+    """
+    S = model.size
+    label = C.flux_pockets(S, nbr, np.sqrt((flux**2).sum(axis=2)))
+    new_window = new_open[model.cell]
+    change = np.zeros(S)
+    if model.ptr[-1]:
+        change = np.add.reduceat(new_window - model.fill, model.ptr[:-1])
+        change[model.ptr[1:] == model.ptr[:-1]] = 0.0
+    change[~touched] = 0.0
+    a, b, flow, size = edge_flows(nbr, flux, touched)
+    flow = balanced_flows(a, b, flow, size, change, S)
+    segs = np.flatnonzero(touched)
+    order = downhill_order(segs[np.lexsort((segs, -h[segs]))], a, b, flow, S)
+    return _carry(model.ptr, model.cell, model.fill, new_open, a, b, flow, order, label, int(label.max()) + 1,
+                  volume, unreached)
+
+
+@numba.njit(cache=True)
+def downhill_order(by_height, ea, eb, ef, S):
+    """The segments ``by_height`` (in order of decreasing height) ordered so that every flow runs down the order.
+
+    Kahn's topological sort of the graph of flows, taking the highest segment first among
+    those all of whose inflow is placed; where the flows close a loop (round-off between
+    segments at one level) the highest segment left goes next, and the loop's flow up the
+    order is not routed.
+    """
+    n = by_height.shape[0]
+    rank = np.full(S, -1, np.int64)
+    for r in range(n):
+        rank[by_height[r]] = r
+    indeg = np.zeros(n, np.int64)
+    optr = np.zeros(n + 1, np.int64)
+    for e in range(ea.shape[0]):
+        u, v = rank[ea[e]], rank[eb[e]]
+        if ef[e] < 0.0:
+            u, v = v, u
+        if u >= 0 and v >= 0 and ef[e] != 0.0:
+            optr[u + 1] += 1
+            indeg[v] += 1
+    for r in range(n):
+        optr[r + 1] += optr[r]
+    odst = np.empty(optr[n], np.int64)
+    at = optr[:n].copy()
+    for e in range(ea.shape[0]):
+        u, v = rank[ea[e]], rank[eb[e]]
+        if ef[e] < 0.0:
+            u, v = v, u
+        if u >= 0 and v >= 0 and ef[e] != 0.0:
+            odst[at[u]] = v
+            at[u] += 1
+    done = np.zeros(n, np.bool_)
+    # ready nodes kept as a min-heap on rank (the highest first)
+    heap = np.empty(n, np.int64)
+    size = 0
+    for r in range(n):
+        if indeg[r] == 0:
+            heap[size] = r  # ranks pushed in increasing order form a valid heap
+            size += 1
+    out = np.empty(n, np.int64)
+    placed = 0
+    scan = 0
+    while placed < n:
+        if size == 0:  # a loop: take the highest segment left
+            while done[scan]:
+                scan += 1
+            r = scan
+            indeg[r] = 0
+        else:
+            r = heap[0]
+            size -= 1
+            heap[0] = heap[size]
+            i = 0
+            while True:
+                c = 2 * i + 1
+                if c >= size:
+                    break
+                if c + 1 < size and heap[c + 1] < heap[c]:
+                    c += 1
+                if heap[i] <= heap[c]:
+                    break
+                heap[i], heap[c] = heap[c], heap[i]
+                i = c
+            if done[r]:
+                continue
+        done[r] = True
+        out[placed] = by_height[r]
+        placed += 1
+        for k in range(optr[r], optr[r + 1]):
+            v = odst[k]
+            if done[v]:
+                continue
+            indeg[v] -= 1
+            if indeg[v] == 0:
+                heap[size] = v
+                size += 1
+                i = size - 1
+                while i > 0 and heap[(i - 1) // 2] > heap[i]:
+                    p = (i - 1) // 2
+                    heap[i], heap[p] = heap[p], heap[i]
+                    i = p
+    return out
+
+
+@numba.njit(cache=True)
+def _carry(ptr, cell, old, new, ea, eb, ef, order, label, npockets, volume, unreached):
+    count = volume.shape[0]
+    S = label.shape[0]
+    n = order.shape[0]
+    pos = np.full(S, -1, np.int64)
+    for r in range(n):
+        pos[order[r]] = r
+    # what each segment erodes (and its species) and lays down
+    erode = np.zeros(S)
+    lay = np.zeros(S)
+    eroded = np.zeros((S, count))
+    for r in range(n):
+        s = order[r]
+        for k in range(ptr[s], ptr[s + 1]):
+            f = old[k]
+            g = new[cell[k]]
+            if g < f:
+                erode[s] += f - g
+                share = (f - g) / f
+                for i in range(count):
+                    eroded[s, i] += volume[i, cell[k]] * share
+            elif g > f:
+                lay[s] += g - f
+    # the routing graph: the balanced flows down the sweep's order, as out-lists per sweep position (CSR)
+    nout = np.zeros(n + 1, np.int64)
+    for e in range(ea.shape[0]):
+        u, v = pos[ea[e]], pos[eb[e]]
+        if ef[e] < 0.0:
+            u, v = v, u
+        if u >= 0 and v > u and ef[e] != 0.0:
+            nout[u + 1] += 1
+    for r in range(n):
+        nout[r + 1] += nout[r]
+    dst = np.empty(nout[n], np.int64)
+    wt = np.empty(nout[n])
+    at = nout[:n].copy()
+    for e in range(ea.shape[0]):
+        u, v = pos[ea[e]], pos[eb[e]]
+        if ef[e] < 0.0:
+            u, v = v, u
+        if u >= 0 and v > u and ef[e] != 0.0:
+            dst[at[u]] = v
+            wt[at[u]] = abs(ef[e])
+            at[u] += 1
+    # the sweep
+    inflow = np.zeros(n)
+    inflow_sp = np.zeros((n, count))
+    laid = np.zeros((n, count))
+    owed = np.zeros(n)
+    pool = np.zeros(npockets)
+    pool_sp = np.zeros((npockets, count))
+    for r in range(n):
+        s = order[r]
+        avail = inflow[r] + erode[s]
+        rest = 0.0
+        if avail >= lay[s]:
+            if avail > 0.0:
+                keep = lay[s] / avail
+                rest = avail - lay[s]
+                for i in range(count):
+                    a = inflow_sp[r, i] + eroded[s, i]
+                    laid[r, i] = a * keep
+                    inflow_sp[r, i] = a * (rest / avail)  # reused: what flows on
+        else:
+            for i in range(count):
+                laid[r, i] = inflow_sp[r, i] + eroded[s, i]
+            owed[r] = lay[s] - avail
+        if rest > 0.0:
+            total = 0.0
+            for e in range(nout[r], nout[r + 1]):
+                total += wt[e]
+            if total > 0.0:
+                for e in range(nout[r], nout[r + 1]):
+                    part = wt[e] / total
+                    b = dst[e]
+                    inflow[b] += rest * part
+                    for i in range(count):
+                        inflow_sp[b, i] += inflow_sp[r, i] * part
+            else:
+                p = label[s]
+                pool[p] += rest
+                for i in range(count):
+                    pool_sp[p, i] += inflow_sp[r, i]
+    pooled = 0.0
+    for p in range(npockets):
+        pooled += pool[p]
+    # the pools: laid down where material was lacking (each pocket's pool holds what its segments lacked)
+    for r in range(n):
+        if owed[r] > 0.0:
+            p = label[order[r]]
+            if pool[p] > 0.0:
+                for i in range(count):
+                    laid[r, i] += pool_sp[p, i] * (owed[r] / pool[p])
+            else:  # round-off: lay it down as what this segment lays down already, else as species 0
+                total = 0.0
+                for i in range(count):
+                    total += laid[r, i]
+                for i in range(count):
+                    laid[r, i] += owed[r] * (laid[r, i] / total if total > 0.0 else (1.0 if i == 0 else 0.0))
+    # the cells
+    for r in range(n):
+        s = order[r]
+        for k in range(ptr[s], ptr[s + 1]):
+            f = old[k]
+            j = cell[k]
+            g = new[j]
+            if g == f:
+                continue
+            if g < f:
+                keep = g / f
+                for i in range(count):
+                    volume[i, j] *= keep
+                unreached[j] *= keep
+            else:
+                share = (g - f) / lay[s]
+                for i in range(count):
+                    volume[i, j] += laid[r, i] * share
+            total = 0.0
+            for i in range(count):
+                if volume[i, j] < 0.0:
+                    volume[i, j] = 0.0
+                total += volume[i, j]
+            if g <= 0.0:
+                for i in range(count):
+                    volume[i, j] = 0.0
+                unreached[j] = 0.0
+            elif total <= 0.0:  # round-off: a gain with no species to lay down
+                volume[0, j] = g
+            else:
+                scale = g / total
+                for i in range(count):
+                    volume[i, j] *= scale
+                if unreached[j] > g:
+                    unreached[j] = g
+    return pooled
