@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 
@@ -43,14 +44,32 @@ def segregated_variance(totals: np.ndarray) -> float:
 
 def variance(volume: np.ndarray, fill: np.ndarray) -> float:
     """The material-weighted variance of the concentrations of species volumes ``volume`` (count, n), fill (n,)."""
-    full = fill > 0
-    v, f = volume[:, full], fill[full]
-    total = float(f.sum())
-    if total <= 0:
+    return float(_variance(np.ascontiguousarray(volume, dtype=float), np.ascontiguousarray(fill, dtype=float)))
+
+
+@numba.njit(cache=True)
+def _variance(volume, fill):
+    """``sum_i sum_k f_k (c_ki - p_i)^2 / F = sum_i (sum_k v_ki^2 / f_k) / F - p_i^2``, in one pass (no temporaries)."""
+    count, n = volume.shape
+    total = 0.0
+    for k in range(n):
+        if fill[k] > 0.0:
+            total += fill[k]
+    if total <= 0.0:
         return 0.0
-    p = v.sum(axis=1) / total
-    c = v / f
-    return float((((c - p[:, None]) ** 2) * f).sum() / total)
+    out = 0.0
+    for i in range(count):
+        square = 0.0
+        mass = 0.0
+        for k in range(n):
+            f = fill[k]
+            if f > 0.0:
+                v = volume[i, k]
+                square += v * v / f
+                mass += v
+        p = mass / total
+        out += square / total - p * p
+    return max(out, 0.0)
 
 
 def block_sums(a: np.ndarray, b: int) -> np.ndarray:

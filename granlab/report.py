@@ -35,7 +35,7 @@ import numpy as np
 
 from . import __version__
 from . import diagnostics as D
-from . import plots
+from . import mixing_report, plots
 from .dataset import _umask
 
 GENERATOR = "granlab report"
@@ -88,7 +88,11 @@ def report_run(ds, run_dir: Path, images: bool, phases: int = 6) -> dict:
                                           "granlab_git_dirty", "scene_sha256", "container_provider",
                                           "schedule_provider", "solver_provider", "solver_warning_steps")
              if k in ds.attrs}
-    return {"diagnostics": diag.summary(), "files": files, "attrs": _json_value(attrs)}
+    out = {"diagnostics": diag.summary(), "files": files, "attrs": _json_value(attrs)}
+    mixing = mixing_report.report_run_mixing(ds, run_dir, images)  # {} without species
+    if mixing:
+        out["mixing"] = mixing
+    return out
 
 
 def write_report(study, store, out_dir=None, images: bool = True, progress=None) -> Path:
@@ -186,6 +190,7 @@ def _build(study, store, folder: Path, images: bool, images_note: str, progress)
         "runs": runs,
         "sweep_table": table,
         "sweep_plots": sweep_plots,
+        "mixing": mixing_report.study_mixing(runs, folder),
     }
 
 
@@ -266,6 +271,7 @@ def _run_html(run: dict) -> list[str]:
         src = f"{run['dir']}/{files[name]}"
         out.append(f'<a href="{src}"><img src="{src}" alt="{name}"></a>')
     out.append("</div>")
+    out.extend(mixing_report.run_html(run))
     return out
 
 
@@ -307,6 +313,7 @@ def render_html(summary: dict) -> str:
         for key, name in summary["sweep_plots"].items():
             out.append(f'<a href="{name}"><img src="{name}" alt="diagnostics against {e(key)}"></a>')
         out.append("</div>")
+    out.extend(mixing_report.study_html(summary, _fmt))
     for r in runs:
         out.extend(_run_html(r))
     out.append("</body></html>")

@@ -106,54 +106,141 @@ _SLOT_FLUX = tuple(tuple((q, c) for q, pair in enumerate(QUADRANTS) for c in (0,
 BALANCE_FLOOR = 1e-3
 
 
+_SLOT_Q = np.array([[q for q, c in pairs] for pairs in _SLOT_FLUX], dtype=np.int64)
+_SLOT_C = np.array([[c for q, c in pairs] for pairs in _SLOT_FLUX], dtype=np.int64)
+
+
 def edge_flows(nbr, flux, touched):
     """The net flow between neighbouring refilled segments: (a, b, flow from a to b, |flux| on the pair), a < b."""
-    keys, flows, sizes = [], [], []
+    return _edge_flows(nbr, flux, touched, _SLOT_Q, _SLOT_C)
+
+
+@numba.njit(cache=True)
+def _edge_flows(nbr, flux, touched, slot_q, slot_c):
     S = nbr.shape[0]
-    for slot in range(4):
-        t = nbr[:, slot]
-        f = sum(flux[:, q, c] for q, c in _SLOT_FLUX[slot])
-        s = np.flatnonzero(touched & (t >= 0))
-        s = s[touched[t[s]]]
-        t = t[s]
-        a, b = np.minimum(s, t), np.maximum(s, t)
-        keys.append(a * S + b)
-        flows.append(np.where(s == a, f[s], -f[s]))
-        sizes.append(np.abs(f[s]))
-    keys = np.concatenate(keys)
-    pair, inverse = np.unique(keys, return_inverse=True)
-    flow = np.bincount(inverse, np.concatenate(flows), minlength=pair.size)
-    size = np.bincount(inverse, np.concatenate(sizes), minlength=pair.size)
-    return pair // S, pair % S, flow, size
+    key = np.empty(4 * S, np.int64)
+    f = np.empty(4 * S)
+    m = 0
+    for s in range(S):
+        if not touched[s]:
+            continue
+        for slot in range(4):
+            t = nbr[s, slot]
+            if t < 0 or t == s or not touched[t]:
+                continue
+            v = flux[s, slot_q[slot, 0], slot_c[slot, 0]] + flux[s, slot_q[slot, 1], slot_c[slot, 1]]
+            if s < t:
+                key[m] = s * S + t
+                f[m] = v
+            else:
+                key[m] = t * S + s
+                f[m] = -v
+            m += 1
+    order = np.argsort(key[:m])
+    a = np.empty(m, np.int64)
+    b = np.empty(m, np.int64)
+    flow = np.zeros(m)
+    size = np.zeros(m)
+    n = -1
+    last = -1
+    for j in range(m):
+        i = order[j]
+        if key[i] != last:
+            n += 1
+            last = key[i]
+            a[n] = last // S
+            b[n] = last % S
+        flow[n] += f[i]
+        size[n] += abs(f[i])
+    n += 1
+    return a[:n], b[:n], flow[:n], size[:n]
 
 
 def balanced_flows(a, b, flow, size, change, S):
-    """The flows made to balance every segment's change of material exactly (to the linear solve's round-off).
+    """The flows made to balance every segment's change of material exactly (to round-off).
 
-    The solver's fluxes move what the segments gain and lose only to its tolerance.  The
-    smallest correction in the norm weighted by ``1 / w`` (``w`` = the pair's flux plus
-    ``BALANCE_FLOOR``) is ``w (phi_a - phi_b)`` with ``L_w phi = r``, ``L_w`` the graph
-    Laplacian of the pairs and ``r`` each segment's imbalance: it runs mostly where the
-    material already flows, and a pair the step moves nothing across gets next to none.
+    The solver's fluxes move what the segments gain and lose only to its tolerance: each
+    segment's imbalance ``r = -change - div(flow)`` is ~1e-3 cell volumes.  It is carried
+    along a spanning tree of the pairs, the heaviest first (Kruskal on ``w = |flux| +
+    BALANCE_FLOOR``): a tree edge carries the imbalance of the subtree beyond it, which
+    balances every segment exactly and puts the correction where the material flows most.
+    (The smallest correction in the ``1/w`` norm, a weighted graph Laplacian solved by
+    SuperLU, cost 2.6 ms a flowing drum step at n = 32, more than the rest of the species.)
     """
-    import scipy.sparse as sp
-    from scipy.sparse.linalg import spsolve
-
     div = np.bincount(a, flow, minlength=S) - np.bincount(b, flow, minlength=S)
     r = -change - div
-    nodes = np.unique(np.concatenate([a, b]))
-    if nodes.size == 0:
-        return flow
-    local = np.full(S, -1, np.int64)
-    local[nodes] = np.arange(nodes.size)
-    la, lb = local[a], local[b]
-    w = size + BALANCE_FLOOR
-    m = nodes.size
-    L = sp.coo_matrix((np.concatenate([w, w, -w, -w]), (np.concatenate([la, lb, la, lb]),
-                                                         np.concatenate([la, lb, lb, la]))), shape=(m, m)).tocsc()
-    L = L + sp.identity(m, format="csc") * (1e-9 * float(w.max()))  # each pocket's constant mode: r sums to 0
-    phi = spsolve(L, r[nodes])
-    return flow + w * (phi[la] - phi[lb])
+    out = flow.copy()
+    if a.size:
+        by_weight = np.argsort(-(size + BALANCE_FLOOR), kind="stable")
+        _tree_balance(a, b, by_weight, r, S, out)
+    return out
+
+
+@numba.njit(cache=True)
+def _find(parent, s):
+    while parent[s] != s:
+        parent[s] = parent[parent[s]]
+        s = parent[s]
+    return s
+
+
+@numba.njit(cache=True)
+def _tree_balance(a, b, by_weight, r, S, flow):
+    """Add to ``flow`` the correction along the heaviest spanning forest whose divergence is ``r`` (see balanced_flows)."""
+    parent = np.arange(S)
+    degree = np.zeros(S + 1, np.int64)
+    tree = np.zeros(a.shape[0], np.bool_)
+    for e in by_weight:
+        x, y = _find(parent, a[e]), _find(parent, b[e])
+        if x != y:
+            parent[max(x, y)] = min(x, y)
+            tree[e] = True
+            degree[a[e] + 1] += 1
+            degree[b[e] + 1] += 1
+    for s in range(S):
+        degree[s + 1] += degree[s]
+    adj_edge = np.empty(degree[S], np.int64)
+    at = degree[:S].copy()
+    for e in range(a.shape[0]):
+        if tree[e]:
+            adj_edge[at[a[e]]] = e
+            at[a[e]] += 1
+            adj_edge[at[b[e]]] = e
+            at[b[e]] += 1
+    up_edge = np.full(S, -1, np.int64)  # the tree edge towards each node's root
+    seen = np.zeros(S, np.bool_)
+    queue = np.empty(S, np.int64)
+    n = 0
+    for root in range(S):
+        if seen[root] or degree[root + 1] == degree[root]:
+            continue
+        seen[root] = True
+        queue[n] = root
+        n += 1
+        head = n - 1
+        while head < n:
+            u = queue[head]
+            head += 1
+            for k in range(degree[u], degree[u + 1]):
+                e = adj_edge[k]
+                v = b[e] if a[e] == u else a[e]
+                if not seen[v]:
+                    seen[v] = True
+                    up_edge[v] = e
+                    queue[n] = v
+                    n += 1
+    sub = r.copy()
+    for q in range(n - 1, -1, -1):  # leaves first: each node hands its subtree's imbalance to its parent
+        u = queue[q]
+        e = up_edge[u]
+        if e < 0:
+            continue
+        if a[e] == u:
+            flow[e] += sub[u]
+            sub[b[e]] += sub[u]
+        else:
+            flow[e] -= sub[u]
+            sub[a[e]] += sub[u]
 
 
 def carry(model, nbr, flux, touched, h, new_open, volume, unreached) -> float:

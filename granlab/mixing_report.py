@@ -1,0 +1,292 @@
+"""The mixing part of a study's report: per run its curves, cross-sections and species pictures; per study the
+curves of every run in one figure and the tau-bias scatter.
+
+Per run with species (``run-NN/``)::
+
+    mixing.png            intensity of segregation, Lacey index and unreached fraction against revolutions
+    sections.png          the species on the container frame's three mid-planes at up to four chosen revolutions
+    species_NN.png        the species on the free surface at those revolutions (pyvista, as the surface pictures)
+    species.gif           the species on the free surface at every snapshot (at most ``GIF_FRAMES``), animated
+
+Per study: ``mixing_curves.png`` (the intensity of segregation of every run) and
+``tau_bias.png`` (each run's fitted time constant against its asymptotic value).  A cell's
+colour mixes the species' colours by their concentrations (``PALETTE``), so a mixture
+of two species shows as their blend.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+#: one colour per species (RGB in [0, 1]), at most 8 species
+PALETTE = np.array([[0.84, 0.15, 0.16], [0.12, 0.47, 0.71], [1.00, 0.73, 0.06], [0.17, 0.63, 0.17],
+                    [0.58, 0.40, 0.74], [0.55, 0.34, 0.29], [0.09, 0.75, 0.81], [0.50, 0.50, 0.50]])
+#: revolutions shown in the cross-sections and the surface pictures (at most this many)
+CHOSEN = 4
+#: the most snapshots the animation shows (evenly spread over the run)
+GIF_FRAMES = 60
+#: points of a series kept in summary.json
+SERIES_POINTS = 300
+
+
+def has_species(ds) -> bool:
+    return "concentration" in ds
+
+
+def colours(concentration: np.ndarray) -> np.ndarray:
+    """(..., 3) colours of concentrations (species, ...): the species' colours mixed by concentration."""
+    c = np.moveaxis(np.asarray(concentration, dtype=float), 0, -1)
+    return c @ PALETTE[: c.shape[-1]]
+
+
+def chosen_frames(ds, count: int = CHOSEN) -> list[int]:
+    """Snapshots nearest to ``count`` revolutions spread evenly from the start to the end of the run."""
+    t = ds.frame_time.values / (2 * math.pi)
+    targets = np.linspace(0.0, t[-1], count)
+    return sorted({int(np.argmin(np.abs(t - x))) for x in targets})
+
+
+def _thin(a: np.ndarray, points: int = SERIES_POINTS) -> list:
+    step = max(1, int(math.ceil(len(a) / points)))
+    idx = np.r_[np.arange(0, len(a), step), len(a) - 1] if len(a) else np.arange(0)
+    return [float(v) for v in np.asarray(a)[np.unique(idx)]]
+
+
+def mixing_summary(ds) -> dict:
+    """The run's mixing numbers and its thinned series (revolutions, intensity, Lacey, unreached fraction)."""
+    rev = ds.time.values / (2 * math.pi)
+    material = float(ds.material_volume.values[0]) or 1.0
+    unreached = ds.unreached_volume.values / material
+    return {
+        "species": [str(s) for s in ds.species.values],
+        "tau_revolutions": float(ds.attrs.get("mixing_tau", math.nan)),
+        "bias": float(ds.attrs.get("mixing_bias", math.nan)),
+        "lacey_sample_cells": int(ds.attrs.get("lacey_sample_cells", 0)),
+        "final_intensity": float(ds.segregation_intensity.values[-1]),
+        "final_lacey": float(ds.lacey_index.values[-1]),
+        "final_unreached_fraction": float(unreached[-1]),
+        "species_drift": float(np.abs(ds.species_volume.values - ds.species_volume.values[0]).max() / material),
+        "series": {"revolutions": _thin(rev), "intensity": _thin(ds.segregation_intensity.values),
+                   "lacey": _thin(ds.lacey_index.values), "unreached": _thin(unreached)},
+    }
+
+
+def plot_mixing(summary: dict, path: Path) -> str:
+    from matplotlib.figure import Figure
+
+    s = summary["series"]
+    fig = Figure(figsize=(7, 3.6))
+    ax = fig.subplots()
+    ax.plot(s["revolutions"], s["intensity"], label="intensity of segregation")
+    ax.plot(s["revolutions"], s["lacey"], label=f"Lacey index ({summary['lacey_sample_cells']}-cell samples)")
+    ax.plot(s["revolutions"], s["unreached"], "--", label="unreached fraction")
+    tau, bias = summary["tau_revolutions"], summary["bias"]
+    if math.isfinite(tau):
+        ax.axhline(bias, color="grey", lw=0.8, ls=":")
+        ax.set_title(f"fit: tau = {tau:.3g} rev, bias = {bias:.3g}", fontsize=9)
+    ax.set_xlabel("revolutions")
+    ax.set_ylim(-0.02, 1.05)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    return path.name
+
+
+def plot_sections(ds, frames: list[int], path: Path) -> str:
+    """The species on the three container-frame mid-planes (rows: the chosen snapshots)."""
+    from matplotlib.figure import Figure
+
+    conc = ds.concentration
+    fill = ds.fill
+    open_frac = ds.open_fraction.values
+    nz, ny, nx = open_frac.shape
+    planes = (("y", ny // 2, "x", "z"), ("x", nx // 2, "y", "z"), ("z", nz // 2, "x", "y"))
+    fig = Figure(figsize=(3 * len(planes), 2.8 * len(frames)))
+    axes = fig.subplots(len(frames), len(planes), squeeze=False)
+    for row, f in enumerate(frames):
+        c = conc[f].values
+        material = fill[f].values > 0
+        rgb = colours(c)
+        rgb[~material] = 1.0
+        rgb[open_frac <= 0] = 0.85
+        for col, (axis, i, h_name, v_name) in enumerate(planes):
+            sl = {"z": (i, slice(None), slice(None)), "y": (slice(None), i, slice(None)),
+                  "x": (slice(None), slice(None), i)}[axis]
+            img = rgb[sl]  # (z, x) / (z, y) / (y, x)
+            ax = axes[row, col]
+            ax.imshow(img, origin="lower", interpolation="nearest")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            ax.set_xlabel(h_name, fontsize=8)
+            ax.set_ylabel(v_name, fontsize=8)
+            rev = float(ds.frame_time.values[f]) / (2 * math.pi)
+            ax.set_title(f"{axis} = mid, t = {rev:.3g} rev", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    return path.name
+
+
+def _surface_colours(pics, ds, index: int, surf):
+    """Colours of the lab-frame surface ``surf`` of snapshot ``index``: its material cells' species, container frame."""
+    from scipy import ndimage
+
+    from . import diagnostics as D
+
+    c = ds.concentration[index].values
+    material = ds.fill[index].values > 0
+    if not material.any():
+        return np.ones((surf.n_points, 3))
+    _, nearest = ndimage.distance_transform_edt(~material, return_indices=True)
+    rgb = colours(c)[tuple(nearest)]
+    R = pics.orientations[index]
+    p = np.asarray(surf.points) @ R + pics.rot_origin  # lab -> container frame: R^T p + origin
+    grid = D.grid_of(ds)
+    ijk = np.floor((p - np.asarray(grid.origin)) / grid.h).astype(int)
+    nz, ny, nx = material.shape
+    i = np.clip(ijk[:, 0], 0, nx - 1)
+    j = np.clip(ijk[:, 1], 0, ny - 1)
+    k = np.clip(ijk[:, 2], 0, nz - 1)
+    return rgb[k, j, i]
+
+
+def render_species(ds, out_dir: Path, frames: list[int]) -> dict:
+    """The species on the free surface: PNGs of ``frames`` and a GIF of up to ``GIF_FRAMES`` snapshots."""
+    from PIL import Image
+
+    from .render import RunPictures
+
+    pics = RunPictures(ds)
+    n = ds.sizes["frame"]
+    every = max(1, int(math.ceil(n / GIF_FRAMES)))
+    indices = sorted(set(range(0, n, every)) | {n - 1} | set(frames))
+    p = pics._plotter()
+    pngs, gif = [], []
+    try:
+        for index in indices:
+            p.clear_actors()
+            pics.draw(p, index, 1.0, None)
+            p.remove_actor("surface")
+            surf = pics.surface(index)
+            if surf.n_points:
+                p.add_mesh(surf, scalars=_surface_colours(pics, ds, index, surf), rgb=True, smooth_shading=True,
+                           name="species", render=False)
+            try:
+                p.remove_scalar_bar()
+            except (IndexError, KeyError, AttributeError, ValueError):  # no bar: the surface was empty
+                pass
+            rev = float(ds.frame_time.values[index]) / (2 * math.pi)
+            p.add_text(f"t = {rev:.3g} rev", position="upper_left", font_size=10, color="black", name="label",
+                       render=False)
+            p.render()
+            img = p.screenshot(return_img=True)
+            if index in frames:
+                name = f"species_{len(pngs):02d}.png"
+                Image.fromarray(img).save(out_dir / name)
+                pngs.append({"file": name, "time_rev": rev})
+            gif.append(Image.fromarray(img).convert("P", palette=Image.Palette.ADAPTIVE, colors=128))
+    finally:
+        p.close()
+    name = None
+    if gif:
+        name = "species.gif"
+        gif[0].save(out_dir / name, save_all=True, append_images=gif[1:], duration=max(100, int(6000 / len(gif))),
+                    loop=0, optimize=False)
+    return {"surfaces": pngs, "gif": name}
+
+
+def report_run_mixing(ds, run_dir: Path, images: bool) -> dict:
+    """The mixing numbers and figures of one run (``run_dir``); {} for a run without species."""
+    if not has_species(ds):
+        return {}
+    run_dir = Path(run_dir)
+    summary = mixing_summary(ds)
+    frames = chosen_frames(ds)
+    files = {"mixing": plot_mixing(summary, run_dir / "mixing.png"),
+             "sections": plot_sections(ds, frames, run_dir / "sections.png")}
+    if images:
+        files.update(render_species(ds, run_dir, frames))
+    summary["files"] = files
+    return summary
+
+
+def study_mixing(runs: list[dict], folder: Path) -> dict:
+    """The study's mixing figures from its runs' entries (those with a ``mixing`` part)."""
+    from matplotlib.figure import Figure
+
+    mixed = [r for r in runs if r.get("mixing")]
+    if not mixed:
+        return {}
+    fig = Figure(figsize=(7.5, 4.2))
+    ax = fig.subplots()
+    for r in mixed:
+        s = r["mixing"]["series"]
+        ax.plot(s["revolutions"], s["intensity"], label=r["label"])
+    ax.set_xlabel("revolutions")
+    ax.set_ylabel("intensity of segregation")
+    ax.set_yscale("log")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(folder / "mixing_curves.png", dpi=100)
+    fig = Figure(figsize=(6, 4.2))
+    ax = fig.subplots()
+    for r in mixed:
+        m = r["mixing"]
+        if math.isfinite(m["tau_revolutions"]):
+            ax.scatter(m["tau_revolutions"], m["bias"])
+            ax.annotate(r["label"], (m["tau_revolutions"], m["bias"]), fontsize=6)
+    ax.set_xlabel("tau (revolutions)")
+    ax.set_ylabel("bias (asymptotic intensity of segregation)")
+    fig.tight_layout()
+    fig.savefig(folder / "tau_bias.png", dpi=100)
+    table = [{"run": r["label"], "tau (rev)": r["mixing"]["tau_revolutions"], "bias": r["mixing"]["bias"],
+              "final intensity": r["mixing"]["final_intensity"], "final Lacey": r["mixing"]["final_lacey"],
+              "unreached fraction": r["mixing"]["final_unreached_fraction"],
+              "species drift": r["mixing"]["species_drift"]} for r in mixed]
+    return {"curves": "mixing_curves.png", "tau_bias": "tau_bias.png", "table": table}
+
+
+def study_html(summary: dict, fmt) -> list[str]:
+    """The study's mixing section of the report page (``fmt`` formats a number)."""
+    m = summary.get("mixing") or {}
+    if not m:
+        return []
+    out = ["<h2>Mixing</h2>",
+           "<p>Intensity of segregation: the concentration variance at the cell scale over its initial value; "
+           "Lacey index: 1 minus the variance over samples of b x b x b cells over the segregated variance "
+           "(random-mixture variance 0); tau and bias: the fit I = bias + (1 - bias) exp(-t / tau) from the first "
+           "step that moved material (docs/mixing.md).</p>"]
+    cols = list(m["table"][0])
+    out.append("<table>" + "<tr>" + "".join(f"<th>{c}</th>" for c in cols) + "</tr>"
+               + "".join("<tr>" + "".join(f"<td>{fmt(row[c])}</td>" for c in cols) + "</tr>" for row in m["table"])
+               + "</table>")
+    out.append(f'<div class="plots"><a href="{m["curves"]}"><img src="{m["curves"]}" alt="mixing curves"></a>'
+               f'<a href="{m["tau_bias"]}"><img src="{m["tau_bias"]}" alt="tau against bias"></a></div>')
+    return out
+
+
+def run_html(run: dict) -> list[str]:
+    """A run's mixing figures on the report page."""
+    m = run.get("mixing") or {}
+    if not m:
+        return []
+    d = run["dir"]
+    files = m["files"]
+    out = [f"<p>Species {', '.join(m['species'])}: tau = {m['tau_revolutions']:.3g} rev, bias = {m['bias']:.3g}, "
+           f"final intensity {m['final_intensity']:.3g}, Lacey {m['final_lacey']:.3g}, unreached "
+           f"{m['final_unreached_fraction']:.3g} of the material; species drift {m['species_drift']:.1e}.</p>",
+           '<div class="plots">']
+    for key in ("mixing", "sections"):
+        out.append(f'<a href="{d}/{files[key]}"><img src="{d}/{files[key]}" alt="{key}"></a>')
+    out.append("</div>")
+    if files.get("surfaces"):
+        out.append('<div class="pics">')
+        for s in files["surfaces"]:
+            out.append(f'<a href="{d}/{s["file"]}"><img src="{d}/{s["file"]}" alt="species at {s["time_rev"]:.3g} rev"></a>')
+        out.append("</div>")
+    if files.get("gif"):
+        out.append(f'<p>Species on the surface: <a href="{d}/{files["gif"]}"><img src="{d}/{files["gif"]}" '
+                   'alt="species, animated" width="400"></a></p>')
+    return out

@@ -1,0 +1,111 @@
+"""Mixing measures (granlab.mixing) and the dataset contract of a run with species."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from granlab.dataset import write_dataset
+from granlab.mixing import MixingMeter, block_sums, fit_tau_bias, segregated_variance, variance
+from granlab.simulation import run_scene
+
+
+def field(shape=(6, 7, 5), count=3, seed=0):
+    rng = np.random.default_rng(seed)
+    n = int(np.prod(shape))
+    index = np.sort(rng.choice(n, size=n * 2 // 3, replace=False))
+    fill = rng.uniform(0.0, 1.0, index.size)
+    fill[::7] = 0.0
+    share = rng.dirichlet(np.ones(count), size=index.size).T
+    return shape, index, share * fill
+
+
+def test_pure_cells_have_the_segregated_variance_and_intensity_one():
+    shape, index, v = field()
+    labels = np.argmax(v, axis=0)
+    pure = np.zeros_like(v)
+    pure[labels, np.arange(v.shape[1])] = v.sum(axis=0)
+    meter = MixingMeter(shape, index, 2, pure)
+    assert variance(pure, pure.sum(axis=0)) == pytest.approx(segregated_variance(pure.sum(axis=1)), rel=1e-12)
+    assert meter.intensity(pure, pure.sum(axis=0)) == pytest.approx(1.0, rel=1e-12)
+    assert meter.lacey(pure, pure.sum(axis=0)) >= 0.0
+
+
+def test_a_uniform_mixture_has_intensity_zero_and_lacey_one():
+    shape, index, v = field()
+    fill = v.sum(axis=0)
+    p = np.array([0.2, 0.3, 0.5])
+    mixed = p[:, None] * fill
+    start = np.zeros_like(v)
+    start[np.arange(fill.size) % 3, np.arange(fill.size)] = fill
+    meter = MixingMeter(shape, index, 2, start)
+    assert meter.intensity(mixed, fill) == pytest.approx(0.0, abs=1e-15)
+    assert meter.lacey(mixed, fill) == pytest.approx(1.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("sample", [1, 2, 3])
+def test_lacey_samples_are_blocks_of_the_grid(sample):
+    shape, index, v = field()
+    fill = v.sum(axis=0)
+    meter = MixingMeter(shape, index, sample, v)
+    grid_v = block_sums(meter.grid(v), sample).reshape(v.shape[0], -1)
+    grid_f = block_sums(meter.grid(fill), sample).ravel()
+    expected = 1.0 - variance(grid_v, grid_f) / segregated_variance(v.sum(axis=1))
+    assert meter.lacey(v, fill) == pytest.approx(expected, rel=1e-12)
+    if sample == 1:  # one-cell samples: the cell-scale variance
+        assert meter.lacey(v, fill) == pytest.approx(1 - variance(v, fill) / segregated_variance(v.sum(axis=1)))
+
+
+def test_fit_recovers_tau_and_bias():
+    t = np.linspace(0, 20, 401)
+    moved = np.r_[np.zeros(40), np.ones(361)]
+    y = np.where(t < t[40], 1.0, 0.15 + 0.85 * np.exp(-(t - t[39]) / 3.5))
+    tau, bias = fit_tau_bias(t, y, moved)
+    assert tau == pytest.approx(3.5, rel=1e-6) and bias == pytest.approx(0.15, abs=1e-6)
+    assert all(math.isnan(x) for x in fit_tau_bias(t, np.ones_like(t), moved))
+    assert all(math.isnan(x) for x in fit_tau_bias(t, y, np.zeros_like(t)))
+
+
+SCENE = {"container": {"kind": "cylinder", "radius": 0.5, "length": 1.0}, "material": {"fill": 0.6},
+         "grid": {"n": 12}, "solver": {"kind": "newton"}, "output": {"every": 8},
+         "rotation": {"axis": [0, 1, 0], "steps_per_revolution": 24, "revolutions": 1},
+         "species": {"kind": "halves", "normal": [1, 0, 0], "names": ["red", "blue"], "sample": 3}}
+
+
+@pytest.fixture(scope="module")
+def mixing_run():
+    return run_scene(SCENE)
+
+
+def test_dataset_has_the_species_contract(mixing_run, tmp_path):
+    ds = mixing_run
+    assert list(ds["species"].values) == ["red", "blue"]
+    c = ds["concentration"]
+    assert c.dims == ("frame", "species", "z", "y", "x") and c.dtype == np.float32
+    filled = ds["fill"] > 0
+    total = c.sum("species")
+    assert float(abs(total.where(filled) - 1).max()) < 1e-6 and float(total.where(~filled, 0).max()) == 0.0
+    assert float(c.min()) >= 0 and float(c.max()) <= 1
+    for name in ("species_volume", "segregation_intensity", "lacey_index", "unreached_volume", "pooled_volume"):
+        assert ds[name].dims[0] == "time"
+    v = ds["species_volume"].values
+    assert np.abs(v - v[0]).max() <= 1e-12 * v[0].sum()
+    assert np.allclose(v.sum(axis=1), ds["material_volume"].values, rtol=1e-12)
+    assert ds["segregation_intensity"].values[0] == 1.0 and ds["lacey_index"].values[0] == pytest.approx(0, abs=0.05)
+    assert ds["segregation_intensity"].values[-1] < 0.9  # a revolution of a drum mixes
+    assert ds.attrs["lacey_sample_cells"] == 3
+    assert json.loads(ds.attrs["species_config"])["names"] == ["red", "blue"]
+    path = write_dataset(ds, tmp_path / "run.nc")
+    with xr.open_dataset(path) as back:
+        assert back["concentration"].encoding["zlib"] and back["concentration"].dtype == np.float32
+        assert np.array_equal(back["concentration"].values, c.values)
+
+
+def test_a_run_without_species_has_no_species_variables():
+    d = {k: v for k, v in SCENE.items() if k != "species"}
+    ds = run_scene({**d, "rotation": {**SCENE["rotation"], "revolutions": 0.25}})
+    assert "concentration" not in ds and "species" not in ds.coords and "mixing_tau" not in ds.attrs
