@@ -173,10 +173,8 @@ def render_species(ds, out_dir: Path, frames: list[int]) -> dict:
             if surf.n_points:
                 p.add_mesh(surf, scalars=_surface_colours(pics, ds, index, surf), rgb=True, smooth_shading=True,
                            name="species", render=False)
-            try:
-                p.remove_scalar_bar()
-            except (IndexError, KeyError, AttributeError, ValueError):  # no bar: the surface was empty
-                pass
+            for title in list(p.scalar_bars.keys()):  # the height bar draw() added: the colours are species here
+                p.remove_scalar_bar(title)
             rev = float(ds.frame_time.values[index]) / (2 * math.pi)
             p.add_text(f"t = {rev:.3g} rev", position="upper_left", font_size=10, color="black", name="label",
                        render=False)

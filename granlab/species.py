@@ -65,7 +65,11 @@ class Halves:
 
 @dataclass(frozen=True)
 class Layers:
-    """``count`` layers of equal material volume stacked along ``axis`` (species 0 lowest along it)."""
+    """``layers`` layers of (nearly) equal material stacked along ``axis`` (species 0 lowest along it).
+
+    A level of cells along the axis is never split: each boundary falls between levels,
+    so a layer's material is off its share by at most half a level's.
+    """
 
     axis: tuple[float, float, float] = parameter((0.0, 0.0, 1.0), "the direction the layers are stacked along")
     layers: int = parameter(2, "number of layers (species)", low=2, high=MAX_SPECIES)
@@ -83,13 +87,16 @@ class Layers:
         return tuple(f"layer{i}" for i in range(self.layers))
 
     def labels(self, points, fill):
-        along = np.tensordot(_unit(self.axis, "axis"), points, axes=1)
-        order = np.argsort(along, kind="stable")
-        below = np.cumsum(fill[order]) - 0.5 * fill[order]  # material below each cell's middle
+        """Cells at one level along the axis share a layer: the one holding the level's middle material."""
+        along = np.round(np.tensordot(_unit(self.axis, "axis"), points, axes=1), 9)
+        levels, inverse = np.unique(along, return_inverse=True)
+        held = np.bincount(inverse, fill, minlength=levels.size)
+        middle = np.cumsum(held) - 0.5 * held  # the material below each level's middle
         total = float(fill.sum())
-        out = np.empty(along.shape[0], np.int64)
-        out[order] = np.minimum((below / total * self.layers).astype(np.int64), self.layers - 1) if total > 0 else 0
-        return out
+        if total <= 0:
+            return np.zeros(along.shape[0], np.int64)
+        layer = np.minimum((middle / total * self.layers).astype(np.int64), self.layers - 1)
+        return layer[inverse]
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,11 @@ def test_layers_hold_equal_material_in_order_along_the_axis():
     assert np.allclose(volumes / f.sum(), 0.25, atol=2e-3)  # one cell's material at most off each boundary
     for i in range(3):  # every cell of layer i lies below every cell of layer i + 1
         assert p[0][lab == i].max() <= p[0][lab == i + 1].min()
+    grid = np.stack(np.meshgrid(np.arange(6.0), np.arange(5.0), np.arange(7.0), indexing="ij")).reshape(3, -1)
+    lab = Layers(axis=(0, 0, 1), layers=2).labels(grid, np.ones(grid.shape[1]))
+    for level in range(7):  # a level of cells is never split
+        assert np.unique(lab[grid[2] == level]).size == 1
+    assert np.bincount(lab).tolist() == [90, 120]  # levels 0-2 | 3-6: the middle level's middle is at half
 
 
 def test_octants_and_core_shell():
