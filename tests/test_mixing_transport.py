@@ -181,3 +181,20 @@ def test_the_wobbled_axis_moves_material_along_the_axis():
     half = field.volume.sum() / 2
     crossed = field.volume[0][Y > 0].sum() + field.volume[1][Y < 0].sum()
     assert crossed > 1e-2 * half
+
+
+@pytest.mark.parametrize("index", [0, 6])
+def test_stress_smoke_scenes_with_species_are_exact(index):
+    """Two of the stress smoke scenes (a sphere about a tilted axis at gamma 0.05; the wobbled pyramid at fill 0.9),
+    octants added; all ten in tests/test_mixing_slow.py."""
+    import copy
+    from pathlib import Path
+
+    from granlab.study import load_study
+
+    study = load_study(Path(__file__).resolve().parent.parent / "studies" / "stress_smoke.toml")
+    d = copy.deepcopy(study.runs[index].config)
+    d["species"] = {"kind": "octants"}
+    d["solver"] = {"kind": "newton"}
+    flowing, field, run = check_exact(d)
+    assert flowing > 0
