@@ -47,6 +47,13 @@ class SpeciesError(ValueError):
     """Species asked of a solver that cannot carry them."""
 
 
+def require_newton(solver) -> None:
+    """Raise :class:`SpeciesError` unless ``solver`` reports its refills (``last_transport``): the reduced form."""
+    if not (hasattr(solver, "last_transport") and hasattr(solver, "cells")):
+        name = getattr(solver, "name", type(solver).__name__)
+        raise SpeciesError(f"species need solver newton (the reduced form); this run's solver is {name!r}")
+
+
 class SpeciesField:
     """The species' volumes on a newton solver's open cells, moved along by each step's refill.
 
@@ -56,9 +63,7 @@ class SpeciesField:
     """
 
     def __init__(self, solver, volume: np.ndarray):
-        if not hasattr(solver, "last_transport") or not hasattr(solver, "cells"):
-            name = getattr(solver, "name", type(solver).__name__)
-            raise SpeciesError(f"species need solver newton (the reduced form); this run's solver is {name!r}")
+        require_newton(solver)
         self.solver = solver
         self.index = solver.cells.index
         self.volume = np.ascontiguousarray(volume, dtype=float)
@@ -70,8 +75,7 @@ class SpeciesField:
         """The pattern's species over the fill ``fill`` (z, y, x) of ``solver``'s grid."""
         from .species import initial_volumes
 
-        if not hasattr(solver, "cells"):
-            cls(solver, np.zeros((count, 0)))  # raises the clear error
+        require_newton(solver)
         index = solver.cells.index
         x, y, z = grid.centres()
         shape = fill.shape

@@ -356,7 +356,7 @@ def test_granlab_plugins_lists_every_kind_with_provider_and_parameters():
 def test_granlab_plugins_json():
     status, out, _ = run_cli(["plugins", "--json"])
     listing = json.loads(out)
-    assert status == 0 and set(listing) == {"containers", "schedules", "solvers"}
+    assert status == 0 and set(listing) == {"containers", "schedules", "solvers", "species_patterns"}
     box = next(row for row in listing["containers"] if row["name"] == "box")
     assert (box["package"], box["version"]) == ("granlab", granlab.__version__)
     assert box["parameters"][0] == {"name": "lx", "type": "number", "allowed": "number > 0", "default": "1",
