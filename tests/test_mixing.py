@@ -109,3 +109,67 @@ def test_a_run_without_species_has_no_species_variables():
     d = {k: v for k, v in SCENE.items() if k != "species"}
     ds = run_scene({**d, "rotation": {**SCENE["rotation"], "revolutions": 0.25}})
     assert "concentration" not in ds and "species" not in ds.coords and "mixing_tau" not in ds.attrs
+
+
+TINY_STUDY = """
+[study]
+name = "tiny_mixing"
+description = "a drum with red/blue halves, two fills"
+
+[container]
+kind = "cylinder"
+radius = 0.5
+length = 1.0
+
+[rotation]
+axis = [0.0, 1.0, 0.0]
+revolutions = 1
+steps_per_revolution = 16
+
+[grid]
+n = 10
+
+[solver]
+kind = "newton"
+
+[output]
+every = 4
+
+[species]
+kind = "halves"
+normal = [1.0, 0.0, 0.0]
+
+[sweep]
+"material.fill" = [0.4, 0.6]
+"""
+
+
+@pytest.mark.parametrize("pictures", [False, pytest.param(True, marks=pytest.mark.slow)])
+def test_report_draws_the_mixing_of_every_run(tmp_path, pictures):
+    from granlab.render import rendering_available
+    from granlab.report import write_report
+    from granlab.store import Store
+    from granlab.study import load_study, run_study
+
+    path = tmp_path / "tiny_mixing.toml"
+    path.write_text(TINY_STUDY)
+    study = load_study(path)
+    store = Store(tmp_path / "store")
+    assert not run_study(study, store).failed
+    images = pictures and rendering_available()[0]
+    out = write_report(study, store, out_dir=tmp_path / "report", images=images)
+    summary = json.loads((out / "summary.json").read_text())
+    assert [row["run"] for row in summary["mixing"]["table"]] == [r["label"] for r in summary["runs"]]
+    for name in ("mixing_curves.png", "tau_bias.png"):
+        assert (out / name).stat().st_size > 1000
+    page = (out / "index.html").read_text()
+    assert "<h2>Mixing</h2>" in page and "tau_bias.png" in page
+    for run in summary["runs"]:
+        m = run["mixing"]
+        assert m["species_drift"] < 1e-12 and 0 < m["final_intensity"] < 1
+        assert len(m["series"]["revolutions"]) == len(m["series"]["intensity"]) > 10
+        files = ["mixing", "sections"] + (["gif"] if images else [])
+        for key in files:
+            assert (out / run["dir"] / m["files"][key]).stat().st_size > 1000
+        if images:
+            assert len(m["files"]["surfaces"]) == 4
