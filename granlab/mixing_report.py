@@ -26,8 +26,9 @@ PALETTE = np.array([[0.84, 0.15, 0.16], [0.12, 0.47, 0.71], [1.00, 0.73, 0.06], 
                     [0.58, 0.40, 0.74], [0.55, 0.34, 0.29], [0.09, 0.75, 0.81], [0.50, 0.50, 0.50]])
 #: revolutions shown in the cross-sections and the surface pictures (at most this many)
 CHOSEN = 4
-#: the most snapshots the animation shows (evenly spread over the run)
-GIF_FRAMES = 60
+#: the most snapshots the animation shows (evenly spread over the run), and its frames' size (pixels)
+GIF_FRAMES = 30
+GIF_SIZE = (400, 300)
 #: points of a series kept in summary.json
 SERIES_POINTS = 300
 
@@ -184,7 +185,8 @@ def render_species(ds, out_dir: Path, frames: list[int]) -> dict:
                 name = f"species_{len(pngs):02d}.png"
                 Image.fromarray(img).save(out_dir / name)
                 pngs.append({"file": name, "time_rev": rev})
-            gif.append(Image.fromarray(img).convert("P", palette=Image.Palette.ADAPTIVE, colors=128))
+            small = Image.fromarray(img).resize(GIF_SIZE, Image.Resampling.LANCZOS)
+            gif.append(small.convert("P", palette=Image.Palette.ADAPTIVE, colors=64))
     finally:
         p.close()
     name = None

@@ -92,13 +92,14 @@ def main():
             c = crossed(container, rotation, revs)
             print(f"| {cname} | {rname} | {revs} | {c:.2e} | {time.perf_counter() - t:.0f} |", flush=True)
     print("\n## Unmixed core (drum about its own axis)\n")
-    print("| fill | n | steps/rev | revolutions | core cells kept | unreached (m3) | pi d^2 L (m3) | "
-          "difference / one cell layer |")
-    print("|---|---|---|---|---|---|---|---|")
-    for fill, n, spr, revs in ((0.6, 24, 60, 20), (0.7, 32, 60, 20), (0.8, 24, 60, 20)):
-        kept, unreached, core, layer = unmixed_core(fill, n, spr, revs)
-        print(f"| {fill} | {n} | {spr} | {revs} | {'yes' if kept else 'NO'} | {unreached:.5f} | {core:.5f} | "
-              f"{(unreached - core) / layer:+.3f} |", flush=True)
+    print("| fill | n | steps/rev | revolutions | core cells (> 2 cells inside) | their species kept | "
+          "unreached (m3) | pi d^2 L (m3) | difference / one cell layer |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for fill, n, spr, revs in ((0.7, 32, 60, 20), (0.8, 24, 60, 20), (0.6, 24, 60, 20)):
+        c = unmixed_core(fill, n, spr, revs)
+        print(f"| {fill} | {n} | {spr} | {revs} | {c['cells']} | {'yes' if c['kept'] else 'NO'} | "
+              f"{c['unreached']:.5f} | {c['core']:.5f} | {(c['unreached'] - c['core']) / c['layer']:+.3f} |",
+              flush=True)
     print("\n## Stress smoke scenes with octants (solver newton)\n")
     print("| scene | species drift | max abs(sum - fill) | most pooled in a step | flowing steps |")
     print("|---|---|---|---|---|")

@@ -46,8 +46,8 @@ def test_the_biaxial_sequence_mixes_across_the_plane():
 
 
 def test_unmixed_core_for_20_revolutions():
-    kept, unreached, core, layer = unmixed_core(0.7, 32, 60, 20)
-    assert kept and abs(unreached - core) <= layer
+    c = unmixed_core(0.7, 32, 60, 20)
+    assert c["kept"] and c["cells"] > 50 and abs(c["unreached"] - c["core"]) <= c["layer"]
 
 
 def stress_scenes():

@@ -133,7 +133,8 @@ def core_distance(fill: float) -> float:
 
 
 def unmixed_core(fill, n, spr, revolutions):
-    """(core cells' species unchanged, unreached volume, pi d^2 L, one cell layer around the core) of a drum run."""
+    """A drum run's core: {"cells" more than two cells inside the core radius, "kept" (their species unchanged),
+    "unreached" volume, "core" = pi d^2 L, "layer" = one cell layer around the core, 2 pi d h L}."""
     d = drum(fill=fill, n=n, spr=spr, revolutions=revolutions, species={"kind": "halves", "normal": [1, 0, 0]})
     first = None
     for run, field, k, old, new, before, changed in steps(d):
@@ -144,16 +145,16 @@ def unmixed_core(fill, n, spr, revolutions):
     r = np.hypot(np.broadcast_to(x, run.initial_fill.shape), np.broadcast_to(z, run.initial_fill.shape))
     radius = 0.5 * core_distance(fill)
     inside = (r.ravel()[field.index] < radius - 2 * grid.h) & (run.open_frac.ravel()[field.index] == 1)
-    core_kept = np.array_equal(field.volume[:, inside], first[:, inside]) and inside.sum() > 0
     length = 1.0
-    return core_kept, float(field.unreached.sum()) * grid.h**3, math.pi * radius**2 * length, \
-        2 * math.pi * radius * grid.h * length
+    return {"cells": int(inside.sum()), "kept": bool(np.array_equal(field.volume[:, inside], first[:, inside])),
+            "unreached": float(field.unreached.sum()) * grid.h**3, "core": math.pi * radius**2 * length,
+            "layer": 2 * math.pi * radius * grid.h * length}
 
 
 def test_unmixed_core_of_a_drum_filled_more_than_half():
-    kept, unreached, core, layer = unmixed_core(0.75, 20, 40, 1.5)
-    assert kept
-    assert abs(unreached - core) <= layer, (unreached, core, layer)
+    c = unmixed_core(0.75, 20, 40, 1.5)
+    assert c["kept"] and c["cells"] > 20
+    assert abs(c["unreached"] - c["core"]) <= c["layer"], c
 
 
 def test_no_axial_transport_in_a_drum_about_its_axis():
