@@ -35,6 +35,8 @@ is the volume never yet reached by the flow (``granlab.mixing``).
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
@@ -274,75 +276,121 @@ def downhill_order(by_height, ea, eb, ef, S):
     """The segments ``by_height`` (in order of decreasing height) ordered so that every flow runs down the order.
 
     Kahn's topological sort of the graph of flows, taking the highest segment first among
-    those all of whose inflow is placed; where the flows close a loop (round-off between
-    segments at one level) the highest segment left goes next, and the loop's flow up the
-    order is not routed.
+    those all of whose inflow is placed.  Where the flows close a loop (round-off and
+    balancing corrections between segments at one level) the loop's circulation is
+    cancelled: its smallest flow is taken off every flow of the loop, which leaves every
+    segment's net outflow as it was and opens the loop (``ef`` is changed in place).
     """
     n = by_height.shape[0]
     rank = np.full(S, -1, np.int64)
     for r in range(n):
         rank[by_height[r]] = r
+    m = ea.shape[0]
+    tail = np.full(m, -1, np.int64)
+    head = np.full(m, -1, np.int64)
     indeg = np.zeros(n, np.int64)
     optr = np.zeros(n + 1, np.int64)
-    for e in range(ea.shape[0]):
+    iptr = np.zeros(n + 1, np.int64)
+    for e in range(m):
         u, v = rank[ea[e]], rank[eb[e]]
         if ef[e] < 0.0:
             u, v = v, u
         if u >= 0 and v >= 0 and ef[e] != 0.0:
+            tail[e] = u
+            head[e] = v
             optr[u + 1] += 1
+            iptr[v + 1] += 1
             indeg[v] += 1
     for r in range(n):
         optr[r + 1] += optr[r]
-    odst = np.empty(optr[n], np.int64)
-    at = optr[:n].copy()
-    for e in range(ea.shape[0]):
-        u, v = rank[ea[e]], rank[eb[e]]
-        if ef[e] < 0.0:
-            u, v = v, u
-        if u >= 0 and v >= 0 and ef[e] != 0.0:
-            odst[at[u]] = v
-            at[u] += 1
+        iptr[r + 1] += iptr[r]
+    oedge = np.empty(optr[n], np.int64)
+    iedge = np.empty(iptr[n], np.int64)
+    oat = optr[:n].copy()
+    iat = iptr[:n].copy()
+    for e in range(m):
+        if tail[e] >= 0:
+            oedge[oat[tail[e]]] = e
+            oat[tail[e]] += 1
+            iedge[iat[head[e]]] = e
+            iat[head[e]] += 1
     done = np.zeros(n, np.bool_)
-    # ready nodes kept as a min-heap on rank (the highest first)
-    heap = np.empty(n, np.int64)
+    heap = np.empty(n, np.int64)  # ready segments, a min-heap on rank (the highest first)
     size = 0
     for r in range(n):
         if indeg[r] == 0:
             heap[size] = r  # ranks pushed in increasing order form a valid heap
             size += 1
     out = np.empty(n, np.int64)
+    stamp = np.full(n, -1, np.int64)
+    via = np.full(n, -1, np.int64)
     placed = 0
     scan = 0
+    walks = 0
     while placed < n:
-        if size == 0:  # a loop: take the highest segment left
+        if size == 0:  # every segment left has inflow from another left: cancel one loop's circulation
             while done[scan]:
                 scan += 1
-            r = scan
-            indeg[r] = 0
-        else:
-            r = heap[0]
-            size -= 1
-            heap[0] = heap[size]
-            i = 0
+            x = scan
+            walks += 1
+            while stamp[x] != walks:
+                stamp[x] = walks
+                for k in range(iptr[x], iptr[x + 1]):
+                    e = iedge[k]
+                    if ef[e] != 0.0 and not done[tail[e]]:
+                        via[x] = e
+                        break
+                x = tail[via[x]]
+            # x is on the loop: x <- tail(via[x]) <- ... <- x
+            least = math.inf
+            y = x
             while True:
-                c = 2 * i + 1
-                if c >= size:
+                least = min(least, abs(ef[via[y]]))
+                y = tail[via[y]]
+                if y == x:
                     break
-                if c + 1 < size and heap[c + 1] < heap[c]:
-                    c += 1
-                if heap[i] <= heap[c]:
+            y = x
+            while True:
+                e = via[y]
+                if abs(ef[e]) <= least:
+                    ef[e] = 0.0
+                    indeg[head[e]] -= 1
+                    if indeg[head[e]] == 0:
+                        heap[size] = head[e]
+                        size += 1
+                        i = size - 1
+                        while i > 0 and heap[(i - 1) // 2] > heap[i]:
+                            p = (i - 1) // 2
+                            heap[i], heap[p] = heap[p], heap[i]
+                            i = p
+                else:
+                    ef[e] -= least if ef[e] > 0.0 else -least
+                y = tail[e]
+                if y == x:
                     break
-                heap[i], heap[c] = heap[c], heap[i]
-                i = c
-            if done[r]:
-                continue
+            continue
+        r = heap[0]
+        size -= 1
+        heap[0] = heap[size]
+        i = 0
+        while True:
+            c = 2 * i + 1
+            if c >= size:
+                break
+            if c + 1 < size and heap[c + 1] < heap[c]:
+                c += 1
+            if heap[i] <= heap[c]:
+                break
+            heap[i], heap[c] = heap[c], heap[i]
+            i = c
         done[r] = True
         out[placed] = by_height[r]
         placed += 1
         for k in range(optr[r], optr[r + 1]):
-            v = odst[k]
-            if done[v]:
-                continue
+            e = oedge[k]
+            if ef[e] == 0.0:
+                continue  # cancelled: its head's count was taken down then
+            v = head[e]
             indeg[v] -= 1
             if indeg[v] == 0:
                 heap[size] = v

@@ -43,8 +43,8 @@ def main():
     print("`NUMBA_NUM_THREADS=1 python studies/mixing_cost.py`; ratios within one process, timings noisy "
           "(2 shared cores).\n")
     print("| scene | flowing steps | solver ms / flowing step | species ms / flowing step | ratio | "
-          "loop s with species | loop s without | loop ratio |")
-    print("|---|---|---|---|---|---|---|---|")
+          "solver ms / flowing step without species | loop s with species | loop s without | loop ratio |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for name, d in SCENES.items():
         plain = {k: v for k, v in d.items() if k != "species"}
         loops = {}
@@ -52,15 +52,18 @@ def main():
             start = time.perf_counter()
             ds = run_scene(scene)
             loops[label] = float(ds.attrs["loop_seconds"])
+            flowing = ds.moved_volume.values > 0
             if label == "with2":
-                flowing = ds.moved_volume.values > 0
                 solver = float(ds.wall_seconds.values[flowing].sum())
                 species = float(ds.attrs["species_seconds"])
                 nflow = int(flowing.sum())
+            if label == "without2":
+                plain_solver = float(ds.wall_seconds.values[flowing].sum()) / int(flowing.sum())
         with_s = min(loops["with"], loops["with2"])
         without_s = min(loops["without"], loops["without2"])
         print(f"| {name} | {nflow} | {1e3 * solver / nflow:.2f} | {1e3 * species / nflow:.2f} | "
-              f"{species / solver:.3f} | {with_s:.2f} | {without_s:.2f} | {with_s / without_s:.3f} |")
+              f"{species / solver:.3f} | {1e3 * plain_solver:.2f} | {with_s:.2f} | {without_s:.2f} | "
+              f"{with_s / without_s:.3f} |")
 
 
 if __name__ == "__main__":
