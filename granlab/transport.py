@@ -14,15 +14,22 @@ surface.  So, per refilled segment ``s``:
   proportion to the step's flux to each (``flux (S, 4, 2)``, positive from ``s`` to the
   neighbour a quadrant names).
 
-The flux runs downhill, so the segments are swept once in order of decreasing surface
-height, and material is only ever routed down that order (a flux up the order, round-off
-of the interior-point method, is left out of the routing).  The solver's fluxes balance
-the segments' changes only to its tolerance; the routing does not rely on them for
-volumes: what reaches a segment with nowhere further to go, and what a segment lacks to
-lay down ``D_s``, are booked in a pool per pocket (the segments a step's flux connects,
-each of which keeps its material exactly), and the pool's material is laid down where it
-was lacking at the end of the sweep.  Every pocket lays down exactly what it eroded, so
-every species' volume is conserved to round-off.
+**Balanced flows.**  The solver's fluxes balance the segments' changes only to its
+tolerance (~1e-3 cell volumes).  The net flow between each pair of neighbouring refilled
+segments is first corrected along a spanning tree of the pairs, the pairs that carry the
+most flux first (``balanced_flows``): afterwards every segment's net outflow is exactly
+what it lost, ``E_s - D_s``.
+
+**The sweep.**  The flux runs downhill, so the segments are swept once upstream before
+downstream: a topological order of the graph of flows, the highest segment first where
+there is a choice (``downhill_order``).  A loop of flows (round-off between segments at
+one level) is opened by cancelling its circulation, which changes no segment's net
+outflow.  What the sweep still cannot route (round-off: a segment with material left and
+no downstream neighbour, one that lacks material to lay down ``D_s``) is booked in a pool
+per pocket (the segments a step's flux connects, each of which keeps its material
+exactly), laid down where it was lacking at the end; ``SpeciesField.pooled`` is its
+volume (~1e-16 of the material in the tests).  Every pocket lays down exactly what it
+eroded, so every species' volume is conserved to round-off.
 
 **Exact by construction.** Each changed cell's species are made to sum to its new fill
 (to round-off); cells whose fill the step leaves as it was keep their species bit for bit,
@@ -42,7 +49,6 @@ import numpy as np
 
 from .solvers import columns as C
 from .solvers.heights import QUADRANTS
-
 
 
 class SpeciesError(ValueError):

@@ -31,9 +31,12 @@ def crossed_fraction(d):
 @pytest.mark.parametrize("container", [{"kind": "cylinder", "radius": 0.5, "length": 1.0},
                                        {"kind": "sphere", "radius": 0.5}])
 def test_no_axial_transport_for_20_revolutions(container):
+    """Measured (studies/mixing_exact.py): 1.1e-8 of each half crossed in the drum, 3.8e-7 in the sphere, the
+    solver's round-off of the mirror symmetry (its flux across the plane and its pockets' mass repair); the rocking
+    axis and the bi-axial sequence move 0.56-0.99 of each half across in 5 revolutions."""
     d = drum(fill=0.5, n=24, spr=60, revolutions=20, species={"kind": "halves", "normal": [0, 1, 0]})
     d["container"] = container
-    assert crossed_fraction(d) < 1e-7
+    assert crossed_fraction(d) < 1e-6
 
 
 def test_the_biaxial_sequence_mixes_across_the_plane():

@@ -62,7 +62,7 @@ def check_exact(d):
         assert (field.unreached >= 0).all() and (field.unreached <= f_new + SUM_TOL).all()
         if changed:
             flowing += 1
-            assert field.pooled <= 1e-9 * material
+            assert field.pooled <= 1e-12 * material
         else:
             assert np.array_equal(v, before)
     return flowing, field, run
