@@ -212,6 +212,12 @@ def report_run_mixing(ds, run_dir: Path, images: bool) -> dict:
     return summary
 
 
+def _short(run: dict, width: int = 70) -> str:
+    """A run's legend entry: its folder and as much of its label as fits."""
+    text = f"{run['dir']}: {run['label']}"
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
 def study_mixing(runs: list[dict], folder: Path) -> dict:
     """The study's mixing figures from its runs' entries (those with a ``mixing`` part)."""
     from matplotlib.figure import Figure
@@ -219,15 +225,15 @@ def study_mixing(runs: list[dict], folder: Path) -> dict:
     mixed = [r for r in runs if r.get("mixing")]
     if not mixed:
         return {}
-    fig = Figure(figsize=(7.5, 4.2))
+    fig = Figure(figsize=(7.5, 4.6))
     ax = fig.subplots()
     for r in mixed:
         s = r["mixing"]["series"]
-        ax.plot(s["revolutions"], s["intensity"], label=r["label"])
+        ax.plot(s["revolutions"], s["intensity"], label=_short(r))
     ax.set_xlabel("revolutions")
     ax.set_ylabel("intensity of segregation")
     ax.set_yscale("log")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=6)
     fig.tight_layout()
     fig.savefig(folder / "mixing_curves.png", dpi=100)
     fig = Figure(figsize=(6, 4.2))
@@ -235,8 +241,11 @@ def study_mixing(runs: list[dict], folder: Path) -> dict:
     for r in mixed:
         m = r["mixing"]
         if math.isfinite(m["tau_revolutions"]):
-            ax.scatter(m["tau_revolutions"], m["bias"])
-            ax.annotate(r["label"], (m["tau_revolutions"], m["bias"]), fontsize=6)
+            ax.scatter(m["tau_revolutions"], m["bias"], label=_short(r))
+            ax.annotate(r["dir"], (m["tau_revolutions"], m["bias"]), fontsize=7, xytext=(4, 4),
+                        textcoords="offset points")
+    ax.legend(fontsize=6, loc="best")
+    ax.set_xscale("log")
     ax.set_xlabel("tau (revolutions)")
     ax.set_ylabel("bias (asymptotic intensity of segregation)")
     fig.tight_layout()
