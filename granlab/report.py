@@ -41,7 +41,7 @@ import numpy as np
 
 from . import __version__
 from . import diagnostics as D
-from . import plots
+from . import mixing_report, plots
 from .dataset import _umask
 from .store import StoreError
 
@@ -133,8 +133,12 @@ def report_run(ds, run_dir: Path, images: bool, phases: int = 6, view3d: bool = 
                                           "granlab_git_dirty", "scene_sha256", "container_provider",
                                           "schedule_provider", "solver_provider", "solver_warning_steps")
              if k in ds.attrs}
-    return {"diagnostics": summary, "files": files, "attrs": _json_value(attrs),
-            "settings": D.scene_config(ds)}
+    out = {"diagnostics": summary, "files": files, "attrs": _json_value(attrs),
+           "settings": D.scene_config(ds)}
+    mixing = mixing_report.report_run_mixing(ds, run_dir, images)  # {} without species
+    if mixing:
+        out["mixing"] = mixing
+    return out
 
 
 def _flatten(config: dict, prefix: str = "") -> dict:
@@ -289,6 +293,7 @@ def _build(study, store, folder: Path, images: bool, images_note: str, progress,
         "sweep_table": table,
         "sweep_plots": sweep_plots,
         "plotly_js": plotly_js,
+        "mixing": mixing_report.study_mixing(runs, folder),
     }
 
 
@@ -416,6 +421,7 @@ def _run_html(run: dict) -> list[str]:
         src = f"{run['dir']}/{files[name]}"
         out.append(f'<a href="{src}"><img src="{src}" alt="{name}"></a>')
     out.append("</div>")
+    out.extend(mixing_report.run_html(run))
     return out
 
 
@@ -478,6 +484,7 @@ def render_html(summary: dict) -> str:
         for key, name in summary["sweep_plots"].items():
             out.append(f'<a href="{name}"><img src="{name}" alt="diagnostics against {e(key)}"></a>')
         out.append("</div>")
+    out.extend(mixing_report.study_html(summary, _fmt))
     for r in runs:
         out.extend(_run_html(r))
     out.append("</body></html>")
