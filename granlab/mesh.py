@@ -29,7 +29,7 @@ kernels, both deterministic:
 
 trimesh's own ``contains`` is ~8 microseconds a point with embree here (~16 s for the 2
 million points of one ``open_fraction`` chunk, and it classifies points on faces either
-way); these kernels do a 60^3 grid's open fractions in a few seconds (see the README).
+way); these kernels do a 60^3 grid's open fractions in a few seconds (see docs/guide/containers.md).
 """
 
 from __future__ import annotations

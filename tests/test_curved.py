@@ -13,7 +13,7 @@ it carries 1e-5.  Why: in each of alg2's eight octant groupings the flux along g
 free of friction, and on a grid oblique to gravity such a "vertical" move splits the
 material among three neighbours displaced sideways; moves down in one grouping and up in
 another carry material across at no cost, which releases the energy of any curvature
-(README, "Known limit of alg2").  The newton solver's columns are vertical in the lab, so
+(docs/numerics-details.md, "Known limit of alg2").  The newton solver's columns are vertical in the lab, so
 it has no such move.
 """
 
@@ -38,7 +38,7 @@ def test_alg2_keeps_a_curved_surface_still_when_gravity_is_along_the_grid():
 
 
 @pytest.mark.xfail(strict=True, reason="alg2's octant groupings move material across at no friction when gravity "
-                                       "is oblique to the grid (README, 'Known limit of alg2')")
+                                       "is oblique to the grid (docs/numerics-details.md, 'Known limit of alg2')")
 def test_alg2_keeps_a_curved_surface_still_under_oblique_gravity():
     r = V.curved_still_case(16, "alg2", tilt_deg=25.0)
     assert r.sideways_fraction < 1e-3, r

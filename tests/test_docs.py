@@ -35,3 +35,28 @@ def test_scene_reference_lists_every_registered_parameter():
 
     for field in dataclasses.fields(NewtonOptions):
         assert f"| `{field.name}` |" in text, field.name
+
+
+README = DOCS.parent / "README.md"
+
+
+def test_readme_links_point_at_files_that_exist():
+    """The README is a front door into docs/: a page moved or renamed there must not leave it pointing at nothing."""
+    import re
+
+    text = README.read_text()
+    targets = {m.split("#")[0] for m in re.findall(r"\]\(([^)\s]+)\)", text) if "://" not in m}
+    assert any(t.startswith("docs/") for t in targets)
+    missing = sorted(t for t in targets if not (README.parent / t).exists())
+    assert missing == [], missing
+
+
+def test_readme_shows_the_commands_the_suite_and_ci_run():
+    """The README's first command is the one tests/test_run.py runs (slow), and its test command is .ci/run's."""
+    text = README.read_text()
+    first = next(line.strip() for line in text.splitlines() if line.startswith("    granlab run "))
+    assert first == ("granlab run pyramid_diag --set grid.n=12 --set rotation.steps_per_revolution=24 "
+                     "--set rotation.revolutions=3 -o pyramid_diag.nc")
+    assert "\n    python -m pytest\n" in text
+    ci = (DOCS.parent / ".ci" / "run").read_text()
+    assert '-m pytest "$@"' in ci
