@@ -14,7 +14,7 @@ from pathlib import Path
 #: the modules of the API reference, in the order of the pipeline (scene -> run -> store -> study -> report)
 API_MODULES = [
     "granlab.scene", "granlab.geometry", "granlab.containers", "granlab.mesh", "granlab.schedules",
-    "granlab.simulation", "granlab.dataset", "granlab.store", "granlab.study", "granlab.results",
+    "granlab.simulation", "granlab.species", "granlab.transport", "granlab.mixing", "granlab.dataset", "granlab.store", "granlab.study", "granlab.results",
     "granlab.diagnostics", "granlab.surface", "granlab.report", "granlab.render", "granlab.export",
     "granlab.verification", "granlab.accuracy", "granlab.bench", "granlab.stress", "granlab.plugins",
     "granlab.hookspecs", "granlab.testing", "granlab.solvers", "granlab.solvers.newton",
@@ -31,7 +31,7 @@ def scene_reference() -> str:
            "default and meaning. A scene selects one with `kind = \"...\"` in `[container]`, `[rotation]` or",
            "`[solver]` and sets its parameters as keys of the same table.", ""]
     titles = {"containers": "Containers (`[container]`)", "schedules": "Rotation schedules (`[rotation]`)",
-              "solvers": "Solvers (`[solver]`)"}
+              "solvers": "Solvers (`[solver]`)", "species_patterns": "Species patterns (`[species]`)"}
     for section, rows in plugin_listing().items():
         out += [f"## {titles.get(section, section)}", ""]
         for row in rows:
