@@ -189,21 +189,13 @@ def balanced_flows(a, b, flow, size, change, S):
 
 
 @numba.njit(cache=True)
-def _find(parent, s):
-    while parent[s] != s:
-        parent[s] = parent[parent[s]]
-        s = parent[s]
-    return s
-
-
-@numba.njit(cache=True)
 def _tree_balance(a, b, by_weight, r, S, flow):
     """Add to ``flow`` the correction along the heaviest spanning forest whose divergence is ``r`` (see balanced_flows)."""
     parent = np.arange(S)
     degree = np.zeros(S + 1, np.int64)
     tree = np.zeros(a.shape[0], np.bool_)
     for e in by_weight:
-        x, y = _find(parent, a[e]), _find(parent, b[e])
+        x, y = C._root(parent, a[e]), C._root(parent, b[e])
         if x != y:
             parent[max(x, y)] = min(x, y)
             tree[e] = True
