@@ -55,9 +55,12 @@ class Alg2Options:
     check_every: int = 10
     cg_tol: float = 1e-6  # relative residual of the warm-started conjugate-gradient solve
     adapt_rho: bool = True  # balance primal and dual residuals by rescaling rho (Boyd et al. 2011, 3.4.1)
+    adapt_rule: str = "measures"  # "measures" (balance the stopping measures) or "residuals" (ADMM's own)
+    adapt_every: int = 20  # iterations between two changes of rho under the "measures" rule
     on_failure: str = "warn"  # "warn" or "raise"
     groupings: str = "octants"  # "octants" (symmetric, default) or "forward" (one-sided)
     cell_energy: str = "stacked"  # "stacked" (material at the bottom of its cell) or "centred"
+    friction_set: str = "half_cylinder"  # "half_cylinder" (no upward flux, docs/alg2.md) or "disc"
 
     def __post_init__(self):
         positive = ("tol_primal", "tol_dual", "tol_gap", "tol_complementarity", "rho", "rho_ratio", "cg_tol")
@@ -65,14 +68,15 @@ class Alg2Options:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"solver.{name} must be a positive number, got {value!r}")
-        for name, low in (("max_iterations", 1), ("band_width", 0), ("check_every", 1)):
+        for name, low in (("max_iterations", 1), ("band_width", 0), ("check_every", 1), ("adapt_every", 1)):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= low):
                 raise ValueError(f"solver.{name} must be an integer >= {low}, got {value!r}")
         if not (isinstance(self.relax, (int, float)) and 0 < self.relax < 2):
             raise ValueError(f"solver.relax must be in (0, 2), got {self.relax!r}")
         choices = dict(on_failure=("warn", "raise"), groupings=("octants", "forward"),
-                       cell_energy=("stacked", "centred"))
+                       cell_energy=("stacked", "centred"), friction_set=("half_cylinder", "disc"),
+                       adapt_rule=("measures", "residuals"))
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"solver.{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}")
@@ -114,6 +118,7 @@ class Alg2Solver:
         self._position = np.stack([i, j, k], axis=-1).reshape(-1, 3) + 0.5 + self._origin_cells
         size = self.open_frac.size
         self._signs = grouping_signs(self.options.groupings)
+        self._half = self.options.friction_set == "half_cylinder"
         G = len(self._signs)
         self._u = None  # dual potential, cell lengths
         self._w = np.zeros(size)
@@ -215,16 +220,17 @@ class Alg2Solver:
         converged = False
         residual = math.inf
         primal_res = dual_res = 0.0
+        last_adapt = 0
         while iterations < o.max_iterations:
             rho_w = rho_p * o.rho_ratio
             K.admm_rhs(w, lam, p, F, fwd, bwd, sgn, rho_w, rho_p, tmp, rhs)
             K.conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, G * rho_p, o.cg_tol, 200)
-            change, primal = K.admm_sweep(u, w, lam, p, F, g, nbr, sgn, c, v, up, self.gamma, rho_w, rho_p,
+            change, primal = K.admm_sweep(u, w, lam, p, F, g, nbr, sgn, c, v, up, self.gamma, self._half, rho_w, rho_p,
                                           o.relax, extent)
             primal_res = max(primal_res, primal)
             dual_res = max(dual_res, rho_p * change)
             iterations += 1
-            if o.adapt_rho and iterations % 50 == 0:
+            if o.adapt_rho and o.adapt_rule == "residuals" and iterations % 50 == 0:
                 if primal_res > 10 * dual_res:
                     rho_p *= 2.0
                 elif dual_res > 10 * primal_res:
@@ -238,6 +244,11 @@ class Alg2Solver:
                 if ok:
                     converged = True
                     break
+                if o.adapt_rho and o.adapt_rule == "measures" and iterations - last_adapt >= o.adapt_every:
+                    factor = rho_factor(ms, o)
+                    if factor != 1.0:
+                        rho_p *= factor
+                        last_adapt = iterations
         _, residual, measures = self._acceptable(u, F, band, nbr, c, v, up, g, div, extent)
         if not converged:
             message = (
@@ -305,7 +316,7 @@ class Alg2Solver:
         """Measured optimality of (u, F); returns (ok, residual, measures)."""
         o = self.options
         box, dual, prim, friction_gap, flux, diss, moved = K.optimality(
-            u, F, nbr, band.forward, band.backward, self._signs, c, v, up, self.gamma, g, div
+            u, F, nbr, band.forward, band.backward, self._signs, c, v, up, self.gamma, self._half, g, div
         )
         c_new = c + div
         if extent > 0:  # the fill the potential asks for, against the fill the flux gives (cell lengths)
@@ -327,6 +338,25 @@ class Alg2Solver:
         self._p[:, cells] = p
         self._F[:] = 0.0
         self._F[:, cells] = F
+
+
+def rho_factor(measures: dict, options: Alg2Options, imbalance: float = 5.0, factor: float = 2.0) -> float:
+    """Factor for the penalty rho that balances the stopping measures, each relative to its tolerance.
+
+    The box violation of c + div F is ADMM's dual residual (the u-stationarity that a large
+    rho slows down); the dual infeasibility of D u and the complementarity measure the
+    splits p = D u and w = u, ADMM's primal residual (that a small rho slows down).  When
+    one side exceeds the other ``imbalance`` times, rho moves by ``factor`` towards the
+    lagging side (residual balancing, Boyd et al. 2011, section 3.4.1, on the measures
+    the step is stopped by).
+    """
+    dual_side = measures["box"] / options.tol_primal
+    primal_side = max(measures["dual"] / options.tol_dual, measures["comp"] / options.tol_complementarity)
+    if dual_side > imbalance * primal_side and dual_side > 1.0:
+        return 1.0 / factor
+    if primal_side > imbalance * dual_side and primal_side > 1.0:
+        return factor
+    return 1.0
 
 
 def repair_box(c_new: np.ndarray, v: np.ndarray, snap: float) -> np.ndarray:

@@ -189,7 +189,7 @@ def prox_g(z, c, v, tau, extent):
 
 
 @numba.njit(cache=True)
-def _sweep_cell(b, u, w, lam, p, F, g, nbr, c, v, k0, k1, k2, gamma, rho_w, rho_p, relax, extent):
+def _sweep_cell(b, u, w, lam, p, F, g, nbr, c, v, k0, k1, k2, gamma, half, rho_w, rho_p, relax, extent):
     """One cell's share of admm_sweep; returns (largest change of p or w, largest primal residual)."""
     dp = 0.0
     res = 0.0
@@ -202,7 +202,7 @@ def _sweep_cell(b, u, w, lam, p, F, g, nbr, c, v, k0, k1, k2, gamma, rho_w, rho_
         a2 = relax * g[gi, b, 2] + (1.0 - relax) * p[gi, b, 2]
         ga = (a0, a1, a2)
         r0, r1, r2 = project(a0 + F[gi, b, 0] / rho_p, a1 + F[gi, b, 1] / rho_p, a2 + F[gi, b, 2] / rho_p,
-                             k0, k1, k2, gamma, m0, m1, m2)
+                             k0, k1, k2, gamma, m0, m1, m2, half)
         pn = (r0, r1, r2)
         for a in range(3):
             if nbr[gi, b, a] >= 0:
@@ -225,7 +225,7 @@ def _sweep_cell(b, u, w, lam, p, F, g, nbr, c, v, k0, k1, k2, gamma, rho_w, rho_
 
 
 @numba.njit(cache=True)
-def admm_sweep(u, w, lam, p, F, g, nbr, sgn, c, v, up, gamma, rho_w, rho_p, relax, extent):
+def admm_sweep(u, w, lam, p, F, g, nbr, sgn, c, v, up, gamma, half, rho_w, rho_p, relax, extent):
     """Pointwise half of an ALG2 iteration after the u-solve: prox of H and G, multiplier steps.
 
     ``relax`` in (0, 2) over-relaxes (Eckstein & Bertsekas): the splits see
@@ -237,7 +237,7 @@ def admm_sweep(u, w, lam, p, F, g, nbr, sgn, c, v, up, gamma, rho_w, rho_p, rela
     change = np.zeros(count)
     primal = np.zeros(count)
     for b in range(count):
-        change[b], primal[b] = _sweep_cell(b, u, w, lam, p, F, g, nbr, c, v, up[0], up[1], up[2], gamma,
+        change[b], primal[b] = _sweep_cell(b, u, w, lam, p, F, g, nbr, c, v, up[0], up[1], up[2], gamma, half,
                                            rho_w, rho_p, relax, extent)
     return change.max(), primal.max()
 
@@ -255,7 +255,7 @@ def admm_rhs(w, lam, p, F, fwd, bwd, sgn, rho_w, rho_p, tmp, out):
 
 
 @numba.njit(cache=True)
-def optimality(u, F, nbr, fwd, bwd, sgn, c, v, up, gamma, g, div):
+def optimality(u, F, nbr, fwd, bwd, sgn, c, v, up, gamma, half, g, div):
     """Measured optimality of (u, F): box violation of c + D^T F, dual infeasibility of D u, objectives.
 
     Returns (box_violation, dual_infeasibility, primal_objective, friction_gap, flux_norm,
@@ -282,7 +282,7 @@ def optimality(u, F, nbr, fwd, bwd, sgn, c, v, up, gamma, g, div):
             m0 = nbr[gi, b, 0] >= 0
             m1 = nbr[gi, b, 1] >= 0
             m2 = nbr[gi, b, 2] >= 0
-            r0, r1, r2 = project(g[gi, b, 0], g[gi, b, 1], g[gi, b, 2], k0, k1, k2, gamma, m0, m1, m2)
+            r0, r1, r2 = project(g[gi, b, 0], g[gi, b, 1], g[gi, b, 2], k0, k1, k2, gamma, m0, m1, m2, half)
             d = 0.0
             if m0:
                 d += (g[gi, b, 0] - r0) ** 2
