@@ -21,12 +21,13 @@ from granlab.solvers.band import narrow_band
 GAMMA = 0.7
 
 
-def reference_objective(fill, v, grid, up, gamma, groupings, cell_energy):
+def reference_objective(fill, v, grid, up, gamma, groupings, cell_energy, friction_set):
     """The same discrete step as alg2's, on all open cells, solved by Clarabel (tiny grids only).
 
     min  sum_g sum_cells sigma(F_g) + extent/2 sum (c_new^2 - c^2) / v   over F_g,
     with c_new = c + sum_g D_g^T F_g in [0, v]; the quadratic is the stacked cell energy
-    (zero for centred cells).  Returns the optimal value.
+    (zero for centred cells); with the half-cylinder friction set also up . F_g <= 0 at every
+    cell (no upward flux).  Returns the optimal value.
     """
     cp = pytest.importorskip("cvxpy")
     band = narrow_band(fill, v, 100, np.asarray(grid.origin) / grid.h)
@@ -38,6 +39,7 @@ def reference_objective(fill, v, grid, up, gamma, groupings, cell_energy):
     P = np.eye(3) - np.outer(up, up)
     objective = 0
     c_new = c
+    constraints = []
     for gi in range(len(signs)):
         faces = [(b, a, nbr[gi, b, a]) for b in range(n) for a in range(3) if nbr[gi, b, a] >= 0]
         F = cp.Variable(len(faces))
@@ -54,26 +56,29 @@ def reference_objective(fill, v, grid, up, gamma, groupings, cell_energy):
             gather = sp.csr_matrix(([1.0] * len(idx), ([faces[j][0] for j in idx], idx)), shape=(n, len(faces)))
             comps.append(gather @ F)
         Fc = cp.vstack(comps).T  # (n, 3): the grouping's flux vector at each cell
+        if friction_set == "half_cylinder":
+            constraints.append(Fc @ up <= 0)
         objective = objective + cp.sum(Fc @ up) + gamma * cp.sum(cp.norm(Fc @ P, axis=1))
     extent = 1.0 / np.abs(up).max() if cell_energy == "stacked" else 0.0
     objective = objective + extent / 2 * cp.sum(cp.multiply(1.0 / vv, cp.square(c_new))) - extent / 2 * np.sum(c**2 / vv)
-    problem = cp.Problem(cp.Minimize(objective), [c_new >= 0, c_new <= vv])
+    problem = cp.Problem(cp.Minimize(objective), constraints + [c_new >= 0, c_new <= vv])
     problem.solve(solver="CLARABEL")
     assert problem.status in ("optimal", "optimal_inaccurate"), problem.status  # degenerate LP: tolerances loose
     return problem.value
 
 
-@pytest.mark.parametrize("groupings,cell_energy", [("forward", "centred"), ("octants", "stacked")])
-def test_one_step_matches_a_conic_reference(groupings, cell_energy):
+@pytest.mark.parametrize("groupings,cell_energy,friction_set", [
+    ("forward", "centred", "disc"), ("octants", "stacked", "disc"), ("octants", "stacked", "half_cylinder")])
+def test_one_step_matches_a_conic_reference(groupings, cell_energy, friction_set):
     """The objective of one supercritical step (energy change plus friction work) equals Clarabel's optimum."""
     container = Cylinder(1.0, 1.0)
     grid = Grid.around(container, 10)
     v = open_fraction(container, grid)
     fill, _ = settled_fill(v, grid, 0.5)
     up = FixedAxis((0, 1, 0)).up(math.radians(50))
-    solver = Alg2Solver(grid, v, GAMMA, band_width=100, tol_dual=1e-4, tol_complementarity=1e-3,
+    solver = Alg2Solver(grid, v, GAMMA, band_width=100, tol_dual=1e-4, tol_complementarity=1e-4,
                         tol_gap=1e-4, tol_primal=1e-5, max_iterations=100_000, groupings=groupings,
-                        cell_energy=cell_energy)
+                        cell_energy=cell_energy, friction_set=friction_set)
     result = solver.step(fill, up)
     assert result.converged
     x, y, z = grid.centres()
@@ -82,7 +87,7 @@ def test_one_step_matches_a_conic_reference(groupings, cell_energy):
     is_open = v > 0
     stacked = extent / 2 * float(((result.fill**2 - fill**2)[is_open] / v[is_open]).sum())
     objective = float(((result.fill - fill) * height).sum()) + result.dissipation + stacked
-    reference = reference_objective(fill, v, grid, up, GAMMA, groupings, cell_energy)
+    reference = reference_objective(fill, v, grid, up, GAMMA, groupings, cell_energy, friction_set)
     assert reference < -1.0  # the step releases energy: material must flow
     assert objective == pytest.approx(reference, rel=2e-3)
 
@@ -167,7 +172,8 @@ def test_forward_grouping_and_centred_cells_still_work():
 
 
 @pytest.mark.parametrize("bad", [dict(groupings="diagonal"), dict(cell_energy="lumped"), dict(tol_dual=-1.0),
-                                 dict(relax=2.5), dict(on_failure="ignore"), dict(band_width=-1)])
+                                 dict(relax=2.5), dict(on_failure="ignore"), dict(band_width=-1),
+                                 dict(friction_set="cone"), dict(adapt_rule="never"), dict(adapt_every=0)])
 def test_bad_options_are_refused(bad):
     container = Cylinder(1.0, 1.0)
     grid = Grid.around(container, 8)

@@ -7,14 +7,15 @@ a parabolic trough, nowhere steeper than 0.9 gamma, in a cube turned 25 degrees 
 that crosses between vertical lines of the lab frame, which friction would have to pay for.
 
 Measured (material carried sideways, share of the material volume): newton 0 at n = 16,
-24 and 32.  alg2 carries 3.5 % (n = 16) and 3.8 % (n = 24) at a reported friction work of
-1e-12, i.e. without friction, and not less on a finer grid; with gravity along a grid axis
-it carries 1e-5.  Why: in each of alg2's eight octant groupings the flux along gravity is
-free of friction, and on a grid oblique to gravity such a "vertical" move splits the
-material among three neighbours displaced sideways; moves down in one grouping and up in
-another carry material across at no cost, which releases the energy of any curvature
-(README, "Known limit of alg2").  The newton solver's columns are vertical in the lab, so
-it has no such move.
+24 and 32.  With the flat friction disc alg2 carried 3.5 % (n = 16) and 3.8 % (n = 24) at a
+reported friction work of 1e-12: in its eight octant groupings a share of flux along gravity
+is free of friction, and a share down in one grouping with its twin up in another carries
+material to neighbours that lie sideways in the lab at no cost.  alg2's default friction
+set, the half-cylinder K+, forbids upward flux in every cell and grouping, which leaves no
+friction-free move that does not release energy (docs/alg2.md); it carries 5e-5 at
+n = 16 and tilt 25 degrees (reports/alg2_curved/).  The bar, 1e-4 of the material, is the
+issue's; settling inside a column registers a little too, since the lab columns are sampled
+by trilinear interpolation.
 """
 
 import numpy as np
@@ -37,11 +38,12 @@ def test_alg2_keeps_a_curved_surface_still_when_gravity_is_along_the_grid():
     assert r.mass_drift < 1e-12, r
 
 
-@pytest.mark.xfail(strict=True, reason="alg2's octant groupings move material across at no friction when gravity "
-                                       "is oblique to the grid (README, 'Known limit of alg2')")
-def test_alg2_keeps_a_curved_surface_still_under_oblique_gravity():
-    r = V.curved_still_case(16, "alg2", tilt_deg=25.0)
-    assert r.sideways_fraction < 1e-3, r
+@pytest.mark.parametrize("n,tilt", [(12, 5.0), (16, 25.0), (12, 45.0)])
+def test_alg2_keeps_a_curved_surface_still_under_oblique_gravity(n, tilt):
+    r = V.curved_still_case(n, "alg2", tilt_deg=tilt)
+    assert r.sideways_fraction < 1e-4, r
+    assert r.largest_column_change < 0.05, r
+    assert r.mass_drift < 1e-12, r
 
 
 def test_lab_column_material_is_the_material():

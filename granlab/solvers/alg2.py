@@ -54,6 +54,7 @@ class Alg2Options:
     tol_complementarity: float = 1e-2  # cell lengths
     check_every: int = 10
     cg_tol: float = 1e-6  # relative residual of the warm-started conjugate-gradient solve
+    linear_solver: str = "cg"  # "cg" (Jacobi-preconditioned, warm-started) or "splu" (one sparse LU a band)
     adapt_rho: bool = True  # balance primal and dual residuals by rescaling rho (Boyd et al. 2011, 3.4.1)
     adapt_rule: str = "measures"  # "measures" (balance the stopping measures) or "residuals" (ADMM's own)
     adapt_every: int = 20  # iterations between two changes of rho under the "measures" rule
@@ -76,7 +77,7 @@ class Alg2Options:
             raise ValueError(f"solver.relax must be in (0, 2), got {self.relax!r}")
         choices = dict(on_failure=("warn", "raise"), groupings=("octants", "forward"),
                        cell_energy=("stacked", "centred"), friction_set=("half_cylinder", "disc"),
-                       adapt_rule=("measures", "residuals"))
+                       adapt_rule=("measures", "residuals"), linear_solver=("cg", "splu"))
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"solver.{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}")
@@ -221,10 +222,14 @@ class Alg2Solver:
         residual = math.inf
         primal_res = dual_res = 0.0
         last_adapt = 0
+        lu = screened_laplacian_factor(fwd, o.rho_ratio, G) if o.linear_solver == "splu" else None
         while iterations < o.max_iterations:
             rho_w = rho_p * o.rho_ratio
             K.admm_rhs(w, lam, p, F, fwd, bwd, sgn, rho_w, rho_p, tmp, rhs)
-            K.conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, G * rho_p, o.cg_tol, 200)
+            if lu is not None:  # (rho_w I + G rho_p L) = rho_p (rho_ratio I + G L): one factor for every rho
+                u[:] = lu.solve(rhs / rho_p)
+            else:
+                K.conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, G * rho_p, o.cg_tol, 200)
             change, primal = K.admm_sweep(u, w, lam, p, F, g, nbr, sgn, c, v, up, self.gamma, self._half, rho_w, rho_p,
                                           o.relax, extent)
             primal_res = max(primal_res, primal)
@@ -338,6 +343,25 @@ class Alg2Solver:
         self._p[:, cells] = p
         self._F[:] = 0.0
         self._F[:, cells] = F
+
+
+def screened_laplacian_factor(fwd: np.ndarray, ratio: float, groupings: int):
+    """Sparse LU of ``ratio I + groupings L`` on the band (L its graph Laplacian over open faces).
+
+    The u-update's matrix is ``rho_p`` times this one whatever the penalty, so one
+    factorisation serves a band's whole solve, across every change of rho.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    count = fwd.shape[0]
+    b, a = np.nonzero(fwd >= 0)
+    n = fwd[b, a].astype(np.int64)
+    A = sp.coo_matrix((np.full(len(b), -1.0), (b, n)), shape=(count, count))
+    A = (A + A.T).tocsr()
+    degree = -np.asarray(A.sum(axis=1)).ravel()
+    A = groupings * (A + sp.diags(degree)) + ratio * sp.identity(count)
+    return splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A")
 
 
 def rho_factor(measures: dict, options: Alg2Options, imbalance: float = 5.0, factor: float = 2.0) -> float:
