@@ -7,8 +7,10 @@ optimality:
 
 * primal feasibility: the new fill ``c - div F`` lies in [0, open fraction] (``tol_primal``,
   in cell volumes);
-* dual feasibility: the potential's gradient lies in the friction disc's shadow at every
-  cell (``tol_dual``, in slope units);
+* dual feasibility: the potential's gradient lies in the shadow of the friction set at every
+  cell and grouping (``tol_dual``, in slope units); the set is the half-cylinder K+, which
+  forbids upward flux and so leaves no friction-free sideways move on a grid oblique to
+  gravity (docs/alg2.md), or the flat disc (``friction_set = "disc"``);
 * complementarity: material only where the potential is below zero, void only where it is
   above (``tol_complementarity``, cell lengths, weighted by the fill that violates it);
 * friction complementarity: the flux runs where the potential's slope is on the edge of

@@ -3,7 +3,7 @@
 Discrete saddle problem on the band (PHYSICS.md section 3), in cell units (lengths in
 cells, volumes in cell volumes):
 
-    min_u  G(u) + sum_g H(D_g u),   G(u) = sum_i c_i u_i - v_i min(u_i, 0),   H = indicator of the shadows of K,
+    min_u  G(u) + sum_g H(D_g u),   G(u) = sum_i c_i u_i - v_i min(u_i, 0),   H = indicator of the shadows of the friction set,
 
 where ``D_g`` groups the face differences of the open band faces into cell vectors in
 grouping ``g``: the three faces of a cell on the sides ``s_g`` (one of the eight octants,
@@ -16,6 +16,9 @@ ALG2 splits ``w = u`` (for G) and ``p_g = D_g u`` (for H) with multipliers ``lam
 ``F_g``; ``sum_g F_g`` is the face flux of the step and ``c_new = c + sum_g D_g^T F_g``
 conserves mass exactly for every iterate.  Every grouping covers every open face once,
 so ``D_g^T D_g`` is the same graph Laplacian ``L`` for all g.
+
+The friction set is the half-cylinder K+ (no upward flux in any cell and grouping; ``half``
+true) or the flat disc K (``friction_disc.py``'s module docstring and docs/alg2.md).
 
 Each iteration: a screened-Poisson solve ``(rho_w I + G rho_p L) u = rho_w w - lam + sum_g D_g^T (rho_p p_g - F_g)``
 by preconditioned conjugate gradients, then pointwise proximal maps and multiplier steps.
