@@ -59,3 +59,12 @@ def test_lab_column_material_is_the_material():
     R = rotation_matrix((1.0, 2.0, 0.0), 0.4)
     columns = V.lab_column_material(fill, grid, R)
     assert np.isclose(columns.sum(), fill.sum(), rtol=1e-2)  # the trilinear interpolant's integral, sampled
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n", [24, 32])
+@pytest.mark.parametrize("tilt", [5.0, 25.0, 45.0])
+def test_alg2_keeps_a_curved_surface_still_on_finer_grids(n, tilt):
+    r = V.curved_still_case(n, "alg2", tilt_deg=tilt)
+    assert r.sideways_fraction < 1e-4, r
+    assert r.mass_drift < 1e-12, r

@@ -40,6 +40,9 @@ from .base import SolverError, StepResult
 
 log = logging.getLogger(__name__)
 
+#: the penalty stays within these multiples of ``solver.rho`` under the "measures" rule
+RHO_RANGE = (1e-4, 1e4)
+
 
 @dataclass
 class Alg2Options:
@@ -253,7 +256,7 @@ class Alg2Solver:
                     break
                 if o.adapt_rho and o.adapt_rule == "measures" and iterations - last_adapt >= o.adapt_every:
                     factor = rho_factor(ms, o)
-                    if factor != 1.0:
+                    if factor != 1.0 and RHO_RANGE[0] <= rho_p * factor / o.rho <= RHO_RANGE[1]:
                         rho_p *= factor
                         last_adapt = iterations
         _, residual, measures = self._acceptable(u, F, band, nbr, c, v, up, g, div, extent)
@@ -370,14 +373,15 @@ def rho_factor(measures: dict, options: Alg2Options, imbalance: float = 5.0, fac
     """Factor for the penalty rho that balances the stopping measures, each relative to its tolerance.
 
     The box violation of c + div F is ADMM's dual residual (the u-stationarity that a large
-    rho slows down); the dual infeasibility of D u and the complementarity measure the
-    splits p = D u and w = u, ADMM's primal residual (that a small rho slows down).  When
-    one side exceeds the other ``imbalance`` times, rho moves by ``factor`` towards the
-    lagging side (residual balancing, Boyd et al. 2011, section 3.4.1, on the measures
-    the step is stopped by).
+    rho slows down); the dual infeasibility of D u measures the split p = D u, ADMM's primal
+    residual (that a small rho slows down).  When one side exceeds the other ``imbalance``
+    times and is itself above its tolerance, rho moves by ``factor`` towards the lagging
+    side (residual balancing, Boyd et al. 2011, section 3.4.1, on the measures the step is
+    stopped by).  Complementarity is left out: it couples both splits, and counting it on
+    either side drove rho without bound on steps where it lagged.
     """
     dual_side = measures["box"] / options.tol_primal
-    primal_side = max(measures["dual"] / options.tol_dual, measures["comp"] / options.tol_complementarity)
+    primal_side = measures["dual"] / options.tol_dual
     if dual_side > imbalance * primal_side and dual_side > 1.0:
         return 1.0 / factor
     if primal_side > imbalance * dual_side and primal_side > 1.0:
