@@ -179,3 +179,34 @@ def test_bad_options_are_refused(bad):
     grid = Grid.around(container, 8)
     with pytest.raises(ValueError, match=next(iter(bad))):
         Alg2Solver(grid, open_fraction(container, grid), GAMMA, **bad)
+
+
+def test_screened_laplacian_factor_solves_the_u_update():
+    """The cached LU solves the u-update's matrix (rho_w I + G rho_p L) after scaling by 1 / rho_p."""
+    from granlab.solvers import alg2_kernels as K
+    from granlab.solvers.alg2 import screened_laplacian_factor
+
+    container = Cylinder(1.0, 1.0)
+    grid = Grid.around(container, 10)
+    v = open_fraction(container, grid)
+    fill, _ = settled_fill(v, grid, 0.5)
+    band = narrow_band(fill, v, 2, np.asarray(grid.origin) / grid.h)
+    rho_p, ratio, G = 0.37, 0.3, 8
+    lu = screened_laplacian_factor(band.forward, ratio, G)
+    rhs = np.random.default_rng(0).normal(size=band.size)
+    u = lu.solve(rhs / rho_p)
+    out = np.empty_like(u)
+    K._apply(u, band.forward, band.backward, ratio * rho_p, G * rho_p, out)
+    assert np.allclose(out, rhs, atol=1e-10)
+
+
+def test_penalty_moves_towards_the_lagging_measure():
+    from granlab.solvers.alg2 import Alg2Options, rho_factor
+
+    o = Alg2Options()
+    box_lags = dict(box=100 * o.tol_primal, dual=0.1 * o.tol_dual, comp=0.0)
+    split_lags = dict(box=0.1 * o.tol_primal, dual=100 * o.tol_dual, comp=0.0)
+    balanced = dict(box=3 * o.tol_primal, dual=2 * o.tol_dual, comp=50.0)  # complementarity does not count
+    assert rho_factor(box_lags, o) == 0.5
+    assert rho_factor(split_lags, o) == 2.0
+    assert rho_factor(balanced, o) == 1.0
