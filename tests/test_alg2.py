@@ -164,9 +164,12 @@ def test_empty_and_full_containers_cost_nothing(fraction):
 
 
 def test_forward_grouping_and_centred_cells_still_work():
-    """The one-sided, centred discretisation stays available for comparison (it locks to the grid: 2.6 deg here)."""
-    r = V.plane_case("cylinder", 16, 0.5, options=dict(groupings="forward", cell_energy="centred"),
-                     revolutions=0.5)
+    """The one-sided, centred discretisation stays available for comparison (it locks to the grid: 2.6 deg here).
+
+    With the flat disc, as it was built: with K+ the one-sided grouping stalls (docs/alg2.md).
+    """
+    r = V.plane_case("cylinder", 16, 0.5, options=dict(groupings="forward", cell_energy="centred",
+                                                       friction_set="disc"), revolutions=0.5)
     assert r.mass_drift < 1e-12
     assert r.max_error_deg < 6.0
 
