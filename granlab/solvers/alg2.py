@@ -59,7 +59,7 @@ class Alg2Options:
     tol_complementarity: float = 1e-2  # cell lengths
     check_every: int = 10
     cg_tol: float = 1e-6  # relative residual of the warm-started conjugate-gradient solve
-    linear_solver: str = "cg"  # "cg" (Jacobi-preconditioned, warm-started) or "splu" (one sparse LU a band)
+    u_solve: str = "cg"  # "cg" (Jacobi-preconditioned, warm-started) or "splu" (one sparse LU a band)
     adapt_rho: bool = True  # balance primal and dual residuals by rescaling rho (Boyd et al. 2011, 3.4.1)
     adapt_rule: str = "measures"  # "measures" (balance the stopping measures) or "residuals" (ADMM's own)
     adapt_every: int = 20  # iterations between two changes of rho under the "measures" rule
@@ -82,7 +82,7 @@ class Alg2Options:
             raise ValueError(f"solver.relax must be in (0, 2), got {self.relax!r}")
         choices = dict(on_failure=("warn", "raise"), groupings=("octants", "forward"),
                        cell_energy=("stacked", "centred"), friction_set=("half_cylinder", "disc"),
-                       adapt_rule=("measures", "residuals"), linear_solver=("cg", "splu"))
+                       adapt_rule=("measures", "residuals"), u_solve=("cg", "splu"))
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"solver.{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}")
@@ -227,7 +227,7 @@ class Alg2Solver:
         residual = math.inf
         primal_res = dual_res = 0.0
         last_adapt = 0
-        lu = screened_laplacian_factor(fwd, o.rho_ratio, G) if o.linear_solver == "splu" else None
+        lu = screened_laplacian_factor(fwd, o.rho_ratio, G) if o.u_solve == "splu" else None
         while iterations < o.max_iterations:
             rho_w = rho_p * o.rho_ratio
             K.admm_rhs(w, lam, p, F, fwd, bwd, sgn, rho_w, rho_p, tmp, rhs)
