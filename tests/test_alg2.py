@@ -21,12 +21,13 @@ from granlab.solvers.band import narrow_band
 GAMMA = 0.7
 
 
-def reference_objective(fill, v, grid, up, gamma, groupings, cell_energy):
+def reference_objective(fill, v, grid, up, gamma, groupings, cell_energy, friction_set):
     """The same discrete step as alg2's, on all open cells, solved by Clarabel (tiny grids only).
 
     min  sum_g sum_cells sigma(F_g) + extent/2 sum (c_new^2 - c^2) / v   over F_g,
     with c_new = c + sum_g D_g^T F_g in [0, v]; the quadratic is the stacked cell energy
-    (zero for centred cells).  Returns the optimal value.
+    (zero for centred cells); with the half-cylinder friction set also up . F_g <= 0 at every
+    cell (no upward flux).  Returns the optimal value.
     """
     cp = pytest.importorskip("cvxpy")
     band = narrow_band(fill, v, 100, np.asarray(grid.origin) / grid.h)
@@ -38,6 +39,7 @@ def reference_objective(fill, v, grid, up, gamma, groupings, cell_energy):
     P = np.eye(3) - np.outer(up, up)
     objective = 0
     c_new = c
+    constraints = []
     for gi in range(len(signs)):
         faces = [(b, a, nbr[gi, b, a]) for b in range(n) for a in range(3) if nbr[gi, b, a] >= 0]
         F = cp.Variable(len(faces))
@@ -54,26 +56,29 @@ def reference_objective(fill, v, grid, up, gamma, groupings, cell_energy):
             gather = sp.csr_matrix(([1.0] * len(idx), ([faces[j][0] for j in idx], idx)), shape=(n, len(faces)))
             comps.append(gather @ F)
         Fc = cp.vstack(comps).T  # (n, 3): the grouping's flux vector at each cell
+        if friction_set == "half_cylinder":
+            constraints.append(Fc @ up <= 0)
         objective = objective + cp.sum(Fc @ up) + gamma * cp.sum(cp.norm(Fc @ P, axis=1))
     extent = 1.0 / np.abs(up).max() if cell_energy == "stacked" else 0.0
     objective = objective + extent / 2 * cp.sum(cp.multiply(1.0 / vv, cp.square(c_new))) - extent / 2 * np.sum(c**2 / vv)
-    problem = cp.Problem(cp.Minimize(objective), [c_new >= 0, c_new <= vv])
+    problem = cp.Problem(cp.Minimize(objective), constraints + [c_new >= 0, c_new <= vv])
     problem.solve(solver="CLARABEL")
     assert problem.status in ("optimal", "optimal_inaccurate"), problem.status  # degenerate LP: tolerances loose
     return problem.value
 
 
-@pytest.mark.parametrize("groupings,cell_energy", [("forward", "centred"), ("octants", "stacked")])
-def test_one_step_matches_a_conic_reference(groupings, cell_energy):
+@pytest.mark.parametrize("groupings,cell_energy,friction_set", [
+    ("forward", "centred", "disc"), ("octants", "stacked", "disc"), ("octants", "stacked", "half_cylinder")])
+def test_one_step_matches_a_conic_reference(groupings, cell_energy, friction_set):
     """The objective of one supercritical step (energy change plus friction work) equals Clarabel's optimum."""
     container = Cylinder(1.0, 1.0)
     grid = Grid.around(container, 10)
     v = open_fraction(container, grid)
     fill, _ = settled_fill(v, grid, 0.5)
     up = FixedAxis((0, 1, 0)).up(math.radians(50))
-    solver = Alg2Solver(grid, v, GAMMA, band_width=100, tol_dual=1e-4, tol_complementarity=1e-3,
+    solver = Alg2Solver(grid, v, GAMMA, band_width=100, tol_dual=1e-4, tol_complementarity=1e-4,
                         tol_gap=1e-4, tol_primal=1e-5, max_iterations=100_000, groupings=groupings,
-                        cell_energy=cell_energy)
+                        cell_energy=cell_energy, friction_set=friction_set)
     result = solver.step(fill, up)
     assert result.converged
     x, y, z = grid.centres()
@@ -82,7 +87,7 @@ def test_one_step_matches_a_conic_reference(groupings, cell_energy):
     is_open = v > 0
     stacked = extent / 2 * float(((result.fill**2 - fill**2)[is_open] / v[is_open]).sum())
     objective = float(((result.fill - fill) * height).sum()) + result.dissipation + stacked
-    reference = reference_objective(fill, v, grid, up, GAMMA, groupings, cell_energy)
+    reference = reference_objective(fill, v, grid, up, GAMMA, groupings, cell_energy, friction_set)
     assert reference < -1.0  # the step releases energy: material must flow
     assert objective == pytest.approx(reference, rel=2e-3)
 
@@ -159,17 +164,52 @@ def test_empty_and_full_containers_cost_nothing(fraction):
 
 
 def test_forward_grouping_and_centred_cells_still_work():
-    """The one-sided, centred discretisation stays available for comparison (it locks to the grid: 2.6 deg here)."""
-    r = V.plane_case("cylinder", 16, 0.5, options=dict(groupings="forward", cell_energy="centred"),
-                     revolutions=0.5)
+    """The one-sided, centred discretisation stays available for comparison (it locks to the grid: 2.6 deg here).
+
+    With the flat disc, as it was built: with K+ the one-sided grouping stalls (docs/alg2.md).
+    """
+    r = V.plane_case("cylinder", 16, 0.5, options=dict(groupings="forward", cell_energy="centred",
+                                                       friction_set="disc"), revolutions=0.5)
     assert r.mass_drift < 1e-12
     assert r.max_error_deg < 6.0
 
 
 @pytest.mark.parametrize("bad", [dict(groupings="diagonal"), dict(cell_energy="lumped"), dict(tol_dual=-1.0),
-                                 dict(relax=2.5), dict(on_failure="ignore"), dict(band_width=-1)])
+                                 dict(relax=2.5), dict(on_failure="ignore"), dict(band_width=-1),
+                                 dict(friction_set="cone"), dict(adapt_rule="never"), dict(adapt_every=0)])
 def test_bad_options_are_refused(bad):
     container = Cylinder(1.0, 1.0)
     grid = Grid.around(container, 8)
     with pytest.raises(ValueError, match=next(iter(bad))):
         Alg2Solver(grid, open_fraction(container, grid), GAMMA, **bad)
+
+
+def test_screened_laplacian_factor_solves_the_u_update():
+    """The cached LU solves the u-update's matrix (rho_w I + G rho_p L) after scaling by 1 / rho_p."""
+    from granlab.solvers import alg2_kernels as K
+    from granlab.solvers.alg2 import screened_laplacian_factor
+
+    container = Cylinder(1.0, 1.0)
+    grid = Grid.around(container, 10)
+    v = open_fraction(container, grid)
+    fill, _ = settled_fill(v, grid, 0.5)
+    band = narrow_band(fill, v, 2, np.asarray(grid.origin) / grid.h)
+    rho_p, ratio, G = 0.37, 0.3, 8
+    lu = screened_laplacian_factor(band.forward, ratio, G)
+    rhs = np.random.default_rng(0).normal(size=band.size)
+    u = lu.solve(rhs / rho_p)
+    out = np.empty_like(u)
+    K._apply(u, band.forward, band.backward, ratio * rho_p, G * rho_p, out)
+    assert np.allclose(out, rhs, atol=1e-10)
+
+
+def test_penalty_moves_towards_the_lagging_measure():
+    from granlab.solvers.alg2 import Alg2Options, rho_factor
+
+    o = Alg2Options()
+    box_lags = dict(box=100 * o.tol_primal, dual=0.1 * o.tol_dual, comp=0.0)
+    split_lags = dict(box=0.1 * o.tol_primal, dual=100 * o.tol_dual, comp=0.0)
+    balanced = dict(box=3 * o.tol_primal, dual=2 * o.tol_dual, comp=50.0)  # complementarity does not count
+    assert rho_factor(box_lags, o) == 0.5
+    assert rho_factor(split_lags, o) == 2.0
+    assert rho_factor(balanced, o) == 1.0

@@ -7,8 +7,10 @@ optimality:
 
 * primal feasibility: the new fill ``c - div F`` lies in [0, open fraction] (``tol_primal``,
   in cell volumes);
-* dual feasibility: the potential's gradient lies in the friction disc's shadow at every
-  cell (``tol_dual``, in slope units);
+* dual feasibility: the potential's gradient lies in the shadow of the friction set at every
+  cell and grouping (``tol_dual``, in slope units); the set is the half-cylinder K+, which
+  forbids upward flux and so leaves no friction-free sideways move on a grid oblique to
+  gravity (docs/alg2.md), or the flat disc (``friction_set = "disc"``);
 * complementarity: material only where the potential is below zero, void only where it is
   above (``tol_complementarity``, cell lengths, weighted by the fill that violates it);
 * friction complementarity: the flux runs where the potential's slope is on the edge of
@@ -38,6 +40,9 @@ from .base import SolverError, StepResult
 
 log = logging.getLogger(__name__)
 
+#: the penalty stays within these multiples of ``solver.rho`` under the "measures" rule
+RHO_RANGE = (1e-4, 1e4)
+
 
 @dataclass
 class Alg2Options:
@@ -54,10 +59,14 @@ class Alg2Options:
     tol_complementarity: float = 1e-2  # cell lengths
     check_every: int = 10
     cg_tol: float = 1e-6  # relative residual of the warm-started conjugate-gradient solve
+    u_solve: str = "cg"  # "cg" (Jacobi-preconditioned, warm-started) or "splu" (one sparse LU a band)
     adapt_rho: bool = True  # balance primal and dual residuals by rescaling rho (Boyd et al. 2011, 3.4.1)
+    adapt_rule: str = "measures"  # "measures" (balance the stopping measures) or "residuals" (ADMM's own)
+    adapt_every: int = 20  # iterations between two changes of rho under the "measures" rule
     on_failure: str = "warn"  # "warn" or "raise"
     groupings: str = "octants"  # "octants" (symmetric, default) or "forward" (one-sided)
     cell_energy: str = "stacked"  # "stacked" (material at the bottom of its cell) or "centred"
+    friction_set: str = "half_cylinder"  # "half_cylinder" (no upward flux, docs/alg2.md) or "disc"
 
     def __post_init__(self):
         positive = ("tol_primal", "tol_dual", "tol_gap", "tol_complementarity", "rho", "rho_ratio", "cg_tol")
@@ -65,14 +74,15 @@ class Alg2Options:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"solver.{name} must be a positive number, got {value!r}")
-        for name, low in (("max_iterations", 1), ("band_width", 0), ("check_every", 1)):
+        for name, low in (("max_iterations", 1), ("band_width", 0), ("check_every", 1), ("adapt_every", 1)):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= low):
                 raise ValueError(f"solver.{name} must be an integer >= {low}, got {value!r}")
         if not (isinstance(self.relax, (int, float)) and 0 < self.relax < 2):
             raise ValueError(f"solver.relax must be in (0, 2), got {self.relax!r}")
         choices = dict(on_failure=("warn", "raise"), groupings=("octants", "forward"),
-                       cell_energy=("stacked", "centred"))
+                       cell_energy=("stacked", "centred"), friction_set=("half_cylinder", "disc"),
+                       adapt_rule=("measures", "residuals"), u_solve=("cg", "splu"))
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"solver.{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}")
@@ -114,6 +124,7 @@ class Alg2Solver:
         self._position = np.stack([i, j, k], axis=-1).reshape(-1, 3) + 0.5 + self._origin_cells
         size = self.open_frac.size
         self._signs = grouping_signs(self.options.groupings)
+        self._half = self.options.friction_set == "half_cylinder"
         G = len(self._signs)
         self._u = None  # dual potential, cell lengths
         self._w = np.zeros(size)
@@ -215,16 +226,21 @@ class Alg2Solver:
         converged = False
         residual = math.inf
         primal_res = dual_res = 0.0
+        last_adapt = 0
+        lu = screened_laplacian_factor(fwd, o.rho_ratio, G) if o.u_solve == "splu" else None
         while iterations < o.max_iterations:
             rho_w = rho_p * o.rho_ratio
             K.admm_rhs(w, lam, p, F, fwd, bwd, sgn, rho_w, rho_p, tmp, rhs)
-            K.conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, G * rho_p, o.cg_tol, 200)
-            change, primal = K.admm_sweep(u, w, lam, p, F, g, nbr, sgn, c, v, up, self.gamma, rho_w, rho_p,
+            if lu is not None:  # (rho_w I + G rho_p L) = rho_p (rho_ratio I + G L): one factor for every rho
+                u[:] = lu.solve(rhs / rho_p)
+            else:
+                K.conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, G * rho_p, o.cg_tol, 200)
+            change, primal = K.admm_sweep(u, w, lam, p, F, g, nbr, sgn, c, v, up, self.gamma, self._half, rho_w, rho_p,
                                           o.relax, extent)
             primal_res = max(primal_res, primal)
             dual_res = max(dual_res, rho_p * change)
             iterations += 1
-            if o.adapt_rho and iterations % 50 == 0:
+            if o.adapt_rho and o.adapt_rule == "residuals" and iterations % 50 == 0:
                 if primal_res > 10 * dual_res:
                     rho_p *= 2.0
                 elif dual_res > 10 * primal_res:
@@ -238,6 +254,11 @@ class Alg2Solver:
                 if ok:
                     converged = True
                     break
+                if o.adapt_rho and o.adapt_rule == "measures" and iterations - last_adapt >= o.adapt_every:
+                    factor = rho_factor(ms, o)
+                    if factor != 1.0 and RHO_RANGE[0] <= rho_p * factor / o.rho <= RHO_RANGE[1]:
+                        rho_p *= factor
+                        last_adapt = iterations
         _, residual, measures = self._acceptable(u, F, band, nbr, c, v, up, g, div, extent)
         if not converged:
             message = (
@@ -305,7 +326,7 @@ class Alg2Solver:
         """Measured optimality of (u, F); returns (ok, residual, measures)."""
         o = self.options
         box, dual, prim, friction_gap, flux, diss, moved = K.optimality(
-            u, F, nbr, band.forward, band.backward, self._signs, c, v, up, self.gamma, g, div
+            u, F, nbr, band.forward, band.backward, self._signs, c, v, up, self.gamma, self._half, g, div
         )
         c_new = c + div
         if extent > 0:  # the fill the potential asks for, against the fill the flux gives (cell lengths)
@@ -327,6 +348,45 @@ class Alg2Solver:
         self._p[:, cells] = p
         self._F[:] = 0.0
         self._F[:, cells] = F
+
+
+def screened_laplacian_factor(fwd: np.ndarray, ratio: float, groupings: int):
+    """Sparse LU of ``ratio I + groupings L`` on the band (L its graph Laplacian over open faces).
+
+    The u-update's matrix is ``rho_p`` times this one whatever the penalty, so one
+    factorisation serves a band's whole solve, across every change of rho.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    count = fwd.shape[0]
+    b, a = np.nonzero(fwd >= 0)
+    n = fwd[b, a].astype(np.int64)
+    A = sp.coo_matrix((np.full(len(b), -1.0), (b, n)), shape=(count, count))
+    A = (A + A.T).tocsr()
+    degree = -np.asarray(A.sum(axis=1)).ravel()
+    A = groupings * (A + sp.diags(degree)) + ratio * sp.identity(count)
+    return splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A")
+
+
+def rho_factor(measures: dict, options: Alg2Options, imbalance: float = 5.0, factor: float = 2.0) -> float:
+    """Factor for the penalty rho that balances the stopping measures, each relative to its tolerance.
+
+    The box violation of c + div F is ADMM's dual residual (the u-stationarity that a large
+    rho slows down); the dual infeasibility of D u measures the split p = D u, ADMM's primal
+    residual (that a small rho slows down).  When one side exceeds the other ``imbalance``
+    times and is itself above its tolerance, rho moves by ``factor`` towards the lagging
+    side (residual balancing, Boyd et al. 2011, section 3.4.1, on the measures the step is
+    stopped by).  Complementarity is left out: it couples both splits, and counting it on
+    either side drove rho without bound on steps where it lagged.
+    """
+    dual_side = measures["box"] / options.tol_primal
+    primal_side = measures["dual"] / options.tol_dual
+    if dual_side > imbalance * primal_side and dual_side > 1.0:
+        return 1.0 / factor
+    if primal_side > imbalance * dual_side and primal_side > 1.0:
+        return factor
+    return 1.0
 
 
 def repair_box(c_new: np.ndarray, v: np.ndarray, snap: float) -> np.ndarray:
