@@ -176,8 +176,9 @@ def balanced_flows(a, b, flow, size, change, S):
     along a spanning tree of the pairs, the heaviest first (Kruskal on ``w = |flux| +
     BALANCE_FLOOR``): a tree edge carries the imbalance of the subtree beyond it, which
     balances every segment exactly and puts the correction where the material flows most.
-    (The smallest correction in the ``1/w`` norm, a weighted graph Laplacian solved by
-    SuperLU, cost 2.6 ms a flowing drum step at n = 32, more than the rest of the species.)
+    (The smallest correction in the ``1/w`` norm needs a weighted graph Laplacian solved
+    every step, which cost more than the rest of the species' transport together: see
+    ``reports/mixing_cost``.)
     """
     div = np.bincount(a, flow, minlength=S) - np.bincount(b, flow, minlength=S)
     r = -change - div
