@@ -271,6 +271,18 @@ def carry(model, nbr, flux, touched, h, new_open, volume, unreached) -> float:
 
 
 @numba.njit(cache=True)
+def _heap_push(heap, size, v):
+    """Push ``v`` onto the binary min-heap ``heap[:size]``; returns the new size."""
+    heap[size] = v
+    i = size
+    while i > 0 and heap[(i - 1) // 2] > heap[i]:
+        p = (i - 1) // 2
+        heap[i], heap[p] = heap[p], heap[i]
+        i = p
+    return size + 1
+
+
+@numba.njit(cache=True)
 def downhill_order(by_height, ea, eb, ef, S):
     """The segments ``by_height`` (in order of decreasing height) ordered so that every flow runs down the order.
 
@@ -355,13 +367,7 @@ def downhill_order(by_height, ea, eb, ef, S):
                     ef[e] = 0.0
                     indeg[head[e]] -= 1
                     if indeg[head[e]] == 0:
-                        heap[size] = head[e]
-                        size += 1
-                        i = size - 1
-                        while i > 0 and heap[(i - 1) // 2] > heap[i]:
-                            p = (i - 1) // 2
-                            heap[i], heap[p] = heap[p], heap[i]
-                            i = p
+                        size = _heap_push(heap, size, head[e])
                 else:
                     ef[e] -= least if ef[e] > 0.0 else -least
                 y = tail[e]
@@ -392,13 +398,7 @@ def downhill_order(by_height, ea, eb, ef, S):
             v = head[e]
             indeg[v] -= 1
             if indeg[v] == 0:
-                heap[size] = v
-                size += 1
-                i = size - 1
-                while i > 0 and heap[(i - 1) // 2] > heap[i]:
-                    p = (i - 1) // 2
-                    heap[i], heap[p] = heap[p], heap[i]
-                    i = p
+                size = _heap_push(heap, size, v)
     return out
 
 
