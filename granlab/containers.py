@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .plugins import ParameterError, parameter, parameters_of
+from .parameters import ParameterError, parameter, parameters_of
 
 
 class ContainerError(ValueError):

@@ -18,7 +18,7 @@ packages declare in the entry-point group ``granlab``::
         return [ContainerKind.of(Torus)]
 
 Each registry hook returns an iterable of registrations: named values that declare their
-parameters (:class:`granlab.plugins.Parameter`: type, default, allowed range, one-line
+parameters (:class:`granlab.parameters.Parameter`: type, default, allowed range, one-line
 doc).  Scene keys are validated from those declarations, and ``granlab plugins``
 documents them.  A name registered twice, by whatever two plugins, is an error that names
 both; a hook implementation whose name is not one of the hooks here fails loudly when
@@ -45,7 +45,7 @@ def granlab_containers():
     ``name`` (the scene's ``container.kind``), a ``factory`` called with the scene's
     parameters as keywords, the ``parameters`` it declares, and a one-line ``doc``.
     ``ContainerKind.of(cls)`` reads all of it from a frozen dataclass whose fields are
-    declared with :func:`granlab.plugins.parameter`.
+    declared with :func:`granlab.parameters.parameter`.
 
     The factory returns a container: a hashable object (open fractions are cached on it)
     with ``inside(x, y, z) -> bool array`` (arrays of up to ~2 million points of any

@@ -44,7 +44,7 @@ import numpy as np
 from numba import njit, prange
 
 from .containers import Container, ContainerError
-from .plugins import PATH, VECTOR, parameter
+from .parameters import PATH, VECTOR, parameter
 
 #: points this close to the surface (relative to the mesh's largest side) are inside
 SURFACE_TOLERANCE = 1e-9

@@ -39,18 +39,13 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from .containers import Container, ContainerError
-from .plugins import PATH, ParameterError, registry, solver_parameters, to_config
-from .plugins import describe as _describe
-from .plugins import is_integer as _is_integer
-from .plugins import is_number as _is_number
-from .plugins import range_text as _range_text_full
-from .schedules import BUILTIN_SCHEDULES, ScheduleError
+from .plugins import registry
+from .parameters import PATH, Parameter, ParameterError, solver_parameters, to_config
+from .parameters import describe as _describe
+from .schedules import ScheduleError
 
 #: the solver a scene gets when it names none: the reduced form where it applies (granlab/solvers/auto.py)
 DEFAULT_SOLVER = "auto"
-
-#: the built-in rotation schedules (kind -> class); every registered one is in ``plugins.registry()``
-SCHEDULES = BUILTIN_SCHEDULES
 
 #: keys of [rotation] that every schedule has, besides its own parameters
 ROTATION_COMMON = {"kind": "fixed_axis", "revolutions": 1, "steps_per_revolution": 1200}
@@ -323,18 +318,18 @@ class _Checker:
             if key not in allowed:
                 raise self.error(f"{section}.{key}", f"unknown key{_suggest(key, allowed)}")
 
+    def checked(self, key: str, declared: Parameter, value):
+        """``value`` through the declared parameter's check (the one validator); its refusal names ``key``."""
+        try:
+            return declared.check(value, self.base_dir)
+        except ParameterError as e:
+            raise self.error(key, str(e)) from None
+
     def number(self, key: str, value, lo=None, lo_open=False, hi=None) -> float:
-        rng = _range_text(lo, lo_open, hi)
-        if not _is_number(value):
-            raise self.error(key, f"must be a number{rng}, got {_describe(value)}")
-        if (lo is not None and (value < lo or (lo_open and value == lo))) or (hi is not None and value > hi):
-            raise self.error(key, f"must be a number{rng}, got {value!r}")
-        return float(value)
+        return self.checked(key, Parameter(key, float, low=lo, low_open=lo_open, high=hi), value)
 
     def integer(self, key: str, value, lo: int) -> int:
-        if not _is_integer(value) or value < lo:
-            raise self.error(key, f"must be an integer >= {lo}, got {_describe(value)}")
-        return int(value)
+        return self.checked(key, Parameter(key, int, low=lo), value)
 
     def kind(self, key: str, value, known) -> str:
         if not isinstance(value, str):
@@ -395,10 +390,7 @@ class _Checker:
             if p.name not in table and p.required:
                 raise self.error(key, f"required for a {kind} {section}")
             value = table[p.name] if p.name in table else to_config(p.default)
-            try:
-                values[p.name] = p.check(value, self.base_dir)
-            except ParameterError as e:
-                raise self.error(key, str(e)) from None
+            values[p.name] = self.checked(key, p, value)
         return values
 
     def built(self, section: str, kind: str, factory, params, values: dict, errors):
@@ -515,6 +507,3 @@ def solver_options_spec(cls) -> dict[str, tuple[type | None, Any]] | None:
         return None
     return {p.name: (p.type, None if p.required else p.default) for p in params}
 
-
-def _range_text(lo, lo_open, hi) -> str:
-    return _range_text_full(lo, lo_open, hi)

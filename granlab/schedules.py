@@ -32,7 +32,7 @@ from fractions import Fraction
 
 import numpy as np
 
-from .plugins import TABLES, VECTOR, ParameterError, parameter, parameters_of
+from .parameters import TABLES, VECTOR, ParameterError, parameter, parameters_of
 
 E_Z = np.array([0.0, 0.0, 1.0])
 

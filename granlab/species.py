@@ -11,7 +11,7 @@ keys every pattern has::
     sample = 2                 # cells on a side of the Lacey index's samples (granlab.mixing)
 
 A pattern is a frozen dataclass with a ``kind``, its parameters as fields (declared with
-:func:`granlab.plugins.parameter`), ``count`` (how many species it makes), ``names`` and
+:func:`granlab.parameters.parameter`), ``count`` (how many species it makes), ``names`` and
 ``labels(points, fill) -> int array``: the species of the material in each cell, given
 the cell centres ``points`` (3, n) in the container frame and the cells' settled fill
 (n,).  Every cell's material starts as one species; a cell's centre decides which.
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .plugins import parameter
+from .parameters import parameter
 
 #: the most species a scene may declare
 MAX_SPECIES = 8

@@ -50,7 +50,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from .plugins import describe
+from .parameters import Parameter, ParameterError, describe
 from .scene import SECTIONS, Scene, SceneError, _suggest, apply_overrides, canonical_json, parse_override, scene_from_dict
 
 #: the study's own tables, besides the scene's sections
@@ -194,8 +194,10 @@ def _check_keys(table: dict, section: str, allowed: dict, source: str) -> None:
     for key, value in table.items():
         if key not in allowed:
             raise StudyError(source, f"{section}.{key}", f"unknown key{_suggest(key, allowed)}")
-        if not isinstance(value, allowed[key]):
-            raise StudyError(source, f"{section}.{key}", f"must be a string, got {describe(value)}")
+        try:
+            Parameter(key, allowed[key]).check(value)
+        except ParameterError as e:
+            raise StudyError(source, f"{section}.{key}", str(e)) from None
 
 
 def _sweep(table: dict, source: str) -> tuple[str, dict[str, list]]:

@@ -18,24 +18,11 @@ import pluggy
 import pytest
 
 import granlab
-from granlab import hookspecs, plugins
+from granlab import hookspecs, parameters, plugins
 from granlab.containers import BUILTIN_CONTAINERS, Box, Container
-from granlab.plugins import (
-    REQUIRED,
-    VECTOR,
-    ContainerKind,
-    DuplicateKindError,
-    Parameter,
-    ParameterError,
-    PluginError,
-    PluginLoadWarning,
-    ScheduleKind,
-    SolverKind,
-    UnknownKindError,
-    parameter,
-    parameters_of,
-    registry,
-)
+from granlab.parameters import REQUIRED, VECTOR, Parameter, ParameterError, parameter, parameters_of
+from granlab.plugins import (ContainerKind, DuplicateKindError, PluginError, PluginLoadWarning, ScheduleKind, SolverKind,
+                             UnknownKindError, registry)
 from granlab.scene import SceneError, scene_from_dict
 from granlab.simulation import run_scene
 from granlab.solvers import solver_class
@@ -87,7 +74,7 @@ def test_container_parameters_are_declared_with_type_default_range_and_doc():
     assert lx.allowed() == "number > 0"
     mesh = registry().container("mesh")
     path = mesh.parameters[0]
-    assert path.name == "path" and path.required and path.type == plugins.PATH
+    assert path.name == "path" and path.required and path.type == parameters.PATH
 
 
 def test_solver_parameters_come_from_the_options_dataclass():
@@ -115,7 +102,7 @@ def test_solver_parameters_come_from_the_options_dataclass():
         (Parameter("mode", str, "rock", choices=("rock", "precess")), "rok",
          "must be one of 'rock', 'precess'; got 'rok' (did you mean 'rock'?)"),
         (Parameter("axis", VECTOR, (0, 1, 0)), [1, 0], "must be three numbers [x, y, z], got [1, 0] (an array)"),
-        (Parameter("segments", plugins.TABLES, ()), 3, "must be an array of tables"),
+        (Parameter("segments", parameters.TABLES, ()), 3, "must be an array of tables"),
     ],
 )
 def test_parameter_checks_say_what_is_allowed(param, value, message):
@@ -128,9 +115,9 @@ def test_parameter_values_are_normalised_for_the_resolved_scene(tmp_path):
     assert Parameter("r", float).check(2) == 2.0 and isinstance(Parameter("r", float).check(2), float)
     assert Parameter("a", VECTOR).check((0, 1, 0)) == [0.0, 1.0, 0.0]
     (tmp_path / "m.stl").write_text("x")
-    assert Parameter("p", plugins.PATH).check("m.stl", tmp_path) == str((tmp_path / "m.stl").resolve())
+    assert Parameter("p", parameters.PATH).check("m.stl", tmp_path) == str((tmp_path / "m.stl").resolve())
     with pytest.raises(ParameterError, match=r"no such file: .*nope.stl \(relative paths are read from"):
-        Parameter("p", plugins.PATH).check("nope.stl", tmp_path)
+        Parameter("p", parameters.PATH).check("nope.stl", tmp_path)
 
 
 def test_parameters_of_a_dataclass():

@@ -116,7 +116,7 @@ def test_unknown_embedded_name():
         ("grid.n", "grid.n", "section.key=value"),
         ("n=24", "n", "section.key"),
         ("grids.n=24", "grids.n", "did you mean 'grid'?"),
-        ("grid.n=2", "grid.n", "integer >= 4, got 2 (an integer) (set by --set grid.n=2)"),
+        ("grid.n=2", "grid.n", "integer >= 4, got 2 (set by --set grid.n=2)"),
         ("material.gamma=steep", "material.gamma", "'steep' (a string)"),
     ],
 )

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import granlab
-from granlab.plugins import SpeciesPatternKind, parameter, registered, registry
+from granlab.plugins import SpeciesPatternKind, registered, registry
+from granlab.parameters import parameter
 from granlab.scene import SceneError, scene_from_dict
 from granlab.species import CoreShell, Halves, Layers, Octants, initial_volumes
 

@@ -14,7 +14,8 @@ import numpy as np
 
 import granlab
 from granlab.containers import Container, ContainerError
-from granlab.plugins import ContainerKind, parameter
+from granlab.plugins import ContainerKind
+from granlab.parameters import parameter
 
 __version__ = "0.1.0"
 
