@@ -2,7 +2,7 @@
 
 **The rule.**  A step of Eq. 14 moves material only in a layer of zero thickness at the
 free surface: a column segment the step refills changes only in the cells near its
-surface (``granlab.solvers.columns``), and the flux between segments runs down the
+surface (``granlab.solvers.reduced.columns``), and the flux between segments runs down the
 surface.  So, per refilled segment ``s``:
 
 * the cells whose fill drops lose material from their top: what they lose, ``E_s`` in
@@ -47,8 +47,8 @@ import math
 import numba
 import numpy as np
 
-from .solvers import columns as C
-from .solvers.heights import QUADRANTS
+from .solvers.reduced import columns as C
+from .solvers.reduced.interior_point import QUADRANTS
 
 
 class SpeciesError(ValueError):

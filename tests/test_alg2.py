@@ -15,8 +15,8 @@ from granlab import verification as V
 from granlab.containers import Cylinder
 from granlab.geometry import Grid, open_fraction, settled_fill
 from granlab.schedules import FixedAxis
-from granlab.solvers.alg2 import Alg2Solver, grouping_neighbours, grouping_signs, repair_box
-from granlab.solvers.band import narrow_band
+from granlab.solvers.alg2.solver import Alg2Solver, grouping_neighbours, grouping_signs, repair_box
+from granlab.solvers.alg2.narrow_band import narrow_band
 
 GAMMA = 0.7
 
@@ -186,8 +186,8 @@ def test_bad_options_are_refused(bad):
 
 def test_screened_laplacian_factor_solves_the_u_update():
     """The cached LU solves the u-update's matrix (rho_w I + G rho_p L) after scaling by 1 / rho_p."""
-    from granlab.solvers import alg2_kernels as K
-    from granlab.solvers.alg2 import screened_laplacian_factor
+    from granlab.solvers.alg2 import kernels as K
+    from granlab.solvers.alg2.solver import screened_laplacian_factor
 
     container = Cylinder(1.0, 1.0)
     grid = Grid.around(container, 10)
@@ -204,7 +204,7 @@ def test_screened_laplacian_factor_solves_the_u_update():
 
 
 def test_penalty_moves_towards_the_lagging_measure():
-    from granlab.solvers.alg2 import Alg2Options, rho_factor
+    from granlab.solvers.alg2.solver import Alg2Options, rho_factor
 
     o = Alg2Options()
     box_lags = dict(box=100 * o.tol_primal, dual=0.1 * o.tol_dual, comp=0.0)

@@ -30,7 +30,7 @@ def test_scene_reference_lists_every_registered_parameter():
     for category in ("container", "schedule", "solver"):
         for name in reg.names(category):
             assert f"### `{name}`" in text, name
-    from granlab.solvers.newton import NewtonOptions
+    from granlab.solvers.reduced.solver import NewtonOptions
     import dataclasses
 
     for field in dataclasses.fields(NewtonOptions):

@@ -11,7 +11,7 @@ normal of the set at x, which the support function checks to round-off.
 import numpy as np
 import pytest
 
-from granlab.solvers.friction_disc import project_array
+from granlab.solvers.alg2.friction_set import project_array
 
 GAMMA = 0.7
 MASKS = [(1, 1, 1), (1, 1, 0), (1, 0, 1), (0, 1, 1), (1, 0, 0), (0, 1, 0), (0, 0, 1)]

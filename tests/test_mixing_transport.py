@@ -14,7 +14,7 @@ import pytest
 
 from granlab.scene import scene_from_dict
 from granlab.simulation import build_run
-from granlab.solvers.heights import QUADRANTS
+from granlab.solvers.reduced.interior_point import QUADRANTS
 from granlab.transport import SpeciesField
 
 SUM_TOL = 2e-15  # cell volumes: a cell's species against its fill

@@ -16,8 +16,8 @@ from granlab import verification as V
 from granlab.containers import Box, Cylinder
 from granlab.geometry import Grid, open_fraction, settled_fill
 from granlab.solvers import solver_class
-from granlab.solvers.heights import excess, settle
-from granlab.solvers.newton import NewtonOptions, NewtonSolver, ReducedFormLimit
+from granlab.solvers.reduced.interior_point import excess, settle
+from granlab.solvers.reduced.solver import NewtonOptions, NewtonSolver, ReducedFormLimit
 
 
 @pytest.mark.parametrize("fill", [0.5, 0.3])
@@ -101,7 +101,7 @@ def test_auto_is_newton_for_a_convex_container():
 
 
 def test_thin_walls_are_refused_and_auto_runs_alg2():
-    from granlab.solvers.alg2 import Alg2Solver
+    from granlab.solvers.alg2.solver import Alg2Solver
 
     class Shelf(Box):
         """A box with a one-cell-thick internal shelf: not convex, and too thin for the columns."""
@@ -209,7 +209,7 @@ def test_a_pocket_refilled_full_takes_its_material_from_the_rest_of_the_pocket()
 def test_repair_keeps_each_pockets_defect_in_the_pocket():
     """A pocket whose refilled cells came out full or empty gives its defect back next to its own surface, not to
     another pocket; a defect larger than the partly filled cells' room empties them and goes on to the next cell."""
-    from granlab.solvers.columns import repair_pockets
+    from granlab.solvers.reduced.columns import repair_pockets
 
     ptr = np.array([0, 3, 6, 9])
     vol = np.array([1.0, 1.0, 0.14, 1.0, 1.0, 0.5, 1.0, 0.6, 0.3])
@@ -248,7 +248,7 @@ def test_steps_where_nothing_slides_cost_no_iteration():
 
 def test_rest_heights_are_settled_and_no_steeper_than_gamma():
     """``rest_heights``: every segment's window holds its own material to within tau, every quadrant within gamma."""
-    from granlab.solvers.heights import rest_heights, steepest
+    from granlab.solvers.reduced.interior_point import rest_heights, steepest
 
     # a 1 x 3 row of unit columns of 4 cells: material 2.0, 2.2 and 4 (full, a top that may go anywhere above 4)
     ptr = np.array([0, 4, 8, 12])
@@ -271,7 +271,7 @@ def test_rest_heights_are_settled_and_no_steeper_than_gamma():
 
 def test_level_new_brings_new_full_and_empty_segments_to_their_neighbours():
     """``level_new``: a new empty segment's warm height (its bottom, far above) comes down to its neighbours' level."""
-    from granlab.solvers.heights import level_new
+    from granlab.solvers.reduced.interior_point import level_new
 
     # a row of three unit columns of 4 cells: partly filled (2.0), empty (new), partly filled (2.4)
     ptr = np.array([0, 4, 8, 12])
@@ -296,8 +296,8 @@ def test_a_warm_solve_that_stalled_converges_to_the_cold_solves_answer():
     from pathlib import Path
     from types import SimpleNamespace
 
-    from granlab.solvers.heights import interior_point
-    from granlab.solvers.newton import solve_heights
+    from granlab.solvers.reduced.interior_point import interior_point
+    from granlab.solvers.reduced.solver import solve_heights
 
     d = dict(np.load(Path(__file__).parent / "data" / "stalled_warm_solve.npz"))
     model = SimpleNamespace(ptr=d["ptr"], lo=d["lo"], width=d["width"], vol=d["vol"], fill=d["fill"])
@@ -330,7 +330,7 @@ def test_a_pocket_whose_heights_all_leave_their_windows_does_not_jump_away():
 
     import cvxpy as cp
 
-    from granlab.solvers.heights import MAX_MOVE, QUADRANTS, interior_point
+    from granlab.solvers.reduced.interior_point import MAX_MOVE, QUADRANTS, interior_point
 
     d = dict(np.load(Path(__file__).parent / "data" / "flat_pocket_solve.npz"))
     ptr, lo, width, vol, fill, nbr = d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"]
@@ -368,7 +368,7 @@ def test_a_segment_no_constraint_reaches_settles_on_its_own():
     # a lone segment (no neighbour, none lists it) beside a pair: its height starts below its cells, where F_s is
     # flat; the Newton step would be |F_s'| / regularisation (the long box of stress_114 at n = 120: 0.89 cell volumes
     # in such a segment held the whole solve still for 500 iterations)
-    from granlab.solvers.heights import interior_point
+    from granlab.solvers.reduced.interior_point import interior_point
 
     ptr = np.array([0, 2, 4, 6])
     lo = np.array([0.0, 1.0, 0.0, 1.0, 0.0, 1.0])
@@ -387,7 +387,7 @@ def test_a_segment_no_constraint_reaches_settles_on_its_own():
 
 
 def test_cut_cells_below_the_wall_section_are_concentrated_about_their_height():
-    from granlab.solvers.columns import MIN_WIDTH, _cell_intervals
+    from granlab.solvers.reduced.columns import MIN_WIDTH, _cell_intervals
 
     zeta = np.array([3.0, 4.0, 5.0, 6.0])
     vol = np.array([1.0, 0.2, 0.05, 1e-6])

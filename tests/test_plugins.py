@@ -78,7 +78,7 @@ def test_container_parameters_are_declared_with_type_default_range_and_doc():
 
 
 def test_solver_parameters_come_from_the_options_dataclass():
-    from granlab.solvers.alg2 import Alg2Options
+    from granlab.solvers.alg2.solver import Alg2Options
 
     params = {p.name: p for p in registry().solver("alg2").resolved_parameters()}
     assert set(params) == {f for f in Alg2Options.__dataclass_fields__}

@@ -8,7 +8,7 @@ import textwrap
 
 import pytest
 
-from granlab.solvers.newton import NewtonOptions
+from granlab.solvers.reduced.solver import NewtonOptions
 from granlab.scene import (
     DEFAULT_SOLVER,
     SceneError,
@@ -16,7 +16,7 @@ from granlab.scene import (
     load_scene,
     scene_from_dict,
 )
-from granlab.solvers.alg2 import Alg2Options
+from granlab.solvers.alg2.solver import Alg2Options
 
 from conftest import TINY_SCENE_TOML, run_cli
 

@@ -55,7 +55,7 @@ def test_newton_on_a_shelf_keeps_mass_and_mostly_agrees_with_alg2():
 
 def test_the_shelf_makes_two_segments_per_column():
     from granlab.geometry import Grid, open_fraction
-    from granlab.solvers.newton import NewtonSolver
+    from granlab.solvers.reduced.solver import NewtonSolver
 
     c = ShelfBox()
     grid = Grid.around(c, 24)

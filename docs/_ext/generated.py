@@ -16,9 +16,10 @@ API_MODULES = [
     "granlab.scene", "granlab.geometry", "granlab.containers", "granlab.mesh", "granlab.schedules",
     "granlab.simulation", "granlab.species", "granlab.transport", "granlab.mixing", "granlab.dataset", "granlab.store", "granlab.study", "granlab.results",
     "granlab.diagnostics", "granlab.surface", "granlab.report", "granlab.render", "granlab.export",
-    "granlab.verification", "granlab.accuracy", "granlab.bench", "granlab.stress", "granlab.plugins",
-    "granlab.hookspecs", "granlab.testing", "granlab.solvers", "granlab.solvers.newton",
-    "granlab.solvers.heights", "granlab.solvers.columns", "granlab.solvers.alg2",
+    "granlab.verification", "granlab.accuracy", "granlab.bench", "granlab.stress", "granlab.parameters",
+    "granlab.plugins", "granlab.hookspecs", "granlab.testing", "granlab.solvers", "granlab.solvers.reduced.solver",
+    "granlab.solvers.reduced.columns", "granlab.solvers.reduced.interior_point", "granlab.solvers.reduced.band_cholesky",
+    "granlab.solvers.alg2.solver", "granlab.solvers.alg2.friction_set", "granlab.solvers.alg2.narrow_band",
 ]
 
 

@@ -12,13 +12,13 @@ from .base import SolverError, StepResult
 
 
 def _alg2():
-    from .alg2 import Alg2Solver
+    from .alg2.solver import Alg2Solver
 
     return Alg2Solver
 
 
 def _newton():
-    from .newton import NewtonSolver
+    from .reduced.solver import NewtonSolver
 
     return NewtonSolver
 

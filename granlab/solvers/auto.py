@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import warnings
 
-from .newton import NewtonOptions, NewtonSolver, ReducedFormLimit
+from .reduced.solver import NewtonOptions, NewtonSolver, ReducedFormLimit
 
 
 class AutoSolver:
@@ -25,7 +25,7 @@ class AutoSolver:
         try:
             return NewtonSolver(grid, open_frac, gamma, container=container, **options)
         except ReducedFormLimit as e:
-            from .alg2 import Alg2Solver
+            from .alg2.solver import Alg2Solver
 
             warnings.warn(f"solver auto: {e}; running alg2 instead (with its default options)", RuntimeWarning,
                           stacklevel=2)

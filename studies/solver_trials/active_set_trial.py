@@ -1,7 +1,7 @@
 """Prototype: active-set Newton polish with a penalty on the active cones, certified by heights.measure."""
 import pickle, sys, time, math
 import numpy as np, scipy.sparse as sp, scipy.sparse.linalg as spl
-from granlab.solvers import heights as Hs
+from granlab.solvers.reduced import interior_point as Hs
 
 def exactF(P, seg, S, h):
     x = (h[seg] - P["lo"]) / P["width"]

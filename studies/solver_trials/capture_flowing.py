@@ -3,7 +3,7 @@ import math, sys, time, pickle, warnings
 import numpy as np
 from granlab import verification as V
 from granlab.containers import Pyramid, Cylinder
-from granlab.solvers import newton as N, columns as C, heights as Hs
+from granlab.solvers.reduced import columns as C, interior_point as Hs, solver as N
 
 n = int(sys.argv[1]) if len(sys.argv) > 1 else 60
 scene = sys.argv[2] if len(sys.argv) > 2 else "pyramid"

@@ -3,7 +3,7 @@ import sys, math, pickle, warnings
 import numpy as np
 from granlab.study import load_study
 from granlab.simulation import build_run
-from granlab.solvers import newton as N, heights as Hs
+from granlab.solvers.reduced import interior_point as Hs, solver as N
 name, upto, out = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 study = load_study("studies/stress.toml")
 scene = [s for s in study.runs if s.name == name][0]

@@ -1,9 +1,9 @@
-"""Exact reference for a captured stalled solve (cvxpy + Clarabel): does the exact optimum pass granlab.solvers.heights.measure?
+"""Exact reference for a captured stalled solve (cvxpy + Clarabel): does the exact optimum pass granlab.solvers.reduced.interior_point.measure?
 
 Usage: python studies/solver_trials/clarabel_reference.py stalls/fail_stress_059.pkl 0
 """
 import sys, pickle, numpy as np, cvxpy as cp, math
-from granlab.solvers import heights as Hs
+from granlab.solvers.reduced import interior_point as Hs
 caps = pickle.load(open(sys.argv[1], "rb")); c = caps[int(sys.argv[2])]
 ptr, lo, width, vol, fill, nbr, g = c["ptr"], c["lo"], c["width"], c["vol"], c["fill"], c["nbr"], c["gamma"]
 S = nbr.shape[0]

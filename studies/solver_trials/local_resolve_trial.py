@@ -1,6 +1,6 @@
 """Prototype: re-solve small neighbourhoods of the segments whose mass balance is off (outside heights fixed)."""
 import sys, pickle, glob, numpy as np, math
-from granlab.solvers import heights as Hs
+from granlab.solvers.reduced import interior_point as Hs
 
 STIFF = 1e4
 REACH = 100.0

@@ -1,7 +1,7 @@
 """Prototype: proximal ALM + semismooth Newton for the reduced problem (counts iterations)."""
 import pickle, sys, time, math
 import numpy as np, scipy.sparse as sp, scipy.sparse.linalg as spl
-from granlab.solvers import heights as Hs
+from granlab.solvers.reduced import interior_point as Hs
 
 def setup(P):
     nbr = P["nbr"]; S = nbr.shape[0]

@@ -1,6 +1,6 @@
 """Solver ``alg2``: the paper's 3-D Eq. 14 step by an augmented Lagrangian (ALG2 / ADMM).
 
-The step is solved on the narrow band around the free surface (``band.py``), warm-started
+The step is solved on the narrow band around the free surface (``narrow_band.py``), warm-started
 from the previous step's multipliers (the dual potential ``u`` shifted by ``r . (up_k -
 up_{k-1})`` so it stays consistent with the turned gravity), and stopped on measured
 optimality:
@@ -34,9 +34,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import alg2_kernels as K
-from .band import narrow_band
-from .base import SolverError, StepResult
+from ..base import SolverError, StepResult
+from . import kernels as K
+from .narrow_band import narrow_band
 
 log = logging.getLogger(__name__)
 

@@ -18,7 +18,7 @@ conserves mass exactly for every iterate.  Every grouping covers every open face
 so ``D_g^T D_g`` is the same graph Laplacian ``L`` for all g.
 
 The friction set is the half-cylinder K+ (no upward flux in any cell and grouping; ``half``
-true) or the flat disc K (``friction_disc.py``'s module docstring and docs/alg2.md).
+true) or the flat disc K (``friction_set.py``'s module docstring and docs/alg2.md).
 
 Each iteration: a screened-Poisson solve ``(rho_w I + G rho_p L) u = rho_w w - lam + sum_g D_g^T (rho_p p_g - F_g)``
 by preconditioned conjugate gradients, then pointwise proximal maps and multiplier steps.
@@ -31,7 +31,7 @@ import math
 import numba
 import numpy as np
 
-from .friction_disc import project
+from .friction_set import project
 
 #: values below this are flushed to zero (denormals slow first-order iterations tenfold)
 TINY = 1e-30

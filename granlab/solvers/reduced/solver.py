@@ -7,10 +7,10 @@ exceeding ``gamma``.  This solver
 1. bins the container-frame cells into a lab-frame lattice of vertical columns of the 3-D
    grid's spacing, cut into segments where a column crosses the container more than once
    (``columns.py``: exact in material, and a column no flux reaches keeps its cells);
-2. solves for the heights (``heights.py``): the slope bound on the four one-sided
+2. solves for the heights (``interior_point.py``): the slope bound on the four one-sided
    gradients of every segment (exact for planes of any tilt, mirror-symmetric), a
    weighted projection solved by a primal-dual interior-point method on second-order
-   cones, Newton's method on the barrier problem (``heights.py`` says why not a
+   cones, Newton's method on the barrier problem (``interior_point.py`` says why not a
    semismooth Newton method, which stalled on this degenerate problem);
 3. refills the segments whose material changed bottom-up to their new heights.
 
@@ -52,9 +52,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..base import SolverError, StepResult
 from . import columns as C
-from . import heights as Hs
-from .base import SolverError, StepResult
+from . import interior_point as Hs
 
 #: container kinds known to be convex (one segment per column at every orientation)
 CONVEX_KINDS = frozenset({"box", "cylinder", "sphere", "ellipsoid", "cone", "pyramid"})

@@ -24,7 +24,7 @@ wall) drops that difference.
 **The method.**  A primal-dual interior-point method on these cones (Nesterov-Todd
 scaling, Mehrotra's predictor-corrector, as in CVXOPT and ECOS): each iteration factors
 one S x S matrix, a weighted 9-point Laplacian on the lattice of segments, by a Cholesky
-of its band in tiles of 8 x 8 (``_band_cholesky``).  Interior-point methods do not mind the two things that
+of its band in tiles of 8 x 8 (``band_cholesky``).  Interior-point methods do not mind the two things that
 stalled a semismooth Newton method on an augmented Lagrangian of the same constraints
 (built and measured here first): on a plane at the angle of repose the four quadrant
 constraints of a segment are all at their bound together (the problem is degenerate), and
@@ -90,6 +90,8 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+
+from .band_cholesky import TILE, band_cholesky, band_solve
 
 #: quadrants of a segment's neighbours: (west or east, south or north) as indices into nbr[s, :]
 QUADRANTS = ((0, 2), (0, 3), (1, 2), (1, 3))
@@ -345,8 +347,6 @@ def steepest(h, nbr):
 #: the floating-point licences of the per-cone kernels: reassociation, reciprocals, contraction to FMA, fast
 #: library functions, but not the assumption of no NaN or infinity (the guards must stay)
 FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
-#: the size of the dense tiles of the band Cholesky factorisation
-TILE = 8
 #: the start of a solve: each cone's slack START gamma beyond the steeper of gamma and its warm slope, each dual
 #: (START + |flux|, -flux) from the warm flux
 START = 0.03
@@ -630,199 +630,6 @@ def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, 
     return mu / max(js.shape[0], 1)
 
 
-@numba.njit(cache=True, fastmath=True)
-def _dots(L, i, oi, j, oj, g0, n):
-    """Sums over g in [g0, g0 + 8 n) of ``L[i + r, g - oi] L[j + c, g - oj]`` for r < 2, c < 4 (8 at once).
-
-    Eight products a load of the rows' entries; the trip count a multiple of 8 and the
-    reordering of the sums allowed (fastmath) let LLVM vectorise the loop (numba does not
-    vectorise straight-line code: NUMBA_SLP_VECTORIZE is off by default).  4 x 4 blocks
-    took 0.84 ms for the n = 60 factor and 2 x 4 blocks 0.92 ms when the tiles were divided
-    row by row; with the divisions column by column 2 x 4 blocks take 1.00 ms against
-    1.05-1.06 (same process, interleaved, the factor bitwise the same): the 4 x 4 loop's
-    16 accumulators and 8 rows do not fit AVX2's 16 registers (42 spills and reloads).
-    """
-    a00 = a01 = a02 = a03 = a10 = a11 = a12 = a13 = 0.0
-    x0 = L[i, g0 - oi:]
-    x1 = L[i + 1, g0 - oi:]
-    y0 = L[j, g0 - oj:]
-    y1 = L[j + 1, g0 - oj:]
-    y2 = L[j + 2, g0 - oj:]
-    y3 = L[j + 3, g0 - oj:]
-    for g in range(TILE * n):
-        a00 += x0[g] * y0[g]
-        a01 += x0[g] * y1[g]
-        a02 += x0[g] * y2[g]
-        a03 += x0[g] * y3[g]
-        a10 += x1[g] * y0[g]
-        a11 += x1[g] * y1[g]
-        a12 += x1[g] * y2[g]
-        a13 += x1[g] * y3[g]
-    return (a00, a01, a02, a03), (a10, a11, a12, a13)
-
-
-@numba.njit(cache=True)
-def _band_cholesky(L, P, first, inv):
-    """Cholesky factor, in place, of the symmetric positive definite matrix stored by rows of its band.
-
-    Row i of ``L`` holds the matrix's row i from column ``(i // TILE - P) * TILE`` on (its
-    lower part); row tile I starts at column tile ``first[I]`` (the envelope, which the
-    factor keeps).  Left-looking by tiles of TILE x TILE: each tile's update from the tiles
-    to its left is 2 x 4 blocks of dot products (``_dots``), then the diagonal tile is
-    factored or the tile divided by it.  ``inv`` receives the diagonal's inverses.  0.84 ms
-    at 3050 unknowns and a band of 70 (n = 60), against 1.6 ms for the same on 8 x 8 tiles
-    with scalar updates, 5.5 ms for a scalar band Cholesky and 1.4 ms for LAPACK's
-    single-threaded (its threads took 10-200 ms on this shared machine).  The diagonal tiles
-    are factored and the others divided by them in local copies, column by column, so that
-    each column's sums run along the tile's eight rows at once (row by row each sum waited on
-    the last): 1.09 instead of 1.25 ms on a captured n = 60 matrix (same process, interleaved,
-    on a loaded machine), the factor bitwise the same.  Returns False if the matrix is not
-    positive definite.
-    """
-    NB = L.shape[0] // TILE
-    X = np.empty((TILE, TILE))
-    D = np.empty((TILE, TILE))
-    for J in range(NB):
-        oj = (J - P) * TILE
-        b = J * TILE
-        for I in range(J, min(J + P, NB - 1) + 1):
-            if first[I] > J:
-                continue
-            oi = (I - P) * TILE
-            k0 = max(first[I], first[J])
-            if k0 < J:
-                for r in range(0, TILE, 2):
-                    i = I * TILE + r
-                    for c in range(0, TILE, 4):
-                        t = b + c - oi
-                        blocks = _dots(L, i, oi, b + c, oj, k0 * TILE, J - k0)
-                        for rr in range(2):
-                            row = blocks[rr]
-                            L[i + rr, t] -= row[0]
-                            L[i + rr, t + 1] -= row[1]
-                            L[i + rr, t + 2] -= row[2]
-                            L[i + rr, t + 3] -= row[3]
-            if I == J:
-                # factored in a copy, its transpose (column c in D[c]): each column's update runs along the
-                # rows below it (the same operations in the same order per entry as row by row)
-                for r in range(TILE):
-                    for c in range(r + 1):
-                        D[c, r] = L[b + r, b + c - oi]
-                for c in range(TILE):
-                    for k in range(c):
-                        d = D[k, c]
-                        for r in range(c, TILE):
-                            D[c, r] -= D[k, r] * d
-                    s = D[c, c]
-                    if not s > 0.0:
-                        return False
-                    d = math.sqrt(s)
-                    D[c, c] = d
-                    inv[b + c] = 1.0 / d
-                    for r in range(c + 1, TILE):
-                        D[c, r] *= inv[b + c]
-                for r in range(TILE):
-                    for c in range(r + 1):
-                        L[b + r, b + c - oi] = D[c, r]
-            else:
-                # the tile divided by the diagonal one, in a copy (its transpose), a column at a time: the eight
-                # rows' sums are independent; the same operations in the same order per entry as row by row
-                for r in range(TILE):
-                    for c in range(TILE):
-                        X[c, r] = L[I * TILE + r, b + c - oi]
-                for c in range(TILE):
-                    for k in range(c):
-                        d = D[k, c]
-                        for r in range(TILE):
-                            X[c, r] -= X[k, r] * d
-                    ic = inv[b + c]
-                    for r in range(TILE):
-                        X[c, r] *= ic
-                for r in range(TILE):
-                    for c in range(TILE):
-                        L[I * TILE + r, b + c - oi] = X[c, r]
-    return True
-
-
-@numba.njit(cache=True, fastmath=True)
-def _band_solve(L, P, first, inv, x):
-    """Solve ``L L^T x = b`` in place (``x`` holds b) with the factor of ``_band_cholesky``, a row tile at a time.
-
-    Forward: the eight rows' sums over the tiles to their left in one pass (one row's sum
-    after the other, each over its row and the diagonal tile, took 0.177 ms at n = 60
-    against 0.102; the sums reassociated: 2e-16 relative), then the diagonal tile;
-    backward: the diagonal tile transposed, then its eight rows' contributions to the
-    entries on their left in one pass.
-    """
-    NB = L.shape[0] // TILE
-    for I in range(NB):
-        o = (I - P) * TILE
-        g0 = first[I] * TILE
-        g1 = I * TILE
-        # the eight rows' sums over the tiles to the left in one pass (independent of each other), then the tile
-        r0 = L[g1, g0 - o:]
-        r1 = L[g1 + 1, g0 - o:]
-        r2 = L[g1 + 2, g0 - o:]
-        r3 = L[g1 + 3, g0 - o:]
-        r4 = L[g1 + 4, g0 - o:]
-        r5 = L[g1 + 5, g0 - o:]
-        r6 = L[g1 + 6, g0 - o:]
-        r7 = L[g1 + 7, g0 - o:]
-        a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
-        for g in range(g1 - g0):
-            v = x[g0 + g]
-            a0 += r0[g] * v
-            a1 += r1[g] * v
-            a2 += r2[g] * v
-            a3 += r3[g] * v
-            a4 += r4[g] * v
-            a5 += r5[g] * v
-            a6 += r6[g] * v
-            a7 += r7[g] * v
-        x[g1] -= a0
-        x[g1 + 1] -= a1
-        x[g1 + 2] -= a2
-        x[g1 + 3] -= a3
-        x[g1 + 4] -= a4
-        x[g1 + 5] -= a5
-        x[g1 + 6] -= a6
-        x[g1 + 7] -= a7
-        for r in range(TILE):
-            row = L[g1 + r]
-            s = x[g1 + r]
-            for g in range(g1, g1 + r):
-                s -= row[g - o] * x[g]
-            x[g1 + r] = s * inv[g1 + r]
-    for I in range(NB - 1, -1, -1):
-        o = (I - P) * TILE
-        g0 = first[I] * TILE
-        g1 = I * TILE
-        for r in range(TILE - 1, -1, -1):
-            s = x[g1 + r]
-            for k in range(r + 1, TILE):
-                s -= L[g1 + k, g1 + r - o] * x[g1 + k]
-            x[g1 + r] = s * inv[g1 + r]
-        v0 = x[g1]
-        v1 = x[g1 + 1]
-        v2 = x[g1 + 2]
-        v3 = x[g1 + 3]
-        v4 = x[g1 + 4]
-        v5 = x[g1 + 5]
-        v6 = x[g1 + 6]
-        v7 = x[g1 + 7]
-        r0 = L[g1, g0 - o:]
-        r1 = L[g1 + 1, g0 - o:]
-        r2 = L[g1 + 2, g0 - o:]
-        r3 = L[g1 + 3, g0 - o:]
-        r4 = L[g1 + 4, g0 - o:]
-        r5 = L[g1 + 5, g0 - o:]
-        r6 = L[g1 + 6, g0 - o:]
-        r7 = L[g1 + 7, g0 - o:]
-        for g in range(g1 - g0):
-            x[g0 + g] -= (r0[g] * v0 + r1[g] * v1 + r2[g] * v2 + r3[g] * v3 + r4[g] * v4 + r5[g] * v5
-                          + r6[g] * v6 + r7[g] * v7)
-
-
 @numba.njit(cache=True, fastmath=FAST)
 def _cone_step(x0, x1, x2, d0, d1, d2, bound):
     """The largest t in [0, bound] keeping x + t d in the second-order cone (x interior).
@@ -933,7 +740,7 @@ def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, 
             rhs[pos[a]] -= fx
         if b >= 0:
             rhs[pos[b]] -= fy
-    _band_solve(L, P, first, inv, rhs)
+    band_solve(L, P, first, inv, rhs)
     for i in range(dh.shape[0]):
         dh[i] = rhs[pos[i]]
     step = 1.0
@@ -1145,7 +952,7 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                 since += 1
             if converged or it >= max_iterations:
                 break
-            factored = _band_cholesky(L, P, first, inv)
+            factored = band_cholesky(L, P, first, inv)
             if not factored:
                 _flux(js, jq, s, z, y)
                 stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
