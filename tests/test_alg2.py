@@ -29,7 +29,7 @@ def reference_objective(fill, v, grid, up, gamma, groupings, cell_energy, fricti
     (zero for centred cells); with the half-cylinder friction set also up . F_g <= 0 at every
     cell (no upward flux).  Returns the optimal value.
     """
-    cp = pytest.importorskip("cvxpy")
+    import cvxpy as cp  # the test extra; imported here because it is slow to import
     band = narrow_band(fill, v, 100, np.asarray(grid.origin) / grid.h)
     signs = grouping_signs(groupings)
     nbr = grouping_neighbours(band, signs)

@@ -9,10 +9,8 @@ import numpy as np
 import pytest
 
 from granlab.containers import BinBlender, Cone, ContainerError, DoubleCone, VBlender
-from granlab.plugins import UnknownKindError
 from granlab.scene import SceneError, scene_from_dict
 from granlab.simulation import build_run, run_scene
-from granlab.solvers import solver_class
 from granlab.testing import agreement, check_container, mirror, rotation_symmetry
 
 BLENDERS = {
@@ -76,13 +74,6 @@ def test_bad_blender_parameters_name_the_key(container, key, message):
             DoubleCone(end_radius=0.6)
 
 
-def newton_or_skip():
-    try:
-        solver_class("newton")
-    except (UnknownKindError, ImportError) as e:
-        pytest.skip(f"the newton solver is not registered in this checkout ({type(e).__name__}: {e})")
-
-
 def blender_scene(kind, solver, n=12, steps_per_revolution=12, revolutions=0.25, axis=(0, 1, 0), every=1):
     return scene_from_dict({
         "container": {"kind": kind}, "grid": {"n": n}, "solver": {"kind": solver}, "output": {"every": every},
@@ -94,8 +85,6 @@ def blender_scene(kind, solver, n=12, steps_per_revolution=12, revolutions=0.25,
 @pytest.mark.parametrize("kind, axis", [("v_blender", (0, 1, 0)), ("double_cone", (1, 0, 0)),
                                         ("bin_blender", (1, 1, 0))])
 def test_every_blender_runs_with_both_solvers(kind, axis, solver):
-    if solver == "newton":
-        newton_or_skip()
     n = 16 if kind == "v_blender" else 12
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # a step that stops short is counted in the dataset, not failed here
@@ -112,7 +101,6 @@ def test_newton_and_alg2_agree_on_a_v_blender():
     n = 24, 48 steps a revolution, half a revolution: the flow starts, and most of the
     material slides from one arm into the other and back.
     """
-    newton_or_skip()
     fills = {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

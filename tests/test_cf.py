@@ -12,10 +12,8 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import pytest
 import xarray as xr
-
-compliance_checker = pytest.importorskip("compliance_checker.runner")
+from compliance_checker import runner
 
 #: the one accepted finding: section 5.1's guess from the dimension's name
 NAME_HEURISTIC = "Coordinate variable 'time' should have standard_name='time', found: 'None'"
@@ -23,7 +21,6 @@ NAME_HEURISTIC = "Coordinate variable 'time' should have standard_name='time', f
 
 def check(path, tmp_path) -> dict:
     """The cf:1.10 suite's results of the netCDF file at ``path``: {priority: [result, ...]}."""
-    runner = compliance_checker
     runner.CheckSuite.load_all_available_checkers()
     out = tmp_path / "cf.json"
     runner.ComplianceChecker.run_checker(str(path), ["cf:1.10"], 0, "normal", output_filename=str(out),

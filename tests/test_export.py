@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import pyvista
 
 from granlab import diagnostics as D
 from granlab.export import PARTS, ExportError, check_out_dir, export_vtk, rotation_axes
@@ -19,8 +20,6 @@ from granlab.schedules import rotation_matrix
 from granlab.surface import fit_plane
 
 from conftest import run_cli
-
-pyvista = pytest.importorskip("pyvista")
 
 ORIGIN = np.array([0.1, 0.0, 0.3])
 AXIS = np.array([1.0, 1.0, 0.0]) / math.sqrt(2.0)

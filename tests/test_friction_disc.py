@@ -20,7 +20,7 @@ UPS = [(0.3, -0.5, 0.81), (0.0, 0.0, 1.0), (-0.6, 0.0, 0.8), (0.05, 0.02, 1.0)]
 
 def reference_projection(q, up, gamma, mask, half):
     """Nearest point of the shadow of K (or K+) on the open coordinates, by Clarabel."""
-    cp = pytest.importorskip("cvxpy")
+    import cvxpy as cp  # the test extra; imported here because it is slow to import
     w = cp.Variable(3)
     s = cp.Variable(nonneg=True)
     x = up * (1 + s) + w if half else up + w

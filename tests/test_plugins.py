@@ -1,13 +1,18 @@
-"""Plugins: the hooks, the registry and its errors, `granlab plugins`, and the installable third-party example."""
+"""Plugins: the hooks, the registry and its errors, discovery through entry points, and `granlab plugins`.
+
+The one real installation, of the example plugin into a throwaway environment, is in
+test_plugin_install.py.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import importlib.metadata
 import inspect
 import json
-import subprocess
 import sys
+import tomllib
 import types
 import warnings
 from dataclasses import dataclass
@@ -41,8 +46,7 @@ from granlab.simulation import run_scene
 from granlab.solvers import solver_class
 
 from conftest import run_cli
-
-EXAMPLE = Path(__file__).resolve().parent.parent / "plugins" / "granlab-polygon-drum"
+from example_plugin import EXAMPLE, HEXAGON_SCENE, check_hexagon_run
 
 
 @pytest.fixture(autouse=True)
@@ -264,75 +268,213 @@ def test_schedules_and_solvers_register_too():
             scene_from_dict({"container": {"kind": "box"}, "solver": {"kind": "lazy", "patience": "long"}})
 
 
-# -- entry points --------------------------------------------------------------------------
+# -- entry points: discovery from fake installed distributions ------------------------------
+#
+# granlab finds third-party plugins through importlib.metadata: every installed distribution's
+# entry points of the group "granlab".  These tests replace the list of installed
+# distributions with fakes, whose entry points are real importlib.metadata.EntryPoint values
+# that import test modules put in sys.modules: discovery, loading and the registry run as in
+# a real install, and nothing is installed.  tests/test_plugin_install.py installs the example
+# plugin for real, into a throwaway virtual environment.
 
 
-class _FakeEntryPoint:
-    group = "granlab"
+class _Distribution:
+    """What granlab reads of an installed distribution: its name, version and entry points."""
 
-    def __init__(self, name, value, target):
-        self.name, self.value, self._target = name, value, target
-
-    def load(self):
-        if isinstance(self._target, BaseException):
-            raise self._target
-        return self._target
-
-
-class _FakeDist:
-    def __init__(self, name, version):
+    def __init__(self, name, version, **granlab_entry_points):
         self.metadata = {"Name": name}
         self.version = version
+        self.entry_points = [importlib.metadata.EntryPoint(n, v, plugins.PROJECT)
+                             for n, v in granlab_entry_points.items()]
+        # an entry point of another group is none of granlab's business
+        self.entry_points.append(importlib.metadata.EntryPoint(name, "os:getcwd", "console_scripts"))
 
 
-def test_a_broken_plugin_warns_and_everything_else_keeps_working(monkeypatch):
-    good = _plugin(granlab_containers=lambda: [ContainerKind.of(Slab)])
-    entries = [
-        (_FakeDist("broken-shapes", "0.9"), _FakeEntryPoint("broken", "broken_shapes", ImportError("No module named 'scipyy'"))),
-        (_FakeDist("slab-shapes", "1.0"), _FakeEntryPoint("slab", "slab_shapes", good)),
-        (_FakeDist("slab-shapes", "1.0"), _FakeEntryPoint("slab", "slab_shapes", good)),  # listed twice
-    ]
-    monkeypatch.setattr(plugins, "_distribution_entry_points", lambda: iter(entries))
-    with pytest.warns(PluginLoadWarning, match=r"granlab plugin 'broken' from broken-shapes 0.9 failed to load "
-                                               r"\(ImportError: No module named 'scipyy'\); carrying on without it"):
-        reg = registry()
-    assert {"slab", "box", "mesh"} <= set(reg.names("container"))
-    assert str(reg.container("slab").provider) == "slab-shapes 1.0 (slab)"
-    assert [n for n in reg.plugin_manager.providers if n.startswith("slab")] == ["slab"]  # once
-    # the command line turns the warning into one line and carries on
-    plugins.reset()
+@contextlib.contextmanager
+def _installed(*distributions):
+    """Inside the block, ``distributions`` are all that is installed, and the plugins load afresh on first use."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(importlib.metadata, "distributions", lambda: iter(distributions))
+        plugins.reset()
+        yield
+
+
+def _discover(*distributions):
+    """The registry built from ``distributions`` (it stays the process's registry until the next reset)."""
+    with _installed(*distributions):
+        return registry()
+
+
+@pytest.fixture
+def importable(monkeypatch):
+    """importable(name=module, ...): put test modules in sys.modules for the test's duration (entry points import them)."""
+    def put(**modules):
+        for name, module in modules.items():
+            monkeypatch.setitem(sys.modules, name, module)
+    return put
+
+
+def test_an_installed_plugin_registers_its_kinds_with_its_package_and_version(importable, tiny_scene_dict):
+    importable(slab_shapes=_plugin(granlab_containers=lambda: [ContainerKind.of(Slab)]))
+    reg = _discover(_Distribution("slab-shapes", "1.2", slabs="slab_shapes"))
+    slab = reg.container("slab")
+    assert slab.factory is Slab and [p.name for p in slab.parameters] == ["t"]
+    assert (slab.provider.plugin, slab.provider.package, slab.provider.version) == ("slabs", "slab-shapes", "1.2")
+    assert reg.plugin_manager.get_plugin("slabs") is sys.modules["slab_shapes"]
+    assert {"box", "cylinder", "mesh"} <= set(reg.names("container"))  # the built-ins are still there
+    # usable in a scene, and shown with its provider by `granlab plugins`
+    tiny_scene_dict["container"] = {"kind": "slab", "t": 0.25}
+    assert scene_from_dict(tiny_scene_dict).container == Slab(0.25)
     status, out, err = run_cli(["plugins"])
+    assert (status, err) == (0, "")
+    assert "  slab  [slab-shapes 1.2 (slabs)]  A slab: a box of thickness ``t`` (a test shape)." in out
+    assert "      t                    number > 0                     default 0.5          thickness along z" in out
+    status, out, _ = run_cli(["plugins", "--json"])
+    slab_row = next(row for row in json.loads(out)["containers"] if row["name"] == "slab")
+    assert (slab_row["package"], slab_row["version"]) == ("slab-shapes", "1.2")
+
+
+def test_an_entry_point_may_name_an_object_in_a_module(importable):
+    class Shapes:
+        @granlab.hookimpl
+        def granlab_containers(self):
+            return [ContainerKind.of(Slab)]
+
+    module = types.ModuleType("shape_pack")
+    module.plugin = Shapes()
+    importable(shape_pack=module)
+    reg = _discover(_Distribution("shape-pack", "3", slabs="shape_pack:plugin"))
+    assert reg.plugin_manager.get_plugin("slabs") is module.plugin
+    assert str(reg.container("slab").provider) == "shape-pack 3 (slabs)"
+
+
+def test_a_plugin_that_fails_to_import_is_skipped_with_a_warning(importable):
+    importable(slab_shapes=_plugin(granlab_containers=lambda: [ContainerKind.of(Slab)]))
+    installed = (_Distribution("broken-shapes", "0.9", broken="broken_shapes_not_a_module"),
+                 _Distribution("slab-shapes", "1.0", slab="slab_shapes"))
+    with pytest.warns(PluginLoadWarning, match=r"^granlab plugin 'broken' from broken-shapes 0.9 failed to load "
+                                               r"\(ModuleNotFoundError: No module named "
+                                               r"'broken_shapes_not_a_module'\); carrying on without it$"):
+        reg = _discover(*installed)
+    assert {"slab", "box", "mesh"} <= set(reg.names("container"))
+    assert "broken" not in reg.plugin_manager.providers
+    # the command line turns the warning into one line on stderr and carries on
+    with _installed(*installed):
+        status, out, err = run_cli(["plugins"])
     assert status == 0
-    assert err.startswith("granlab: warning: granlab plugin 'broken' from broken-shapes 0.9 failed to load")
-    assert err.count("\n") == 1
-    assert "slab  [slab-shapes 1.0 (slab)]" in out
+    assert err == ("granlab: warning: granlab plugin 'broken' from broken-shapes 0.9 failed to load "
+                   "(ModuleNotFoundError: No module named 'broken_shapes_not_a_module'); carrying on without it\n")
+    assert "  slab  [slab-shapes 1.0 (slab)]" in out
 
 
-def test_a_failing_hook_of_a_third_party_plugin_warns(monkeypatch):
+def test_a_failing_hook_of_a_third_party_plugin_warns(importable):
     def explode():
         raise RuntimeError("no license")
 
-    bad = _plugin(granlab_containers=explode)
-    monkeypatch.setattr(plugins, "_distribution_entry_points",
-                        lambda: iter([(_FakeDist("fussy", "2.0"), _FakeEntryPoint("fussy", "fussy", bad))]))
-    with pytest.warns(PluginLoadWarning, match=r"granlab_containers\(\) failed \(RuntimeError: no license\)"):
-        assert "box" in registry().names("container")
+    importable(fussy=_plugin(granlab_containers=explode))
+    with pytest.warns(PluginLoadWarning, match=r"granlab plugin 'fussy' from fussy 2.0: granlab_containers\(\) failed "
+                                               r"\(RuntimeError: no license\); carrying on without it"):
+        reg = _discover(_Distribution("fussy", "2.0", fussy="fussy"))
+    assert "box" in reg.names("container")
 
 
-def test_command_line_reports_a_broken_plugin_set_as_one_error(monkeypatch, tmp_path, tiny_scene_file):
+def test_one_kind_name_from_two_packages_is_an_error_naming_both(importable):
+    class OtherSlab(Slab):
+        """Another slab."""
+
+    importable(slab_shapes=_plugin(granlab_containers=lambda: [ContainerKind.of(Slab)]),
+               more_slabs=_plugin(granlab_containers=lambda: [ContainerKind.of(OtherSlab)]))
+    with pytest.raises(DuplicateKindError) as info:
+        _discover(_Distribution("slab-shapes", "1.0", slabs="slab_shapes"),
+                  _Distribution("more-slabs", "0.2", slabs="more_slabs"))  # one entry-point name, two packages
+    assert str(info.value) == ("container kind 'slab' is registered twice: by slab-shapes 1.0 (slabs) and by "
+                               "more-slabs 0.2 (slabs); uninstall one of the two packages")
+
+
+def test_a_plugin_may_not_take_a_builtin_name(importable, tmp_path, tiny_scene_file):
     class Impostor(Box):
-        pass
+        """Another box."""
 
-    bad = _plugin(granlab_containers=lambda: [ContainerKind.of(Impostor)])
-    monkeypatch.setattr(plugins, "_distribution_entry_points",
-                        lambda: iter([(_FakeDist("box-impostor", "0.3"), _FakeEntryPoint("boxes", "boxes", bad))]))
+    importable(boxes=_plugin(granlab_containers=lambda: [ContainerKind.of(Impostor)]))
+    installed = _Distribution("box-impostor", "0.3", boxes="boxes")
+    with pytest.raises(DuplicateKindError, match=r"^container kind 'box' is registered twice: by granlab 0.1.0 and "
+                                                 r"by box-impostor 0.3 \(boxes\)"):
+        _discover(installed)
+    # the command line says so in one line, and runs nothing
     for argv in (["plugins"], ["run", str(tiny_scene_file), "-o", str(tmp_path / "x.nc")]):
-        plugins.reset()
-        status, out, err = run_cli(argv)
+        with _installed(installed):
+            status, out, err = run_cli(argv)
         assert status == 2 and out == ""
         assert err == ("granlab: error: container kind 'box' is registered twice: by granlab 0.1.0 and by "
                        "box-impostor 0.3 (boxes); uninstall one of the two packages\n")
     assert not (tmp_path / "x.nc").exists()
+
+
+def test_an_entry_point_listed_twice_loads_once(importable):
+    calls = []
+
+    def containers():
+        calls.append(1)
+        return [ContainerKind.of(Slab)]
+
+    importable(slab_shapes=_plugin(granlab_containers=containers))
+    # an editable install can show one distribution twice (two metadata directories on sys.path),
+    # spelled as the project or as its normalised name; a second entry point naming the same module
+    # is the same plugin too
+    installed = (_Distribution("slab-shapes", "1.0", slab="slab_shapes"),
+                 _Distribution("Slab_Shapes", "1.0", slab="slab_shapes"),
+                 _Distribution("slab-shapes-extra", "1.0", also_slab="slab_shapes"))
+    with _installed(*installed):
+        found = [(dist.metadata["Name"], ep.name) for dist, ep in plugins._distribution_entry_points()]
+    assert found == [("slab-shapes", "slab"), ("slab-shapes-extra", "also_slab")]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # and no duplicate error or warning
+        reg = _discover(*installed)
+    assert [n for n, p in reg.plugin_manager.providers.items() if p.package != "granlab"] == ["slab"]
+    assert calls == [1] and str(reg.container("slab").provider) == "slab-shapes 1.0 (slab)"
+
+
+def test_an_installed_plugin_with_an_unknown_hook_is_a_plugin_error(importable, tiny_scene_file):
+    importable(slab_shapes=_plugin(granlab_container=lambda: [ContainerKind.of(Slab)]))
+    installed = _Distribution("slab-shapes", "1.0", slab="slab_shapes")
+    with pytest.raises(PluginError, match=r"^plugin 'slab' \(slab-shapes 1.0\) implements 'granlab_container', which "
+                                          r"is not a granlab hook; did you mean 'granlab_containers'\?"):
+        _discover(installed)
+    with _installed(installed):
+        status, out, err = run_cli(["plugins"])
+    assert status == 2 and out == ""
+    assert err.startswith("granlab: error: plugin 'slab' (slab-shapes 1.0) implements 'granlab_container'")
+    assert err.count("\n") == 1
+
+
+@pytest.fixture
+def example_source(monkeypatch):
+    """plugins/granlab-polygon-drum's source tree on sys.path (its module imported afresh, and forgotten after)."""
+    monkeypatch.syspath_prepend(str(EXAMPLE))
+    sys.modules.pop("granlab_polygon_drum", None)
+    yield EXAMPLE
+    sys.modules.pop("granlab_polygon_drum", None)
+
+
+def test_the_example_plugin_is_discovered_from_its_entry_point(example_source, tmp_path):
+    """The example plugin's entry point as its pyproject.toml declares it, its module from the source tree."""
+    entry_points = tomllib.loads((EXAMPLE / "pyproject.toml").read_text())["project"]["entry-points"]["granlab"]
+    assert entry_points == {"polygon_drum": "granlab_polygon_drum"}
+    kind = _discover(_Distribution("granlab-polygon-drum", "0.1.0", **entry_points)).container("polygon_drum")
+    assert (kind.provider.package, kind.provider.version) == ("granlab-polygon-drum", "0.1.0")
+    assert kind.factory.__module__ == "granlab_polygon_drum"
+    assert Path(sys.modules["granlab_polygon_drum"].__file__) == EXAMPLE / "granlab_polygon_drum" / "__init__.py"
+    assert [p.name for p in kind.parameters] == ["sides", "radius", "length"]
+    status, out, _ = run_cli(["plugins"])
+    assert status == 0
+    assert "  polygon_drum  [granlab-polygon-drum 0.1.0 (polygon_drum)]  Drum of regular-polygon section" in out
+    assert "      sides                integer >= 3                   default 6" in out
+    # a scene runs with it, and its dataset names the provider
+    scene = tmp_path / "hexagon.toml"
+    scene.write_text(HEXAGON_SCENE)
+    status, _, stderr = run_cli(["run", str(scene), "-o", str(tmp_path / "hexagon.nc"), "-q"])
+    assert status == 0, stderr
+    check_hexagon_run(tmp_path / "hexagon.nc")
 
 
 # -- granlab plugins -----------------------------------------------------------------------
@@ -374,71 +516,3 @@ def test_a_solver_that_cannot_load_is_listed_with_why(monkeypatch):
     assert status == 0
     assert "  ghost  [granlab 0.1.0]" in out
     assert "      (cannot load: ModuleNotFoundError: No module named 'granlab.solvers.ghost')" in out
-
-
-# -- the installable third-party example ---------------------------------------------------
-
-
-def _installed(name: str) -> bool:
-    try:
-        importlib.metadata.distribution(name)
-        return True
-    except importlib.metadata.PackageNotFoundError:
-        return False
-
-
-@pytest.fixture(scope="session")
-def polygon_drum_installed():
-    """Install plugins/granlab-polygon-drum (editable, no dependencies) into this interpreter's environment."""
-    if not _installed("granlab-polygon-drum"):
-        command = [sys.executable, "-m", "pip", "install", "--quiet", "--disable-pip-version-check", "--no-deps",
-                   "-e", str(EXAMPLE)]
-        done = subprocess.run(command, capture_output=True, text=True, timeout=300)
-        if done.returncode != 0:
-            pytest.fail(f"could not install the example plugin:\n{done.stdout}\n{done.stderr}")
-    importlib.invalidate_caches()
-    try:
-        importlib.import_module("granlab_polygon_drum")
-    except ImportError:  # an editable install's path hook is read at start-up only
-        sys.path.insert(0, str(EXAMPLE))
-        importlib.invalidate_caches()
-    plugins.reset()
-    yield EXAMPLE
-    plugins.reset()
-
-
-def test_the_example_plugin_registers_through_its_entry_point(polygon_drum_installed):
-    kind = registry().container("polygon_drum")
-    assert (kind.provider.package, kind.provider.version) == ("granlab-polygon-drum", "0.1.0")
-    assert [p.name for p in kind.parameters] == ["sides", "radius", "length"]
-    status, out, _ = run_cli(["plugins"])
-    assert status == 0
-    assert "  polygon_drum  [granlab-polygon-drum 0.1.0 (polygon_drum)]  Drum of regular-polygon section" in out
-    assert "      sides                integer >= 3                   default 6" in out
-
-
-def test_a_scene_runs_with_the_example_container(polygon_drum_installed, tmp_path):
-    scene = tmp_path / "hexagon.toml"
-    scene.write_text(
-        '[container]\nkind = "polygon_drum"\nsides = 6\nradius = 0.5\nlength = 0.4\n'
-        "[rotation]\nsteps_per_revolution = 12\nrevolutions = 0.25\n[grid]\nn = 8\n"
-    )
-    out = tmp_path / "hexagon.nc"
-    status, stdout, stderr = run_cli(["run", str(scene), "-o", str(out), "-q"])
-    assert status == 0, stderr
-    import xarray as xr
-
-    with xr.open_dataset(out) as ds:
-        assert json.loads(ds.attrs["scene_config"])["container"] == {"kind": "polygon_drum", "sides": 6,
-                                                                     "radius": 0.5, "length": 0.4}
-        volume = ds.material_volume.values
-        assert abs(volume[-1] / volume[0] - 1) < 1e-12
-        assert ds.attrs["container_provider"] == "granlab-polygon-drum 0.1.0"
-        assert ds.attrs["schedule_provider"] == ds.attrs["solver_provider"] == f"granlab {granlab.__version__}"
-
-
-def test_the_example_plugins_own_tests_pass(polygon_drum_installed):
-    done = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests"],
-                          cwd=polygon_drum_installed, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stdout + done.stderr
-    assert " passed" in done.stdout

@@ -20,6 +20,8 @@ import pytest
 
 from granlab import diagnostics as D
 from granlab import render
+from granlab import store as store_mod
+from granlab import study as study_mod
 from granlab.report import ReportError, write_report
 
 from conftest import run_cli
@@ -27,9 +29,6 @@ from synthetic import fill_below, run_dataset
 
 ROOT = Path(__file__).resolve().parent.parent
 STUDY = ROOT / "studies" / "regression_small.toml"
-
-study_mod = pytest.importorskip("granlab.study")
-store_mod = pytest.importorskip("granlab.store")
 
 needs_rendering = pytest.mark.skipif(not render.rendering_available()[0],
                                      reason=f"offscreen rendering unavailable: {render.rendering_available()[1]}")

@@ -350,7 +350,6 @@ def test_jobs_run_in_processes(tmp_path):
 
 
 def test_dask_local_cluster(tmp_path):
-    pytest.importorskip("distributed")
     path = write(tmp_path, BASE + SWEEP)
     store_dir = tmp_path / "store"
     status, out, err = run_cli(["study", str(path), "--store", str(store_dir), "-q", "--no-report",
