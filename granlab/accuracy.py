@@ -1,4 +1,4 @@
-"""How far a stored run is from the exact answer: exact result 1 of PHYSICS.md section 5.
+"""How far a stored run is from the exact answer: exact result 1 of ``docs/physics.md`` ("Exact results").
 
 A body of revolution spun about its own axis (a cylinder about its axis y, a sphere about
 any diameter) keeps a *plane* free surface inclined at exactly the angle of repose

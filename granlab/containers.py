@@ -1,9 +1,9 @@
 """Container shapes: an exact inside test, the exact volume and a bounding box.
 
-Every container lives in its own frame (the container frame of PHYSICS.md), with the
-placement the core issue fixes: box, sphere and ellipsoid centred at the origin, the
-cylinder's axis along y through the origin, cone and pyramid standing on z = 0 with
-their apex on the z axis.
+Every container lives in its own frame (the container frame: ``docs/physics.md``, section
+"Kinematics"), in a fixed placement that scene files refer to: box, sphere and ellipsoid
+centred at the origin, the cylinder's axis along y through the origin, cone and pyramid
+standing on z = 0 with their apex on the z axis.
 
 A container is a small frozen dataclass; ``inside(x, y, z)`` takes arrays of points and
 returns a boolean array; ``volume`` is exact; ``bounds`` is the axis-aligned box

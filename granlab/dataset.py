@@ -1,4 +1,4 @@
-"""The run dataset (DESIGN.md, "Run dataset"): one xarray.Dataset per run, one netCDF4 file.
+"""The run dataset: one xarray.Dataset per run, one netCDF4 file (``docs/guide/running.md``, "The run dataset").
 
 Coordinates: ``time`` (rotation angle of each step, rad; step 0 is the initial state),
 ``x``, ``y``, ``z`` (cell centres, container frame), ``frame`` (the step number of each

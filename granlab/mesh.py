@@ -27,9 +27,10 @@ kernels, both deterministic:
   vertical faces (projected to a segment) never count.  Points the parity calls outside
   are tested for lying on the surface against the triangles whose box holds them.
 
-trimesh's own ``contains`` is ~8 microseconds a point with embree here (~16 s for the 2
-million points of one ``open_fraction`` chunk, and it classifies points on faces either
-way); these kernels do a 60^3 grid's open fractions in a few seconds (see docs/guide/containers.md).
+Written here rather than taken from trimesh: its ``contains`` (a ray test a point, with
+embree) takes tens of seconds for the millions of sample points of one ``open_fraction``
+chunk and classifies points on faces either way; these kernels do a 60^3 grid's open
+fractions in seconds (see docs/guide/containers.md).
 """
 
 from __future__ import annotations

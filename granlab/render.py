@@ -239,7 +239,7 @@ class RunPictures:
 
         p = pyvista.Plotter(off_screen=True, window_size=self.window)
         p.set_background("white")
-        p.enable_anti_aliasing("ssaa")  # VTK with EGL has no FXAA; SSAA costs ~0.1 s a frame in software
+        p.enable_anti_aliasing("ssaa")  # VTK with EGL has no FXAA; SSAA works there, at a higher cost a frame in software
         d = view_direction(self.axis)
         dist = self.radius / math.sin(math.radians(15.0)) * 1.08
         p.camera.focal_point = (0.0, 0.0, 0.0)

@@ -1,7 +1,7 @@
 """Rotation schedules: the container's orientation R(t) and the up vector in its frame.
 
 ``R(t)`` maps container-frame vectors to the lab frame (lab z up), so the upward unit
-vector seen from the container is ``up(t) = R(t)^T e_z`` (PHYSICS.md section 4).  With
+vector seen from the container is ``up(t) = R(t)^T e_z`` (``docs/physics.md``, "Kinematics").  With
 the model rate-independent and omega = 1, ``t`` is the rotation angle in radians.  Every
 schedule starts from ``R(0) = I`` (the material starts settled along the container
 frame's -z) and states its ``period``: the angle after which the orientation repeats,

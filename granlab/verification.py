@@ -1,4 +1,4 @@
-"""The exact results of PHYSICS.md section 5, as measurements any solver can be put through.
+"""The exact results of ``docs/physics.md`` ("Exact results the code reproduces"), as measurements for any solver.
 
 Each function runs one exact case with a named solver and returns plain numbers (angles in
 degrees, distances in cells, relative mass drift), so the tests assert on them and the
@@ -20,7 +20,8 @@ from .schedules import FixedAxis, rotation_matrix
 from .solvers import solver_class
 from .surface import fit_plane, surface_points
 
-#: the free surface is measured more than this many cells from any wall (the issue's choice)
+#: the free surface is measured more than this many cells from any wall: next to a wall the cut cells' fills do not
+#: place the surface as a plane would, and the angle of the fit is what is checked
 WALL_MARGIN = 2.5
 
 

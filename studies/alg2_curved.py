@@ -105,7 +105,7 @@ def write_report(rows, out: Path, argv_line: str):
         "Sideways: material carried between lab columns over two steps with gravity held, share of the",
         "material (bar 1e-4; settling inside a column registers a little, through the trilinear sampling).  Moved: share of the",
         "material whose cell changed (settling inside a column is free and allowed).  Iterations: ADMM",
-        "iterations of both steps.  Seconds: wall time of both steps on a shared 2-core machine (noisy).",
+        "iterations of both steps.  Seconds: wall time of both steps (noisy on a loaded machine).",
         "",
         "| surface | n | tilt (deg) | friction set | sideways | moved | friction work | iterations | unconverged | seconds |",
         "|---|---|---|---|---|---|---|---|---|---|",

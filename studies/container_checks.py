@@ -3,7 +3,7 @@
 Usage:  python studies/container_checks.py [--n 60]
 
 For each container: the sum of open fractions times h^3 against the exact volume (the
-core issue's bar: 0.5 % at n = 60).  For the meshes (a 64-sided drum exported as STL by
+bar granlab holds its containers to: 0.5 % at n = 60, ``granlab.testing``).  For the meshes (a 64-sided drum exported as STL by
 trimesh: convex, half-space test; a ring (annulus, PLY) and a torus (OBJ): ray parity):
 the time of one inside test on n^3 points spanning the bounding box and of the whole open-fraction
 computation (coarse pass plus sub-sampled cut cells: ~20 million points at n = 60), after

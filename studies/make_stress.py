@@ -2,7 +2,7 @@
 
     python studies/make_stress.py          # rewrites both files next to this script
 
-The scenes cover the corners of the parameter space the issue names: gamma 0.05 to 3,
+The scenes cover the corners of the parameter space: gamma 0.05 to 3,
 fill 0.02 to 0.98, 12 to 6000 steps a revolution, containers with aspect ratios up to 20
 (a needle drum, a disc drum, a needle ellipsoid, a long box) and sharp corners (pyramid
 apex, a slender pyramid, a cone, the V-blender's mitre, the bin blender's hopper), about
@@ -14,7 +14,7 @@ section replaces it) with material, grid and output keys.
 
 Grids: 24 cells along the longest side of a compact container, 120 along an aspect-20
 one (6 cells across its short sides), 40 across the disc drum (2 cells thick: at 120 its
-runs held 85 % of the study's time).  None of the aspect-20 ones has a surface cell more
+runs would hold most of the study's time).  None of the aspect-20 ones has a surface cell more
 than 4.25 cells from a wall, so their slopes are "not measured".  A fill snapshot every
 half revolution (41 a run).  The
 solver is the scene default (``granlab study ... --set solver.kind=alg2`` for another).
@@ -32,8 +32,8 @@ CONTAINERS = [
     ({"kind": "sphere", "radius": 0.5}, 24, ([0, 1, 0], [1, 2, 1])),
     ({"kind": "cylinder", "radius": 0.5, "length": 1.0}, 24, ([0, 1, 0], [1, 0, 0])),
     ({"kind": "cylinder", "radius": 0.05, "length": 2.0}, 120, ([0, 1, 0], [1, 0, 0])),   # needle drum, aspect 20
-    # disc drum, aspect 20, 2 cells thick: at n = 120 (6 cells) a step of the disc lying flat took 0.75 s (14,400
-    # columns), 38 ms at n = 40, and its 10 runs would have held 85 % of the study's time
+    # disc drum, aspect 20, 2 cells thick: at n = 120 (6 cells) the disc lying flat has 14,400 columns, and its 10
+    # runs would hold most of the study's time
     ({"kind": "cylinder", "radius": 0.5, "length": 0.05}, 40, ([0, 1, 0], [1, 0, 0])),
     ({"kind": "ellipsoid", "a": 1.0, "b": 0.05, "c": 0.05}, 120, ([0, 1, 0], [1, 0, 1])),  # needle, aspect 20
     ({"kind": "box", "lx": 2.0, "ly": 0.1, "lz": 0.2}, 120, ([0, 1, 0], [1, 0, 0])),     # long box, aspect 20
@@ -50,8 +50,7 @@ FILLS = [0.02, 0.1, 0.3, 0.5, 0.7, 0.9, 0.98]
 STEPS = [12, 36, 120, 360, 1200, 60, 24, 6000, 240, 120]
 REVOLUTIONS = 20
 #: the runs at 6000 steps a revolution turn this many revolutions (12,000 steps each, still the most of any run): at 20
-#: they held 1.44 million of the study's 1.96 million steps, 15 minutes a run with newton here (the pyramid at n = 24,
-#: measured), about 3 hours for the 12
+#: they would hold three quarters of the study's steps
 FINE_STEPS_REVOLUTIONS = 2
 
 
@@ -117,7 +116,7 @@ def study_text(name: str, description: str, header: str, rows, solver: str | Non
 
 
 FULL_HEADER = """\
-# Stress study (issue 7): 120 scenes at the edges of the parameter space, 20 revolutions
+# Stress study: 120 scenes at the edges of the parameter space, 20 revolutions
 # each (2 for the 12 at 6000 steps a revolution), written by `python
 # studies/make_stress.py` (edit that script, not this file).
 # gamma 0.05..3, fill 0.02..0.98, 12..6000 steps a revolution; sphere, drums (aspect 1 and
@@ -125,7 +124,7 @@ FULL_HEADER = """\
 # paper's and a slender one), a cone, the V- and bin blenders; horizontal, tilted and
 # wobbled axes and a biaxial sequence.  24 cells along a compact container's longest
 # side, 120 along an aspect-20 one (6 cells across), 40 across the disc drum (2 cells
-# thick; at 120 a step of it lying flat took 0.75 s).  The default solver.  The report
+# thick; at 120 its steps lying flat cost too much for a study this size).  The default solver.  The report
 # lists every run with NaN/Inf, mass drift, fill out of bounds, a slope above gamma
 # (where nothing flows, and anywhere), solver non-convergence, and its wall time
 # (granlab/stress.py).
@@ -134,9 +133,8 @@ FULL_HEADER = """\
 #   granlab stress studies/stress.toml              # the report again, from the store
 #
 # 120 runs: {steps} steps in all.  The 12 runs at 6000 steps a revolution turn 2
-# revolutions (12,000 steps each), not 20: at 20 they held 1.44 million of 1.96 million
-# steps, and one took 15 minutes with newton here (the pyramid at n = 24).  With alg2 the
-# study is days; it is sized for newton.
+# revolutions (12,000 steps each), not 20: at 20 they would hold three quarters of the
+# study's steps.  With alg2 the study is days; it is sized for newton.
 """
 
 SMOKE_HEADER = """\
@@ -146,7 +144,7 @@ SMOKE_HEADER = """\
 # the V-blender, tilted and wobbled axes, 12..24 steps a revolution, 2 revolutions, the
 # default solver (as the full study).  Three scenes (two spheres and the pyramid, n = 20
 # and 24) are large enough for the slope measure (surface cells more than 4.25 cells
-# from a wall).  About 30 s here.
+# from a wall).  About 30 s on 2 cores.
 #
 #   granlab study studies/stress_smoke.toml --store /tmp/stress_smoke
 """

@@ -5,7 +5,7 @@ For each scene: the run with ``[species]`` records the solver's time per step
 (``species_seconds``, all steps); the ratio per flowing step is the species' seconds over
 the solver's seconds on the steps that moved material.  The same scene without species is
 run in the same process, in alternating order, as a check on the loop's total.  Timings
-are noisy on a shared machine: read the ratios, not the milliseconds.
+are noisy wherever other work shares the cores: read the ratios, not the milliseconds.
 
     NUMBA_NUM_THREADS=1 python studies/mixing_cost.py > reports/mixing_cost/README.md
 """
@@ -41,7 +41,7 @@ def main():
     run_scene(warm)  # compile and cache every kernel first
     print("# Cost of species per flowing step\n")
     print("`NUMBA_NUM_THREADS=1 python studies/mixing_cost.py`; ratios within one process, timings noisy "
-          "(2 shared cores).\n")
+          "(on a loaded machine).\n")
     print("| scene | flowing steps | solver ms / flowing step | species ms / flowing step | ratio | "
           "solver ms / flowing step without species | loop s with species | loop s without | loop ratio |")
     print("|---|---|---|---|---|---|---|---|---|")

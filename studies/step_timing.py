@@ -6,8 +6,8 @@ Each scene starts at rest and turns (the drum about its axis y, the half-filled 
 about its base diagonal, gamma = 0.7) until material has flowed for ``--flowing`` steps;
 it reports the mean and largest milliseconds per flowing step and the mean iterations,
 and the mean milliseconds of the steps of the rigid first part (left out of the mean;
-its first step, which also compiles, left out of this one).  Timings are of
-this machine under its current load: compare solvers in one run.
+its first step, which also compiles, left out of this one).  Timings are of the computer
+that runs it, under its load at the time: compare solvers within one run.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
-"""Verification study: the exact results of PHYSICS.md section 5 at n = 24, 32 and 48.
+"""Verification study: the exact results of ``docs/physics.md`` ("Exact results") at n = 24, 32 and 48.
 
 Usage:  python studies/verify_exact.py [--solver alg2] [--n 24 32 48] [--cases plane transient creep cliff symmetry curved]
 
-Prints one line per case and grid: the measured numbers the issue's tolerances apply to
+Prints one line per case and grid: the measured numbers the tests' tolerances apply to
 (inclination error in degrees, RMS distance from the plane in cells, mass drift,
 ms per step), so a note or a report can quote them.  Runs for minutes, not seconds:
 it is not part of the test suite (the suite runs the same cases on coarse grids).

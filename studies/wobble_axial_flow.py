@@ -25,7 +25,7 @@ The plot shows it as a dotted line; a slow wobble approaches it, a fast one lags
 short.
 
 Writes ``OUT/wobble_axial_flow.png`` (the plot) and ``OUT/summary.json`` (the numbers).
-Runs for minutes (about 0.3-1 s a step with alg2 at n = 24 on 2 cores).
+Runs for minutes (alg2 at n = 24: under a second a step on 2 cores).
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """The 3-D ALG2 solver: one step against a conic reference, and the exact results at CI sizes.
 
 The tolerances here are for coarse grids (n = 16-24), where a cell is 4-6 % of the
-container: the inclination is within 1.5 degrees already at n = 24 (the issue's bound for
-n = 32 is 1.5 degrees and the slow tests check it), and mass is conserved to round-off.
+container: the inclination is within 1.5 degrees already at n = 24 (the bound at n = 32 is
+1.5 degrees and tests/test_alg2_slow.py checks it), and mass is conserved to round-off.
 """
 
 import math
@@ -105,7 +105,7 @@ def test_repair_box_keeps_the_sum_and_snaps_dust():
 
 @pytest.mark.parametrize("fill", [0.5, 0.3])
 def test_plane_surface_in_a_drum(fill):
-    """Exact result 1 at n = 24: the issue's n = 32 bounds (1.5 degrees, 0.5 cell) hold already."""
+    """Exact result 1 at n = 24: the n = 32 bounds of the slow tests (1.5 degrees, 0.5 cell) hold already."""
     r = V.plane_case("cylinder", 24, fill)
     assert r.max_error_deg < 1.5, r
     assert r.max_rms_cells < 0.5, r
@@ -164,7 +164,7 @@ def test_empty_and_full_containers_cost_nothing(fraction):
 
 
 def test_forward_grouping_and_centred_cells_still_work():
-    """The one-sided, centred discretisation stays available for comparison (it locks to the grid: 2.6 deg here).
+    """The one-sided, centred discretisation stays available for comparison (it locks to the grid: 2.6 deg at n = 24).
 
     With the flat disc, as it was built: with K+ the one-sided grouping stalls (docs/alg2.md).
     """

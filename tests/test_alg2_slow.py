@@ -1,6 +1,6 @@
-"""The exact results at the issue's grids (n = 32 and 48): minutes, so marked slow.
+"""The exact results at the validation grids (n = 32 and 48): minutes, so marked slow.
 
-Run with ``python -m pytest -m slow``.  The bounds are the issue's: the drum's and the
+Run with ``python -m pytest -m slow``.  The bounds: the drum's and the
 sphere's free surface within 1.5 degrees of the angle of repose at n = 32 and 1.0 at
 n = 48, error falling with n, RMS from the plane at most 0.5 cell.
 """

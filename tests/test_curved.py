@@ -13,8 +13,8 @@ is free of friction, and a share down in one grouping with its twin up in anothe
 material to neighbours that lie sideways in the lab at no cost.  alg2's default friction
 set, the half-cylinder K+, forbids upward flux in every cell and grouping, which leaves no
 friction-free move that does not release energy (docs/alg2.md); it carries 5e-5 at
-n = 16 and tilt 25 degrees (reports/alg2_curved/).  The bar, 1e-4 of the material, is the
-issue's; settling inside a column registers a little too, since the lab columns are sampled
+n = 16 and tilt 25 degrees (reports/alg2_curved/).  The bar, 1e-4 of the material, is far
+below the 3-5 % the disc carries; settling inside a column registers a little too, since the lab columns are sampled
 by trilinear interpolation.
 """
 

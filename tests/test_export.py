@@ -116,7 +116,7 @@ def test_lab_frame_positions_against_the_orientation(exported):
         n_lab = fit_plane(np.asarray(pyvista.read(lab / f"pyr_surface_{i:04d}.vtp").points)).normal
         # near gamma's angle of repose (the container frame's fit stands ~61 degrees off): the pyramid's surface is
         # curved, so its best-fit plane stands a few degrees steeper (34.8-38.4 degrees in the paper scenes' reports;
-        # 38.2 here at n = 8 with alg2's friction set K+, which keeps curved surfaces)
+        # 38.2 at n = 8 with alg2's friction set K+, which keeps curved surfaces)
         assert _tilt_deg(n_lab) < math.degrees(math.atan(0.7)) + 5.0
         if i:  # snapshot 0 is level: its diagnostics fit has no direction to compare
             n_diag = fit_plane(D.snapshot_surface(ds, i)).normal

@@ -1,8 +1,8 @@
 """The reduced-form solver ``newton`` (and ``auto``, which picks it): the exact results at CI sizes, mass, limits.
 
 Tolerances are those of tests/test_alg2.py for the same coarse grids (n = 16-24): the
-drum's and the sphere's plane within 1.5 and 2.0 degrees of the angle of repose (measured
-here: 0.81 / 1.36 degrees in the drum at fills 0.5 / 0.3, n = 24), mass to round-off, the
+drum's and the sphere's plane within 1.5 and 2.0 degrees of the angle of repose (measured:
+0.81 / 1.36 degrees in the drum at fills 0.5 / 0.3, n = 24), mass to round-off, the
 transient rigid and the creep test exact.
 """
 
@@ -290,9 +290,9 @@ def test_level_new_brings_new_full_and_empty_segments_to_their_neighbours():
 def test_a_warm_solve_that_stalled_converges_to_the_cold_solves_answer():
     # the final solve of one step the stress study caught stalling (the slender pyramid, base 0.2, gamma 1.5, rocked,
     # n = 40, step 978): started from the loose solve's cones it cycled across F's kinks for all its 100 iterations
-    # (code of ce09d25; a fresh numba build sometimes converged, a cached one did not); the restart with cones of its
-    # own (solve_heights) caught it, and since the damping of stalled solves and the bridging of gaps between a
-    # segment's cells (d107131 and after) the warm solve itself converges
+    # (before the safeguards; a fresh numba build sometimes converged, a cached one did not); the restart with cones
+    # of its own (solve_heights) caught it, and with the damping of stalled solves and the bridging of gaps between a
+    # segment's cells the warm solve itself converges
     from pathlib import Path
     from types import SimpleNamespace
 
@@ -322,8 +322,8 @@ def test_a_warm_solve_that_stalled_converges_to_the_cold_solves_answer():
 
 
 def test_a_pocket_whose_heights_all_leave_their_windows_does_not_jump_away():
-    # a loose solve the stress study caught (stress_057: slender pyramid, base 0.2, gamma 0.3, fill 0.02, n = 40,
-    # captured with d3bdff6): after 12 iterations every height had left the window of cells where F_s curves, so the
+    # a loose solve the stress study caught (the slender pyramid, base 0.2, gamma 0.3, fill 0.02, n = 40, before the
+    # height moves were bounded): after 12 iterations every height had left the window of cells where F_s curves, so the
     # Newton matrix was the regularisation alone along the pocket's constant mode and one step threw all 100 heights
     # 2e5 cells down (later 2e7 up), where the friction gap stayed at 0.1-0.3 for the remaining 400 iterations
     from pathlib import Path
@@ -366,8 +366,8 @@ def test_a_pocket_whose_heights_all_leave_their_windows_does_not_jump_away():
 
 def test_a_segment_no_constraint_reaches_settles_on_its_own():
     # a lone segment (no neighbour, none lists it) beside a pair: its height starts below its cells, where F_s is
-    # flat; the Newton step would be |F_s'| / regularisation (the long box of stress_114 at n = 120: 0.89 cell volumes
-    # in such a segment held the whole solve still for 500 iterations)
+    # flat; the Newton step would be |F_s'| / regularisation (in a long box at n = 120, 0.89 cell volumes in such a
+    # segment held the whole solve still for 500 iterations)
     from granlab.solvers.reduced.interior_point import interior_point
 
     ptr = np.array([0, 2, 4, 6])

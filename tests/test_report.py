@@ -85,7 +85,7 @@ def test_diagnostics_regression(regression_report, ndarrays_regression):
 
     Tolerances and why: inclinations 0.1 deg and curvatures 0.02 /m (the solver stops at
     a surface position good to ~0.01 cell, 1e-3 m here, which moves a 10-cell fit by
-    ~0.1 deg; a BLAS or numba other than this machine's may take other iterations);
+    ~0.1 deg; a BLAS or numba other than the stored values' may take other iterations);
     material volume 1e-12 relative (conserved to round-off); potential energy and
     dissipation 1e-3 relative (the solver's tolerances); d(t) only where it is above the
     tolerance (the transient), 2 % relative: below it d is solver noise (1e-6..1e-4) and
@@ -126,7 +126,7 @@ def test_picture_regression(regression_store, image_regression):
     """The fill-0.5 run's last snapshot at 320 x 240 against a stored picture.
 
     Threshold 1 % of pixels (diff_threshold is a percentage): Mesa's software renderer
-    draws the same picture run after run (0 % here); another Mesa or VTK may move
+    draws the same picture run after run (0 % of pixels differ); another Mesa or VTK may move
     anti-aliased edge pixels and the label's glyphs.
     """
     study, store = regression_store

@@ -1,4 +1,4 @@
-"""`granlab run` end to end, the run dataset's contract (DESIGN.md), and the Python API."""
+"""`granlab run` end to end, the run dataset's contract (docs/guide/running.md, "The run dataset"), and the Python API."""
 
 from __future__ import annotations
 

@@ -106,7 +106,7 @@ def test_run_writes_dataset_then_record(tmp_path, scene):
 
 
 def test_run_dataset_provenance(tmp_path, scene):
-    """Every item of the issue's list: versions of granlab and the plugins, git commit, Python/numpy/numba, host, times."""
+    """Every item of a record's provenance: versions of granlab and the plugins, git commit, Python/numpy/numba, host, times."""
     store = Store(tmp_path)
     store.run(scene)
     with store.open(store.key(scene)) as ds:

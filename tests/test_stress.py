@@ -1,7 +1,7 @@
 """The stress measures (granlab.stress) on known fields, and the stress study's smoke subset in the default suite.
 
 The smoke subset (studies/stress_smoke.toml: 10 scenes at the extremes, tiny grids, alg2)
-runs here in about 30 s; the full study (studies/stress.toml, 120 scenes, 20 revolutions)
+runs in about 30 s on 2 cores; the full study (studies/stress.toml, 120 scenes, 20 revolutions)
 runs outside the suite.
 """
 

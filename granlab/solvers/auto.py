@@ -1,8 +1,9 @@
 """Solver ``auto``, the default: the reduced form (``newton``) wherever it applies, else the 3-D ``alg2``.
 
-The reduced form is the same model solved through its dual (PHYSICS.md section 2), one
-height per column segment instead of a flux per cell: faster by orders of magnitude and
-free of the container grid's orientation effects.  Its one limit found so far is a wall
+The reduced form is the same model solved through its dual (``docs/physics.md``, section
+"The reduced form (solver newton)"), one height per column segment instead of a flux per
+cell: faster by orders of magnitude and free of the container grid's orientation effects.
+Its one limit found so far is a wall
 thinner than three cells at the scene's grid (the columns cannot tell its two sides
 apart); a scene with one runs ``alg2`` instead, with a warning that says why.  ``auto``
 takes ``newton``'s options.
@@ -16,7 +17,7 @@ from .reduced.solver import NewtonOptions, NewtonSolver, ReducedFormLimit
 
 
 class AutoSolver:
-    """Builds a :class:`NewtonSolver`, or an ``alg2`` solver where the reduced form cannot express the scene."""
+    """The default: the reduced form (newton) wherever it applies, else alg2 (walls thinner than three cells)."""
 
     name = "auto"
     Options = NewtonOptions

@@ -1,4 +1,4 @@
-"""Prototype: active-set Newton polish with a penalty on the active cones, certified by heights.measure."""
+"""Prototype: active-set Newton polish with a penalty on the active cones, certified by interior_point.measure."""
 import pickle, sys, time, math
 import numpy as np, scipy.sparse as sp, scipy.sparse.linalg as spl
 from granlab.solvers.reduced import interior_point as Hs

@@ -1,4 +1,4 @@
-"""Run captured failing solves through a variant of interior_point.py (as newton.solve_heights does: warm cones, then a restart)."""
+"""Run captured failing solves through a variant of interior_point.py (as solver.solve_heights does: warm cones, then a restart)."""
 import sys, pickle, glob, importlib.util, numpy as np, time
 variant = sys.argv[1]
 spec = importlib.util.spec_from_file_location("hv_" + variant, f"variants/hv_{variant}.py")

@@ -1,7 +1,8 @@
 """Numba kernels of the ALG2 (augmented Lagrangian / ADMM) solve of one Eq. 14 step.
 
-Discrete saddle problem on the band (PHYSICS.md section 3), in cell units (lengths in
-cells, volumes in cell volumes):
+Discrete saddle problem on the band (the dual of the paper's Eq. 14 on the container grid:
+``docs/physics.md``, section "The 3-D form (solver alg2)", and ``docs/alg2.md``, section
+"The discrete step"), in cell units (lengths in cells, volumes in cell volumes):
 
     min_u  G(u) + sum_g H(D_g u),   G(u) = sum_i c_i u_i - v_i min(u_i, 0),   H = indicator of the shadows of the friction set,
 
@@ -10,7 +11,7 @@ grouping ``g``: the three faces of a cell on the sides ``s_g`` (one of the eight
 or only the forward one).  Requiring the slope bound in every grouping is the dual of
 letting the flux split freely among the groupings, which makes the discretisation
 symmetric under every mirror of the grid and removes the first-order bias of a one-sided
-grouping, with no checkerboard (PHYSICS.md section 3).
+grouping, with no checkerboard.
 
 ALG2 splits ``w = u`` (for G) and ``p_g = D_g u`` (for H) with multipliers ``lam`` and
 ``F_g``; ``sum_g F_g`` is the face flux of the step and ``c_new = c + sum_g D_g^T F_g``
@@ -176,7 +177,7 @@ def prox_g(z, c, v, tau, extent):
     """argmin_w G_i(w) + (w - z)^2 / (2 tau), with G_i(w) = c w - min_{x in [0, v]} (x w + extent x^2 / (2 v)).
 
     The quadratic is the potential energy of material stacked at the bottom of its cell
-    (PHYSICS.md's energy with sub-cell resolution); with ``extent = 0`` G_i is the
+    (the model's potential energy resolved inside a cell); with ``extent = 0`` G_i is the
     centred model's kinked c w - v min(w, 0), whose prox is a shifted soft threshold.
     G_i' (w) = c - x*(w) is monotone and piecewise linear, so one of three pieces holds.
     """
@@ -264,7 +265,7 @@ def optimality(u, F, nbr, fwd, bwd, sgn, c, v, up, gamma, half, g, div):
     Returns (box_violation, dual_infeasibility, primal_objective, friction_gap, flux_norm,
     dissipation, moved) where ``primal_objective = sum sigma(F)``, ``friction_gap =
     sum sigma(F) - <D u, F>`` (zero at the optimum, where the flux runs along the edge of
-    the disc), ``dissipation = gamma sum |P_perp F|`` and ``moved = sum |D^T F| / 2``.
+    the friction set), ``dissipation = gamma sum |P_perp F|`` and ``moved = sum |D^T F| / 2``.
     """
     k0, k1, k2 = up[0], up[1], up[2]
     grad(u, nbr, sgn, g)

@@ -1,7 +1,9 @@
 """The narrow band: the cells near the free surface, the only ones a step can change.
 
-In one step material moves only near the free surface (PHYSICS.md section 3: "only cells
-within a few cells of the surface can change"), so the 3-D solve restricts its flux to the
+In one step material moves only near the free surface (the dual is a surface height whose
+slope is bounded, so only cells within a few cells of the surface can change:
+``docs/physics.md``, section "The dual: a surface height with a slope bound"), so the 3-D
+solve restricts its flux to the
 faces between band cells; every other cell keeps its fill.  The band is the set of open
 cells within ``width`` cells (Chebyshev distance) of an interface cell: a partly filled
 cell, or a full or empty cell next to a cell of the other kind.

@@ -1,6 +1,8 @@
 """Solver ``alg2``: the paper's 3-D Eq. 14 step by an augmented Lagrangian (ALG2 / ADMM).
 
-The step is solved on the narrow band around the free surface (``narrow_band.py``), warm-started
+The paper's own method (Elperin & Vikhansky, Physica A 303 (2002); ``docs/physics.md``,
+section "The 3-D form (solver alg2)"): face fluxes per cell of the container grid, the
+continuity equation exact by construction.  The step is solved on the narrow band around the free surface (``narrow_band.py``), warm-started
 from the previous step's multipliers (the dual potential ``u`` shifted by ``r . (up_k -
 up_{k-1})`` so it stays consistent with the turned gravity), and stopped on measured
 optimality:
@@ -14,7 +16,7 @@ optimality:
 * complementarity: material only where the potential is below zero, void only where it is
   above (``tol_complementarity``, cell lengths, weighted by the fill that violates it);
 * friction complementarity: the flux runs where the potential's slope is on the edge of
-  the disc, ``sum sigma(F) - <D u, F>`` per unit flux (``tol_gap``, slope units).
+  the friction set, ``sum sigma(F) - <D u, F>`` per unit flux (``tol_gap``, slope units).
 
 Before iterating, the candidate "nothing moves" (F = 0) is tested with the same measures
 against the warm-started potential; when it passes, the step costs no iteration, which is
@@ -48,16 +50,16 @@ RHO_RANGE = (1e-4, 1e4)
 class Alg2Options:
     """Tolerances and method parameters (scene keys under ``[solver]``)."""
 
-    tol_primal: float = 1e-4
-    tol_dual: float = 2e-3
-    tol_gap: float = 1e-3
-    max_iterations: int = 20000
-    band_width: int = 3
+    tol_primal: float = 1e-4  # box violation of the new fill, cell volumes
+    tol_dual: float = 2e-3  # distance of the potential's gradient from the friction set, slope units
+    tol_gap: float = 1e-3  # friction complementarity per unit flux, slope units
+    max_iterations: int = 20000  # ADMM iterations per step
+    band_width: int = 3  # cells (Chebyshev distance) around the free surface that take part in a step
     rho: float = 1.0  # penalty on p = D u
     rho_ratio: float = 0.3  # penalty on w = u, relative to rho
     relax: float = 1.6  # over-relaxation of ADMM, in (0, 2)
     tol_complementarity: float = 1e-2  # cell lengths
-    check_every: int = 10
+    check_every: int = 10  # iterations between two tests of the stopping measures
     cg_tol: float = 1e-6  # relative residual of the warm-started conjugate-gradient solve
     u_solve: str = "cg"  # "cg" (Jacobi-preconditioned, warm-started) or "splu" (one sparse LU a band)
     adapt_rho: bool = True  # balance primal and dual residuals by rescaling rho (Boyd et al. 2011, 3.4.1)

@@ -66,11 +66,10 @@ def _dots(L, i, oi, j, oj, g0, n):
 
     Eight products a load of the rows' entries; the trip count a multiple of 8 and the
     reordering of the sums allowed (fastmath) let LLVM vectorise the loop (numba does not
-    vectorise straight-line code: NUMBA_SLP_VECTORIZE is off by default).  4 x 4 blocks
-    took 0.84 ms for the n = 60 factor and 2 x 4 blocks 0.92 ms when the tiles were divided
-    row by row; with the divisions column by column 2 x 4 blocks take 1.00 ms against
-    1.05-1.06 (same process, interleaved, the factor bitwise the same): the 4 x 4 loop's
-    16 accumulators and 8 rows do not fit AVX2's 16 registers (42 spills and reloads).
+    vectorise straight-line code: NUMBA_SLP_VECTORIZE is off by default).  Blocks of 2 x 4
+    rather than 4 x 4: the 4 x 4 loop's 16 accumulators and 8 rows do not fit AVX2's 16
+    vector registers and spill, which costs more than the extra loads of 2 x 4 once the
+    tiles are divided column by column (``band_cholesky``).
     """
     a00 = a01 = a02 = a03 = a10 = a11 = a12 = a13 = 0.0
     x0 = L[i, g0 - oi:]
@@ -99,15 +98,16 @@ def band_cholesky(L, P, first, inv):
     lower part); row tile I starts at column tile ``first[I]`` (the envelope, which the
     factor keeps).  Left-looking by tiles of TILE x TILE: each tile's update from the tiles
     to its left is 2 x 4 blocks of dot products (``_dots``), then the diagonal tile is
-    factored or the tile divided by it.  ``inv`` receives the diagonal's inverses.  0.84 ms
-    at 3050 unknowns and a band of 70 (n = 60), against 1.6 ms for the same on 8 x 8 tiles
-    with scalar updates, 5.5 ms for a scalar band Cholesky and 1.4 ms for LAPACK's
-    single-threaded (its threads took 10-200 ms on this shared machine).  The diagonal tiles
-    are factored and the others divided by them in local copies, column by column, so that
-    each column's sums run along the tile's eight rows at once (row by row each sum waited on
-    the last): 1.09 instead of 1.25 ms on a captured n = 60 matrix (same process, interleaved,
-    on a loaded machine), the factor bitwise the same.  Returns False if the matrix is not
-    positive definite.
+    factored or the tile divided by it.  ``inv`` receives the diagonal's inverses.  Tiles
+    with vectorised dot products rather than scalar updates, and inside the compiled
+    iteration rather than LAPACK's ``dpbtrf`` called from Python: faster than both at the
+    reduced form's sizes (thousands of unknowns, a band of tens), and single-threaded
+    (threads do not pay on a factor this small: LAPACK's own made it slower).  The diagonal tiles are
+    factored and the others divided by them in local copies, column by column, so that each
+    column's sums run along the tile's eight rows at once (row by row each sum waits on the
+    last); the factor is bitwise the same either way.  The timings behind these choices are
+    in ``docs/numerics-details.md`` (section "Design history").  Returns False if the
+    matrix is not positive definite.
     """
     NB = L.shape[0] // TILE
     X = np.empty((TILE, TILE))
@@ -178,9 +178,9 @@ def band_cholesky(L, P, first, inv):
 def band_solve(L, P, first, inv, x):
     """Solve ``L L^T x = b`` in place (``x`` holds b) with the factor of ``band_cholesky``, a row tile at a time.
 
-    Forward: the eight rows' sums over the tiles to their left in one pass (one row's sum
-    after the other, each over its row and the diagonal tile, took 0.177 ms at n = 60
-    against 0.102; the sums reassociated: 2e-16 relative), then the diagonal tile;
+    Forward: the eight rows' sums over the tiles to their left in one pass (independent
+    sums, so they pipeline, where one row's sum after the other waits on each; the sums are
+    reassociated, which changes the result by round-off), then the diagonal tile;
     backward: the diagonal tile transposed, then its eight rows' contributions to the
     entries on their left in one pass.
     """

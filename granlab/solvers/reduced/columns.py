@@ -1,6 +1,7 @@
 """Columns along gravity: the container-frame cells seen as vertical segments of a lab-frame lattice.
 
-The reduced form of Eq. 14 (PHYSICS.md section 2) lives on the segments of vertical lines
+The reduced form of the paper's Eq. 14 (``docs/physics.md``, section "The reduced form
+(solver newton)") lives on the segments of vertical lines
 inside the container.  Here a step's lines form a square lattice of spacing ``h`` (the 3-D
 grid's) in the plane perpendicular to gravity, fixed in the lab frame: its axes are carried
 from step to step by parallel transport along the path of ``up``, which for a rotation
@@ -13,10 +14,16 @@ zeta + 1/2]``, where ``zeta = z - g . d`` is its height relative to the local su
 ``g`` (carried from the last step) at its offset ``d`` from the column's axis: a plane
 surface of any tilt is then represented by the columns exactly, whatever the binning (only
 cells near the surface are partly filled, and those sit at different offsets).  Binning a
-rotated grid spaces a column's cells unevenly, so each cell's interval runs from the
-midpoint to the cell below it to the midpoint to the cell above: the intervals tile the
-segment without gaps (a unit interval for evenly spaced cells), and the volume below a
-height grows strictly through the segment.
+rotated grid spaces a column's cells unevenly, so their unit intervals need not tile the
+segment: they may overlap or leave gaps, and the volume below a height is nondecreasing
+through the segment, flat in a gap (where the interior-point method gives a height the
+curvature that carries it out, ``interior_point._linearise``).  Unit intervals rather than
+intervals from midpoint to midpoint between a column's cells, which tile the segment but
+make each cell's fill depend on its neighbours in the column and roughen the surface
+(``_cell_intervals``).  A cell the container cuts to less than
+``wall_section`` of its volume has that volume concentrated about its centre height
+instead (``_cell_intervals``): spread over the whole slab, such a sliver leaves its
+segment's balance all but flat, where the interior-point method stalls.
 
 The material of a column, and the volume below any height, are sums over its cells, so
 refilling a column to the height the step finds conserves its material exactly, and a
@@ -47,7 +54,7 @@ import numpy as np
 GAP_BINS = 2
 #: a segment whose lowest not-full and highest not-empty cells lie this far apart holds a void under material
 UNSETTLED = 2.5
-#: the narrowest height interval a cell's volume is spread over (cells), for cells at nearly one height
+#: the narrowest height interval a wall cell's volume is concentrated over (cells; see ``_cell_intervals``)
 MIN_WIDTH = 1e-3
 
 
@@ -308,9 +315,9 @@ def _cell_intervals(zeta, first, end, lo, width, cell, vol, wall_section):
     cell of the 3-D solver): the fill of a cell under a plane surface is then the fraction
     of its slab below that plane, whatever the binning, so the 3-D fill field carries the
     surface's sub-cell position exactly.  (Intervals tiling the segment, from midpoint to
-    midpoint between a column's cells, kept the volume below a height strictly increasing
-    but made each cell's fill depend on its neighbours in the column: the surface came out
-    rough, 0.21 cell RMS from the plane in the drum.)
+    midpoint between a column's cells, keep the volume below a height strictly increasing
+    but make each cell's fill depend on its neighbours in the column: the surface comes
+    out rough, a fifth of a cell from the plane in the drum.)
 
     A wall cell whose open volume ``v`` is below ``wall_section`` (cell volumes) has it
     concentrated over the interval of width ``v / wall_section`` about its centre height
@@ -318,7 +325,7 @@ def _cell_intervals(zeta, first, end, lo, width, cell, vol, wall_section):
     ``wall_section``: over a unit interval such a sliver (a corner of a cell the container
     cuts) made ``F_s`` all but flat while its segment's balance was off by about the
     sliver's volume, which the interior-point method could settle only through a cone it
-    held away from its bound, and it stalled there for hundreds of iterations.  Where in
+    held away from its bound, and it stalled there.  Where in
     its slab a cut cell's open part lies is not known to the columns either way; a gap of
     zero cross-section is what the interior-point method's gap curvature handles.  With
     ``wall_section = 0`` every cell keeps its unit interval.
@@ -402,8 +409,9 @@ def build_model(cells: OpenCells, fill_open: np.ndarray, up, e1, e2, tilt1, tilt
         bin_cells(cells.position, e1, e2, up, cells.half_width, w["col"], w["z"], w["d1"], w["d2"], w["col_ptr"],
                   w["perm"])
         w["axes"] = axes
-        # the cells' data in column order: the passes over a column's cells read memory in order (1.6 -> 1.0 ms a
-        # build at n = 60); build_segments then sees the identity as its permutation
+        # the cells' data in column order: the passes over a column's cells read memory in order (a build takes
+        # about two thirds of the time it takes on scattered cells); build_segments then sees the identity as its
+        # permutation
         perm = w["perm"]
         w["zs"], w["d1s"], w["d2s"], w["vols"] = w["z"][perm], w["d1"][perm], w["d2"][perm], cells.volume[perm]
         if "ident" not in w:
@@ -507,7 +515,7 @@ def _root(parent, s):
 
 @numba.njit(cache=True)
 def _pockets(nseg, nbr, lam):
-    """``flux_pockets`` by union-find (scipy's connected components on a sparse graph took 0.9 ms at n = 60)."""
+    """``flux_pockets`` by union-find, compiled: cheaper a step than scipy's connected components on a sparse graph."""
     parent = np.arange(nseg)
     for s in range(nseg):
         for q in range(4):

@@ -1,8 +1,10 @@
 """The reduced form's heights: one free-surface height per column segment, projected onto slopes of at most gamma.
 
-PHYSICS.md section 2.  For segments ``s`` with the volume ``V_s(h)`` their window holds
-below height ``h`` (nondecreasing, piecewise linear: each window cell's open volume spread
-over its height interval) and the material ``m_s`` they hold, a step is
+The dual of the paper's Eq. 14 (Elperin & Vikhansky, Physica A 303 (2002)) on the vertical
+segments of the container (``docs/physics.md``, section "The reduced form (solver
+newton)").  For segments ``s`` with the volume ``V_s(h)`` their window holds below height
+``h`` (nondecreasing, piecewise linear: each window cell's open volume spread over its
+height interval) and the material ``m_s`` they hold, a step is
 
     minimise  sum_s F_s(h_s),   F_s(h) = integral of (V_s(h) - m_s) dh,
     subject to  |grad h| <= gamma  at every segment,
@@ -10,7 +12,8 @@ over its height interval) and the material ``m_s`` they hold, a step is
 ``F_s`` convex and continued linearly beyond the segment (a full or an empty segment).
 The stationarity condition ``V_s(h_s) - m_s = (what the slope bound moves)`` is the mass
 balance of the step: the bound is invariant under adding a constant to ``h``, so the
-optimum keeps every pocket's material by itself.
+optimum keeps every pocket's material by itself.  All lengths are in cells, volumes in
+cell volumes.
 
 **The slope bound, discretised.**  At each segment the four one-sided gradients
 ``(h_s - h_a, h_s - h_b)``, ``a`` its west or east neighbour and ``b`` its south or north
@@ -24,29 +27,16 @@ wall) drops that difference.
 **The method.**  A primal-dual interior-point method on these cones (Nesterov-Todd
 scaling, Mehrotra's predictor-corrector, as in CVXOPT and ECOS): each iteration factors
 one S x S matrix, a weighted 9-point Laplacian on the lattice of segments, by a Cholesky
-of its band in tiles of 8 x 8 (``band_cholesky``).  Interior-point methods do not mind the two things that
-stalled a semismooth Newton method on an augmented Lagrangian of the same constraints
-(built and measured here first): on a plane at the angle of repose the four quadrant
-constraints of a segment are all at their bound together (the problem is degenerate), and
-full or empty segments have no curvature of their own.  Its iterations do not grow with
-n: 7-19 a solve on flowing pyramid steps at n = 32 and at n = 60, 12-20 a step (two solves:
-the first at looser tolerances, the second from where it ended), ~2.5 ms each at n = 60
-(0.85 ms of it the Cholesky).  With the warm starts of ``level_new`` 12.5 a flowing step of
-the pyramid of issue 7 at n = 60 (about 4 in the loose solve, 7-8 in the final one), 2.46 ms
-each on 20 captured solves (0.88 ms the Cholesky, 0.40 the linearisation, 0.40 and 0.49 the
-two directions, of which 0.18 each the band solves; 2 cores shared with two other jobs).
-The kinks of ``F_s'`` (a cell filling up or emptying) are rounded over a width that shrinks
-with the iteration (``_smooth_clip``).
-
-It replaced a warm-started, diagonally preconditioned, over-relaxed Chambolle-Pock method
-(584 iterations a flowing pyramid step at n = 32, 1,800 at n = 60, growing with n), which
-stopped on the mass balance and the slope excess alone: its heights were 0.04-0.3 cell from
-the optimum where the surface crosses.  This method's fills are within the mass tolerance
-of the optimum's (8e-4 cell volumes on the captured steps), its heights within 1.2e-3 cell
-in open columns and 3e-3 in quarter-open ones at the walls (1e-4 at tol_mass = 1e-4, two
-iterations more).  On 30 flowing
-pyramid steps at n = 60 a step took 132 ms with it and 45 ms with this one, on 240 steps
-187 ms against 64 ms (same process, 1067 against 20 iterations a step).
+of its band in tiles of 8 x 8 (``band_cholesky``).  An interior-point method because the
+problem is degenerate at the angle of repose: on a plane at that slope the four quadrant
+constraints of a segment are all at their bound together, and full or empty segments
+have no curvature of their own, which makes the active set of a (semismooth) Newton
+method on an augmented Lagrangian switch between iterations and stall; Newton's method
+on the barrier problem minds neither.  Its iteration count does not grow with the grid
+(a first-order method's does), and it ends on a certified optimum of heights and fluxes,
+not on feasibility alone.  The kinks of ``F_s'`` (a cell filling up or emptying) are
+rounded over a width that shrinks with the iteration (``_smooth_clip``).  The methods
+measured against it are in ``docs/numerics-details.md`` (section "Design history").
 
 **Stopping** on measured optimality in cell units (``measure``): the mass balance
 ``F_s'(h_s) + (K^T y)_s`` of every segment, full and empty ones too (cell volumes,
@@ -58,29 +48,24 @@ zero where material runs down a slope of gamma.  The test runs on every iterate 
 O(S) against the iteration's Cholesky), and a solve that runs out of iterations hands on the
 best iterate it met.
 
-**Safeguards found by the stress study** (thin layers and narrow containers, each a
-captured solve): a segment no constraint reaches is settled on its own before the
-iteration (``settle``); no height moves more than ``MAX_MOVE`` cells in one iteration,
-so a pocket whose heights have all left their windows' cells (its Newton matrix then the
-regularisation alone along the pocket's constant mode) cannot be thrown 1e5-1e7 cells
-away; and the Newton matrix's diagonal carries ``REGULARISATION`` = 1e-6 (a proximal
-term on the direction, not on the problem), so that an empty segment with a small
-residual does not ask for a step of 1e6 cells that holds every other height still.
-Measuring the balance of full and empty segments too closes a hole: a pocket whose
-heights had all left their windows passed the old test (stationarity measured only where
-the surface crosses) with 1.7 cell volumes of material made up.  When no iterate has
-improved on the best for ``STALL`` iterations the step is halved (to 1/16, in turn): a
-height sitting in a gap of its segment's cross-section (its cells' unit intervals need not
-meet: the long box of stress_114, a gap of 0.34 cell) otherwise cycles across the gap's
-kinks for good; damped, that solve converged in 29 iterations.  And a height in such a gap
-whose balance is off by more than ``tol_mass`` gets, in the Newton matrix only, the
-curvature whose step would carry it to the gap's edge its residual points to
-(``_linearise``), so that it leaves the gap there instead of jumping across it: the long
-box of stress_018 (fill 0.1, n = 120) left 37 of 12,000 steps unconverged without it,
-once the stopping test measured the gap segments' balance (their material had been 0.026
-cell volumes off, unmeasured, before).  (With the
-cell's own cross-section instead, a height 0.18 cell into a gap with a residual of
-1.3e-3 crawled 1.3e-3 cell an iteration: the cone of stress_118.)
+**Safeguards for thin layers and narrow containers** (each from a solve that stalled
+without it): a segment no constraint reaches is settled on its own before the iteration
+(``settle``); no height moves more than ``MAX_MOVE`` cells in one iteration, so a pocket
+whose heights have all left their windows' cells (its Newton matrix then the
+regularisation alone along the pocket's constant mode) cannot be thrown far away; and
+the Newton matrix's diagonal carries ``REGULARISATION`` (a proximal term on the
+direction, not on the problem), so that an empty segment with a small residual does not
+ask for a huge step that holds every other height still.  The balance of full and empty
+segments is measured too: measured only where the surface crosses, a pocket whose
+heights had all left their windows would pass with material made up.  When no iterate
+has improved on the best for ``STALL`` iterations the step is halved (to 1/16, in turn):
+a height sitting in a gap of its segment's cross-section (its cells' unit intervals need
+not meet, as in a long thin box) otherwise cycles across the gap's kinks for good.  And a
+height in such a gap whose balance is off by more than ``tol_mass`` gets, in the Newton
+matrix only, the curvature whose step would carry it to the gap's edge its residual
+points to (``_linearise``), so that it leaves the gap there instead of jumping across it
+(with the cell's own, near-zero cross-section it would crawl, a residual's worth of
+height an iteration).
 """
 
 from __future__ import annotations
@@ -339,10 +324,9 @@ def steepest(h, nbr):
 #
 # reduced to an S x S system (F'' + sum_j G_j^T [W_j^-2]_11 G_j) dh = rhs: a weighted 9-point
 # Laplacian on the lattice of segments, factored by a Cholesky of its band in tiles of
-# 8 x 8.  Slopes stay linear in h, so a step never overshoots them (a first version on the
-# constraints c_j = (|g|^2 - gamma^2) / (2 gamma) <= 0 saw no slope where g = 0 and, from a
-# flat start, jumped to slopes of 48 and stalled; this one converged from all 112 starts
-# tried: the captured warm starts, noise of 0.5 and 3 cells, flat).
+# 8 x 8.  Slopes stay linear in h, so a step never overshoots them (the smooth constraints
+# c_j = (|g|^2 - gamma^2) / (2 gamma) <= 0 see no slope where g = 0, and a Newton step from a
+# flat start on them jumps to slopes far beyond gamma and stalls).
 
 #: the floating-point licences of the per-cone kernels: reassociation, reciprocals, contraction to FMA, fast
 #: library functions, but not the assumption of no NaN or infinity (the guards must stay)
@@ -355,7 +339,7 @@ TO_BOUNDARY = 0.99
 #: the width of the rounding of F's kinks, relative to the square root of the mean complementarity
 SMOOTHING = 1.0
 #: the weight of the diagonal added to the Newton matrix: keeps a pocket without a crossed segment definite and a
-#: lone empty segment's step finite (1e-9 let the needle drum's empty segments ask for 1e6-cell steps)
+#: lone empty segment's step finite (at 1e-9 the empty segments of a thin drum asked for steps of 1e6 cells)
 REGULARISATION = 1e-6
 #: below this curvature a height inside its window's span is in a gap between the cells (see ``_linearise``)
 GAP_CURVATURE = 1e-6
@@ -401,8 +385,8 @@ def _lattice_order(nbr, js, ja, jb):
 
     The lattice coordinates come from the neighbours (a breadth-first walk, each pocket of
     connected segments after the other).  Returns (position of each segment, the band's
-    width in tiles).  Rows along the shorter axis: 70 at n = 60 on the pyramid (the
-    segments' own order: 3049).
+    width in tiles).  Rows along the shorter axis: the band is then about one lattice row
+    wide, where the segments' own order can make it as wide as the matrix.
     """
     S = nbr.shape[0]
     x = np.zeros(S, np.int64)
@@ -477,8 +461,8 @@ def _smooth_clip(u, eps):
     or emptying) made Newton's steps cycle between the two sides of a kink (no convergence
     in 100 iterations from some starts).  Rounded over a width that shrinks with the
     iteration's ``mu`` they do not: ``eps = max(sqrt(mu), 2 tol_mass)``, which moves a cell's
-    fill by at most ``vol eps / 4``, half the mass tolerance (without the floor the final
-    solves of 240 flowing pyramid steps at n = 60 took 12.9 iterations, with it 11.5).
+    fill by at most ``vol eps / 4``, half the mass tolerance (the floor also saves the
+    final solves an iteration or so: the kinks need not be resolved below the tolerance).
     """
     if u <= -eps:
         return 0.0, 0.0
@@ -778,15 +762,15 @@ def _flux(js, jq, s, z, y):
 def measure(h, y, ptr, lo, width, vol, fill, nbr, gamma):
     """The optimality of heights and fluxes, in cell units: (mass balance, slope excess, friction gap).
 
-    mass balance: the largest ``|V_s(h_s) - m_s + (K^T y)_s|`` over all segments (until
-    2026-12-17 only those the surface crosses: a pocket whose heights had all left their
-    windows then passed with material made up, which the pocket repair took from the
-    others); slope excess: the largest ``|g| - gamma``;
+    mass balance: the largest ``|V_s(h_s) - m_s + (K^T y)_s|`` over all segments, full
+    and empty ones too (measured only where the surface crosses, a pocket whose heights
+    had all left their windows would pass with material made up); slope excess: the
+    largest ``|g| - gamma``;
     friction gap: the largest ``gamma |y| - y . g`` over the quadrants, the work of friction
     a flux does beyond the potential energy it releases (zero where material runs down a
-    slope of gamma; with the other two zero, (h, y) is optimal).  The first-order method
-    this replaced stopped on the first two only: its heights were 0.04-0.3 cell from the
-    optimum where the surface crosses (its gaps 2e-5 to 4e-4).
+    slope of gamma; with the other two zero, (h, y) is optimal).  The gap is what makes
+    the test certify the optimum: mass balance and slope excess alone accept heights a
+    fraction of a cell from it.  Returns infinities if any height or flux is not finite.
     """
     S = h.shape[0]
     kty = np.zeros(S)
@@ -835,13 +819,13 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
     Returns the cones' slacks and duals at the end, (m, 6), or an empty array where no
     iteration ran.  ``cones``, such an array from a solve with the same ``nbr`` and these
     ``h``, is the start of the cones instead of one made from ``h`` and ``y`` (empty: none):
-    the final solve of a step from its loose solve's end took 10.4 iterations instead of
-    15.3 on the captured pyramid steps at n = 60 (n = 32: 9.5 instead of 11).
+    the final solve of a step then goes on from where its loose solve ended, centred, rather
+    than restarting the complementarity from scratch.
 
     ``order`` (S + 1 integers) is the segments' order in the Newton matrix and its band
     (``_lattice_order``: positions, then the band's width in tiles), which depends on
     ``nbr`` alone: where its last entry is negative it is computed and written there, so
-    that a later solve with the same ``nbr`` can hand it back (0.3-0.4 ms a solve at n = 60).
+    that a later solve with the same ``nbr`` can hand it back instead of computing it again.
     """
     S = h.shape[0]
     tol_gap = tol_mass * tol_slope
@@ -850,8 +834,8 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
     js, ja, jb, jq = _constraints(nbr)
     m = js.shape[0]
     # a segment no constraint reaches settles on its own, exactly: left to the iteration, its Newton row is the
-    # regularisation alone wherever its height is off its window's cells, and its step of |F'| / 1e-9 cells holds
-    # every other height still (stress_114, a long box at n = 120: 0.89 cell volumes in a lone segment)
+    # regularisation alone wherever its height is off its window's cells, and its step of |F'| / REGULARISATION
+    # cells holds every other height still
     linked = np.zeros(S, np.bool_)
     for j in range(m):
         linked[js[j]] = True
@@ -937,8 +921,8 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
             mu = _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, curv,
                                   rd, rp, vr, sc, lam, Lf, ent, diag, tol_mass)
             # the stopping test on every iterate (O(S), against the iteration's factorisation): an iterate can pass
-            # it before the complementarity mu is down to tol_gap, and a solve that then wanders (the needle drum of
-            # the stress study passed at iteration 30 and was off again at 100) hands on the best it met
+            # it before the complementarity mu is down to tol_gap, and a solve that then wanders off again hands on
+            # the best it met
             _flux(js, jq, s, z, y)
             stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
             converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
@@ -966,8 +950,7 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                     mu_aff += (s[j, r] + step * ds_aff[j, r]) * (z[j, r] + step * dz_aff[j, r])
             sigma = (mu_aff / m / mu) ** 3
             # the complementarity need not go far below the friction gap's tolerance: at mu ~ 1e-15 the cones'
-            # weights outgrow double precision and the factor fails (a drum plane at n = 24, the mass balance then
-            # still 1.8 tol_mass off at a gap segment)
+            # weights outgrow double precision and the factor fails
             sigma = max(sigma, 1e-3 * tol_gap / mu)
             step = TO_BOUNDARY * _direction(True, sigma * mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, L, P, first,
                                             inv, rhs, dh, ds, dz, u, wv)
@@ -997,7 +980,7 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         kept = np.empty((0, 6))
     if not (np.isfinite(h).all() and np.isfinite(y).all() and np.isfinite(kept).all()):
         # never hand on what round-off broke: the warm start, reported as not converged with its own residuals (the
-        # broken iterate's are infinite: the stress study's needle drum at gamma = 3 reported an infinite residual)
+        # broken iterate's are infinite)
         h[:] = h_start
         y[:] = y_start
         kept = np.empty((0, 6))

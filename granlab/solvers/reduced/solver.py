@@ -1,34 +1,39 @@
 """Solver ``newton``: each Eq. 14 step in its reduced form, the free-surface height of every column segment.
 
-PHYSICS.md section 2: through its dual, a step is a problem on the vertical segments of the
-container, one free-surface height per segment, subject to the surface's slope never
-exceeding ``gamma``.  This solver
+Through its dual (the paper's Eq. 14, Elperin & Vikhansky, Physica A 303 (2002);
+``docs/physics.md``, section "The reduced form (solver newton)"), a step is a problem on
+the vertical segments of the container, one free-surface height per segment, subject to
+the surface's slope never exceeding ``gamma``: about n^2 unknowns instead of the 3-D
+form's n^3.  This solver
 
 1. bins the container-frame cells into a lab-frame lattice of vertical columns of the 3-D
    grid's spacing, cut into segments where a column crosses the container more than once
-   (``columns.py``: exact in material, and a column no flux reaches keeps its cells);
-2. solves for the heights (``interior_point.py``): the slope bound on the four one-sided
+   (``columns``: exact in material, and a column no flux reaches keeps its cells);
+2. solves for the heights (``interior_point``): the slope bound on the four one-sided
    gradients of every segment (exact for planes of any tilt, mirror-symmetric), a
    weighted projection solved by a primal-dual interior-point method on second-order
-   cones, Newton's method on the barrier problem (``interior_point.py`` says why not a
-   semismooth Newton method, which stalled on this degenerate problem);
+   cones, Newton's method on the barrier problem (``interior_point`` says why not a
+   semismooth Newton method, which stalls on this degenerate problem);
 3. refills the segments whose material changed bottom-up to their new heights.
+
+A step solves twice: a loose solve (``LOOSE`` times the tolerances) finds the new surface
+slope, the cells are placed in their columns again with it, and the final solve goes on
+from where the loose one ended.
 
 **Steps where nothing slides** (``NewtonSolver._at_rest``): after a step that moved nothing,
 heights are sought, each within half the mass tolerance of its segment's own material,
 with no quadrant steeper than gamma; where they exist the step is at rest (zero flux, the
-fill kept, no iteration).  On the pyramid of issue 7 at n = 60 (rotated about its base
-diagonal, 1200 steps a revolution) that is all 106 steps before the first avalanche, 5 ms
-each instead of 24 (the fills identical to those of two solves a step).
+fill kept, no iteration).  Before the first avalanche of a run this is the common case,
+and it costs a fraction of a solve.
 
-**Stopping.** On measured optimality, in cell units: the mass balance of every segment
-(``tol_mass``, cell volumes), the slope excess (``tol_slope``, cells per
-cell) and the friction gap (``tol_mass * tol_slope``).  A step that stops short says so
-(``converged = False``, the residual relative to the tolerances) and warns, or raises with
-``on_failure = "raise"``.  The default ``tol_mass = 1e-3`` is a surface height error of
-about 1e-3 cell where it matters (measured on flowing pyramid steps: 1.2e-3 cell in open
-columns, 3e-3 in quarter-open ones at the walls), 0.002 degrees of slope at n = 32: far
-below the discretisation's error.
+**Stopping.** On measured optimality, in cell units: the mass balance of every segment,
+full and empty ones too (``tol_mass``, cell volumes), the slope excess (``tol_slope``,
+cells per cell) and the friction gap (``tol_mass * tol_slope``).  A step that stops short
+says so (``converged = False``, the residual relative to the tolerances) and warns, or
+raises with ``on_failure = "raise"``.  The default ``tol_mass = 1e-3`` is a surface height
+error of about 1e-3 cell in open columns (a few times that in cut columns at the walls),
+a few thousandths of a degree of slope at n = 32: far below the discretisation's error
+(``docs/numerics-details.md`` has the measurements).
 
 **Mass.** Each pocket of material that the step's flux connects holds exactly the
 material it held: a pocket is refilled whole or not at all (its segments exchanged the
@@ -60,19 +65,16 @@ from . import interior_point as Hs
 CONVEX_KINDS = frozenset({"box", "cylinder", "sphere", "ellipsoid", "cone", "pyramid"})
 #: solves again with the slope the step found, this many times at most (see ``NewtonSolver.step``)
 SLOPE_SWEEPS = 1
-#: the tolerances of the solves that only find the step's new slope, relative to the final one's: at 30 the
-#: interior-point method leaves those heights 0.01-0.04 cell from their optimum and takes 16.3 iterations a flowing
-#: pyramid step at n = 60 instead of 18.6 at 10 (52 against 58 ms a step; the fill after 30 steps differs by 4e-5 of
-#: the material, verify_exact's numbers agree to 3 digits); with the warm starts of level_new and the widened solves
-#: going on, 12.5 iterations a step at 30, 12.7 at 10, 12.6 at 60, 16.8 at 100, 17.0 at 300
+#: the tolerances of the solves that only find the step's new slope, relative to the final one's: loose enough to
+#: save iterations, tight enough (heights a few hundredths of a cell from their optimum) that the final solve, which
+#: goes on from there, needs no more than from a tighter start (docs/numerics-details.md, "Design history")
 LOOSE = 30.0
 #: a step where nothing slides: Gauss-Seidel sweeps of the heights looking for a surface no steeper than gamma, and
 #: how far from its own material (times tol_mass) each segment's height may be
 REST_SWEEPS = 20
 REST_TOL = 0.5
-#: how much wider the windows grow where the surface left one (was 4; the widened solve goes on from where the last
-#: ended and accepted that at once on all 11 widened solves of 30 flowing pyramid steps at n = 60, against 8
-#: iterations from the warm start before)
+#: how much wider the windows grow where the surface left one: the widened solve goes on from where the last ended
+#: and usually accepts that at once, so widening by a little costs no iterations and keeps the windows small
 WIDEN = 2.0
 #: Gauss-Seidel sweeps that bring the warm heights of new full and empty segments to their neighbours' level
 NEW_SWEEPS = 10
@@ -154,24 +156,22 @@ RESTART_BUDGET = 4
 
 
 def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iterations, cones, order):
-    """The step's heights and fluxes, in place in ``h`` and ``flux``, by ``heights.interior_point``.
+    """The step's heights and fluxes, in place in ``h`` and ``flux``, by ``interior_point.interior_point``.
 
     ``cones`` (the slacks and duals a solve with the same constraints ended on, or empty)
     start the cones where they are given; ``order`` is the matrix order of these
     constraints (``interior_point`` makes it on first use).  A solve can stall on the mass
     balance with the slope bound and the friction gap met: from warm cones the
     complementarity is already small, so the rounding of ``F_s'``'s kinks is at once at
-    its narrowest and Newton's steps cycle across a kink.  The stress study found such
-    steps in thin and narrow containers (needles, a long box and a disc at n = 120, a
-    slender pyramid, a cone at gamma = 3, a sphere at fill 0.98), the mass balance stuck
-    at 0.007-1.5 cell volumes after 100 iterations.  A solve that stops short is
-    restarted from the same heights and fluxes with cones of its own, whose
-    complementarity starts large and narrows the rounding as the solve converges, with
-    ``RESTART_BUDGET`` times the iterations: on the 13 stalled steps captured (code of
-    1cda9a3) it converged in 7-137 iterations, in 12 of them within 100.  A solve that
-    started from cones of its own already goes on instead, from the best iterate it met.  Returns the
-    :class:`heights.HeightResult` (the iterations of both solves) and the cones the last
-    solve ended on.
+    its narrowest and Newton's steps cycle across a kink.  Such steps occur in thin and
+    narrow containers (needles, long boxes, thin discs, slender pyramids, steep cones,
+    nearly full spheres).  A solve that stops short is restarted from the same heights and
+    fluxes with cones of its own, whose complementarity starts large and narrows the
+    rounding as the solve converges, with ``RESTART_BUDGET`` times the iterations (such a
+    restart needs more iterations than a warm solve, rarely more than the normal budget).
+    A solve that started from cones of its own already goes on instead, from the best
+    iterate it met.  Returns the :class:`~granlab.solvers.reduced.interior_point.HeightResult`
+    (the iterations of both solves) and the cones the last solve ended on.
     """
     h_start, flux_start = h.copy(), flux.copy()
     out = np.zeros(5)
@@ -192,7 +192,7 @@ def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iteration
 
 
 class NewtonSolver:
-    """The reduced form of Eq. 14 on lab-frame columns, by an interior-point method (see the module docstring)."""
+    """The reduced form of Eq. 14: one free-surface height per lab-frame column segment, by an interior-point method."""
 
     name = "newton"
     Options = NewtonOptions
@@ -424,13 +424,12 @@ class NewtonSolver:
         start with no iteration), and since no segment's balance is off by the refill's
         threshold (10 tol_mass) none is refilled: the fill as it stands is the step's
         answer.  With ``tau = 0`` this is the exact condition (KKT: every ``F_s'`` zero,
-        slopes feasible, zero flux is the optimum iff such heights exist); on the pyramid
-        of issue 7 at n = 60 it holds on 41 of the 106 steps before the first avalanche, the
-        others held up by full columns at the walls whose top cell, of a small open volume,
-        stands above the neighbouring surface by 0.5 cell (the exact optimum moves a sliver
-        of it; the solver's answer on those steps was the unchanged fill as well).  Not
-        where a segment holds a void under material (the refill would settle it) or a
-        height leaves its window.
+        slopes feasible, zero flux is the optimum iff such heights exist).  ``tau > 0``
+        because the exact condition fails at full columns by the walls whose top cell, of
+        a small open volume, stands above the neighbouring surface by half a cell: the
+        exact optimum moves a sliver of it, below the refill's threshold, so the solver's
+        answer is the unchanged fill as well.  Not where a segment holds a void under
+        material (the refill would settle it) or a height leaves its window.
         """
         if model.size == 0 or model.unsettled.any():
             return None
@@ -457,7 +456,7 @@ class NewtonSolver:
         # refill every segment of a pocket that has one to refill: a segment's new material came from (or went
         # to) the others of its pocket, whose own change can be below the threshold; left as they were, their
         # share would be made (or lost) and the repair would have to find it room in the refilled cells, of
-        # which there is none where they all came out full or empty (the cone at n = 60, step 99)
+        # which there is none where they all came out full or empty
         pockets = int(label.max()) + 1
         refilled = np.zeros(pockets, dtype=bool)
         refilled[label[touched]] = True
