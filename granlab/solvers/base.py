@@ -2,8 +2,9 @@
 
 A solver is built once per run for a (grid, open fraction, angle of repose) and then
 called once per time step with the fill before the step and the up vector of the step.
-It returns the fill after the step, which must hold exactly the same material volume
-(mass is conserved by construction, not by correction), with the solver's effort.
+It returns the fill after the step, which must hold exactly the same material volume (to
+round-off, not to the solver's tolerance: alg2's new fill is ``c - div F``, newton refills
+each pocket of material with what it held), with the solver's effort.
 """
 
 from __future__ import annotations

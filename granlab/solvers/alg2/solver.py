@@ -2,10 +2,11 @@
 
 The paper's own method (Elperin & Vikhansky, Physica A 303 (2002); ``docs/physics.md``,
 section "The 3-D form (solver alg2)"): face fluxes per cell of the container grid, the
-continuity equation exact by construction.  The step is solved on the narrow band around the free surface (``narrow_band.py``), warm-started
-from the previous step's multipliers (the dual potential ``u`` shifted by ``r . (up_k -
-up_{k-1})`` so it stays consistent with the turned gravity), and stopped on measured
-optimality:
+continuity equation exact by construction.  The step is solved on the narrow band around
+the free surface (``narrow_band``; the band doubles in width and the step is solved again
+when material moves at its edge), warm-started from the previous step's multipliers (the
+dual potential ``u`` shifted by ``r . (up_k - up_{k-1})`` so it stays consistent with the
+turned gravity), and stopped on measured optimality:
 
 * primal feasibility: the new fill ``c - div F`` lies in [0, open fraction] (``tol_primal``,
   in cell volumes);
@@ -19,8 +20,11 @@ optimality:
   the friction set, ``sum sigma(F) - <D u, F>`` per unit flux (``tol_gap``, slope units).
 
 Before iterating, the candidate "nothing moves" (F = 0) is tested with the same measures
-against the warm-started potential; when it passes, the step costs no iteration, which is
-what makes a state with every slope below the angle of repose stay exactly still.
+against the warm-started potential (right for a surface at rest in the lab) and against
+the potential of a plane through the material's surface (right for a surface at rest in
+the container, before the first avalanche); when one passes, the step costs no
+iteration, which is what makes a state with every slope below the angle of repose stay
+exactly still.  Otherwise the iteration starts from the better of the two.
 
 Mass is conserved by construction: the new fill is ``c - div F``.  The box violation that a
 finite tolerance leaves (at most ``tol_primal``) is removed by moving that material among

@@ -102,12 +102,12 @@ def band_cholesky(L, P, first, inv):
     with vectorised dot products rather than scalar updates, and inside the compiled
     iteration rather than LAPACK's ``dpbtrf`` called from Python: faster than both at the
     reduced form's sizes (thousands of unknowns, a band of tens), and single-threaded
-    (threads do not pay on a factor this small: LAPACK's own made it slower).  The diagonal tiles are
-    factored and the others divided by them in local copies, column by column, so that each
-    column's sums run along the tile's eight rows at once (row by row each sum waits on the
-    last); the factor is bitwise the same either way.  The timings behind these choices are
-    in ``docs/numerics-details.md`` (section "Design history").  Returns False if the
-    matrix is not positive definite.
+    (threads do not pay on a factor this small: LAPACK's own made it slower).  The
+    diagonal tiles are factored and the others divided by them in local copies, column by
+    column, so that each column's sums run along the tile's eight rows at once (row by row
+    each sum waits on the last); the factor is bitwise the same either way.  The timings
+    behind these choices are in ``docs/numerics-details.md`` (section "Design history").
+    Returns False if the matrix is not positive definite.
     """
     NB = L.shape[0] // TILE
     X = np.empty((TILE, TILE))

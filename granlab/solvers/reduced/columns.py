@@ -1,9 +1,9 @@
 """Columns along gravity: the container-frame cells seen as vertical segments of a lab-frame lattice.
 
 The reduced form of the paper's Eq. 14 (``docs/physics.md``, section "The reduced form
-(solver newton)") lives on the segments of vertical lines
-inside the container.  Here a step's lines form a square lattice of spacing ``h`` (the 3-D
-grid's) in the plane perpendicular to gravity, fixed in the lab frame: its axes are carried
+(solver newton)") lives on the segments of vertical lines inside the container.  Here a
+step's lines form a square lattice of spacing ``h`` (the 3-D grid's) in the plane
+perpendicular to gravity, fixed in the lab frame: its axes are carried
 from step to step by parallel transport along the path of ``up``, which for a rotation
 about a fixed horizontal axis keeps them fixed in the lab.  All lengths here are in cells.
 
@@ -19,11 +19,11 @@ segment: they may overlap or leave gaps, and the volume below a height is nondec
 through the segment, flat in a gap (where the interior-point method gives a height the
 curvature that carries it out, ``interior_point._linearise``).  Unit intervals rather than
 intervals from midpoint to midpoint between a column's cells, which tile the segment but
-make each cell's fill depend on its neighbours in the column and roughen the surface
-(``_cell_intervals``).  A cell the container cuts to less than
-``wall_section`` of its volume has that volume concentrated about its centre height
-instead (``_cell_intervals``): spread over the whole slab, such a sliver leaves its
-segment's balance all but flat, where the interior-point method stalls.
+make each cell's fill depend on its neighbours in the column and roughen the surface.  A
+cell the container cuts to less than ``wall_section`` of its volume has that volume
+concentrated about its centre height instead: spread over the whole slab, such a sliver
+leaves its segment's balance all but flat, where the interior-point method stalls (both
+in ``_cell_intervals``).
 
 The material of a column, and the volume below any height, are sums over its cells, so
 refilling a column to the height the step finds conserves its material exactly, and a
@@ -325,10 +325,10 @@ def _cell_intervals(zeta, first, end, lo, width, cell, vol, wall_section):
     ``wall_section``: over a unit interval such a sliver (a corner of a cell the container
     cuts) made ``F_s`` all but flat while its segment's balance was off by about the
     sliver's volume, which the interior-point method could settle only through a cone it
-    held away from its bound, and it stalled there.  Where in
-    its slab a cut cell's open part lies is not known to the columns either way; a gap of
-    zero cross-section is what the interior-point method's gap curvature handles.  With
-    ``wall_section = 0`` every cell keeps its unit interval.
+    held away from its bound, and it stalled there.  Where in its slab a cut cell's open
+    part lies is not known to the columns either way; a gap of zero cross-section is what
+    the interior-point method's gap curvature handles.  With ``wall_section = 0`` every
+    cell keeps its unit interval.
     """
     for k in range(first, end):
         w = 1.0
