@@ -55,25 +55,61 @@ class SpeciesError(ValueError):
     """Species asked of a solver that cannot carry them."""
 
 
-def require_newton(solver) -> None:
-    """Raise :class:`SpeciesError` unless ``solver`` reports its refills (``last_transport``): the reduced form."""
-    if not (hasattr(solver, "last_transport") and hasattr(solver, "cells")):
-        name = getattr(solver, "name", type(solver).__name__)
-        raise SpeciesError(f"species need solver newton (the reduced form); this run's solver is {name!r}")
+class ColumnTransport:
+    """The species' transport for a ``newton`` solver: its open cells and the move of each refill (the rule above)."""
+
+    def __init__(self, solver):
+        self.solver = solver
+        #: the solver's open cells (flat grid indices): the species field's cells
+        self.index = solver.cells.index
+
+    def advance(self, fill: np.ndarray, volume: np.ndarray, unreached: np.ndarray) -> float | None:
+        """Move the species with the solver's last step (new fill ``fill``, z, y, x); None if it refilled nothing."""
+        last = self.solver.last_transport
+        if last is None:
+            return None
+        model, nbr, flux, touched, h = last
+        new_open = np.ascontiguousarray(fill.ravel()[self.index], dtype=float)
+        return carry(model, nbr, flux, touched, h, new_open, volume, unreached)
+
+
+def _cell_transport(solver):
+    from .cell_transport import CellTransport
+
+    return CellTransport(solver)
+
+
+#: solver name -> the species' transport of its steps
+TRANSPORTS = {"newton": ColumnTransport, "alg2": _cell_transport}
+
+
+def transport_for(solver):
+    """The species' transport of ``solver``'s steps, chosen by the solver (``auto`` builds one of the two).
+
+    ``newton``: the reduced form's column rule (this module); ``alg2``: the upwind rule on
+    its 3-D face fluxes (:mod:`granlab.cell_transport`).  Any other solver raises
+    :class:`SpeciesError`.
+    """
+    name = getattr(solver, "name", type(solver).__name__)
+    make = TRANSPORTS.get(name)
+    if make is None or not hasattr(solver, "last_transport"):
+        raise SpeciesError(f"species need solver newton or alg2 (or auto, which builds one of them); "
+                           f"this run's solver is {name!r}")
+    return make(solver)
 
 
 class SpeciesField:
-    """The species' volumes on a newton solver's open cells, moved along by each step's refill.
+    """The species' volumes on a solver's open cells, moved along by each step (``transport_for``).
 
     ``volume`` (count, n_open): cell volumes of each species in each open cell (order of
-    ``solver.cells.index``); ``unreached`` (n_open,): the volume of each cell's material that
-    no step has moved.
+    ``index``, the transport's open cells); ``unreached`` (n_open,): the volume of each
+    cell's material that no step has moved.
     """
 
     def __init__(self, solver, volume: np.ndarray):
-        require_newton(solver)
         self.solver = solver
-        self.index = solver.cells.index
+        self.transport = transport_for(solver)
+        self.index = self.transport.index
         self.volume = np.ascontiguousarray(volume, dtype=float)
         self.unreached = self.volume.sum(axis=0)
         self.pooled = 0.0  # what the last step routed through the pools (cell volumes; see ``carry``)
@@ -83,8 +119,7 @@ class SpeciesField:
         """The pattern's species over the fill ``fill`` (z, y, x) of ``solver``'s grid."""
         from .species import initial_volumes
 
-        require_newton(solver)
-        index = solver.cells.index
+        index = transport_for(solver).index
         x, y, z = grid.centres()
         shape = fill.shape
         points = np.stack([np.broadcast_to(a, shape).ravel()[index] for a in (x, y, z)])
@@ -93,14 +128,12 @@ class SpeciesField:
     def advance(self, fill: np.ndarray) -> bool:
         """Move the species with the solver's last step, whose new fill (z, y, x) is ``fill``.
 
-        Returns whether anything changed (False, at no cost, after a step that refilled nothing).
+        Returns whether anything changed (False, at no cost, after a step that moved nothing).
         """
-        last = self.solver.last_transport
-        if last is None:
+        pooled = self.transport.advance(fill, self.volume, self.unreached)
+        if pooled is None:
             return False
-        model, nbr, flux, touched, h = last
-        new_open = np.ascontiguousarray(fill.ravel()[self.index], dtype=float)
-        self.pooled = carry(model, nbr, flux, touched, h, new_open, self.volume, self.unreached)
+        self.pooled = pooled
         return True
 
     def concentration(self, fill_open: np.ndarray) -> np.ndarray:

@@ -133,6 +133,9 @@ class Alg2Solver:
         self._F = np.zeros((G, size, 3))
         self._up = None
         self._rho = None  # penalty carried from step to step when adapted
+        #: what the last step moved, for the species (granlab.cell_transport): (band cells, forward table, F,
+        #: grouping signs, band fill before the step, heights along up), or None when it moved nothing
+        self.last_transport = None
 
     # -- warm start -------------------------------------------------------------------
     def _initial_potential(self, fill, up):
@@ -179,6 +182,7 @@ class Alg2Solver:
     def _solve_band(self, fill, up, band):
         o = self.options
         cells = band.cells
+        self.last_transport = None
         if band.size == 0:  # no free surface (a full or an empty container): nothing can move
             return StepResult(fill.copy(), 0, 0.0, 0.0, 0.0), 0, False
         fwd, bwd = band.forward, band.backward
@@ -276,6 +280,7 @@ class Alg2Solver:
         new_fill.ravel()[cells] = c_new
         self._store(cells, u, w, lam, p, F)
         self._rho = rho_p
+        self.last_transport = (cells, fwd, F, sgn, c, band.position @ up)
         shell_moved = bool(np.any(np.abs(c_new - c)[band.shell] > 10 * o.tol_primal))
         result = StepResult(
             new_fill, iterations, residual, measures["dissipation"], measures["moved"], converged
