@@ -1,4 +1,9 @@
-"""Moving the species with a step of the reduced form (solver ``newton``).
+"""Moving the species with a step of the reduced form (solver ``newton``); the species field of a run.
+
+**Which transport.**  :class:`SpeciesField` holds the species' volumes on a solver's open
+cells and moves them with each step by the solver's own rule (:func:`transport_for`): the
+column rule below for ``newton``, the upwind rule on the 3-D face fluxes for ``alg2``
+(:mod:`granlab.cell_transport`); ``auto`` builds one of the two.
 
 **The rule.**  A step of Eq. 14 moves material only in a layer of zero thickness at the
 free surface: a column segment the step refills changes only in the cells near its

@@ -121,8 +121,28 @@ def test_a_plugin_adds_a_pattern():
         scene_from_dict({**DRUM, "species": {"kind": "stripes"}})
 
 
-def test_species_need_solver_newton():
+def test_species_need_a_solver_that_reports_its_transport():
+    """newton and alg2 (and auto, which builds one of them) carry species; a plugin's solver is refused in one line."""
+    from granlab.plugins import SolverKind, registered
     from granlab.simulation import run_scene
 
-    with pytest.raises(SceneError, match="species need solver newton"):
-        run_scene({**DRUM, "solver": {"kind": "alg2"}, "species": {}})
+    ds = run_scene({**DRUM, "solver": {"kind": "alg2"}, "species": {}})
+    volume = ds.species_volume.values
+    assert np.abs(volume - volume[0]).max() <= 1e-11 * volume[0].sum()
+
+    class Lazy:
+        """Moves nothing (a test solver)."""
+
+        name = "lazy"
+
+        def __init__(self, grid, open_frac, gamma, *, container=None):
+            pass
+
+    class LazyPlugin:
+        @granlab.hookimpl
+        def granlab_solvers(self):
+            return [SolverKind(name="lazy", loader=lambda: Lazy)]
+
+    with registered(LazyPlugin(), "lazy_plugin"):
+        with pytest.raises(SceneError, match="species need solver newton or alg2"):
+            run_scene({**DRUM, "solver": {"kind": "lazy"}, "species": {}})

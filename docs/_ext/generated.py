@@ -14,7 +14,7 @@ from pathlib import Path
 #: the modules of the API reference, in the order of the pipeline (scene -> run -> store -> study -> report)
 API_MODULES = [
     "granlab.scene", "granlab.geometry", "granlab.containers", "granlab.mesh", "granlab.schedules",
-    "granlab.simulation", "granlab.species", "granlab.transport", "granlab.mixing", "granlab.dataset", "granlab.store", "granlab.study", "granlab.results",
+    "granlab.simulation", "granlab.species", "granlab.transport", "granlab.cell_transport", "granlab.mixing", "granlab.dataset", "granlab.store", "granlab.study", "granlab.results",
     "granlab.diagnostics", "granlab.surface", "granlab.report", "granlab.render", "granlab.export",
     "granlab.verification", "granlab.accuracy", "granlab.bench", "granlab.stress", "granlab.plugins",
     "granlab.hookspecs", "granlab.testing", "granlab.solvers", "granlab.solvers.newton",

@@ -1,0 +1,208 @@
+"""The species carried by alg2's steps (granlab.cell_transport): exact by construction, checked every step.
+
+The tolerances are those of tests/test_mixing_transport.py (``check_exact``): a species'
+volume drifts by round-off (below 1e-11 of the material), a cell's species sum to its fill
+to a few ulp, what goes through the pool is round-off or the box repair's exchange
+between parts of the band the faces do not connect (below 1e-12 of the material).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections import defaultdict
+
+import numpy as np
+import pytest
+
+from granlab.cell_transport import CellTransport, carry_cells, face_flows, face_flows_numpy
+from granlab.scene import scene_from_dict
+from granlab.simulation import build_run
+from granlab.transport import ColumnTransport, SpeciesError, SpeciesField, balanced_flows, downhill_order, transport_for
+from test_mixing_transport import check_exact, drum, steps
+
+
+def alg2(d):
+    return {**d, "solver": {"kind": "alg2"}}
+
+
+def flowing_step(d, skip=1):
+    """The ``skip``-th step of scene ``d`` that moved material: (run, field, old fill, new fill, volumes before)."""
+    for run, field, k, old, new, before, changed in steps(d):
+        if changed:
+            skip -= 1
+            if skip == 0:
+                return run, field, old, new, before
+    raise AssertionError("no step moved material")
+
+
+def alg2_scene(kind, n, revolutions):
+    """The alg2 scenes of the exactness checks: a drum (halves), a sphere about a tilted axis (octants), a pyramid
+    about a diagonal of its base (3 layers)."""
+    if kind == "drum":
+        return alg2(drum(fill=0.5, n=n, spr=40, revolutions=revolutions))
+    container = {"sphere": {"kind": "sphere", "radius": 0.5}, "pyramid": {"kind": "pyramid", "base": 1.0, "height": 1.0}}
+    species = {"sphere": {"kind": "octants"}, "pyramid": {"kind": "layers", "layers": 3}}
+    axis = {"sphere": [1, 2, 1], "pyramid": [1, 1, 0]}
+    return {"container": container[kind], "material": {"fill": {"sphere": 0.5, "pyramid": 0.3}[kind]}, "grid": {"n": n},
+            "solver": {"kind": "alg2"}, "species": species[kind],
+            "rotation": {"axis": axis[kind], "steps_per_revolution": 24, "revolutions": revolutions}}
+
+
+@pytest.mark.parametrize("kind, flowing", [("drum", 10), ("sphere", 5), ("pyramid", 3)])
+def test_alg2_species_are_exact_every_step(kind, flowing):
+    seen, field, run = check_exact(alg2_scene(kind, 12, 0.5))
+    assert seen >= flowing  # the check saw the flow
+    assert isinstance(field.transport, CellTransport)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["drum", "sphere", "pyramid"])
+def test_alg2_species_are_exact_every_step_for_a_revolution(kind):
+    seen, field, run = check_exact(alg2_scene(kind, 16, 1.0))
+    assert seen > 10
+
+
+def test_a_rigid_alg2_step_reports_nothing_and_costs_nothing():
+    rigid = 0
+    for run, field, k, old, new, before, changed in steps(alg2(drum(fill=0.5, n=12, spr=40, revolutions=0.1))):
+        if run.solver.last_transport is None:
+            rigid += 1
+            assert not changed and np.array_equal(field.volume, before) and np.array_equal(old, new)
+    assert rigid >= 2  # the first steps turn the settled material rigidly
+
+
+def test_face_flows_match_the_numpy_version_and_the_solvers_divergence():
+    run, field, old, new, before = flowing_step(alg2(drum(fill=0.5, n=12, spr=40, revolutions=0.3)), skip=2)
+    cells, forward, F, signs, c, height = run.solver.last_transport
+    fast = face_flows(F, forward, signs)
+    slow = face_flows_numpy(F, forward, signs)
+    assert np.array_equal(fast[0], slow[0]) and np.array_equal(fast[1], slow[1])
+    scale = float(np.abs(F).max())
+    assert np.abs(fast[2] - slow[2]).max() <= 1e-14 * scale and np.abs(fast[3] - slow[3]).max() <= 1e-14 * scale
+    # flow > 0 runs from a to b: each band cell's change is minus its net outflow, up to the box repair (10 tol_primal)
+    a, b, flow, size = fast
+    S = cells.size
+    outflow = np.bincount(a, flow, minlength=S) - np.bincount(b, flow, minlength=S)
+    change = new.ravel()[cells] - c
+    assert np.abs(change + outflow).max() <= 10 * run.solver.options.tol_primal
+    assert np.abs(change).max() > 0.3  # material did move
+
+
+def reference_carry(local, old, new_open, a, b, flow, order, volume):
+    """The module's rule cell by cell in plain Python: erosion at the start composition, transit mixed, laid, passed on."""
+    count = volume.shape[0]
+    out = defaultdict(list)
+    for e in range(a.size):
+        if flow[e] != 0.0:
+            u, v = (a[e], b[e]) if flow[e] > 0 else (b[e], a[e])
+            out[u].append((v, abs(flow[e])))
+    transit = defaultdict(lambda: np.zeros(count))
+    result = volume.copy()
+    for s in order:
+        j, f = local[s], old[s]
+        g = new_open[j]
+        mix = transit[s] + (volume[:, j] * (f - g) / f if g < f else 0.0)
+        total = mix.sum()
+        lay = max(g - f, 0.0)
+        laid = mix * min(lay / total, 1.0) if total > 0 else np.zeros(count)
+        rest = mix - laid
+        weights = sum(w for _, w in out[s])
+        for v, w in out[s]:
+            transit[v] = transit[v] + rest * (w / weights)
+        if g < f:
+            result[:, j] = volume[:, j] * (g / f)
+        elif g > f:
+            result[:, j] = volume[:, j] + laid
+    return result
+
+
+def test_the_sweep_matches_a_plain_python_reference():
+    run, field, old, new, before = flowing_step(alg2(drum(fill=0.5, n=12, spr=40, revolutions=0.3)), skip=3)
+    cells, forward, F, signs, c, height = run.solver.last_transport
+    local = np.searchsorted(field.index, cells)
+    new_open = new.ravel()[field.index]
+    a, b, flow, size = face_flows(F, forward, signs)
+    balanced = balanced_flows(a, b, flow, size, new_open[local] - c, cells.size)
+    order = downhill_order(np.lexsort((np.arange(cells.size), -height)), a, b, balanced, cells.size)
+    pos = np.empty(cells.size, np.int64)
+    pos[order] = np.arange(cells.size)
+    downstream = np.where(balanced > 0, pos[b] > pos[a], pos[a] > pos[b])
+    assert downstream[balanced != 0].all()  # every flow runs down the order
+    expected = reference_carry(local, c, new_open, a, b, balanced, order, before)
+    volume = before.copy()
+    unreached = before.sum(axis=0)
+    pooled = carry_cells(local, c, new_open, a, b, flow, size, height, volume, unreached)
+    assert pooled <= 1e-12 * new_open.sum()
+    assert np.abs(volume - expected).max() <= 1e-12
+    assert np.array_equal(volume, field.volume)  # the field's own step did the same
+
+
+def test_the_one_pass_donor_cell_would_leave_the_bounds():
+    """Why the sweep: with start-of-step compositions for all of a cell's outflow, through-flow drives species
+    negative (an avalanche step carries more through a surface cell than it holds; the flux even crosses empty cells,
+    which have no composition to give)."""
+    run, field, old, new, before = flowing_step(alg2(drum(fill=0.5, n=12, spr=40, revolutions=0.3)), skip=3)
+    cells, forward, F, signs, c, height = run.solver.last_transport
+    local = np.searchsorted(field.index, cells)
+    new_open = new.ravel()[field.index]
+    a, b, flow, size = face_flows(F, forward, signs)
+    flow = balanced_flows(a, b, flow, size, new_open[local] - c, cells.size)
+    comp = np.where(c > 0, before[:, local] / np.where(c > 0, c, 1.0), 0.0)
+    donor = np.where(flow > 0, a, b)
+    taker = np.where(flow > 0, b, a)
+    moved = comp[:, donor] * np.abs(flow)
+    one_pass = before[:, local].copy()
+    for i in range(one_pass.shape[0]):
+        one_pass[i] += np.bincount(taker, moved[i], minlength=cells.size) - np.bincount(donor, moved[i], minlength=cells.size)
+    assert one_pass.min() < -0.05
+    assert field.volume.min() >= 0.0
+
+
+def test_the_transport_follows_the_solver():
+    newton = build_run(scene_from_dict(drum(n=8)))
+    assert isinstance(transport_for(newton.solver), ColumnTransport)
+    assert isinstance(transport_for(build_run(scene_from_dict(alg2(drum(n=8)))).solver), CellTransport)
+
+    class Lazy:
+        name = "lazy"
+
+    with pytest.raises(SpeciesError, match="species need solver newton or alg2"):
+        SpeciesField(Lazy(), np.zeros((2, 3)))
+
+
+def test_auto_running_alg2_carries_the_species(monkeypatch):
+    """Where the reduced form refuses the scene, ``auto`` builds alg2, and the species go with it."""
+    from granlab.simulation import run_scene
+    from granlab.solvers import auto
+    from granlab.solvers.newton import ReducedFormLimit
+
+    def refuse(*args, **kwargs):
+        raise ReducedFormLimit("walls thinner than 3 cells (a test's refusal)")
+
+    monkeypatch.setattr(auto, "NewtonSolver", refuse)
+    d = {**drum(fill=0.5, n=10, spr=24, revolutions=0.5), "solver": {"kind": "auto"}, "output": {"every": 100}}
+    with pytest.warns(RuntimeWarning, match="running alg2 instead"):
+        ds = run_scene(d)
+    volume = ds.species_volume.values
+    assert np.abs(volume - volume[0]).max() <= 1e-11 * volume[0].sum()
+    assert ds.segregation_intensity.values[-1] < 1.0  # the flow mixed something
+
+
+def test_alg2_and_newton_mix_the_drum_alike():
+    """The drum (fill 0.5, halves, n = 12, 40 steps a revolution) after half a revolution: both solvers move the same
+    volume a step (eroded volume per flowing step 78.6 cell volumes with either at n = 16), so both curves fall from
+    1; they differ by their transports' numerical diffusion, alg2's flowing layer being about two cells thick in 3-D
+    where newton's runs between columns: measured I = 0.964 (newton) and 0.916 (alg2), a gap of 0.05 that stays at
+    0.06-0.08 at n = 12-24 after a revolution (reports/mixing_alg2).  Allowed: a gap of 0.1, alg2 not the slower."""
+    from granlab.simulation import run_scene
+
+    curves = {}
+    for solver in ("newton", "alg2"):
+        d = {**drum(fill=0.5, n=12, spr=40, revolutions=0.5), "solver": {"kind": solver}, "output": {"every": 100}}
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # alg2 stopping short of a tolerance on a step
+            curves[solver] = run_scene(d).segregation_intensity.values
+    newton, cells = curves["newton"][-1], curves["alg2"][-1]
+    assert newton < 0.99 and cells < 0.99  # both mixed something
+    assert abs(cells - newton) <= 0.1 and cells <= newton + 0.01, (newton, cells)
