@@ -35,16 +35,19 @@ there is a choice, a loop of flows opened by cancelling its circulation:
   keeps ``D`` of that mixture, and the rest leaves through its outflow faces in proportion to
   their flows (upwind: what crosses a face is the upwind cell's mixture).
 
-A cell's outflow can exceed its own content (through-flow: an avalanche step carries
-several cell volumes through a surface cell): the one-pass donor cell with start-of-step
-compositions would then drive species negative, and this rule never does: what leaves a
-cell is at most what it received plus what it gave up.  Every species' change is a sum of
-exchanges between cells and the pool, so each species' volume is conserved to round-off;
-what the sweep cannot route (material left at a cell with no outflow face, a cell
-short of material to lay down, both the repair's cross-band exchange or round-off) goes
+**Why a sweep.**  A cell's outflow can exceed its own content (through-flow: an avalanche
+step carries more through a surface cell than it holds, and the flux even crosses empty
+cells), so the one-pass donor cell, every face's flux with its donor's start-of-step
+composition, drives species negative.  Under this rule what leaves a cell is at most what
+it received plus what it gave up, so no species goes negative and no limiter is needed.
+
+**Exact by construction.**  Every species' change is a sum of exchanges between cells and
+the pool, so each species' volume is conserved to round-off.  What the sweep cannot route
+(material left at a cell with no outflow face, or a cell short of what it lays down:
+round-off, or the repair's exchange between parts of the band no face connects) goes
 through one pool for the band and is laid down where it was lacking
-(``SpeciesField.pooled``).  Each changed cell's species are made non-negative and to sum to
-its new fill; a cell whose fill the step leaves as it was keeps its species bit for bit
+(``SpeciesField.pooled``).  Each changed cell's species are made non-negative and to sum
+to its new fill; a cell whose fill the step leaves as it was keeps its species bit for bit
 (whatever flows through it), and a step with ``last_transport is None`` costs nothing.
 
 The sweep is the reduced form's (``granlab.transport``) with every band cell a segment of

@@ -84,6 +84,33 @@ def run(d):
     return out
 
 
+def flow_below_surface(d):
+    """The share of alg2's face flow (sum of |net face flow| over the steps) through faces between full cells."""
+    from scipy import ndimage
+
+    from granlab.cell_transport import face_flows
+
+    scene = scene_from_dict(d)
+    r = build_run(scene)
+    fill = r.initial_fill.copy()
+    below = total = 0.0
+    for k in range(1, scene.n_steps + 1):
+        up = np.asarray(scene.schedule.up(2 * math.pi * k / scene.steps_per_revolution), dtype=float)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            result = r.solver.step(fill, up)
+        if r.solver.last_transport is not None:
+            cells, forward, F, signs, old, height = r.solver.last_transport
+            a, b, flow, size = face_flows(F, forward, signs)
+            full = (fill >= r.open_frac - 1e-9) & (r.open_frac > 0)
+            depth = ndimage.distance_transform_cdt(full, metric="chessboard").ravel()[cells]
+            deep = np.minimum(depth[a], depth[b]) >= 1
+            below += float(np.abs(flow[deep]).sum())
+            total += float(np.abs(flow).sum())
+        fill = result.fill
+    return below / total
+
+
 def main():
     run(drum(12, "alg2", 0.25))  # compile
     run(drum(12, "newton", 0.25))
@@ -100,6 +127,9 @@ def main():
         print(f"| {name} | {o['flowing']} | {o['drift']:.1e} | {o['sum']:.1e} | {o['low']:.1e} | {o['pooled']:.1e} "
               f"| {1e3 * o['solver'] / fl:.1f} | {1e3 * o['species'] / fl:.2f} | {o['species'] / max(o['solver'], 1e-12):.4f} |")
         sys.stdout.flush()
+    share = flow_below_surface(drum(16, "alg2", 0.5))
+    print(f"\nThe drum at n = 16, its first half revolution with alg2: {100 * share:.0f} % of the face flow "
+          "(sum of |net flow| over the faces and steps) runs between two full cells.")
     for n in (16, 24):
         print(f"\n## The drum at n = {n}: alg2 against newton\n")
         print("Drum, fill 0.5, halves split by the vertical plane through the axis, 40 steps a revolution. "

@@ -190,19 +190,27 @@ def test_auto_running_alg2_carries_the_species(monkeypatch):
 
 
 def test_alg2_and_newton_mix_the_drum_alike():
-    """The drum (fill 0.5, halves, n = 12, 40 steps a revolution) after half a revolution: both solvers move the same
-    volume a step (eroded volume per flowing step 78.6 cell volumes with either at n = 16), so both curves fall from
-    1; they differ by their transports' numerical diffusion, alg2's flowing layer being about two cells thick in 3-D
-    where newton's runs between columns: measured I = 0.964 (newton) and 0.916 (alg2), a gap of 0.05 that stays at
-    0.06-0.08 at n = 12-24 after a revolution (reports/mixing_alg2).  Allowed: a gap of 0.1, alg2 not the slower."""
+    """The drum (fill 0.5, halves, n = 12, 40 steps a revolution) over half a revolution, with either solver.
+
+    The flow's reach agrees: the unreached volume depends only on which cells lose material, and both solvers move
+    the same material (measured unreached fractions, newton and alg2: 0.6942 and 0.6946 after a quarter revolution,
+    0.1942 and 0.1946 after half); allowed: 0.01 of the material, about a third of a cell layer of the surface at
+    n = 12.  The intensity of segregation differs by the transports' numerical diffusion, alg2's flux running in all
+    three directions and partly below the surface where newton's runs between columns (measured after half a revolution: 0.966 and
+    0.958; gaps up to 0.08 within a revolution at n = 12-24, reports/mixing_alg2); allowed: 0.1, alg2 not the slower
+    to mix."""
     from granlab.simulation import run_scene
 
-    curves = {}
+    runs = {}
     for solver in ("newton", "alg2"):
         d = {**drum(fill=0.5, n=12, spr=40, revolutions=0.5), "solver": {"kind": solver}, "output": {"every": 100}}
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # alg2 stopping short of a tolerance on a step
-            curves[solver] = run_scene(d).segregation_intensity.values
-    newton, cells = curves["newton"][-1], curves["alg2"][-1]
+            runs[solver] = run_scene(d)
+    material = {k: float(ds.species_volume.values[0].sum()) for k, ds in runs.items()}
+    for step in (10, 20):
+        reach = {k: float(ds.unreached_volume.values[step]) / material[k] for k, ds in runs.items()}
+        assert 0.05 < reach["newton"] < 0.95 and abs(reach["alg2"] - reach["newton"]) <= 0.01, (step, reach)
+    newton, cells = (float(runs[k].segregation_intensity.values[-1]) for k in ("newton", "alg2"))
     assert newton < 0.99 and cells < 0.99  # both mixed something
     assert abs(cells - newton) <= 0.1 and cells <= newton + 0.01, (newton, cells)
