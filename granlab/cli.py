@@ -354,9 +354,9 @@ def _study_report(study, store, args) -> int:
     if study.report in ("bench", "stress"):  # [study] report: granlab.bench / granlab.stress
         return _write_bench(study, store, study.report, None)
     try:
-        from .report import write_report
+        from .reports.standard import write_report
     except ModuleNotFoundError as e:
-        if e.name != f"{__package__}.report":
+        if e.name != f"{__package__}.reports.standard":
             raise
         return 0
     except ImportError:  # granlab.report exists but has no write_report (yet)
@@ -425,7 +425,7 @@ def _stored_study(args):
 
 
 def _report(args) -> int:
-    from .report import ReportError, write_report
+    from .reports.standard import ReportError, write_report
 
     found = _stored_study(args)
     if found is None:
@@ -513,17 +513,17 @@ def _bench(args) -> int:
 
 def _write_bench(study, store, kind: str, out_dir) -> int:
     """Write the bench or stress report of ``study``; one line per run measured, then where it is."""
-    from .bench import BenchError
+    from .reports.bench import BenchError
 
     say = lambda line: print("  " + line, flush=True)  # noqa: E731
     try:
         if kind == "bench":
-            from .bench import write_bench_report
+            from .reports.bench import write_bench_report
 
             out = write_bench_report(study, store, out_dir, progress=say)
             status = 0
         else:
-            from .stress import write_stress_report
+            from .reports.stress import write_stress_report
 
             out, counts = write_stress_report(study, store, out_dir, progress=say)
             for name, scene, why in counts["failures"]:

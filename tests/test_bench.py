@@ -1,4 +1,4 @@
-"""Work-precision reports (granlab.bench, granlab bench) and the sweep forms the bench and stress studies use."""
+"""Work-precision reports (granlab.reports.bench, granlab bench) and the sweep forms the bench and stress studies use."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import textwrap
 import pytest
 
 from conftest import run_cli
-from granlab.bench import configurations, mark_pareto, pareto
+from granlab.reports.bench import configurations, mark_pareto, pareto
 from granlab.study import StudyError, load_study
 
 TINY_BENCH = textwrap.dedent("""\

@@ -147,7 +147,7 @@ normal = [1.0, 0.0, 0.0]
 @pytest.mark.parametrize("pictures", [False, pytest.param(True, marks=pytest.mark.slow)])
 def test_report_draws_the_mixing_of_every_run(tmp_path, pictures):
     from granlab.render import rendering_available
-    from granlab.report import write_report
+    from granlab.reports.standard import write_report
     from granlab.store import Store
     from granlab.study import load_study, run_study
 

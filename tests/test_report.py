@@ -20,7 +20,7 @@ import pytest
 
 from granlab import diagnostics as D
 from granlab import render
-from granlab.report import ReportError, write_report
+from granlab.reports.standard import ReportError, write_report
 
 from conftest import run_cli
 from synthetic import fill_below, run_dataset
@@ -293,7 +293,7 @@ def test_header_shows_the_settings_the_runs_used(regression_report):
 
 def test_step_time_leaves_compilation_out():
     """Two compiling steps of 5 s among 0.01 s steps: the median is a step's time, the mean is not."""
-    from granlab.report import SWEEP_COLUMNS, step_seconds
+    from granlab.reports.standard import SWEEP_COLUMNS, step_seconds
 
     f = fill_below(lambda x, y: 0.0 * x, n=8)
     ds = run_dataset([f] * 25, list(range(25)), 24, n=8)
@@ -306,8 +306,8 @@ def test_step_time_leaves_compilation_out():
 
 
 def test_sweep_plot_labels_have_units():
-    from granlab import plots
-    from granlab.report import SWEEP_COLUMNS
+    from granlab.reports import plots
+    from granlab.reports.standard import SWEEP_COLUMNS
 
     assert set(SWEEP_COLUMNS) <= set(plots.SWEEP_LABELS)
     assert plots.SWEEP_LABELS["step_seconds"] == ("wall time a step, median (ms)", 1e3)

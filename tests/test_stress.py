@@ -1,4 +1,4 @@
-"""The stress measures (granlab.stress) on known fields, and the stress study's smoke subset in the default suite.
+"""The stress measures (granlab.reports.stress) on known fields, and the stress study's smoke subset in the default suite.
 
 The smoke subset (studies/stress_smoke.toml: 10 scenes at the extremes, tiny grids, alg2)
 runs here in about 30 s; the full study (studies/stress.toml, 120 scenes, 20 revolutions)
@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from conftest import run_cli
-from granlab import stress
+from granlab.reports import stress
 from test_accuracy import plane_run, scene_of, tilted
 
 STUDIES = Path(__file__).resolve().parent.parent / "studies"

@@ -319,14 +319,14 @@ def test_failed_run_is_recorded_and_the_study_goes_on(tmp_path):
 
 def test_report_stage_is_called_unless_no_report(tmp_path, monkeypatch):
     calls = []
-    fake = types.ModuleType("granlab.report")
+    fake = types.ModuleType("granlab.reports.standard")
 
     def write_report(study, store, out_dir=None):
         calls.append((study.name, store.path, out_dir))
         return tmp_path / "report.html"
 
     fake.write_report = write_report
-    monkeypatch.setitem(sys.modules, "granlab.report", fake)
+    monkeypatch.setitem(sys.modules, "granlab.reports.standard", fake)
     path = write(tmp_path, BASE)
     args = ["study", str(path), "--store", str(tmp_path / "s"), "-q"]
     status, out, _ = run_cli(args)

@@ -11,7 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from granlab import render, webview
+from granlab import render
+from granlab.reports import webview
 from granlab.schedules import rotation_matrix
 
 from synthetic import fill_below, run_dataset

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from .diagnostics import TWO_PI, RunDiagnostics
+from ..diagnostics import TWO_PI, RunDiagnostics
 
 DPI = 100
 

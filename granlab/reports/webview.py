@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import diagnostics as D
+from .. import diagnostics as D
 
 #: the plotly bundle's name in the report folder
 PLOTLY_JS = "plotly.min.js"
@@ -164,7 +164,7 @@ def run_figure(pics, indices, phase_start: float, limit: float | None = None) ->
 
 
 def _view_direction(axis) -> np.ndarray:
-    from .render import view_direction
+    from ..render import view_direction
 
     return view_direction(axis)
 

@@ -57,7 +57,7 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
-from . import __version__
+from .. import __version__
 from .bench import default_out_dir, fmt, html_table, json_value, markdown_table, page, write_folder
 
 GENERATOR = "granlab stress"

@@ -39,11 +39,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from . import diagnostics as D
-from . import mixing_report, plots
-from .dataset import _umask
-from .store import StoreError
+from .. import __version__
+from .. import diagnostics as D
+from . import mixing as mixing_report, plots
+from ..dataset import _umask
+from ..store import StoreError
 
 GENERATOR = "granlab report"
 
@@ -112,17 +112,17 @@ def report_run(ds, run_dir: Path, images: bool, phases: int = 6, view3d: bool = 
     }
     pics = None
     if images or view3d:
-        from .render import RunPictures
+        from ..render import RunPictures
 
         pics = RunPictures(ds)
     if images:
-        from .render import render_run
+        from ..render import render_run
 
         pictures = render_run(ds, run_dir, diag.phase, count=phases, pictures=pics)
         files["surfaces"] = [{"file": f, "phase_deg": p, "time_rev": t} for f, p, t in pictures["phases"]]
         files["gif"] = pictures["gif"]
     if view3d:
-        from .render import report_phases
+        from ..render import report_phases
         from .webview import write_run_view
 
         chosen = report_phases(diag.phase, phases)
@@ -191,7 +191,7 @@ def write_report(study, store, out_dir=None, images: bool = True, progress=None,
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not _is_report(out))):
         raise ReportError(f"{out}: exists and is not a granlab report folder; not replacing it")
     if images:
-        from .render import rendering_available
+        from ..render import rendering_available
 
         ok, why = rendering_available()
         images_note = "" if ok else f"no 3-D pictures: {why}"

@@ -33,10 +33,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .accuracy import AccuracyError, measure
-from .dataset import _umask
-from .report import _replace_dir
+from .. import __version__
+from ..accuracy import AccuracyError, measure
+from ..dataset import _umask
+from .standard import _replace_dir
 
 GENERATOR = "granlab bench"
 

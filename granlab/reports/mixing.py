@@ -134,7 +134,7 @@ def _surface_colours(pics, ds, index: int, surf):
     """Colours of the lab-frame surface ``surf`` of snapshot ``index``: its material cells' species, container frame."""
     from scipy import ndimage
 
-    from . import diagnostics as D
+    from .. import diagnostics as D
 
     c = ds.concentration[index].values
     material = ds.fill[index].values > 0
@@ -157,7 +157,7 @@ def render_species(ds, out_dir: Path, frames: list[int]) -> dict:
     """The species on the free surface: PNGs of ``frames`` and a GIF of up to ``GIF_FRAMES`` snapshots."""
     from PIL import Image
 
-    from .render import RunPictures
+    from ..render import RunPictures
 
     pics = RunPictures(ds)
     n = ds.sizes["frame"]
