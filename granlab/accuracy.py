@@ -4,7 +4,7 @@ A body of revolution spun about its own axis (a cylinder about its axis y, a sph
 any diameter) keeps a *plane* free surface inclined at exactly the angle of repose
 ``mu = atan(gamma)``, placed so that the material volume is conserved.  :func:`measure`
 puts a run dataset (:mod:`granlab.dataset`) against that answer and returns the numbers a
-work-precision study plots (:mod:`granlab.bench`).
+work-precision study plots (:mod:`granlab.reports.bench`).
 
 **The exact plane, any axis.**  The lab-frame axis ``a`` of a fixed-axis rotation is the
 scene's ``rotation.axis`` (``R(t) = Rot(a, t)`` leaves it fixed).  The rotation lifts a

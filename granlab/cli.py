@@ -513,7 +513,7 @@ def _bench(args) -> int:
 
 def _write_bench(study, store, kind: str, out_dir) -> int:
     """Write the bench or stress report of ``study``; one line per run measured, then where it is."""
-    from .reports.bench import BenchError
+    from .reports.html import ReportError
 
     say = lambda line: print("  " + line, flush=True)  # noqa: E731
     try:
@@ -531,7 +531,7 @@ def _write_bench(study, store, kind: str, out_dir) -> int:
             print(f"stress: {counts['passed']} of {counts['runs']} runs pass, {counts['failed']} fail "
                   f"({counts['not_complete']} not complete in the store)")
             status = EXIT_FAILURE if counts["failed"] else 0
-    except BenchError as e:
+    except ReportError as e:
         _error(str(e))
         return EXIT_USAGE
     except OSError as e:

@@ -22,26 +22,17 @@ something other than a granlab report is refused.
 
 from __future__ import annotations
 
-import datetime
 import html
-import json
 import math
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
 from ..accuracy import AccuracyError, measure
-from ..dataset import _umask
-from .standard import _replace_dir
+from .html import (ReportError, default_out_dir, fmt, html_table, markdown_table, page, provenance, summary_head,
+                   write_folder, write_summary)
 
 GENERATOR = "granlab bench"
-
-#: generators whose folders a bench or stress report may replace (granlab's own reports)
-REPLACEABLE = ("granlab report", "granlab bench", "granlab stress")
 
 #: the error plotted and ranked (degrees), and the cost (seconds per revolution)
 ERROR, COST = "inclination_error_deg", "seconds_per_revolution"
@@ -51,10 +42,6 @@ ERROR_FLOOR = 1e-3
 
 COLUMNS = ("inclination_error_deg", "normal_error_deg", "rms_fit_cells", "rms_exact_cells", "seconds_per_revolution",
            "setup_seconds", "iterations_per_step", "unconverged_steps", "mass_drift")
-
-
-class BenchError(RuntimeError):
-    """A report folder that cannot be written (it holds something else)."""
 
 
 # -- the table ----------------------------------------------------------------------------
@@ -227,63 +214,6 @@ def plot_work_precision(rows: list[dict], configs: list[dict], path: Path) -> st
     return path.name
 
 
-# -- the folder ---------------------------------------------------------------------------
-
-
-def _generator(folder: Path):
-    try:
-        return json.loads((folder / "summary.json").read_text(encoding="utf-8")).get("generator")
-    except (OSError, ValueError, AttributeError):
-        return None
-
-
-def write_folder(out: Path, build) -> Path:
-    """Write a report folder atomically: ``build(tmp)`` fills a temporary folder beside ``out``, then it replaces ``out``.
-
-    An ``out`` that exists and is neither empty nor a granlab report (its ``summary.json``
-    names one of :data:`REPLACEABLE`) is refused with :class:`BenchError`.
-    """
-    out = Path(out).absolute()
-    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and _generator(out) not in REPLACEABLE)):
-        raise BenchError(f"{out}: exists and is not a granlab report folder; not replacing it")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
-    try:
-        build(tmp)
-        os.chmod(tmp, 0o777 & ~_umask())
-        _replace_dir(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return out
-
-
-def json_value(v):
-    """Plain JSON: NaN and infinities as None, numpy scalars as Python ones."""
-    if isinstance(v, np.generic):
-        v = v.item()
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if isinstance(v, dict):
-        return {str(k): json_value(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [json_value(x) for x in v]
-    return v
-
-
-def fmt(v, digits: int = 3) -> str:
-    """A table cell: numbers to ``digits`` significant digits, None as a dash."""
-    if v is None:
-        return "-"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, float):
-        if not math.isfinite(v):
-            return "-"
-        return f"{v:.{digits}g}" if v == 0 or 1e-3 <= abs(v) < 1e5 else f"{v:.2e}"
-    return str(v)
-
-
 TABLE_HEAD = ("case", "settings", "incl. error (deg)", "normal error (deg)", "RMS fit (cells)", "RMS exact (cells)",
               "s / rev", "setup s", "iter / step", "unconverged", "Pareto", "status")
 
@@ -304,55 +234,15 @@ def config_cells(c: dict) -> list[str]:
             str(c["unconverged_steps"]), "**yes**" if c["pareto"] else ""]
 
 
-def markdown_table(head, rows) -> str:
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    lines += ["| " + " | ".join(c.replace("|", "\\|") for c in row) + " |" for row in rows]
-    return "\n".join(lines) + "\n"
-
-
-def html_table(head, rows) -> str:
-    def cell(c):
-        c = html.escape(c)
-        return f"<b>{c[2:-2]}</b>" if c.startswith("**") and c.endswith("**") else c
-
-    out = ["<table>", "<tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr>"]
-    out += ["<tr>" + "".join(f"<td>{cell(c)}</td>" for c in row) + "</tr>" for row in rows]
-    return "\n".join(out + ["</table>"])
-
-
-CSS = """
-body { font-family: sans-serif; max-width: 1200px; margin: 1em auto; padding: 0 1em; color: #222; }
-table { border-collapse: collapse; margin: 0.5em 0; font-size: 0.85em; }
-td, th { border: 1px solid #ccc; padding: 0.2em 0.5em; text-align: left; }
-th { background: #f0f0f0; }
-img { max-width: 100%; }
-.fail { color: #a33; }
-code { background: #f4f4f4; padding: 0 0.2em; }
-"""
-
-
-def page(title: str, body: list[str]) -> str:
-    e = html.escape
-    return "\n".join(["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
-                      f"<title>{e(title)}</title><style>{CSS}</style></head><body>", *body, "</body></html>"]) + "\n"
-
-
-def default_out_dir(study) -> Path:
-    """``reports/<study name>`` in the working directory."""
-    return Path.cwd() / "reports" / study.name
-
-
 def write_bench_report(study, store, out_dir=None, progress=None) -> Path:
-    """Measure every run of ``study`` in ``store`` and write the work-precision report; returns its folder."""
-    out = Path(out_dir) if out_dir is not None else default_out_dir(study)
+    """Measure every run of ``study`` in ``store`` and write the work-precision report; returns its folder.
+
+    A folder that holds something other than a granlab report is refused (:class:`ReportError`).
+    """
     rows = bench_rows(study, store, progress)
     configs = configurations(rows)
-    created = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
     summary = {
-        "generator": GENERATOR, "granlab_version": __version__, "created": created,
-        "study": {"name": study.name, "description": study.description, "path": str(study.path),
-                  "sweep": study.sweep, "mode": study.mode},
-        "store": str(store.path),
+        **summary_head(GENERATOR, study, store),
         "error": "largest |inclination - atan(gamma)| (deg) over the snapshots of the last revolution "
                  "(granlab.accuracy); also the normal's angle to the exact plane's and RMS distances in cells",
         "cost": "mean solver wall seconds per step over the last revolution x steps per revolution",
@@ -366,13 +256,11 @@ def write_bench_report(study, store, out_dir=None, progress=None) -> Path:
         (tmp / "table.md").write_text(
             f"# {study.name}: work precision\n\n{study.description}\n\n## Per run\n\n{table}\n"
             f"## Per setting, over all cases (defaults are chosen from this front)\n\n{config_table}", encoding="utf-8")
-        (tmp / "summary.json").write_text(json.dumps(json_value(summary), indent=1, allow_nan=False) + "\n",
-                                          encoding="utf-8")
+        write_summary(tmp, summary)
         e = html.escape
         done = sum(r["status"] == "complete" for r in rows)
         body = [f"<h1>{e(study.name)}: work precision</h1>", f"<p>{e(study.description)}</p>",
-                f"<p>Study file <code>{e(str(study.path))}</code>, store <code>{e(str(store.path))}</code>; "
-                f"{done} of {len(rows)} runs measured; written {e(created)} by granlab {e(__version__)}.</p>",
+                provenance(study.path, store.path, summary["created"], extra=f"{done} of {len(rows)} runs measured; "),
                 f"<p><b>Error</b>: {e(summary['error'])}. <b>Cost</b>: {e(summary['cost'])}. "
                 "<b>Pareto</b>: no other run of the same case is both cheaper and more accurate.</p>",
                 f'<p><img src="{plot}" alt="error against seconds per revolution"></p>',
@@ -380,8 +268,8 @@ def write_bench_report(study, store, out_dir=None, progress=None) -> Path:
                 "<h2>Per run</h2>", html_table(TABLE_HEAD, [table_cells(r) for r in rows])]
         (tmp / "index.html").write_text(page(f"granlab bench: {study.name}", body), encoding="utf-8")
 
-    return write_folder(out, build)
+    return write_folder(out_dir if out_dir is not None else default_out_dir(study), build)
 
 
-__all__ = ["BenchError", "GENERATOR", "bench_rows", "configurations", "pareto", "mark_pareto", "plot_work_precision",
-           "write_bench_report", "write_folder", "case_of", "settings_of"]
+__all__ = ["GENERATOR", "ReportError", "bench_rows", "configurations", "pareto", "mark_pareto", "plot_work_precision",
+           "write_bench_report", "case_of", "settings_of"]

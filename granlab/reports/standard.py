@@ -20,7 +20,7 @@ is never half written and no stale picture survives a rewrite; a folder that exi
 holds no granlab report is refused rather than replaced.  Runs that are not complete in
 the store are listed as missing.  Pictures need offscreen rendering
 (:func:`granlab.render.rendering_available`); when it fails, or with ``images=False``,
-the report says so and has everything else.  The interactive view (:mod:`granlab.webview`)
+the report says so and has everything else.  The interactive view (:mod:`granlab.reports.webview`)
 needs no rendering here: the browser draws it.  A step's wall time is reported as the
 median over the run's steps (:func:`step_seconds`), so numba's compilation in the first
 steps does not count as step time.
@@ -28,22 +28,19 @@ steps does not count as step time.
 
 from __future__ import annotations
 
-import datetime
 import html
 import json
-import math
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
 from .. import diagnostics as D
-from . import mixing as mixing_report, plots
-from ..dataset import _umask
 from ..store import StoreError
+from . import mixing as mixing_report, plots
+from .html import ReportError, default_out_dir, page, provenance, summary_head, write_folder, write_summary
+from .html import cell as _fmt
+from .html import json_value as _json_value
+from .html import row as _row
 
 GENERATOR = "granlab report"
 
@@ -54,27 +51,6 @@ SWEEP_COLUMNS = tuple("step_seconds" if c == "wall_seconds_per_step" else c for 
 #: run attributes (the dataset's provenance) shown in the report's settings
 PROVENANCE_ATTRS = ("granlab_version", "granlab_git_commit", "granlab_git_dirty", "solver_provider",
                     "container_provider", "schedule_provider")
-
-
-class ReportError(RuntimeError):
-    """A report that cannot be written (the folder is not a report's)."""
-
-
-def default_out_dir(study) -> Path:
-    """``reports/<study name>`` in the working directory."""
-    return Path.cwd() / "reports" / study.name
-
-
-def _json_value(v):
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, np.generic):
-        return _json_value(v.item())
-    if isinstance(v, dict):
-        return {str(k): _json_value(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_json_value(x) for x in v]
-    return v
 
 
 def _run_entry(index: int, scene, key: str, study) -> dict:
@@ -98,7 +74,7 @@ def report_run(ds, run_dir: Path, images: bool, phases: int = 6, view3d: bool = 
     """Diagnose one run dataset and write its figures into ``run_dir``: {"diagnostics", "files", "attrs"}.
 
     ``images``: the phase pictures and the GIF (need offscreen rendering); ``view3d``:
-    the interactive 3-D view's figure script (:mod:`granlab.webview`; no rendering here).
+    the interactive 3-D view's figure script (:mod:`granlab.reports.webview`; no rendering here).
     """
     run_dir.mkdir(parents=True, exist_ok=True)
     diag = D.diagnose(ds)
@@ -186,48 +162,19 @@ def write_report(study, store, out_dir=None, images: bool = True, progress=None,
     ``view3d=False`` the interactive 3-D view (and the copy of plotly's JavaScript).
     ``progress``: a callable given one line per run as it is reported.
     """
-    out = Path(out_dir) if out_dir is not None else default_out_dir(study)
-    out = out.absolute()
-    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not _is_report(out))):
-        raise ReportError(f"{out}: exists and is not a granlab report folder; not replacing it")
-    if images:
-        from ..render import rendering_available
+    def build(folder: Path) -> None:
+        if images:
+            from ..render import rendering_available
 
-        ok, why = rendering_available()
-        images_note = "" if ok else f"no 3-D pictures: {why}"
-    else:
-        ok, images_note = False, "no 3-D pictures: switched off (--no-images)"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
-    try:
-        summary = _build(study, store, tmp, ok, images_note, progress, view3d)
-        (tmp / "summary.json").write_text(json.dumps(_json_value(summary), indent=1, allow_nan=False) + "\n",
-                                          encoding="utf-8")
-        (tmp / "index.html").write_text(render_html(summary), encoding="utf-8")
-        os.chmod(tmp, 0o777 & ~_umask())
-        _replace_dir(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return out
+            ok, why = rendering_available()
+            images_note = "" if ok else f"no 3-D pictures: {why}"
+        else:
+            ok, images_note = False, "no 3-D pictures: switched off (--no-images)"
+        summary = _build(study, store, folder, ok, images_note, progress, view3d)
+        write_summary(folder, summary)
+        (folder / "index.html").write_text(render_html(summary), encoding="utf-8")
 
-
-def _is_report(folder: Path) -> bool:
-    try:
-        return json.loads((folder / "summary.json").read_text(encoding="utf-8")).get("generator") == GENERATOR
-    except (OSError, ValueError, AttributeError):
-        return False
-
-
-def _replace_dir(new: Path, out: Path) -> None:
-    """Put ``new`` at ``out``: the old folder is renamed aside first and removed after."""
-    old = None
-    if out.exists():
-        old = out.parent / f".{out.name}.old-{os.getpid()}"
-        os.replace(out, old)
-    os.replace(new, out)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+    return write_folder(out_dir if out_dir is not None else default_out_dir(study), build)
 
 
 def _build(study, store, folder: Path, images: bool, images_note: str, progress, view3d: bool = False) -> dict:
@@ -274,13 +221,7 @@ def _build(study, store, folder: Path, images: bool, images_note: str, progress,
 
         plotly_js = copy_plotly_js(folder)
     return {
-        "generator": GENERATOR,
-        "granlab_version": __version__,
-        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "study": {"name": study.name, "description": getattr(study, "description", ""),
-                  "path": str(getattr(study, "path", "")), "sweep": getattr(study, "sweep", {}) or {},
-                  "mode": getattr(study, "mode", "product")},
-        "store": str(getattr(store, "path", "")),
+        **summary_head(GENERATOR, study, store),
         "images": images,
         "images_note": images_note,
         "tolerance_rule": (f"d(t) = sum|fill(t) - fill(t - T)| h^3 / V below d_tol = {D.TOLERANCE_CELLS} h A / V "
@@ -298,35 +239,6 @@ def _build(study, store, folder: Path, images: bool, images_note: str, progress,
 
 
 # -- the page -----------------------------------------------------------------------------
-
-_CSS = """
-body { font-family: sans-serif; max-width: 1100px; margin: 1em auto; padding: 0 1em; color: #222; }
-table { border-collapse: collapse; margin: 0.5em 0; font-size: 0.9em; }
-td, th { border: 1px solid #ccc; padding: 0.2em 0.5em; text-align: left; }
-th { background: #f0f0f0; }
-.pics img { width: 32%; margin: 0.3%; border: 1px solid #ddd; }
-.plots img { width: 49%; }
-.note { color: #a33; }
-.view3d { width: 100%; height: 560px; border: 1px solid #ddd; }
-code { background: #f4f4f4; padding: 0 0.2em; }
-"""
-
-
-def _fmt(v, digits: int = 4) -> str:
-    if v is None:
-        return "&ndash;"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, float):
-        if v == 0 or 1e-3 <= abs(v) < 1e5:
-            return f"{v:.{digits}g}"
-        return f"{v:.2e}"
-    return html.escape(str(v))
-
-
-def _row(cells, tag="td") -> str:
-    return "<tr>" + "".join(f"<{tag}>{c}</{tag}>" for c in cells) + "</tr>"
-
 
 def _wall_text(d: dict) -> str:
     """A run's wall time: a step's median, and the whole loop (which includes numba's compilation)."""
@@ -447,13 +359,8 @@ def render_html(summary: dict) -> str:
     """The report page from a summary (:func:`write_report`'s ``summary.json``)."""
     e = html.escape
     st = summary["study"]
-    out = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
-           f"<title>granlab report: {e(st['name'])}</title><style>{_CSS}</style>",
-           *(_view_scripts(summary["plotly_js"]) if summary.get("plotly_js") else []),
-           "</head><body>",
-           f"<h1>{e(st['name'])}</h1>", f"<p>{e(st['description'])}</p>",
-           f"<p>Study file <code>{e(st['path'])}</code>, store <code>{e(summary['store'])}</code>; written "
-           f"{e(summary['created'])} by granlab {e(summary['granlab_version'])}.</p>"]
+    out = [f"<h1>{e(st['name'])}</h1>", f"<p>{e(st['description'])}</p>",
+           provenance(st["path"], summary["store"], summary["created"], summary["granlab_version"])]
     out.extend(_settings_html(summary.get("settings")))
     if summary["images_note"]:
         out.append(f'<p class="note">{e(summary["images_note"])}</p>')
@@ -487,8 +394,8 @@ def render_html(summary: dict) -> str:
     out.extend(mixing_report.study_html(summary, _fmt))
     for r in runs:
         out.extend(_run_html(r))
-    out.append("</body></html>")
-    return "\n".join(out) + "\n"
+    scripts = _view_scripts(summary["plotly_js"]) if summary.get("plotly_js") else []
+    return page(f"granlab report: {st['name']}", out, head=scripts)
 
 
 __all__ = ["write_report", "report_run", "render_html", "default_out_dir", "ReportError", "GENERATOR"]

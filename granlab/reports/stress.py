@@ -47,9 +47,7 @@ solver did not converge in (always reported, never silent).
 
 from __future__ import annotations
 
-import datetime
 import html
-import json
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -57,8 +55,8 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
-from .. import __version__
-from .bench import default_out_dir, fmt, html_table, json_value, markdown_table, page, write_folder
+from .html import (default_out_dir, fmt, html_table, markdown_table, page, provenance, summary_head, write_folder,
+                   write_summary)
 
 GENERATOR = "granlab stress"
 
@@ -306,21 +304,16 @@ def _cells(r: dict) -> list[str]:
 
 def write_stress_report(study, store, out_dir=None, progress=None) -> tuple[Path, dict]:
     """Measure every run of ``study`` in ``store`` and write the stress report; returns (folder, counts)."""
-    out = Path(out_dir) if out_dir is not None else default_out_dir(study)
     rows = stress_rows(study, store, progress)
     total = counts(rows)
-    created = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
     limits = {"mass_drift": DRIFT_LIMIT, "fill_out_of_bounds": BOX_LIMIT, "slope_excess_deg": SLOPE_LIMIT_DEG,
               "static_moved_fraction": STATIC_MOVED, "smoothing_cells": SIGMA}
-    summary = {"generator": GENERATOR, "granlab_version": __version__, "created": created,
-               "study": {"name": study.name, "description": study.description, "path": str(study.path),
-                         "mode": study.mode, "runs": len(study.runs)},
-               "store": str(store.path), "limits": limits, "counts": total, "runs": rows}
+    summary = {**summary_head(GENERATOR, study, store), "limits": limits, "counts": total, "runs": rows}
+    summary["study"]["runs"] = len(study.runs)
     failed = [r for r in rows if r["failures"]]
 
     def build(tmp: Path) -> None:
-        (tmp / "summary.json").write_text(json.dumps(json_value(summary), indent=1, allow_nan=False) + "\n",
-                                          encoding="utf-8")
+        write_summary(tmp, summary)
         fail_lines = [f"- **{r['name']}** (`{r['key']}`) {r['scene']}: {'; '.join(r['failures'])}" for r in failed]
         count_lines = [f"- {k.replace('_', ' ')}: {fmt(v) if isinstance(v, float) else v}" for k, v in total.items()]
         (tmp / "failures.md").write_text(
@@ -329,11 +322,10 @@ def write_stress_report(study, store, out_dir=None, progress=None) -> tuple[Path
             + markdown_table(TABLE_HEAD, [_cells(r) for r in rows]), encoding="utf-8")
         e = html.escape
         body = [f"<h1>{e(study.name)}: stress</h1>", f"<p>{e(study.description)}</p>",
-                f"<p>Study file <code>{e(str(study.path))}</code>, store <code>{e(str(store.path))}</code>; written "
-                f"{e(created)} by granlab {e(__version__)}.</p>",
+                provenance(study.path, store.path, summary["created"]),
                 f"<p><b>{total['passed']} of {total['runs']} runs pass; {total['failed']} fail.</b> Limits: "
                 f"{e(', '.join(f'{k} {v:g}' for k, v in limits.items()))}. Measures: see "
-                "<code>granlab/stress.py</code>.</p>",
+                "<code>granlab/reports/stress.py</code>.</p>",
                 "<ul>" + "".join(f"<li>{e(line[2:])}</li>" for line in count_lines) + "</ul>",
                 f"<h2>Failures ({len(failed)})</h2>",
                 "<ul>" + "".join(f'<li class="fail"><b>{e(r["name"])}</b> (<code>{e(r["key"])}</code>) '
@@ -342,7 +334,7 @@ def write_stress_report(study, store, out_dir=None, progress=None) -> tuple[Path
                 "<h2>All runs</h2>", html_table(TABLE_HEAD, [_cells(r) for r in rows])]
         (tmp / "index.html").write_text(page(f"granlab stress: {study.name}", body), encoding="utf-8")
 
-    return write_folder(out, build), {**total, "failures": [(r["name"], r["scene"], r["failures"]) for r in failed]}
+    return write_folder(out_dir if out_dir is not None else default_out_dir(study), build), {**total, "failures": [(r["name"], r["scene"], r["failures"]) for r in failed]}
 
 
 __all__ = ["GENERATOR", "StressMeasures", "measure_run", "failures", "surface_inclinations", "stress_rows", "counts",
