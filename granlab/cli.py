@@ -8,16 +8,19 @@
     granlab study FILE.toml [--store DIR] [--force] [--dry-run] [--jobs N] [--scheduler [ADDRESS]]
                   [--no-report] [--verify] [--set KEY=VALUE ...] [--quiet] [--progress auto|always|never]
     granlab store ls|show|verify|rm STORE [KEY ...] [--yes]
-    granlab report FILE.toml [--store DIR] [--out DIR] [--no-images] [--no-3d-view] [--verify] [--set KEY=VALUE ...]
+    granlab report FILE.toml [--kind NAME] [--option NAME=VALUE ...] [--store DIR] [--out DIR] [--no-images]
+                   [--no-3d-view] [--verify] [--set KEY=VALUE ...]
     granlab export RUN.nc --vtk DIR [--frame lab|container]
-    granlab bench FILE.toml [--store DIR] [--out DIR] [--set KEY=VALUE ...]
-    granlab stress FILE.toml [--store DIR] [--out DIR] [--set KEY=VALUE ...]
+    granlab bench FILE.toml [--store DIR] [--out DIR] [--set KEY=VALUE ...]     (granlab report --kind bench)
+    granlab stress FILE.toml [--store DIR] [--out DIR] [--set KEY=VALUE ...]    (granlab report --kind stress)
 
 SCENE is a TOML file or the name of an embedded scene (``granlab/scenes/NAME.toml``).
 Bad input is one line on stderr, ``granlab: error: FILE: KEY: message``, and exit status 2;
 a solver told to raise on failure gives exit status 1; nothing is written in either case.
-``granlab plugins`` lists every registered container, schedule and solver with the
-package (and version) that provides it and its parameters.  A plugin that failed to load
+``granlab plugins`` lists every registered container, schedule, solver, species pattern and
+report with the package (and version) that provides it and its parameters.  A study's
+report (``[study] report``, ``granlab report --kind``) is written by the registered report
+kind of that name.  A plugin that failed to load
 is one ``granlab: warning:`` line; a broken plugin set (a name registered twice, an
 unknown hook) is one error line and exit status 2.
 """
@@ -72,9 +75,9 @@ def _parser() -> argparse.ArgumentParser:
                      "solver effort) instead of the text lines")
     listing = sub.add_parser(
         "plugins",
-        help="list containers, schedules and solvers, who provides each, and their parameters",
-        description="List every registered container, schedule and solver with the package and version that "
-        "provides it and its parameters (type and range, default, doc).",
+        help="list containers, schedules, solvers, species patterns and reports, who provides each, and their parameters",
+        description="List every registered container, schedule, solver, species pattern and report with the package "
+        "and version that provides it and its parameters (type and range, default, doc).",
     )
     listing.add_argument("--json", action="store_true", help="print the listing as JSON")
     _study_parser(sub)
@@ -122,12 +125,10 @@ def main(argv=None) -> int:
         return _study(args)
     if args.command == "store":
         return store_command.main(args)
-    if args.command == "report":
+    if args.command in ("report", *ALIASES):
         return _report(args)
     if args.command == "export":
         return _export(args)
-    if args.command in ("bench", "stress"):
-        return _bench(args)
     return EXIT_USAGE  # pragma: no cover - argparse rejects unknown commands
 
 
@@ -348,27 +349,45 @@ def _study(args) -> int:
 
 
 def _study_report(study, store, args) -> int:
-    """The report stage, when granlab.report provides ``write_report`` and --no-report is not given."""
+    """The report stage: the study's ``[study] report`` kind, unless --no-report."""
     if args.no_report:
         return 0
-    if study.report in ("bench", "stress"):  # [study] report: granlab.bench / granlab.stress
-        return _write_bench(study, store, study.report, None)
+    return _write_report(study, store, study.report, out_dir=None, options={})
+
+
+def _write_report(study, store, kind: str, out_dir, options: dict) -> int:
+    """Write the report ``kind`` (a registered report kind) of ``study``; its lines, then where it is; the exit status.
+
+    A report that cannot be written is one error line: a bad kind or option and a folder it
+    may not replace exit with status 2, any other failure of the writer with status 1
+    (the runs stay in the store).
+    """
+    from .parameters import ParameterError
+    from .reports.html import ReportError
+
+    where = f"{study.path}: report"
     try:
-        from .reports.standard import write_report
-    except ModuleNotFoundError as e:
-        if e.name != f"{__package__}.reports.standard":
-            raise
-        return 0
-    except ImportError:  # granlab.report exists but has no write_report (yet)
-        return 0
+        report = plugins.registry().report(kind)
+        options = report.options(options)
+    except (plugins.UnknownKindError, ParameterError) as e:
+        _error(f"{where}: {e}")
+        return EXIT_USAGE
     try:
-        written = write_report(study, store, out_dir=None)
-    except Exception as e:  # noqa: BLE001 - the runs are stored; say why the report failed, with no traceback
-        _error(f"{study.path}: report: {type(e).__name__}: {e}")
+        written = report.write(study, store, out_dir, progress=lambda line: print("  " + line, flush=True), **options)
+    except ReportError as e:
+        _error(str(e))
+        return EXIT_USAGE
+    except OSError as e:
+        _error(f"{where}: {kind}: {e}")
         return EXIT_FAILURE
-    if written:
-        print(f"report: {written}")
-    return 0
+    except Exception as e:  # noqa: BLE001 - the runs are stored; say why the report failed, with no traceback
+        _error(f"{where}: {kind}: {type(e).__name__}: {e}")
+        return EXIT_FAILURE
+    for line in written.lines:
+        print(line)
+    page = written.folder / "index.html"
+    print(f"report: {page if page.is_file() else written.folder}")
+    return EXIT_FAILURE if written.failed else 0
 
 
 # -- granlab report, granlab export ---------------------------------------------------------
@@ -384,13 +403,21 @@ def _report_parsers(sub) -> None:
     report.add_argument("study", metavar="FILE.toml", help="study file")
     report.add_argument("--store", metavar="DIR", help="result store folder (default: [store] path, else ./results)")
     report.add_argument("--out", metavar="DIR", help="report folder (default: reports/<study name> here)")
-    report.add_argument("--no-images", action="store_true", help="no 3-D pictures or GIF (the plots are still drawn)")
+    report.add_argument("--no-images", action="store_true",
+                        help="no 3-D pictures or GIF (the plots are still drawn); the standard report's images=false")
     report.add_argument("--verify", action="store_true",
                         help="check every stored dataset against its recorded SHA-256 (default: its size and netCDF signature)")
     report.add_argument("--no-3d-view", dest="view3d", action="store_false",
-                        help="no interactive 3-D view (and no copy of plotly's JavaScript, 4.8 MB, in the folder)")
+                        help="no interactive 3-D view (and no copy of plotly's JavaScript, 4.8 MB, in the folder); "
+                        "the standard report's view3d=false")
     report.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
                         help="the same --set overrides the study was run with; repeatable")
+    report.add_argument("--kind", metavar="NAME",
+                        help="the report to write, a registered report kind (granlab plugins lists them; default: the "
+                        "study's [study] report, else standard)")
+    report.add_argument("--option", dest="options", metavar="NAME=VALUE", action="append", default=[],
+                        help="an option of the report kind (VALUE is a TOML value), e.g. --option images=false; "
+                        "repeatable")
     export = sub.add_parser(
         "export",
         help="write a run dataset as VTK files that ParaView opens as one time series",
@@ -425,28 +452,30 @@ def _stored_study(args):
 
 
 def _report(args) -> int:
-    from .reports.standard import ReportError, write_report
+    """``granlab report`` (and ``granlab bench`` / ``granlab stress``, which name their kind)."""
+    from .scene import parse_override
 
     found = _stored_study(args)
     if found is None:
         return EXIT_USAGE
     study, store = found
+    kind = args.command if args.command in ALIASES else (args.kind or study.report)
     try:
-        out = write_report(study, store, out_dir=args.out, images=not args.no_images, view3d=args.view3d,
-                           progress=lambda line: print("  " + line, flush=True))
-    except ReportError as e:
+        options = dict(parse_override(o, "--option") for o in getattr(args, "options", ()))
+    except SceneError as e:
         _error(str(e))
         return EXIT_USAGE
-    except OSError as e:
-        _error(f"{args.study}: report: {e}")
-        return EXIT_FAILURE
+    if getattr(args, "no_images", False):
+        options["images"] = False
+    if not getattr(args, "view3d", True):
+        options["view3d"] = False
+    status = _write_report(study, store, kind, args.out, options)
     keys = [store.key(scene) for scene in study.runs]
     missing = sum(not store.is_complete(k) for k in keys)
-    if missing:
+    if missing and args.command == "report" and status != EXIT_USAGE:
         print(f"granlab: warning: {missing} of {len(keys)} runs are not complete in {store.path}; "
               "the report lists each with its status (missing, failed, broken)", file=sys.stderr)
-    print(f"report: {out / 'index.html'}")
-    return 0
+    return status
 
 
 def _export(args) -> int:
@@ -483,20 +512,23 @@ def _export(args) -> int:
     return 0
 
 
-# -- granlab bench, granlab stress -----------------------------------------------------------
+# -- granlab bench, granlab stress: granlab report --kind bench|stress ------------------------
+
+#: commands that write one report kind: ``granlab bench FILE`` is ``granlab report FILE --kind bench``
+ALIASES = {
+    "bench": ("a work-precision report: each run's error against the exact plane and its seconds per revolution",
+              "work_precision.png (log-log, Pareto front marked), table.md, index.html, summary.json"),
+    "stress": ("a stress report: NaN/Inf, mass drift, slopes above gamma, solver non-convergence, wall time per run; "
+               "every failure with its scene", "index.html, failures.md, summary.json; exit status 1 when a run fails"),
+}
 
 
 def _bench_parsers(sub) -> None:
-    for name, what, files in (
-        ("bench", "a work-precision report: each run's error against the exact plane and its seconds per revolution",
-         "work_precision.png (log-log, Pareto front marked), table.md, index.html, summary.json"),
-        ("stress", "a stress report: NaN/Inf, mass drift, slopes above gamma, solver non-convergence, wall time per run; "
-         "every failure with its scene",
-         "index.html, failures.md, summary.json; exit status 1 when a run fails"),
-    ):
+    for name, (what, files) in ALIASES.items():
         cmd = sub.add_parser(name, help=f"write {what.split(':')[0]} from the result store",
                              description=f"Write {what}, from the runs in the result store (run them first with "
-                             f"`granlab study FILE.toml`); nothing is run. Writes reports/<study name>/ here: {files}.")
+                             f"`granlab study FILE.toml`); nothing is run. Writes reports/<study name>/ here: {files}. "
+                             f"The same as `granlab report FILE.toml --kind {name}`.")
         cmd.add_argument("study", metavar="FILE.toml", help="study file")
         cmd.add_argument("--store", metavar="DIR", help="result store folder (default: [store] path, else ./results)")
         cmd.add_argument("--out", metavar="DIR", help="report folder (default: reports/<study name> here)")
@@ -504,45 +536,8 @@ def _bench_parsers(sub) -> None:
                          help="the same --set overrides the study was run with; repeatable")
 
 
-def _bench(args) -> int:
-    found = _stored_study(args)
-    if found is None:
-        return EXIT_USAGE
-    return _write_bench(*found, args.command, args.out)
-
-
-def _write_bench(study, store, kind: str, out_dir) -> int:
-    """Write the bench or stress report of ``study``; one line per run measured, then where it is."""
-    from .reports.html import ReportError
-
-    say = lambda line: print("  " + line, flush=True)  # noqa: E731
-    try:
-        if kind == "bench":
-            from .reports.bench import write_bench_report
-
-            out = write_bench_report(study, store, out_dir, progress=say)
-            status = 0
-        else:
-            from .reports.stress import write_stress_report
-
-            out, counts = write_stress_report(study, store, out_dir, progress=say)
-            for name, scene, why in counts["failures"]:
-                print(f"FAILED {name}: {scene}: {'; '.join(why)}")
-            print(f"stress: {counts['passed']} of {counts['runs']} runs pass, {counts['failed']} fail "
-                  f"({counts['not_complete']} not complete in the store)")
-            status = EXIT_FAILURE if counts["failed"] else 0
-    except ReportError as e:
-        _error(str(e))
-        return EXIT_USAGE
-    except OSError as e:
-        _error(f"{study.path}: {kind} report: {e}")
-        return EXIT_FAILURE
-    print(f"report: {out / 'index.html'}")
-    return status
-
-
 def plugin_listing() -> dict:
-    """Every registered kind: {category: [{name, provider, package, version, doc, parameters | error}]}."""
+    """Every registered kind: {category + "s": [{name, provider, package, version, doc, parameters | error}]}."""
     reg = plugins.registry()
     out = {}
     for category in plugins.CATEGORIES:

@@ -1,7 +1,7 @@
 """The hooks a granlab plugin implements: every one of them, with its documentation.
 
 A plugin is a module (or any object) with functions marked ``@granlab.hookimpl`` whose
-names are hooks below.  granlab's own containers, schedules and solvers are registered
+names are hooks below.  granlab's own containers, schedules, solvers and reports are registered
 through these same hooks (``granlab.builtin_plugins``), before the plugins that installed
 packages declare in the entry-point group ``granlab``::
 
@@ -98,4 +98,26 @@ def granlab_species_patterns():
     the species (an integer in ``0..count-1``) of the material of each cell, given the
     cell centres ``points`` of shape (3, n) in the container frame and their settled
     fill (n,).  ``granlab.species`` holds the built-in patterns as examples.
+    """
+
+
+@hookspec
+def granlab_reports():
+    """Reports this plugin provides: what a study gets at the end of ``granlab study`` (``[study] report = NAME``).
+
+    Return an iterable of :class:`granlab.plugins.ReportKind`: a ``name`` (the study's
+    ``report``, and ``granlab report FILE --kind NAME``), a one-line ``doc``, a ``writer``
+    and the ``parameters`` (options) it takes.  The writer is called as
+    ``writer(study, store, out_dir, progress, **options)``: ``study`` a checked
+    :class:`granlab.study.Study` (its ``runs`` are resolved scenes), ``store`` the
+    :class:`granlab.store.Store` holding the runs (``store.key(scene)``,
+    ``store.is_complete(key)``, ``store.open(key)`` gives a run's dataset), ``out_dir`` the
+    folder to write or None (``reports/<study name>/`` in the working directory:
+    :func:`granlab.reports.html.default_out_dir`), ``progress`` None or a callable taking
+    one line of text, and the options checked against ``parameters`` (defaults filled in).
+    It reads the store only (nothing is run), and returns the report's folder, or a
+    :class:`granlab.plugins.ReportOutcome` (the folder, lines for the terminal, and whether
+    the runs failed the report's checks: exit status 1).  :mod:`granlab.reports.html`
+    writes the folder atomically and holds the page's skeleton and tables; a
+    :class:`granlab.reports.html.ReportError` it raises is one error line.
     """

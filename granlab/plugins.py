@@ -1,11 +1,13 @@
 """Plugins: registrations, the plugin manager and the registry.
 
-Containers, schedules, species patterns and solvers are *registrations*: named values (a
-:class:`ContainerKind`, :class:`ScheduleKind`, :class:`SpeciesPatternKind` or
-:class:`SolverKind`) returned by the hooks of :mod:`granlab.hookspecs`.  Each declares its
-parameters (:class:`granlab.parameters.Parameter`: type, default, allowed range, one-line
-doc); the scene checker validates ``[container]``, ``[rotation]``, ``[species]`` and
-``[solver]`` keys from them and ``granlab plugins`` prints them.
+Containers, schedules, species patterns, solvers and reports are *registrations*: named
+values (a :class:`ContainerKind`, :class:`ScheduleKind`, :class:`SpeciesPatternKind`,
+:class:`SolverKind` or :class:`ReportKind`) returned by the hooks of
+:mod:`granlab.hookspecs`.  Each declares its parameters
+(:class:`granlab.parameters.Parameter`: type, default, allowed range, one-line doc); the
+scene checker validates ``[container]``, ``[rotation]``, ``[species]`` and ``[solver]``
+keys from them, a report's options are checked against them, and ``granlab plugins``
+prints them.
 
 The plugin manager registers granlab's own plugin (:mod:`granlab.builtin_plugins`) first,
 then every entry point of the group ``granlab`` (deduplicated: editable installs list some
@@ -25,17 +27,18 @@ import difflib
 import importlib.metadata
 import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable, Iterable
 
 import pluggy
 
 from . import __version__, hookspecs
 from .hookspecs import PROJECT
-from .parameters import Parameter, first_line, parameters_of, solver_parameters
+from .parameters import Parameter, ParameterError, first_line, parameters_of, solver_parameters
 
-CATEGORIES = ("container", "schedule", "solver", "species_pattern")
+CATEGORIES = ("container", "schedule", "solver", "species_pattern", "report")
 HOOKS = {"container": "granlab_containers", "schedule": "granlab_schedules", "solver": "granlab_solvers",
-         "species_pattern": "granlab_species_patterns"}
+         "species_pattern": "granlab_species_patterns", "report": "granlab_reports"}
 
 
 class PluginError(RuntimeError):
@@ -148,6 +151,65 @@ class SolverKind(_Kind):
         return solver_parameters(self.solver_class())
 
 
+@dataclass(frozen=True)
+class ReportOutcome:
+    """What a report writer wrote: its ``folder``, ``lines`` for the terminal (one per failure, say), and whether
+    the runs ``failed`` the report's checks (``granlab`` then exits with status 1)."""
+
+    folder: Path
+    lines: tuple[str, ...] = ()
+    failed: bool = False
+
+
+@dataclass(frozen=True)
+class ReportKind(_Kind):
+    """A report a study can ask for (``[study] report = NAME``): ``writer`` writes it from the result store.
+
+    ``writer(study, store, out_dir, progress, **options)`` returns the report's folder or a
+    :class:`ReportOutcome` (:func:`granlab.hookspecs.granlab_reports` has the contract);
+    ``parameters`` declares the options it takes.  :meth:`write` checks the options,
+    fills in their defaults and calls it.
+    """
+
+    writer: Callable[..., Any] | None = None
+    parameters: tuple[Parameter, ...] = ()
+    category = "report"
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not callable(self.writer):
+            raise PluginError(f"report kind '{self.name}' needs a writer: a callable "
+                              f"writer(study, store, out_dir, progress, **options), got {self.writer!r}")
+
+    def options(self, given: dict | None = None) -> dict:
+        """``given`` checked against the declared parameters, defaults filled in; a bad one is a ParameterError."""
+        given = dict(given or {})
+        declared = {p.name: p for p in self.parameters}
+        out = {}
+        for name, value in given.items():
+            if name not in declared:
+                known = ", ".join(declared) or "none"
+                close = difflib.get_close_matches(name, list(declared), n=1, cutoff=0.6)
+                hint = f"; did you mean '{close[0]}'?" if close else ";"
+                raise ParameterError(f"report '{self.name}' has no option {name!r}{hint} its options: {known}")
+            try:
+                out[name] = declared[name].check(value)
+            except ParameterError as e:
+                raise ParameterError(f"report '{self.name}' option {name}: {e}") from None
+        for p in self.parameters:
+            if p.name not in out:
+                if p.required:
+                    raise ParameterError(f"report '{self.name}' needs the option {p.name} ({p.allowed()})")
+                out[p.name] = p.default
+        return out
+
+    def write(self, study, store, out_dir=None, progress=None, **options) -> ReportOutcome:
+        """Write the report of ``study`` from ``store``, the options checked first; returns what was written."""
+        checked = self.options(options)
+        written = self.writer(study, store, out_dir, progress, **checked)
+        return written if isinstance(written, ReportOutcome) else ReportOutcome(Path(written))
+
+
 # -- the plugin manager ----------------------------------------------------------------
 
 
@@ -248,13 +310,13 @@ def build_plugin_manager(entry_points: bool = True) -> PluginManager:
 
 
 class Registry:
-    """Every registered container, schedule and solver kind, by name, with its provider."""
+    """Every registered container, schedule, solver, species pattern and report kind, by name, with its provider."""
 
     def __init__(self, pm: PluginManager):
         self.plugin_manager = pm
         self.kinds: dict[str, dict[str, _Kind]] = {c: {} for c in CATEGORIES}
         expected = {"container": ContainerKind, "schedule": ScheduleKind, "solver": SolverKind,
-                    "species_pattern": SpeciesPatternKind}
+                    "species_pattern": SpeciesPatternKind, "report": ReportKind}
         for category, hook in HOOKS.items():
             caller = getattr(pm.hook, hook)
             for impl in caller.get_hookimpls():  # in registration order: built-ins first
@@ -309,6 +371,9 @@ class Registry:
 
     def species_pattern(self, name) -> SpeciesPatternKind:
         return self.get("species_pattern", name)
+
+    def report(self, name) -> ReportKind:
+        return self.get("report", name)
 
 
 _state: dict[str, Any] = {}

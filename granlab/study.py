@@ -25,9 +25,11 @@ A study file is a scene file (:mod:`granlab.scene`) with up to three more tables
                                           # table replaces [container] for its runs
 
 A section's tables are applied first, dotted keys on top of them.  ``[study] report``
-names the report a study gets at the end of ``granlab study``: ``"standard"`` (the
-default, :mod:`granlab.report`), ``"bench"`` (:mod:`granlab.bench`, work precision) or
-``"stress"`` (:mod:`granlab.stress`).  :func:`load_study` checks everything before anything runs:
+names the report a study gets at the end of ``granlab study``, one of the registered
+report kinds (``granlab plugins`` lists them): ``"standard"`` (the default,
+:mod:`granlab.reports.standard`), ``"bench"`` (:mod:`granlab.reports.bench`, work
+precision), ``"stress"`` (:mod:`granlab.reports.stress`) or one a plugin registers
+(:func:`granlab.hookspecs.granlab_reports`).  :func:`load_study` checks everything before anything runs:
 the TOML, the study's own keys, every run's scene (through the scene checker, so an error
 about a swept value says which sweep it came from), duplicate runs, and whether the
 largest run fits this machine's memory.  Every problem is a :class:`StudyError` (a
@@ -51,13 +53,14 @@ from pathlib import Path
 from typing import Any, Callable
 
 from .parameters import Parameter, ParameterError, describe
+from .plugins import UnknownKindError, registry
 from .scene import SECTIONS, Scene, SceneError, _suggest, apply_overrides, canonical_json, parse_override, scene_from_dict
 
 #: the study's own tables, besides the scene's sections
 STUDY_SECTIONS = ("study", "sweep", "store")
 STUDY_KEYS = {"name": str, "description": str, "report": str}
-#: the reports a study can ask for with ``[study] report``
-REPORT_KINDS = ("standard", "bench", "stress")
+#: the report a study gets when ``[study] report`` does not name one
+DEFAULT_REPORT = "standard"
 STORE_KEYS = {"path": str}
 SWEEP_MODES = ("product", "zip")
 
@@ -95,7 +98,7 @@ class Study:
     store_path: Path
     store_from_file: bool = False
     overrides: tuple = ()
-    report: str = "standard"
+    report: str = DEFAULT_REPORT
 
     def run_label(self, scene: Scene) -> str:
         """``name`` plus the swept values, for listings: ``exact_planes_2 [material.fill=0.5]``."""
@@ -147,9 +150,11 @@ def study_from_dict(raw: dict, source: str, overrides=()) -> Study:
     if not name.strip() or any(c in name for c in "/\\\0"):
         raise StudyError(source, "study.name", f"must be a non-empty name without slashes, got {name!r}")
     description = meta.get("description", "")
-    report = meta.get("report", "standard")
-    if report not in REPORT_KINDS:
-        raise StudyError(source, "study.report", f"unknown report {report!r}{_suggest(report, REPORT_KINDS)}")
+    report = meta.get("report", DEFAULT_REPORT)
+    try:
+        registry().report(report)
+    except UnknownKindError as e:
+        raise StudyError(source, "study.report", str(e)) from None
     store_table = _table(raw, "store", source)
     _check_keys(store_table, "store", STORE_KEYS, source)
     if "path" in store_table:
@@ -649,6 +654,6 @@ def _echo(echo, bar):
 
 
 __all__ = [
-    "Study", "StudyError", "StudyOutcome", "REPORT_KINDS", "linked_keys", "load_study", "study_from_dict", "check_memory", "estimated_bytes",
+    "Study", "StudyError", "StudyOutcome", "DEFAULT_REPORT", "linked_keys", "load_study", "study_from_dict", "check_memory", "estimated_bytes",
     "run_study", "execute",
 ]

@@ -321,7 +321,7 @@ def test_report_stage_is_called_unless_no_report(tmp_path, monkeypatch):
     calls = []
     fake = types.ModuleType("granlab.reports.standard")
 
-    def write_report(study, store, out_dir=None):
+    def write_report(study, store, out_dir=None, **options):
         calls.append((study.name, store.path, out_dir))
         return tmp_path / "report.html"
 
