@@ -282,7 +282,8 @@ def _positive_int(text: str) -> int:
 
 def _study(args) -> int:
     from .store import Store, StoreError
-    from .study import StudyError, check_memory, estimated_bytes, load_study, run_study
+    from .runner import run_study
+    from .study import StudyError, check_memory, estimated_bytes, load_study
 
     try:
         study = load_study(args.study, overrides=args.overrides)

@@ -149,7 +149,8 @@ def test_report_draws_the_mixing_of_every_run(tmp_path, pictures):
     from granlab.render import rendering_available
     from granlab.reports.standard import write_report
     from granlab.store import Store
-    from granlab.study import load_study, run_study
+    from granlab.runner import run_study
+    from granlab.study import load_study
 
     path = tmp_path / "tiny_mixing.toml"
     path.write_text(TINY_STUDY)

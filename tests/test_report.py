@@ -29,6 +29,7 @@ ROOT = Path(__file__).resolve().parent.parent
 STUDY = ROOT / "studies" / "regression_small.toml"
 
 study_mod = pytest.importorskip("granlab.study")
+runner_mod = pytest.importorskip("granlab.runner")
 store_mod = pytest.importorskip("granlab.store")
 
 needs_rendering = pytest.mark.skipif(not render.rendering_available()[0],
@@ -39,7 +40,7 @@ needs_rendering = pytest.mark.skipif(not render.rendering_available()[0],
 def regression_store(tmp_path_factory):
     study = study_mod.load_study(STUDY)
     store = store_mod.Store(tmp_path_factory.mktemp("regression_store"))
-    outcome = study_mod.run_study(study, store)
+    outcome = runner_mod.run_study(study, store)
     assert not outcome.failed
     return study, store
 

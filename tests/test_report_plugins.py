@@ -202,3 +202,18 @@ def test_formatting():
     assert H.cell(0.123456) == "0.1235"
     assert H.markdown_table(["a", "b"], [["1", "x|y"]]) == "| a | b |\n|---|---|\n| 1 | x\\|y |\n"
     assert "<td><b>yes</b></td>" in H.html_table(["p"], [["**yes**"]])
+
+
+# -- the study file and the ways of running it -----------------------------------------------
+
+
+def test_runner_names_are_still_found_in_granlab_study():
+    import granlab.runner
+    import granlab.study
+
+    assert granlab.study.run_study is granlab.runner.run_study
+    assert granlab.study.StudyOutcome is granlab.runner.StudyOutcome
+    assert callable(granlab.open_study) and callable(granlab.records)
+    with pytest.raises(AttributeError):
+        granlab.study.no_such_name  # noqa: B018
+    assert "report" in plugins.CATEGORIES
