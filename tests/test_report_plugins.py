@@ -217,3 +217,22 @@ def test_runner_names_are_still_found_in_granlab_study():
     with pytest.raises(AttributeError):
         granlab.study.no_such_name  # noqa: B018
     assert "report" in plugins.CATEGORIES
+
+
+def test_the_generated_references_show_report_kinds_and_the_moved_modules():
+    import importlib
+    import sys
+    from pathlib import Path
+
+    docs_ext = str(Path(__file__).resolve().parents[1] / "docs" / "_ext")
+    sys.path.insert(0, docs_ext)
+    try:
+        import generated
+    finally:
+        sys.path.remove(docs_ext)
+    text = generated.scene_reference()
+    assert "## Reports (`[study] report`)" in text
+    assert "### `bench`" in text and "### `stress`" in text and "| `view3d` | boolean | `true` |" in text
+    for name in generated.API_MODULES:  # every module of the API reference imports (a stale name would be skipped)
+        importlib.import_module(name)
+    assert "granlab.reports.html" in generated.API_MODULES and "granlab.runner" in generated.API_MODULES

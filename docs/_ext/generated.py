@@ -14,9 +14,12 @@ from pathlib import Path
 #: the modules of the API reference, in the order of the pipeline (scene -> run -> store -> study -> report)
 API_MODULES = [
     "granlab.scene", "granlab.geometry", "granlab.containers", "granlab.mesh", "granlab.schedules",
-    "granlab.simulation", "granlab.species", "granlab.transport", "granlab.mixing", "granlab.dataset", "granlab.store", "granlab.study", "granlab.results",
-    "granlab.diagnostics", "granlab.surface", "granlab.report", "granlab.render", "granlab.export",
-    "granlab.verification", "granlab.accuracy", "granlab.bench", "granlab.stress", "granlab.parameters",
+    "granlab.simulation", "granlab.species", "granlab.transport", "granlab.mixing", "granlab.dataset", "granlab.store",
+    "granlab.study", "granlab.runner", "granlab.results",
+    "granlab.diagnostics", "granlab.surface", "granlab.reports.standard", "granlab.reports.mixing",
+    "granlab.reports.plots", "granlab.render", "granlab.reports.webview", "granlab.export",
+    "granlab.verification", "granlab.accuracy", "granlab.reports.bench", "granlab.reports.stress",
+    "granlab.reports.html", "granlab.parameters",
     "granlab.plugins", "granlab.hookspecs", "granlab.testing", "granlab.solvers", "granlab.solvers.reduced.solver",
     "granlab.solvers.reduced.columns", "granlab.solvers.reduced.interior_point", "granlab.solvers.reduced.band_cholesky",
     "granlab.solvers.alg2.solver", "granlab.solvers.alg2.friction_set", "granlab.solvers.alg2.narrow_band",
@@ -26,13 +29,15 @@ API_MODULES = [
 def scene_reference() -> str:
     from granlab.cli import plugin_listing
 
-    out = ["# Scene reference: containers, schedules, solvers", "",
+    out = ["# Scene reference: containers, schedules, solvers, species patterns, reports", "",
            "Generated from the plugin registry at build time (the same listing as `granlab plugins`): every",
            "registered kind with the package that provides it and each parameter's type, allowed range,",
-           "default and meaning. A scene selects one with `kind = \"...\"` in `[container]`, `[rotation]` or",
-           "`[solver]` and sets its parameters as keys of the same table.", ""]
+           "default and meaning. A scene selects one with `kind = \"...\"` in `[container]`, `[rotation]`,",
+           "`[species]` or `[solver]` and sets its parameters as keys of the same table; a study names its",
+           "report with `[study] report = \"...\"`, whose options `granlab report --option NAME=VALUE` sets.", ""]
     titles = {"containers": "Containers (`[container]`)", "schedules": "Rotation schedules (`[rotation]`)",
-              "solvers": "Solvers (`[solver]`)", "species_patterns": "Species patterns (`[species]`)"}
+              "solvers": "Solvers (`[solver]`)", "species_patterns": "Species patterns (`[species]`)",
+              "reports": "Reports (`[study] report`)"}
     for section, rows in plugin_listing().items():
         out += [f"## {titles.get(section, section)}", ""]
         for row in rows:
