@@ -398,12 +398,11 @@ def _report_parsers(sub) -> None:
     report = sub.add_parser(
         "report",
         help="(re)write a study's report from the result store alone",
-        description="Write a study's report (index.html, images, summary.json; default reports/<study name>/ here) "
-        "from the runs in the result store; nothing is run. Runs missing from the store are listed as missing.",
+        description="Write a study's report (the kind --kind names, else its [study] report; the standard report: "
+        "index.html, images, summary.json) into reports/<study name>/ here, from the runs in the result store; "
+        "nothing is run. Runs missing from the store are listed as missing.",
     )
-    report.add_argument("study", metavar="FILE.toml", help="study file")
-    report.add_argument("--store", metavar="DIR", help="result store folder (default: [store] path, else ./results)")
-    report.add_argument("--out", metavar="DIR", help="report folder (default: reports/<study name> here)")
+    _report_arguments(report)
     report.add_argument("--no-images", action="store_true",
                         help="no 3-D pictures or GIF (the plots are still drawn); the standard report's images=false")
     report.add_argument("--verify", action="store_true",
@@ -411,8 +410,6 @@ def _report_parsers(sub) -> None:
     report.add_argument("--no-3d-view", dest="view3d", action="store_false",
                         help="no interactive 3-D view (and no copy of plotly's JavaScript, 4.8 MB, in the folder); "
                         "the standard report's view3d=false")
-    report.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
-                        help="the same --set overrides the study was run with; repeatable")
     report.add_argument("--kind", metavar="NAME",
                         help="the report to write, a registered report kind (granlab plugins lists them; default: the "
                         "study's [study] report, else standard)")
@@ -530,11 +527,16 @@ def _bench_parsers(sub) -> None:
                              description=f"Write {what}, from the runs in the result store (run them first with "
                              f"`granlab study FILE.toml`); nothing is run. Writes reports/<study name>/ here: {files}. "
                              f"The same as `granlab report FILE.toml --kind {name}`.")
-        cmd.add_argument("study", metavar="FILE.toml", help="study file")
-        cmd.add_argument("--store", metavar="DIR", help="result store folder (default: [store] path, else ./results)")
-        cmd.add_argument("--out", metavar="DIR", help="report folder (default: reports/<study name> here)")
-        cmd.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
-                         help="the same --set overrides the study was run with; repeatable")
+        _report_arguments(cmd)
+
+
+def _report_arguments(cmd) -> None:
+    """The arguments of every command that writes a report from the store: the study, --store, --out, --set."""
+    cmd.add_argument("study", metavar="FILE.toml", help="study file")
+    cmd.add_argument("--store", metavar="DIR", help="result store folder (default: [store] path, else ./results)")
+    cmd.add_argument("--out", metavar="DIR", help="report folder (default: reports/<study name> here)")
+    cmd.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
+                     help="the same --set overrides the study was run with; repeatable")
 
 
 def plugin_listing() -> dict:
