@@ -22,7 +22,8 @@ from granlab import diagnostics as D
 from granlab import render
 from granlab import store as store_mod
 from granlab import study as study_mod
-from granlab.report import ReportError, write_report
+from granlab import runner as runner_mod
+from granlab.reports.standard import ReportError, write_report
 
 from conftest import run_cli
 from synthetic import fill_below, run_dataset
@@ -38,7 +39,7 @@ needs_rendering = pytest.mark.skipif(not render.rendering_available()[0],
 def regression_store(tmp_path_factory):
     study = study_mod.load_study(STUDY)
     store = store_mod.Store(tmp_path_factory.mktemp("regression_store"))
-    outcome = study_mod.run_study(study, store)
+    outcome = runner_mod.run_study(study, store)
     assert not outcome.failed
     return study, store
 
@@ -292,7 +293,7 @@ def test_header_shows_the_settings_the_runs_used(regression_report):
 
 def test_step_time_leaves_compilation_out():
     """Two compiling steps of 5 s among 0.01 s steps: the median is a step's time, the mean is not."""
-    from granlab.report import SWEEP_COLUMNS, step_seconds
+    from granlab.reports.standard import SWEEP_COLUMNS, step_seconds
 
     f = fill_below(lambda x, y: 0.0 * x, n=8)
     ds = run_dataset([f] * 25, list(range(25)), 24, n=8)
@@ -305,8 +306,8 @@ def test_step_time_leaves_compilation_out():
 
 
 def test_sweep_plot_labels_have_units():
-    from granlab import plots
-    from granlab.report import SWEEP_COLUMNS
+    from granlab.reports import plots
+    from granlab.reports.standard import SWEEP_COLUMNS
 
     assert set(SWEEP_COLUMNS) <= set(plots.SWEEP_LABELS)
     assert plots.SWEEP_LABELS["step_seconds"] == ("wall time a step, median (ms)", 1e3)
