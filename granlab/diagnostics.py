@@ -26,21 +26,28 @@ For one run :func:`diagnose` measures
   to 3e-5 against ``d_tol`` = 3e-3, and the transient 0.06 to 0.45.
 
 - over the **phase of the last period**, per snapshot: the inclination of the best-fit
-  plane of the free surface (lab frame), its **mean curvature** (:func:`fit_quadric`), and
-  whether the surface narrows or widens downhill (:func:`downhill_narrowing`, the proxy
+  plane of the free surface (lab frame), its **curvature** ``kappa`` (:func:`fit_quadric`),
+  and whether the surface narrows or widens downhill (:func:`downhill_narrowing`, the proxy
   for converging or diverging flow by which the paper's rule "convex where the flow
-  converges, concave where it diverges" is checked phase by phase); per step: material
-  volume, potential energy, dissipation, solver iterations and wall time.
+  converges, concave where it diverges" is checked phase by phase, :func:`paper_rule`);
+  per step: material volume, potential energy, dissipation, solver iterations and wall
+  time.
 
-**Curvature sign convention.**  The free surface's mean curvature is ``H = (1/2) div n``
-with ``n`` the unit normal pointing *out of the material* (upward): **H > 0 is convex**, a
-hump that bulges up out of the material (the top of a ball), **H < 0 is concave**, a bowl.
-It is measured by fitting, in the frame of the best-fit plane (``w`` along its upward
-normal, ``u, v`` in it), the quadric ``w = a + b u + c v + (1/2) [u v] A [u v]^T``; then
-``H = -trace(A) / 2`` and the principal curvatures are the eigenvalues of ``-A``.  A
-paraboloid ``z = (k/2)(x^2 + y^2)`` (a bowl for k > 0) has ``H = -k`` (tested).  The paper
-calls the surface convex where the flow converges and concave where it diverges: H > 0
-and H < 0 here.
+**Curvature sign convention: the paper's.**  A surface is *convex* where its height
+function is convex (a bowl seen from above) and *concave* where it is a hump.  The
+curvature reported is ``kappa = -(1/2) div n`` with ``n`` the unit normal pointing *out of
+the material* (upward), i.e. the mean curvature measured with the normal pointing into the
+material: **kappa > 0 is convex** (a bowl), **kappa < 0 is concave** (a hump, the top of a
+ball).  For a height ``z = h(x, y)``, ``kappa = (1/2) div(grad h / sqrt(1 + |grad h|^2))``.
+This is the sign in which the paper's rule holds on a flowing surface: there ``|grad h| =
+gamma`` everywhere, so ``Hess(h) grad h = 0`` and the Hessian of ``h`` is ``(Delta h) t t^T``
+(``t`` the unit vector across the slope); ``kappa = Delta h / (2 sqrt(1 + gamma^2))``, and
+the lines of steepest descent, along ``s = -grad h / gamma``, have ``div s = -Delta h /
+gamma``: they converge (``div s < 0``) exactly where ``kappa > 0``.  It is measured by
+fitting, in the frame of the best-fit plane (``w`` along its upward normal, ``u, v`` in it),
+the quadric ``w = a + b u + c v + (1/2) [u v] A [u v]^T``; then ``kappa = trace(A) / 2`` and
+the principal curvatures (same sign) are the eigenvalues of ``A``.  A paraboloid ``z =
+(k/2)(x^2 + y^2)`` (a bowl for k > 0) has ``kappa = k`` (tested).
 
 Surface points are the interpolated crossings of ``fill / open_fraction = 1/2``
 (:func:`granlab.surface.surface_points`), at least :data:`WALL_MARGIN` cells from a wall
@@ -227,8 +234,8 @@ class QuadricFit:
     inclination_deg: float  # angle of the best-fit plane to the horizontal
     plane_rms: float  # RMS distance of the points from the plane
     normal: np.ndarray  # the plane's unit upward normal
-    mean_curvature: float  # H = (1/2) div n, n out of the material: > 0 convex (hump), < 0 concave (bowl); 1/m
-    principal_curvatures: tuple[float, float]  # eigenvalues of -A, largest first; 1/m
+    curvature: float  # kappa = trace(A) / 2: > 0 convex (a bowl, flow converges), < 0 concave (a hump); 1/m
+    principal_curvatures: tuple[float, float]  # eigenvalues of A, largest first (> 0 bowl-like); 1/m
     quadric_rms: float  # RMS residual of the quadric
     count: int
 
@@ -237,7 +244,8 @@ def fit_quadric(points_lab: np.ndarray) -> QuadricFit:
     """Best-fit plane of lab-frame points, then the quadric ``w = a + b u + c v + (1/2) x^T A x`` over it.
 
     ``(u, v, w)`` are coordinates in the plane's frame, ``w`` along its upward normal, from
-    the points' centroid.  Mean curvature ``H = -trace(A) / 2`` (positive for a hump).
+    the points' centroid.  Curvature ``kappa = trace(A) / 2``, in the paper's sign: positive
+    for a bowl (convex), negative for a hump (concave); see the module doc.
     """
     pts = np.asarray(points_lab, dtype=float)
     plane = fit_plane(pts)
@@ -256,9 +264,9 @@ def fit_quadric(points_lab: np.ndarray) -> QuadricFit:
     if np.linalg.matrix_rank(design) < 6:
         return nan
     A = np.array([[coef[3], coef[4]], [coef[4], coef[5]]])
-    k = np.sort(np.linalg.eigvalsh(-A))[::-1]
+    k = np.sort(np.linalg.eigvalsh(A))[::-1]
     resid = w - design @ coef
-    return QuadricFit(plane.inclination_deg, plane.rms, n, float(-np.trace(A) / 2), (float(k[0]), float(k[1])),
+    return QuadricFit(plane.inclination_deg, plane.rms, n, float(np.trace(A) / 2), (float(k[0]), float(k[1])),
                       float(np.sqrt(np.mean(resid**2))), len(pts))
 
 
@@ -338,8 +346,8 @@ class PhaseSeries:
     frame_phase: np.ndarray  # rad, in (0, length]
     inclination_deg: np.ndarray
     plane_rms: np.ndarray  # m
-    mean_curvature: np.ndarray  # 1/m, > 0 convex
-    principal_curvature_1: np.ndarray
+    curvature: np.ndarray  # kappa, 1/m: > 0 convex (bowl), < 0 concave (hump)
+    principal_curvature_1: np.ndarray  # the larger principal curvature, same sign convention
     principal_curvature_2: np.ndarray
     surface_points: np.ndarray
     narrowing: np.ndarray  # downhill_narrowing of the whole surface (walls included): > 0 the flow converges
@@ -368,8 +376,9 @@ class RunDiagnostics:
             **self.scalars,
             "distance_series": {"time": _floats(p.times), "d": _floats(p.distance)},
             "phase_series": {k: _floats(v) for k, v in asdict(self.phase).items()
-                             if isinstance(v, np.ndarray) and k.startswith(("frame_", "inclination", "plane", "mean",
-                                                                           "principal", "surface", "narrowing"))},
+                             if isinstance(v, np.ndarray) and k.startswith(("frame_", "inclination", "plane",
+                                                                           "curvature", "principal", "surface",
+                                                                           "narrowing"))},
         }
         return out
 
@@ -436,7 +445,7 @@ def phase_series(ds: xr.Dataset, length: float | None, wall_margin: float = WALL
         frame_index=idx, frame_time=frame_time[idx], frame_phase=frame_time[idx] - start,
         inclination_deg=np.array([f.inclination_deg for f in fits]),
         plane_rms=np.array([f.plane_rms for f in fits]),
-        mean_curvature=np.array([f.mean_curvature for f in fits]),
+        curvature=np.array([f.curvature for f in fits]),
         principal_curvature_1=np.array([f.principal_curvatures[0] for f in fits]),
         principal_curvature_2=np.array([f.principal_curvatures[1] for f in fits]),
         surface_points=np.array([f.count for f in fits]),
@@ -450,16 +459,31 @@ def phase_series(ds: xr.Dataset, length: float | None, wall_margin: float = WALL
     )
 
 
-def curvature_word(h: float, scale: float) -> str:
-    """"convex", "concave" or "flat" for a mean curvature ``h`` (1/m) against a container size ``scale`` (m).
+def curvature_word(kappa: float, scale: float) -> str:
+    """"convex", "concave" or "flat" for a curvature ``kappa`` (1/m) against a container size ``scale`` (m).
 
-    Flat when ``|h| scale < 0.05`` (a radius of curvature over 20 container sizes).
+    The paper's words: convex for ``kappa > 0`` (a bowl, where the flow converges), concave
+    for ``kappa < 0`` (a hump); flat when ``|kappa| scale < 0.05`` (a radius of curvature
+    over 20 container sizes); "unknown" for NaN.
     """
-    if not np.isfinite(h):
+    if not np.isfinite(kappa):
         return "unknown"
-    if abs(h) * scale < 0.05:
+    if abs(kappa) * scale < 0.05:
         return "flat"
-    return "convex" if h > 0 else "concave"
+    return "convex" if kappa > 0 else "concave"
+
+
+def paper_rule(words, narrowing) -> tuple[int, int]:
+    """The paper's rule, "convex where the flow converges, concave where it diverges", phase by phase.
+
+    ``words`` are :func:`curvature_word` s, ``narrowing`` the :func:`downhill_narrowing` of
+    the same snapshots (> 0: the flow converges).  Returns ``(judged, agree)``: the phases
+    that are curved (convex or concave) with a clear narrowing or widening (``|narrowing| >=
+    NARROWING_MIN``), and how many of them are convex and converging or concave and diverging.
+    """
+    judged = [(w, q) for w, q in zip(words, narrowing)
+              if w in ("convex", "concave") and np.isfinite(q) and abs(q) >= NARROWING_MIN]
+    return len(judged), int(sum((w == "convex") == (q > 0) for w, q in judged))
 
 
 def diagnose(ds: xr.Dataset, tolerance_cells: float = TOLERANCE_CELLS, wall_margin: float = WALL_MARGIN) -> RunDiagnostics:
@@ -472,13 +496,10 @@ def diagnose(ds: xr.Dataset, tolerance_cells: float = TOLERANCE_CELLS, wall_marg
     spr = int(ds.attrs["steps_per_revolution"])
     grid = grid_of(ds)
     scale = grid.h * max(grid.shape)
-    H = phase.mean_curvature
-    finite = np.isfinite(H)
-    words = [curvature_word(x, scale) for x in H]
-    # the paper: convex where the flow converges (narrowing > 0), concave where it diverges
-    judged = [(w, q) for w, q in zip(words, phase.narrowing) if w in ("convex", "concave") and np.isfinite(q)
-              and abs(q) >= NARROWING_MIN]
-    agree = sum((w == "convex") == (q > 0) for w, q in judged)
+    kappa = phase.curvature
+    finite = np.isfinite(kappa)
+    words = [curvature_word(x, scale) for x in kappa]
+    judged, agree = paper_rule(words, phase.narrowing)
     s = {
         "period": per.period,
         "period_revolutions": None if per.period is None else per.period / TWO_PI,
@@ -503,15 +524,15 @@ def diagnose(ds: xr.Dataset, tolerance_cells: float = TOLERANCE_CELLS, wall_marg
         "inclination_mean_deg": _nanstat(np.nanmean, phase.inclination_deg),
         "inclination_min_deg": _nanstat(np.nanmin, phase.inclination_deg),
         "inclination_max_deg": _nanstat(np.nanmax, phase.inclination_deg),
-        "mean_curvature_mean": _nanstat(np.nanmean, H),
-        "mean_curvature_min": _nanstat(np.nanmin, H),
-        "mean_curvature_max": _nanstat(np.nanmax, H),
+        "curvature_mean": _nanstat(np.nanmean, kappa),
+        "curvature_min": _nanstat(np.nanmin, kappa),
+        "curvature_max": _nanstat(np.nanmax, kappa),
         "convex_phases": int(sum(w == "convex" for w in words)),
         "concave_phases": int(sum(w == "concave" for w in words)),
         "flat_phases": int(sum(w == "flat" for w in words)),
         "curvature_fits": int(finite.sum()),
-        "paper_rule_phases": len(judged),
-        "paper_rule_agree": int(agree),
+        "paper_rule_phases": judged,
+        "paper_rule_agree": agree,
         "material_volume": float(volume[-1]),
         "mass_drift": float(np.abs(volume - volume[0]).max() / volume[0]) if volume[0] > 0 else 0.0,
         "potential_energy_mean": float(phase.potential_energy.mean()) if len(phase.potential_energy) else None,
@@ -547,7 +568,7 @@ def dotted(config: dict, key: str):
 
 #: the scalar diagnostics a sweep is tabulated and plotted by
 SWEEP_COLUMNS = (
-    "periodic_after_revolutions", "distance_last", "inclination_mean_deg", "mean_curvature_mean",
+    "periodic_after_revolutions", "distance_last", "inclination_mean_deg", "curvature_mean",
     "dissipation_per_period", "potential_energy_mean", "mass_drift", "solver_iterations_mean",
     "wall_seconds_per_step",
 )
@@ -567,5 +588,5 @@ __all__ = [
     "TOLERANCE_CELLS", "WALL_MARGIN", "QuadricFit", "Periodicity", "PhaseSeries", "RunDiagnostics",
     "diagnose", "periodicity", "downhill_narrowing", "phase_series", "fit_quadric", "schedule_period", "detect_period",
     "free_surface_area", "distance_tolerance", "snapshot_surface", "to_lab", "grid_of", "rotation_origin",
-    "frame_orientations", "scene_config", "curvature_word", "sweep_table", "dotted", "SWEEP_COLUMNS",
+    "frame_orientations", "scene_config", "curvature_word", "paper_rule", "sweep_table", "dotted", "SWEEP_COLUMNS",
 ]

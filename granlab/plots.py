@@ -44,7 +44,10 @@ def plot_distance(diag: RunDiagnostics, path: Path) -> str:
 
 
 def plot_phase(diag: RunDiagnostics, path: Path) -> str:
-    """Inclination and mean curvature (sign: > 0 convex) of the free surface over the phase of the last period."""
+    """Inclination and curvature kappa of the free surface over the phase of the last period.
+
+    kappa in the paper's sign: > 0 convex (a bowl, the flow converges), < 0 concave (a hump).
+    """
     ph = diag.phase
     fig = Figure(figsize=(6.4, 5.0), layout="constrained")
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
@@ -53,10 +56,12 @@ def plot_phase(diag: RunDiagnostics, path: Path) -> str:
     ax1.set(ylabel="inclination (deg)", title="free surface over the last period (lab frame)")
     ax1.title.set_fontsize(10)
     ax2.axhline(0.0, color="0.6", lw=0.8)
-    ax2.plot(deg, ph.mean_curvature, "o-", ms=3, color="tab:purple", label="mean curvature H")
+    ax2.plot(deg, ph.curvature, "o-", ms=3, color="tab:purple", label="curvature κ (mean)")
     ax2.fill_between(deg, ph.principal_curvature_2, ph.principal_curvature_1, color="tab:purple", alpha=0.15,
                      label="principal curvatures")
-    ax2.set(xlabel="phase (deg)", ylabel="H (1/m): > 0 convex, < 0 concave")
+    ax2.set(xlabel="phase (deg)", ylabel="curvature κ (1/m)",
+            title="κ > 0: convex (a bowl, the flow converges); κ < 0: concave (a hump)")
+    ax2.title.set_fontsize(9)
     ax2.legend(fontsize=8)
     return _save(fig, path)
 
@@ -107,7 +112,7 @@ SWEEP_LABELS = {
     "periodic_after_revolutions": ("periodic after (rev)", 1.0),
     "distance_last": ("d one period apart at the end (fraction of V)", 1.0),
     "inclination_mean_deg": ("inclination, mean over last period (deg)", 1.0),
-    "mean_curvature_mean": ("mean curvature H, mean (1/m; > 0 convex)", 1.0),
+    "curvature_mean": ("curvature κ, mean (1/m; > 0 convex: a bowl)", 1.0),
     "dissipation_per_period": ("dissipation over last period (m^4)", 1.0),
     "potential_energy_mean": ("potential energy, mean (m^4)", 1.0),
     "mass_drift": ("largest relative mass drift (1)", 1.0),

@@ -276,16 +276,17 @@ class RunPictures:
             p.add_text(label, position="upper_left", font_size=10, color="black", name="label", render=False)
 
     def frame_label(self, index: int, phase_start: float) -> str:
-        """Phase, time, and the fitted inclination and mean curvature of snapshot ``index``."""
+        """Phase, time, inclination and curvature (> 0 convex, a bowl) of snapshot ``index``."""
         t = float(self.ds.frame_time.values[index])
         self.surface(index)
         fit = self._fits[index]
         text = f"phase {math.degrees(t - phase_start):.0f} deg  (t = {t / D.TWO_PI:.3g} rev)"
         if np.isfinite(fit.inclination_deg):
             text += f"\ninclination {fit.inclination_deg:.1f} deg"
-        if np.isfinite(fit.mean_curvature):
-            word = D.curvature_word(fit.mean_curvature, self.grid.h * max(self.grid.shape))
-            text += f", H = {fit.mean_curvature:+.2f} /m ({word})"
+        if np.isfinite(fit.curvature):
+            word = D.curvature_word(fit.curvature, self.grid.h * max(self.grid.shape))
+            shape = {"convex": ": a bowl", "concave": ": a hump"}.get(word, "")
+            text += f"\ncurvature {fit.curvature:+.2f} /m ({word}{shape})"
         return text
 
     def images(self, indices, phase_start: float, limit: float | None = None):

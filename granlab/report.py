@@ -286,8 +286,11 @@ def _build(study, store, folder: Path, images: bool, images_note: str, progress,
         "tolerance_rule": (f"d(t) = sum|fill(t) - fill(t - T)| h^3 / V below d_tol = {D.TOLERANCE_CELLS} h A / V "
                            "(the material of a free surface of area A displaced a hundredth of a cell) "
                            "for at least a whole period to the end of the run"),
-        "curvature_convention": ("mean curvature H = (1/2) div n, n the unit normal out of the material (up): "
-                                 "H > 0 convex (a hump), H < 0 concave (a bowl); 'flat' when |H| L < 0.05"),
+        "curvature_convention": ("the paper's sign: curvature κ = −(1/2) div n, n the unit normal out of the "
+                                 "material (up), which is Δh / (2 √(1 + γ²)) on a surface z = h(x, y) of slope γ; "
+                                 "κ > 0 convex (a bowl: the lines of steepest descent converge), "
+                                 "κ < 0 concave (a hump: they diverge); 'flat' when |κ| L < 0.05, "
+                                 "L the container's longest side"),
         "settings": run_settings([r for r in runs if r["status"] == "complete"]),
         "runs": runs,
         "sweep_table": table,
@@ -387,10 +390,10 @@ def _run_html(run: dict) -> list[str]:
                 f"n = {d['grid_n']}, solver {e(d['solver'])}"),
         ("inclination over the last period (deg)",
          f"mean {_fmt(d['inclination_mean_deg'])}, {_fmt(d['inclination_min_deg'])} to {_fmt(d['inclination_max_deg'])}"),
-        ("mean curvature H (1/m; > 0 convex)",
-         f"{_fmt(d['mean_curvature_min'])} to {_fmt(d['mean_curvature_max'])}; convex at {d['convex_phases']}, "
+        ("curvature κ (1/m; κ > 0: convex, a bowl; κ < 0: concave, a hump)",
+         f"{_fmt(d['curvature_min'])} to {_fmt(d['curvature_max'])}; convex at {d['convex_phases']}, "
          f"concave at {d['concave_phases']}, flat at {d['flat_phases']} of {d['phase_snapshots']} phases"),
-        ("paper's rule (convex where the flow converges)",
+        ("paper's rule (convex where the flow converges, concave where it diverges)",
          f"{d['paper_rule_agree']} of {d['paper_rule_phases']} curved phases with a clear downhill narrowing "
          f"or widening agree" if d["paper_rule_phases"] else "no curved phase with a clear narrowing or widening"),
         ("material volume; largest relative drift", f"{_fmt(d['material_volume'])} m^3; {_fmt(d['mass_drift'])}"),
@@ -462,14 +465,16 @@ def render_html(summary: dict) -> str:
                "of the surface (its width across the slope in the uphill third against the downhill third), "
                "a geometric proxy for converging flow.</p>")
     runs = summary["runs"]
-    head = ["run", "status", "verdict", "period (rev)", "inclination (deg)", "H (1/m)", "iterations/step",
-            "ms/step (median)"]
+    head = [e(h) for h in ("run", "status", "verdict", "period (rev)", "inclination (deg)",
+                           "κ (1/m; κ > 0 convex: a bowl, < 0 concave: a hump)",
+                           "paper's rule (agree / curved phases)", "iterations/step", "ms/step (median)")]
     rows = []
     for r in runs:
         d = r.get("diagnostics", {})
         rows.append(_row([f'<a href="#{r["dir"]}">{e(r["label"])}</a>', e(r["status"]), e(d.get("verdict", "")),
                           _fmt(d.get("period_revolutions")), _fmt(d.get("inclination_mean_deg")),
-                          f"{_fmt(d.get('mean_curvature_min'))} to {_fmt(d.get('mean_curvature_max'))}" if d else "",
+                          f"{_fmt(d.get('curvature_min'))} to {_fmt(d.get('curvature_max'))}" if d else "",
+                          f"{d.get('paper_rule_agree')} / {d.get('paper_rule_phases')}" if d else "",
                           _fmt(d.get("solver_iterations_mean")),
                           _fmt(d.get("step_seconds", d.get("wall_seconds_per_step", 0)) * 1e3) if d else ""]))
     out.append("<table>" + _row(head, "th") + "".join(rows) + "</table>")

@@ -13,7 +13,7 @@ values are the tables as canonical JSON.
 It holds, per run, the per-step series of the run dataset along ``step`` (``time``, the
 rotation angle in rad, is a coordinate when every run has the same steps, else a
 variable; shorter runs are padded with NaN), the scalar diagnostics of
-:func:`granlab.diagnostics.diagnose` (``inclination_mean_deg``, ``mean_curvature_mean``,
+:func:`granlab.diagnostics.diagnose` (``inclination_mean_deg``, ``curvature_mean``,
 ``periodic_after_revolutions``, ... and ``verdict``), and the run's ``key``, ``status``
 and wall time; a run that is not complete in the store (missing, failed, broken) is
 NaN there and says so in ``status``.  ``fills=True`` adds ``fill(..., frame, z, y, x)``
@@ -43,7 +43,7 @@ from .study import linked_keys
 DIAGNOSTICS = (
     "period_revolutions", "periodic_after_revolutions", "distance_last", "distance_tolerance",
     "inclination_mean_deg", "inclination_min_deg", "inclination_max_deg",
-    "mean_curvature_mean", "mean_curvature_min", "mean_curvature_max",
+    "curvature_mean", "curvature_min", "curvature_max",
     "dissipation_per_period", "potential_energy_mean", "mass_drift",
     "solver_iterations_mean", "solver_unconverged_steps", "wall_seconds_per_step",
 )
@@ -52,9 +52,17 @@ DIAGNOSTICS = (
 DIAGNOSTIC_UNITS = {
     "period_revolutions": "1", "periodic_after_revolutions": "1", "distance_last": "1", "distance_tolerance": "1",
     "inclination_mean_deg": "degree", "inclination_min_deg": "degree", "inclination_max_deg": "degree",
-    "mean_curvature_mean": "m-1", "mean_curvature_min": "m-1", "mean_curvature_max": "m-1",
+    "curvature_mean": "m-1", "curvature_min": "m-1", "curvature_max": "m-1",
     "dissipation_per_period": "m4", "potential_energy_mean": "m4", "mass_drift": "1",
     "solver_iterations_mean": "1", "solver_unconverged_steps": "1", "wall_seconds_per_step": "s",
+}
+
+#: what a diagnostic's sign means, where it has one (the variable's ``comment``)
+DIAGNOSTIC_COMMENTS = {
+    name: ("curvature kappa of the free surface over the last period, in the paper's sign: kappa = -(1/2) div n "
+           "with n the normal out of the material; kappa > 0 convex (a bowl, the flow converges), kappa < 0 "
+           "concave (a hump, the flow diverges)")
+    for name in ("curvature_mean", "curvature_min", "curvature_max")
 }
 
 
@@ -290,7 +298,8 @@ def _stack_diagnostics(per_run: list) -> dict:
     for name in DIAGNOSTICS:
         values = [(d["diagnostics"].get(name) if d else None) for d in per_run]
         variables[name] = ("run", np.array([np.nan if v is None else float(v) for v in values]),
-                           {"units": DIAGNOSTIC_UNITS[name], "long_name": f"diagnostic {name} (granlab.diagnostics)"})
+                           {"units": DIAGNOSTIC_UNITS[name], "long_name": f"diagnostic {name} (granlab.diagnostics)",
+                            **({"comment": DIAGNOSTIC_COMMENTS[name]} if name in DIAGNOSTIC_COMMENTS else {})})
     variables["verdict"] = ("run", np.array([d["diagnostics"]["verdict"] if d else "" for d in per_run]),
                             {"long_name": "periodicity verdict"})
     return variables

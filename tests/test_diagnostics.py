@@ -11,7 +11,7 @@ import pytest
 from granlab import diagnostics as D
 from granlab.schedules import rotation_matrix
 
-from synthetic import fill_below, run_dataset
+from synthetic import box_grid, fill_below, run_dataset
 
 
 def _grid_points(k: float, half: float = 0.3, m: int = 21):
@@ -22,11 +22,11 @@ def _grid_points(k: float, half: float = 0.3, m: int = 21):
 
 @pytest.mark.parametrize("k", [0.8, -0.8, 2.5])
 def test_paraboloid_sign_convention(k):
-    """z = (k/2)(x^2 + y^2): a bowl for k > 0 has H = -k (concave), a hump H = +k... exactly."""
+    """z = (k/2)(x^2 + y^2), exactly: a bowl (k > 0) has kappa = +k and is convex, a hump (k < 0) concave."""
     fit = D.fit_quadric(_grid_points(k))
-    assert fit.mean_curvature == pytest.approx(-k, rel=1e-9)
-    assert fit.principal_curvatures == pytest.approx((-k, -k), rel=1e-9)
-    assert D.curvature_word(fit.mean_curvature, 1.0) == ("concave" if k > 0 else "convex")
+    assert fit.curvature == pytest.approx(k, rel=1e-9)
+    assert fit.principal_curvatures == pytest.approx((k, k), rel=1e-9)
+    assert D.curvature_word(fit.curvature, 1.0) == ("convex" if k > 0 else "concave")
     assert fit.quadric_rms < 1e-12
 
 
@@ -35,7 +35,7 @@ def test_tilted_paraboloid_keeps_its_curvature():
     R = rotation_matrix(np.array([1.0, 0.0, 0.0]), math.radians(30))
     fit = D.fit_quadric(_grid_points(-1.2) @ R.T + [0.1, -0.2, 0.3])
     assert fit.inclination_deg == pytest.approx(30.0, abs=1e-9)
-    assert fit.mean_curvature == pytest.approx(1.2, rel=1e-9)
+    assert fit.curvature == pytest.approx(-1.2, rel=1e-9)
 
 
 def test_saddle_has_zero_mean_curvature():
@@ -43,23 +43,25 @@ def test_saddle_has_zero_mean_curvature():
     X, Y = np.meshgrid(u, u)
     pts = np.stack([X.ravel(), Y.ravel(), 0.5 * (X**2 - Y**2).ravel()], axis=1)
     fit = D.fit_quadric(pts)
-    assert abs(fit.mean_curvature) < 1e-9
+    assert abs(fit.curvature) < 1e-9
     assert fit.principal_curvatures == pytest.approx((1.0, -1.0), abs=1e-9)
 
 
-def test_sphere_cap_is_convex_with_curvature_one_over_radius():
+def test_sphere_cap_is_concave_with_curvature_minus_one_over_radius():
+    """The top of a ball is a hump: concave in the paper's words, kappa = -1/R."""
     R = 2.0
     u = np.linspace(-0.4, 0.4, 25)
     X, Y = np.meshgrid(u, u)
     pts = np.stack([X.ravel(), Y.ravel(), np.sqrt(R**2 - X**2 - Y**2).ravel()], axis=1)
     fit = D.fit_quadric(pts)
-    assert fit.mean_curvature == pytest.approx(1 / R, rel=0.02)
+    assert fit.curvature == pytest.approx(-1 / R, rel=0.02)
+    assert D.curvature_word(fit.curvature, 1.0) == "concave"
 
 
 def test_too_few_points_give_nan():
     fit = D.fit_quadric(np.zeros((4, 3)))
-    assert math.isnan(fit.mean_curvature)
-    assert D.curvature_word(fit.mean_curvature, 1.0) == "unknown"
+    assert math.isnan(fit.curvature)
+    assert D.curvature_word(fit.curvature, 1.0) == "unknown"
 
 
 def _one_frame(height_fn, **kw):
@@ -72,16 +74,16 @@ def test_plane_fill_inclination_and_flat():
     ds = _one_frame(lambda x, y: 0.05 + slope * x)
     fit = D.fit_quadric(D.snapshot_surface(ds, 1))
     assert fit.inclination_deg == pytest.approx(20.0, abs=0.1)
-    assert abs(fit.mean_curvature) * 1.0 < 0.02  # container size 1: flat
+    assert abs(fit.curvature) * 1.0 < 0.02  # container size 1: flat
     assert fit.plane_rms < 0.1 / 16  # the linear interpolation of the level set: ~0.05 cell
 
 
 @pytest.mark.parametrize("k", [1.5, -1.5])
 def test_curved_fill_sign_and_size(k):
-    """A bowl (k > 0) and a hump of curvature 1.5/m in a 16-cell box: H = -k within 10 %."""
+    """A bowl (k > 0) and a hump of curvature 1.5/m in a 16-cell box: kappa = +k within 10 %."""
     ds = _one_frame(lambda x, y: 0.5 * k * (x**2 + y**2) - k * 0.04)
     fit = D.fit_quadric(D.snapshot_surface(ds, 1))
-    assert fit.mean_curvature == pytest.approx(-k, rel=0.1)
+    assert fit.curvature == pytest.approx(k, rel=0.1)
 
 
 def test_lab_frame_uses_the_orientation():
@@ -246,3 +248,60 @@ def test_downhill_narrowing():
     assert abs(D.downhill_narrowing(square)) < 0.03
     level = square * [1, 1, 0]
     assert math.isnan(D.downhill_narrowing(level))
+
+
+def _tilted_surface_in_a_trough(a: float, narrows_downhill: bool, n: int = 20, gamma: float = 0.7, sub: int = 4):
+    """One snapshot of ``z = -0.05 + gamma x + a (x^2 + y^2)`` (uphill +x) in a vertical trough.
+
+    The trough (a prism, open where ``|y| < w(x)``) is 0.2 wide at one end of the box and
+    0.9 at the other: narrow at the downhill end (x = -0.5) when ``narrows_downhill``.
+    Fill and open fraction are sampled ``sub**3`` times a cell, so the surface is exact to
+    the sampling.
+    """
+    h, origin, c = box_grid(n)
+    offs = (np.arange(sub) + 0.5) / sub - 0.5
+    xs = (c[:, None] + offs[None, :] * h).ravel()
+    X, Y = np.meshgrid(xs, xs, indexing="xy")
+    along = (X + 0.5) if narrows_downhill else (0.5 - X)  # 0 at the narrow end
+    inside = np.abs(Y) < 0.1 + 0.35 * along
+    below = xs[:, None, None] < (-0.05 + gamma * X + a * (X**2 + Y**2))[None]
+    cells = lambda m: m.reshape(n, sub, n, sub, n, sub).mean(axis=(1, 3, 5))  # noqa: E731
+    open_frac = cells(np.broadcast_to(inside, below.shape).astype(float))
+    fill = cells((below & inside[None]).astype(float))
+    ds = run_dataset([fill, fill], [0, 1], 8, n=n)
+    ds["open_fraction"] = (("z", "y", "x"), open_frac)
+    return ds
+
+
+@pytest.mark.parametrize("a", [0.3, -0.3])
+def test_tilted_bowl_is_convex_and_hump_concave(a):
+    """On a slope gamma = 0.7 a bowl (a > 0) is convex, kappa > 0, a hump concave; kappa as the formula says.
+
+    The quadric fitted over the surface of ``gamma x + a (x^2 + y^2)`` has the mean
+    curvature of the graph at its middle, ``kappa = a (2 + gamma^2) / (1 + gamma^2)^(3/2)``
+    (0.41 /m), to within 10 % (3 % here): the fit averages a curvature that changes across the
+    surface, and the points are 1.5 cells from the trough's walls.
+    """
+    ds = _tilted_surface_in_a_trough(a, narrows_downhill=True)
+    fit = D.fit_quadric(D.snapshot_surface(ds, 1))
+    assert fit.inclination_deg == pytest.approx(math.degrees(math.atan(0.7)), abs=3.0)
+    expected = a * (2 + 0.49) / 1.49**1.5
+    assert fit.curvature == pytest.approx(expected, rel=0.1)
+    assert D.curvature_word(fit.curvature, 1.0) == ("convex" if a > 0 else "concave")
+
+
+@pytest.mark.parametrize("a,narrows,agree", [(0.3, True, 1), (-0.3, True, 0), (-0.3, False, 1), (0.3, False, 0)])
+def test_the_rule_check_counts_a_converging_bowl_as_agreement(a, narrows, agree):
+    """The paper's rule in diagnose(): a bowl in a trough narrowing downhill (the flow converges) agrees,
+    a hump there does not; in a trough widening downhill (the flow diverges) the hump agrees."""
+    s = D.diagnose(_tilted_surface_in_a_trough(a, narrows_downhill=narrows)).scalars
+    assert (s["convex_phases"], s["concave_phases"]) == ((1, 0) if a > 0 else (0, 1))
+    assert (s["curvature_min"] > 0) is (a > 0)
+    assert s["paper_rule_phases"] == 1 and s["paper_rule_agree"] == agree
+
+
+def test_paper_rule_counts():
+    words = ["convex", "concave", "convex", "flat", "concave", "unknown", "convex"]
+    narrowing = [0.2, -0.3, -0.1, 0.5, 0.01, 0.4, math.nan]
+    # judged: the first three (the flat, unknown, NaN and |q| < NARROWING_MIN ones are not); agree: the first two
+    assert D.paper_rule(words, narrowing) == (3, 2)

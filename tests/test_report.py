@@ -101,7 +101,7 @@ def test_diagnostics_regression(regression_report, ndarrays_regression):
         tol = d["distance_tolerance"]
         assert np.all(dist[np.array(d["distance_series"]["time"]) >= 2 * math.pi * 1.25] < tol)
         data[f"{tag}_inclination_deg"] = np.array(ph["inclination_deg"], dtype=float)
-        data[f"{tag}_mean_curvature"] = np.array(ph["mean_curvature"], dtype=float)
+        data[f"{tag}_curvature"] = np.array(ph["curvature"], dtype=float)
         data[f"{tag}_transient_d"] = dist[dist >= tol]
         data[f"{tag}_volume"] = np.array([d["material_volume"]])
         data[f"{tag}_energy"] = np.array([d["potential_energy_mean"], d["dissipation_per_period"]])
@@ -110,7 +110,7 @@ def test_diagnostics_regression(regression_report, ndarrays_regression):
     for k in data:
         if k.endswith("inclination_deg"):
             tolerances[k] = {"atol": 0.1, "rtol": 0.0}
-        elif k.endswith("mean_curvature"):
+        elif k.endswith("_curvature"):
             tolerances[k] = {"atol": 0.02, "rtol": 0.0}
         elif k.endswith("transient_d"):
             tolerances[k] = {"rtol": 0.02}
@@ -125,9 +125,11 @@ def test_diagnostics_regression(regression_report, ndarrays_regression):
 def test_picture_regression(regression_store, image_regression):
     """The fill-0.5 run's last snapshot at 320 x 240 against a stored picture.
 
-    Threshold 1 % of pixels (diff_threshold is a percentage): Mesa's software renderer
+    Threshold 1 % (diff_threshold is the mean absolute difference over all pixels and
+    channels, in percent of full scale, not a share of pixels): Mesa's software renderer
     draws the same picture run after run (0 % here); another Mesa or VTK may move
-    anti-aliased edge pixels and the label's glyphs.
+    anti-aliased edge pixels and the label's glyphs.  A changed label line alone differs
+    by ~0.9 %, so the stored picture is regenerated whenever the label's text changes.
     """
     study, store = regression_store
     ds = store.open(store.key(study.runs[1])).load()
