@@ -476,10 +476,10 @@ def curvature_word(kappa: float, scale: float) -> str:
 def paper_rule(words, narrowing) -> tuple[int, int]:
     """The paper's rule, "convex where the flow converges, concave where it diverges", phase by phase.
 
-    ``words`` are :func:`curvature_word` s, ``narrowing`` the :func:`downhill_narrowing` of
-    the same snapshots (> 0: the flow converges).  Returns ``(judged, agree)``: the phases
-    that are curved (convex or concave) with a clear narrowing or widening (``|narrowing| >=
-    NARROWING_MIN``), and how many of them are convex and converging or concave and diverging.
+    ``words`` are the snapshots' words from :func:`curvature_word`, ``narrowing`` their
+    :func:`downhill_narrowing` (> 0: the flow converges).  Returns ``(judged, agree)``: how many phases
+    are curved (convex or concave) with a clear narrowing or widening (``|narrowing| >=
+    NARROWING_MIN``), and how many of those are convex and converging or concave and diverging.
     """
     judged = [(w, q) for w, q in zip(words, narrowing)
               if w in ("convex", "concave") and np.isfinite(q) and abs(q) >= NARROWING_MIN]
