@@ -181,6 +181,18 @@ def parameter(default=REQUIRED, doc: str = "", *, type=None, low=None, high=None
     return field(default=default, metadata=meta)
 
 
+def check_fields(instance) -> None:
+    """Check every declared parameter of a dataclass instance against its declaration (for ``__post_init__``).
+
+    Raises :class:`ParameterError` ``"<name> must be ..."``: the same check, and the same
+    words, as the scene checker applies to the scene's keys.
+    """
+    for p in parameters_of(type(instance)):
+        try:
+            p.check(getattr(instance, p.name))
+        except ParameterError as e:
+            raise ParameterError(f"{p.name} {e}") from None
+
 def _type_of(hint, default):
     if hint in (float, int, bool, str):
         return hint

@@ -428,3 +428,33 @@ def test_a_full_sphere_on_a_tilted_axis_converges_at_every_step():
     a, b = fills[0.0][0], fills[0.2][0]
     assert abs(a.sum() - b.sum()) < 1e-10 * a.sum()
     assert np.abs(a - b).sum() < 1e-3 * a.sum()
+
+
+def test_a_step_that_stalls_with_concentrated_slivers_is_solved_again_without(monkeypatch):
+    """A step unconverged on columns with ``wall_section > 0`` is solved again with every cut cell over its own unit
+    interval; the step takes that solve when it converges (and counts both solves' iterations)."""
+    import dataclasses
+
+    grid = Grid.around(Cylinder(0.5, 1.0), 16)
+    v = open_fraction(Cylinder(0.5, 1.0), grid)
+    original = NewtonSolver._solve
+    sections = []
+
+    def stalls_with_slivers(self, fill_open, up, e1, e2, window, built, wall_section):
+        out = original(self, fill_open, up, e1, e2, window, built, wall_section)
+        sections.append(wall_section)
+        if wall_section > 0:  # as if this discretisation had stalled
+            return out[:4] + (dataclasses.replace(out[4], converged=False), out[5])
+        return out
+
+    monkeypatch.setattr(NewtonSolver, "_solve", stalls_with_slivers)
+    solver = NewtonSolver(grid, v, 0.7, container=Cylinder(0.5, 1.0))
+    fill = settled_fill(v, grid, 0.5)[0]
+    steps = []
+    for t, R in V.rotating((0, 1, 0), 24, 8 / 24):
+        r = solver.step(fill, R.T @ np.array([0.0, 0.0, 1.0]))
+        fill = r.fill
+        steps.append(r)
+    assert sections and sections[0::2] == [0.2] * (len(sections) // 2) and sections[1::2] == [0.0] * (len(sections) // 2)
+    assert all(r.converged for r in steps)
+    assert abs(fill.sum() - settled_fill(v, grid, 0.5)[0].sum()) < 1e-10 * fill.sum()

@@ -479,7 +479,7 @@ def test_granlab_plugins_lists_every_kind_with_provider_and_parameters():
     assert "      lx                   number > 0                     default 1            side along x" in out
     assert "      path                 path                           default (required)" in out
     assert "      mode                 one of 'rock', 'precess'" in out
-    assert "      tol_dual             number                         default " in out
+    assert "      tol_dual             number > 0                     default " in out
 
 
 def test_granlab_plugins_json():

@@ -269,3 +269,22 @@ def test_embedded_scenes_keep_12_snapshots_a_revolution_at_any_step():
     assert load_scene("pyramid_diag").output_every == 100
     assert load_scene("cone", overrides=["rotation.steps_per_revolution=24"]).output_every == 2
     assert load_scene("pyramid_diag", overrides=["output.every=7"]).output_every == 7
+
+
+@pytest.mark.parametrize("key, value, words", [
+    ("solver.tol_mass", 0.0, "must be a number > 0, got 0"),
+    ("solver.wall_section", 1.5, "must be a number in [0, 1], got 1.5"),
+    ("solver.on_failure", "ignore", "must be one of 'warn', 'raise'"),
+])
+def test_solver_option_ranges_are_checked_with_the_scene(tiny_scene_dict, key, value, words):
+    """The options' declared ranges are the scene checker's: refused before anything runs, naming the key."""
+    tiny_scene_dict["solver"] = {"kind": "newton", key.split(".")[1]: value}
+    with pytest.raises(SceneError) as info:
+        scene_from_dict(tiny_scene_dict)
+    assert info.value.key == key and words in info.value.message
+
+
+def test_alg2_option_ranges_are_checked_with_the_scene(tiny_scene_dict):
+    tiny_scene_dict["solver"] = {"kind": "alg2", "relax": 2.0}
+    with pytest.raises(SceneError, match=r"solver\.relax: must be a number in \(0, 2\), got 2"):
+        scene_from_dict(tiny_scene_dict)

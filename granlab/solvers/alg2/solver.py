@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...parameters import check_fields, parameter
 from ..base import SolverError, StepResult
 from . import kernels as K
 from .narrow_band import narrow_band
@@ -54,44 +55,36 @@ RHO_RANGE = (1e-4, 1e4)
 class Alg2Options:
     """Tolerances and method parameters (scene keys under ``[solver]``)."""
 
-    tol_primal: float = 1e-4  # box violation of the new fill, cell volumes
-    tol_dual: float = 2e-3  # distance of the potential's gradient from the friction set, slope units
-    tol_gap: float = 1e-3  # friction complementarity per unit flux, slope units
-    max_iterations: int = 20000  # ADMM iterations per step
-    band_width: int = 3  # cells (Chebyshev distance) around the free surface that take part in a step
-    rho: float = 1.0  # penalty on p = D u
-    rho_ratio: float = 0.3  # penalty on w = u, relative to rho
-    relax: float = 1.6  # over-relaxation of ADMM, in (0, 2)
-    tol_complementarity: float = 1e-2  # cell lengths
-    check_every: int = 10  # iterations between two tests of the stopping measures
-    cg_tol: float = 1e-6  # relative residual of the warm-started conjugate-gradient solve
-    u_solve: str = "cg"  # "cg" (Jacobi-preconditioned, warm-started) or "splu" (one sparse LU a band)
-    adapt_rho: bool = True  # balance primal and dual residuals by rescaling rho (Boyd et al. 2011, 3.4.1)
-    adapt_rule: str = "measures"  # "measures" (balance the stopping measures) or "residuals" (ADMM's own)
-    adapt_every: int = 20  # iterations between two changes of rho under the "measures" rule
-    on_failure: str = "warn"  # "warn" or "raise"
-    groupings: str = "octants"  # "octants" (symmetric, default) or "forward" (one-sided)
-    cell_energy: str = "stacked"  # "stacked" (material at the bottom of its cell) or "centred"
-    friction_set: str = "half_cylinder"  # "half_cylinder" (no upward flux, docs/alg2.md) or "disc"
+    tol_primal: float = parameter(1e-4, "box violation of the new fill, cell volumes", low=0.0, low_open=True)
+    tol_dual: float = parameter(2e-3, "distance of the potential's gradient from the friction set, slope units",
+                                low=0.0, low_open=True)
+    tol_gap: float = parameter(1e-3, "friction complementarity per unit flux, slope units", low=0.0, low_open=True)
+    max_iterations: int = parameter(20000, "ADMM iterations per step", low=1)
+    band_width: int = parameter(3, "cells (Chebyshev distance) around the free surface that take part in a step",
+                                low=0)
+    rho: float = parameter(1.0, "penalty on p = D u", low=0.0, low_open=True)
+    rho_ratio: float = parameter(0.3, "penalty on w = u, relative to rho", low=0.0, low_open=True)
+    relax: float = parameter(1.6, "over-relaxation of ADMM", low=0.0, low_open=True, high=2.0, high_open=True)
+    tol_complementarity: float = parameter(1e-2, "material where the potential is above 0, void where below, cell lengths",
+                                           low=0.0, low_open=True)
+    check_every: int = parameter(10, "iterations between two tests of the stopping measures", low=1)
+    cg_tol: float = parameter(1e-6, "relative residual of the warm-started conjugate-gradient solve", low=0.0,
+                              low_open=True)
+    u_solve: str = parameter("cg", "cg: Jacobi-preconditioned, warm-started; splu: one sparse LU a band",
+                             choices=("cg", "splu"))
+    adapt_rho: bool = parameter(True, "balance primal and dual residuals by rescaling rho (Boyd et al. 2011, 3.4.1)")
+    adapt_rule: str = parameter("measures", "measures: balance the stopping measures; residuals: ADMM's own",
+                                choices=("measures", "residuals"))
+    adapt_every: int = parameter(20, "iterations between two changes of rho under the measures rule", low=1)
+    on_failure: str = parameter("warn", "what an unconverged step does", choices=("warn", "raise"))
+    groupings: str = parameter("octants", "octants: symmetric; forward: one-sided", choices=("octants", "forward"))
+    cell_energy: str = parameter("stacked", "stacked: material at the bottom of its cell; centred: at its centre",
+                                 choices=("stacked", "centred"))
+    friction_set: str = parameter("half_cylinder", "half_cylinder: no upward flux (docs/alg2.md); disc: the flat disc",
+                                  choices=("half_cylinder", "disc"))
 
     def __post_init__(self):
-        positive = ("tol_primal", "tol_dual", "tol_gap", "tol_complementarity", "rho", "rho_ratio", "cg_tol")
-        for name in positive:
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"solver.{name} must be a positive number, got {value!r}")
-        for name, low in (("max_iterations", 1), ("band_width", 0), ("check_every", 1), ("adapt_every", 1)):
-            value = getattr(self, name)
-            if not (isinstance(value, int) and value >= low):
-                raise ValueError(f"solver.{name} must be an integer >= {low}, got {value!r}")
-        if not (isinstance(self.relax, (int, float)) and 0 < self.relax < 2):
-            raise ValueError(f"solver.relax must be in (0, 2), got {self.relax!r}")
-        choices = dict(on_failure=("warn", "raise"), groupings=("octants", "forward"),
-                       cell_energy=("stacked", "centred"), friction_set=("half_cylinder", "disc"),
-                       adapt_rule=("measures", "residuals"), u_solve=("cg", "splu"))
-        for name, allowed in choices.items():
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"solver.{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}")
+        check_fields(self)
 
 
 def grouping_signs(name: str) -> np.ndarray:

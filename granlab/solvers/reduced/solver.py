@@ -57,6 +57,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...parameters import check_fields, parameter
 from ..base import SolverError, StepResult
 from . import columns as C
 from . import interior_point as Hs
@@ -86,27 +87,19 @@ MAX_TILT = 3.0
 class NewtonOptions:
     """Tolerances and method parameters (scene keys under ``[solver]``)."""
 
-    tol_mass: float = 1e-3  # stationarity: mass balance of every segment, cell volumes
-    tol_slope: float = 1e-4  # slope excess over gamma, cells per cell
-    max_iterations: int = 100  # interior-point iterations per solve of the heights (a stalled one: 4x, restarted)
-    window: float = 2.0  # cells around the surface a step sees, beyond how far the turn can move it
-    wall_section: float = 0.2  # a cut cell with less open volume (cell volumes) is concentrated about its centre height
-    on_failure: str = "warn"  # "warn" or "raise"
+    tol_mass: float = parameter(1e-3, "stationarity: mass balance of every segment, cell volumes", low=0.0,
+                                low_open=True)
+    tol_slope: float = parameter(1e-4, "slope excess over gamma, cells per cell", low=0.0, low_open=True)
+    max_iterations: int = parameter(100, "interior-point iterations per solve of the heights (a stalled one: 4x, "
+                                         "restarted)", low=1)
+    window: float = parameter(2.0, "cells around the surface a step sees, beyond how far the turn can move it",
+                              low=0.0, low_open=True)
+    wall_section: float = parameter(0.2, "a cut cell with less open volume (cell volumes) is concentrated about its "
+                                         "centre height; 0 keeps every cell's own cross-section", low=0.0, high=1.0)
+    on_failure: str = parameter("warn", "what an unconverged step does", choices=("warn", "raise"))
 
     def __post_init__(self):
-        for name in ("tol_mass", "tol_slope", "window"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
-        value = self.wall_section
-        if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and 0 <= value <= 1):
-            raise ValueError(f"wall_section must be a number in [0, 1], got {value!r}")
-        for name in ("max_iterations",):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, int) and value > 0):
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if self.on_failure not in ("warn", "raise"):
-            raise ValueError(f"on_failure must be 'warn' or 'raise', got {self.on_failure!r}")
+        check_fields(self)
 
 
 class ReducedFormLimit(ValueError):
@@ -285,10 +278,11 @@ class NewtonSolver:
             Hs.level_new(model.ptr, model.vol, model.fill, nbr, h, ~have, NEW_SWEEPS)
         return h, flux
 
-    def _build(self, fill_open, up, e1, e2, window):
+    def _build(self, fill_open, up, e1, e2, window, wall_section=None):
         tilt = self._tilt(up, e1, e2)
+        wall_section = self.options.wall_section if wall_section is None else wall_section
         model = C.build_model(self.cells, fill_open, up, e1, e2, tilt[0], tilt[1], window, self.multi_segment,
-                              self._scratch, self.options.wall_section)
+                              self._scratch, wall_section)
         nbr = np.full((model.size, 4), -1, np.int64)
         C.compass_neighbours(model.seg_b, model.seg_t, model.seg_col, 2 * self.cells.half_width + 1, model.xptr,
                              model.xidx, model.yptr, model.yidx, nbr)
@@ -319,6 +313,34 @@ class NewtonSolver:
                                         self.gamma)
             residual = max(stat / o.tol_mass, top / o.tol_slope, gap / (o.tol_mass * o.tol_slope))
             return self._finish(model, h, flux, up, e1, e2, StepResult(fill.copy(), 0, residual, 0.0, 0.0, True))
+        model, nbr, h, flux, result, iterations = self._solve(fill_open, up, e1, e2, window, built, o.wall_section)
+        if not result.converged and o.wall_section > 0:
+            # the other discretisation of the walls' slivers: a step that stalls with one mostly converges with
+            # the other (a sliver's flat F_s against a cell's interval concentrated about its centre height)
+            retry = self._solve(fill_open, up, e1, e2, window, None, 0.0)
+            iterations += retry[5]
+            if retry[4].converged:
+                model, nbr, h, flux, result = retry[:5]
+        converged = result.converged
+        residual = max(result.stationarity / o.tol_mass, result.slope_excess / o.tol_slope,
+                       result.friction_gap / (o.tol_mass * o.tol_slope))
+        if not converged:
+            message = (f"newton did not converge: stationarity {result.stationarity:.2e} (tol {o.tol_mass:g} cell "
+                       f"volumes), slope excess {result.slope_excess:.2e} (tol {o.tol_slope:g}), friction gap "
+                       f"{result.friction_gap:.2e} (tol {o.tol_mass * o.tol_slope:g}) after {result.iterations} "
+                       "iterations")
+            if o.on_failure == "raise":
+                raise SolverError(message)
+            warnings.warn(message, RuntimeWarning, stacklevel=2)
+        new_fill, moved = self._refill(fill, fill_open, model, nbr, h, flux)
+        dissipation = self.gamma * float(np.sqrt((flux**2).sum(axis=2)).sum())
+        return self._finish(model, h, flux, up, e1, e2,
+                            StepResult(new_fill, iterations, residual, dissipation, moved, converged))
+
+    def _solve(self, fill_open, up, e1, e2, window, built, wall_section):
+        """The step's loose and final solves on columns built with ``wall_section`` (``built``: the columns already
+        built for the first solve, or None): ``(model, nbr, h, flux, result, iterations)``."""
+        o = self.options
         iterations = 0
         carried = order = None
         final = False
@@ -327,7 +349,7 @@ class NewtonSolver:
             loose = 1.0 if final else LOOSE
             while True:
                 if built is None:
-                    built = self._build(fill_open, up, e1, e2, window)
+                    built = self._build(fill_open, up, e1, e2, window, wall_section)
                 model, nbr = built
                 built = None
                 cones = np.empty((0, 6))
@@ -364,21 +386,7 @@ class NewtonSolver:
             if sweep >= SLOPE_SWEEPS - 1 or max(float(np.abs(after[0] - before[0]).max()),
                                                 float(np.abs(after[1] - before[1]).max())) < 1e-3:
                 final = True
-        converged = result.converged
-        residual = max(result.stationarity / o.tol_mass, result.slope_excess / o.tol_slope,
-                       result.friction_gap / (o.tol_mass * o.tol_slope))
-        if not converged:
-            message = (f"newton did not converge: stationarity {result.stationarity:.2e} (tol {o.tol_mass:g} cell "
-                       f"volumes), slope excess {result.slope_excess:.2e} (tol {o.tol_slope:g}), friction gap "
-                       f"{result.friction_gap:.2e} (tol {o.tol_mass * o.tol_slope:g}) after {result.iterations} "
-                       "iterations")
-            if o.on_failure == "raise":
-                raise SolverError(message)
-            warnings.warn(message, RuntimeWarning, stacklevel=2)
-        new_fill, moved = self._refill(fill, fill_open, model, nbr, h, flux)
-        dissipation = self.gamma * float(np.sqrt((flux**2).sum(axis=2)).sum())
-        return self._finish(model, h, flux, up, e1, e2,
-                            StepResult(new_fill, iterations, residual, dissipation, moved, converged))
+        return model, nbr, h, flux, result, iterations
 
     def _finish(self, model, h, flux, up, e1, e2, result):
         """Carry the step's segments, heights, fluxes and surface slope to the next step; returns ``result``."""
