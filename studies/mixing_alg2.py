@@ -4,7 +4,7 @@ Per scene (run by hand, step by step, so every step is checked): the largest dri
 species' volume over the run (of the material), the largest gap between a cell's species
 and its fill, the most negative species volume, the volume through the pool, the number
 of flowing steps, and the time of the species' transport per flowing step against the
-solver's (same process; timings are noisy on a shared machine: read the ratio).  Then the
+solver's (same process; timings are noisy where other jobs share the cores: read the ratio).  Then the
 drum is run with both solvers and the intensity of segregation, the Lacey index and the
 unreached volume are printed at a few fractions of a revolution.
 
