@@ -35,10 +35,13 @@ RUNS = [
     ("sphere", "alg2", 12, 40, 1),
 ]
 
+#: the mass tolerances of the sphere's tolerance sweep
+TOLERANCES = (1e-3, 1e-4, 1e-5)
 
-def measure(container, solver, n, spr, revolutions):
+
+def measure(container, solver, n, spr, revolutions, **options):
     d = drum(fill=0.5, n=n, spr=spr, revolutions=revolutions, species={"kind": "halves", "normal": [0, 1, 0]})
-    d["solver"] = {"kind": solver}
+    d["solver"] = {"kind": solver, **options}
     if container == "sphere":
         d["container"] = {"kind": "sphere", "radius": 0.5}
     forced = 0.0
@@ -69,6 +72,14 @@ def main():
         ratio = crossed / forced if forced > 0 else math.nan
         print(f"| {container} | {solver} | {n} | {spr} | {revolutions} | {crossed:.2e} | {forced:.2e} | {ratio:.2f} "
               f"| {mirror:.1e} |")
+        sys.stdout.flush()
+    print("\nThe sphere with newton (n = 24, 60 steps a revolution, 5 revolutions) at tighter mass tolerances: "
+          "what crosses follows the solver's tolerance.\n")
+    print("| solver.tol_mass | crossed | forced | mirror |")
+    print("|---|---|---|---|")
+    for tol in TOLERANCES:
+        crossed, forced, mirror = measure("sphere", "newton", 24, 60, 5, tol_mass=tol)
+        print(f"| {tol:g} | {crossed:.2e} | {forced:.2e} | {mirror:.1e} |")
         sys.stdout.flush()
 
 
