@@ -37,10 +37,8 @@ import numpy as np
 from .. import diagnostics as D
 from ..store import StoreError
 from . import mixing as mixing_report, plots
-from .html import ReportError, default_out_dir, page, provenance, summary_head, write_folder, write_summary
-from .html import cell as _fmt
-from .html import json_value as _json_value
-from .html import row as _row
+from .html import (ReportError, cell, default_out_dir, json_value, page, provenance, row, summary_head, write_folder,
+                   write_summary)
 
 GENERATOR = "granlab report"
 
@@ -109,7 +107,7 @@ def report_run(ds, run_dir: Path, images: bool, phases: int = 6, view3d: bool = 
                                           "granlab_git_dirty", "scene_sha256", "container_provider",
                                           "schedule_provider", "solver_provider", "solver_warning_steps")
              if k in ds.attrs}
-    out = {"diagnostics": summary, "files": files, "attrs": _json_value(attrs),
+    out = {"diagnostics": summary, "files": files, "attrs": json_value(attrs),
            "settings": D.scene_config(ds)}
     mixing = mixing_report.report_run_mixing(ds, run_dir, images)  # {} without species
     if mixing:
@@ -147,7 +145,7 @@ def run_settings(runs: list[dict]) -> dict:
     common, differing = {}, {}
     for key in keys:
         values = [f.get(key) for f in flat]
-        texts = {json.dumps(_json_value(v), sort_keys=True) for v in values}
+        texts = {json.dumps(json_value(v), sort_keys=True) for v in values}
         if len(texts) == 1:
             common[key] = values[0]
         else:
@@ -246,7 +244,7 @@ def _build(study, store, folder: Path, images: bool, images_note: str, progress,
 def _wall_text(d: dict) -> str:
     """A run's wall time: a step's median, and the whole loop (which includes numba's compilation)."""
     step = d.get("step_seconds", d["wall_seconds_per_step"])
-    return (f"{_fmt(step * 1e3)} ms a step (median over the steps); {_fmt(d['wall_seconds_total'])} s for all "
+    return (f"{cell(step * 1e3)} ms a step (median over the steps); {cell(d['wall_seconds_total'])} s for all "
             f"steps, with any compilation of numba code in the first ones")
 
 
@@ -256,8 +254,8 @@ def _setting_text(v) -> str:
     if isinstance(v, str):
         return json.dumps(v)
     if isinstance(v, (list, tuple, dict)):
-        return json.dumps(_json_value(v), separators=(", ", " = ") if isinstance(v, dict) else (", ", ": "))
-    return _fmt(v, 6)
+        return json.dumps(json_value(v), separators=(", ", " = ") if isinstance(v, dict) else (", ", ": "))
+    return cell(v, 6)
 
 
 def _settings_html(settings: dict) -> list[str]:
@@ -280,7 +278,7 @@ def _settings_html(settings: dict) -> list[str]:
                           "below" if settings["differing"] else "") + ".</p>", "<table>"]
     order = ["container", "material", "rotation", "grid", "solver", "output", "granlab"]
     for section in sorted(sections, key=lambda x: (order.index(x) if x in order else len(order), x)):
-        out.append(_row([e(section), "; ".join(sorted(sections[section], key=lambda t: t.removeprefix("<b>")))]))
+        out.append(row([e(section), "; ".join(sorted(sections[section], key=lambda t: t.removeprefix("<b>")))]))
     out.append("</table>")
     return out
 
@@ -296,26 +294,26 @@ def _run_html(run: dict) -> list[str]:
     period = "none" if d["period_revolutions"] is None else f"{d['period_revolutions']:.4g} rev ({d['period_source']})"
     rows = [
         ("period", period),
-        ("distance one period apart at the end, d", _fmt(d["distance_last"])),
-        ("tolerance d_tol", _fmt(d["distance_tolerance"])),
-        ("run", f"{_fmt(d['revolutions'])} rev, {d['steps']} steps ({d['steps_per_revolution']} a revolution), "
+        ("distance one period apart at the end, d", cell(d["distance_last"])),
+        ("tolerance d_tol", cell(d["distance_tolerance"])),
+        ("run", f"{cell(d['revolutions'])} rev, {d['steps']} steps ({d['steps_per_revolution']} a revolution), "
                 f"n = {d['grid_n']}, solver {e(d['solver'])}"),
         ("inclination over the last period (deg)",
-         f"mean {_fmt(d['inclination_mean_deg'])}, {_fmt(d['inclination_min_deg'])} to {_fmt(d['inclination_max_deg'])}"),
+         f"mean {cell(d['inclination_mean_deg'])}, {cell(d['inclination_min_deg'])} to {cell(d['inclination_max_deg'])}"),
         ("curvature κ (1/m; κ > 0: convex, a bowl; κ < 0: concave, a hump)",
-         f"{_fmt(d['curvature_min'])} to {_fmt(d['curvature_max'])}; convex at {d['convex_phases']}, "
+         f"{cell(d['curvature_min'])} to {cell(d['curvature_max'])}; convex at {d['convex_phases']}, "
          f"concave at {d['concave_phases']}, flat at {d['flat_phases']} of {d['phase_snapshots']} phases"),
         ("paper's rule (convex where the flow converges, concave where it diverges)",
          f"{d['paper_rule_agree']} of {d['paper_rule_phases']} curved phases with a clear downhill narrowing "
          f"or widening agree" if d["paper_rule_phases"] else "no curved phase with a clear narrowing or widening"),
-        ("material volume; largest relative drift", f"{_fmt(d['material_volume'])} m^3; {_fmt(d['mass_drift'])}"),
-        ("potential energy, mean over the last period", f"{_fmt(d['potential_energy_mean'])} m^4"),
-        ("dissipation over the last period", f"{_fmt(d['dissipation_per_period'])} m^4"),
-        ("solver iterations per step", f"mean {_fmt(d['solver_iterations_mean'])}, max {d['solver_iterations_max']}, "
+        ("material volume; largest relative drift", f"{cell(d['material_volume'])} m^3; {cell(d['mass_drift'])}"),
+        ("potential energy, mean over the last period", f"{cell(d['potential_energy_mean'])} m^4"),
+        ("dissipation over the last period", f"{cell(d['dissipation_per_period'])} m^4"),
+        ("solver iterations per step", f"mean {cell(d['solver_iterations_mean'])}, max {d['solver_iterations_max']}, "
                                        f"{d['solver_unconverged_steps']} steps unconverged"),
         ("wall time", _wall_text(d)),
     ]
-    out.append("<table>" + "".join(_row([e(a), b]) for a, b in rows) + "</table>")
+    out.append("<table>" + "".join(row([e(a), b]) for a, b in rows) + "</table>")
     files = run["files"]
     if files.get("surfaces"):
         out.append('<div class="pics">')
@@ -378,25 +376,25 @@ def render_html(summary: dict) -> str:
     rows = []
     for r in runs:
         d = r.get("diagnostics", {})
-        rows.append(_row([f'<a href="#{r["dir"]}">{e(r["label"])}</a>', e(r["status"]), e(d.get("verdict", "")),
-                          _fmt(d.get("period_revolutions")), _fmt(d.get("inclination_mean_deg")),
-                          f"{_fmt(d.get('curvature_min'))} to {_fmt(d.get('curvature_max'))}" if d else "",
+        rows.append(row([f'<a href="#{r["dir"]}">{e(r["label"])}</a>', e(r["status"]), e(d.get("verdict", "")),
+                          cell(d.get("period_revolutions")), cell(d.get("inclination_mean_deg")),
+                          f"{cell(d.get('curvature_min'))} to {cell(d.get('curvature_max'))}" if d else "",
                           f"{d.get('paper_rule_agree')} / {d.get('paper_rule_phases')}" if d else "",
-                          _fmt(d.get("solver_iterations_mean")),
-                          _fmt(d.get("step_seconds", d.get("wall_seconds_per_step", 0)) * 1e3) if d else ""]))
-    out.append("<table>" + _row(head, "th") + "".join(rows) + "</table>")
+                          cell(d.get("solver_iterations_mean")),
+                          cell(d.get("step_seconds", d.get("wall_seconds_per_step", 0)) * 1e3) if d else ""]))
+    out.append("<table>" + row(head, "th") + "".join(rows) + "</table>")
     if st["sweep"]:
         out.append(f"<h2>Sweep ({e(st['mode'])})</h2>")
         table = summary["sweep_table"]
         if table:
             cols = list(table[0])
-            out.append("<table>" + _row([e(_column_label(c)) for c in cols], "th")
-                       + "".join(_row([_fmt(_scaled(c, row[c])) for c in cols]) for row in table) + "</table>")
+            out.append("<table>" + row([e(_column_label(c)) for c in cols], "th")
+                       + "".join(row([cell(_scaled(c, r[c])) for c in cols]) for r in table) + "</table>")
         out.append('<div class="plots">')
         for key, name in summary["sweep_plots"].items():
             out.append(f'<a href="{name}"><img src="{name}" alt="diagnostics against {e(key)}"></a>')
         out.append("</div>")
-    out.extend(mixing_report.study_html(summary, _fmt))
+    out.extend(mixing_report.study_html(summary, cell))
     for r in runs:
         out.extend(_run_html(r))
     scripts = _view_scripts(summary["plotly_js"]) if summary.get("plotly_js") else []
