@@ -37,7 +37,7 @@ def granlab_solvers():
 
 @hookimpl
 def granlab_species_patterns():
-    from .species import BUILTIN_PATTERNS
+    from .mixing.patterns import BUILTIN_PATTERNS
 
     return [SpeciesPatternKind.of(cls) for cls in BUILTIN_PATTERNS.values()]
 

@@ -162,7 +162,7 @@ MIXING_VARIABLES = {
 def species_variables(names, mixing, snapshots, sample: int, config: dict, cell: float, tau_bias) -> dict:
     """The species part of a run dataset: {"coords", "data", "attrs"} for :func:`build_dataset`.
 
-    ``mixing`` is the run's :class:`granlab.mixing.MixingRecords`, ``snapshots`` the
+    ``mixing`` is the run's :class:`granlab.mixing.measures.MixingRecords`, ``snapshots`` the
     species' concentrations (frame, species, z, y, x), ``cell`` the cell volume.
     """
     data = {

@@ -97,7 +97,7 @@ def granlab_species_patterns():
     8), ``names`` (one string per species) and ``labels(points, fill)``, which returns
     the species (an integer in ``0..count-1``) of the material of each cell, given the
     cell centres ``points`` of shape (3, n) in the container frame and their settled
-    fill (n,).  ``granlab.species`` holds the built-in patterns as examples.
+    fill (n,).  ``granlab.mixing.patterns`` holds the built-in patterns as examples.
     """
 
 

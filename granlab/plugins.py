@@ -120,7 +120,7 @@ class ScheduleKind(_FactoryKind):
 
 @dataclass(frozen=True)
 class SpeciesPatternKind(_FactoryKind):
-    """An initial pattern of species (``[species]``, :mod:`granlab.species`): ``factory(**parameters)`` builds one."""
+    """An initial pattern of species (``[species]``, :mod:`granlab.mixing.patterns`): ``factory(**parameters)`` builds one."""
 
     category = "species_pattern"
 

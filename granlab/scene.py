@@ -11,7 +11,7 @@ A scene has six sections; every key has a default except ``container.kind``::
     [output]      every = about a twelfth of steps_per_revolution (keep a fill snapshot every
                   that many steps, plus first and last; see default_snapshot_spacing)
     [species]     optional: kind = "halves", then the pattern's parameters, names, sample
-                  (granlab.species); a scene without it carries no species
+                  (granlab.mixing.patterns); a scene without it carries no species
 
 Containers, schedules and solvers are looked up by ``kind`` in the plugin registry
 (:mod:`granlab.plugins`), and their keys are checked against the parameters each one
@@ -112,7 +112,7 @@ class Scene:
     overridden: tuple = field(default=(), repr=False)
     #: the values a study's sweep gave this run ({dotted key: value}); empty outside a sweep
     swept: dict = field(default_factory=dict)
-    #: the checked [species] section (granlab.species.SpeciesSpec), None when the scene has none
+    #: the checked [species] section (granlab.mixing.patterns.SpeciesSpec), None when the scene has none
     species: Any = None
 
     @property
@@ -464,7 +464,7 @@ class _Checker:
 
     def species(self, table: dict):
         """The [species] section: (SpeciesSpec, its resolved config)."""
-        from .species import COMMON_KEYS, MAX_SPECIES, PatternError, SpeciesSpec
+        from .mixing.patterns import COMMON_KEYS, MAX_SPECIES, PatternError, SpeciesSpec
 
         reg = registry()
         kind = self.kind("species.kind", table.pop("kind", COMMON_KEYS["kind"]), reg.names("species_pattern"))

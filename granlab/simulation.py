@@ -37,7 +37,7 @@ from .dataset import StepRecords, build_dataset
 from .geometry import Grid, open_fraction, require_resolved, settled_fill
 from .scene import Scene, SceneError, scene_from_dict
 from .solvers import solver_class
-from .species_run import species_run
+from .mixing.run import species_run
 
 
 class SolverWarningSummary(RuntimeWarning):

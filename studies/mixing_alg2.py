@@ -23,7 +23,7 @@ import numpy as np
 from granlab.mixing import MixingMeter
 from granlab.scene import scene_from_dict
 from granlab.simulation import build_run
-from granlab.transport import SpeciesField
+from granlab.mixing.column_transport import SpeciesField
 
 
 def drum(n, solver, revolutions=1.0):
@@ -88,7 +88,7 @@ def flow_below_surface(d):
     """The share of alg2's face flow (sum of |net face flow| over the steps) through faces between full cells."""
     from scipy import ndimage
 
-    from granlab.cell_transport import face_flows
+    from granlab.mixing.cell_transport import face_flows
 
     scene = scene_from_dict(d)
     r = build_run(scene)

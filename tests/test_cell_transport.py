@@ -1,4 +1,4 @@
-"""The species carried by alg2's steps (granlab.cell_transport): exact by construction, checked every step.
+"""The species carried by alg2's steps (granlab.mixing.cell_transport): exact by construction, checked every step.
 
 The tolerances are those of tests/test_mixing_transport.py (``check_exact``): a species'
 volume drifts by round-off (below 1e-11 of the material), a cell's species sum to its fill
@@ -14,10 +14,10 @@ from collections import defaultdict
 import numpy as np
 import pytest
 
-from granlab.cell_transport import CellTransport, carry_cells, face_flows, face_flows_numpy
+from granlab.mixing.cell_transport import CellTransport, carry_cells, face_flows, face_flows_numpy
 from granlab.scene import scene_from_dict
 from granlab.simulation import build_run
-from granlab.transport import ColumnTransport, SpeciesError, SpeciesField, balanced_flows, downhill_order, transport_for
+from granlab.mixing.column_transport import ColumnTransport, SpeciesError, SpeciesField, balanced_flows, downhill_order, transport_for
 from test_mixing_transport import check_exact, drum, steps
 
 

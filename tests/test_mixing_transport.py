@@ -1,4 +1,4 @@
-"""The species carried by the reduced form's steps (granlab.transport): exact by construction, checked every step.
+"""The species carried by the reduced form's steps (granlab.mixing.column_transport): exact by construction, checked every step.
 
 Tolerances: each species' volume is a sum of ~1e4 cell volumes changed by products and
 quotients each exact to half an ulp, so it drifts by round-off, far below 1e-11 of the
@@ -15,7 +15,7 @@ import pytest
 from granlab.scene import scene_from_dict
 from granlab.simulation import build_run
 from granlab.solvers.reduced.interior_point import QUADRANTS
-from granlab.transport import SpeciesField
+from granlab.mixing.column_transport import SpeciesField
 
 SUM_TOL = 2e-15  # cell volumes: a cell's species against its fill
 DRIFT_TOL = 1e-11  # of the material: a species' volume over the run

@@ -1,4 +1,4 @@
-"""Species patterns, the [species] scene section and the pattern hook (granlab.species)."""
+"""Species patterns, the [species] scene section and the pattern hook (granlab.mixing.patterns)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import granlab
 from granlab.plugins import SpeciesPatternKind, registered, registry
 from granlab.parameters import parameter
 from granlab.scene import SceneError, scene_from_dict
-from granlab.species import CoreShell, Halves, Layers, Octants, initial_volumes
+from granlab.mixing.patterns import CoreShell, Halves, Layers, Octants, initial_volumes
 
 DRUM = {"container": {"kind": "cylinder", "radius": 0.5, "length": 1.0}, "grid": {"n": 8},
         "rotation": {"axis": [0, 1, 0], "steps_per_revolution": 12, "revolutions": 0.5}}

@@ -132,7 +132,7 @@ class Alg2Solver:
         self._F = np.zeros((G, size, 3))
         self._up = None
         self._rho = None  # penalty carried from step to step when adapted
-        #: what the last step moved, for the species (granlab.cell_transport): (band cells, forward table, F,
+        #: what the last step moved, for the species (granlab.mixing.cell_transport): (band cells, forward table, F,
         #: grouping signs, band fill before the step, heights along up), or None when it moved nothing
         self.last_transport = None
 

@@ -217,7 +217,7 @@ class NewtonSolver:
         self._prev = None  # (seg_col, seg_b, seg_t, h, flux, col_seg_start, col_seg_count) of the last step
         self._model = None
         self._still = True  # the last step moved nothing: this one may be a step where nothing slides
-        #: (model, nbr, flux, touched, h) of the last step that refilled segments, else None (granlab.transport)
+        #: (model, nbr, flux, touched, h) of the last step that refilled segments, else None (granlab.mixing.column_transport)
         self.last_transport = None
 
     # -- the lattice and what is carried between steps ---------------------------------

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .parameters import parameter
+from ..parameters import parameter
 
 #: the most species a scene may declare
 MAX_SPECIES = 8

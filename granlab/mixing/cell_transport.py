@@ -15,7 +15,7 @@ its forward neighbour, is the sum over the groupings of the flux through that fa
 **Balanced flows.**  The flows balance each cell's change ``c_new - c`` to round-off up to
 the box repair, which moves up to ``10 tol_primal`` of a cell volume in or out of partly
 filled cells.  They are corrected along a spanning tree of the band's faces, the faces
-that carry the most flux first (:func:`granlab.transport.balanced_flows`): afterwards every
+that carry the most flux first (:func:`granlab.mixing.column_transport.balanced_flows`): afterwards every
 cell's net outflow is exactly what it lost, so the repair travels with the flow, a few
 cells at most.  What a tree cannot carry (the repair's exchange between parts of the band
 the faces do not connect) goes through one pool (below).
@@ -26,7 +26,7 @@ whose fill rises, along the flux, and costs friction per unit flux; it is not a 
 the material in the cells it crosses.  So, per band cell, in an order where every flow runs
 from earlier to later cells (a topological order of the flows, the highest cell first where
 there is a choice, a loop of flows opened by cancelling its circulation:
-:func:`granlab.transport.downhill_order`):
+:func:`granlab.mixing.column_transport.downhill_order`):
 
 * a cell whose fill drops by ``E`` gives up ``E`` with its start-of-step composition and
   keeps its composition;
@@ -50,7 +50,7 @@ through one pool for the band and is laid down where it was lacking
 to its new fill; a cell whose fill the step leaves as it was keeps its species bit for bit
 (whatever flows through it), and a step with ``last_transport is None`` costs nothing.
 
-The sweep is the reduced form's (``granlab.transport``) with every band cell a segment of
+The sweep is the reduced form's (``granlab.mixing.column_transport``) with every band cell a segment of
 one cell; its numerical diffusion is the same kind: what flows through a cell whose fill
 rises mixes with what that cell gives to the flow.
 """
@@ -60,7 +60,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .transport import _carry, balanced_flows, downhill_order
+from .column_transport import _carry, balanced_flows, downhill_order
 
 
 def face_flows(F: np.ndarray, forward: np.ndarray, signs: np.ndarray):

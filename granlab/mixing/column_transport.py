@@ -3,7 +3,7 @@
 **Which transport.**  :class:`SpeciesField` holds the species' volumes on a solver's open
 cells and moves them with each step by the solver's own rule (:func:`transport_for`): the
 column rule below for ``newton``, the upwind rule on the 3-D face fluxes for ``alg2``
-(:mod:`granlab.cell_transport`); ``auto`` builds one of the two.
+(:mod:`granlab.mixing.cell_transport`); ``auto`` builds one of the two.
 
 **The rule.**  A step of Eq. 14 moves material only in a layer of zero thickness at the
 free surface: a column segment the step refills changes only in the cells near its
@@ -52,8 +52,8 @@ import math
 import numba
 import numpy as np
 
-from .solvers.reduced import columns as C
-from .solvers.reduced.interior_point import QUADRANTS
+from ..solvers.reduced import columns as C
+from ..solvers.reduced.interior_point import QUADRANTS
 
 
 class SpeciesError(ValueError):
@@ -92,7 +92,7 @@ def transport_for(solver):
     """The species' transport of ``solver``'s steps, chosen by the solver (``auto`` builds one of the two).
 
     ``newton``: the reduced form's column rule (this module); ``alg2``: the upwind rule on
-    its 3-D face fluxes (:mod:`granlab.cell_transport`).  Any other solver raises
+    its 3-D face fluxes (:mod:`granlab.mixing.cell_transport`).  Any other solver raises
     :class:`SpeciesError`.
     """
     name = getattr(solver, "name", type(solver).__name__)
@@ -122,7 +122,7 @@ class SpeciesField:
     @classmethod
     def initial(cls, solver, pattern, count: int, fill: np.ndarray, grid) -> "SpeciesField":
         """The pattern's species over the fill ``fill`` (z, y, x) of ``solver``'s grid."""
-        from .species import initial_volumes
+        from .patterns import initial_volumes
 
         index = transport_for(solver).index
         x, y, z = grid.centres()

@@ -12,10 +12,10 @@ import time
 
 import numpy as np
 
-from .dataset import species_variables
-from .mixing import MixingMeter, MixingRecords, fit_tau_bias
-from .scene import SceneError
-from .transport import SpeciesError, SpeciesField
+from ..dataset import species_variables
+from .measures import MixingMeter, MixingRecords, fit_tau_bias
+from ..scene import SceneError
+from .column_transport import SpeciesError, SpeciesField
 
 
 class SpeciesRun:

@@ -17,7 +17,7 @@ all the material.
   ``sigma_R^2`` is 0: ``M = 1 - sigma_b^2 / sigma_0^2``, 0 for segregated samples and 1 for
   a mixture uniform at the sample scale.
 * **Unreached volume**: the volume of material no step has yet moved
-  (:mod:`granlab.transport`).
+  (:mod:`granlab.mixing.column_transport`).
 * **tau and bias**: the fit ``I(t) = bias + (I_0 - bias) exp(-t / tau)`` of the intensity
   of segregation against revolutions from the first step that moved material, the time
   constant and asymptotic value by which Christov, Lueptow and Ottino compare the
@@ -163,7 +163,7 @@ class MixingRecords:
     segregation_intensity: np.ndarray
     lacey_index: np.ndarray
     unreached_volume: np.ndarray  # cell volumes
-    pooled_volume: np.ndarray  # cell volumes routed through the pools (granlab.transport)
+    pooled_volume: np.ndarray  # cell volumes routed through the pools (granlab.mixing.column_transport)
 
     @classmethod
     def empty(cls, n_steps: int, count: int) -> "MixingRecords":
