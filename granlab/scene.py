@@ -464,6 +464,7 @@ class _Checker:
 
     def species(self, table: dict):
         """The [species] section: (SpeciesSpec, its resolved config)."""
+        from .mixing.field import LAYERS
         from .mixing.patterns import COMMON_KEYS, MAX_SPECIES, PatternError, SpeciesSpec
 
         reg = registry()
@@ -471,6 +472,8 @@ class _Checker:
         spec = reg.species_pattern(kind)
         names = table.pop("names", None)
         sample = self.integer("species.sample", table.pop("sample", COMMON_KEYS["sample"]), 1)
+        layer = self.kind("species.layer", table.pop("layer", COMMON_KEYS["layer"]), list(LAYERS))
+        diffusivity = self.number("species.diffusivity", table.pop("diffusivity", COMMON_KEYS["diffusivity"]), 0.0)
         self.unknown("species", table, list(COMMON_KEYS) + [p.name for p in spec.parameters])
         values = self.parameters("species", kind, spec.parameters, table)
         pattern = self.built("species", kind, spec.factory, spec.parameters, values, (PatternError, ValueError))
@@ -483,8 +486,9 @@ class _Checker:
                   and len(set(names)) == len(names) == count):
             raise self.error("species.names", f"must be {count} distinct non-empty strings (one per species of "
                                               f"pattern {kind!r}), got {_describe(names)}")
-        config = {"kind": kind, **values, "names": list(names), "sample": sample}
-        return SpeciesSpec(pattern, tuple(names), sample), config
+        config = {"kind": kind, **values, "names": list(names), "sample": sample, "layer": layer,
+                  "diffusivity": diffusivity}
+        return SpeciesSpec(pattern, tuple(names), sample, layer, diffusivity), config
 
     def solver(self, table: dict) -> dict:
         reg = registry()

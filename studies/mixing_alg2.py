@@ -23,7 +23,7 @@ import numpy as np
 from granlab.mixing import MixingMeter
 from granlab.scene import scene_from_dict
 from granlab.simulation import build_run
-from granlab.mixing.column_transport import SpeciesField
+from granlab.mixing.field import SpeciesField
 
 
 def drum(n, solver, revolutions=1.0):

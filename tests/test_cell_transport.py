@@ -13,11 +13,13 @@ from collections import defaultdict
 
 import numpy as np
 import pytest
+from types import SimpleNamespace
 
 from granlab.mixing.cell_transport import CellTransport, carry_cells, face_flows, face_flows_numpy
 from granlab.scene import scene_from_dict
 from granlab.simulation import build_run
-from granlab.mixing.column_transport import ColumnTransport, SpeciesError, SpeciesField, balanced_flows, downhill_order, transport_for
+from granlab.mixing.column_transport import ColumnTransport, balanced_flows, downhill_order
+from granlab.mixing.field import SpeciesError, SpeciesField, transport_for
 from test_mixing_transport import check_exact, drum, steps
 
 
@@ -116,8 +118,10 @@ def reference_carry(local, old, new_open, a, b, flow, order, volume):
     return result
 
 
-def test_the_sweep_matches_a_plain_python_reference():
-    run, field, old, new, before = flowing_step(alg2(drum(fill=0.5, n=12, spr=40, revolutions=0.3)), skip=3)
+def test_the_mixed_layer_matches_a_plain_python_reference():
+    d = alg2(drum(fill=0.5, n=12, spr=40, revolutions=0.3, species={"kind": "halves", "normal": [1, 0, 0],
+                                                                   "layer": "mixed"}))
+    run, field, old, new, before = flowing_step(d, skip=3)
     cells, forward, F, signs, c, height = run.solver.last_transport
     local = np.searchsorted(field.index, cells)
     new_open = new.ravel()[field.index]
@@ -131,7 +135,8 @@ def test_the_sweep_matches_a_plain_python_reference():
     expected = reference_carry(local, c, new_open, a, b, balanced, order, before)
     volume = before.copy()
     unreached = before.sum(axis=0)
-    pooled = carry_cells(local, c, new_open, a, b, flow, size, height, volume, unreached)
+    pooled = carry_cells(local, c, new_open, a, b, flow, size, height,
+                         SimpleNamespace(layer="mixed", volume=volume, unreached=unreached))
     assert pooled <= 1e-12 * new_open.sum()
     assert np.abs(volume - expected).max() <= 1e-12
     assert np.array_equal(volume, field.volume)  # the field's own step did the same

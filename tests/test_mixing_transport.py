@@ -15,7 +15,7 @@ import pytest
 from granlab.scene import scene_from_dict
 from granlab.simulation import build_run
 from granlab.solvers.reduced.interior_point import QUADRANTS
-from granlab.mixing.column_transport import SpeciesField
+from granlab.mixing.field import SpeciesField
 
 SUM_TOL = 2e-15  # cell volumes: a cell's species against its fill
 DRIFT_TOL = 1e-11  # of the material: a species' volume over the run
@@ -32,7 +32,8 @@ def steps(d):
     """Run scene ``d`` by hand: yields (run, field, k, fill before, fill after, volumes before, changed)."""
     scene = scene_from_dict(d)
     run = build_run(scene)
-    field = SpeciesField.initial(run.solver, scene.species.pattern, scene.species.count, run.initial_fill, run.grid)
+    field = SpeciesField.initial(run.solver, scene.species.pattern, scene.species.count, run.initial_fill, run.grid,
+                                 layer=scene.species.layer)
     fill = run.initial_fill.copy()
     for k in range(1, scene.n_steps + 1):
         up = np.asarray(scene.schedule.up(2 * math.pi * k / scene.steps_per_revolution), dtype=float)

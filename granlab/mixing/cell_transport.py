@@ -61,6 +61,7 @@ import numba
 import numpy as np
 
 from .column_transport import _carry, balanced_flows, downhill_order
+from .layer import stratified_carry
 
 
 def face_flows(F: np.ndarray, forward: np.ndarray, signs: np.ndarray):
@@ -114,13 +115,15 @@ def face_flows_numpy(F: np.ndarray, forward: np.ndarray, signs: np.ndarray):
     return b.astype(np.int64), nb, held.sum(axis=0), np.abs(held).sum(axis=0)
 
 
-def carry_cells(local, old, new_open, a, b, flow, size, height, volume, unreached) -> float:
-    """Move ``volume`` (count, n_open) and ``unreached`` with one alg2 step, in place (the module's rule).
+def carry_cells(local, old, new_open, a, b, flow, size, height, field, up=None, position=None) -> float:
+    """Move ``field``'s species with one alg2 step, in place, by its layer rule (``field.layer``).
 
     ``local`` (S,): the open-cell index of each band cell; ``old`` (S,): their fill before
     the step; ``new_open`` (n_open,): every open cell's fill after it; ``a, b, flow, size``:
     the face flows (:func:`face_flows`); ``height`` (S,): the cells' heights (the order's
-    tie-break).  Returns the volume that went through the pool (cell volumes).
+    tie-break); ``up`` and ``position`` (3, n_open, cells): gravity and the open cells'
+    centres, for the stratified layer's origin heights.  Returns the volume that went
+    through the pool (cell volumes).
     """
     S = local.shape[0]
     change = new_open[local] - old
@@ -129,7 +132,15 @@ def carry_cells(local, old, new_open, a, b, flow, size, height, volume, unreache
     order = downhill_order(cells[np.lexsort((cells, -height))], a, b, balanced, S)
     ptr = np.arange(S + 1, dtype=np.int64)
     label = np.zeros(S, np.int64)
-    return _carry(ptr, local, old, new_open, a, b, balanced, order, label, 1, volume, unreached)
+    if field.layer == "mixed":
+        return _carry(ptr, local, old, new_open, a, b, balanced, order, label, 1, field.volume, field.unreached)
+    centre_h = np.zeros(new_open.shape[0])
+    centre_h[local] = up @ position[:, local]
+    vol = np.asarray(field.transport.open_volume[local], dtype=float)
+    m = field.markers
+    return stratified_carry(ptr, local, np.ones(S), vol, old, new_open, a, b, balanced, order, label, 1, centre_h,
+                            np.ascontiguousarray(up, dtype=float), m.parcel, m.offset, m.used, field.stratum,
+                            field.spread, field.volume, field.unreached)
 
 
 class CellTransport:
@@ -137,20 +148,27 @@ class CellTransport:
 
     def __init__(self, solver):
         self.solver = solver
+        open_frac = np.asarray(solver.open_frac)
         #: the open cells (flat grid indices, ascending): the species field's cells
-        self.index = np.flatnonzero(np.asarray(solver.open_frac).ravel() > 0)
+        self.index = np.flatnonzero(open_frac.ravel() > 0)
+        #: their open fractions, and centres (3, n_open) in cells (x, y, z)
+        self.open_volume = open_frac.ravel()[self.index].astype(float)
+        k, j, i = np.unravel_index(self.index, open_frac.shape)
+        self.position = np.stack([i, j, k]).astype(float)
 
-    def advance(self, fill: np.ndarray, volume: np.ndarray, unreached: np.ndarray) -> float | None:
-        """Move the species with the solver's last step (new fill ``fill``, z, y, x); None if it moved nothing."""
+    def advance(self, fill: np.ndarray, field, up=None) -> float | None:
+        """Move ``field``'s species with the solver's last step (new fill ``fill``, z, y, x); None if it moved nothing."""
         last = self.solver.last_transport
         if last is None:
             return None
         cells, forward, F, signs, old, height = last
+        if up is None:
+            up = self.solver._up
         local = np.searchsorted(self.index, cells)
         new_open = np.ascontiguousarray(fill.ravel()[self.index], dtype=float)
         a, b, flow, size = face_flows(F, forward, signs)
         return carry_cells(local, np.ascontiguousarray(old, dtype=float), new_open, a, b, flow, size,
-                           np.asarray(height, dtype=float), volume, unreached)
+                           np.asarray(height, dtype=float), field, up, self.position)
 
 
 __all__ = ["face_flows", "face_flows_numpy", "carry_cells", "CellTransport"]

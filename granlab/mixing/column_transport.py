@@ -1,48 +1,42 @@
-"""Moving the species with a step of the reduced form (solver ``newton``); the species field of a run.
+"""Moving the species with a step of the reduced form (solver ``newton``): its segments as the flowing layer's nodes.
 
-**Which transport.**  :class:`SpeciesField` holds the species' volumes on a solver's open
-cells and moves them with each step by the solver's own rule (:func:`transport_for`): the
-column rule below for ``newton``, the upwind rule on the 3-D face fluxes for ``alg2``
-(:mod:`granlab.mixing.cell_transport`); ``auto`` builds one of the two.
-
-**The rule.**  A step of Eq. 14 moves material only in a layer of zero thickness at the
-free surface: a column segment the step refills changes only in the cells near its
-surface (``granlab.solvers.reduced.columns``), and the flux between segments runs down the
-surface.  So, per refilled segment ``s``:
-
-* the cells whose fill drops lose material from their top: what they lose, ``E_s`` in
-  all, leaves with the composition of each such cell (the cell keeps its composition);
-* the cells whose fill rises gain ``D_s`` in all, material arriving at the segment's top;
-* the material flowing over ``s`` is what flows in from its upstream neighbours plus
-  ``E_s``, mixed: ``D_s`` of it is laid down on ``s`` (shared among its gaining cells in
-  proportion to what each gains), and the rest flows on to its downstream neighbours in
-  proportion to the step's flux to each (``flux (S, 4, 2)``, positive from ``s`` to the
-  neighbour a quadrant names).
+**What the step reports.**  A step of ``newton`` that refills segments leaves
+``solver.last_transport = (model, nbr, flux, touched, h)``: the step's column model (its
+segments' window cells, in order of height, with their height intervals, open volumes and
+fills before the step), the segments' compass neighbours, the flux between them
+(``flux (S, 4, 2)``, positive from ``s`` to the neighbour a quadrant names), which
+segments it refilled and their surface heights.  A step of Eq. 14 moves material only in
+a layer of zero thickness at the free surface: a refilled segment changes only in the
+cells near its surface, and the flux between segments runs down the surface.
 
 **Balanced flows.**  The solver's fluxes balance the segments' changes only to its
 tolerance (~1e-3 cell volumes).  The net flow between each pair of neighbouring refilled
 segments is first corrected along a spanning tree of the pairs, the pairs that carry the
 most flux first (``balanced_flows``): afterwards every segment's net outflow is exactly
-what it lost, ``E_s - D_s``.
+what it lost.
 
 **The sweep.**  The flux runs downhill, so the segments are swept once upstream before
 downstream: a topological order of the graph of flows, the highest segment first where
 there is a choice (``downhill_order``).  A loop of flows (round-off between segments at
 one level) is opened by cancelling its circulation, which changes no segment's net
-outflow.  What the sweep still cannot route (round-off: a segment with material left and
-no downstream neighbour, one that lacks material to lay down ``D_s``) is booked in a pool
-per pocket (the segments a step's flux connects, each of which keeps its material
+outflow.
+
+**Which material goes where.**  ``stratified`` (the default, the thin-layer theory of
+tumblers): the layer lays down what entered it last first, ordered by the height at
+which its material eroded (:mod:`granlab.mixing.layer`), on sub-cell markers
+(:mod:`granlab.mixing.markers`).  ``mixed`` (``species.layer = "mixed"``, an upper bound on
+mixing, not the model's answer): at every segment the inflow and the segment's erosion
+are mixed, ``D_s`` of the mixture laid down and the rest passed on (:func:`_carry`), which
+homogenises each step's eroded material over the whole deposit.
+
+**Exact by construction.**  What the sweep cannot route (round-off: a segment with
+material left and no downstream neighbour, one that lacks material to lay down) is booked
+in a pool per pocket (the segments a step's flux connects, each of which keeps its material
 exactly), laid down where it was lacking at the end; ``SpeciesField.pooled`` is its
-volume (~1e-16 of the material in the tests).  Every pocket lays down exactly what it
-eroded, so every species' volume is conserved to round-off.
-
-**Exact by construction.** Each changed cell's species are made to sum to its new fill
-(to round-off); cells whose fill the step leaves as it was keep their species bit for bit,
-and a step that refills nothing (``solver.last_transport is None``) costs nothing.
-
-**The untouched volume.**  A hidden tracer, the material no step has yet moved, starts as
-all of the material and is carried like a species that no deposit replenishes: its volume
-is the volume never yet reached by the flow (``granlab.mixing``).
+volume (~1e-16 of the material in the tests).  Each changed cell's species are made to
+sum to its new fill (to round-off); cells whose fill the step leaves as it was keep their
+species bit for bit, and a step that refills nothing (``solver.last_transport is None``)
+costs nothing.
 """
 
 from __future__ import annotations
@@ -54,99 +48,28 @@ import numpy as np
 
 from ..solvers.reduced import columns as C
 from ..solvers.reduced.interior_point import QUADRANTS
-
-
-class SpeciesError(ValueError):
-    """Species asked of a solver that cannot carry them."""
+from .layer import stratified_carry
 
 
 class ColumnTransport:
-    """The species' transport for a ``newton`` solver: its open cells and the move of each refill (the rule above)."""
+    """The species' transport for a ``newton`` solver: its open cells and the move of each refill."""
 
     def __init__(self, solver):
         self.solver = solver
         #: the solver's open cells (flat grid indices): the species field's cells
         self.index = solver.cells.index
+        #: the open cells' centres (3, n_open), cells from a reference cell: their heights along up
+        self.position = solver.cells.position
 
-    def advance(self, fill: np.ndarray, volume: np.ndarray, unreached: np.ndarray) -> float | None:
-        """Move the species with the solver's last step (new fill ``fill``, z, y, x); None if it refilled nothing."""
+    def advance(self, fill: np.ndarray, field, up=None) -> float | None:
+        """Move ``field``'s species with the solver's last step (new fill ``fill``, z, y, x); None if it refilled nothing."""
         last = self.solver.last_transport
         if last is None:
             return None
         model, nbr, flux, touched, h = last
         new_open = np.ascontiguousarray(fill.ravel()[self.index], dtype=float)
-        return carry(model, nbr, flux, touched, h, new_open, volume, unreached)
-
-
-def _cell_transport(solver):
-    from .cell_transport import CellTransport
-
-    return CellTransport(solver)
-
-
-#: solver name -> the species' transport of its steps
-TRANSPORTS = {"newton": ColumnTransport, "alg2": _cell_transport}
-
-
-def transport_for(solver):
-    """The species' transport of ``solver``'s steps, chosen by the solver (``auto`` builds one of the two).
-
-    ``newton``: the reduced form's column rule (this module); ``alg2``: the upwind rule on
-    its 3-D face fluxes (:mod:`granlab.mixing.cell_transport`).  Any other solver raises
-    :class:`SpeciesError`.
-    """
-    name = getattr(solver, "name", type(solver).__name__)
-    make = TRANSPORTS.get(name)
-    if make is None or not hasattr(solver, "last_transport"):
-        raise SpeciesError(f"species need solver newton or alg2 (or auto, which builds one of them); "
-                           f"this run's solver is {name!r}")
-    return make(solver)
-
-
-class SpeciesField:
-    """The species' volumes on a solver's open cells, moved along by each step (``transport_for``).
-
-    ``volume`` (count, n_open): cell volumes of each species in each open cell (order of
-    ``index``, the transport's open cells); ``unreached`` (n_open,): the volume of each
-    cell's material that no step has moved.
-    """
-
-    def __init__(self, solver, volume: np.ndarray):
-        self.solver = solver
-        self.transport = transport_for(solver)
-        self.index = self.transport.index
-        self.volume = np.ascontiguousarray(volume, dtype=float)
-        self.unreached = self.volume.sum(axis=0)
-        self.pooled = 0.0  # what the last step routed through the pools (cell volumes; see ``carry``)
-
-    @classmethod
-    def initial(cls, solver, pattern, count: int, fill: np.ndarray, grid) -> "SpeciesField":
-        """The pattern's species over the fill ``fill`` (z, y, x) of ``solver``'s grid."""
-        from .patterns import initial_volumes
-
-        index = transport_for(solver).index
-        x, y, z = grid.centres()
-        shape = fill.shape
-        points = np.stack([np.broadcast_to(a, shape).ravel()[index] for a in (x, y, z)])
-        return cls(solver, initial_volumes(pattern, points, fill.ravel()[index].astype(float), count))
-
-    def advance(self, fill: np.ndarray) -> bool:
-        """Move the species with the solver's last step, whose new fill (z, y, x) is ``fill``.
-
-        Returns whether anything changed (False, at no cost, after a step that moved nothing).
-        """
-        pooled = self.transport.advance(fill, self.volume, self.unreached)
-        if pooled is None:
-            return False
-        self.pooled = pooled
-        return True
-
-    def concentration(self, fill_open: np.ndarray) -> np.ndarray:
-        """Concentrations (count, n_open): each species' share of a cell's material, zero in empty cells."""
-        out = np.zeros_like(self.volume)
-        full = fill_open > 0
-        out[:, full] = self.volume[:, full] / self.volume[:, full].sum(axis=0)
-        return out
+        up = np.ascontiguousarray(model.up if up is None else up, dtype=float)
+        return carry(model, nbr, flux, touched, h, new_open, field, up, self.position)
 
 
 #: the quadrants (q, component) whose flux runs to the neighbour in each compass slot (west, east, south, north)
@@ -286,9 +209,12 @@ def _tree_balance(a, b, by_weight, r, S, flow):
             sub[a[e]] += sub[u]
 
 
-def carry(model, nbr, flux, touched, h, new_open, volume, unreached) -> float:
-    """Move ``volume`` (count, n_open) and ``unreached`` with one refill, in place (the module's rule).
+def carry(model, nbr, flux, touched, h, new_open, field, up, position) -> float:
+    """Move ``field``'s species with one refill, in place, by its layer rule (``field.layer``).
 
+    ``stratified`` (the default): the flowing layer lays down what entered it last first
+    (:func:`granlab.mixing.layer.stratified_carry`, on the field's markers); ``mixed``: the
+    inflow and each segment's erosion mixed (:func:`_carry`, an upper bound on mixing).
     Returns the volume that went through the pools (cell volumes): what the balanced flows
     could not route down the sweep's order, round-off where the flows are consistent.
     """
@@ -304,8 +230,17 @@ def carry(model, nbr, flux, touched, h, new_open, volume, unreached) -> float:
     flow = balanced_flows(a, b, flow, size, change, S)
     segs = np.flatnonzero(touched)
     order = downhill_order(segs[np.lexsort((segs, -h[segs]))], a, b, flow, S)
-    return _carry(model.ptr, model.cell, model.fill, new_open, a, b, flow, order, label, int(label.max()) + 1,
-                  volume, unreached)
+    npockets = int(label.max()) + 1
+    if field.layer == "mixed":
+        return _carry(model.ptr, model.cell, model.fill, new_open, a, b, flow, order, label, npockets,
+                      field.volume, field.unreached)
+    cells = np.unique(model.cell)
+    centre_h = np.zeros(new_open.shape[0])
+    centre_h[cells] = up @ position[:, cells]
+    m = field.markers
+    return stratified_carry(model.ptr, model.cell, model.width, model.vol, model.fill, new_open, a, b, flow, order,
+                            label, npockets, centre_h, up, m.parcel, m.offset, m.used, field.stratum, field.spread,
+                            field.volume, field.unreached)
 
 
 @numba.njit(cache=True)
@@ -442,6 +377,7 @@ def downhill_order(by_height, ea, eb, ef, S):
 
 @numba.njit(cache=True)
 def _carry(ptr, cell, old, new, ea, eb, ef, order, label, npockets, volume, unreached):
+    """The ``mixed`` layer: per node in the sweep's order, inflow and erosion mixed, the node's gain laid from the mix."""
     count = volume.shape[0]
     S = label.shape[0]
     n = order.shape[0]

@@ -9,6 +9,8 @@ keys every pattern has::
     offset = 0.0
     names = ["left", "right"]  # optional: one name per species (default: the pattern's)
     sample = 2                 # cells on a side of the Lacey index's samples (granlab.mixing)
+    layer = "stratified"       # the flowing layer's rule: "stratified" (the model's) or "mixed" (an upper bound)
+    diffusivity = 0.0          # physical diffusion across the layer, m^2 per radian of rotation (0: none)
 
 A pattern is a frozen dataclass with a ``kind``, its parameters as fields (declared with
 :func:`granlab.parameters.parameter`), ``count`` (how many species it makes), ``names`` and
@@ -31,7 +33,7 @@ from ..parameters import parameter
 #: the most species a scene may declare
 MAX_SPECIES = 8
 #: the keys of [species] that are not a pattern's parameters, with their defaults
-COMMON_KEYS = {"kind": "halves", "names": None, "sample": 2}
+COMMON_KEYS = {"kind": "halves", "names": None, "sample": 2, "layer": "stratified", "diffusivity": 0.0}
 
 
 class PatternError(ValueError):
@@ -138,11 +140,18 @@ BUILTIN_PATTERNS = {cls.kind: cls for cls in (Halves, Layers, Octants, CoreShell
 
 @dataclass(frozen=True)
 class SpeciesSpec:
-    """The checked ``[species]`` section: the built pattern, the species' names, the Lacey sample side (cells)."""
+    """The checked ``[species]`` section: the built pattern, the species' names, the Lacey sample side (cells).
+
+    ``layer`` is the flowing layer's rule (``stratified``, the model's; ``mixed``, an upper
+    bound on mixing) and ``diffusivity`` the layer's physical diffusion (m^2 per radian of
+    rotation; 0: none, the flow alone).
+    """
 
     pattern: object
     names: tuple[str, ...]
     sample: int
+    layer: str = "stratified"
+    diffusivity: float = 0.0
 
     @property
     def count(self) -> int:

@@ -15,7 +15,7 @@ import numpy as np
 from ..dataset import species_variables
 from .measures import MixingMeter, MixingRecords, fit_tau_bias
 from ..scene import SceneError
-from .column_transport import SpeciesError, SpeciesField
+from .field import SpeciesError, SpeciesField, layer_spread
 
 
 class SpeciesRun:
@@ -24,7 +24,9 @@ class SpeciesRun:
     def __init__(self, scene, run):
         spec = scene.species
         try:
-            self.field = SpeciesField.initial(run.solver, spec.pattern, spec.count, run.initial_fill, run.grid)
+            spread = layer_spread(spec.diffusivity, 2.0 * np.pi / scene.steps_per_revolution, run.grid.h)
+            self.field = SpeciesField.initial(run.solver, spec.pattern, spec.count, run.initial_fill, run.grid,
+                                              layer=spec.layer, spread=spread)
         except SpeciesError as e:
             raise SceneError(scene.source, "species", str(e)) from None
         self.spec = spec

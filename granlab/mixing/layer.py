@@ -1,0 +1,393 @@
+"""The stratified flowing layer: which material a step lays down where (``docs/mixing.md``).
+
+Eq. 14 gives a step's fluxes -- how much material crosses each part of the surface -- but
+every plan that moves the same amounts costs the same, so it does not say *which*
+material is laid down where.  Thin-layer theory of tumblers does: material enters the
+flowing layer from below, as the bed rises into it, and leaves it from below, onto the
+bed, so what entered last leaves first.  Along one path of the flow the material eroded
+nearest upstream of a deposit is laid down first, and what eroded farthest upstream
+travels farthest (in a drum: a particle that enters at distance s from the middle of the
+surface is laid down at -s, at its own distance from the axis).
+
+**The order where flows merge and split.**  The nodes of the flow graph (a segment of
+``newton``, a cell of ``alg2``) are swept once, upstream before downstream, every flow
+from an earlier node to a later one (``downhill_order``, with the flows balanced to each
+node's change of material: ``balanced_flows``).  That order is the order in which the
+layer picks its material up, so each piece of the layer carries its *entry*: the sweep
+position of the node where it eroded (within one node, material higher up enters first).
+A node lays down the material that entered last first; where flows merge, their strata
+interleave by entry; where the flow splits, every stratum splits in proportion to the
+flows.  On a single path this is exactly last-in-first-out, whatever the slope (an
+order by the height at which material eroded would be the same on a steep path, but a
+surface near the horizontal leaves its heights to the cells' sub-cell offsets).
+
+**Resolution.**  Pieces from one node within ``STRATUM`` cells of height of each other are
+one stratum, and a layer of more than ``MAX_STRATA`` strata merges neighbouring strata
+(in entry order) until it has no more: the layer's own resolution.  Material leaves a
+cell from its highest markers and is laid down as new markers at the height of the band
+it fills (:mod:`granlab.mixing.markers`).
+
+**Diffusion** (``spread`` > 0): physical mixing across the layer, explicit and optional, as
+a Gaussian average of the strata's concentrations over the layer's depth (the volume of
+the strata between two, in cell volumes) with standard deviation ``spread`` at each node
+(``granlab.mixing.field`` derives it from ``species.diffusivity``).  With ``spread = 0``
+the flow alone decides.
+
+**Exact by construction.**  Every species moves only between markers and the layer, so its
+volume is conserved to round-off; what the sweep cannot route (round-off: a node with
+material left and no outflow, one short of what it lays down) goes through one pool per
+pocket of connected flow and is laid down where material was lacking.  Each changed cell
+is made to hold exactly its new fill; a cell whose fill the step leaves as it was keeps
+its markers bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from .markers import add_marker, marker_heights, remove_marker, settle_cell
+
+#: pieces of one node within this many cells of height of each other are one stratum
+STRATUM = 0.05
+#: the most strata a node's layer keeps (neighbours in entry order merge beyond it)
+MAX_STRATA = 96
+#: a piece's entry is its node's sweep position minus this times its height (cells): within a node, higher first
+HEIGHT_IN_ENTRY = 1e-4
+
+
+@numba.njit(cache=True)
+def _grow(h, c, nxt):
+    cap = 2 * h.shape[0]
+    h2 = np.empty(cap)
+    c2 = np.empty((cap, c.shape[1]))
+    n2 = np.empty(cap, np.int64)
+    h2[: h.shape[0]] = h
+    c2[: h.shape[0]] = c
+    n2[: h.shape[0]] = nxt
+    return h2, c2, n2
+
+
+@numba.njit(cache=True)
+def _erode_cell(parcel, offset, used, j, amount, everything, up, base, heights, order_buf, out_h, out_c, n_out):
+    """Take ``amount`` (cell volumes) from the top of cell ``j``'s markers into pieces ``out_*`` from ``n_out``.
+
+    Returns the new number of pieces; the caller makes room for ``capacity`` more.
+    """
+    count = parcel.shape[2] - 1
+    n = used[j]
+    marker_heights(offset, used, j, up, heights)
+    for m in range(n):
+        order_buf[m] = m
+    for p in range(1, n):  # insertion sort, highest first
+        q = p
+        while q > 0 and heights[order_buf[q - 1]] < heights[order_buf[q]]:
+            order_buf[q - 1], order_buf[q] = order_buf[q], order_buf[q - 1]
+            q -= 1
+    need = amount
+    gone = np.zeros(n, np.bool_)
+    for p in range(n):
+        if need <= 0.0 and not everything:
+            break
+        m = order_buf[p]
+        v = 0.0
+        for i in range(count):
+            v += parcel[j, m, i]
+        if v <= 0.0:
+            gone[m] = True
+            continue
+        take = 1.0 if (everything or v <= need) else need / v
+        out_h[n_out] = base + heights[m]
+        for i in range(count):
+            out_c[n_out, i] = parcel[j, m, i] * take
+        n_out += 1
+        need -= v * take
+        if take >= 1.0:
+            gone[m] = True
+        else:
+            for i in range(count + 1):
+                parcel[j, m, i] *= 1.0 - take
+    for m in range(n - 1, -1, -1):  # from the end: remove_marker moves the last marker into the gap
+        if gone[m]:
+            remove_marker(parcel, offset, used, j, m)
+    return n_out
+
+
+@numba.njit(cache=True)
+def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v):
+    """Merge the pieces ``idx[:n]`` into strata sorted by entry (first in first); returns the number of strata."""
+    count = P_c.shape[1]
+    es = np.empty(n)
+    for p in range(n):
+        es[p] = P_e[idx[p]]
+    srt = np.argsort(es)
+    m = -1
+    first = -np.inf
+    for p in range(n):
+        k = idx[srt[p]]
+        v = 0.0
+        for i in range(count):
+            v += P_c[k, i]
+        if m < 0 or P_e[k] - first > stratum * HEIGHT_IN_ENTRY:
+            m += 1
+            first = P_e[k]
+            S_e[m] = P_e[k]
+            S_v[m] = 0.0
+            for i in range(count):
+                S_c[m, i] = 0.0
+        S_v[m] += v
+        for i in range(count):
+            S_c[m, i] += P_c[k, i]
+    m += 1
+    while m > MAX_STRATA:  # too fine a layer: merge neighbours in entry order, pair by pair
+        w = 0
+        for q in range(0, m, 2):
+            S_e[w] = S_e[q]
+            S_v[w] = S_v[q]
+            for i in range(count):
+                S_c[w, i] = S_c[q, i]
+            if q + 1 < m:
+                S_e[w] = S_e[q + 1]  # the later entry: the merged stratum is laid down with the later one
+                S_v[w] += S_v[q + 1]
+                for i in range(count):
+                    S_c[w, i] += S_c[q + 1, i]
+            w += 1
+        m = w
+    return m
+
+
+@numba.njit(cache=True)
+def _diffuse(m, S_c, S_v, spread):
+    """Average the strata's concentrations over the layer's depth with a Gaussian of std ``spread`` (volumes kept).
+
+    A stratum's depth is the volume of the strata laid before it plus half its own (cell volumes).
+    """
+    count = S_c.shape[1]
+    depth = np.empty(m)
+    below = 0.0
+    for s in range(m - 1, -1, -1):
+        depth[s] = below + 0.5 * S_v[s]
+        below += S_v[s]
+    conc = np.zeros((m, count))
+    for s in range(m):
+        wsum = 0.0
+        for t in range(m):
+            if S_v[t] <= 0.0:
+                continue
+            d = (depth[s] - depth[t]) / spread
+            w = math.exp(-0.5 * d * d) * S_v[t]
+            wsum += w
+            for i in range(count):
+                conc[s, i] += w * S_c[t, i] / S_v[t]
+        for i in range(count):
+            conc[s, i] /= wsum if wsum > 0.0 else 1.0
+    for s in range(m):
+        for i in range(count):
+            S_c[s, i] = conc[s, i] * S_v[s]
+
+
+@numba.njit(cache=True)
+def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, centre_h, up,
+                     parcel, offset, used, stratum, spread, volume, unreached):
+    """Move the markers (and ``volume``, ``unreached`` of the changed cells) with one step; returns the pooled volume.
+
+    ``ptr``/``cell``: each node's cells (open-cell indices) in order of height; ``width``,
+    ``vol``, ``old``: each node cell's height interval (cells), open volume and fill before
+    the step; ``new``: every open cell's fill after it; ``ea, eb, ef``: the balanced flows
+    between nodes; ``order``: the nodes swept (flows run down the order); ``label``: each
+    node's pocket; ``centre_h``: every open cell's centre height along ``up`` (cells).
+    """
+    count = parcel.shape[2] - 1
+    cap_m = parcel.shape[1]
+    S = label.shape[0]
+    n = order.shape[0]
+    pos = np.full(S, -1, np.int64)
+    for r in range(n):
+        pos[order[r]] = r
+    # pieces of the layer: a linked list per sweep position
+    cap = 64
+    for r in range(n):
+        cap += cap_m * (ptr[order[r] + 1] - ptr[order[r]])
+    P_h = np.empty(cap)
+    P_c = np.empty((cap, count))
+    P_next = np.empty(cap, np.int64)
+    head = np.full(n, -1, np.int64)
+    npieces = 0
+    heights = np.empty(cap_m)
+    order_buf = np.empty(cap_m, np.int64)
+    tmp_h = np.empty(cap_m)
+    tmp_c = np.empty((cap_m, count))
+    erode = np.zeros(n)
+    lay = np.zeros(n)
+    # erosion: every cell whose fill drops gives its highest markers to its node's layer
+    for r in range(n):
+        s = order[r]
+        for k in range(ptr[s], ptr[s + 1]):
+            j = cell[k]
+            f = old[k]
+            g = new[j]
+            if g < f:
+                erode[r] += f - g
+                got = _erode_cell(parcel, offset, used, j, f - g, g <= 0.0, up, centre_h[j], heights, order_buf,
+                                  tmp_h, tmp_c, 0)
+                for p in range(got):
+                    tmp_h[p] = r - HEIGHT_IN_ENTRY * tmp_h[p]
+                for p in range(got):
+                    if npieces == P_h.shape[0]:
+                        P_h, P_c, P_next = _grow(P_h, P_c, P_next)
+                    P_h[npieces] = tmp_h[p]
+                    for i in range(count):
+                        P_c[npieces, i] = tmp_c[p, i]
+                    P_next[npieces] = head[r]
+                    head[r] = npieces
+                    npieces += 1
+            elif g > f:
+                lay[r] += g - f
+    # the flows down the sweep's order, as out-lists per sweep position
+    nout = np.zeros(n + 1, np.int64)
+    for e in range(ea.shape[0]):
+        u, v = pos[ea[e]], pos[eb[e]]
+        if ef[e] < 0.0:
+            u, v = v, u
+        if u >= 0 and v > u and ef[e] != 0.0:
+            nout[u + 1] += 1
+    for r in range(n):
+        nout[r + 1] += nout[r]
+    dst = np.empty(nout[n], np.int64)
+    wt = np.empty(nout[n])
+    at = nout[:n].copy()
+    for e in range(ea.shape[0]):
+        u, v = pos[ea[e]], pos[eb[e]]
+        if ef[e] < 0.0:
+            u, v = v, u
+        if u >= 0 and v > u and ef[e] != 0.0:
+            dst[at[u]] = v
+            wt[at[u]] = abs(ef[e])
+            at[u] += 1
+    pool = np.zeros(npockets)
+    pool_c = np.zeros((npockets, count))
+    owed_cell = np.full(n, -1, np.int64)  # sweep position -> first window cell short of material
+    laid_in = np.zeros(ptr[S] if S > 0 else 0)  # what each window cell has received
+    idx = np.empty(16, np.int64)
+    comp = np.empty(count)
+    for r in range(n):
+        s = order[r]
+        m_in = 0
+        k = head[r]
+        while k >= 0:
+            if m_in == idx.shape[0]:
+                idx2 = np.empty(2 * idx.shape[0], np.int64)
+                idx2[:m_in] = idx[:m_in]
+                idx = idx2
+            idx[m_in] = k
+            m_in += 1
+            k = P_next[k]
+        S_h = np.empty(m_in)
+        S_c = np.empty((m_in, count))
+        S_v = np.empty(m_in)
+        m = _strata(idx, m_in, P_h, P_c, stratum, S_h, S_c, S_v)
+        if spread > 0.0 and m > 1:
+            _diffuse(m, S_c, S_v, spread)
+        # lay down: what entered last first, into the node's gaining cells from the lowest up
+        t = m - 1  # the stratum being laid down
+        for kk in range(ptr[s], ptr[s + 1]):
+            j = cell[kk]
+            f = old[kk]
+            g = new[j]
+            if g <= f:
+                continue
+            need = g - f
+            below = f  # the cell's fill under the part being laid down
+            while need > 0.0 and t >= 0:
+                v = S_v[t]
+                if v <= 0.0:
+                    t -= 1
+                    continue
+                take = min(v, need)
+                share = take / v
+                for i in range(count):
+                    comp[i] = S_c[t, i] * share
+                rise = width[kk] * ((below + 0.5 * take) / vol[kk] - 0.5)
+                rise = min(max(rise, -0.5), 0.5)
+                add_marker(parcel, offset, used, j, comp, rise, up, heights)
+                for i in range(count):
+                    S_c[t, i] -= comp[i]
+                S_v[t] -= take
+                if S_v[t] <= 1e-300 or take == v:
+                    S_v[t] = 0.0
+                    t -= 1
+                need -= take
+                below += take
+                laid_in[kk] += take
+            if need > 0.0 and owed_cell[r] < 0:
+                owed_cell[r] = kk
+        # what is left flows on, every stratum split in proportion to the flows
+        rest = 0.0
+        for q in range(t + 1):
+            rest += S_v[q]
+        if rest <= 0.0:
+            continue
+        total = 0.0
+        for e in range(nout[r], nout[r + 1]):
+            total += wt[e]
+        if total > 0.0:
+            for e in range(nout[r], nout[r + 1]):
+                part = wt[e] / total
+                b = dst[e]
+                for q in range(t + 1):
+                    if S_v[q] <= 0.0:
+                        continue
+                    if npieces == P_h.shape[0]:
+                        P_h, P_c, P_next = _grow(P_h, P_c, P_next)
+                    P_h[npieces] = S_h[q]
+                    for i in range(count):
+                        P_c[npieces, i] = S_c[q, i] * part
+                    P_next[npieces] = head[b]
+                    head[b] = npieces
+                    npieces += 1
+        else:
+            p = label[s]
+            for q in range(t + 1):
+                pool[p] += S_v[q]
+                for i in range(count):
+                    pool_c[p, i] += S_c[q, i]
+    pooled = 0.0
+    for p in range(npockets):
+        pooled += pool[p]
+    # the pools: laid down where material was lacking, as one mixed marker a cell
+    for r in range(n):
+        if owed_cell[r] < 0:
+            continue
+        s = order[r]
+        p = label[s]
+        for kk in range(owed_cell[r], ptr[s + 1]):
+            j = cell[kk]
+            short = new[j] - old[kk] - laid_in[kk]
+            if short <= 0.0 or pool[p] <= 0.0:
+                continue
+            for i in range(count):
+                comp[i] = pool_c[p, i] * (short / pool[p])
+            rise = min(max(width[kk] * ((old[kk] + laid_in[kk] + 0.5 * short) / vol[kk] - 0.5), -0.5), 0.5)
+            add_marker(parcel, offset, used, j, comp, rise, up, heights)
+    # the changed cells hold exactly their new fill; their species volumes are their markers' sums
+    for r in range(n):
+        s = order[r]
+        for kk in range(ptr[s], ptr[s + 1]):
+            j = cell[kk]
+            g = new[j]
+            if g == old[kk]:
+                continue
+            settle_cell(parcel, offset, used, j, g)
+            for i in range(count):
+                volume[i, j] = 0.0
+            unreached[j] = 0.0
+            for mm in range(used[j]):
+                for i in range(count):
+                    volume[i, j] += parcel[j, mm, i]
+                unreached[j] += parcel[j, mm, count]
+    return pooled
+
+
+__all__ = ["STRATUM", "MAX_STRATA", "stratified_carry"]

@@ -1,0 +1,248 @@
+"""The stratified flowing layer (granlab.mixing.layer): what entered the layer last leaves it first.
+
+The exact consequences of the thin-layer picture (docs/mixing.md, "The stratified
+layer"), checked at growing n where they hold only in the limit, against the ``mixed``
+layer that homogenises each step's eroded material (which fails every one of them), and
+the kernel itself on hand-made flows where the last-in-first-out plan is known exactly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from granlab.mixing.layer import _erode_cell, stratified_carry
+from granlab.mixing.markers import Markers
+from granlab.mixing.measures import MixingMeter
+from granlab.schedules import rotation_matrix
+from granlab.scene import scene_from_dict
+from granlab.simulation import build_run
+from granlab.mixing.field import SpeciesField
+
+
+# -- the kernel on hand-made flows ---------------------------------------------------------
+
+
+def chain(old, new, flows, edges=None):
+    """One step on nodes of one cell each, cell i pure species i: the species volumes (count, cells) after it."""
+    old = np.asarray(old, dtype=float)
+    new = np.asarray(new, dtype=float)
+    S = old.size
+    if edges is None:
+        edges = [(i, i + 1) for i in range(S - 1)]
+    ea = np.array([e[0] for e in edges], np.int64)
+    eb = np.array([e[1] for e in edges], np.int64)
+    volume = np.diag(old)
+    markers = Markers.initial(volume)
+    unreached = old.copy()
+    pooled = stratified_carry(np.arange(S + 1), np.arange(S), np.ones(S), np.ones(S), old, new, ea, eb,
+                              np.asarray(flows, dtype=float), np.arange(S), np.zeros(S, np.int64), 1,
+                              -np.arange(S, dtype=float), np.array([0.0, 0.0, 1.0]), markers.parcel, markers.offset,
+                              markers.used, 0.05, 0.0, volume, unreached)
+    return volume, pooled, markers
+
+
+def test_one_path_is_last_in_first_out():
+    """Cells 0-2 erode 0.2, 0.3, 0.4 (in the flow's order) and cells 3-5 gain 0.5, 0.25, 0.15: the first deposit takes
+    what eroded last (cell 2's 0.4, then 0.1 of cell 1's), the last deposit what eroded first (cell 0's)."""
+    old = [1.0, 1.0, 1.0, 0.0, 0.0, 0.0]
+    new = [0.8, 0.7, 0.6, 0.5, 0.25, 0.15]
+    volume, pooled, _ = chain(old, new, [0.2, 0.5, 0.9, 0.4, 0.15])
+    expected = np.zeros((6, 6))
+    expected[[0, 1, 2], [0, 1, 2]] = [0.8, 0.7, 0.6]
+    expected[2, 3], expected[1, 3] = 0.4, 0.1
+    expected[1, 4], expected[0, 4] = 0.2, 0.05
+    expected[0, 5] = 0.15
+    assert np.abs(volume - expected).max() <= 1e-15
+    assert pooled <= 1e-16  # round-off left at the last node
+
+
+def test_merging_flows_lay_down_the_later_entry_first():
+    """Nodes 0 and 1 both flow into node 2, which lays down 0.3 and passes 0.3 to node 3: node 1 entered after node
+    0 in the sweep, so node 2 keeps node 1's material and passes node 0's on."""
+    old = [1.0, 1.0, 0.0, 0.0]
+    new = [0.7, 0.7, 0.3, 0.3]
+    volume, pooled, _ = chain(old, new, [0.3, 0.3, 0.3], edges=[(0, 2), (1, 2), (2, 3)])
+    assert volume[1, 2] == pytest.approx(0.3, abs=1e-15) and volume[0, 2] <= 1e-15
+    assert volume[0, 3] == pytest.approx(0.3, abs=1e-15) and volume[1, 3] <= 1e-15  # round-off of 1.0 - 0.7
+
+
+def test_a_split_divides_every_stratum_in_proportion():
+    """Node 1 passes what it does not keep to nodes 2 and 3 in proportion 3:1 of their flows: each gets the same
+    stratification (the same shares of node 0's and node 1's material)."""
+    old = [1.0, 1.0, 0.0, 0.0]
+    new = [0.6, 0.6, 0.6, 0.2]
+    volume, pooled, _ = chain(old, new, [0.4, 0.6, 0.2], edges=[(0, 1), (1, 2), (1, 3)])
+    assert np.abs(volume[:2, 2] / 0.6 - volume[:2, 3] / 0.2).max() <= 1e-14
+    assert volume[:, 2].sum() == pytest.approx(0.6, abs=1e-15)
+
+
+def test_markers_keep_the_order_inside_a_cell():
+    """A cell laid down in two strata gives them back in reverse: what was laid on top leaves first."""
+    old = [1.0, 1.0, 0.0]
+    new = [0.5, 0.5, 1.0]
+    volume, _, markers = chain(old, new, [0.5, 1.0])
+    assert markers.used[2] == 2
+    heights = markers.offset[2, :2, 2]  # up = z
+    top = int(np.argmax(heights))
+    assert markers.parcel[2, top, 0] == pytest.approx(0.5)  # node 0's material, laid last, is on top
+    out_h, out_c = np.empty(8), np.empty((8, 3))
+    got = _erode_cell(markers.parcel, markers.offset, markers.used, 2, 0.5, False, np.array([0.0, 0.0, 1.0]), 0.0,
+                      np.empty(8), np.empty(8, np.int64), out_h, out_c, 0)
+    assert got == 1 and out_c[0, 0] == pytest.approx(0.5) and out_c[0, 1] == 0.0  # eroding takes the top stratum
+
+
+# -- exact consequences in real scenes -----------------------------------------------------
+
+
+def run_species(d, layer, every=None, at=None):
+    """Run scene ``d`` with its species under ``layer``: yields (k, run, field, fill) after every step."""
+    d = {**d, "species": {**d["species"], "layer": layer}}
+    scene = scene_from_dict(d)
+    run = build_run(scene)
+    fill = run.initial_fill.copy()
+    field = SpeciesField.initial(run.solver, scene.species.pattern, scene.species.count, fill, run.grid, layer=layer)
+    for k in range(1, scene.n_steps + 1):
+        up = np.asarray(scene.schedule.up(2 * math.pi * k / scene.steps_per_revolution), dtype=float)
+        fill = run.solver.step(fill, up).fill
+        field.advance(fill)
+        yield k, scene, run, field, fill
+
+
+def intensity_after_a_revolution(n, layer):
+    d = {"container": {"kind": "cylinder", "radius": 0.5, "length": 1.0}, "material": {"fill": 0.3}, "grid": {"n": n},
+         "rotation": {"axis": [0, 1, 0], "steps_per_revolution": 60, "revolutions": 1},
+         "species": {"kind": "core_shell", "radius": 0.35, "axis": [0, 1, 0]}}
+    scene = scene_from_dict({**d, "species": {**d["species"], "layer": layer}})
+    run = build_run(scene)
+    first = SpeciesField.initial(run.solver, scene.species.pattern, 2, run.initial_fill, run.grid, layer=layer)
+    meter = MixingMeter(run.initial_fill.shape, first.index, 2, first.volume)
+    for k, scene, run, field, fill in run_species(d, layer):
+        pass
+    return meter.intensity(field.volume, fill.ravel()[field.index])
+
+
+def test_a_coaxial_core_does_not_mix_with_its_shell():
+    """The layer keeps every particle's distance from a drum's axis, so the intensity of segregation of a coaxial
+    core stays 1 in the limit.  Measured after one revolution (two passes through the layer): 1 - I = 0.58 / 0.39 /
+    0.31 at n = 16 / 24 / 32 (first order in the cell size: the interface smears by about a cell a pass); the mixed
+    layer's I is 0.006-0.009 at every n."""
+    coarse, fine = (intensity_after_a_revolution(n, "stratified") for n in (16, 24))
+    assert fine > 0.5 and (1 - fine) < 0.8 * (1 - coarse)
+    assert intensity_after_a_revolution(16, "mixed") < 0.05
+
+
+def reflection_mismatch(n, layer, spr=240, t0=0.25):
+    """A half-full drum about its axis: the share of the material whose species differs between the container-frame
+    field half a revolution after ``t0`` (revolutions) and the field at ``t0`` reflected through the axis."""
+    d = {"container": {"kind": "cylinder", "radius": 0.5, "length": 1.0}, "material": {"fill": 0.5}, "grid": {"n": n},
+         "rotation": {"axis": [0, 1, 0], "steps_per_revolution": spr, "revolutions": t0 + 0.5},
+         "species": {"kind": "layers", "axis": [1, 0, 0.3], "layers": 4}}
+    k0 = round(t0 * spr)
+    for k, scene, run, field, fill in run_species(d, layer):
+        if k == k0:
+            v0 = field.volume.copy()
+    count = v0.shape[0]
+    grid0 = np.zeros((count, fill.size))
+    grid0[:, field.index] = v0
+    reflected = grid0.reshape((count,) + fill.shape)[:, ::-1, :, ::-1].reshape(count, -1)[:, field.index]
+    return float(np.abs(field.volume - reflected).sum() / 2 / field.volume.sum())
+
+
+def test_a_half_full_drum_reflects_its_species_through_the_axis_in_half_a_revolution():
+    """What enters the layer at s from the middle of the surface leaves it at -s: over half a revolution every
+    particle passes the layer once, so the container-frame field is the earlier one reflected through the axis (the
+    lab-frame picture has period half a revolution).  Measured at 240 steps a revolution: 0.051 / 0.026 / 0.026 /
+    0.020 of the material differs at n = 16 / 24 / 32 / 48; the mixed layer 0.19."""
+    coarse, fine = (reflection_mismatch(n, "stratified") for n in (16, 32))
+    assert fine < 0.035 and fine < 0.7 * coarse
+    assert reflection_mismatch(16, "mixed") > 0.15
+
+
+# -- against the peer: the thin-layer map of a half-full sphere (bst-fractal's) ------------------
+
+
+def _crossed(q, axis, theta, samples=91):
+    """Whether turning the lab points ``q`` (N, 3) by ``theta`` about the horizontal ``axis`` lifts them above z = 0."""
+    t = np.linspace(0.0, theta, samples)[:, None]
+    z = np.cos(t) * q[None, :, 2] + np.sin(t) * np.cross(axis, q)[None, :, 2]
+    return (z > 1e-12).any(axis=0)
+
+
+def thin_layer_preimage(q, axis, theta):
+    """Where the lab points ``q`` were before a turn of ``theta`` about ``axis``, under the half-full sphere's map.
+
+    The map of the infinitely thin flowing layer (Lynn, Christov, Lueptow, Ottino and
+    co-workers; public code ``lynntf/bst-fractal``): a point below the horizontal surface
+    through the centre turns with the container; one that the turn carries above the
+    surface re-enters rotated by a further 180 degrees about the axis.
+    """
+    stay = q @ rotation_matrix(axis, -theta).T
+    cross = q @ rotation_matrix(axis, -theta - math.pi).T
+    ok = (stay[:, 2] <= 0) & ~_crossed(stay, axis, theta)
+    return np.where(ok[:, None], stay, cross)
+
+
+def sphere_mismatch(n, segments, cycles, layer, gamma=0.02, spr=120):
+    """The share of a half-full sphere's material whose species differs from the thin-layer map's, after ``cycles``."""
+    cycle = sum(s["angle"] for s in segments) / 360.0
+    d = {"container": {"kind": "sphere", "radius": 0.5}, "material": {"fill": 0.5, "gamma": gamma}, "grid": {"n": n},
+         "rotation": {"kind": "sequence", "segments": segments, "steps_per_revolution": spr,
+                      "revolutions": cycle * cycles},
+         "species": {"kind": "core_shell", "radius": 0.2, "centre": [0.1, 0.12, -0.22]}}
+    for k, scene, run, field, fill in run_species(d, layer):
+        pass
+    T = 2 * math.pi * scene.n_steps / spr
+    x, y, z = run.grid.centres()
+    P = np.stack([np.broadcast_to(c, fill.shape).ravel()[field.index] for c in (x, y, z)], axis=1)
+    q = P @ scene.schedule.orientation(T).T
+    for _ in range(cycles):
+        for s in reversed(segments):
+            q = thin_layer_preimage(q, np.asarray(s["axis"], float) / np.linalg.norm(s["axis"]), math.radians(s["angle"]))
+    f = fill.ravel()[field.index]
+    label = scene.species.pattern.labels(q.T, f)  # the orientation at t = 0 is the identity
+    kept = field.volume[label, np.arange(f.size)]
+    return float(1.0 - kept.sum() / f.sum())
+
+
+@pytest.mark.parametrize("segments", [[{"axis": [1, 0, 0], "angle": 90.0}, {"axis": [0, 1, 0], "angle": 90.0}],
+                                      [{"axis": [1, 0, 0], "angle": 90.0}, {"axis": [0, 1, 0], "angle": 57.0}]],
+                         ids=["90-90", "90-57"])
+def test_a_half_full_sphere_follows_the_thin_layer_map(segments):
+    """An off-centre ball of species (13 % of the material) under a bi-axial protocol, gamma 0.02 (the map assumes a
+    horizontal surface): measured after one cycle of (90, 90) at 120 steps a revolution, 0.010 / 0.012 / 0.013 of the
+    material differs from the map at n = 16 / 24 / 32 (what remains falls with the angle of repose and the step:
+    0.0099 at gamma 0.01, 0.0095 at 240 steps, n = 24); the mixed layer 0.093-0.097."""
+    stratified = sphere_mismatch(16, segments, 1, "stratified")
+    mixed = sphere_mismatch(16, segments, 1, "mixed")
+    assert stratified < 0.025 and stratified < 0.3 * mixed, (stratified, mixed)
+
+
+# -- diffusion, explicit and optional ------------------------------------------------------
+
+
+def core_shell_with_diffusion(diffusivity, n=16):
+    """The coaxial core-shell drum of ``test_a_coaxial_core_does_not_mix_with_its_shell`` with a layer diffusivity."""
+    d = {"container": {"kind": "cylinder", "radius": 0.5, "length": 1.0}, "material": {"fill": 0.3}, "grid": {"n": n},
+         "rotation": {"axis": [0, 1, 0], "steps_per_revolution": 60, "revolutions": 1},
+         "species": {"kind": "core_shell", "radius": 0.35, "axis": [0, 1, 0], "diffusivity": diffusivity}}
+    from granlab.mixing.run import SpeciesRun
+
+    scene = scene_from_dict(d)
+    run = build_run(scene)
+    species = SpeciesRun(scene, run)  # the run hook derives the layer's spread from species.diffusivity
+    fill = run.initial_fill.copy()
+    for k in range(1, scene.n_steps + 1):
+        fill = run.solver.step(fill, np.asarray(scene.schedule.up(2 * math.pi * k / 60), dtype=float)).fill
+        species.after_step(k, fill, False)
+    return species.records.segregation_intensity[-1]
+
+
+def test_diffusion_across_the_layer_mixes_faster_the_larger_it_is():
+    """With diffusivity 0 the flow alone sets the mixing; a diffusivity mixes the strata of the layer, so the core and
+    the shell that pass it together mix, the faster the larger it is (m^2 per radian of rotation).  Measured at
+    n = 16 after a revolution: I = 0.42 / 0.41 / 0.12 / 0.011 for D = 0 / 1e-4 / 1e-3 / 1e-2."""
+    none, some, more = (core_shell_with_diffusion(D) for D in (0.0, 1e-3, 1e-2))
+    assert none > 0.3 and some < 0.5 * none and more < 0.5 * some
