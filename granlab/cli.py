@@ -615,11 +615,15 @@ def summary_fields(ds) -> dict:
 
 def summary(ds) -> str:
     """One line: steps, wall time, mass drift, solver effort."""
+    from .mixing.run import species_note
+
     f = summary_fields(ds)
+    note = species_note(ds)
     return (
         f"{f['steps']} steps ({f['revolutions']:g} rev) in {f['wall_seconds']:.1f} s; mass drift {f['mass_drift']:.1e} "
         f"(relative); solver iterations {f['solver_iterations']} total, {f['solver_iterations_mean']:.0f} mean, "
         f"{f['solver_iterations_max']} max per step; {f['unconverged_steps']} steps unconverged"
+        + (f"; {note}" if note else "")
     )
 
 

@@ -67,7 +67,8 @@ def test_a_scene_without_species_is_unchanged():
 def test_species_section_resolves_defaults_and_names():
     scene = scene_from_dict({**DRUM, "species": {"kind": "layers", "layers": 3, "names": ["a", "b", "c"]}})
     assert scene.config["species"] == {"kind": "layers", "axis": [0.0, 0.0, 1.0], "layers": 3,
-                                       "names": ["a", "b", "c"], "sample": 2}
+                                       "names": ["a", "b", "c"], "sample": 2, "layer": "stratified",
+                                       "diffusivity": 0.0}
     assert scene.species.names == ("a", "b", "c") and scene.species.count == 3
     assert scene_from_dict({**DRUM, "species": {}}).species.names == ("below", "above")
 
@@ -80,6 +81,8 @@ def test_species_section_resolves_defaults_and_names():
     ({"colour": 1}, "species.colour", "unknown key"),
     ({"kind": "layers", "layers": 9}, "species.layers", "[2, 8]"),
     ({"sample": 0}, "species.sample", ">= 1"),
+    ({"layer": "mixd"}, "species.layer", "did you mean 'mixed'"),
+    ({"diffusivity": -1e-3}, "species.diffusivity", ">= 0"),
 ])
 def test_species_errors_name_the_key(section, key, words):
     with pytest.raises(SceneError) as e:

@@ -155,7 +155,7 @@ def test_a_half_full_drum_reflects_its_species_through_the_axis_in_half_a_revolu
     """What enters the layer at s from the middle of the surface leaves it at -s: over half a revolution every
     particle passes the layer once, so the container-frame field is the earlier one reflected through the axis (the
     lab-frame picture has period half a revolution).  Measured at 240 steps a revolution: 0.051 / 0.026 / 0.026 /
-    0.020 of the material differs at n = 16 / 24 / 32 / 48; the mixed layer 0.19."""
+    0.020 of the material differs at n = 16 / 24 / 32 / 48; the mixed layer 0.18."""
     coarse, fine = (reflection_mismatch(n, "stratified") for n in (16, 32))
     assert fine < 0.035 and fine < 0.7 * coarse
     assert reflection_mismatch(16, "mixed") > 0.15

@@ -63,6 +63,35 @@ class SpeciesRun:
         return part
 
 
+def species_note(ds) -> str | None:
+    """The run summary's word on its species: the layer, the diffusivity, and whether the grid's own mixing exceeds it.
+
+    The stratified layer's own mixing is about one cell a pass through the layer (the
+    interface between two species smears by about a cell, measured on the drum's exact
+    cases); a diffusivity whose spread in a step, ``sqrt(2 D dt)``, is below a cell is
+    therefore swamped by the grid's.  None for a run without species.
+    """
+    config = ds.attrs.get("species_config")
+    if config is None:
+        return None
+    import json
+
+    c = json.loads(config)
+    layer = c.get("layer", "stratified")
+    if layer == "mixed":
+        return "species: mixed layer (an upper bound on mixing, not the model's answer)"
+    D = float(c.get("diffusivity", 0.0))
+    cell = float(ds.attrs.get("cell_size", 0.0)) or float(abs(ds.x.values[1] - ds.x.values[0]))
+    spread = layer_spread(D, 2.0 * np.pi / int(ds.attrs["steps_per_revolution"]), cell)
+    if D == 0:
+        return (f"species: stratified layer, no diffusion (the flow alone); the grid's own mixing is about a cell "
+                f"(h = {cell:.3g} m) a pass")
+    if spread < 1.0:
+        return (f"species: stratified layer, diffusivity {D:g} m2/rad; its spread a step ({spread * cell:.2g} m) is "
+                f"below the grid's own mixing, about a cell (h = {cell:.3g} m) a pass: refine the grid to see it")
+    return f"species: stratified layer, diffusivity {D:g} m2/rad (spread {spread * cell:.2g} m a step)"
+
+
 def species_run(scene, run) -> SpeciesRun | None:
     """The species of ``scene``'s run, None when the scene declares none."""
     return SpeciesRun(scene, run) if getattr(scene, "species", None) is not None else None

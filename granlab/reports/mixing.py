@@ -16,6 +16,7 @@ of two species shows as their blend.
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -61,8 +62,11 @@ def mixing_summary(ds) -> dict:
     rev = ds.time.values / (2 * math.pi)
     material = float(ds.material_volume.values[0]) or 1.0
     unreached = ds.unreached_volume.values / material
+    config = json.loads(ds.attrs.get("species_config", "{}"))
     return {
         "species": [str(s) for s in ds.species.values],
+        "layer": str(config.get("layer", "mixed")),  # runs from before the stratified layer mixed it
+        "diffusivity": float(config.get("diffusivity", 0.0)),
         "tau_revolutions": float(ds.attrs.get("mixing_tau", math.nan)),
         "bias": float(ds.attrs.get("mixing_bias", math.nan)),
         "lacey_sample_cells": int(ds.attrs.get("lacey_sample_cells", 0)),
@@ -250,7 +254,9 @@ def study_mixing(runs: list[dict], folder: Path) -> dict:
     ax.set_ylabel("bias (asymptotic intensity of segregation)")
     fig.tight_layout()
     fig.savefig(folder / "tau_bias.png", dpi=100)
-    table = [{"run": r["label"], "tau (rev)": r["mixing"]["tau_revolutions"], "bias": r["mixing"]["bias"],
+    table = [{"run": r["label"], "layer": r["mixing"].get("layer", "mixed"),
+              "diffusivity (m2/rad)": r["mixing"].get("diffusivity", 0.0),
+              "tau (rev)": r["mixing"]["tau_revolutions"], "bias": r["mixing"]["bias"],
               "final intensity": r["mixing"]["final_intensity"], "final Lacey": r["mixing"]["final_lacey"],
               "unreached fraction": r["mixing"]["final_unreached_fraction"],
               "species drift": r["mixing"]["species_drift"]} for r in mixed]
@@ -283,7 +289,8 @@ def run_html(run: dict) -> list[str]:
         return []
     d = run["dir"]
     files = m["files"]
-    out = [f"<p>Species {', '.join(m['species'])}: tau = {m['tau_revolutions']:.3g} rev, bias = {m['bias']:.3g}, "
+    out = [f"<p>Species {', '.join(m['species'])} ({m.get('layer', 'mixed')} layer, diffusivity "
+           f"{m.get('diffusivity', 0.0):g} m2/rad): tau = {m['tau_revolutions']:.3g} rev, bias = {m['bias']:.3g}, "
            f"final intensity {m['final_intensity']:.3g}, Lacey {m['final_lacey']:.3g}, unreached "
            f"{m['final_unreached_fraction']:.3g} of the material; species drift {m['species_drift']:.1e}.</p>",
            '<div class="plots">']
