@@ -40,7 +40,8 @@ def chain(old, new, flows, edges=None):
     pooled = stratified_carry(np.arange(S + 1), np.arange(S), np.ones(S), np.ones(S), old, new, ea, eb,
                               np.asarray(flows, dtype=float), np.arange(S), np.zeros(S, np.int64), 1,
                               -np.arange(S, dtype=float), np.array([0.0, 0.0, 1.0]), markers.parcel, markers.offset,
-                              markers.used, 0.05, 0.0, volume, unreached)
+                              markers.used, 0.05, 0.0, volume, unreached, np.zeros(0, np.int64), np.zeros((0, 3)),
+                              np.zeros(0), np.zeros(0, np.bool_))
     return volume, pooled, markers
 
 
@@ -246,3 +247,49 @@ def test_diffusion_across_the_layer_mixes_faster_the_larger_it_is():
     n = 16 after a revolution: I = 0.42 / 0.41 / 0.12 / 0.011 for D = 0 / 1e-4 / 1e-3 / 1e-2."""
     none, some, more = (core_shell_with_diffusion(D) for D in (0.0, 1e-3, 1e-2))
     assert none > 0.3 and some < 0.5 * none and more < 0.5 * some
+
+
+# -- tracers ride the layer ------------------------------------------------------------------
+
+
+def tracer_radius_change(n, revolutions=0.5):
+    """Tracers in a drum filled 0.3 turned about its axis: (share carried by the layer, rms change of their distance
+    from the axis in metres), 200 tracers seeded in full cells, each followed with its place in its cell."""
+    from granlab.mixing.motion import tracer_motion
+
+    d = {"container": {"kind": "cylinder", "radius": 0.5, "length": 1.0}, "material": {"fill": 0.3}, "grid": {"n": n},
+         "rotation": {"axis": [0, 1, 0], "steps_per_revolution": 60, "revolutions": revolutions}}
+    scene = scene_from_dict(d)
+    run = build_run(scene)
+    motion = tracer_motion(run)
+    f0 = run.initial_fill.ravel()[motion.index]
+    cell = np.random.default_rng(0).choice(np.flatnonzero(f0 > 0.99), 200, replace=False).astype(np.int64)
+    offset = np.zeros((cell.size, 3))
+    x, y, z = run.grid.centres()
+    centres = np.stack([np.broadcast_to(c, run.initial_fill.shape).ravel()[motion.index]
+                        for c in (x, y, z)], axis=1)
+
+    def radius():
+        p = centres[cell] + offset * run.grid.h
+        return np.hypot(p[:, 0], p[:, 2])
+
+    start = radius()
+    carried = np.zeros(cell.size, bool)
+    fill = run.initial_fill.copy()
+    for k in range(1, scene.n_steps + 1):
+        fill = run.solver.step(fill, np.asarray(scene.schedule.up(2 * math.pi * k / 60), dtype=float)).fill
+        carried |= motion.move(cell, offset, fill)
+        assert (fill.ravel()[motion.index][cell] > 0).all()  # every tracer sits in material
+    change = (radius() - start)[carried]
+    return carried.mean(), float(np.sqrt((change**2).mean()))
+
+
+def test_tracers_keep_their_distance_from_a_drums_axis():
+    """The mirror map moves a tracer along the surface to its own distance from the axis: over half a revolution every
+    tracer passes the layer, and its distance from the axis changes by about a cell, falling with the cell size.
+    Measured: rms 0.051 / 0.041 / 0.030 m at n = 16 / 24 / 32 (0.81-0.99 cells); a tracer laid down anywhere on the
+    deposit would move by about 0.14 m."""
+    share, coarse = tracer_radius_change(16)
+    assert share > 0.95
+    share, fine = tracer_radius_change(32)
+    assert share > 0.95 and fine < 0.75 * coarse and fine < 1.2 / 32

@@ -91,6 +91,16 @@ class SpeciesField:
         self.stratum = float(stratum)
         self.markers = Markers.initial(self.volume, capacity) if layer == "stratified" else None
         self.pooled = 0.0  # what the last step routed through the pools (cell volumes)
+        #: tracers riding the layer (cell, offset, draw, moved arrays: granlab.mixing.motion), None without
+        self.tracers = None
+
+    def tracer_arrays(self):
+        """The tracers' arrays for the layer's kernel (empty without tracers); their ``moved`` flags cleared."""
+        if self.tracers is None:
+            return (np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.bool_))
+        cell, offset, draw, moved = self.tracers
+        moved[:] = False
+        return cell, offset, draw, moved
 
     @classmethod
     def initial(cls, solver, pattern, count: int, fill: np.ndarray, grid, **options) -> "SpeciesField":

@@ -189,9 +189,83 @@ def _diffuse(m, S_c, S_v, spread):
 
 
 @numba.njit(cache=True)
+def _draw(u):
+    """The next of a tracer's draws in [0, 1) (a fixed irrational rotation of the last: reproducible, well spread)."""
+    x = u * 7.0 + 0.6180339887498949
+    return x - math.floor(x)
+
+
+@numba.njit(cache=True)
+def _erode_tracers(keys, sorted_idx, j, f, g, vol, width, up, base, r, tr_off, tr_entry, tr_head, tr_next, moved):
+    """Send the tracers of cell ``j`` that sit in its eroded part (above the fill ``g`` of its slab) into node ``r``."""
+    a = np.searchsorted(keys, j)
+    while a < keys.shape[0] and keys[a] == j:
+        i = sorted_idx[a]
+        a += 1
+        rise = tr_off[i, 0] * up[0] + tr_off[i, 1] * up[1] + tr_off[i, 2] * up[2]
+        below = (rise / width + 0.5) * vol  # the cell's material under the tracer
+        if g <= 0.0 or below >= g:
+            tr_entry[i] = r - HEIGHT_IN_ENTRY * (base + rise)
+            tr_next[i] = tr_head[r]
+            tr_head[r] = i
+            moved[i] = True
+
+
+@numba.njit(cache=True)
+def _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_e, m, first_volume, ch_q, ch_kk, ch_take,
+                 ch_rise, nchunk, cell, up, nout, dst, wt):
+    """The tracers in node ``r``'s layer: laid down with the part of their stratum they sit in, or passed on."""
+    i = tr_head[r]
+    tr_head[r] = -1
+    while i >= 0:
+        after = tr_next[i]
+        q = np.searchsorted(S_e[:m], tr_entry[i], side="right") - 1
+        q = min(max(q, 0), m - 1) if m > 0 else -1
+        placed = False
+        if q >= 0:
+            target = tr_u[i] * first_volume[q]
+            tr_u[i] = _draw(tr_u[i])
+            seen = 0.0
+            for c in range(nchunk):
+                if ch_q[c] != q:
+                    continue
+                seen += ch_take[c]
+                if target < seen:
+                    tr_cell[i] = cell[ch_kk[c]]
+                    for x in range(3):
+                        tr_off[i, x] = ch_rise[c] * up[x]
+                    placed = True
+                    break
+        if not placed:
+            total = 0.0
+            for e in range(nout[r], nout[r + 1]):
+                total += wt[e]
+            if total > 0.0:
+                pick = tr_u[i] * total
+                tr_u[i] = _draw(tr_u[i])
+                seen = 0.0
+                for e in range(nout[r], nout[r + 1]):
+                    seen += wt[e]
+                    if pick < seen or e == nout[r + 1] - 1:
+                        b = dst[e]
+                        tr_next[i] = tr_head[b]
+                        tr_head[b] = i
+                        break
+            # else: nowhere to go (round-off); the tracer stays where it was
+        i = after
+
+
+@numba.njit(cache=True)
 def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, centre_h, up,
-                     parcel, offset, used, stratum, spread, volume, unreached):
+                     parcel, offset, used, stratum, spread, volume, unreached, tr_cell, tr_off, tr_u, tr_moved):
     """Move the markers (and ``volume``, ``unreached`` of the changed cells) with one step; returns the pooled volume.
+
+    Tracers (``tr_cell``, ``tr_off``: each one's open cell and place in it, cells from the
+    centre; may be empty) ride the layer with the material around them: one in the part of
+    its cell that erodes enters the layer at its own height and is laid down with its
+    stratum, at a place within the stratum's volume, or the branch of a split, drawn from
+    its ``tr_u`` (a number in [0, 1) each tracer carries, advanced at each draw, so a run is
+    reproducible); ``tr_moved`` is set for the tracers the step carried.
 
     ``ptr``/``cell``: each node's cells (open-cell indices) in order of height; ``width``,
     ``vol``, ``old``: each node cell's height interval (cells), open volume and fill before
@@ -221,6 +295,12 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     tmp_c = np.empty((cap_m, count))
     erode = np.zeros(n)
     lay = np.zeros(n)
+    NT = tr_cell.shape[0]
+    tr_sorted = np.argsort(tr_cell)
+    tr_keys = tr_cell[tr_sorted]
+    tr_head = np.full(n, -1, np.int64)
+    tr_next = np.full(NT, -1, np.int64)
+    tr_entry = np.zeros(NT)
     # erosion: every cell whose fill drops gives its highest markers to its node's layer
     for r in range(n):
         s = order[r]
@@ -243,6 +323,9 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                     P_next[npieces] = head[r]
                     head[r] = npieces
                     npieces += 1
+                if NT:
+                    _erode_tracers(tr_keys, tr_sorted, j, f, g, vol[k], width[k], up, centre_h[j], r, tr_off,
+                                   tr_entry, tr_head, tr_next, tr_moved)
             elif g > f:
                 lay[r] += g - f
     # the flows down the sweep's order, as out-lists per sweep position
@@ -290,6 +373,12 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
         m = _strata(idx, m_in, P_h, P_c, stratum, S_h, S_c, S_v)
         if spread > 0.0 and m > 1:
             _diffuse(m, S_c, S_v, spread)
+        first_volume = S_v[:m].copy()
+        nchunk = 0
+        ch_q = np.empty(m + ptr[s + 1] - ptr[s] + 1, np.int64)
+        ch_kk = np.empty_like(ch_q)
+        ch_take = np.empty(ch_q.shape[0])
+        ch_rise = np.empty(ch_q.shape[0])
         # lay down: what entered last first, into the node's gaining cells from the lowest up
         t = m - 1  # the stratum being laid down
         for kk in range(ptr[s], ptr[s + 1]):
@@ -312,6 +401,9 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                 rise = width[kk] * ((below + 0.5 * take) / vol[kk] - 0.5)
                 rise = min(max(rise, -0.5), 0.5)
                 add_marker(parcel, offset, used, j, comp, rise, up, heights)
+                if nchunk < ch_q.shape[0]:
+                    ch_q[nchunk], ch_kk[nchunk], ch_take[nchunk], ch_rise[nchunk] = t, kk, take, rise
+                    nchunk += 1
                 for i in range(count):
                     S_c[t, i] -= comp[i]
                 S_v[t] -= take
@@ -323,6 +415,9 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                 laid_in[kk] += take
             if need > 0.0 and owed_cell[r] < 0:
                 owed_cell[r] = kk
+        if NT and tr_head[r] >= 0:
+            _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_h, m, first_volume, ch_q, ch_kk,
+                         ch_take, ch_rise, nchunk, cell, up, nout, dst, wt)
         # what is left flows on, every stratum split in proportion to the flows
         rest = 0.0
         for q in range(t + 1):
