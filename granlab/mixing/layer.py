@@ -27,6 +27,11 @@ one stratum, and a layer of more than ``MAX_STRATA`` strata merges neighbouring 
 cell from its highest markers and is laid down as new markers at the height of the band
 it fills (:mod:`granlab.mixing.markers`).
 
+A branch that takes less than ``THIN_BRANCH`` of a node's outflow (the round-off and
+balancing corrections sideways of the flow) gets one piece of the layer's mixture instead
+of a share of every stratum: the strata would otherwise spread into every neighbouring
+lane, each carrying a sliver of all of them.
+
 **Diffusion** (``spread`` > 0): physical mixing across the layer, explicit and optional, as
 a Gaussian average of the strata's concentrations over the layer's depth (the volume of
 the strata between two, in cell volumes) with standard deviation ``spread`` at each node
@@ -54,6 +59,8 @@ from .markers import add_marker, marker_heights, remove_marker, settle_cell
 STRATUM = 0.05
 #: the most strata a node's layer keeps (neighbours in entry order merge beyond it)
 MAX_STRATA = 96
+#: a branch taking less than this share of a node's outflow gets one piece of the layer's mixture, not its strata
+THIN_BRANCH = 0.02
 #: a piece's entry is its node's sweep position minus this times its height (cells): within a node, higher first
 HEIGHT_IN_ENTRY = 1e-4
 
@@ -71,7 +78,8 @@ def _grow(h, c, nxt):
 
 
 @numba.njit(cache=True)
-def _erode_cell(parcel, offset, used, j, amount, everything, up, base, heights, order_buf, out_h, out_c, n_out):
+def _erode_cell(parcel, offset, used, j, amount, everything, up, base, heights, order_buf, out_h, out_c, n_out,
+                gone=None):
     """Take ``amount`` (cell volumes) from the top of cell ``j``'s markers into pieces ``out_*`` from ``n_out``.
 
     Returns the new number of pieces; the caller makes room for ``capacity`` more.
@@ -87,7 +95,10 @@ def _erode_cell(parcel, offset, used, j, amount, everything, up, base, heights, 
             order_buf[q - 1], order_buf[q] = order_buf[q], order_buf[q - 1]
             q -= 1
     need = amount
-    gone = np.zeros(n, np.bool_)
+    if gone is None:
+        gone = np.zeros(n, np.bool_)
+    else:
+        gone[:n] = False
     for p in range(n):
         if need <= 0.0 and not everything:
             break
@@ -293,6 +304,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     order_buf = np.empty(cap_m, np.int64)
     tmp_h = np.empty(cap_m)
     tmp_c = np.empty((cap_m, count))
+    gone_buf = np.zeros(cap_m, np.bool_)
     erode = np.zeros(n)
     lay = np.zeros(n)
     NT = tr_cell.shape[0]
@@ -311,7 +323,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             if g < f:
                 erode[r] += f - g
                 got = _erode_cell(parcel, offset, used, j, f - g, g <= 0.0, up, centre_h[j], heights, order_buf,
-                                  tmp_h, tmp_c, 0)
+                                  tmp_h, tmp_c, 0, gone_buf)
                 for p in range(got):
                     tmp_h[p] = r - HEIGHT_IN_ENTRY * tmp_h[p]
                 for p in range(got):
@@ -355,6 +367,14 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     laid_in = np.zeros(ptr[S] if S > 0 else 0)  # what each window cell has received
     idx = np.empty(16, np.int64)
     comp = np.empty(count)
+    S_h = np.empty(64)
+    S_c = np.empty((64, count))
+    S_v = np.empty(64)
+    first_volume = np.empty(0)
+    ch_q = np.empty(0, np.int64)
+    ch_kk = np.empty(0, np.int64)
+    ch_take = np.empty(0)
+    ch_rise = np.empty(0)
     for r in range(n):
         s = order[r]
         m_in = 0
@@ -367,18 +387,20 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             idx[m_in] = k
             m_in += 1
             k = P_next[k]
-        S_h = np.empty(m_in)
-        S_c = np.empty((m_in, count))
-        S_v = np.empty(m_in)
+        if m_in > S_h.shape[0]:
+            S_h = np.empty(2 * m_in)
+            S_c = np.empty((2 * m_in, count))
+            S_v = np.empty(2 * m_in)
         m = _strata(idx, m_in, P_h, P_c, stratum, S_h, S_c, S_v)
         if spread > 0.0 and m > 1:
             _diffuse(m, S_c, S_v, spread)
-        first_volume = S_v[:m].copy()
         nchunk = 0
-        ch_q = np.empty(m + ptr[s + 1] - ptr[s] + 1, np.int64)
-        ch_kk = np.empty_like(ch_q)
-        ch_take = np.empty(ch_q.shape[0])
-        ch_rise = np.empty(ch_q.shape[0])
+        if NT:
+            first_volume = S_v[:m].copy()
+            ch_q = np.empty(m + ptr[s + 1] - ptr[s] + 1, np.int64)
+            ch_kk = np.empty_like(ch_q)
+            ch_take = np.empty(ch_q.shape[0])
+            ch_rise = np.empty(ch_q.shape[0])
         # lay down: what entered last first, into the node's gaining cells from the lowest up
         t = m - 1  # the stratum being laid down
         for kk in range(ptr[s], ptr[s + 1]):
@@ -401,7 +423,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                 rise = width[kk] * ((below + 0.5 * take) / vol[kk] - 0.5)
                 rise = min(max(rise, -0.5), 0.5)
                 add_marker(parcel, offset, used, j, comp, rise, up, heights)
-                if nchunk < ch_q.shape[0]:
+                if NT and nchunk < ch_q.shape[0]:
                     ch_q[nchunk], ch_kk[nchunk], ch_take[nchunk], ch_rise[nchunk] = t, kk, take, rise
                     nchunk += 1
                 for i in range(count):
@@ -431,6 +453,18 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             for e in range(nout[r], nout[r + 1]):
                 part = wt[e] / total
                 b = dst[e]
+                if part < THIN_BRANCH:  # a trickle: one piece of the layer's mixture, entering with its next stratum
+                    if npieces == P_h.shape[0]:
+                        P_h, P_c, P_next = _grow(P_h, P_c, P_next)
+                    P_h[npieces] = S_h[t]
+                    for i in range(count):
+                        P_c[npieces, i] = 0.0
+                        for q in range(t + 1):
+                            P_c[npieces, i] += S_c[q, i] * part
+                    P_next[npieces] = head[b]
+                    head[b] = npieces
+                    npieces += 1
+                    continue
                 for q in range(t + 1):
                     if S_v[q] <= 0.0:
                         continue
