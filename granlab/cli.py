@@ -3,6 +3,7 @@
 ::
 
     granlab --version
+    granlab [--strict-plugins] COMMAND ...
     granlab run SCENE [-o OUT.nc] [--set KEY=VALUE ...] [--quiet] [--progress auto|always|never] [--json]
     granlab plugins [--json]
     granlab study FILE.toml [--store DIR] [--force] [--dry-run] [--jobs N] [--scheduler [ADDRESS]]
@@ -20,9 +21,14 @@ a solver told to raise on failure gives exit status 1; nothing is written in eit
 ``granlab plugins`` lists every registered container, schedule, solver, species pattern and
 report with the package (and version) that provides it and its parameters.  A study's
 report (``[study] report``, ``granlab report --kind``) is written by the registered report
-kind of that name.  A plugin that failed to load
-is one ``granlab: warning:`` line; a broken plugin set (a name registered twice, an
-unknown hook) is one error line and exit status 2.
+kind of that name.  A plugin that failed to load (its import or its hook raised) is one
+``granlab: warning:`` line and the command carries on without it, except where it matters:
+``granlab plugins`` then exits with status 1 after the listing, naming it, so that a
+plugin's own CI fails; and ``--strict-plugins`` (or the environment variable
+``GRANLAB_STRICT_PLUGINS=1``) makes every command stop with that error and status 1.  A
+broken plugin set (a name registered twice, an unknown hook) is one error line and exit
+status 2.  A closed standard output (``granlab plugins | head``) ends the command quietly
+with status 1, not a traceback.
 """
 
 from __future__ import annotations
@@ -43,6 +49,8 @@ from .solvers import SolverError
 
 EXIT_FAILURE = 1
 EXIT_USAGE = 2
+#: set to 1 (or true, yes) to make a plugin that fails to load an error for every command
+STRICT_PLUGINS_ENV = "GRANLAB_STRICT_PLUGINS"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -51,6 +59,9 @@ def _parser() -> argparse.ArgumentParser:
         description="Granular flow in slowly rotating containers (Elperin & Vikhansky 2002).",
     )
     parser.add_argument("--version", action="version", version=f"granlab {__version__}")
+    parser.add_argument("--strict-plugins", action="store_true",
+                        help=f"a plugin that fails to load is an error (exit status 1), not a warning; "
+                        f"also {STRICT_PLUGINS_ENV}=1")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     run = sub.add_parser(
         "run",
@@ -107,20 +118,44 @@ def show_progress(args) -> bool:
 
 def main(argv=None) -> int:
     """Entry point of the ``granlab`` console script; returns the exit status."""
+    try:
+        status = _main(argv)
+        sys.stdout.flush()  # a closed pipe shows here, not at interpreter exit
+        return status
+    except BrokenPipeError:
+        _silence_stdout()
+        return EXIT_FAILURE
+
+
+def _silence_stdout() -> None:
+    """Point stdout at the null device: the reader has gone, and Python's final flush must not fail again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # pragma: no cover - a stdout without a file descriptor (tests' StringIO)
+        pass
+
+
+def _main(argv) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help(sys.stderr)
         return EXIT_USAGE
+    strict = args.strict_plugins or strict_plugins_from_environment()
     try:
-        _load_plugins()
+        failures = _load_plugins(warn=not strict)
     except plugins.PluginError as e:
         _error(str(e))
         return EXIT_USAGE
+    if failures and strict:
+        for message in failures:
+            _error(_as_error(message) + " (--strict-plugins)")
+        return EXIT_FAILURE
     if args.command == "run":
         return _run(args, argv)
     if args.command == "plugins":
-        return _plugins(args)
+        return _plugins(args, failures)
     if args.command == "study":
         return _study(args)
     if args.command == "store":
@@ -132,16 +167,32 @@ def main(argv=None) -> int:
     return EXIT_USAGE  # pragma: no cover - argparse rejects unknown commands
 
 
-def _load_plugins() -> None:
-    """Build the registry now, so that a plugin that failed to load is one warning line, not a Python warning."""
+def strict_plugins_from_environment() -> bool:
+    """Whether ``GRANLAB_STRICT_PLUGINS`` asks for a plugin that fails to load to be an error."""
+    return os.environ.get(STRICT_PLUGINS_ENV, "").strip().lower() in ("1", "true", "yes", "on")
+
+
+def _load_plugins(warn: bool = True) -> list[str]:
+    """Build the registry now; return what failed to load, each once (one warning line each when ``warn``).
+
+    The failures are the plugin manager's record, so they are reported however often the
+    registry has been built in this process.
+    """
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", plugins.PluginLoadWarning)
         plugins.registry()
     for w in caught:
-        if issubclass(w.category, plugins.PluginLoadWarning):
-            print(f"granlab: warning: {w.message}", file=sys.stderr)
-        else:  # pragma: no cover - other warnings pass through unchanged
+        if not issubclass(w.category, plugins.PluginLoadWarning):  # pragma: no cover - passed through unchanged
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    failures = list(dict.fromkeys(plugins.plugin_manager().load_failures))
+    if warn:
+        for message in failures:
+            print(f"granlab: warning: {message}", file=sys.stderr)
+    return failures
+
+
+def _as_error(message: str) -> str:
+    return message.removesuffix("; carrying on without it")
 
 
 def _error(message: str) -> None:
@@ -569,11 +620,12 @@ def plugin_listing() -> dict:
     return out
 
 
-def _plugins(args) -> int:
+def _plugins(args, failures=()) -> int:
+    """Print the listing; exit status 1 when a plugin failed to load (after naming each), so a plugin's CI fails."""
     listing = plugin_listing()
     if args.json:
         print(json.dumps(listing, indent=2))
-        return 0
+        return _name_failures(failures)
     lines = []
     for section, rows in listing.items():
         lines.append(f"{section}:")
@@ -587,7 +639,17 @@ def _plugins(args) -> int:
                 lines.append(f"      {p['name']:<20} {p['allowed']:<30} default {p['default']:<12} {p['doc']}".rstrip())
         lines.append("")
     print("\n".join(lines).rstrip())
-    return 0
+    return _name_failures(failures)
+
+
+def _name_failures(failures) -> int:
+    """One error line per plugin that failed to load, after the listing; the exit status (1 if any)."""
+    if not failures:
+        return 0
+    sys.stdout.flush()
+    for message in failures:
+        _error(_as_error(message))
+    return EXIT_FAILURE
 
 
 def summary_fields(ds) -> dict:

@@ -11,6 +11,7 @@ import importlib
 import importlib.metadata
 import inspect
 import json
+import os
 import sys
 import tomllib
 import types
@@ -345,13 +346,48 @@ def test_a_plugin_that_fails_to_import_is_skipped_with_a_warning(importable):
         reg = _discover(*installed)
     assert {"slab", "box", "mesh"} <= set(reg.names("container"))
     assert "broken" not in reg.plugin_manager.providers
-    # the command line turns the warning into one line on stderr and carries on
+    # the command line turns the warning into one line on stderr; granlab plugins lists the rest, then fails naming it
     with _installed(*installed):
         status, out, err = run_cli(["plugins"])
-    assert status == 0
+    assert status == 1
     assert err == ("granlab: warning: granlab plugin 'broken' from broken-shapes 0.9 failed to load "
-                   "(ModuleNotFoundError: No module named 'broken_shapes_not_a_module'); carrying on without it\n")
+                   "(ModuleNotFoundError: No module named 'broken_shapes_not_a_module'); carrying on without it\n"
+                   "granlab: error: granlab plugin 'broken' from broken-shapes 0.9 failed to load "
+                   "(ModuleNotFoundError: No module named 'broken_shapes_not_a_module')\n")
     assert "  slab  [slab-shapes 1.0 (slab)]" in out
+
+
+BROKEN_ERROR = ("granlab: error: granlab plugin 'broken' from broken-shapes 0.9 failed to load "
+                "(ModuleNotFoundError: No module named 'broken_shapes_not_a_module')")
+
+
+def test_other_commands_carry_on_without_a_broken_plugin_unless_strict(importable, monkeypatch, tmp_path):
+    """A user's command warns and carries on; --strict-plugins or GRANLAB_STRICT_PLUGINS=1 makes it exit 1 naming the plugin."""
+    installed = (_Distribution("broken-shapes", "0.9", broken="broken_shapes_not_a_module"),)
+    monkeypatch.delenv("GRANLAB_STRICT_PLUGINS", raising=False)
+    with _installed(*installed):
+        status, _, err = run_cli(["store", "ls", str(tmp_path)])
+        assert status == 0 and "granlab: warning: granlab plugin 'broken'" in err
+        status, out, err = run_cli(["--strict-plugins", "store", "ls", str(tmp_path)])
+        assert (status, out, err) == (1, "", BROKEN_ERROR + " (--strict-plugins)\n")
+        monkeypatch.setenv("GRANLAB_STRICT_PLUGINS", "1")
+        status, out, err = run_cli(["plugins", "--json"])
+        assert (status, out, err) == (1, "", BROKEN_ERROR + " (--strict-plugins)\n")
+        monkeypatch.setenv("GRANLAB_STRICT_PLUGINS", "0")
+        status, out, err = run_cli(["plugins", "--json"])
+        assert status == 1 and json.loads(out)["containers"] and err.endswith(BROKEN_ERROR + "\n")
+
+
+def test_a_closed_stdout_ends_a_command_without_a_traceback():
+    """``granlab plugins | head``: the reader is gone before the listing is written; status 1, nothing on stderr."""
+    import subprocess
+
+    env = {**os.environ, "PYTHONPATH": str(Path(granlab.__file__).resolve().parents[1])}
+    proc = subprocess.Popen([sys.executable, "-m", "granlab.cli", "plugins"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, env=env)
+    proc.stdout.close()  # before the command has imported anything, so its first write meets a closed pipe
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 1 and err == "", err
 
 
 def test_a_failing_hook_of_a_third_party_plugin_warns(importable):
