@@ -54,9 +54,51 @@ def test_readme_links_point_at_files_that_exist():
 def test_readme_shows_the_commands_the_suite_and_ci_run():
     """The README's first command is the one tests/test_run.py runs (slow), and its test command is .ci/run's."""
     text = README.read_text()
-    first = next(line.strip() for line in text.splitlines() if line.startswith("    granlab run "))
+    first = next(line.strip() for line in text.splitlines() if line.startswith("granlab run "))
     assert first == ("granlab run pyramid_diag --set grid.n=12 --set rotation.steps_per_revolution=24 "
                      "--set rotation.revolutions=3 -o pyramid_diag.nc")
-    assert "\n    python -m pytest\n" in text
+    assert "\n```sh not-run\npython -m pytest\n```\n" in text
     ci = (DOCS.parent / ".ci" / "run").read_text()
     assert '-m pytest "$@"' in ci
+
+
+def documentation_pages() -> list[Path]:
+    """The pages whose examples the suite runs (the rule of the root conftest.py, which collects them)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("granlab_doc_examples", DOCS.parent / "conftest.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    pages = [README, *sorted(DOCS.rglob("*.md"))]
+    return [p for p in pages if module.documentation_page(p)]
+
+
+def test_every_code_block_of_the_docs_is_fenced():
+    """An indented code block has no fence to say what it is, so Sybil would skip it silently: there is none."""
+    from markdown_it import MarkdownIt
+
+    md = MarkdownIt("commonmark")
+    pages = documentation_pages()
+    assert README in pages and DOCS / "guide" / "plugins.md" in pages and len(pages) > 15
+    indented = [f"{p.relative_to(DOCS.parent)}:{t.map[0] + 1}" for p in pages for t in md.parse(p.read_text())
+                if t.type == "code_block"]
+    assert indented == [], indented
+
+
+def test_an_unknown_fence_and_a_failing_example_fail(tmp_path):
+    """The machinery fails what it should: a block with an unknown fence, a python block that raises, a bad scene."""
+    import subprocess
+
+    page = tmp_path / "docs" / "page.md"
+    page.parent.mkdir()
+    page.write_text("```python\nx = 1\n```\n\n```yaml\na: 1\n```\n\n```python\nassert x == 2\n```\n\n"
+                    "```toml scene-part\n[grid]\nn = -1\n```\n\n```sh\ngranlab run --no-such-option\n```\n\n"
+                    "```python not-run\nraise SystemExit\n```\n")
+    (tmp_path / "conftest.py").write_text((DOCS.parent / "conftest.py").read_text().replace(
+        "ROOT = Path(__file__).resolve().parent", f"ROOT = Path({str(tmp_path)!r})").replace(
+        'fixtures=["doc_folder"]', "fixtures=[]"))
+    done = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--rootdir", str(tmp_path),
+                           str(page)], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert "4 failed, 2 passed" in done.stdout, done.stdout[-3000:]
+    for line in (":5,", ":9,", ":13,", ":18,"):
+        assert f"FAILED docs/page.md::line{line}" in done.stdout, (line, done.stdout[-3000:])
