@@ -4,9 +4,12 @@ A block's fence says what is done with it (``docs/developer.md``, "Examples that
 
 - ``python``: executed, the blocks of one page in order in one namespace, in a sandbox
   folder of that page (below);
+- ``python file=PATH``: a file of the repository shown whole (an example plugin's module):
+  it must be that file's text, and it runs as a ``python`` block does;
 - ``python not-run``: shown only (the fence says so); the page's text says why;
 - ``toml scene`` / ``toml study``: a whole scene or study file, checked by granlab's scene
-  or study checker (nothing runs); ``toml scene-part``: sections of a scene, checked over
+  or study checker (nothing runs), with the example plugins of ``plugins/`` registered (a
+  guide's scene names their kinds); ``toml scene-part``: sections of a scene, checked over
   a small base scene; ``toml sweep-part``: keys of a ``[sweep]`` table, checked over a
   small base study; ``toml pyproject``: a plugin package's ``pyproject.toml`` lines,
   parsed, with entry points of the group ``granlab`` naming importable module paths;
@@ -30,6 +33,7 @@ mesh container's example.
 
 from __future__ import annotations
 
+import contextlib
 import re
 import shlex
 import shutil
@@ -115,14 +119,51 @@ def _run_python(example):
     return PythonEvaluator()(example)
 
 
+def _file_shown(path: str):
+    def run(example):
+        shown, actual = example.parsed, (ROOT / path).read_text()
+        assert shown == actual, f"the block is not {path} as it is in the repository: copy the file into the page again"
+        return _run_python(example)
+
+    return run
+
+
 def _nothing(example):
     return None
+
+
+#: the example plugin packages (folder under plugins/, module): the pages' TOML blocks may name their kinds
+EXAMPLE_PLUGINS = (("granlab-polygon-drum", "granlab_polygon_drum"), ("granlab-example-kinds", "granlab_example_kinds"))
+
+
+@contextlib.contextmanager
+def example_plugins():
+    """The example plugins registered for a ``with`` block, as if installed (unless they are)."""
+    import importlib
+    import sys
+
+    from granlab import plugins
+
+    with contextlib.ExitStack() as stack:
+        for folder, module in EXAMPLE_PLUGINS:
+            if module in plugins.plugin_manager().providers or plugins.plugin_manager().get_plugin(module):
+                continue
+            sys.path.insert(0, str(ROOT / "plugins" / folder))
+            try:
+                imported = importlib.import_module(module)
+            finally:
+                sys.path.remove(str(ROOT / "plugins" / folder))
+            if plugins.plugin_manager().is_registered(imported):
+                continue
+            stack.enter_context(plugins.registered(imported, name=module, package=folder))
+        yield
 
 
 def _check_scene(example):
     from granlab.scene import scene_from_dict
 
-    scene_from_dict(tomllib.loads(example.parsed), source=str(Path.cwd() / "example.toml"))
+    with example_plugins():
+        scene_from_dict(tomllib.loads(example.parsed), source=str(Path.cwd() / "example.toml"))
 
 
 def _check_scene_part(example):
@@ -132,13 +173,15 @@ def _check_scene_part(example):
     scene = {**{k: dict(v) for k, v in BASE_SCENE.items()}, **part}
     if "rotation" in part:  # a schedule's own keys replace the base's axis
         scene["rotation"] = {"steps_per_revolution": 12, "revolutions": 0.5, **part["rotation"]}
-    scene_from_dict(scene, source=str(Path.cwd() / "example.toml"))
+    with example_plugins():
+        scene_from_dict(scene, source=str(Path.cwd() / "example.toml"))
 
 
 def _check_study(example):
     from granlab.study import study_from_dict
 
-    study_from_dict(tomllib.loads(example.parsed), source=str(Path.cwd() / "example.toml"))
+    with example_plugins():
+        study_from_dict(tomllib.loads(example.parsed), source=str(Path.cwd() / "example.toml"))
 
 
 def _check_sweep_part(example):
@@ -146,7 +189,8 @@ def _check_sweep_part(example):
 
     sweep = tomllib.loads(example.parsed)
     study = {**{k: dict(v) for k, v in BASE_SCENE.items()}, "study": {"name": "example"}, "sweep": sweep}
-    study_from_dict(study, source=str(Path.cwd() / "example.toml"))
+    with example_plugins():
+        study_from_dict(study, source=str(Path.cwd() / "example.toml"))
 
 
 def _check_pyproject(example):
@@ -208,7 +252,10 @@ def fence_parser(document):
         if info.startswith("{"):  # a MyST directive (toctree), not a code block
             continue
         region.parsed = region.lexemes["source"]
-        region.evaluator = FENCES.get(info) or _unknown_fence(info)
+        if info.startswith("python file="):
+            region.evaluator = _file_shown(info.removeprefix("python file="))
+        else:
+            region.evaluator = FENCES.get(info) or _unknown_fence(info)
         yield region
 
 

@@ -315,6 +315,37 @@ def snapshot_surface(ds: xr.Dataset, index: int, wall_margin: float = WALL_MARGI
     return to_lab(pts, R, rotation_origin(ds))
 
 
+def surface_series(ds: xr.Dataset, wall_margin: float = WALL_MARGIN) -> xr.Dataset:
+    """The free surface's shape at every snapshot of a run, as a dataset over ``frame``.
+
+    :func:`diagnose` measures the surface over the last period only; this is the same fit
+    (:func:`snapshot_surface`, then :func:`fit_quadric`: lab frame, lengths in m) at each
+    snapshot, the initial one included: ``inclination_deg`` (the best-fit plane's angle to
+    the horizontal), ``plane_rms`` (m), ``curvature`` (kappa, 1/m, > 0 convex),
+    ``principal_curvature_1`` and ``_2`` (1/m, the larger first), ``surface_points`` (how
+    many points were fitted), with the coordinate ``frame_time`` (rad).
+    """
+    count = int(ds.sizes["frame"])
+    fits = [fit_quadric(snapshot_surface(ds, i, wall_margin)) for i in range(count)]
+    frame = ds.frame.values
+
+    def series(values, units, doc):
+        return xr.DataArray(np.asarray(values, dtype=float), dims=("frame",), attrs={"units": units, "long_name": doc})
+
+    out = xr.Dataset(
+        {
+            "inclination_deg": series([f.inclination_deg for f in fits], "degree", "inclination of the best-fit plane"),
+            "plane_rms": series([f.plane_rms for f in fits], "m", "RMS distance of the surface from that plane"),
+            "curvature": series([f.curvature for f in fits], "1/m", "kappa = trace(A) / 2, > 0 convex"),
+            "principal_curvature_1": series([f.principal_curvatures[0] for f in fits], "1/m", "larger principal curvature"),
+            "principal_curvature_2": series([f.principal_curvatures[1] for f in fits], "1/m", "smaller principal curvature"),
+            "surface_points": xr.DataArray(np.array([f.count for f in fits]), dims=("frame",)),
+        },
+        coords={"frame": frame, "frame_time": ("frame", np.asarray(ds.frame_time.values, dtype=float))},
+    )
+    return out
+
+
 # -- the whole run ---------------------------------------------------------------------
 
 

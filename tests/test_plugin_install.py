@@ -1,10 +1,12 @@
-"""The one real installation: the example plugin, pip-installed into a throwaway virtual environment.
+"""The one real installation: the example plugins, pip-installed into a throwaway virtual environment.
 
 Every other plugin test fakes the installed distributions (test_plugins.py).  Here
-plugins/granlab-polygon-drum is built and installed by pip, as a user would, into a virtual
-environment made in a temporary directory, and a fresh interpreter of that environment
-finds it through its entry point, lists it in ``granlab plugins``, runs a scene with it and
-passes the plugin's own tests.
+plugins/granlab-polygon-drum (a container) and plugins/granlab-example-kinds (a schedule,
+a solver, a species pattern and a report) are built and installed by pip, as a user
+would, into a virtual environment made in a temporary directory, and a fresh interpreter
+of that environment finds them through their entry points, lists them in ``granlab
+plugins`` (exit status 0: nothing failed to load), runs a scene with them and passes each
+plugin's own tests, which call granlab's checker for each kind (``granlab.testing``).
 
 Nothing is downloaded and the environment running the suite is left as it was:
 
@@ -15,7 +17,7 @@ Nothing is downloaded and the environment running the suite is left as it was:
 - pip runs with ``--isolated --no-index --no-deps --no-build-isolation``: no configuration
   or environment variables are read, no index is asked, no dependency or build requirement
   is fetched (the build uses the setuptools and wheel of the test extra);
-- it builds a copy of the plugin's source, so no ``build/`` or ``*.egg-info`` appears in
+- it builds a copy of each plugin's source, so no ``build/`` or ``*.egg-info`` appears in
   the repository;
 - the granlab under test is the tree this suite imports: its root goes first on the
   subprocesses' PYTHONPATH, and they run with ``python -P`` (no working directory on
@@ -41,6 +43,9 @@ import granlab
 
 from example_plugin import EXAMPLE, HEXAGON_SCENE, check_hexagon_run
 
+#: every example plugin package: (folder under plugins/, its module)
+EXAMPLES = {EXAMPLE.name: "granlab_polygon_drum", "granlab-example-kinds": "granlab_example_kinds"}
+
 #: the root of the granlab tree under test (the directory holding the package ``granlab``)
 ROOT_UNDER_TEST = Path(granlab.__file__).resolve().parent.parent
 
@@ -52,7 +57,7 @@ PIP_OFFLINE = ["--isolated", "--no-index", "--no-deps", "--no-build-isolation", 
 class Environment:
     python: Path  # the environment's interpreter
     site_packages: Path  # where pip installed the plugin
-    source: Path  # the copy of the plugin's source it was built from
+    sources: dict  # the copies of the plugins' sources they were built from, by folder name
     env: dict  # environment variables for its subprocesses
 
     def run(self, *args, cwd, timeout=300) -> subprocess.CompletedProcess:
@@ -90,7 +95,7 @@ class _Builder(venv.EnvBuilder):
 
 @pytest.fixture(scope="module")
 def example_installed(tmp_path_factory) -> Environment:
-    """A virtual environment in a temporary directory with plugins/granlab-polygon-drum pip-installed in it."""
+    """A virtual environment in a temporary directory with the example plugins (EXAMPLES) pip-installed in it."""
     root = tmp_path_factory.mktemp("plugin_install")
     running_dirs = _running_site_dirs()
     before = _listing(running_dirs)
@@ -104,10 +109,11 @@ def example_installed(tmp_path_factory) -> Environment:
     site_packages = Path(purelib)
     (site_packages / "running-environment.pth").write_text("".join(d + "\n" for d in running_dirs))
 
-    source = Path(shutil.copytree(EXAMPLE, root / "granlab-polygon-drum",
-                                  ignore=shutil.ignore_patterns("build", "*.egg-info", "__pycache__")))
-    environment = Environment(python, site_packages, source, env)
-    environment.run("-m", "pip", "install", *PIP_OFFLINE, source, cwd=root)
+    sources = {name: Path(shutil.copytree(EXAMPLE.parent / name, root / name,
+                                          ignore=shutil.ignore_patterns("build", "*.egg-info", "__pycache__")))
+               for name in EXAMPLES}
+    environment = Environment(python, site_packages, sources, env)
+    environment.run("-m", "pip", "install", *PIP_OFFLINE, *sources.values(), cwd=root)
 
     assert _listing(running_dirs) == before, "installing into the throwaway environment changed the running one"
     yield environment
@@ -133,9 +139,11 @@ def test_the_installed_example_is_found_listed_and_runs_a_scene(example_installe
     assert found["versions"][0] == "0.1.0"
     assert Path(found["installed_at"][0]).resolve() == environment.site_packages.resolve()
 
-    out = environment.run("-m", "granlab.cli", "plugins", cwd=tmp_path).stdout
+    out = environment.run("-m", "granlab.cli", "--strict-plugins", "plugins", cwd=tmp_path).stdout  # exit status 0
     assert "  polygon_drum  [granlab-polygon-drum 0.1.0 (polygon_drum)]  Drum of regular-polygon section" in out
     assert "      sides                integer >= 3                   default 6" in out
+    for kind in ("rocking", "pour", "stripes", "inclinations"):
+        assert f"  {kind}  [granlab-example-kinds 0.1.0 (example_kinds)]  " in out, kind
 
     scene = tmp_path / "hexagon.toml"
     scene.write_text(HEXAGON_SCENE)
@@ -143,7 +151,33 @@ def test_the_installed_example_is_found_listed_and_runs_a_scene(example_installe
     check_hexagon_run(tmp_path / "hexagon.nc")
 
 
-def test_the_installed_examples_own_tests_pass(example_installed):
+@pytest.mark.parametrize("example", sorted(EXAMPLES))
+def test_the_installed_examples_own_tests_pass(example_installed, example):
     done = example_installed.run("-m", "pytest", "-q", "-p", "no:cacheprovider", "tests",
-                                 cwd=example_installed.source)
+                                 cwd=example_installed.sources[example])
     assert " passed" in done.stdout and "skipped" not in done.stdout and "failed" not in done.stdout, done.stdout
+
+
+def test_a_plugin_that_fails_to_load_fails_granlab_plugins(example_installed, tmp_path):
+    """The issue's case, installed for real: a plugin whose import fails makes ``granlab plugins`` exit 1 naming it."""
+    broken = tmp_path / "granlab-broken"
+    (broken / "granlab_broken").mkdir(parents=True)
+    (broken / "granlab_broken" / "__init__.py").write_text("from granlab.plugins import ContainerKind, parameter\n")
+    (broken / "pyproject.toml").write_text(
+        '[build-system]\nrequires = ["setuptools>=64"]\nbuild-backend = "setuptools.build_meta"\n'
+        '[project]\nname = "granlab-broken"\nversion = "0.1.0"\n'
+        '[project.entry-points.granlab]\nbroken = "granlab_broken"\n[tool.setuptools]\npackages = ["granlab_broken"]\n')
+    environment = example_installed
+    environment.run("-m", "pip", "install", *PIP_OFFLINE, broken, cwd=tmp_path)
+    try:
+        command = [str(environment.python), "-P", "-m", "granlab.cli", "plugins"]
+        done = subprocess.run(command, cwd=tmp_path, env=environment.env, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 1 and "  polygon_drum  [granlab-polygon-drum" in done.stdout, done.stderr
+        assert done.stderr.splitlines()[-1].startswith(
+            "granlab: error: granlab plugin 'broken' from granlab-broken 0.1.0 failed to load (ImportError: cannot "
+            "import name 'parameter' from 'granlab.plugins'"), done.stderr
+        strict = subprocess.run([*command[:-1], "--strict-plugins", "store", "ls", str(tmp_path)], cwd=tmp_path,
+                                env=environment.env, capture_output=True, text=True, timeout=300)
+        assert strict.returncode == 1 and "granlab plugin 'broken'" in strict.stderr, strict.stderr
+    finally:
+        environment.run("-m", "pip", "uninstall", "--yes", "--quiet", "granlab-broken", cwd=tmp_path)
