@@ -590,9 +590,10 @@ def _report_arguments(cmd) -> None:
                      help="the same --set overrides the study was run with; repeatable")
 
 
-def plugin_listing() -> dict:
-    """Every registered kind: {category + "s": [{name, provider, package, version, doc, parameters | error}]}."""
-    reg = plugins.registry()
+def plugin_listing(reg=None) -> dict:
+    """Every kind of ``reg`` (default: the process's registry): {category + "s": [{name, provider, package, version,
+    doc, parameters | error}]}."""
+    reg = reg or plugins.registry()
     out = {}
     for category in plugins.CATEGORIES:
         rows = []

@@ -17,16 +17,21 @@ def test_docs_build_without_warnings(tmp_path):
     assert "wall_section" in scene and "tol_mass" in scene
 
 
-def test_scene_reference_lists_every_registered_parameter():
+def _generated():
     sys.path.insert(0, str(DOCS / "_ext"))
     try:
         import generated
     finally:
         sys.path.pop(0)
-    from granlab.plugins import registry
+    return generated
+
+
+def test_scene_reference_lists_every_registered_parameter():
+    generated = _generated()
+    from granlab.plugins import Registry, build_plugin_manager
 
     text = generated.scene_reference()
-    reg = registry()
+    reg = Registry(build_plugin_manager(entry_points=False))  # the reference lists granlab's own kinds
     for category in ("container", "schedule", "solver"):
         for name in reg.names(category):
             assert f"### `{name}`" in text, name
@@ -102,3 +107,25 @@ def test_an_unknown_fence_and_a_failing_example_fail(tmp_path):
     assert "4 failed, 2 passed" in done.stdout, done.stdout[-3000:]
     for line in (":5,", ":9,", ":13,", ":18,"):
         assert f"FAILED docs/page.md::line{line}" in done.stdout, (line, done.stdout[-3000:])
+
+
+def test_the_committed_references_are_the_generated_ones():
+    """docs/_generated/ is committed so that a clone reads the references without Sphinx; it must match the code."""
+    generated = _generated()
+    for name, text in generated.pages().items():
+        committed = DOCS / "_generated" / name
+        assert committed.is_file(), f"docs/_generated/{name} is not there: run python docs/_ext/generated.py"
+        assert committed.read_text(encoding="utf-8") == text, (
+            f"docs/_generated/{name} is stale: run python docs/_ext/generated.py and commit it")
+
+
+def test_every_module_of_the_api_reference_is_said_public_or_internal():
+    generated = _generated()
+    assert generated.PUBLIC_MODULES <= set(generated.API_MODULES)
+    text = (DOCS / "_generated" / "api.md").read_text(encoding="utf-8")
+    for name in generated.API_MODULES:
+        status = "public" if name in generated.PUBLIC_MODULES else "internal"
+        assert f"## `{name}` ({status})" in text, name
+    developer = (DOCS / "developer.md").read_text()
+    for name in sorted(generated.PUBLIC_MODULES):  # the developer guide's statement names every public module
+        assert f"`{name}`" in developer, name

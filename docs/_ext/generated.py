@@ -1,8 +1,12 @@
-"""Pages generated from the code at build time: the scene reference (plugin registry) and the API reference.
+"""Pages generated from the code: the scene reference (plugin registry) and the API reference.
 
-Both are written into ``docs/_generated/`` when the build starts, so the published pages
-always describe the installed code: a parameter added to a container or a solver's options
-appears in the scene reference without anyone editing a page.
+Both live in ``docs/_generated/`` and are committed, so that a clone reads them without
+building Sphinx; ``tests/test_docs.py`` fails when they differ from what the code
+generates, and ``python docs/_ext/generated.py`` writes them again.  The Sphinx build
+writes them too when it starts, so the published pages describe the code they were built
+from: a parameter added to a container or a solver's options appears in the scene
+reference without anyone editing a page.  The scene reference lists granlab's own kinds
+only (no installed plugin), so that it is the same on every machine.
 """
 
 from __future__ import annotations
@@ -26,8 +30,20 @@ API_MODULES = [
 ]
 
 
+#: the modules whose documented names are granlab's public API (what a user or plugin author may import and rely
+#: on); the other API_MODULES are internal: documented for granlab's developers, free to change
+PUBLIC_MODULES = {
+    "granlab.scene", "granlab.geometry", "granlab.containers", "granlab.schedules", "granlab.simulation",
+    "granlab.mixing", "granlab.mixing.patterns", "granlab.mixing.measures", "granlab.dataset", "granlab.store",
+    "granlab.study", "granlab.runner", "granlab.results", "granlab.diagnostics", "granlab.export",
+    "granlab.reports.html", "granlab.parameters", "granlab.plugins", "granlab.hookspecs", "granlab.testing",
+    "granlab.solvers",
+}
+
+
 def scene_reference() -> str:
     from granlab.cli import plugin_listing
+    from granlab.plugins import Registry, build_plugin_manager
 
     out = ["# Scene reference: containers, schedules, solvers, species patterns, reports", "",
            "Generated from the plugin registry at build time (the same listing as `granlab plugins`): every",
@@ -38,7 +54,7 @@ def scene_reference() -> str:
     titles = {"containers": "Containers (`[container]`)", "schedules": "Rotation schedules (`[rotation]`)",
               "solvers": "Solvers (`[solver]`)", "species_patterns": "Species patterns (`[species]`)",
               "reports": "Reports (`[study] report`)"}
-    for section, rows in plugin_listing().items():
+    for section, rows in plugin_listing(Registry(build_plugin_manager(entry_points=False))).items():
         out += [f"## {titles.get(section, section)}", ""]
         for row in rows:
             out += [f"### `{row['name']}`", "", f"{_md(row['doc'])} *({row['provider']})*", ""]
@@ -52,14 +68,20 @@ def scene_reference() -> str:
 
 def api_reference() -> str:
     out = ["# API reference", "",
-           "Generated from the docstrings at build time: each module's contract, then its public classes and",
-           "functions with their signatures. The docstrings are shown as written (plain text).", ""]
+           "Generated from the docstrings (`docs/_ext/generated.py`): each module's contract, then its public classes",
+           "and functions with their signatures. The docstrings are shown as written (plain text).", "",
+           "**Public** modules are granlab's API: what a user's script or a plugin imports and relies on (the",
+           "top-level `granlab.open_study`, `granlab.records` and `granlab.hookimpl` too). **Internal** modules are",
+           "documented for granlab's developers and may change without notice; reach what they do through the",
+           "public modules (a solver through `granlab.solvers.solver_class`, a report through",
+           "`granlab.plugins.registry().report(name)`) or the `granlab` command.", ""]
     for name in API_MODULES:
         try:
             module = importlib.import_module(name)
         except ImportError:
             continue
-        out += [f"## `{name}`", "", _text(inspect.getdoc(module) or "")]
+        status = "public" if name in PUBLIC_MODULES else "internal"
+        out += [f"## `{name}` ({status})", "", _text(inspect.getdoc(module) or "")]
         for attr, value in vars(module).items():
             if attr.startswith("_") or getattr(value, "__module__", None) != name:
                 continue
@@ -88,15 +110,32 @@ def _md(text: str) -> str:
     return str(text).replace("|", "\\|").replace("\n", " ")
 
 
-def write_pages(app) -> None:
-    folder = Path(app.srcdir) / "_generated"
+def pages() -> dict[str, str]:
+    """The generated pages: file name in ``docs/_generated/`` -> text."""
+    return {"scene.md": scene_reference(), "api.md": api_reference()}
+
+
+def write_into(folder: Path) -> list[str]:
+    """Write the pages into ``folder`` where they differ; the names written."""
     folder.mkdir(exist_ok=True)
-    for name, text in (("scene.md", scene_reference()), ("api.md", api_reference())):
+    written = []
+    for name, text in pages().items():
         path = folder / name
-        if not path.exists() or path.read_text() != text:
-            path.write_text(text)
+        if not path.exists() or path.read_text(encoding="utf-8") != text:
+            path.write_text(text, encoding="utf-8")
+            written.append(name)
+    return written
+
+
+def write_pages(app) -> None:
+    write_into(Path(app.srcdir) / "_generated")
 
 
 def setup(app):
     app.connect("builder-inited", write_pages)
     return {"parallel_read_safe": True, "version": "1"}
+
+
+if __name__ == "__main__":
+    written = write_into(Path(__file__).resolve().parents[1] / "_generated")
+    print("wrote " + ", ".join(written) if written else "docs/_generated/ is up to date")
