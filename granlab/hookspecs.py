@@ -52,8 +52,9 @@ def granlab_containers():
     shape, broadcast together), ``volume`` (exact) and ``bounds`` (``(lower, upper)``
     3-vectors of the axis-aligned box the grid covers).  A container may say ``convex =
     True`` (every vertical line meets it in one segment at every orientation), which lets
-    the ``newton`` solver skip its multi-segment bookkeeping.  ``granlab.testing`` checks
-    a new shape.
+    the ``newton`` solver skip its multi-segment bookkeeping.
+    ``granlab.testing.check_container`` checks a new shape;
+    ``docs/guide/writing-a-container.md`` is the guide.
     """
 
 
@@ -68,7 +69,8 @@ def granlab_schedules():
     up, at rotation angle ``t`` in radians), ``up(t) = orientation(t).T @ e_z`` and
     ``period`` (the angle after which the orientation repeats, or None when it never
     does).  The orientation at t = 0 should be the identity: the material starts settled
-    under gravity along the container frame's -z.
+    under gravity along the container frame's -z.  ``granlab.testing.check_schedule``
+    checks a new schedule; ``docs/guide/writing-a-schedule.md`` is the guide.
     """
 
 
@@ -82,6 +84,8 @@ def granlab_solvers():
     class is built as ``Solver(grid, open_frac, gamma, container=..., **options)`` and
     stepped as ``solver.step(fill, up) -> StepResult`` (``granlab.solvers.base``).  Its
     parameters default to the fields of the class's ``Options`` dataclass.
+    ``granlab.testing.check_solver`` checks a new solver; ``docs/guide/writing-a-solver.md``
+    is the guide.
     """
 
 
@@ -97,7 +101,10 @@ def granlab_species_patterns():
     8), ``names`` (one string per species) and ``labels(points, fill)``, which returns
     the species (an integer in ``0..count-1``) of the material of each cell, given the
     cell centres ``points`` of shape (3, n) in the container frame and their settled
-    fill (n,).  ``granlab.mixing.patterns`` holds the built-in patterns as examples.
+    fill (n,); parameters that make no pattern raise
+    :class:`granlab.mixing.patterns.PatternError`.  ``granlab.mixing.patterns`` holds the
+    built-in patterns; ``granlab.testing.check_species_pattern`` checks a new one, and
+    ``docs/guide/writing-a-species-pattern.md`` is the guide.
     """
 
 
@@ -120,4 +127,6 @@ def granlab_reports():
     the runs failed the report's checks: exit status 1).  :mod:`granlab.reports.html`
     writes the folder atomically and holds the page's skeleton and tables; a
     :class:`granlab.reports.html.ReportError` it raises is one error line.
+    ``granlab.testing.check_report`` checks a new report kind;
+    ``docs/guide/writing-a-report.md`` is the guide.
     """
