@@ -1,4 +1,5 @@
-"""The documentation's code blocks run as tests (Sybil): every fenced block of ``docs/`` and README.md.
+"""The documentation's code blocks run as tests (Sybil): every fenced block of ``docs/``, README.md and the example
+plugins' README.md.
 
 A block's fence says what is done with it (``docs/developer.md``, "Examples that run"):
 
@@ -267,9 +268,10 @@ def _unknown_fence(info: str):
 
 
 def documentation_page(path: Path) -> bool:
-    """Whether ``path`` is a page whose examples run: README.md, or a page of docs/ other than the generated references."""
+    """Whether ``path`` is a page whose examples run: README.md, an example plugin's README.md, or a page of docs/
+    other than the generated references."""
     rel = Path(path).resolve().relative_to(ROOT)
-    if rel == Path("README.md"):
+    if rel == Path("README.md") or (rel.parts[0] == "plugins" and len(rel.parts) == 3 and rel.name == "README.md"):
         return True
     return rel.suffix == ".md" and rel.parts[0] == "docs" and rel.parts[1] not in ("_build", "_generated")
 

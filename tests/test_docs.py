@@ -74,7 +74,7 @@ def documentation_pages() -> list[Path]:
     spec = importlib.util.spec_from_file_location("granlab_doc_examples", DOCS.parent / "conftest.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    pages = [README, *sorted(DOCS.rglob("*.md"))]
+    pages = [README, *sorted(DOCS.rglob("*.md")), *sorted((DOCS.parent / "plugins").glob("*/README.md"))]
     return [p for p in pages if module.documentation_page(p)]
 
 
@@ -85,27 +85,30 @@ def test_every_code_block_of_the_docs_is_fenced():
     md = MarkdownIt("commonmark")
     pages = documentation_pages()
     assert README in pages and DOCS / "guide" / "plugins.md" in pages and len(pages) > 15
+    assert DOCS.parent / "plugins" / "granlab-example-kinds" / "README.md" in pages
     indented = [f"{p.relative_to(DOCS.parent)}:{t.map[0] + 1}" for p in pages for t in md.parse(p.read_text())
                 if t.type == "code_block"]
     assert indented == [], indented
 
 
 def test_an_unknown_fence_and_a_failing_example_fail(tmp_path):
-    """The machinery fails what it should: a block with an unknown fence, a python block that raises, a bad scene."""
+    """The machinery fails what it should: an unknown fence, a python block that raises, a bad scene part, a command
+    granlab's parser rejects, a block that is not the file it shows; a ``not-run`` block and a good one pass."""
     import subprocess
 
     page = tmp_path / "docs" / "page.md"
     page.parent.mkdir()
     page.write_text("```python\nx = 1\n```\n\n```yaml\na: 1\n```\n\n```python\nassert x == 2\n```\n\n"
                     "```toml scene-part\n[grid]\nn = -1\n```\n\n```sh\ngranlab run --no-such-option\n```\n\n"
-                    "```python not-run\nraise SystemExit\n```\n")
+                    "```python not-run\nraise SystemExit\n```\n\n```python file=shown.py\ny = 1\n```\n")
+    (tmp_path / "shown.py").write_text("y = 2\n")  # the block is not the file it says it shows
     (tmp_path / "conftest.py").write_text((DOCS.parent / "conftest.py").read_text().replace(
         "ROOT = Path(__file__).resolve().parent", f"ROOT = Path({str(tmp_path)!r})").replace(
         'fixtures=["doc_folder"]', "fixtures=[]"))
     done = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--rootdir", str(tmp_path),
                            str(page)], cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert "4 failed, 2 passed" in done.stdout, done.stdout[-3000:]
-    for line in (":5,", ":9,", ":13,", ":18,"):
+    assert "5 failed, 2 passed" in done.stdout, done.stdout[-3000:]
+    for line in (":5,", ":9,", ":13,", ":18,", ":26,"):
         assert f"FAILED docs/page.md::line{line}" in done.stdout, (line, done.stdout[-3000:])
 
 
