@@ -115,6 +115,7 @@ def test_an_unknown_fence_and_a_failing_example_fail(tmp_path):
 def test_the_committed_references_are_the_generated_ones():
     """docs/_generated/ is committed so that a clone reads the references without Sphinx; it must match the code."""
     generated = _generated()
+    assert generated.stale_pages(DOCS / "_generated") == []
     for name, text in generated.pages().items():
         committed = DOCS / "_generated" / name
         assert committed.is_file(), f"docs/_generated/{name} is not there: run python docs/_ext/generated.py"
@@ -132,3 +133,17 @@ def test_every_module_of_the_api_reference_is_said_public_or_internal():
     developer = (DOCS / "developer.md").read_text()
     for name in sorted(generated.PUBLIC_MODULES):  # the developer guide's statement names every public module
         assert f"`{name}`" in developer, name
+
+
+def test_a_stale_reference_fails_the_build_and_is_left_as_it_is(tmp_path):
+    """The build warns about a stale generated page (an error with -W) and does not rewrite it."""
+    import shutil
+
+    docs = tmp_path / "docs"
+    shutil.copytree(DOCS, docs, ignore=shutil.ignore_patterns("_build"))
+    stale = docs / "_generated" / "api.md"
+    stale.write_text(stale.read_text() + "\nan edit by hand\n")
+    done = subprocess.run([sys.executable, "-m", "sphinx", "-W", "-q", "-b", "dummy", str(docs), str(tmp_path / "out")],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode != 0 and "_generated/api.md is stale: run python docs/_ext/generated.py" in done.stderr
+    assert stale.read_text().endswith("an edit by hand\n")

@@ -1,12 +1,13 @@
 """Pages generated from the code: the scene reference (plugin registry) and the API reference.
 
 Both live in ``docs/_generated/`` and are committed, so that a clone reads them without
-building Sphinx; ``tests/test_docs.py`` fails when they differ from what the code
-generates, and ``python docs/_ext/generated.py`` writes them again.  The Sphinx build
-writes them too when it starts, so the published pages describe the code they were built
-from: a parameter added to a container or a solver's options appears in the scene
-reference without anyone editing a page.  The scene reference lists granlab's own kinds
-only (no installed plugin), so that it is the same on every machine.
+building Sphinx; ``python docs/_ext/generated.py`` writes them again.  They cannot drift
+from the code: ``tests/test_docs.py`` fails when they differ from what the code generates,
+and the Sphinx build warns (an error with ``-W``), naming the stale page, rather than
+rewriting it, so that neither a build nor a test refreshes the committed pages behind
+anyone's back.  A parameter added to a container or a solver's options thus reaches the
+scene reference by regenerating it, not by editing a page.  The scene reference lists
+granlab's own kinds only (no installed plugin), so that it is the same on every machine.
 """
 
 from __future__ import annotations
@@ -127,12 +128,23 @@ def write_into(folder: Path) -> list[str]:
     return written
 
 
-def write_pages(app) -> None:
-    write_into(Path(app.srcdir) / "_generated")
+def stale_pages(folder: Path) -> list[str]:
+    """The generated pages missing from ``folder`` or differing from what the code generates."""
+    return [name for name, text in pages().items()
+            if not (folder / name).is_file() or (folder / name).read_text(encoding="utf-8") != text]
+
+
+def check_pages(app) -> None:
+    """Warn about each stale generated page (the build does not rewrite committed files)."""
+    from sphinx.util import logging
+
+    for name in stale_pages(Path(app.srcdir) / "_generated"):
+        logging.getLogger(__name__).warning(
+            f"_generated/{name} is stale: run python docs/_ext/generated.py and commit it")
 
 
 def setup(app):
-    app.connect("builder-inited", write_pages)
+    app.connect("builder-inited", check_pages)
     return {"parallel_read_safe": True, "version": "1"}
 
 
