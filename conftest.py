@@ -17,7 +17,9 @@ A block's fence says what is done with it (``docs/developer.md``, "Examples that
 - ``sh``: command lines, each a ``granlab`` command, parsed by granlab's own argument
   parser (not run: their runs are the size the text describes); the scene or study file it
   names must be an embedded scene or exist in the repository; a block with any other
-  command (``pip``, ``python -m pytest``) is fenced ``sh not-run``;
+  command (``pip``, ``python -m pytest``) is fenced ``sh not-run``; ``sh run``: granlab
+  commands small enough to run as written (a coarse grid, seconds), run in the page's
+  sandbox by granlab's own ``main`` and required to exit with status 0;
 - ``console``: a transcript; its ``$ granlab`` lines are checked as ``sh`` lines are, the
   other commands and the output are shown only;
 - ``text``: output, diagrams and formulas: nothing to run.
@@ -230,6 +232,21 @@ def _check_commands(example, prompt: bool = False):
             assert named in embedded_scenes() or (ROOT / named).is_file(), f"{named}: no such file in the repository"
 
 
+def _run_commands(example):
+    """Run each granlab command of the block in the sandbox (cwd) with granlab's main; each must exit with status 0."""
+    import contextlib
+    import io
+
+    from granlab import cli
+
+    for words in _commands(example, prompt=False):
+        assert words[0] == "granlab", f"{words[0]!r} is no granlab command"
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            status = cli.main(words[1:])
+        assert status == 0, f"{shlex.join(words)} exited with {status}:\n{out.getvalue()}\n{err.getvalue()}"
+
+
 FENCES = {
     "python": _run_python,
     "python not-run": _nothing,
@@ -239,6 +256,7 @@ FENCES = {
     "toml sweep-part": _check_sweep_part,
     "toml pyproject": _check_pyproject,
     "sh": _check_commands,
+    "sh run": _run_commands,
     "sh not-run": _nothing,
     "console": lambda example: _check_commands(example, prompt=True),
     "text": _nothing,

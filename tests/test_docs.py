@@ -93,22 +93,24 @@ def test_every_code_block_of_the_docs_is_fenced():
 
 def test_an_unknown_fence_and_a_failing_example_fail(tmp_path):
     """The machinery fails what it should: an unknown fence, a python block that raises, a bad scene part, a command
-    granlab's parser rejects, a block that is not the file it shows; a ``not-run`` block and a good one pass."""
+    granlab's parser rejects, a block that is not the file it shows, a command that runs and fails; a ``not-run``
+    block and a good one pass."""
     import subprocess
 
     page = tmp_path / "docs" / "page.md"
     page.parent.mkdir()
     page.write_text("```python\nx = 1\n```\n\n```yaml\na: 1\n```\n\n```python\nassert x == 2\n```\n\n"
                     "```toml scene-part\n[grid]\nn = -1\n```\n\n```sh\ngranlab run --no-such-option\n```\n\n"
-                    "```python not-run\nraise SystemExit\n```\n\n```python file=shown.py\ny = 1\n```\n")
+                    "```python not-run\nraise SystemExit\n```\n\n```python file=shown.py\ny = 1\n```\n\n"
+                    "```sh run\ngranlab run no_such_scene\n```\n")
     (tmp_path / "shown.py").write_text("y = 2\n")  # the block is not the file it says it shows
     (tmp_path / "conftest.py").write_text((DOCS.parent / "conftest.py").read_text().replace(
         "ROOT = Path(__file__).resolve().parent", f"ROOT = Path({str(tmp_path)!r})").replace(
         'fixtures=["doc_folder"]', "fixtures=[]"))
     done = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--rootdir", str(tmp_path),
                            str(page)], cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert "5 failed, 2 passed" in done.stdout, done.stdout[-3000:]
-    for line in (":5,", ":9,", ":13,", ":18,", ":26,"):
+    assert "6 failed, 2 passed" in done.stdout, done.stdout[-3000:]
+    for line in (":5,", ":9,", ":13,", ":18,", ":26,", ":30,"):
         assert f"FAILED docs/page.md::line{line}" in done.stdout, (line, done.stdout[-3000:])
 
 
