@@ -94,13 +94,14 @@ class VolumeCheck:
 def check_volume(container, n: int = 60, rtol: float = 0.005, samples: int = 400_000, seed: int = 0) -> VolumeCheck:
     """The grid's open volume within ``rtol`` of ``container.volume``, and a Monte Carlo estimate within 5 standard errors.
 
-    The grid's error is that of the open fractions, which are sampled within each cell
-    (``granlab.geometry``): it falls with n about as the cells cut by the wall do, and
-    0.5 % at n = 60 is the bar granlab's own shapes meet (the paper's resolution).  A
-    smaller ``n`` with a looser ``rtol`` is a faster check of the same thing, e.g. n = 24
-    with 2 %; a shape that needs a much larger ``n`` to meet 0.5 % has open fractions that
-    converge slowly (a thin wall or a sharp edge under-resolved), and its runs will too.
-    The Monte Carlo estimate does not depend on ``n``.
+    The grid's error is that of the open fractions of the cells the wall cuts, which are
+    sampled within each cell (``granlab.geometry``): it shrinks as ``n`` grows, though not
+    monotonically (edges and corners fall on or between sample points), and 0.5 % at
+    n = 60 is the bar granlab's own shapes meet (the paper's resolution).  A smaller ``n``
+    with a looser ``rtol`` is a quicker check of the same thing, e.g. n = 24 with 2 %; a
+    shape that needs a much larger ``n`` to meet 0.5 % has open fractions that converge
+    slowly (a thin wall or a sharp edge under-resolved), and its runs will too.  The Monte
+    Carlo estimate does not depend on ``n``.
     """
     grid = Grid.around(container, n)
     v = open_fraction(container, grid)
