@@ -34,6 +34,15 @@ variable but the coordinate carry the name of its dimension), and per step
 ``unreached_volume`` and ``pooled_volume`` (:func:`species_variables`), with the
 attributes ``species_config``, ``lacey_sample_cells``, ``mixing_tau`` (revolutions) and
 ``mixing_bias``.
+
+A run with tracers (a scene's ``[tracers]``, :mod:`granlab.mixing.tracers`) adds the
+coordinates ``tracer`` (their numbers) and ``surface_return`` (one entry per return
+interval), ``tracer_position(time, tracer, component)`` (container frame, m),
+``tracer_at_surface`` and ``tracer_in_layer`` (time, tracer; flag variables),
+``surface_fraction``, ``layer_fraction``, ``surface_visits`` (tracer) and the return
+intervals ``surface_return_interval(surface_return)`` (revolutions), a contiguous ragged
+array (CF 9.3.3) whose ``surface_return_count(tracer)`` gives each tracer's number of
+intervals in order (:func:`tracer_variables`), with the attribute ``tracers_config``.
 """
 
 from __future__ import annotations
@@ -180,9 +189,58 @@ def species_variables(names, mixing, snapshots, sample: int, config: dict, cell:
     return {"coords": coords, "data": data, "attrs": attrs}
 
 
+#: tracer flag variables (CF 3.5): stored as bytes, with their meanings
+TRACER_FLAGS = {
+    "tracer_at_surface": ("whether the tracer's cell is within one cell of the free surface after the step",
+                          "below_surface at_surface"),
+    "tracer_in_layer": ("whether the step's flowing layer carried the tracer", "at_rest in_layer"),
+}
+
+
+def tracer_variables(position, surface, layer, steps_per_revolution: int, config: dict) -> dict:
+    """The tracer part of a run dataset: {"coords", "data", "attrs"} for :func:`build_dataset`.
+
+    ``position`` (time, tracer, 3): container-frame positions (m); ``surface``, ``layer``
+    (time, tracer): the tracers at the surface and carried by the flowing layer after each
+    step (definitions: :mod:`granlab.mixing.tracers`).
+    """
+    from .mixing.tracers import return_intervals, time_fraction, visit_starts
+
+    position = np.asarray(position, dtype=float)
+    count = position.shape[1]
+    intervals, per_tracer = return_intervals(surface, steps_per_revolution)
+    flag_values = np.array([0, 1], dtype=np.int8)
+    data = {
+        "tracer_position": (("time", "tracer", "component"), position,
+                            {"units": "m", "long_name": "tracer position after the step, container frame"}),
+        "surface_fraction": ("tracer", time_fraction(surface),
+                             {"units": "1", "long_name": "fraction of the steps after which the tracer is at the surface"}),
+        "layer_fraction": ("tracer", time_fraction(layer),
+                           {"units": "1", "long_name": "fraction of the steps whose flowing layer carried the tracer"}),
+        "surface_visits": ("tracer", np.array([len(k) for k in visit_starts(surface)], dtype=np.int32),
+                           {"units": "1", "long_name": "number of visits to the surface that start after step 0"}),
+        "surface_return_interval": ("surface_return", intervals,
+                                    {"units": "revolution", "long_name": "time from the start of one visit of a tracer "
+                                     "to the surface to the start of its next"}),
+        "surface_return_count": ("tracer", per_tracer,
+                                 {"long_name": "number of return intervals of each tracer, in order",
+                                  "sample_dimension": "surface_return"}),
+    }
+    for name, (long_name, meanings) in TRACER_FLAGS.items():
+        values = surface if name == "tracer_at_surface" else layer
+        data[name] = (("time", "tracer"), np.asarray(values, dtype=bool),
+                      {"long_name": long_name, "flag_values": flag_values, "flag_meanings": meanings})
+    coords = {"tracer": ("tracer", np.arange(count, dtype=np.int32), {"units": "1", "long_name": "tracer number"})}
+    attrs = {"tracers_config": json.dumps(config, sort_keys=True)}
+    return {"coords": coords, "data": data, "attrs": attrs}
+
+
 def build_dataset(scene, grid, open_frac, records: StepRecords, snapshot_steps, snapshots, extra_attrs=None,
-                  species=None) -> xr.Dataset:
-    """Assemble the run dataset from a finished loop's records and snapshots (``species``: :func:`species_variables`)."""
+                  species=None, tracers=None) -> xr.Dataset:
+    """Assemble the run dataset from a finished loop's records and snapshots.
+
+    ``species``: :func:`species_variables`; ``tracers``: :func:`tracer_variables`.
+    """
     frame_steps = np.asarray(snapshot_steps, dtype=np.int32)
     coords = {
         "time": ("time", records.time, {"units": "rad", "long_name": ROTATION_ANGLE}),
@@ -244,10 +302,11 @@ def build_dataset(scene, grid, open_frac, records: StepRecords, snapshot_steps, 
         **git_state(),
     }
     attrs.update(extra_attrs or {})
-    if species is not None:
-        coords.update(species["coords"])
-        data.update(species["data"])
-        attrs.update(species["attrs"])
+    for part in (species, tracers):
+        if part is not None:
+            coords.update(part["coords"])
+            data.update(part["data"])
+            attrs.update(part["attrs"])
     return xr.Dataset(data_vars=data, coords=coords, attrs=attrs)
 
 
@@ -259,7 +318,7 @@ def write_dataset(ds: xr.Dataset, path) -> Path:
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
     encoding = {name: {"_FillValue": None} for name in ds.coords}  # CF 2.5.1: no fill value on coordinates
-    for name in ("fill", "open_fraction", "concentration"):
+    for name in ("fill", "open_fraction", "concentration", "tracer_position"):
         if name in ds:
             var = ds[name]
             encoding[name] = {"zlib": True, "complevel": 4, "shuffle": True}
@@ -286,4 +345,4 @@ def _umask() -> int:
     return mask
 
 
-__all__ = ["StepRecords", "build_dataset", "species_variables", "write_dataset", "versions", "git_state"]
+__all__ = ["StepRecords", "build_dataset", "species_variables", "tracer_variables", "write_dataset", "versions", "git_state"]

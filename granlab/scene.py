@@ -12,6 +12,8 @@ A scene has six sections; every key has a default except ``container.kind``::
                   that many steps, plus first and last; see default_snapshot_spacing)
     [species]     optional: kind = "halves", then the pattern's parameters, names, sample
                   (granlab.mixing.patterns); a scene without it carries no species
+    [tracers]     optional: count = 100, seed = 0, within = "material" or a box, species,
+                  or explicit points (granlab.mixing.tracers); a scene without it has none
 
 Containers, schedules and solvers are looked up by ``kind`` in the plugin registry
 (:mod:`granlab.plugins`), and their keys are checked against the parameters each one
@@ -50,7 +52,7 @@ DEFAULT_SOLVER = "auto"
 #: keys of [rotation] that every schedule has, besides its own parameters
 ROTATION_COMMON = {"kind": "fixed_axis", "revolutions": 1, "steps_per_revolution": 1200}
 
-SECTIONS = ("container", "material", "rotation", "grid", "solver", "output", "species")
+SECTIONS = ("container", "material", "rotation", "grid", "solver", "output", "species", "tracers")
 
 #: the defaults of the sections that do not depend on a kind
 DEFAULTS = {
@@ -114,6 +116,8 @@ class Scene:
     swept: dict = field(default_factory=dict)
     #: the checked [species] section (granlab.mixing.patterns.SpeciesSpec), None when the scene has none
     species: Any = None
+    #: the checked [tracers] section (granlab.mixing.tracers.TracerSpec), None when the scene has none
+    tracers: Any = None
 
     @property
     def n_steps(self) -> int:
@@ -363,6 +367,9 @@ class _Checker:
         species = None
         if "species" in raw:  # only a scene that declares species has the key: others hash as before
             species, config["species"] = self.species(self.table(raw, "species"))
+        tracers = None
+        if "tracers" in raw:  # as for species: a scene without tracers hashes as before
+            tracers, config["tracers"] = self.tracers(self.table(raw, "tracers"), species)
         options = {k: v for k, v in solver.items() if k != "kind"}
         return Scene(
             source=self.source,
@@ -380,6 +387,7 @@ class _Checker:
             output_every=output["every"],
             overridden=tuple(self.overridden),
             species=species,
+            tracers=tracers,
         )
 
     def parameters(self, section: str, kind: str, params, table: dict) -> dict:
@@ -489,6 +497,57 @@ class _Checker:
         config = {"kind": kind, **values, "names": list(names), "sample": sample, "layer": layer,
                   "diffusivity": diffusivity}
         return SpeciesSpec(pattern, tuple(names), sample, layer, diffusivity), config
+
+    def tracers(self, table: dict, species):
+        """The [tracers] section: (TracerSpec, its resolved config); ``species``: the scene's SpeciesSpec or None."""
+        from .mixing.tracers import MAX_TRACERS, TracerSpec
+
+        self.unknown("tracers", table, ["count", "seed", "within", "species", "points"])
+        if "points" in table:
+            others = [k for k in ("count", "seed", "within", "species") if k in table]
+            if others:
+                raise self.error(f"tracers.{others[0]}", "not with tracers.points: give explicit points, or "
+                                                         "count/seed/within/species to draw them")
+            points = self.points("tracers.points", table["points"], MAX_TRACERS)
+            return TracerSpec(count=len(points), points=points), {"points": [list(p) for p in points]}
+        count = self.checked("tracers.count", Parameter("count", int, low=1, high=MAX_TRACERS), table.get("count", 100))
+        seed = self.integer("tracers.seed", table.get("seed", 0), 0)
+        within = table.get("within", "material")
+        box = None if within == "material" else self.box("tracers.within", within)
+        number, name = None, table.get("species")
+        if name is not None:
+            if species is None:
+                raise self.error("tracers.species", "the scene has no [species] section to take the species from")
+            if name not in species.names:
+                raise self.error("tracers.species", f"unknown species {_describe(name)}{_suggest(str(name), species.names)}")
+            number = species.names.index(name)
+        config = {"count": count, "seed": seed, "within": "material" if box is None else [list(b) for b in box]}
+        if name is not None:
+            config["species"] = name
+        return TracerSpec(count=count, seed=seed, box=box, species=number), config
+
+    def points(self, key: str, value, most: int) -> tuple:
+        """A list of [x, y, z] of finite numbers (1 to ``most`` of them) as a tuple of float triples."""
+        ok = isinstance(value, list) and 1 <= len(value) <= most and all(
+            isinstance(p, list) and len(p) == 3 and all(isinstance(c, (int, float)) and not isinstance(c, bool)
+                                                        and math.isfinite(c) for c in p) for p in value)
+        if not ok:
+            shown = _describe(value)
+            shown = shown if len(shown) <= 120 else shown[:100] + " ... (an array)"
+            raise self.error(key, f"must be a list of 1 to {most} points [x, y, z] of finite numbers (container "
+                                  f"frame, m), got {shown}")
+        return tuple(tuple(float(c) for c in p) for p in value)
+
+    def box(self, key: str, value) -> tuple:
+        """``"material"``'s alternative: a box [[x0, y0, z0], [x1, y1, z1]] with x0 < x1, y0 < y1, z0 < z1."""
+        try:
+            lo, hi = self.points(key, value, 2) if isinstance(value, list) and len(value) == 2 else (None, None)
+        except SceneError:
+            lo = hi = None
+        if lo is None or not all(a < b for a, b in zip(lo, hi)):
+            raise self.error(key, f'must be "material" or a box [[x0, y0, z0], [x1, y1, z1]] with x0 < x1, y0 < y1, '
+                                  f"z0 < z1 (container frame, m), got {_describe(value)}")
+        return lo, hi
 
     def solver(self, table: dict) -> dict:
         reg = registry()

@@ -38,6 +38,7 @@ from .geometry import Grid, open_fraction, require_resolved, settled_fill
 from .scene import Scene, SceneError, scene_from_dict
 from .solvers import solver_class
 from .mixing.run import species_run
+from .mixing.tracers import tracer_run
 
 
 class SolverWarningSummary(RuntimeWarning):
@@ -156,6 +157,7 @@ def run_scene(scene: Scene | Mapping, progress=None) -> xr.Dataset:
 
     fill = run.initial_fill.copy()
     species = species_run(scene, run)  # None without [species]
+    tracers = tracer_run(scene, run)  # None without [tracers]
     record(0, 0.0, np.asarray(scene.schedule.up(0.0), dtype=float), fill, None, 0.0)
     if species is not None:
         species.keep(fill.ravel()[species.index])
@@ -178,6 +180,8 @@ def run_scene(scene: Scene | Mapping, progress=None) -> xr.Dataset:
             record(k, t, up, fill, result, seconds)
             if species is not None:
                 species.after_step(k, fill, k in snapshot_set)
+            if tracers is not None:
+                tracers.after_step(k, fill, up)
             if bar is not None:
                 bar.update(1)
                 if k % 10 == 0 or k == n_steps:
@@ -210,6 +214,7 @@ def run_scene(scene: Scene | Mapping, progress=None) -> xr.Dataset:
             **plugin_provenance(scene),
         },
         species=None if species is None else species.dataset_part(records, cell),
+        tracers=None if tracers is None else tracers.dataset_part(),
     )
     if warning_count:
         warnings.warn(

@@ -11,12 +11,17 @@ identity of the material through the run (``docs/mixing.md``):
 * :mod:`~granlab.mixing.measures` -- intensity of segregation, Lacey index, unreached
   volume, the fitted time constant and bias;
 * :mod:`~granlab.mixing.run` -- a run's species through the time loop (moved, measured,
-  kept at the snapshots).
+  kept at the snapshots);
+* :mod:`~granlab.mixing.tracers` -- tracer particles: seeded from ``[tracers]``, moved by
+  :func:`tracer_motion`, their positions, surface visits and return intervals.
 
-The measures are re-exported here: ``from granlab.mixing import MixingMeter``.
+The measures and the tracers' motion are re-exported here: ``from granlab.mixing import
+MixingMeter, tracer_motion``.
 """
 
 from .measures import (MixingMeter, MixingRecords, block_sums, fit_tau_bias, segregated_variance,  # noqa: F401
                        variance)
+from .tracers import tracer_motion  # noqa: F401
 
-__all__ = ["MixingMeter", "MixingRecords", "block_sums", "fit_tau_bias", "segregated_variance", "variance"]
+__all__ = ["MixingMeter", "MixingRecords", "block_sums", "fit_tau_bias", "segregated_variance", "tracer_motion",
+           "variance"]
