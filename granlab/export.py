@@ -22,6 +22,9 @@ the container's own frame, where the grid is fixed and gravity turns.
                                  container's radius about that origin, field data ``gravity``
                                  (unit vector; one ``STEM_gravity.vtp`` in the lab frame)
     STEM_axis_NNNN.vtp           the rotation axis through its origin, field data ``axis``
+    STEM_tracers_NNNN.vtp        a run with tracers: one point (vertex) per tracer at the
+                                 snapshot's step, point data ``tracer`` (its number),
+                                 ``at_surface`` and ``in_layer`` (0 or 1)
     STEM.pvd                     the collection: every snapshot's files as the parts of one
                                  time step, time in revolutions (rotation angle / 2 pi)
 
@@ -49,6 +52,8 @@ FRAMES = ("lab", "container")
 
 #: the parts of each time step in the .pvd, in order
 PARTS = ("material", "surface", "container", "gravity", "axis")
+#: the part a run with tracers adds after them
+TRACER_PART = "tracers"
 
 
 class ExportError(ValueError):
@@ -129,6 +134,19 @@ def _axis_line(centre, direction, half_length: float):
     return pyvista.Line(tuple(c - half_length * d), tuple(c + half_length * d))
 
 
+def tracer_points(ds, snapshot: int, R, rot_origin, lab: bool):
+    """The tracers at snapshot ``snapshot`` as a point cloud (one vertex each) with their number and flags."""
+    import pyvista
+
+    step = int(ds.frame.values[snapshot])
+    p = np.asarray(ds.tracer_position.values[step], dtype=float)
+    cloud = pyvista.PolyData(D.to_lab(p, R, rot_origin) if lab else p.copy())
+    cloud.point_data["tracer"] = np.asarray(ds.tracer.values, dtype=np.int32)
+    cloud.point_data["at_surface"] = np.asarray(ds.tracer_at_surface.values[step], dtype=np.int8)
+    cloud.point_data["in_layer"] = np.asarray(ds.tracer_in_layer.values[step], dtype=np.int8)
+    return cloud
+
+
 def _stamp(mesh, t: float, step: int, R: np.ndarray, **vectors) -> None:
     mesh.field_data["time"] = np.array([t])
     mesh.field_data["revolutions"] = np.array([t / D.TWO_PI])
@@ -190,6 +208,8 @@ def export_vtk(ds, out_dir, stem: str = "run", frame: str = "lab") -> Path:
             meshes["gravity"] = (arrow, "vtp")
         axis = axes_lab[i] if lab else R.T @ axes_lab[i]
         meshes["axis"] = (_axis_line(centre, axis, 1.15 * radius), "vtp")
+        if "tracer_position" in ds:
+            meshes[TRACER_PART] = (tracer_points(ds, i, R, rot_origin, lab), "vtp")
         for part, (mesh, ext) in meshes.items():
             vectors = {"axis": axis} if part == "axis" else {}
             if part == "gravity":
@@ -209,11 +229,11 @@ def _pvd_text(entries) -> str:
     lines = ['<?xml version="1.0"?>', '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">',
              "  <Collection>"]
     for rev, files in entries:
-        for part_no, part in enumerate(PARTS):
+        for part_no, part in enumerate(PARTS + ((TRACER_PART,) if TRACER_PART in files else ())):
             lines.append(f'    <DataSet timestep="{rev:.12g}" group="" part="{part_no}" name="{part}" '
                          f'file="{files[part]}"/>')
     lines += ["  </Collection>", "</VTKFile>", ""]
     return "\n".join(lines)
 
 
-__all__ = ["FRAMES", "PARTS", "ExportError", "check_out_dir", "rotation_axes", "export_vtk"]
+__all__ = ["FRAMES", "PARTS", "TRACER_PART", "ExportError", "check_out_dir", "rotation_axes", "tracer_points", "export_vtk"]

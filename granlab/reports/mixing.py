@@ -8,6 +8,11 @@ Per run with species (``run-NN/``)::
     species_NN.png        the species on the free surface at those revolutions (pyvista, as the surface pictures)
     species.gif           the species on the free surface at every snapshot (at most ``GIF_FRAMES``), animated
 
+Per run with tracers (``[tracers]``)::
+
+    tracer_paths.png      a few tracers' paths in 3-D, container frame, inside the container's outline
+    surface_returns.png   the histogram of the tracers' return intervals to the surface (revolutions)
+
 Per study: ``mixing_curves.png`` (the intensity of segregation of every run) and
 ``tau_bias.png`` (each run's fitted time constant against its asymptotic value).  A cell's
 colour mixes the species' colours by their concentrations (``PALETTE``), so a mixture
@@ -32,6 +37,10 @@ GIF_FRAMES = 30
 GIF_SIZE = (400, 300)
 #: points of a series kept in summary.json
 SERIES_POINTS = 300
+#: tracers whose paths the 3-D figure draws (at most)
+PATHS = 6
+#: triangles of the container wall drawn translucent behind the tracer paths (the wall is decimated to about this)
+OUTLINE_TRIANGLES = 1500
 
 
 def has_species(ds) -> bool:
@@ -214,6 +223,131 @@ def report_run_mixing(ds, run_dir: Path, images: bool) -> dict:
         files.update(render_species(ds, run_dir, frames))
     summary["files"] = files
     return summary
+
+
+def has_tracers(ds) -> bool:
+    return "tracer_position" in ds
+
+
+def tracer_summary(ds) -> dict:
+    """The run's tracer numbers: count, mean surface and layer fractions, the return intervals' statistics."""
+    intervals = np.asarray(ds.surface_return_interval.values, dtype=float)
+    some = len(intervals) > 0
+    return {"tracers": int(ds.sizes["tracer"]),
+            "mean_surface_fraction": float(ds.surface_fraction.mean()),
+            "mean_layer_fraction": float(ds.layer_fraction.mean()),
+            "return_intervals": int(len(intervals)),
+            "tracers_returning": int((ds.surface_return_count.values > 0).sum()),
+            "median_return_revolutions": float(np.median(intervals)) if some else math.nan,
+            "mean_return_revolutions": float(intervals.mean()) if some else math.nan}
+
+
+def path_tracers(ds, count: int = PATHS) -> list[int]:
+    """The tracers whose paths are drawn: up to ``count``, spread evenly over the tracers' numbers."""
+    n = int(ds.sizes["tracer"])
+    return sorted({int(round(v)) for v in np.linspace(0, n - 1, min(count, n))})
+
+
+def _container_outline(ax, ds) -> None:
+    """The container wall, translucent, shaded and decimated, on the 3-D axes ``ax`` (container frame)."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from .. import diagnostics as D
+    from ..render import container_mesh
+
+    grid = D.grid_of(ds)
+    wall = container_mesh(np.asarray(ds.open_fraction.values), grid.origin, grid.h)
+    if not wall.n_points:
+        return
+    wall = wall.triangulate()
+    if wall.n_cells > OUTLINE_TRIANGLES:
+        wall = wall.decimate(1.0 - OUTLINE_TRIANGLES / wall.n_cells)
+    faces = np.asarray(wall.faces).reshape(-1, 4)[:, 1:]
+    points = np.asarray(wall.points)
+    ax.add_collection3d(Poly3DCollection(points[faces], facecolors="#8fa8c8", linewidths=0, alpha=0.12,
+                                         shade=True))
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-9)))
+
+
+def plot_tracer_paths(ds, path: Path) -> str:
+    """A few tracers' container-frame paths (start o, end x) inside the container's outline."""
+    from matplotlib import colormaps
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.4, 5.6))
+    ax = fig.add_subplot(projection="3d")
+    _container_outline(ax, ds)
+    position = ds.tracer_position.values
+    cmap = colormaps["tab10"]
+    for n, tracer in enumerate(path_tracers(ds)):
+        p = position[:, tracer]
+        colour = cmap(n % 10)
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], color=colour, lw=1.0, label=f"tracer {tracer}")
+        ax.scatter(*p[0], color=colour, marker="o", s=18)
+        ax.scatter(*p[-1], color=colour, marker="x", s=24)
+    ax.set_xlabel("x (m)", fontsize=8)
+    ax.set_ylabel("y (m)", fontsize=8)
+    ax.set_zlabel("z (m)", fontsize=8)
+    ax.tick_params(labelsize=7)
+    rev = float(ds.time.values[-1]) / (2 * math.pi)
+    ax.set_title(f"tracer paths, container frame, 0 to {rev:.3g} rev (o start, x end)", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    return path.name
+
+
+def plot_surface_returns(ds, summary: dict, path: Path) -> str:
+    """The histogram of the return intervals to the surface (revolutions), all tracers together."""
+    from matplotlib.figure import Figure
+
+    intervals = np.asarray(ds.surface_return_interval.values, dtype=float)
+    fig = Figure(figsize=(6.4, 3.6))
+    ax = fig.subplots()
+    if len(intervals):
+        ax.hist(intervals, bins="auto", color="#1f77b4", edgecolor="white")
+        ax.axvline(summary["median_return_revolutions"], color="black", lw=0.8, ls="--", label="median")
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no tracer returned to the surface", ha="center", va="center", transform=ax.transAxes)
+    ax.set_xlabel("time between the starts of successive surface visits (revolutions)")
+    ax.set_ylabel("intervals")
+    ax.set_title(f"{summary['return_intervals']} intervals of {summary['tracers_returning']} of {summary['tracers']} "
+                 f"tracers; mean time at the surface {summary['mean_surface_fraction']:.2f}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    return path.name
+
+
+def report_run_tracers(ds, run_dir: Path) -> dict:
+    """The tracer numbers and figures of one run (``run_dir``); {} for a run without tracers."""
+    if not has_tracers(ds):
+        return {}
+    run_dir = Path(run_dir)
+    summary = tracer_summary(ds)
+    summary["files"] = {"paths": plot_tracer_paths(ds, run_dir / "tracer_paths.png"),
+                        "returns": plot_surface_returns(ds, summary, run_dir / "surface_returns.png")}
+    return summary
+
+
+def tracers_html(run: dict) -> list[str]:
+    """A run's tracer figures on the report page."""
+    t = run.get("tracers") or {}
+    if not t:
+        return []
+    d = run["dir"]
+    median = t["median_return_revolutions"]
+    out = [f"<p>{t['tracers']} tracers: at the surface {t['mean_surface_fraction']:.3g} of the time, in the flowing "
+           f"layer {t['mean_layer_fraction']:.3g}; {t['return_intervals']} return intervals to the surface"
+           + (f", median {median:.3g} rev" if math.isfinite(median) else "") + ".</p>", '<div class="plots">']
+    for key in ("paths", "returns"):
+        out.append(f'<a href="{d}/{t["files"][key]}"><img src="{d}/{t["files"][key]}" alt="tracer {key}"></a>')
+    out.append("</div>")
+    return out
 
 
 def _short(run: dict, width: int = 70) -> str:

@@ -112,6 +112,9 @@ def report_run(ds, run_dir: Path, images: bool, phases: int = 6, view3d: bool = 
     mixing = mixing_report.report_run_mixing(ds, run_dir, images)  # {} without species
     if mixing:
         out["mixing"] = mixing
+    tracers = mixing_report.report_run_tracers(ds, run_dir)  # {} without tracers
+    if tracers:
+        out["tracers"] = tracers
     return out
 
 
@@ -335,6 +338,7 @@ def _run_html(run: dict) -> list[str]:
         out.append(f'<a href="{src}"><img src="{src}" alt="{name}"></a>')
     out.append("</div>")
     out.extend(mixing_report.run_html(run))
+    out.extend(mixing_report.tracers_html(run))
     return out
 
 
