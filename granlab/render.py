@@ -173,6 +173,81 @@ def view_direction(axis) -> np.ndarray:
     return d / np.linalg.norm(d)
 
 
+def species_view_direction(axis) -> np.ndarray:
+    """The species pictures' camera direction: mostly along ``axis``, a little across it, from above.
+
+    The species pictures cut the material by a plane normal to the rotation axis
+    (:func:`cut_away`): seen from mostly across the axis, as the surface pictures are
+    (:func:`view_direction`), that cut would be edge-on; from here it is seen nearly face-on.
+    """
+    a = np.asarray(axis, dtype=float)
+    a = a / np.linalg.norm(a)
+    across = view_direction(a) - a * float(view_direction(a) @ a)
+    across[2] = 0.0
+    if np.linalg.norm(across) < 1e-9:
+        across = np.array([1.0, 0.0, 0.0])
+    across /= np.linalg.norm(across)
+    d = 0.3 * across + 0.8 * a + 0.5 * np.array([0.0, 0.0, 1.0])
+    return d / np.linalg.norm(d)
+
+
+def framed_camera(points, direction, window=WINDOW, view_angle: float = 30.0, margin: float = 1.12):
+    """(focal point, camera position) that look along ``-direction`` at ``points`` (lab frame) and fit them.
+
+    The focal point is the centre of the points' box as the camera sees it (across and up
+    the picture); the camera stands back until every point lies inside the view angle
+    vertically and, scaled by the window's aspect, horizontally, with ``margin`` to spare.
+    Framing on the container's own extent, not on a sphere about the rotation axis, lets
+    a container that reaches far from its axis on one side (a V-blender) fill the picture.
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    d = np.asarray(direction, dtype=float)
+    d = d / np.linalg.norm(d)
+    up = np.array([0.0, 0.0, 1.0])
+    right = np.cross(-d, up)
+    right = right / np.linalg.norm(right) if np.linalg.norm(right) > 1e-9 else np.array([1.0, 0.0, 0.0])
+    true_up = np.cross(right, -d)
+    across, height, depth = pts @ right, pts @ true_up, pts @ d
+    focal = (right * (across.max() + across.min()) / 2 + true_up * (height.max() + height.min()) / 2
+             + d * (depth.max() + depth.min()) / 2)
+    half = math.tan(math.radians(view_angle) / 2)
+    aspect = window[0] / window[1]
+    rel = pts - focal
+    # a point at depth z toward the camera and offset (u, v) in the picture fits when |v| <= half (D - z), |u| <= aspect half (D - z)
+    z = rel @ d
+    need = np.maximum(np.abs(rel @ true_up) / half, np.abs(rel @ right) / (half * aspect)) * margin + z
+    distance = float(need.max()) if len(need) else 1.0
+    return focal, focal + d * distance
+
+
+def material_solid(fill, open_frac, rgb, origin, h: float):
+    """The material as a solid (container frame): the region where the wall-extended fill/open is at least 1/2.
+
+    Bounded by the same level set as :func:`free_surface_mesh` and by the wall
+    (``open_fraction = 1/2``); ``rgb`` (z, y, x, 3) are the colours of the cells, carried as
+    point data ``rgb`` and interpolated across the cut faces.
+    """
+    shape = np.shape(open_frac)
+    padded_open = np.pad(np.asarray(open_frac, dtype=float), 1)
+    padded_ratio = np.pad(_extended_ratio(fill, open_frac), 1, mode="edge")
+    img = cell_image(np.asarray(origin, dtype=float) - h, h, tuple(s + 2 for s in shape),
+                     ratio=padded_ratio, open_fraction=padded_open)
+    img.point_data["rgb"] = np.pad(np.asarray(rgb, dtype=float), ((1, 1), (1, 1), (1, 1), (0, 0)),
+                                   mode="edge").reshape(-1, 3)
+    solid = img.clip_scalar(scalars="ratio", value=0.5, invert=False)
+    if solid.n_points:
+        solid = solid.clip_scalar(scalars="open_fraction", value=0.5, invert=False)
+    return solid
+
+
+def cut_away(solid, normal, point):
+    """The boundary of ``solid`` with the half on the ``normal`` side of the plane through ``point`` taken away."""
+    if not solid.n_points:
+        return solid.extract_surface(algorithm=None)
+    kept = solid.clip(normal=tuple(float(c) for c in normal), origin=tuple(float(c) for c in point), invert=True)
+    return kept.extract_surface(algorithm=None)
+
+
 class RunPictures:
     """Pictures of one run: the container, the free surface of chosen snapshots, in one fixed lab-frame view."""
 
@@ -360,5 +435,5 @@ def render_run(ds, out_dir, phase: D.PhaseSeries, count: int = 6, gif: bool = Tr
 
 __all__ = [
     "configure_headless", "rendering_available", "cell_image", "free_surface_mesh", "container_mesh",
-    "view_direction", "RunPictures", "choose_phases", "report_phases", "render_run",
+    "view_direction", "species_view_direction", "framed_camera", "material_solid", "cut_away", "RunPictures", "choose_phases", "report_phases", "render_run",
 ]

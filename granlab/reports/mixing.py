@@ -32,9 +32,10 @@ PALETTE = np.array([[0.84, 0.15, 0.16], [0.12, 0.47, 0.71], [1.00, 0.73, 0.06], 
                     [0.58, 0.40, 0.74], [0.55, 0.34, 0.29], [0.09, 0.75, 0.81], [0.50, 0.50, 0.50]])
 #: revolutions shown in the cross-sections and the surface pictures (at most this many)
 CHOSEN = 4
-#: the most snapshots the animation shows (evenly spread over the run), and its frames' size (pixels)
+#: the most snapshots the animation shows (evenly spread over the run), and its frames' size (pixels; the
+#: species pictures' aspect, two views side by side)
 GIF_FRAMES = 30
-GIF_SIZE = (400, 300)
+GIF_SIZE = (600, 276)
 #: points of a series kept in summary.json
 SERIES_POINTS = 300
 #: tracers whose paths the 3-D figure draws (at most)
@@ -109,97 +110,220 @@ def plot_mixing(summary: dict, path: Path) -> str:
     return path.name
 
 
+#: the colours of a section's cells that hold no material: empty inside the container, and outside it
+EMPTY_COLOUR = 1.0
+OUTSIDE_COLOUR = 0.85
+
+
+def species_handles(ds) -> list:
+    """Legend patches: each species' colour and name, then the empty and the outside cells."""
+    from matplotlib.patches import Patch
+
+    handles = [Patch(facecolor=PALETTE[i], label=str(name)) for i, name in enumerate(ds.species.values)]
+    handles.append(Patch(facecolor=(EMPTY_COLOUR,) * 3, edgecolor="0.6", label="empty"))
+    handles.append(Patch(facecolor=(OUTSIDE_COLOUR,) * 3, label="outside the container"))
+    return handles
+
+
 def plot_sections(ds, frames: list[int], path: Path) -> str:
-    """The species on the three container-frame mid-planes (rows: the chosen snapshots)."""
+    """The species on the three container-frame mid-planes (rows: the chosen snapshots), one legend for all."""
     from matplotlib.figure import Figure
+
+    from .. import diagnostics as D
 
     conc = ds.concentration
     fill = ds.fill
     open_frac = ds.open_fraction.values
     nz, ny, nx = open_frac.shape
+    grid = D.grid_of(ds)
+    span = {a: (grid.origin[n], grid.origin[n] + grid.h * grid.shape[2 - n]) for n, a in enumerate("xyz")}
     planes = (("y", ny // 2, "x", "z"), ("x", nx // 2, "y", "z"), ("z", nz // 2, "x", "y"))
-    fig = Figure(figsize=(3 * len(planes), 2.8 * len(frames)))
+    fig = Figure(figsize=(3 * len(planes), 2.8 * len(frames) + 0.5))
     axes = fig.subplots(len(frames), len(planes), squeeze=False)
     for row, f in enumerate(frames):
         c = conc[f].values
         material = fill[f].values > 0
         rgb = colours(c)
-        rgb[~material] = 1.0
-        rgb[open_frac <= 0] = 0.85
+        rgb[~material] = EMPTY_COLOUR
+        rgb[open_frac <= 0] = OUTSIDE_COLOUR
         for col, (axis, i, h_name, v_name) in enumerate(planes):
             sl = {"z": (i, slice(None), slice(None)), "y": (slice(None), i, slice(None)),
                   "x": (slice(None), slice(None), i)}[axis]
             img = rgb[sl]  # (z, x) / (z, y) / (y, x)
             ax = axes[row, col]
-            ax.imshow(img, origin="lower", interpolation="nearest")
-            ax.set_xticks([])
-            ax.set_yticks([])
-            ax.set_xlabel(h_name, fontsize=8)
-            ax.set_ylabel(v_name, fontsize=8)
+            ax.imshow(img, origin="lower", interpolation="nearest", extent=(*span[h_name], *span[v_name]))
+            ax.tick_params(labelsize=6)
+            ax.set_xlabel(f"{h_name} (m)", fontsize=7)
+            ax.set_ylabel(f"{v_name} (m)", fontsize=7)
             rev = float(ds.frame_time.values[f]) / (2 * math.pi)
-            ax.set_title(f"{axis} = mid, t = {rev:.3g} rev", fontsize=8)
-    fig.tight_layout()
+            middle = grid.origin["xyz".index(axis)] + (i + 0.5) * grid.h
+            ax.set_title(f"{axis} = {middle:.3g} m, t = {rev:.3g} rev", fontsize=8)
+    handles = species_handles(ds)
+    fig.legend(handles=handles, loc="upper center", ncol=len(handles), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.45 / fig.get_figheight()))
     fig.savefig(path, dpi=90)
     return path.name
 
 
-def _surface_colours(pics, ds, index: int, surf):
-    """Colours of the lab-frame surface ``surf`` of snapshot ``index``: its material cells' species, container frame."""
+def extended_colours(ds, index: int) -> np.ndarray:
+    """(z, y, x, 3) species colours of snapshot ``index``; an empty cell takes its nearest material cell's colour.
+
+    The extension lets the colours interpolated between cell centres on the material's
+    boundary (half a cell outside the material cells) be the species', not a blend with white.
+    """
     from scipy import ndimage
 
+    material = ds.fill[index].values > 0
+    rgb = colours(ds.concentration[index].values)
+    if not material.any():
+        return np.ones(material.shape + (3,))
+    _, nearest = ndimage.distance_transform_edt(~material, return_indices=True)
+    return rgb[tuple(nearest)]
+
+
+def container_centre(ds) -> np.ndarray:
+    """The container's centroid (container frame, m): the open cells' centres weighted by their open fraction."""
     from .. import diagnostics as D
 
-    c = ds.concentration[index].values
-    material = ds.fill[index].values > 0
-    if not material.any():
-        return np.ones((surf.n_points, 3))
-    _, nearest = ndimage.distance_transform_edt(~material, return_indices=True)
-    rgb = colours(c)[tuple(nearest)]
-    R = pics.orientations[index]
-    p = np.asarray(surf.points) @ R + pics.rot_origin  # lab -> container frame: R^T p + origin
     grid = D.grid_of(ds)
-    ijk = np.floor((p - np.asarray(grid.origin)) / grid.h).astype(int)
-    nz, ny, nx = material.shape
-    i = np.clip(ijk[:, 0], 0, nx - 1)
-    j = np.clip(ijk[:, 1], 0, ny - 1)
-    k = np.clip(ijk[:, 2], 0, nz - 1)
-    return rgb[k, j, i]
+    w = np.asarray(ds.open_fraction.values, dtype=float)
+    x, y, z = grid.centres()
+    return np.array([float((w * np.broadcast_to(a, w.shape)).sum() / w.sum()) for a in (x, y, z)])
+
+
+def legend_entries(ds) -> list[list]:
+    """[[species name, its colour], ...]: the legend of a species figure."""
+    return [[str(name), PALETTE[i].tolist()] for i, name in enumerate(ds.species.values)]
+
+
+#: the species pictures' size (pixels): two views side by side
+SPECIES_WINDOW = (1000, 460)
+
+
+class SpeciesView:
+    """The species pictures of a run, two views of the material in the lab side by side under one camera:
+
+    * left, the whole material: its free surface and, through the translucent wall, where
+      it touches the wall;
+    * right, the same cut open by the plane normal to the rotation axis through the
+      container's centre, the half towards the camera taken away: the cut shows the species
+      inside the bed.
+
+    The camera looks mostly along the rotation axis from above
+    (:func:`granlab.render.species_view_direction`) and frames the container
+    (:func:`granlab.render.framed_camera`); one legend names the species' colours.
+    """
+
+    def __init__(self, ds, window=SPECIES_WINDOW):
+        from ..render import RunPictures, species_view_direction
+
+        self.ds = ds
+        self.window = tuple(window)
+        self.pics = RunPictures(ds, (window[0] // 2, window[1]))
+        self.direction = species_view_direction(self.pics.axis)
+        self.centre = container_centre(ds)
+        self.legend = legend_entries(ds)
+        self.axis = self.pics.axis / np.linalg.norm(self.pics.axis)
+
+    def plotter(self):
+        import pyvista
+
+        p = pyvista.Plotter(off_screen=True, window_size=self.window, shape=(1, 2), border=False)
+        p.set_background("white")
+        p.enable_anti_aliasing("ssaa")  # VTK with EGL has no FXAA (as the surface pictures)
+        return p
+
+    def wall_points(self, index: int) -> np.ndarray:
+        """The container wall's points in the lab at snapshot ``index`` (what the camera frames)."""
+        from .. import diagnostics as D
+
+        pts = np.asarray(self.pics.container.points) if self.pics.container.n_points else self.centre[None, :]
+        return D.to_lab(pts, self.pics.orientations[index], self.pics.rot_origin)
+
+    def material(self, index: int, cut: bool):
+        """The material's boundary at snapshot ``index`` in the lab, point data ``rgb``; ``cut``: cut away (class doc)."""
+        from .. import diagnostics as D
+        from ..render import cut_away, material_solid
+
+        grid = self.pics.grid
+        R = self.pics.orientations[index]
+        solid = material_solid(self.ds.fill[index].values, self.pics.open_frac, extended_colours(self.ds, index),
+                               grid.origin, grid.h)
+        if cut:
+            towards_camera = self.axis if float((R @ self.axis) @ self.direction) >= 0 else -self.axis
+            surf = cut_away(solid, towards_camera, self.centre)
+        else:
+            surf = solid.extract_surface(algorithm=None)
+        if surf.n_points:
+            surf.points = D.to_lab(np.asarray(surf.points), R, self.pics.rot_origin)
+        return surf
+
+    def _container(self, p, index: int) -> None:
+        from ..render import CONTAINER_OPACITY, _transform
+
+        R = self.pics.orientations[index]
+        wall = _transform(self.pics.container, R, self.pics.rot_origin)
+        if wall.n_points:
+            p.add_mesh(wall, color="#8fa8c8", opacity=CONTAINER_OPACITY, smooth_shading=False, render=False)
+        edges = self.pics.container_edges
+        if edges is not None and edges.n_points:
+            p.add_mesh(_transform(edges, R, self.pics.rot_origin), color="#55657a", line_width=1.5, render=False)
+
+    def draw(self, p, index: int, framing) -> None:
+        """Snapshot ``index`` on plotter ``p`` (from :meth:`plotter`) under the camera ``framing``."""
+        p.clear_actors()
+        rev = float(self.ds.frame_time.values[index]) / (2 * math.pi)
+        focal, position = framing
+        distance = float(np.linalg.norm(np.asarray(position) - np.asarray(focal)))
+        for col, cut in ((0, False), (1, True)):
+            p.subplot(0, col)
+            self._container(p, index)
+            surf = self.material(index, cut)
+            if surf.n_points:
+                p.add_mesh(surf, scalars="rgb", rgb=True, smooth_shading=True, ambient=0.3, diffuse=0.75,
+                           render=False)
+            text = f"t = {rev:.3g} rev: the material" if not cut else "cut normal to the rotation axis"
+            p.add_text(text, position="upper_left", font_size=9, color="black", render=False)
+            p.camera.focal_point = tuple(focal)
+            p.camera.position = tuple(position)
+            p.camera.up = (0.0, 0.0, 1.0)
+            p.camera.view_angle = 30.0
+            p.camera.clipping_range = (distance * 0.05, distance * 3.0)
+        p.add_legend(labels=self.legend, bcolor="white", border=True, size=(0.16, 0.03 + 0.035 * len(self.legend)),
+                     loc="upper right", face="rectangle")
+        p.render()
+
+    def framing(self, indices):
+        """The camera that fits the container at every snapshot of ``indices``."""
+        from ..render import framed_camera
+
+        points = np.concatenate([self.wall_points(i) for i in indices])
+        return framed_camera(points, self.direction, (self.window[0] // 2, self.window[1]))
 
 
 def render_species(ds, out_dir: Path, frames: list[int]) -> dict:
-    """The species on the free surface: PNGs of ``frames`` and a GIF of up to ``GIF_FRAMES`` snapshots."""
+    """The species pictures (:class:`SpeciesView`): PNGs of ``frames``, each framed on the container as it
+    stands then, and a GIF of up to ``GIF_FRAMES`` snapshots under one camera that fits them all."""
     from PIL import Image
 
-    from ..render import RunPictures
-
-    pics = RunPictures(ds)
+    view = SpeciesView(ds)
     n = ds.sizes["frame"]
     every = max(1, int(math.ceil(n / GIF_FRAMES)))
-    indices = sorted(set(range(0, n, every)) | {n - 1} | set(frames))
-    p = pics._plotter()
+    gif_indices = sorted(set(range(0, n, every)) | {n - 1})
+    p = view.plotter()
     pngs, gif = [], []
     try:
-        for index in indices:
-            p.clear_actors()
-            pics.draw(p, index, 1.0, None)
-            p.remove_actor("surface")
-            surf = pics.surface(index)
-            if surf.n_points:
-                p.add_mesh(surf, scalars=_surface_colours(pics, ds, index, surf), rgb=True, smooth_shading=True,
-                           name="species", render=False)
-            for title in list(p.scalar_bars.keys()):  # the height bar draw() added: the colours are species here
-                p.remove_scalar_bar(title)
-            rev = float(ds.frame_time.values[index]) / (2 * math.pi)
-            p.add_text(f"t = {rev:.3g} rev", position="upper_left", font_size=10, color="black", name="label",
-                       render=False)
-            p.render()
-            img = p.screenshot(return_img=True)
-            if index in frames:
-                name = f"species_{len(pngs):02d}.png"
-                Image.fromarray(img).save(out_dir / name)
-                pngs.append({"file": name, "time_rev": rev})
-            small = Image.fromarray(img).resize(GIF_SIZE, Image.Resampling.LANCZOS)
-            gif.append(small.convert("P", palette=Image.Palette.ADAPTIVE, colors=64))
+        for index in frames:
+            view.draw(p, index, view.framing([index]))
+            name = f"species_{len(pngs):02d}.png"
+            Image.fromarray(p.screenshot(return_img=True)).save(out_dir / name)
+            pngs.append({"file": name, "time_rev": float(ds.frame_time.values[index]) / (2 * math.pi)})
+        framing = view.framing(gif_indices)
+        p.window_size = GIF_SIZE  # the GIF's frames drawn at their own size: cheaper than drawing large and shrinking
+        for index in gif_indices:
+            view.draw(p, index, framing)
+            frame = Image.fromarray(p.screenshot(return_img=True))
+            gif.append(frame.convert("P", palette=Image.Palette.ADAPTIVE, colors=64))
     finally:
         p.close()
     name = None
