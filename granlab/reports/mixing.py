@@ -5,8 +5,8 @@ Per run with species (``run-NN/``)::
 
     mixing.png            intensity of segregation, Lacey index and unreached fraction against revolutions
     sections.png          the species on the container frame's three mid-planes at up to four chosen revolutions
-    species_NN.png        the species on the free surface at those revolutions (pyvista, as the surface pictures)
-    species.gif           the species on the free surface at every snapshot (at most ``GIF_FRAMES``), animated
+    species_NN.png        the species at those revolutions, the material whole and cut open (:class:`SpeciesView`)
+    species.gif           the same at every snapshot (at most ``GIF_FRAMES``), animated
 
 Per run with tracers (``[tracers]``)::
 
@@ -16,7 +16,7 @@ Per run with tracers (``[tracers]``)::
 Per study: ``mixing_curves.png`` (the intensity of segregation of every run) and
 ``tau_bias.png`` (each run's fitted time constant against its asymptotic value).  A cell's
 colour mixes the species' colours by their concentrations (``PALETTE``), so a mixture
-of two species shows as their blend.
+of two species shows as their blend; every figure has one legend of the species' colours.
 """
 
 from __future__ import annotations
@@ -561,6 +561,6 @@ def run_html(run: dict) -> list[str]:
             out.append(f'<a href="{d}/{s["file"]}"><img src="{d}/{s["file"]}" alt="species at {s["time_rev"]:.3g} rev"></a>')
         out.append("</div>")
     if files.get("gif"):
-        out.append(f'<p>Species on the surface: <a href="{d}/{files["gif"]}"><img src="{d}/{files["gif"]}" '
-                   'alt="species, animated" width="400"></a></p>')
+        out.append(f'<p>The species, animated (the material; cut normal to the rotation axis): <a href="{d}/{files["gif"]}">'
+                   f'<img src="{d}/{files["gif"]}" alt="species, animated" width="{GIF_SIZE[0]}"></a></p>')
     return out
