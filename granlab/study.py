@@ -71,6 +71,9 @@ DEFAULT_STORE = "results"
 BYTES_PER_CELL = 600
 BYTES_PER_CELL_SNAPSHOT = 16
 BYTES_PROCESS = 200 * 2**20
+#: a tracer's record of one step ([tracers]): its position (3 float64) and two flags (surface, layer), computed
+#: from the arrays the run keeps, not measured
+BYTES_PER_TRACER_STEP = 26
 
 
 class StudyError(SceneError):
@@ -347,9 +350,11 @@ def snapshot_count(scene: Scene) -> int:
 
 
 def estimated_bytes(scene: Scene) -> int:
-    """Peak memory of one run, estimated from its grid and snapshot count (see ``BYTES_PER_CELL``)."""
+    """Peak memory of one run, estimated from its grid, snapshot count and tracers (see ``BYTES_PER_CELL``)."""
     cells = grid_cells(scene)
-    return BYTES_PROCESS + cells * (BYTES_PER_CELL + BYTES_PER_CELL_SNAPSHOT * snapshot_count(scene))
+    tracers = scene.tracers.count if getattr(scene, "tracers", None) is not None else 0
+    return (BYTES_PROCESS + cells * (BYTES_PER_CELL + BYTES_PER_CELL_SNAPSHOT * snapshot_count(scene))
+            + tracers * (scene.n_steps + 1) * BYTES_PER_TRACER_STEP)
 
 
 def available_memory() -> int:

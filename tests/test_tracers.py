@@ -235,6 +235,21 @@ def test_visit_statistics_of_a_scripted_motion(monkeypatch):
     assert np.allclose(ds.tracer_position.values[:, 1], ds.tracer_position.values[0, 1], rtol=0, atol=0)
 
 
+def test_a_run_without_return_intervals_writes_and_reads(tmp_path):
+    """Tracers at rest below a still surface never start a visit: zero intervals, a dimension of length 0."""
+    ds = run_scene({k: dict(v) for k, v in STILL.items()})
+    assert ds.sizes["surface_return"] == 0 and ds.surface_return_count.values.tolist() == [0, 0]
+    with xr.open_dataset(write_dataset(ds, tmp_path / "still.nc")) as back:
+        assert back.sizes["surface_return"] == 0 and back.surface_visits.values.tolist() == [0, 0]
+
+
+def test_the_memory_estimate_counts_the_tracers():
+    from granlab.study import BYTES_PER_TRACER_STEP, estimated_bytes
+
+    few, many = scene(DRUM, count=10), scene(DRUM, count=1010)
+    assert estimated_bytes(many) - estimated_bytes(few) == 1000 * (few.n_steps + 1) * BYTES_PER_TRACER_STEP
+
+
 def test_rest_motion_keeps_every_tracer_in_place():
     cell, offset = np.array([3, 1]), np.array([[0.1, 0.2, -0.3], [0.0, 0.0, 0.0]])
     moved = T.RestMotion().move(cell, offset)
