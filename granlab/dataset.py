@@ -214,7 +214,8 @@ def tracer_variables(position, surface, layer, steps_per_revolution: int, config
         "tracer_position": (("time", "tracer", "component"), position,
                             {"units": "m", "long_name": "tracer position after the step, container frame"}),
         "surface_fraction": ("tracer", time_fraction(surface),
-                             {"units": "1", "long_name": "fraction of the steps after which the tracer is at the surface"}),
+                             {"units": "1",
+                              "long_name": "fraction of the steps after which the tracer is at the surface"}),
         "layer_fraction": ("tracer", time_fraction(layer),
                            {"units": "1", "long_name": "fraction of the steps whose flowing layer carried the tracer"}),
         "surface_visits": ("tracer", np.array([len(k) for k in visit_starts(surface)], dtype=np.int32),
@@ -345,4 +346,5 @@ def _umask() -> int:
     return mask
 
 
-__all__ = ["StepRecords", "build_dataset", "species_variables", "tracer_variables", "write_dataset", "versions", "git_state"]
+__all__ = ["StepRecords", "build_dataset", "species_variables", "tracer_variables", "write_dataset", "versions",
+           "git_state"]

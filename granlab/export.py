@@ -236,4 +236,5 @@ def _pvd_text(entries) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["FRAMES", "PARTS", "TRACER_PART", "ExportError", "check_out_dir", "rotation_axes", "tracer_points", "export_vtk"]
+__all__ = ["FRAMES", "PARTS", "TRACER_PART", "ExportError", "check_out_dir", "rotation_axes", "tracer_points",
+           "export_vtk"]

@@ -213,7 +213,8 @@ def framed_camera(points, direction, window=WINDOW, view_angle: float = 30.0, ma
     half = math.tan(math.radians(view_angle) / 2)
     aspect = window[0] / window[1]
     rel = pts - focal
-    # a point at depth z toward the camera and offset (u, v) in the picture fits when |v| <= half (D - z), |u| <= aspect half (D - z)
+    # a point at depth z toward the camera, offset (u, v) across and up the picture, fits at distance D
+    # when |v| <= half (D - z) and |u| <= aspect half (D - z)
     z = rel @ d
     need = np.maximum(np.abs(rel @ true_up) / half, np.abs(rel @ right) / (half * aspect)) * margin + z
     distance = float(need.max()) if len(need) else 1.0

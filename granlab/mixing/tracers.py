@@ -124,7 +124,11 @@ def seed_random(spec: TracerSpec, weight: np.ndarray, centres: np.ndarray, h: fl
 
 
 def seed_points(points, grid, index: np.ndarray, fill_open: np.ndarray):
-    """Explicit container-frame ``points`` (m) as (cell, offset); a point outside the material raises :class:`TracerError`."""
+    """Explicit container-frame ``points`` (m) as (cell, offset).
+
+    A point outside the material (outside the grid, the container, or in a cell with no
+    material at the start) raises :class:`TracerError`.
+    """
     points = np.asarray(points, dtype=float).reshape(-1, 3)
     nz, ny, nx = grid.shape
     where = np.full(nz * ny * nx, -1, dtype=np.int64)

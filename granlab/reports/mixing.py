@@ -241,7 +241,7 @@ class SpeciesView:
         return D.to_lab(pts, self.pics.orientations[index], self.pics.rot_origin)
 
     def material(self, index: int, cut: bool):
-        """The material's boundary at snapshot ``index`` in the lab, point data ``rgb``; ``cut``: cut away (class doc)."""
+        """The material's boundary at snapshot ``index`` in the lab, point data ``rgb``; ``cut``: cut open (class doc)."""
         from .. import diagnostics as D
         from ..render import cut_away, material_solid
 
