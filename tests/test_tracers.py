@@ -332,3 +332,55 @@ def test_report_draws_the_tracer_figures(drum_run, tmp_path):
     assert "tracer_paths.png" in html and "surface_returns.png" in html
     assert report_run_tracers(drum_run.drop_vars([v for v in drum_run.data_vars if "tracer" in v
                                                    or "surface_" in v or v == "layer_fraction"]), tmp_path) == {}
+
+
+def test_a_study_report_carries_the_tracers(tmp_path):
+    """The standard report of a study with [tracers] (no images): the numbers in summary.json, the figures on the page."""
+    from granlab.reports.standard import write_report
+    from granlab.runner import run_study
+    from granlab.store import Store
+    from granlab.study import load_study
+
+    path = tmp_path / "tracer_study.toml"
+    path.write_text(STUDY)
+    study = load_study(path)
+    store = Store(tmp_path / "store")
+    assert not run_study(study, store).failed
+    out = write_report(study, store, out_dir=tmp_path / "report", images=False, view3d=False)
+    summary = json.loads((out / "summary.json").read_text())
+    page = (out / "index.html").read_text()
+    for run in summary["runs"]:
+        t = run["tracers"]
+        assert t["tracers"] == 12 and 0 <= t["mean_surface_fraction"] <= 1
+        for key in ("paths", "returns"):
+            assert (out / run["dir"] / t["files"][key]).stat().st_size > 5000
+            assert f'{run["dir"]}/{t["files"][key]}' in page
+
+
+STUDY = """
+[study]
+name = "tracer_study"
+description = "a drum with tracers, two seeds"
+
+[container]
+kind = "cylinder"
+radius = 0.5
+length = 0.5
+
+[rotation]
+axis = [0.0, 1.0, 0.0]
+revolutions = 0.5
+steps_per_revolution = 12
+
+[grid]
+n = 8
+
+[solver]
+kind = "newton"
+
+[tracers]
+count = 12
+
+[sweep]
+"tracers.seed" = [0, 1]
+"""

@@ -467,7 +467,8 @@ def tracers_html(run: dict) -> list[str]:
     median = t["median_return_revolutions"]
     out = [f"<p>{t['tracers']} tracers: at the surface {t['mean_surface_fraction']:.3g} of the time, in the flowing "
            f"layer {t['mean_layer_fraction']:.3g}; {t['return_intervals']} return intervals to the surface"
-           + (f", median {median:.3g} rev" if math.isfinite(median) else "") + ".</p>", '<div class="plots">']
+           + (f", median {median:.3g} rev" if median is not None and math.isfinite(median) else "") + ".</p>",
+           '<div class="plots">']
     for key in ("paths", "returns"):
         out.append(f'<a href="{d}/{t["files"][key]}"><img src="{d}/{t["files"][key]}" alt="tracer {key}"></a>')
     out.append("</div>")
