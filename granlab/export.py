@@ -25,6 +25,10 @@ the container's own frame, where the grid is fixed and gravity turns.
     STEM_tracers_NNNN.vtp        a run with tracers: one point (vertex) per tracer at the
                                  snapshot's step, point data ``tracer`` (its number),
                                  ``at_surface`` and ``in_layer`` (0 or 1)
+    STEM_tracer_paths.vtp        a run with tracers, once, not in the collection: one polyline
+                                 per tracer through its position after every step (not only
+                                 the snapshots'), point data ``tracer``, ``time`` (rad),
+                                 ``revolutions``, ``at_surface``, ``in_layer``
     STEM.pvd                     the collection: every snapshot's files as the parts of one
                                  time step, time in revolutions (rotation angle / 2 pi)
 
@@ -147,6 +151,28 @@ def tracer_points(ds, snapshot: int, R, rot_origin, lab: bool):
     return cloud
 
 
+def tracer_paths(ds, rot_origin, lab: bool):
+    """Every tracer's path through all the run's steps as one polyline each (lab: each step's point turned by
+    that step's orientation), with the point data of :func:`tracer_points` plus ``time`` and ``revolutions``."""
+    import pyvista
+
+    p = np.asarray(ds.tracer_position.values, dtype=float)  # (time, tracer, 3)
+    steps, count = p.shape[:2]
+    if lab:
+        R = np.asarray(ds.orientation.values, dtype=float)
+        p = np.einsum("tij,tnj->tni", R, p - np.asarray(rot_origin, dtype=float))
+    points = np.ascontiguousarray(p.transpose(1, 0, 2).reshape(-1, 3))  # tracer by tracer, steps in order
+    lines = np.hstack([np.full((count, 1), steps), np.arange(count * steps).reshape(count, steps)]).ravel()
+    paths = pyvista.PolyData(points, lines=lines)
+    t = np.asarray(ds.time.values, dtype=float)
+    paths.point_data["tracer"] = np.repeat(np.asarray(ds.tracer.values, dtype=np.int32), steps)
+    paths.point_data["time"] = np.tile(t, count)
+    paths.point_data["revolutions"] = np.tile(t / D.TWO_PI, count)
+    paths.point_data["at_surface"] = np.asarray(ds.tracer_at_surface.values, dtype=np.int8).T.ravel()
+    paths.point_data["in_layer"] = np.asarray(ds.tracer_in_layer.values, dtype=np.int8).T.ravel()
+    return paths
+
+
 def _stamp(mesh, t: float, step: int, R: np.ndarray, **vectors) -> None:
     mesh.field_data["time"] = np.array([t])
     mesh.field_data["revolutions"] = np.array([t / D.TWO_PI])
@@ -219,6 +245,8 @@ def export_vtk(ds, out_dir, stem: str = "run", frame: str = "lab") -> Path:
             mesh.save(out / name)
             files[part] = name
         entries.append((float(t) / D.TWO_PI, files))
+    if "tracer_position" in ds:
+        tracer_paths(ds, rot_origin, lab).save(out / f"{stem}_tracer_paths.vtp")
     pvd = out / f"{stem}.pvd"
     pvd.write_text(_pvd_text(entries), encoding="utf-8")
     return pvd
@@ -237,4 +265,4 @@ def _pvd_text(entries) -> str:
 
 
 __all__ = ["FRAMES", "PARTS", "TRACER_PART", "ExportError", "check_out_dir", "rotation_axes", "tracer_points",
-           "export_vtk"]
+           "tracer_paths", "export_vtk"]

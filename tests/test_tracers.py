@@ -321,6 +321,29 @@ def test_export_writes_the_tracers_as_points(drum_run, tmp_path, frame):
         assert np.array_equal(cloud.point_data["at_surface"], ds.tracer_at_surface.values[step].astype(np.int8))
 
 
+@pytest.mark.parametrize("frame", ["lab", "container"])
+def test_export_writes_every_step_of_the_paths(drum_run, tmp_path, frame):
+    import pyvista
+
+    from granlab import diagnostics as D
+    from granlab.export import export_vtk
+
+    ds = drum_run
+    export_vtk(ds, tmp_path, stem="drum", frame=frame)
+    paths = pyvista.read(tmp_path / "drum_tracer_paths.vtp")
+    steps = ds.sizes["time"]
+    assert paths.n_lines == 40 and paths.n_points == 40 * steps
+    tracer = 7
+    mine = paths.point_data["tracer"] == tracer
+    p = ds.tracer_position.values[:, tracer]
+    R = ds.orientation.values
+    want = np.array([D.to_lab(p[k][None], R[k], D.rotation_origin(ds))[0] for k in range(steps)]) if frame == "lab" \
+        else p
+    assert np.allclose(np.asarray(paths.points)[mine], want, rtol=0, atol=1e-6)  # VTK's points are float32
+    assert np.allclose(paths.point_data["time"][mine], ds.time.values, rtol=0, atol=1e-12)
+    assert np.array_equal(paths.point_data["at_surface"][mine], ds.tracer_at_surface.values[:, tracer].astype(np.int8))
+
+
 def test_report_draws_the_tracer_figures(drum_run, tmp_path):
     from granlab.reports.mixing import report_run_tracers, tracers_html
 
