@@ -46,9 +46,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: a cell counts as full when its fill is within this of its open fraction (cell volumes): well above the
-#: round-off of the solvers' fills (~1e-12) and below the smallest fill a step leaves in a partial cell
-#: that the tests meet (~1e-3)
+#: a cell counts as full when its fill is within this of its open fraction (cell volumes): above the
+#: round-off of the solvers' fills, far below the deficit of a cell the free surface crosses
 FULL_TOLERANCE = 1e-6
 
 #: the most tracers a scene may seed: their positions take (steps + 1) * count * 24 bytes of the dataset
