@@ -196,7 +196,7 @@ class ScriptedMotion:
         self.surface_steps = set(surface_steps)
         self.k = 0
 
-    def move(self, cell, offset):
+    def move(self, cell, offset, fill, up=None):
         self.k += 1
         moved = np.zeros(len(cell), dtype=bool)
         target = self.surface_cell if self.k in self.surface_steps else self.deep_cell
@@ -211,7 +211,7 @@ def test_visit_statistics_of_a_scripted_motion(monkeypatch):
     """A still fill, tracer 0 sent to the surface at steps 3-4, 9 and 15-17: visits start at 3, 9, 15."""
     s = scene_from_dict({k: dict(v) for k, v in STILL.items()}, source="still.toml")
     run = build_run(s)
-    from granlab.mixing.column_transport import transport_for
+    from granlab.mixing.field import transport_for
 
     index = transport_for(run.solver).index
     fill = run.initial_fill
@@ -250,10 +250,21 @@ def test_the_memory_estimate_counts_the_tracers():
     assert estimated_bytes(many) - estimated_bytes(few) == 1000 * (few.n_steps + 1) * BYTES_PER_TRACER_STEP
 
 
-def test_rest_motion_keeps_every_tracer_in_place():
-    cell, offset = np.array([3, 1]), np.array([[0.1, 0.2, -0.3], [0.0, 0.0, 0.0]])
-    moved = T.RestMotion().move(cell, offset)
-    assert moved.dtype == bool and not moved.any() and cell.tolist() == [3, 1] and offset[0, 2] == -0.3
+def test_the_layer_moves_only_the_tracers_it_carries(drum_run):
+    """With the stratified layer's motion: a tracer the step's layer did not carry keeps its container-frame
+    position bit for bit (the material at rest turns with the container); some are carried in half a
+    revolution of a drum; and at every snapshot each tracer lies in a cell that holds material."""
+    ds = drum_run
+    p = ds.tracer_position.values
+    carried = ds.tracer_in_layer.values
+    still = ~carried[1:]
+    assert np.array_equal(p[1:][still], p[:-1][still])
+    assert carried.any() and float(ds.layer_fraction.max()) > 0
+    assert np.all(np.any(p[1:][carried[1:]] != p[:-1][carried[1:]], axis=-1))  # every carried tracer changed place
+    grid_origin, h = np.asarray(ds.attrs["grid_origin"]), float(ds.attrs["grid_h"])
+    for f, step in enumerate(ds.frame.values):
+        i, j, k = np.floor((p[step] - grid_origin) / h).astype(int).T
+        assert np.all(ds.fill.values[f][k, j, i] > 0), step
 
 
 # -- the dataset --------------------------------------------------------------------------
@@ -342,6 +353,18 @@ def test_export_writes_every_step_of_the_paths(drum_run, tmp_path, frame):
     assert np.allclose(np.asarray(paths.points)[mine], want, rtol=0, atol=1e-6)  # VTK's points are float32
     assert np.allclose(paths.point_data["time"][mine], ds.time.values, rtol=0, atol=1e-12)
     assert np.array_equal(paths.point_data["at_surface"][mine], ds.tracer_at_surface.values[:, tracer].astype(np.int8))
+
+
+def test_return_histogram_bins_hold_whole_steps():
+    from granlab.reports.mixing import step_bins
+
+    intervals = np.array([5, 5, 7, 12]) / 24
+    edges = step_bins(intervals, 24)
+    counts, _ = np.histogram(intervals, edges)
+    assert np.allclose(np.diff(edges), 1 / 24) and counts.tolist() == [2, 0, 1, 0, 0, 0, 0, 1]
+    wide = step_bins(np.arange(1, 200) / 24, 24, most=50)
+    assert len(wide) - 1 <= 50 and np.allclose(np.diff(wide), 4 / 24)
+    assert np.histogram(np.arange(1, 200) / 24, wide)[0].sum() == 199
 
 
 def test_report_draws_the_tracer_figures(drum_run, tmp_path):

@@ -24,10 +24,10 @@ between) and an offset from that cell's centre in cells, each component in
 [-1/2, 1/2].  Its position is ``centre + offset * h`` (container frame, m).
 
 **Motion.**  After every step the tracers move with the material through the protocol
-of :func:`tracer_motion`: ``motion.move(cell, offset)`` updates both arrays in place and
-returns which tracers the step's flowing layer carried.  Until the stratified layer's
-motion is wired in, :class:`RestMotion` keeps every tracer where it is in the container
-frame (the material at rest rides rigidly with the container).
+of :func:`tracer_motion`: ``motion.move(cell, offset, fill, up=up)`` updates both arrays
+in place and returns which tracers the step's flowing layer carried.  The motion is the
+stratified layer's (:mod:`granlab.mixing.motion`): a tracer at rest turns with the
+container, one the step erodes is laid down with the stratum it entered the layer in.
 
 **Surface and layer.**  A tracer is *at the surface* after a step when its cell holds
 material and lies within one cell of the free surface: the cell is only partly full, or
@@ -165,22 +165,18 @@ def seed(spec: TracerSpec, grid, index, fill_open, species_labels=None):
 # -- motion -------------------------------------------------------------------------------
 
 
-class RestMotion:
-    """Tracers that ride rigidly with the container: a step leaves every tracer where it is."""
-
-    def move(self, cell: np.ndarray, offset: np.ndarray) -> np.ndarray:
-        """Nothing moves; returns all False (no tracer was in the flowing layer)."""
-        return np.zeros(len(cell), dtype=bool)
-
-
 def tracer_motion(run):
     """The motion of the tracers of ``run`` (a :class:`granlab.simulation.Run`) through its steps.
 
-    The protocol: ``motion.move(cell, offset)``, called after each step, moves the
-    tracers (open-cell indices ``cell`` (N,) and offsets ``offset`` (N, 3), in cells) in
-    place and returns a bool (N,): which tracers the step's flowing layer carried.
+    The protocol: ``motion.move(cell, offset, fill, up=up)``, called after each step with
+    its new fill (z, y, x) and upward vector, moves the tracers (open-cell indices
+    ``cell`` (N,) and offsets ``offset`` (N, 3), in cells) in place and returns a bool
+    (N,): which tracers the step's flowing layer carried.  The stratified layer's motion
+    (:func:`granlab.mixing.motion.tracer_motion`).
     """
-    return RestMotion()
+    from .motion import tracer_motion as layer_motion
+
+    return layer_motion(run)
 
 
 # -- surface, visits ----------------------------------------------------------------------
@@ -240,7 +236,7 @@ class TracerRun:
 
     def __init__(self, scene, run, motion=None):
         from ..scene import SceneError
-        from .column_transport import SpeciesError, transport_for
+        from .field import SpeciesError, transport_for
 
         spec = scene.tracers
         try:
@@ -284,7 +280,7 @@ class TracerRun:
     def after_step(self, k: int, fill: np.ndarray, up) -> None:
         """Move the tracers with step ``k`` (new fill ``fill``, z, y, x; ``up`` after it) and record them."""
         start = time.perf_counter()
-        moved = np.asarray(self.motion.move(self.cell, self.offset), dtype=bool)
+        moved = np.asarray(self.motion.move(self.cell, self.offset, fill, up=np.asarray(up, dtype=float)), dtype=bool)
         self.record(k, fill, up, moved)
         self.seconds += time.perf_counter() - start
 
@@ -302,6 +298,6 @@ def tracer_run(scene, run) -> TracerRun | None:
     return TracerRun(scene, run) if getattr(scene, "tracers", None) is not None else None
 
 
-__all__ = ["TracerSpec", "TracerError", "TracerRun", "RestMotion", "tracer_motion", "tracer_run", "seed",
+__all__ = ["TracerSpec", "TracerError", "TracerRun", "tracer_motion", "tracer_run", "seed",
            "seed_points", "seed_random", "at_surface", "visit_starts", "return_intervals", "time_fraction",
            "open_cell_centres", "FULL_TOLERANCE", "MAX_TRACERS"]

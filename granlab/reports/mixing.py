@@ -10,7 +10,7 @@ Per run with species (``run-NN/``)::
 
 Per run with tracers (``[tracers]``)::
 
-    tracer_paths.png      a few tracers' paths in 3-D, container frame, inside the container's outline
+    tracer_paths.png      a few tracers' paths in 3-D, container frame and lab, inside the container's outline
     surface_returns.png   the histogram of the tracers' return intervals to the surface (revolutions)
 
 Per study: ``mixing_curves.png`` (the intensity of segregation of every run) and
@@ -372,8 +372,11 @@ def path_tracers(ds, count: int = PATHS) -> list[int]:
     return sorted({int(round(v)) for v in np.linspace(0, n - 1, min(count, n))})
 
 
-def _container_outline(ax, ds) -> None:
-    """The container wall, translucent, shaded and decimated, on the 3-D axes ``ax`` (container frame)."""
+def _container_outline(ax, ds, orientation=None) -> np.ndarray:
+    """The container wall, translucent, shaded and decimated, on the 3-D axes ``ax``; returns its points.
+
+    Container frame, or the lab frame of ``orientation`` (container to lab, about ``rotation.origin``).
+    """
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     from .. import diagnostics as D
@@ -382,14 +385,20 @@ def _container_outline(ax, ds) -> None:
     grid = D.grid_of(ds)
     wall = container_mesh(np.asarray(ds.open_fraction.values), grid.origin, grid.h)
     if not wall.n_points:
-        return
+        return np.zeros((0, 3))
     wall = wall.triangulate()
     if wall.n_cells > OUTLINE_TRIANGLES:
         wall = wall.decimate(1.0 - OUTLINE_TRIANGLES / wall.n_cells)
     faces = np.asarray(wall.faces).reshape(-1, 4)[:, 1:]
     points = np.asarray(wall.points)
+    if orientation is not None:
+        points = D.to_lab(points, orientation, D.rotation_origin(ds))
     ax.add_collection3d(Poly3DCollection(points[faces], facecolors="#8fa8c8", linewidths=0, alpha=0.12,
                                          shade=True))
+    return points
+
+
+def _fit_axes(ax, points: np.ndarray) -> None:
     lo, hi = points.min(axis=0), points.max(axis=0)
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
@@ -397,32 +406,84 @@ def _container_outline(ax, ds) -> None:
     ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-9)))
 
 
-def plot_tracer_paths(ds, path: Path) -> str:
-    """A few tracers' container-frame paths (start o, end x) inside the container's outline."""
-    from matplotlib import colormaps
-    from matplotlib.figure import Figure
+def lab_paths(ds, tracers) -> np.ndarray:
+    """(time, len(tracers), 3) the tracers' positions in the lab, each step's turned by that step's orientation."""
+    from .. import diagnostics as D
 
-    fig = Figure(figsize=(6.4, 5.6))
-    ax = fig.add_subplot(projection="3d")
-    _container_outline(ax, ds)
-    position = ds.tracer_position.values
+    p = np.asarray(ds.tracer_position.values[:, tracers], dtype=float) - D.rotation_origin(ds)
+    return np.einsum("tij,tnj->tni", np.asarray(ds.orientation.values, dtype=float), p)
+
+
+def _draw_paths(ax, paths: np.ndarray, carried: np.ndarray, tracers) -> list:
+    """Each tracer's path: solid where it rests, dotted across the steps the layer carried it; o start, x end."""
+    from matplotlib import colormaps
+    from matplotlib.lines import Line2D
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
     cmap = colormaps["tab10"]
-    for n, tracer in enumerate(path_tracers(ds)):
-        p = position[:, tracer]
-        colour = cmap(n % 10)
-        ax.plot(p[:, 0], p[:, 1], p[:, 2], color=colour, lw=1.0, label=f"tracer {tracer}")
+    handles = []
+    for n, tracer in enumerate(tracers):
+        p, colour = paths[:, n], cmap(n % 10)
+        segments = np.stack([p[:-1], p[1:]], axis=1)
+        flight = carried[1:, n]
+        if (~flight).any():
+            ax.add_collection3d(Line3DCollection(segments[~flight], colors=[colour], linewidths=1.1))
+        if flight.any():
+            ax.add_collection3d(Line3DCollection(segments[flight], colors=[colour], linewidths=0.7,
+                                                 linestyles="dotted"))
         ax.scatter(*p[0], color=colour, marker="o", s=18)
         ax.scatter(*p[-1], color=colour, marker="x", s=24)
-    ax.set_xlabel("x (m)", fontsize=8)
-    ax.set_ylabel("y (m)", fontsize=8)
-    ax.set_zlabel("z (m)", fontsize=8)
-    ax.tick_params(labelsize=7)
+        handles.append(Line2D([], [], color=colour, lw=1.1, label=f"tracer {tracer}"))
+    handles.append(Line2D([], [], color="0.3", lw=0.7, ls="dotted", label="carried by the layer"))
+    return handles
+
+
+def plot_tracer_paths(ds, path: Path) -> str:
+    """A few tracers' paths (start o, end x), in the container frame and in the lab, inside the container.
+
+    In the container frame a tracer moves only when the flowing layer carries it; in the
+    lab it turns with the container while at rest (the container drawn where it stands at
+    the end), so the lab shows its circulation through the bed and across the surface.
+    """
+    from matplotlib.figure import Figure
+
+    from .. import diagnostics as D
+
+    tracers = path_tracers(ds)
+    carried = np.asarray(ds.tracer_in_layer.values[:, tracers], dtype=bool)
+    container = np.asarray(ds.tracer_position.values[:, tracers], dtype=float)
+    lab = lab_paths(ds, tracers)
+    fig = Figure(figsize=(11.5, 5.4))
     rev = float(ds.time.values[-1]) / (2 * math.pi)
-    ax.set_title(f"tracer paths, container frame, 0 to {rev:.3g} rev (o start, x end)", fontsize=9)
-    ax.legend(fontsize=7, loc="upper left")
-    fig.tight_layout()
+    for col, (paths, orientation, frame) in enumerate(((container, None, "container frame"),
+                                                       (lab, D.frame_orientations(ds)[-1], "lab frame, z up"))):
+        ax = fig.add_subplot(1, 2, col + 1, projection="3d")
+        wall = _container_outline(ax, ds, orientation)
+        handles = _draw_paths(ax, paths, carried, tracers)
+        _fit_axes(ax, np.concatenate([wall, paths.reshape(-1, 3)]))
+        for name, label in zip("xyz", (ax.set_xlabel, ax.set_ylabel, ax.set_zlabel)):
+            label(f"{name} (m)", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.set_title(f"{frame}, 0 to {rev:.3g} rev (o start, x end)", fontsize=9)
+    fig.legend(handles=handles, loc="upper center", ncol=min(len(handles), 7), fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
     fig.savefig(path, dpi=100)
     return path.name
+
+
+#: the most bars of the return-interval histogram
+RETURN_BINS = 60
+
+
+def step_bins(intervals: np.ndarray, steps_per_revolution: int, most: int = RETURN_BINS) -> np.ndarray:
+    """Histogram edges (revolutions) centred on whole steps: an interval is a whole number of steps, so bars of
+    one step (or of a whole number of steps, at most ``most`` bars) count each value once, with no empty
+    bars between steps and no bar that straddles two."""
+    step = 1.0 / steps_per_revolution
+    lo = int(math.floor(intervals.min() / step + 0.5))
+    hi = int(math.floor(intervals.max() / step + 0.5))
+    width = max(1, int(math.ceil((hi - lo + 1) / most)))
+    return (np.arange(lo, hi + width + 1, width) - 0.5) * step
 
 
 def plot_surface_returns(ds, summary: dict, path: Path) -> str:
@@ -433,7 +494,8 @@ def plot_surface_returns(ds, summary: dict, path: Path) -> str:
     fig = Figure(figsize=(6.4, 3.6))
     ax = fig.subplots()
     if len(intervals):
-        ax.hist(intervals, bins="auto", color="#1f77b4", edgecolor="white")
+        ax.hist(intervals, bins=step_bins(intervals, int(ds.attrs["steps_per_revolution"])), color="#1f77b4",
+                edgecolor="white")
         ax.axvline(summary["median_return_revolutions"], color="black", lw=0.8, ls="--", label="median")
         ax.legend(fontsize=8)
     else:
