@@ -19,7 +19,7 @@ from pathlib import Path
 #: the modules of the API reference, in the order of the pipeline (scene -> run -> store -> study -> report)
 API_MODULES = [
     "granlab.scene", "granlab.geometry", "granlab.containers", "granlab.mesh", "granlab.schedules",
-    "granlab.simulation", "granlab.mixing", "granlab.mixing.patterns", "granlab.mixing.column_transport", "granlab.mixing.cell_transport", "granlab.mixing.measures", "granlab.mixing.run", "granlab.dataset", "granlab.store",
+    "granlab.simulation", "granlab.mixing", "granlab.mixing.patterns", "granlab.mixing.column_transport", "granlab.mixing.cell_transport", "granlab.mixing.measures", "granlab.mixing.run", "granlab.mixing.tracers", "granlab.dataset", "granlab.store",
     "granlab.study", "granlab.runner", "granlab.results",
     "granlab.diagnostics", "granlab.surface", "granlab.reports.standard", "granlab.reports.mixing",
     "granlab.reports.plots", "granlab.render", "granlab.reports.webview", "granlab.export",
