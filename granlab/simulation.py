@@ -157,7 +157,7 @@ def run_scene(scene: Scene | Mapping, progress=None) -> xr.Dataset:
 
     fill = run.initial_fill.copy()
     species = species_run(scene, run)  # None without [species]
-    tracers = tracer_run(scene, run)  # None without [tracers]
+    tracers = tracer_run(scene, run, species)  # None without [tracers]; riding the species' layer with them
     record(0, 0.0, np.asarray(scene.schedule.up(0.0), dtype=float), fill, None, 0.0)
     if species is not None:
         species.keep(fill.ravel()[species.index])

@@ -267,6 +267,14 @@ def test_the_layer_moves_only_the_tracers_it_carries(drum_run):
         assert np.all(ds.fill.values[f][k, j, i] > 0), step
 
 
+def test_tracers_ride_the_species_layer_as_they_ride_their_own(drum_run):
+    """With ``[species]`` the tracers ride the species' field (one layer a step, not two); without, a field of one
+    species of their own.  Both have the same markers' geometry and strata volumes, so the paths are the same."""
+    alone = run_scene({k: dict(v) for k, v in DRUM.items() if k != "species"})
+    np.testing.assert_allclose(drum_run.tracer_position.values, alone.tracer_position.values, rtol=0, atol=1e-12)
+    assert np.array_equal(drum_run.tracer_in_layer.values, alone.tracer_in_layer.values)
+
+
 # -- the dataset --------------------------------------------------------------------------
 
 

@@ -53,9 +53,44 @@ class TracerMotion:
         return moved
 
 
-def tracer_motion(run) -> TracerMotion:
-    """The motion of ``run``'s tracers (a :class:`granlab.simulation` run: its solver and initial fill)."""
+class SharedMotion:
+    """The motion of tracers riding a run's own species field: no second layer a step.
+
+    The tracers' arrays are attached to ``field`` once (:meth:`attach`), so each of the
+    species' steps (``SpeciesField.advance``, which runs before the tracers' record in the
+    time loop) moves them in the same kernel call; :meth:`move` then only reports which
+    the step carried.
+    """
+
+    def __init__(self, field: SpeciesField):
+        self.field = field
+        self.index = field.index
+        self._arrays = None
+
+    def attach(self, cell: np.ndarray, offset: np.ndarray) -> None:
+        """Let the field's steps carry the tracers ``cell``, ``offset`` (in place)."""
+        draw = (np.arange(cell.shape[0]) * 0.6180339887498949 + 0.5) % 1.0
+        self._arrays = (cell, offset, draw, np.zeros(cell.shape[0], np.bool_))
+        self.field.tracers = self._arrays
+
+    def move(self, cell, offset, fill=None, draw=None, up=None) -> np.ndarray:
+        """Which tracers the step the field just took carried (they were moved then)."""
+        if self._arrays is None or self._arrays[0] is not cell or self._arrays[1] is not offset:
+            raise ValueError("SharedMotion.move: attach() these tracers' arrays first")
+        if self.field.solver.last_transport is None:  # the step moved nothing: the field did not run its layer
+            return np.zeros(cell.shape[0], np.bool_)
+        return self._arrays[3].copy()
+
+
+def tracer_motion(run, field: SpeciesField | None = None):
+    """The motion of ``run``'s tracers (a :class:`granlab.simulation` run: its solver and initial fill).
+
+    With the run's species ``field``, the tracers ride its layer (:class:`SharedMotion`:
+    the caller attaches them); without, a field of one species of its own carries them.
+    """
+    if field is not None:
+        return SharedMotion(field)
     return TracerMotion(run.solver, run.initial_fill)
 
 
-__all__ = ["TracerMotion", "tracer_motion"]
+__all__ = ["TracerMotion", "SharedMotion", "tracer_motion"]

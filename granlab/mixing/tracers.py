@@ -260,6 +260,8 @@ class TracerRun:
         except TracerError as e:
             raise SceneError(scene.source, e.key, str(e)) from None
         self.motion = tracer_motion(run) if motion is None else motion
+        if hasattr(self.motion, "attach"):  # riding the run's species field: its steps carry the tracers
+            self.motion.attach(self.cell, self.offset)
         m = scene.n_steps + 1
         count = len(self.cell)
         self.position = np.zeros((m, count, 3))
@@ -293,9 +295,19 @@ class TracerRun:
         return part
 
 
-def tracer_run(scene, run) -> TracerRun | None:
-    """The tracers of ``scene``'s run, None when the scene declares none."""
-    return TracerRun(scene, run) if getattr(scene, "tracers", None) is not None else None
+def tracer_run(scene, run, species=None) -> TracerRun | None:
+    """The tracers of ``scene``'s run, None when the scene declares none.
+
+    With the run's ``species`` (a :class:`granlab.mixing.run.SpeciesRun`, which the time
+    loop advances first), the tracers ride its field's layer instead of one of their own.
+    """
+    if getattr(scene, "tracers", None) is None:
+        return None
+    if species is not None and species.field.layer == "stratified":
+        from .motion import SharedMotion
+
+        return TracerRun(scene, run, SharedMotion(species.field))
+    return TracerRun(scene, run)
 
 
 __all__ = ["TracerSpec", "TracerError", "TracerRun", "tracer_motion", "tracer_run", "seed",
