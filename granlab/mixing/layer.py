@@ -22,7 +22,9 @@ order by the height at which material eroded would be the same on a steep path, 
 surface near the horizontal leaves its heights to the cells' sub-cell offsets).
 
 **Resolution.**  Pieces from one node within ``STRATUM`` cells of height of each other are
-one stratum, and a layer of more than ``MAX_STRATA`` strata merges neighbouring strata
+one stratum, neighbouring strata (in entry order) of one composition are one (nothing is
+lost: the order among them does not matter to the species; where tracers ride the layer
+they are kept apart), and a layer of more than ``MAX_STRATA`` strata merges neighbouring strata
 (in entry order) until it has no more: the layer's own resolution.  Material leaves a
 cell from its highest markers and is laid down as new markers at the height of the band
 it fills (:mod:`granlab.mixing.markers`).
@@ -57,6 +59,8 @@ from .markers import add_marker, marker_heights, remove_marker, settle_cell
 
 #: pieces of one node within this many cells of height of each other are one stratum
 STRATUM = 0.05
+#: neighbouring strata whose concentrations differ by less than this are one
+SAME_COMPOSITION = 1e-9
 #: the most strata a node's layer keeps (neighbours in entry order merge beyond it)
 MAX_STRATA = 96
 #: a branch taking less than this share of a node's outflow gets one piece of the layer's mixture, not its strata
@@ -127,8 +131,14 @@ def _erode_cell(parcel, offset, used, j, amount, everything, up, base, heights, 
 
 
 @numba.njit(cache=True)
-def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v):
-    """Merge the pieces ``idx[:n]`` into strata sorted by entry (first in first); returns the number of strata."""
+def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v, S_first, merge_same):
+    """Merge the pieces ``idx[:n]`` into strata sorted by entry (first in first); returns the number of strata.
+
+    ``S_e`` is a stratum's entry as it passes on (its latest piece's), ``S_first`` its
+    earliest piece's (where a tracer's entry finds its stratum).  ``merge_same``: merge
+    neighbours of one composition (not where tracers ride the layer: they need the order
+    whatever the species).
+    """
     count = P_c.shape[1]
     es = np.empty(n)
     for p in range(n):
@@ -145,6 +155,7 @@ def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v):
             m += 1
             first = P_e[k]
             S_e[m] = P_e[k]
+            S_first[m] = P_e[k]
             S_v[m] = 0.0
             for i in range(count):
                 S_c[m, i] = 0.0
@@ -152,10 +163,33 @@ def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v):
         for i in range(count):
             S_c[m, i] += P_c[k, i]
     m += 1
+    # neighbours in entry order of one composition are one stratum (nothing is lost: the order among them is moot)
+    w = 0
+    for q in range(1, m):
+        same = merge_same and S_v[w] > 0.0 and S_v[q] > 0.0
+        if same:
+            for i in range(count):
+                if abs(S_c[q, i] * S_v[w] - S_c[w, i] * S_v[q]) > SAME_COMPOSITION * S_v[w] * S_v[q]:
+                    same = False
+                    break
+        if same:
+            S_e[w] = S_e[q]  # the later entry: the merged stratum is laid down with the later one
+            S_v[w] += S_v[q]
+            for i in range(count):
+                S_c[w, i] += S_c[q, i]
+        else:
+            w += 1
+            S_e[w] = S_e[q]
+            S_first[w] = S_first[q]
+            S_v[w] = S_v[q]
+            for i in range(count):
+                S_c[w, i] = S_c[q, i]
+    m = w + 1 if m > 0 else 0
     while m > MAX_STRATA:  # too fine a layer: merge neighbours in entry order, pair by pair
         w = 0
         for q in range(0, m, 2):
             S_e[w] = S_e[q]
+            S_first[w] = S_first[q]
             S_v[w] = S_v[q]
             for i in range(count):
                 S_c[w, i] = S_c[q, i]
@@ -370,6 +404,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     S_h = np.empty(64)
     S_c = np.empty((64, count))
     S_v = np.empty(64)
+    S_first = np.empty(64)
     first_volume = np.empty(0)
     ch_q = np.empty(0, np.int64)
     ch_kk = np.empty(0, np.int64)
@@ -387,11 +422,22 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             idx[m_in] = k
             m_in += 1
             k = P_next[k]
+        if m_in == 0:  # nothing reached this node: it lays nothing down (a gain owed to the pools)
+            if lay[r] > 0.0:
+                for kk in range(ptr[s], ptr[s + 1]):
+                    if new[cell[kk]] > old[kk]:
+                        owed_cell[r] = kk
+                        break
+            if NT and tr_head[r] >= 0:
+                _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_h, 0, first_volume, ch_q,
+                             ch_kk, ch_take, ch_rise, 0, cell, up, nout, dst, wt)
+            continue
         if m_in > S_h.shape[0]:
             S_h = np.empty(2 * m_in)
             S_c = np.empty((2 * m_in, count))
             S_v = np.empty(2 * m_in)
-        m = _strata(idx, m_in, P_h, P_c, stratum, S_h, S_c, S_v)
+            S_first = np.empty(2 * m_in)
+        m = _strata(idx, m_in, P_h, P_c, stratum, S_h, S_c, S_v, S_first, NT == 0)
         if spread > 0.0 and m > 1:
             _diffuse(m, S_c, S_v, spread)
         nchunk = 0
@@ -438,8 +484,8 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             if need > 0.0 and owed_cell[r] < 0:
                 owed_cell[r] = kk
         if NT and tr_head[r] >= 0:
-            _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_h, m, first_volume, ch_q, ch_kk,
-                         ch_take, ch_rise, nchunk, cell, up, nout, dst, wt)
+            _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_first, m, first_volume, ch_q,
+                         ch_kk, ch_take, ch_rise, nchunk, cell, up, nout, dst, wt)
         # what is left flows on, every stratum split in proportion to the flows
         rest = 0.0
         for q in range(t + 1):
