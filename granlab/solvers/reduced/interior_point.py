@@ -334,6 +334,9 @@ FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 #: the start of a solve: each cone's slack START gamma beyond the steeper of gamma and its warm slope, each dual
 #: (START + |flux|, -flux) from the warm flux
 START = 0.03
+#: a warm start (the cones a solve with the same constraints ended on) whose first affine step is shorter than this is
+#: recentred: its slacks and duals moved ``START`` along their cones' axes (see ``interior_point``)
+RECENTRE_BELOW = 0.2
 #: the fraction of the way to the cones' boundaries an iteration may go
 TO_BOUNDARY = 0.99
 #: the width of the rounding of F's kinks, relative to the square root of the mean complementarity
@@ -899,12 +902,14 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
             z[j, 1] = -fx
             z[j, 2] = -fy
             mu += s[j, 0] * z[j, 0] + s[j, 1] * z[j, 1] + s[j, 2] * z[j, 2]
+        warm = False
         if cones.shape[0] == m:
             inside = True
             for j in range(m):
                 inside = inside and cones[j, 0] ** 2 > cones[j, 1] ** 2 + cones[j, 2] ** 2 and cones[j, 0] > 0.0
                 inside = inside and cones[j, 3] ** 2 > cones[j, 4] ** 2 + cones[j, 5] ** 2 and cones[j, 3] > 0.0
             if inside:
+                warm = True
                 mu = 0.0
                 for j in range(m):
                     for r in range(3):
@@ -944,6 +949,20 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
             # predictor: the affine step; corrector: centred by sigma = (mu_aff / mu)^3, with the second-order term
             step = _direction(False, 0.0, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, L, P, first, inv, rhs, dh,
                               ds_aff, dz_aff, u, wv)
+            if warm and it == 0 and step < RECENTRE_BELOW:
+                # the warm cones are too near their boundaries for this problem (the final solve's columns differ
+                # from the loose solve's): each slack and dual moved START along its cone's axis, as far inside as
+                # a fresh start, and the iteration linearised again there
+                mu = 0.0
+                for j in range(m):
+                    s[j, 0] += START * gamma
+                    z[j, 0] += START
+                    for r in range(3):
+                        mu += s[j, r] * z[j, r]
+                mu /= m
+                warm = False
+                it += 1
+                continue
             mu_aff = 0.0
             for j in range(m):
                 for r in range(3):
