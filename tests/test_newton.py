@@ -458,3 +458,24 @@ def test_a_step_that_stalls_with_concentrated_slivers_is_solved_again_without(mo
     assert sections and sections[0::2] == [0.2] * (len(sections) // 2) and sections[1::2] == [0.0] * (len(sections) // 2)
     assert all(r.converged for r in steps)
     assert abs(fill.sum() - settled_fill(v, grid, 0.5)[0].sum()) < 1e-10 * fill.sum()
+
+
+def test_the_lattice_orders_counting_sort_is_the_stable_argsort():
+    # _stable_order replaces a numba-compiled np.argsort (kind="mergesort") of the combined key: the same permutation,
+    # ties in index order, so the Newton matrix's order (and its factor) is the same as before
+    from granlab.solvers.reduced.interior_point import _stable_order
+
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        n, ncomp, span = int(rng.integers(1, 400)), int(rng.integers(1, 6)), int(rng.integers(1, 30))
+        comp, major, minor = rng.integers(0, ncomp, n), rng.integers(0, span, n), rng.integers(0, span, n)
+        expected = np.argsort((comp * span + major) * span + minor, kind="mergesort")
+        assert np.array_equal(_stable_order(comp, major, minor, ncomp, span), expected)
+
+
+def test_the_compile_notice_is_said_at_most_once(capsys):
+    from granlab.solvers.reduced import solver as N
+
+    N.say_if_compiling()
+    assert N.say_if_compiling() is False
+    assert capsys.readouterr().err.count("compiling") <= 1

@@ -44,9 +44,9 @@ measured against it are in ``docs/numerics-details.md`` (section "Design history
 friction gap ``gamma |y| - y . g`` (``tol_mass * tol_slope``).  The flux ``y`` of a
 quadrant moves ``|y|`` cell volumes one cell sideways, so its work of friction is
 ``gamma |y|``; the gap is the work it does beyond the potential energy it releases,
-zero where material runs down a slope of gamma.  The test runs on every iterate (it costs
-O(S) against the iteration's Cholesky), and a solve that runs out of iterations hands on the
-best iterate it met.
+zero where material runs down a slope of gamma.  The test runs on every iterate, in the
+passes that linearise the problem there (``_linearise``), and a solve that runs out of
+iterations hands on the best iterate it met.
 
 **Safeguards for thin layers and narrow containers** (each from a solve that stalled
 without it): a segment no constraint reaches is settled on its own before the iteration
@@ -383,6 +383,33 @@ def _constraints(nbr):
 
 
 @numba.njit(cache=True)
+def _counting_pass(order, key, size):
+    """``order`` stably sorted by ``key[order]`` (integers in [0, size)): one counting-sort pass."""
+    count = np.zeros(size + 1, np.int64)
+    for i in range(order.shape[0]):
+        count[key[order[i]] + 1] += 1
+    for k in range(size):
+        count[k + 1] += count[k]
+    out = np.empty_like(order)
+    for i in range(order.shape[0]):
+        k = key[order[i]]
+        out[count[k]] = order[i]
+        count[k] += 1
+    return out
+
+
+@numba.njit(cache=True)
+def _stable_order(comp, major, minor, ncomp, span):
+    """The indices sorted by (comp, major, minor), ties in index order: the stable argsort of
+    ``(comp * span + major) * span + minor``, by three counting-sort passes (a numba-compiled ``np.argsort`` costs more
+    than a second of compile time)."""
+    order = np.arange(comp.shape[0])
+    order = _counting_pass(order, minor, span)
+    order = _counting_pass(order, major, span)
+    return _counting_pass(order, comp, ncomp)
+
+
+@numba.njit(cache=True)
 def _lattice_order(nbr, js, ja, jb):
     """Positions of the segments in rows of the lattice, along whichever axis gives the narrower band.
 
@@ -423,8 +450,7 @@ def _lattice_order(nbr, js, ja, jb):
     best_width = S
     pos = np.empty(S, np.int64)
     for major in range(2):
-        key = (comp * span + (y if major == 0 else x)) * span + (x if major == 0 else y)
-        order = np.argsort(key, kind="mergesort")
+        order = _stable_order(comp, y if major == 0 else x, x if major == 0 else y, nc, span)
         for i in range(S):
             pos[order[i]] = i
         width = 0
@@ -435,7 +461,8 @@ def _lattice_order(nbr, js, ja, jb):
             width = max(width, abs(ps // TILE - pa // TILE), abs(ps // TILE - pb // TILE), abs(pa // TILE - pb // TILE))
         if width < best_width:
             best_width = width
-            best[:] = pos
+            for i in range(S):
+                best[i] = pos[i]
     return best, best_width
 
 
@@ -516,49 +543,34 @@ def _entries(pos, js, ja, jb, P, ncols, n):
 
 
 @numba.njit(cache=True, fastmath=FAST)
-def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, curv, rd, rp, vr, sc, lam, Lf, ent,
-               diag, bridge_above):
-    """Everything a Newton step needs at (h, s, z), in one pass over the segments and one over the cones.
+def _linearise(h, s, z, js, ja, jb, jq, pos, ptr, lo, width, vol, fill, gamma, eps, curv, rd, rp, vr, sc, lam, Lf,
+               ent, diag, bridge_above, y, kty):
+    """Everything a Newton step needs at (h, s, z), and the stopping test there, in one pass over the cones and one
+    over the segments.
 
     The residuals ``rd = F'(h) - sum G^T z_1`` (F's kinks rounded over ``eps``; ``F''`` in
     curv) and ``rp = s - (gamma, G h)``; each cone's Nesterov-Todd scaling ``sc = (w, eta)``
     (``W = eta [[w0, w1^T], [w1, I + w1 w1^T / (1 + w0)]]``, w0^2 - |w1|^2 = 1) and
     ``lam = W z``; the Newton matrix ``F'' + sum G^T [W^-2]_11 G`` into ``L``, where
     ``[W^-2]_11 = (I + 2 w1 w1^T) / eta^2``, at the flat places ``ent`` and ``diag``
-    (``_entries``); ``vr = W^-1 rp``, which both of the iteration's directions use.  Returns
-    the mean of s . z (the stopping test is ``measure``'s, on every iterate).
+    (``_entries``); ``vr = W^-1 rp``, which both of the iteration's directions use.
+
+    The stopping test rides along: the flux of every constraint into ``y`` (``-z_1``
+    where its cone is active, else zero, as ``_flux``; ``y``'s quadrants without a
+    constraint must hold zeros) and ``measure``'s mass balance, slope excess and friction
+    gap of (h, y), ``kty`` (S) its scratch: the same quantities, measured in these two
+    passes rather than in three more.  Returns (the mean of s . z, mass balance, slope
+    excess, friction gap), the last three infinite if any height or flux is not finite.
     """
-    Lf[:] = 0.0
+    for i in range(Lf.shape[0]):
+        Lf[i] = 0.0
     S = h.shape[0]
     for i in range(S):
-        g = 0.0
-        d = 0.0
-        span_lo = math.inf
-        span_hi = -math.inf
-        below = -math.inf  # the nearest kink below h (a cell's top) and above it (a cell's bottom)
-        above = math.inf
-        for k in range(ptr[i], ptr[i + 1]):
-            v, dv = _smooth_clip((h[i] - lo[k]) / width[k], eps)
-            g += vol[k] * v - fill[k]
-            d += vol[k] / width[k] * dv
-            span_lo = min(span_lo, lo[k])
-            span_hi = max(span_hi, lo[k] + width[k])
-            if below < lo[k] + width[k] <= h[i]:
-                below = lo[k] + width[k]
-            if h[i] <= lo[k] < above:
-                above = lo[k]
-        curv[i] = d
-        rd[i] = g
-        if d < GAP_CURVATURE and abs(g) > bridge_above and span_lo < h[i] < span_hi:
-            # h sits in a gap between its window's cells (their unit intervals need not meet), where F_s is flat:
-            # the Newton matrix takes the curvature whose step alone would carry h across the gap to the kink its
-            # residual points to (just past it, into the rounding), so that h leaves the gap there instead of
-            # jumping across it or crawling (rd, the residual, is F_s' itself)
-            reach = (h[i] - below if g > 0.0 else above - h[i]) + eps
-            d = max(d, abs(g) / reach)
-        Lf[diag[pos[i]]] += d + REGULARISATION
-    for i in range(S, diag.shape[0]):
-        Lf[diag[i]] += 1.0  # the padding of the last tile
+        rd[i] = 0.0
+        kty[i] = 0.0
+    finite = True
+    top = 0.0
+    gap = 0.0
     mu = 0.0
     for j in range(js.shape[0]):
         t = js[j]
@@ -572,6 +584,23 @@ def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, 
         z0 = z[j, 0]
         z1 = z[j, 1]
         z2 = z[j, 2]
+        # the stopping test's flux (-z_1 where the cone is active) and its share of the measures
+        active = z0 > s0 - math.sqrt(s1 * s1 + s2 * s2)
+        y0 = -z1 if active else 0.0
+        y1 = -z2 if active else 0.0
+        y[t, jq[j], 0] = y0
+        y[t, jq[j], 1] = y1
+        finite = finite and math.isfinite(y0) and math.isfinite(y1)
+        cx = y0 if a >= 0 else 0.0
+        cy = y1 if b >= 0 else 0.0
+        kty[t] += cx + cy
+        if a >= 0:
+            kty[a] -= cx
+        if b >= 0:
+            kty[b] -= cy
+        top = max(top, math.sqrt(ux * ux + uy * uy) - gamma)
+        gap = max(gap, gamma * math.sqrt(cx * cx + cy * cy) - (cx * ux + cy * uy))
+        # the residuals, the scaling and the cone's share of the Newton matrix
         rp[j, 0] = s0 - gamma
         rp[j, 1] = s1 - ux
         rp[j, 2] = s2 - uy
@@ -614,7 +643,45 @@ def _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, 
             Lf[ent[j, 4]] -= mxy + myy
         if a >= 0 and b >= 0:
             Lf[ent[j, 5]] += mxy
-    return mu / max(js.shape[0], 1)
+    stat = 0.0
+    for i in range(S):
+        finite = finite and math.isfinite(h[i])
+        g = 0.0
+        d = 0.0
+        balance = 0.0  # the stopping test's V_s(h) - m_s, the kinks not rounded
+        span_lo = math.inf
+        span_hi = -math.inf
+        below = -math.inf  # the nearest kink below h (a cell's top) and above it (a cell's bottom)
+        above = math.inf
+        for k in range(ptr[i], ptr[i + 1]):
+            x = (h[i] - lo[k]) / width[k]
+            v, dv = _smooth_clip(x, eps)
+            g += vol[k] * v - fill[k]
+            d += vol[k] / width[k] * dv
+            balance += vol[k] * (0.0 if x <= 0.0 else (1.0 if x >= 1.0 else x)) - fill[k]
+            span_lo = min(span_lo, lo[k])
+            span_hi = max(span_hi, lo[k] + width[k])
+            if below < lo[k] + width[k] <= h[i]:
+                below = lo[k] + width[k]
+            if h[i] <= lo[k] < above:
+                above = lo[k]
+        curv[i] = d
+        rd[i] += g
+        stat = max(stat, abs(balance + kty[i]))
+        if d < GAP_CURVATURE and abs(g) > bridge_above and span_lo < h[i] < span_hi:
+            # h sits in a gap between its window's cells (their unit intervals need not meet), where F_s is flat:
+            # the Newton matrix takes the curvature whose step alone would carry h across the gap to the kink its
+            # residual points to (just past it, into the rounding), so that h leaves the gap there instead of
+            # jumping across it or crawling (g, the residual without the flux, is F_s' itself)
+            reach = (h[i] - below if g > 0.0 else above - h[i]) + eps
+            d = max(d, abs(g) / reach)
+        Lf[diag[pos[i]]] += d + REGULARISATION
+    for i in range(S, diag.shape[0]):
+        Lf[diag[i]] += 1.0  # the padding of the last tile
+    mu /= max(js.shape[0], 1)
+    if not finite:
+        return mu, math.inf, math.inf, math.inf
+    return mu, stat, max(top, 0.0), gap
 
 
 @numba.njit(cache=True, fastmath=FAST)
@@ -676,47 +743,50 @@ def _winv_times(sc, j, v0, v1, v2):
 
 
 @numba.njit(cache=True, fastmath=FAST)
-def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, L, P, first, inv, rhs, dh, ds, dz,
-               u, wv):
-    """A Newton step for ``lam o (W dz + W^-1 ds) = -rc``, ``ds = -rp - A dh`` (A h = (0, -G h)).
+def _corrector_rc(lam, wv, sigma_mu, u):
+    """The corrector's ``u = lam \\ rc``, ``rc = lam o lam + (W^-1 ds_aff) o (W dz_aff) - sigma mu e``.
 
-    Returns the longest step that keeps s and z in their cones.
-
-    The predictor's ``rc`` is ``lam o lam`` (so ``u = lam \\ rc = lam``); the corrector's
-    ``lam o lam + (W^-1 ds_aff) o (W dz_aff) - sigma mu e``.  Then
-    ``(F'' + A^T W^-2 A) dh = -rd - A^T W^-1 (W^-1 rp - u)`` and
-    ``dz = W^-1 (W^-1 (A dh + rp) - u)``.  The predictor keeps ``v = W^-1 (A dh + rp)`` in
-    ``wv``, from which the corrector has ``W^-1 ds_aff = -v`` and ``W dz_aff = v - lam``
-    (instead of two scalings a cone).
+    From the predictor's ``v = W^-1 (A dh_aff + rp)`` in ``wv``: ``W^-1 ds_aff = -v`` and
+    ``W dz_aff = v - lam`` (instead of two scalings a cone).  (The predictor's ``rc`` is
+    ``lam o lam``, so its ``u`` is ``lam`` itself.)
     """
-    rhs[:] = 0.0
-    for i in range(rd.shape[0]):
-        rhs[pos[i]] = -rd[i]
-    for j in range(js.shape[0]):
+    for j in range(lam.shape[0]):
         l0 = lam[j, 0]
         l1 = lam[j, 1]
         l2 = lam[j, 2]
-        if corrector:
-            # W^-1 ds_aff = -v and W dz_aff = v - lam, v = W^-1 (rp + A dh_aff) of the predictor
-            a0 = -wv[j, 0]
-            a1 = -wv[j, 1]
-            a2 = -wv[j, 2]
-            b0 = wv[j, 0] - l0
-            b1 = wv[j, 1] - l1
-            b2 = wv[j, 2] - l2
-            r0 = l0 * l0 + l1 * l1 + l2 * l2 + a0 * b0 + a1 * b1 + a2 * b2 - sigma_mu
-            r1 = 2.0 * l0 * l1 + a0 * b1 + b0 * a1
-            r2 = 2.0 * l0 * l2 + a0 * b2 + b0 * a2
-            # (guarded: lam on its cone's boundary, to round-off, must not stop the run)
-            u0 = (l0 * r0 - l1 * r1 - l2 * r2) / max(l0 * l0 - l1 * l1 - l2 * l2, 1e-300)
-            il0 = 1.0 / max(l0, 1e-300)
-            u[j, 0] = u0
-            u[j, 1] = (r1 - u0 * l1) * il0
-            u[j, 2] = (r2 - u0 * l2) * il0
-        else:
-            u[j, 0] = l0
-            u[j, 1] = l1
-            u[j, 2] = l2
+        a0 = -wv[j, 0]
+        a1 = -wv[j, 1]
+        a2 = -wv[j, 2]
+        b0 = wv[j, 0] - l0
+        b1 = wv[j, 1] - l1
+        b2 = wv[j, 2] - l2
+        r0 = l0 * l0 + l1 * l1 + l2 * l2 + a0 * b0 + a1 * b1 + a2 * b2 - sigma_mu
+        r1 = 2.0 * l0 * l1 + a0 * b1 + b0 * a1
+        r2 = 2.0 * l0 * l2 + a0 * b2 + b0 * a2
+        # (guarded: lam on its cone's boundary, to round-off, must not stop the run)
+        u0 = (l0 * r0 - l1 * r1 - l2 * r2) / max(l0 * l0 - l1 * l1 - l2 * l2, 1e-300)
+        il0 = 1.0 / max(l0, 1e-300)
+        u[j, 0] = u0
+        u[j, 1] = (r1 - u0 * l1) * il0
+        u[j, 2] = (r2 - u0 * l2) * il0
+
+
+@numba.njit(cache=True, fastmath=FAST)
+def _direction(pos, js, ja, jb, sc, rd, rp, vr, s, z, L, P, first, inv, rhs, dh, ds, dz, u, wv):
+    """A Newton step for ``lam o (W dz + W^-1 ds) = -rc``, ``ds = -rp - A dh`` (A h = (0, -G h)), ``u = lam \\ rc``.
+
+    Returns the longest step that keeps s and z in their cones.
+
+    ``(F'' + A^T W^-2 A) dh = -rd - A^T W^-1 (W^-1 rp - u)`` and
+    ``dz = W^-1 (W^-1 (A dh + rp) - u)``; ``v = W^-1 (A dh + rp)`` is left in ``wv``, from
+    which the corrector's ``u`` is made (``_corrector_rc``).  One function for both
+    directions (``u`` is ``lam`` for the predictor), so it is compiled once.
+    """
+    for i in range(rhs.shape[0]):
+        rhs[i] = 0.0
+    for i in range(rd.shape[0]):
+        rhs[pos[i]] = -rd[i]
+    for j in range(js.shape[0]):
         _, t1, t2 = _winv_times(sc, j, vr[j, 0] - u[j, 0], vr[j, 1] - u[j, 1], vr[j, 2] - u[j, 2])
         a = ja[j]
         b = jb[j]
@@ -738,10 +808,9 @@ def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, 
         e1 = -(dh[t] - dh[a]) if a >= 0 else 0.0
         e2 = -(dh[t] - dh[b]) if b >= 0 else 0.0
         v0, v1, v2 = _winv_times(sc, j, rp[j, 0], e1 + rp[j, 1], e2 + rp[j, 2])
-        if not corrector:
-            wv[j, 0] = v0
-            wv[j, 1] = v1
-            wv[j, 2] = v2
+        wv[j, 0] = v0
+        wv[j, 1] = v1
+        wv[j, 2] = v2
         dz[j, 0], dz[j, 1], dz[j, 2] = _winv_times(sc, j, v0 - u[j, 0], v1 - u[j, 1], v2 - u[j, 2])
         ds[j, 0] = -rp[j, 0]
         ds[j, 1] = -rp[j, 1] - e1
@@ -752,9 +821,35 @@ def _direction(corrector, sigma_mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, 
 
 
 @numba.njit(cache=True)
+def _assign(dst, src):
+    """``dst[:] = src`` for 1-D arrays, as a loop: a slice assignment compiles its shape checks and error paths, which
+    cost more compile time than the copy costs run time."""
+    for i in range(dst.shape[0]):
+        dst[i] = src[i]
+
+
+@numba.njit(cache=True)
+def _assign3(dst, src):
+    """``dst[:] = src`` for 3-D arrays of the same shape, as a loop (see ``_assign``)."""
+    for i in range(dst.shape[0]):
+        for k in range(dst.shape[1]):
+            for r in range(dst.shape[2]):
+                dst[i, k, r] = src[i, k, r]
+
+
+@numba.njit(cache=True)
+def _zero3(dst):
+    """``dst[:] = 0`` for a 3-D array, as a loop (see ``_assign``)."""
+    for i in range(dst.shape[0]):
+        for k in range(dst.shape[1]):
+            for r in range(dst.shape[2]):
+                dst[i, k, r] = 0.0
+
+
+@numba.njit(cache=True)
 def _flux(js, jq, s, z, y):
     """The flux down every quadrant: ``-z_1`` where its cone is active (``z_0`` above the slope's slack), else zero."""
-    y[:] = 0.0
+    _zero3(y)
     for j in range(js.shape[0]):
         if z[j, 0] > s[j, 0] - math.sqrt(s[j, 1] ** 2 + s[j, 2] ** 2):
             y[js[j], jq[j], 0] = -z[j, 1]
@@ -822,8 +917,13 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
     Returns the cones' slacks and duals at the end, (m, 6), or an empty array where no
     iteration ran.  ``cones``, such an array from a solve with the same ``nbr`` and these
     ``h``, is the start of the cones instead of one made from ``h`` and ``y`` (empty: none):
-    the final solve of a step then goes on from where its loose solve ended, centred, rather
-    than restarting the complementarity from scratch.
+    the final solve of a step then goes on from where its loose solve ended rather than
+    restarting the complementarity from scratch.  Where those cones are too near their
+    boundaries for this problem (the final solve's columns are built with the loose solve's
+    slope, which moves material between segments), the first affine step is short; below
+    ``RECENTRE_BELOW`` every slack and dual is moved ``START`` along its cone's axis, as far
+    inside as a fresh start, and the iteration begins again there (counted as one).  Without
+    it such solves took tens of short steps, some the whole budget.
 
     ``order`` (S + 1 integers) is the segments' order in the Newton matrix and its band
     (``_lattice_order``: positions, then the band's width in tiles), which depends on
@@ -854,13 +954,14 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
     converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
     if not converged and m == 0:
         # no segment has a neighbour: each has settled on its own (above), and no flux moves
-        y[:] = 0.0
+        _zero3(y)
         stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
         converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
     if not converged and m > 0:
         if order[S] < 0:
             pos, P = _lattice_order(nbr, js, ja, jb)
-            order[:S] = pos
+            for i in range(S):
+                order[i] = pos[i]
             order[S] = P
         pos = order[:S]
         P = order[S]
@@ -873,6 +974,7 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         rhs = np.zeros(NB * TILE)
         curv = np.empty(S)
         rd = np.empty(S)
+        kty = np.empty(S)
         dh = np.empty(S)
         s = np.empty((m, 3))
         z = np.empty((m, 3))
@@ -921,21 +1023,20 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         since = 0
         h_best = h.copy()
         y_best = y.copy()
+        _zero3(y)  # the quadrants without a constraint carry no flux; _linearise writes the others
         while True:
             eps = min(max(SMOOTHING * math.sqrt(mu), 2.0 * tol_mass), 0.25)
-            mu = _linearise(h, s, z, js, ja, jb, pos, ptr, lo, width, vol, fill, gamma, eps, curv,
-                                  rd, rp, vr, sc, lam, Lf, ent, diag, tol_mass)
-            # the stopping test on every iterate (O(S), against the iteration's factorisation): an iterate can pass
-            # it before the complementarity mu is down to tol_gap, and a solve that then wanders off again hands on
-            # the best it met
-            _flux(js, jq, s, z, y)
-            stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
+            # with the stopping test on every iterate (O(S), folded into the linearisation's passes): an iterate
+            # can pass it before the complementarity mu is down to tol_gap, and a solve that then wanders off again
+            # hands on the best it met
+            mu, stat, top, gap = _linearise(h, s, z, js, ja, jb, jq, pos, ptr, lo, width, vol, fill, gamma, eps,
+                                            curv, rd, rp, vr, sc, lam, Lf, ent, diag, tol_mass, y, kty)
             converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
             score = max(stat / tol_mass, top / tol_slope, gap / tol_gap)
             if score < best:
                 best = score
-                h_best[:] = h
-                y_best[:] = y
+                _assign(h_best, h)
+                _assign3(y_best, y)
                 since = 0
             else:
                 since += 1
@@ -947,8 +1048,10 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                 stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
                 break
             # predictor: the affine step; corrector: centred by sigma = (mu_aff / mu)^3, with the second-order term
-            step = _direction(False, 0.0, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, L, P, first, inv, rhs, dh,
-                              ds_aff, dz_aff, u, wv)
+            for j in range(m):
+                for r in range(3):
+                    u[j, r] = lam[j, r]
+            step = _direction(pos, js, ja, jb, sc, rd, rp, vr, s, z, L, P, first, inv, rhs, dh, ds_aff, dz_aff, u, wv)
             if warm and it == 0 and step < RECENTRE_BELOW:
                 # the warm cones are too near their boundaries for this problem (the final solve's columns differ
                 # from the loose solve's): each slack and dual moved START along its cone's axis, as far inside as
@@ -971,8 +1074,9 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
             # the complementarity need not go far below the friction gap's tolerance: at mu ~ 1e-15 the cones'
             # weights outgrow double precision and the factor fails
             sigma = max(sigma, 1e-3 * tol_gap / mu)
-            step = TO_BOUNDARY * _direction(True, sigma * mu, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, L, P, first,
-                                            inv, rhs, dh, ds, dz, u, wv)
+            _corrector_rc(lam, wv, sigma * mu, u)
+            step = TO_BOUNDARY * _direction(pos, js, ja, jb, sc, rd, rp, vr, s, z, L, P, first, inv, rhs, dh, ds, dz, u,
+                                            wv)
             reach = 0.0
             for i in range(S):
                 reach = max(reach, abs(dh[i]))
@@ -988,11 +1092,13 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                     z[j, r] += step * dz[j, r]
             it += 1
         kept = np.empty((m, 6))
-        kept[:, :3] = s
-        kept[:, 3:] = z
+        for j in range(m):
+            for r in range(3):
+                kept[j, r] = s[j, r]
+                kept[j, 3 + r] = z[j, r]
         if not converged and best < max(stat / tol_mass, top / tol_slope, gap / tol_gap):
-            h[:] = h_best
-            y[:] = y_best
+            _assign(h, h_best)
+            _assign3(y, y_best)
             kept = np.empty((0, 6))  # the cones of the last iterate, not of this one
             stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
     else:
@@ -1000,8 +1106,8 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
     if not (np.isfinite(h).all() and np.isfinite(y).all() and np.isfinite(kept).all()):
         # never hand on what round-off broke: the warm start, reported as not converged with its own residuals (the
         # broken iterate's are infinite)
-        h[:] = h_start
-        y[:] = y_start
+        _assign(h, h_start)
+        _assign3(y, y_start)
         kept = np.empty((0, 6))
         stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
         converged = False
