@@ -479,3 +479,33 @@ def test_the_compile_notice_is_said_at_most_once(capsys):
     N.say_if_compiling()
     assert N.say_if_compiling() is False
     assert capsys.readouterr().err.count("compiling") <= 1
+
+
+def test_a_final_solve_whose_warm_cones_sit_near_their_boundaries_is_recentred():
+    # a final solve of the pyramid about its diagonal (n = 32, 1200 steps a revolution, step 442, in the hard phase
+    # at 0.30-0.40 revolutions): its warm cones are the loose solve's, whose end is ~2e-5 from the cones' boundaries,
+    # and its columns were rebuilt with the loose solve's slope, which moved material (mass balance hundreds of times
+    # the tolerance at the start); main (a545e50) took 46 short steps from there. Recentred (RECENTRE_BELOW), it
+    # converges in 12 here; the bound of 25 leaves room for a build whose round-off differs (fastmath), far below 46
+    from pathlib import Path
+
+    from granlab.solvers.reduced.interior_point import interior_point
+
+    d = dict(np.load(Path(__file__).parent / "data" / "far_warm_solve.npz"))
+    tol_mass, tol_slope = float(d["tol_mass"]), float(d["tol_slope"])
+    order = np.full(d["h"].size + 1, -1, np.int64)
+    h, flux, out = d["h"].copy(), d["flux"].copy(), np.zeros(5)
+    interior_point(h, flux, d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"], float(d["gamma"]), tol_mass,
+                   tol_slope, int(d["max_iterations"]), out, d["cones"], order.copy())
+    assert out[3] and out[0] <= 25 < int(d["main_iterations"]), out
+    cold_h, cold_flux, cold_out = d["h"].copy(), d["flux"].copy(), np.zeros(5)
+    interior_point(cold_h, cold_flux, d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"], float(d["gamma"]),
+                   tol_mass, tol_slope, int(d["max_iterations"]), cold_out, np.empty((0, 6)), order.copy())
+    assert cold_out[3]
+    # the same optimum within the tolerances: each segment's material within 2 tol_mass of the cold solve's
+    seg = np.repeat(np.arange(h.size), np.diff(d["ptr"]))
+
+    def held(heights):
+        return np.add.reduceat(d["vol"] * np.clip((heights[seg] - d["lo"]) / d["width"], 0.0, 1.0), d["ptr"][:-1])
+
+    assert np.abs(held(h) - held(cold_h)).max() < 2 * tol_mass

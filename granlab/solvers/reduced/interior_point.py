@@ -335,8 +335,12 @@ FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 #: (START + |flux|, -flux) from the warm flux
 START = 0.03
 #: a warm start (the cones a solve with the same constraints ended on) whose first affine step is shorter than this is
-#: recentred: its slacks and duals moved ``START`` along their cones' axes (see ``interior_point``)
+#: recentred: its slacks and duals moved ``RECENTRE * START`` along their cones' axes (see ``interior_point``)
 RECENTRE_BELOW = 0.2
+#: how far such a warm start is moved, in units of ``START``: a tenth of a fresh start's margin, enough to lengthen the
+#: steps, little enough to keep what the warm cones know (moved as far as a fresh start, some solves stalled as a
+#: fresh start does)
+RECENTRE = 0.1
 #: the fraction of the way to the cones' boundaries an iteration may go
 TO_BOUNDARY = 0.99
 #: the width of the rounding of F's kinks, relative to the square root of the mean complementarity
@@ -921,9 +925,9 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
     restarting the complementarity from scratch.  Where those cones are too near their
     boundaries for this problem (the final solve's columns are built with the loose solve's
     slope, which moves material between segments), the first affine step is short; below
-    ``RECENTRE_BELOW`` every slack and dual is moved ``START`` along its cone's axis, as far
-    inside as a fresh start, and the iteration begins again there (counted as one).  Without
-    it such solves took tens of short steps, some the whole budget.
+    ``RECENTRE_BELOW`` every slack and dual is moved ``RECENTRE * START`` along its cone's
+    axis and the iteration begins again there (counted as one).  Without it such solves
+    took tens of short steps, some the whole budget.
 
     ``order`` (S + 1 integers) is the segments' order in the Newton matrix and its band
     (``_lattice_order``: positions, then the band's width in tiles), which depends on
@@ -1054,12 +1058,12 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
             step = _direction(pos, js, ja, jb, sc, rd, rp, vr, s, z, L, P, first, inv, rhs, dh, ds_aff, dz_aff, u, wv)
             if warm and it == 0 and step < RECENTRE_BELOW:
                 # the warm cones are too near their boundaries for this problem (the final solve's columns differ
-                # from the loose solve's): each slack and dual moved START along its cone's axis, as far inside as
-                # a fresh start, and the iteration linearised again there
+                # from the loose solve's): each slack and dual moved RECENTRE * START along its cone's axis, and the
+                # iteration linearised again there
                 mu = 0.0
                 for j in range(m):
-                    s[j, 0] += START * gamma
-                    z[j, 0] += START
+                    s[j, 0] += RECENTRE * START * gamma
+                    z[j, 0] += RECENTRE * START
                     for r in range(3):
                         mu += s[j, r] * z[j, r]
                 mu /= m
