@@ -11,12 +11,12 @@ half-filled pyramid about its base diagonal, gamma = 0.7) until material has flo
 mean iterations, and the mean milliseconds of the steps of the rigid first part (left out
 of the mean; its first step, which also compiles, left out of this one).
 
-With ``--start S --end E`` (revolutions): the fill at ``S`` revolutions is made once (by
-this checkout, stored in ``--states``) and each code turns it on from there to ``E`` with
-a fresh solver, in a subprocess of its own (``--baseline TREE`` adds TREE's code, run with
-``PYTHONPATH=TREE``; the two alternate scene by scene).  The first ``WARM`` steps (the
-fresh solver's carried surface and warm start settling) are left out; the rest are
-reported by phase of the turn (``--phases``): ms per step, the loose and final solves'
+With ``--start S --end E`` (revolutions): the fill and the solver at ``S`` revolutions are
+made once (by this checkout, pickled in ``--states``) and each code turns them on from
+there to ``E``, in a subprocess of its own (``--baseline TREE`` adds TREE's code, run with
+``PYTHONPATH=TREE``; the two alternate scene by scene).  The first ``WARM`` steps are left
+out (the other code's first steps compile what is not cached); the rest are reported by
+phase of the turn (``--phases``): ms per step, the loose and final solves'
 iterations (mean, largest, how many reached 40), ms per iteration and the unconverged
 steps, and at the end how far the two codes' final fills lie apart (cell volumes).  The
 pyramid's final solves are hard at 0.30-0.40 revolutions at 1200 steps a revolution (a
@@ -30,6 +30,7 @@ import argparse
 import json
 import math
 import os
+import pickle
 import subprocess
 import sys
 import time
@@ -39,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 SCENES = {"cylinder": ("cylinder", (0, 1, 0)), "pyramid_diag": ("pyramid", (1, 1, 0))}
-#: steps after ``--start`` left out of the timing: the fresh solver's surface slopes and warm start settle
+#: steps after ``--start`` left out of the timing (the first compiles what is not cached)
 WARM = 5
 
 
@@ -63,28 +64,39 @@ def time_scene(name, n, solver, steps_per_revolution, flowing):
     return ms.mean(), ms.max(), its.mean(), run.converged.count(False), run.grid.shape, still.mean()
 
 
-def make_state(name, n, steps_per_revolution, start, path):
-    """The fill after ``start`` revolutions from rest, by this checkout's newton, saved to ``path`` (.npy)."""
-    from granlab import verification as V
+def make_state(name, n, solver, steps_per_revolution, start, path):
+    """The fill and the solver after ``start`` revolutions from rest, by this checkout, pickled to ``path``.
 
-    kind, axis = SCENES[name]
-    run = V.march(_container(kind), n, 0.7, 0.5, V.rotating(axis, steps_per_revolution, start), "newton")
-    np.save(path, run.fills[-1])
-
-
-def worker(name, n, solver, steps_per_revolution, start, end, state, fill_out):
-    """Turn the stored fill from ``start`` to ``end`` revolutions with a fresh solver: per step (revolutions, seconds,
-    loose iterations, final iterations, seconds in the solves, converged, moved), as JSON on stdout."""
-    from granlab import verification as V
-    from granlab.geometry import Grid, open_fraction
+    The solver is kept because what it carries from step to step (the surface's slope, the
+    warm start) shapes the steps after: a fresh solver started from the same fill at 0.28
+    revolutions misses the pyramid's hard phase.
+    """
+    from granlab.geometry import Grid, open_fraction, settled_fill
     from granlab.solvers import solver_class
-    from granlab.solvers.reduced import solver as N
+    from granlab import verification as V
 
     kind, axis = SCENES[name]
     container = _container(kind)
     grid = Grid.around(container, n)
-    s = solver_class(solver)(grid, open_fraction(container, grid), 0.7, container=container)
-    fill = np.load(state)
+    v = open_fraction(container, grid)
+    fill = settled_fill(v, grid, 0.5)[0]
+    s = solver_class(solver)(grid, v, 0.7, container=container)
+    for _, R in V.rotating(axis, steps_per_revolution, start):
+        fill = s.step(fill, R.T @ np.array([0.0, 0.0, 1.0])).fill
+    with open(path, "wb") as f:
+        pickle.dump((fill, s), f)
+
+
+def worker(name, n, solver, steps_per_revolution, start, end, state, fill_out):
+    """Turn the stored fill and solver from ``start`` to ``end`` revolutions: per step (revolutions, seconds, loose
+    iterations, final iterations, seconds in the solves, converged, moved), as JSON on stdout.  The solver pickled by
+    one checkout is read by the other's classes (the same attributes)."""
+    from granlab import verification as V
+    from granlab.solvers.reduced import solver as N
+
+    kind, axis = SCENES[name]
+    with open(state, "rb") as f:
+        fill, s = pickle.load(f)
     loose_tol = N.LOOSE * s.options.tol_mass if hasattr(s, "options") else math.inf
     solves = []
     inner = N.solve_heights
@@ -151,9 +163,9 @@ def side_by_side(args):
     phases = [args.start] + [p for p in args.phases if args.start < p < args.end] + [args.end]
     for n in args.n:
         for name in args.scenes:
-            state = states / f"{name}_n{n}_{args.steps_per_revolution}_{args.start:g}.npy"
+            state = states / f"{name}_n{n}_{args.steps_per_revolution}_{args.start:g}.pkl"
             if not state.exists():
-                make_state(name, n, args.steps_per_revolution, args.start, state)
+                make_state(name, n, args.solver, args.steps_per_revolution, args.start, state)
             results, fills = {}, {}
             order = list(trees) if (n + len(name)) % 2 == 0 else list(reversed(list(trees)))  # alternate who goes first
             for label in order:
