@@ -190,24 +190,34 @@ _SAID_COMPILING = []
 
 
 def say_if_compiling() -> bool:
-    """Say once a process, on stderr, that the first step compiles the interior-point kernels, where numba's cache holds
-    none for their current source (tens of seconds at most; the cache then makes later runs start in a second or two).
+    """Say once a process, on stderr where it is a terminal, that the first step compiles the interior-point kernels,
+    where numba's cache holds none for their current source (tens of seconds; the cache then makes later runs start in
+    a second or two).
 
     Reads numba's cache index of ``interior_point.interior_point``, the largest kernel (a private numba interface:
-    where it is not there, nothing is said).  Returns whether it said so.
+    where it is not there, nothing is said).  Only on a terminal, like the progress bars: a captured or redirected
+    stderr (a test, a study's log) gets nothing it did not ask for.  Returns whether it said so.
     """
-    if _SAID_COMPILING:
+    isatty = getattr(sys.stderr, "isatty", None)
+    if _SAID_COMPILING or not (isatty and isatty()):
         return False
     _SAID_COMPILING.append(True)
-    try:
-        cached = bool(Hs.interior_point._cache._cache_file._load_index())
-    except Exception:  # pragma: no cover - another numba's internals, or no cache directory
-        return False
-    if cached or Hs.interior_point.signatures:
+    if _kernels_ready():
         return False
     print("granlab: compiling the newton solver's kernels (once: numba caches them for later runs)", file=sys.stderr,
           flush=True)
     return True
+
+
+def _kernels_ready() -> bool:
+    """Whether ``interior_point`` is compiled in this process or in numba's cache for its current source (True where
+    that cannot be read)."""
+    if Hs.interior_point.signatures:
+        return True
+    try:
+        return bool(Hs.interior_point._cache._cache_file._load_index())
+    except Exception:  # pragma: no cover - another numba's internals, or no cache directory
+        return True
 
 
 class NewtonSolver:
