@@ -458,3 +458,67 @@ def test_a_step_that_stalls_with_concentrated_slivers_is_solved_again_without(mo
     assert sections and sections[0::2] == [0.2] * (len(sections) // 2) and sections[1::2] == [0.0] * (len(sections) // 2)
     assert all(r.converged for r in steps)
     assert abs(fill.sum() - settled_fill(v, grid, 0.5)[0].sum()) < 1e-10 * fill.sum()
+
+
+def test_the_lattice_orders_counting_sort_is_the_stable_argsort():
+    # _stable_order replaces a numba-compiled np.argsort (kind="mergesort") of the combined key: the same permutation,
+    # ties in index order, so the Newton matrix's order (and its factor) is the same as before
+    from granlab.solvers.reduced.interior_point import _stable_order
+
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        n, ncomp, span = int(rng.integers(1, 400)), int(rng.integers(1, 6)), int(rng.integers(1, 30))
+        comp, major, minor = rng.integers(0, ncomp, n), rng.integers(0, span, n), rng.integers(0, span, n)
+        expected = np.argsort((comp * span + major) * span + minor, kind="mergesort")
+        assert np.array_equal(_stable_order(comp, major, minor, ncomp, span), expected)
+
+
+def test_the_compile_notice_is_said_once_and_only_on_a_terminal(monkeypatch):
+    import io
+
+    from granlab.solvers.reduced import solver as N
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    assert N._kernels_ready() in (True, False)
+    monkeypatch.setattr(N, "_kernels_ready", lambda: False)  # as if nothing were compiled or cached
+    monkeypatch.setattr(N, "_SAID_COMPILING", [])
+    monkeypatch.setattr(N.sys, "stderr", io.StringIO())  # captured, no terminal: nothing is said
+    assert N.say_if_compiling() is False and N.sys.stderr.getvalue() == ""
+    terminal = Terminal()
+    monkeypatch.setattr(N.sys, "stderr", terminal)
+    assert N.say_if_compiling() is True
+    assert N.say_if_compiling() is False
+    assert terminal.getvalue().count("compiling") == 1
+
+
+def test_a_final_solve_whose_warm_cones_sit_near_their_boundaries_is_recentred():
+    # a final solve of the pyramid about its diagonal (n = 32, 1200 steps a revolution, step 442, in the hard phase
+    # at 0.30-0.40 revolutions): its warm cones are the loose solve's, whose end is ~2e-5 from the cones' boundaries,
+    # and its columns were rebuilt with the loose solve's slope, which moved material (mass balance hundreds of times
+    # the tolerance at the start); main (a545e50) took 46 short steps from there. Recentred (RECENTRE_BELOW), it
+    # converges in 12 here; the bound of 25 leaves room for a build whose round-off differs (fastmath), far below 46
+    from pathlib import Path
+
+    from granlab.solvers.reduced.interior_point import interior_point
+
+    d = dict(np.load(Path(__file__).parent / "data" / "far_warm_solve.npz"))
+    tol_mass, tol_slope = float(d["tol_mass"]), float(d["tol_slope"])
+    order = np.full(d["h"].size + 1, -1, np.int64)
+    h, flux, out = d["h"].copy(), d["flux"].copy(), np.zeros(5)
+    interior_point(h, flux, d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"], float(d["gamma"]), tol_mass,
+                   tol_slope, int(d["max_iterations"]), out, d["cones"], order.copy())
+    assert out[3] and out[0] <= 25 < int(d["main_iterations"]), out
+    cold_h, cold_flux, cold_out = d["h"].copy(), d["flux"].copy(), np.zeros(5)
+    interior_point(cold_h, cold_flux, d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"], float(d["gamma"]),
+                   tol_mass, tol_slope, int(d["max_iterations"]), cold_out, np.empty((0, 6)), order.copy())
+    assert cold_out[3]
+    # the same optimum within the tolerances: each segment's material within 2 tol_mass of the cold solve's
+    seg = np.repeat(np.arange(h.size), np.diff(d["ptr"]))
+
+    def held(heights):
+        return np.add.reduceat(d["vol"] * np.clip((heights[seg] - d["lo"]) / d["width"], 0.0, 1.0), d["ptr"][:-1])
+
+    assert np.abs(held(h) - held(cold_h)).max() < 2 * tol_mass
