@@ -44,7 +44,7 @@ import os
 import platform
 import subprocess
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -91,6 +91,10 @@ class StepRecords:
             solver_converged=np.ones(m, dtype=bool),
             wall_seconds=np.zeros(m),
         )
+
+    def until(self, k: int) -> "StepRecords":
+        """The records of steps ``0..k`` (a run that stopped at step ``k``)."""
+        return StepRecords(**{f.name: getattr(self, f.name)[:k + 1] for f in fields(self)})
 
 
 #: per-step variable -> (units, long_name)
@@ -233,7 +237,7 @@ def build_dataset(scene, grid, open_frac, records: StepRecords, snapshot_steps, 
         "container": scene.container.kind,
         "solver": scene.solver_kind,
         "gamma": scene.gamma,
-        "n_steps": scene.n_steps,
+        "n_steps": len(records.time) - 1,
         "steps_per_revolution": scene.steps_per_revolution,
         "grid_h": grid.h,
         "grid_origin": np.asarray(grid.origin, dtype=float),

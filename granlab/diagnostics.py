@@ -14,6 +14,18 @@ For one run :func:`diagnose` measures
   period (otherwise "not periodic within this run").  The state at ``t* - T`` is then
   repeated one period later, so the run is periodic from ``t* - T`` on: "periodic after
   ``k`` revolutions" with ``k = ceil((t* - T) / 2 pi)``.
+- **when the run became steady**: a run whose free surface stands still in the lab frame
+  (a drum turned about its own axis) is told by the same ``t*``, with no whole period
+  below the tolerance needed: it is **steady** from ``t* - T`` when, besides ``d(t*) <
+  d_tol``, every snapshot from ``t* - T`` to the end has the lab-frame surface of the last
+  one, to within the same mean displacement (:func:`lab_surface_distance` below
+  ``TOLERANCE_CELLS`` cells, :func:`steady_from`).  A step depends only on the fill and the
+  orientation, so the state at ``t*``, equal to the one a period earlier, repeats every
+  period from there on; the surface standing still over that whole first period is what
+  the stretch of a whole period below the tolerance checks otherwise.  "steady after ``k``
+  revolutions", ``k`` as above; a steady run is periodic too.  The whole-period rule alone
+  needs two periods after the onset, and a drum turned for two revolutions is not
+  periodic by it although ``d`` ~ 1e-11 from 1.25 revolutions on.
 
   **The tolerance** is stated as a mean displacement of the free surface:
   ``d_tol = delta h A / V`` with ``A`` the free-surface area, ``h`` the cell side and
@@ -332,6 +344,7 @@ class Periodicity:
     periodic_from: float | None  # rad: the state repeats from here on
     periodic_after_revolutions: int | None
     verdict: str
+    steady: bool = False  # from periodic_from on the lab-frame surface stands still
 
 
 @dataclass
@@ -416,16 +429,74 @@ def periodicity(ds: xr.Dataset, tolerance_cells: float = TOLERANCE_CELLS) -> Per
         return Periodicity(period, source, lag, times, d, tol, tolerance_cells, None, None, verdict)
     above = np.nonzero(d >= tol)[0]
     first_below = 0 if len(above) == 0 else int(above[-1]) + 1
-    if first_below < len(d) and times[-1] - times[first_below] >= period - 0.5 * dt:
+    if first_below < len(d):
         t_star = float(times[first_below])
         t_from = t_star - period
         k = max(0, math.ceil(t_from / TWO_PI - 1e-9))
-        verdict = (f"periodic after {k} revolution{'s' if k != 1 else ''} (d < {tol:.2g} from t = "
-                   f"{t_star / TWO_PI:.3g} rev on)")
-        return Periodicity(period, source, lag, times, d, tol, tolerance_cells, t_from, k, verdict)
+        revolutions = f"{k} revolution{'s' if k != 1 else ''}"
+        if steady_from(ds, t_from, tolerance_cells):
+            verdict = (f"steady after {revolutions} (d < {tol:.2g} from t = {t_star / TWO_PI:.3g} rev on, the "
+                       f"lab-frame surface unchanged from t = {t_from / TWO_PI:.3g} rev)")
+            return Periodicity(period, source, lag, times, d, tol, tolerance_cells, t_from, k, verdict, True)
+        if times[-1] - t_star >= period - 0.5 * dt:
+            verdict = f"periodic after {revolutions} (d < {tol:.2g} from t = {t_star / TWO_PI:.3g} rev on)"
+            return Periodicity(period, source, lag, times, d, tol, tolerance_cells, t_from, k, verdict)
     verdict = (f"not periodic within this run (d = {d[-1]:.2g} at the end, tolerance {tol:.2g}; d must stay below "
                f"it for a whole period)")
     return Periodicity(period, source, lag, times, d, tol, tolerance_cells, None, None, verdict)
+
+
+def lab_surface_distance(reference: np.ndarray, other: np.ndarray) -> float:
+    """Mean distance (m) between two lab-frame free surfaces, each given by its points, over the first one.
+
+    Each surface is taken as its best-fit quadric over the best-fit plane of ``reference``
+    (the fit of :func:`fit_quadric`, in one frame for both): the distance is the mean, over
+    the points of ``reference``, of how far apart the two quadrics are along that plane's
+    normal.  Fitted surfaces rather than the points themselves, which sample a surface
+    standing still in the lab at other places as the grid turns under it.  Infinite when
+    either surface has too few points for a quadric.
+    """
+    ref = np.asarray(reference, dtype=float)
+    oth = np.asarray(other, dtype=float)
+    if len(ref) < 6 or len(oth) < 6:
+        return math.inf
+    plane = fit_plane(ref)
+    if not np.isfinite(plane.inclination_deg):
+        return math.inf
+    n = plane.normal
+    e1 = np.cross(n, [0.0, 1.0, 0.0]) if abs(n[1]) < 0.9 else np.cross(n, [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    centre = ref.mean(axis=0)
+
+    def quadric(pts):
+        rel = pts - centre
+        u, v = rel @ e1, rel @ e2
+        design = np.stack([np.ones_like(u), u, v, 0.5 * u * u, u * v, 0.5 * v * v], axis=1)
+        coef, _, rank, _ = np.linalg.lstsq(design, rel @ n, rcond=None)
+        return design, coef, rank
+
+    design, a, rank_a = quadric(ref)
+    _, b, rank_b = quadric(oth)
+    if rank_a < 6 or rank_b < 6:
+        return math.inf
+    return float(np.mean(np.abs(design @ (a - b))))
+
+
+def steady_from(ds: xr.Dataset, t_from: float, tolerance_cells: float = TOLERANCE_CELLS) -> bool:
+    """Whether every snapshot from ``t_from`` (rad) to the end has the lab-frame free surface of the last one.
+
+    To within a mean distance (:func:`lab_surface_distance`) of ``tolerance_cells`` cells;
+    the snapshots are compared from the end backwards, so a surface that moves is told at
+    its first snapshot back.  False when fewer than two snapshots are that late.
+    """
+    frame_time = np.asarray(ds.frame_time.values)
+    late = np.nonzero(frame_time >= t_from - 1e-9 * max(1.0, abs(t_from)))[0]
+    if len(late) < 2:
+        return False
+    limit = tolerance_cells * float(ds.attrs["grid_h"])
+    last = snapshot_surface(ds, int(late[-1]))
+    return all(lab_surface_distance(last, snapshot_surface(ds, int(i))) < limit for i in late[-2::-1])
 
 
 def phase_series(ds: xr.Dataset, length: float | None, wall_margin: float = WALL_MARGIN) -> PhaseSeries:
@@ -512,6 +583,7 @@ def diagnose(ds: xr.Dataset, tolerance_cells: float = TOLERANCE_CELLS, wall_marg
         "periodic": per.periodic_after_revolutions is not None,
         "periodic_after_revolutions": per.periodic_after_revolutions,
         "periodic_from": per.periodic_from,
+        "steady": per.steady,
         "verdict": per.verdict,
         "revolutions": float(ds.time.values[-1]) / TWO_PI,
         "steps": int(len(ds.time) - 1),
@@ -587,6 +659,6 @@ def sweep_table(rows: list[dict], sweep_keys: list[str], columns=SWEEP_COLUMNS) 
 __all__ = [
     "TOLERANCE_CELLS", "WALL_MARGIN", "QuadricFit", "Periodicity", "PhaseSeries", "RunDiagnostics",
     "diagnose", "periodicity", "downhill_narrowing", "phase_series", "fit_quadric", "schedule_period", "detect_period",
-    "free_surface_area", "distance_tolerance", "snapshot_surface", "to_lab", "grid_of", "rotation_origin",
+    "free_surface_area", "distance_tolerance", "snapshot_surface", "lab_surface_distance", "steady_from", "to_lab", "grid_of", "rotation_origin",
     "frame_orientations", "scene_config", "curvature_word", "paper_rule", "sweep_table", "dotted", "SWEEP_COLUMNS",
 ]

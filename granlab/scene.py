@@ -5,7 +5,8 @@ A scene has six sections; every key has a default except ``container.kind``::
     [container]   kind = "pyramid", then the shape's parameters (base, height, ...)
     [material]    gamma = 0.7 (tan of the angle of repose), fill = 0.5 (of the container volume)
     [rotation]    kind = "fixed_axis", axis = [0, 1, 0], origin = [0, 0, 0],
-                  revolutions = 1, steps_per_revolution = 1200
+                  revolutions = 1, steps_per_revolution = 1200, until = "revolutions"
+                  (or "periodic": stop once periodic or steady, revolutions the most)
     [grid]        n = 60 (cells along the container's longest side)
     [solver]      kind = DEFAULT_SOLVER, then the solver's options (tolerances, ...)
     [output]      every = about a twelfth of steps_per_revolution (keep a fill snapshot every
@@ -48,7 +49,24 @@ from .schedules import ScheduleError
 DEFAULT_SOLVER = "auto"
 
 #: keys of [rotation] that every schedule has, besides its own parameters
-ROTATION_COMMON = {"kind": "fixed_axis", "revolutions": 1, "steps_per_revolution": 1200}
+ROTATION_COMMON = {"kind": "fixed_axis", "revolutions": 1, "steps_per_revolution": 1200, "until": "revolutions"}
+
+#: ``rotation.until``: turn all the revolutions, or stop at the end of the first whole period at which the run is
+#: periodic or steady by the diagnostics' own test (``granlab.diagnostics.periodicity``), ``revolutions`` the most
+UNTIL = ("revolutions", "periodic")
+
+#: the keys of [rotation] that every schedule has, declared as a schedule's own are (the scene reference lists them)
+ROTATION_PARAMETERS = (
+    Parameter("revolutions", float, ROTATION_COMMON["revolutions"],
+              "revolutions to turn (with until = 'periodic' the most); times steps_per_revolution a whole number",
+              low=0.0, low_open=True),
+    Parameter("steps_per_revolution", int, ROTATION_COMMON["steps_per_revolution"],
+              "time steps a revolution (the paper: 1200, dt = pi/600)", low=1),
+    Parameter("until", str, ROTATION_COMMON["until"],
+              "'revolutions': turn them all; 'periodic': stop at the end of the first whole period at which the run "
+              "is periodic or steady by the report's test (a schedule with a period of whole steps, no [species])",
+              choices=UNTIL),
+)
 
 SECTIONS = ("container", "material", "rotation", "grid", "solver", "output", "species")
 
@@ -114,6 +132,8 @@ class Scene:
     swept: dict = field(default_factory=dict)
     #: the checked [species] section (granlab.mixing.patterns.SpeciesSpec), None when the scene has none
     species: Any = None
+    #: ``rotation.until``: "revolutions" (turn them all) or "periodic" (stop once periodic or steady)
+    until: str = "revolutions"
 
     @property
     def n_steps(self) -> int:
@@ -363,6 +383,9 @@ class _Checker:
         species = None
         if "species" in raw:  # only a scene that declares species has the key: others hash as before
             species, config["species"] = self.species(self.table(raw, "species"))
+        if species is not None and rotation.get("until") == "periodic":
+            raise self.error("rotation.until", "'periodic' is for scenes without [species]: a mixing run is "
+                                               "measured over the revolutions it is given")
         options = {k: v for k, v in solver.items() if k != "kind"}
         return Scene(
             source=self.source,
@@ -380,6 +403,7 @@ class _Checker:
             output_every=output["every"],
             overridden=tuple(self.overridden),
             species=species,
+            until=rotation.get("until", ROTATION_COMMON["until"]),
         )
 
     def parameters(self, section: str, kind: str, params, table: dict) -> dict:
@@ -434,12 +458,11 @@ class _Checker:
         kind = self.kind("rotation.kind", table.pop("kind", ROTATION_COMMON["kind"]), reg.names("schedule"))
         spec = reg.schedule(kind)
         self.unknown("rotation", table, [k for k in ROTATION_COMMON] + [p.name for p in spec.parameters])
-        revolutions = self.number(
-            "rotation.revolutions", table.get("revolutions", ROTATION_COMMON["revolutions"]), lo=0.0, lo_open=True
-        )
-        spr = self.integer(
-            "rotation.steps_per_revolution", table.get("steps_per_revolution", ROTATION_COMMON["steps_per_revolution"]), 1
-        )
+        declared = {p.name: p for p in ROTATION_PARAMETERS}
+        revolutions = self.checked("rotation.revolutions", declared["revolutions"],
+                                   table.get("revolutions", ROTATION_COMMON["revolutions"]))
+        spr = self.checked("rotation.steps_per_revolution", declared["steps_per_revolution"],
+                           table.get("steps_per_revolution", ROTATION_COMMON["steps_per_revolution"]))
         steps = revolutions * spr
         if abs(steps - round(steps)) > 1e-9 * max(1.0, steps) or round(steps) < 1:
             whole = max(1, round(steps))
@@ -451,7 +474,23 @@ class _Checker:
         values = self.parameters("rotation", kind, spec.parameters, table)
         schedule = self.built("rotation", kind, spec.factory, spec.parameters, values, (ScheduleError, ValueError))
         config = {"kind": kind, **values, "revolutions": revolutions, "steps_per_revolution": spr}
+        until = self.until(table.get("until", ROTATION_COMMON["until"]), schedule, spr)
+        if until != ROTATION_COMMON["until"]:  # only a scene that stops early has the key: others hash as before
+            config["until"] = until
         return schedule, config
+
+    def until(self, value, schedule, steps_per_revolution: int) -> str:
+        """``rotation.until``; "periodic" needs a schedule whose period is a whole number of steps."""
+        until = self.checked("rotation.until", ROTATION_PARAMETERS[2], value)
+        if until == "periodic":
+            period = getattr(schedule, "period", None)
+            if period is None:
+                raise self.error("rotation.until", "'periodic' needs a schedule with a period; this one never repeats")
+            lag = period / (2.0 * math.pi) * steps_per_revolution
+            if abs(lag - round(lag)) > 1e-6 * max(1.0, lag):
+                raise self.error("rotation.until", f"'periodic' needs a period of a whole number of steps; the "
+                                                   f"schedule's is {lag:.6g} steps")
+        return until
 
     def grid(self, table: dict) -> dict:
         self.unknown("grid", table, DEFAULTS["grid"])

@@ -14,6 +14,14 @@ and lets the solver relax the fill.  Per step the loop records the material volu
 potential energy, the solver's dissipation and effort and the wall time; it keeps the fill
 every ``output.every`` steps and always at the first and the last step.
 
+With ``rotation.until = "periodic"`` the loop also keeps the fill at the end of every
+period and stops at the first such end at which the run so far is periodic or steady by the
+diagnostics' own test (:func:`granlab.diagnostics.periodicity`), ``rotation.revolutions``
+being the most it turns: the run's last period is then a whole period of its periodic regime,
+at the same phases as in a run that turns all the revolutions, so the diagnostics of the
+last period (:func:`granlab.diagnostics.diagnose`) are those of the full run.  The dataset's
+``until`` attribute says why it stopped.
+
 Warnings a solver issues during a step (alg2 warns when it stops short of its
 tolerances) are counted per step, not shown one by one: the dataset records the count and
 the first message, and ``run_scene`` issues one summary warning at the end.
@@ -109,6 +117,26 @@ def plugin_provenance(scene: Scene) -> dict[str, str]:
     return out
 
 
+def _period_steps(scene: Scene) -> int:
+    """The schedule's period in steps when the run stops once periodic (``rotation.until``), else 0."""
+    if scene.until != "periodic":
+        return 0
+    return int(round(scene.schedule.period / scene.dt))  # a whole number: the scene checker made sure
+
+
+def _periodic_so_far(scene: Scene, run: Run, records: StepRecords, k: int, snapshot_steps, snapshots) -> str:
+    """The verdict of :func:`granlab.diagnostics.periodicity` on the run up to step ``k`` if periodic or steady,
+    else ``""``."""
+    from . import diagnostics
+
+    kept = [s for s in snapshot_steps if s <= k]
+    partial = build_dataset(scene, run.grid, run.open_frac, records.until(k), kept, np.stack(snapshots[:len(kept)]))
+    verdict = diagnostics.periodicity(partial)
+    if verdict.periodic_after_revolutions is None:
+        return ""
+    return f"stopped after {k / scene.steps_per_revolution:g} revolutions: {verdict.verdict}"
+
+
 def _now() -> str:
     """The time now, UTC, ISO 8601 to the millisecond."""
     return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="milliseconds")
@@ -132,7 +160,11 @@ def run_scene(scene: Scene | Mapping, progress=None) -> xr.Dataset:
     x, y, z = grid.centres()
     records = StepRecords.empty(n_steps)
     snapshot_steps = sorted(set(range(0, n_steps + 1, scene.output_every)) | {n_steps})
+    period_steps = _period_steps(scene)
+    if period_steps:
+        snapshot_steps = sorted(set(snapshot_steps) | set(range(0, n_steps + 1, period_steps)))
     snapshot_set = set(snapshot_steps)
+    stop_reason = ""
     snapshots = []
     warning_count = 0
     first_warning = ""
@@ -185,6 +217,12 @@ def run_scene(scene: Scene | Mapping, progress=None) -> xr.Dataset:
                     if warning_count:
                         text += f", {warning_count} steps warned"
                     bar.set_postfix_str(text, refresh=False)
+            if period_steps and k % period_steps == 0 and k < n_steps:
+                stop_reason = _periodic_so_far(scene, run, records, k, snapshot_steps, snapshots)
+                if stop_reason:
+                    records = records.until(k)
+                    snapshot_steps = [s for s in snapshot_steps if s <= k]
+                    break
     finally:
         if bar is not None:
             bar.close()
@@ -207,13 +245,14 @@ def run_scene(scene: Scene | Mapping, progress=None) -> xr.Dataset:
             "loop_seconds": loop_seconds,
             "solver_warning_steps": warning_count,
             "solver_first_warning": first_warning,
+            "until": stop_reason or f"turned all {scene.revolutions:g} revolutions",
             **plugin_provenance(scene),
         },
         species=None if species is None else species.dataset_part(records, cell),
     )
     if warning_count:
         warnings.warn(
-            f"{scene.solver_kind}: {warning_count} of {n_steps} steps warned; first at {first_warning}",
+            f"{scene.solver_kind}: {warning_count} of {len(records.time) - 1} steps warned; first at {first_warning}",
             SolverWarningSummary,
             stacklevel=2,
         )

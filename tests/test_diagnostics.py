@@ -171,6 +171,66 @@ def test_periodic_only_if_below_for_a_whole_period():
     assert D.periodicity(ds).periodic_after_revolutions is None
 
 
+def _settling_run(spr=8, revolutions=3, settle_step=12):
+    """A surface that rises less and less until ``settle_step`` and then stands still (lab = container frame)."""
+    steps = list(range(0, spr * revolutions + 1))
+    fills = [fill_below(lambda x, y, b=0.2 * max(0.0, 1 - k / settle_step): 0.4 * x + b * (x > 0)) for k in steps]
+    return run_dataset(fills, steps, spr)
+
+
+def test_steady_within_less_than_a_period_below_the_tolerance():
+    """Still from step 12 on: d = 0 from step 20, 4 steps (half a period) before the end; steady after 2 revolutions.
+
+    The whole-period rule alone would call it not periodic (``test_periodic_only_if_below_for_a_whole_period``).
+    """
+    per = D.periodicity(_settling_run())
+    assert per.steady
+    assert per.periodic_from == pytest.approx(2 * math.pi * 1.5)
+    assert per.periodic_after_revolutions == 2
+    assert per.verdict.startswith("steady after 2 revolutions")
+
+
+def test_a_swinging_surface_is_not_steady():
+    """Periodic but moving in the lab (the tilt swings with the phase): periodic, not steady."""
+    per = D.periodicity(_transient_run())
+    assert per.periodic_after_revolutions == 2 and not per.steady
+    assert not D.steady_from(_transient_run(), 2 * math.pi * 1.5)
+
+
+def test_lab_surface_distance_is_the_mean_displacement():
+    """Two planes a known height apart: the distance is that height along their normal, whatever the sampling."""
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-0.4, 0.4, (300, 2))
+    slope = math.tan(math.radians(35))
+    a = np.column_stack([xy, slope * xy[:, 0]])
+    xy2 = rng.uniform(-0.4, 0.4, (250, 2))
+    b = np.column_stack([xy2, slope * xy2[:, 0] + 0.01])
+    assert D.lab_surface_distance(a, b) == pytest.approx(0.01 * math.cos(math.radians(35)), rel=1e-9)
+    assert D.lab_surface_distance(a, a[::-1]) < 1e-12
+    assert D.lab_surface_distance(a[:5], b) == math.inf
+
+
+def test_a_drum_is_reported_steady():
+    """A drum turned about its own axis for two revolutions: its surface stands still in the lab from the onset.
+
+    d one period apart is ~1e-11 from 1.25 revolutions on, less than a whole period before the end: the
+    whole-period rule says "not periodic within this run", the steady test "steady after 1 revolution".
+    """
+    from granlab.scene import scene_from_dict
+    from granlab.simulation import run_scene
+
+    ds = run_scene(scene_from_dict({
+        "container": {"kind": "cylinder", "radius": 0.5, "length": 0.5}, "material": {"fill": 0.4},
+        "rotation": {"axis": [0, 1, 0], "revolutions": 2, "steps_per_revolution": 24}, "grid": {"n": 16},
+        "output": {"every": 6}}))
+    per = D.periodicity(ds)
+    assert per.distance[-1] < 1e-3 * per.tolerance
+    assert ds.time.values[-1] - per.times[per.distance < per.tolerance][0] < per.period  # under a whole period
+    assert per.steady and per.periodic_after_revolutions == 1
+    assert per.verdict.startswith("steady after 1 revolution ")
+    assert D.diagnose(ds).scalars["steady"] is True
+
+
 def test_detected_period_when_the_schedule_is_unknown():
     """A schedule that cannot be rebuilt here: the period is found in the data (half a revolution)."""
     spr = 8

@@ -35,6 +35,10 @@ def test_scene_reference_lists_every_registered_parameter():
 
     for field in dataclasses.fields(NewtonOptions):
         assert f"| `{field.name}` |" in text, field.name
+    from granlab.scene import ROTATION_COMMON
+
+    for key in ROTATION_COMMON:  # the keys every schedule has, until among them
+        assert key == "kind" or f"| `{key}` |" in text, key
 
 
 README = DOCS.parent / "README.md"

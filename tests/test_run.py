@@ -387,3 +387,31 @@ def test_run_json_prints_the_summary_as_one_json_line(tmp_path, tiny_scene_file)
         assert summary["solver_iterations"] == int(ds.solver_iterations.sum())
         assert summary["unconverged_steps"] == int((~ds.solver_converged.values).sum())
         assert summary["wall_seconds"] == pytest.approx(ds.attrs["setup_seconds"] + ds.attrs["loop_seconds"])
+
+
+def test_until_periodic_stops_early_with_the_full_runs_diagnostics():
+    """``rotation.until = "periodic"``: the run stops at the end of the first whole period at which it is periodic.
+
+    The paper's pyramid about its diagonal at n = 12, 24 steps a revolution, 4 revolutions at most: periodic from
+    1.83 revolutions, a whole period below the tolerance by 3.  The last period of the short run is the full run's
+    one period earlier, so its surfaces match phase by phase to within the periodicity tolerance (a hundredth of a
+    cell), and its diagnostics with them.
+    """
+    from granlab import diagnostics as D
+
+    overrides = ["grid.n=12", "rotation.steps_per_revolution=24", "rotation.revolutions=4"]
+    full = run_scene(load_scene("pyramid_diag", overrides=overrides))
+    short = run_scene(load_scene("pyramid_diag", overrides=overrides + ['rotation.until="periodic"']))
+    assert full.attrs["until"] == "turned all 4 revolutions" and full.attrs["n_steps"] == 96
+    assert short.attrs["n_steps"] == 72 and len(short.time) == 73
+    assert short.attrs["until"].startswith("stopped after 3 revolutions: periodic after 1 revolution")
+    a, b = D.diagnose(full), D.diagnose(short)
+    assert b.scalars["verdict"] == a.scalars["verdict"]
+    assert b.scalars["revolutions"] == 3.0
+    assert np.allclose(a.phase.frame_phase, b.phase.frame_phase)
+    h = float(full.attrs["grid_h"])
+    for i, j in zip(a.phase.frame_index, b.phase.frame_index):
+        assert D.lab_surface_distance(D.snapshot_surface(full, int(i)), D.snapshot_surface(short, int(j))) \
+            < D.TOLERANCE_CELLS * h
+    assert b.scalars["inclination_mean_deg"] == pytest.approx(a.scalars["inclination_mean_deg"], abs=0.01)
+    np.testing.assert_array_equal(short.fill.values[-1], full.fill.values[list(full.frame.values).index(72)])

@@ -57,6 +57,14 @@ BAD_SCENES = [
      "rotation.steps_per_revolution", ["must be an integer >= 1"]),
     ("partial step", "[container]\nkind = 'box'\n[rotation]\nrevolutions = 0.33\nsteps_per_revolution = 10\n",
      "rotation.revolutions", ["whole number of steps", "0.33 * 10 = 3.3", "revolutions = 0.3"]),
+    ("until not a choice", "[container]\nkind = 'box'\n[rotation]\nuntil = 'steady'\n", "rotation.until",
+     ["must be one of 'revolutions', 'periodic'", "'steady'"]),
+    ("until periodic, no period", "[container]\nkind = 'box'\n[rotation]\nkind = 'wobbled_axis'\nratio = 0.7071067811865476\n"
+     "until = 'periodic'\n", "rotation.until", ["needs a schedule with a period"]),
+    ("until periodic, part steps", "[container]\nkind = 'box'\n[rotation]\nkind = 'sequence'\nsteps_per_revolution = 7\n"
+     "revolutions = 3\nuntil = 'periodic'\n", "rotation.until", ["whole number of steps", "10.5 steps"]),
+    ("until periodic, species", "[container]\nkind = 'box'\n[rotation]\nuntil = 'periodic'\n[species]\nkind = 'halves'\n",
+     "rotation.until", ["without [species]"]),
     ("unknown schedule kind", "[container]\nkind = 'box'\n[rotation]\nkind = 'wobble'\n", "rotation.kind",
      ["unknown kind 'wobble'", "known: fixed_axis"]),
     ("axis of two numbers", "[container]\nkind = 'box'\n[rotation]\naxis = [1, 0]\n", "rotation.axis",
@@ -261,6 +269,17 @@ def test_default_snapshot_spacing_divides_the_revolution(steps, every):
 
     assert default_snapshot_spacing(steps) == every
     assert steps % every == 0 and steps // every >= min(12, steps)
+
+
+def test_until_is_in_the_config_only_when_the_run_may_stop_early():
+    """``rotation.until = "revolutions"`` is the default and hashes as before; "periodic" is recorded."""
+    plain = load_scene("pyramid_diag")
+    explicit = load_scene("pyramid_diag", overrides=['rotation.until="revolutions"'])
+    periodic = load_scene("pyramid_diag", overrides=['rotation.until="periodic"'])
+    assert "until" not in plain.config["rotation"] and plain.until == "revolutions"
+    assert explicit.sha256 == plain.sha256
+    assert periodic.config["rotation"]["until"] == "periodic" and periodic.until == "periodic"
+    assert periodic.sha256 != plain.sha256
 
 
 def test_embedded_scenes_keep_12_snapshots_a_revolution_at_any_step():

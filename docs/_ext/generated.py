@@ -38,6 +38,12 @@ def scene_reference() -> str:
     titles = {"containers": "Containers (`[container]`)", "schedules": "Rotation schedules (`[rotation]`)",
               "solvers": "Solvers (`[solver]`)", "species_patterns": "Species patterns (`[species]`)",
               "reports": "Reports (`[study] report`)"}
+    from granlab.scene import ROTATION_PARAMETERS
+
+    out += ["## Keys of every `[rotation]`", "", "Besides its `kind` and its own parameters below, every schedule's "
+            "table takes these.", "", "| parameter | allowed | default | meaning |", "| --- | --- | --- | --- |"]
+    out += [f"| `{p.name}` | {_md(p.allowed())} | `{p.default_text()}` | {_md(p.doc)} |" for p in ROTATION_PARAMETERS]
+    out.append("")
     for section, rows in plugin_listing().items():
         out += [f"## {titles.get(section, section)}", ""]
         for row in rows:

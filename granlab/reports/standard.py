@@ -224,7 +224,9 @@ def _build(study, store, folder: Path, images: bool, images_note: str, progress,
         "images_note": images_note,
         "tolerance_rule": (f"d(t) = sum|fill(t) - fill(t - T)| h^3 / V below d_tol = {D.TOLERANCE_CELLS} h A / V "
                            "(the material of a free surface of area A displaced a hundredth of a cell) "
-                           "for at least a whole period to the end of the run"),
+                           "for at least a whole period to the end of the run; steady when d is below it to the "
+                           "end and the lab-frame surface stood still (to a hundredth of a cell) over the period "
+                           "before"),
         "curvature_convention": ("the paper's sign: curvature κ = −(1/2) div n, n the unit normal out of the "
                                  "material (up), which is Δh / (2 √(1 + γ²)) on a surface z = h(x, y) of slope γ; "
                                  "κ > 0 convex (a bowl: the lines of steepest descent converge), "
