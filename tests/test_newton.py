@@ -458,3 +458,78 @@ def test_a_step_that_stalls_with_concentrated_slivers_is_solved_again_without(mo
     assert sections and sections[0::2] == [0.2] * (len(sections) // 2) and sections[1::2] == [0.0] * (len(sections) // 2)
     assert all(r.converged for r in steps)
     assert abs(fill.sum() - settled_fill(v, grid, 0.5)[0].sum()) < 1e-10 * fill.sum()
+
+
+def _models_equal(a, b):
+    """Every array of two column models equal (NaN nowhere in them), and their neighbour lists."""
+    for name in ("seg_col", "seg_b", "seg_t", "valid_lo", "valid_hi", "unsettled", "ptr", "cell", "lo", "width", "vol",
+                 "fill", "xptr", "xidx", "yptr", "yidx", "col_seg_start", "col_seg_count"):
+        x, y = getattr(a, name), getattr(b, name)
+        if not (x.shape == y.shape and np.array_equal(x, y)):
+            return name
+    return None
+
+
+@pytest.mark.parametrize("kind", ["pyramid", "shelf"])
+def test_a_rebuild_with_some_tilts_changed_is_bit_for_bit_a_build_from_nothing(kind):
+    """``build_model`` picks again only the windows of the columns whose tilt changed, and the model is the same.
+
+    The second build of a step (the same lattice and fill, a new tilt in some columns) against a build with a fresh
+    scratch: every array equal bit for bit; so is a third build with a wider window (all windows picked again) and
+    a fourth with another wall section.  On the pyramid (one segment a column) and on a box with an internal shelf
+    (columns cut in two).
+    """
+    from granlab.containers import Pyramid
+    from granlab.solvers.reduced import columns as C
+
+    container = Pyramid(1.0, 1.0) if kind == "pyramid" else Box(1.0, 1.0, 1.0)
+    grid = Grid.around(container, 20)
+    v = open_fraction(container, grid).copy()
+    multi = kind == "shelf"
+    if multi:  # a shelf four cells thick across half the box, below the surface: its columns are cut in two
+        v[6:10, :, :10] = 0.0
+    fill_open = settled_fill(v, grid, 0.5)[0].ravel()[np.flatnonzero(v.ravel() > 0)].astype(float)
+    cells = C.OpenCells.of(grid, v)
+    up = np.array([0.3, -0.2, 0.93])
+    up /= np.linalg.norm(up)
+    e1, e2 = C.initial_basis(up)
+    side = 2 * cells.half_width + 1
+    rng = np.random.default_rng(1)
+    t1, t2 = rng.uniform(-0.8, 0.8, side * side), rng.uniform(-0.8, 0.8, side * side)
+    scratch = {}
+    C.build_model(cells, fill_open, up, e1, e2, t1, t2, 2.0, multi, scratch, 0.2)
+    changed = rng.random(side * side) < 0.6
+    u1, u2 = np.where(changed, t1 + 0.01, t1), t2.copy()
+    for args in ((u1, u2, 2.0, 0.2), (u1, u2, 4.0, 0.2), (u1, u2, 4.0, 0.0)):
+        again = C.build_model(cells, fill_open, up, e1, e2, *args[:3], multi, scratch, args[3])
+        fresh = C.build_model(cells, fill_open, up, e1, e2, *args[:3], multi, {}, args[3])
+        assert _models_equal(again, fresh) is None, (args[2:], _models_equal(again, fresh))
+    assert multi == bool((fresh.col_seg_count > 1).any())  # the shelf does cut columns
+
+
+def test_bin_cells_against_numpy():
+    """The cells' columns, heights and offsets in column order, against the same sums in numpy."""
+    from granlab.containers import Pyramid
+    from granlab.solvers.reduced import columns as C
+
+    container = Pyramid(1.0, 1.0)
+    grid = Grid.around(container, 16)
+    cells = C.OpenCells.of(grid, open_fraction(container, grid))
+    up = np.array([0.3, -0.2, 0.93])
+    up /= np.linalg.norm(up)
+    e1, e2 = C.initial_basis(up)
+    n = cells.volume.shape[0]
+    side = 2 * cells.half_width + 1
+    col, perm, ptr = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(side * side + 1, np.int64)
+    z, d1, d2, vol = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    C.bin_cells(cells.position, cells.volume, e1, e2, up, cells.half_width, col, ptr, perm, z, d1, d2, vol)
+    p = cells.position.T
+    a, b = np.floor(p @ e1 + 0.5), np.floor(p @ e2 + 0.5)
+    column = (a + cells.half_width) * side + (b + cells.half_width)
+    order = np.argsort(column, kind="stable")  # the counting sort keeps the cells' order within a column
+    np.testing.assert_array_equal(perm, order)
+    np.testing.assert_array_equal(ptr, np.searchsorted(column[order], np.arange(side * side + 1)))
+    np.testing.assert_allclose(z, (p @ up)[order], rtol=0, atol=1e-12)  # the same sums, maybe another rounding
+    np.testing.assert_allclose(d1, (p @ e1 - a)[order], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(d2, (p @ e2 - b)[order], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(vol, cells.volume[order])

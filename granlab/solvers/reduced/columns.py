@@ -148,10 +148,14 @@ class ColumnModel:
 
 
 @numba.njit(cache=True)
-def bin_cells(position, e1, e2, up, half_width, col, z, d1, d2, col_ptr, perm):
-    """Column, height and offset from the column's axis of every open cell; cells sorted by column.
+def bin_cells(position, volume, e1, e2, up, half_width, col, col_ptr, perm, z, d1, d2, vol):
+    """Column, height and offset from the column's axis of every open cell, written in column order.
 
-    ``col_ptr``/``perm`` list the cells of each lattice column (a counting sort).
+    ``col_ptr``/``perm`` list the cells of each lattice column (a counting sort): the
+    ``k``-th cell in column order is open cell ``perm[k]``, at height ``z[k]`` along ``up``,
+    offset ``(d1[k], d2[k])`` from its column's axis, of open volume ``vol[k]``.  The passes
+    over a column's cells then read memory in order (a build takes about two thirds of the
+    time it takes on scattered cells).  ``col`` is scratch (the column of each open cell).
     """
     n = position.shape[1]
     side = 2 * half_width + 1
@@ -160,13 +164,8 @@ def bin_cells(position, e1, e2, up, half_width, col, z, d1, d2, col_ptr, perm):
         col_ptr[c] = 0
     for i in range(n):
         x, y, w = position[0, i], position[1, i], position[2, i]
-        p1 = x * e1[0] + y * e1[1] + w * e1[2]
-        p2 = x * e2[0] + y * e2[1] + w * e2[2]
-        a = math.floor(p1 + 0.5)
-        b = math.floor(p2 + 0.5)
-        d1[i] = p1 - a
-        d2[i] = p2 - b
-        z[i] = x * up[0] + y * up[1] + w * up[2]
+        a = math.floor(x * e1[0] + y * e1[1] + w * e1[2] + 0.5)
+        b = math.floor(x * e2[0] + y * e2[1] + w * e2[2] + 0.5)
         c = (int(a) + half_width) * side + (int(b) + half_width)
         col[i] = c
         col_ptr[c + 1] += 1
@@ -175,21 +174,30 @@ def bin_cells(position, e1, e2, up, half_width, col, z, d1, d2, col_ptr, perm):
     at = col_ptr[:ncol].copy()
     for i in range(n):
         c = col[i]
-        perm[at[c]] = i
+        k = at[c]
         at[c] += 1
+        perm[k] = i
+        x, y, w = position[0, i], position[1, i], position[2, i]
+        p1 = x * e1[0] + y * e1[1] + w * e1[2]
+        p2 = x * e2[0] + y * e2[1] + w * e2[2]
+        d1[k] = p1 - math.floor(p1 + 0.5)
+        d2[k] = p2 - math.floor(p2 + 0.5)
+        z[k] = x * up[0] + y * up[1] + w * up[2]
+        vol[k] = volume[i]
 
 
 @numba.njit(cache=True)
-def _segment_bins(z, cells, lo, hi, multi, bins, seg_of_bin):
-    """Cut one column's cells at runs of ``GAP_BINS`` empty unit bins; returns the number of segments.
+def _segment_bins(z, lo, hi, multi, bins, seg_of_bin):
+    """Cut one column's cells (``lo:hi`` in column order) at runs of ``GAP_BINS`` empty unit bins.
 
-    ``seg_of_bin[k]`` is the segment of bin ``k`` (heights ``zmin + k .. zmin + k + 1``).
+    Returns ``(segments, zmin, bins used)``; ``seg_of_bin[k]`` is the segment of bin ``k``
+    (heights ``zmin + k .. zmin + k + 1``).
     """
     zmin = math.inf
     zmax = -math.inf
     for k in range(lo, hi):
-        zmin = min(zmin, z[cells[k]])
-        zmax = max(zmax, z[cells[k]])
+        zmin = min(zmin, z[k])
+        zmax = max(zmax, z[k])
     nbins = int(zmax - zmin) + 1
     if not multi or nbins > bins.shape[0]:
         for k in range(min(nbins, bins.shape[0])):
@@ -198,7 +206,7 @@ def _segment_bins(z, cells, lo, hi, multi, bins, seg_of_bin):
     for k in range(nbins):
         bins[k] = False
     for k in range(lo, hi):
-        bins[int(z[cells[k]] - zmin)] = True
+        bins[int(z[k] - zmin)] = True
     nseg = 0
     empty = 0
     for k in range(nbins):
@@ -213,14 +221,14 @@ def _segment_bins(z, cells, lo, hi, multi, bins, seg_of_bin):
 
 
 @numba.njit(cache=True)
-def build_segments(col_ptr, perm, z, d1, d2, fill, vol, tilt1, tilt2, window_k, multi, seg_col, seg_b, seg_t,
-                   valid_lo, valid_hi, unsettled, win_start, win_count, cell_store, zeta_store, lo_store, width_store,
-                   col_seg_start, col_seg_count, bins, seg_of_bin, zeta_cell, wall_section):
-    """Cut every column into segments and pick each segment's window of cells; returns the number of segments.
+def cut_segments(col_ptr, z, multi, seg_col, seg_b, seg_t, col_seg_start, col_seg_count, cell_seg, bins,
+                 seg_of_bin):
+    """Cut every column into segments (from the cells' heights alone); returns the number of segments.
 
-    Window cells are written in order of height in place over the column's slice of
-    ``perm`` order (``cell_store``, their heights in ``zeta_store`` and their intervals in
-    ``lo_store``/``width_store``, at ``win_start[s]``, ``win_count[s]`` of them).
+    Cells are in column order (``bin_cells``).  Segment ``s`` is in column ``seg_col[s]``
+    and spans the heights ``seg_b[s]..seg_t[s]`` of its cells' slabs; a column's segments
+    are ``col_seg_start[c] : + col_seg_count[c]``, bottom up, and ``cell_seg[k]`` is the
+    segment within its column of cell ``k`` (written only for columns of two or more).
     """
     ncol = col_ptr.shape[0] - 1
     nseg = 0
@@ -230,46 +238,70 @@ def build_segments(col_ptr, perm, z, d1, d2, fill, vol, tilt1, tilt2, window_k, 
         col_seg_count[c] = 0
         if hi == lo:
             continue
-        g1 = tilt1[c]
-        g2 = tilt2[c]
+        count = 1
         if multi:
-            for k in range(lo, hi):
-                i = perm[k]
-                zeta_cell[i] = z[i] - g1 * d1[i] - g2 * d2[i]
-            count, zmin, nbins = _segment_bins(z, perm, lo, hi, multi, bins, seg_of_bin)
-        else:
-            count, zmin, nbins = 1, 0.0, 1  # one segment a column: its cells' heights are found below
-        write = lo
+            count, zmin, nbins = _segment_bins(z, lo, hi, multi, bins, seg_of_bin)
+            if count > 1:
+                for k in range(lo, hi):
+                    cell_seg[k] = seg_of_bin[min(int(z[k] - zmin), nbins - 1)]
+        col_seg_count[c] = count
         for q in range(count):
             s = nseg
             nseg += 1
-            col_seg_count[c] += 1
             seg_col[s] = c
             b = math.inf
             t = -math.inf
+            for k in range(lo, hi):
+                if count > 1 and cell_seg[k] != q:
+                    continue
+                b = min(b, z[k] - 0.5)
+                t = max(t, z[k] + 0.5)
+            seg_b[s] = b
+            seg_t[s] = t
+    return nseg
+
+
+@numba.njit(cache=True)
+def window_segments(redo, col_ptr, z, d1, d2, fill, vol, tilt1, tilt2, window_k, col_seg_start, col_seg_count,
+                    cell_seg, valid_lo, valid_hi, unsettled, win_start, win_count, cell_store, zeta_store, lo_store,
+                    width_store, zeta_cell, wall_section):
+    """Pick the window of cells of every segment of the columns ``c`` with ``redo[c]``; the others are left as they are.
+
+    Cells are in column order (``bin_cells``), segments as ``cut_segments`` made them.  A
+    cell's height relative to the local slope is ``zeta = z - tilt1 d1 - tilt2 d2`` (its
+    column's tilt).  Window cells are written in order of ``zeta`` in place over the
+    column's slice of column order (``cell_store``: their places in column order,
+    ``zeta_store``, and their intervals in ``lo_store``/``width_store``, at
+    ``win_start[s]``, ``win_count[s]`` of them): a column's windows depend on its own
+    cells, tilt and fill alone, so a column not redone keeps windows bit for bit.
+    """
+    ncol = col_ptr.shape[0] - 1
+    for c in range(ncol):
+        count = col_seg_count[c]
+        if not redo[c] or count == 0:
+            continue
+        lo, hi = col_ptr[c], col_ptr[c + 1]
+        g1 = tilt1[c]
+        g2 = tilt2[c]
+        for k in range(lo, hi):
+            zeta_cell[k] = z[k] - g1 * d1[k] - g2 * d2[k]
+        write = lo
+        for q in range(count):
+            s = col_seg_start[c] + q
             za = math.inf  # lowest not-full cell
             zb = -math.inf  # highest not-empty cell
             zlo = math.inf
             zhi = -math.inf
             for k in range(lo, hi):
-                i = perm[k]
-                if count > 1 and seg_of_bin[min(int(z[i] - zmin), nbins - 1)] != q:
+                if count > 1 and cell_seg[k] != q:
                     continue
-                b = min(b, z[i] - 0.5)
-                t = max(t, z[i] + 0.5)
-                if multi:
-                    zc = zeta_cell[i]
-                else:
-                    zc = z[i] - g1 * d1[i] - g2 * d2[i]
-                    zeta_cell[i] = zc
+                zc = zeta_cell[k]
                 zlo = min(zlo, zc)
                 zhi = max(zhi, zc)
-                if fill[i] < vol[i]:
+                if fill[k] < vol[k]:
                     za = min(za, zc)
-                if fill[i] > 0.0:
+                if fill[k] > 0.0:
                     zb = max(zb, zc)
-            seg_b[s] = b
-            seg_t[s] = t
             unsettled[s] = za < math.inf and zb > -math.inf and zb - za > UNSETTLED
             if za == math.inf:
                 za = zhi
@@ -281,10 +313,9 @@ def build_segments(col_ptr, perm, z, d1, d2, fill, vol, tilt1, tilt2, window_k, 
             above = math.inf
             win_start[s] = write
             for k in range(lo, hi):
-                i = perm[k]
-                if count > 1 and seg_of_bin[min(int(z[i] - zmin), nbins - 1)] != q:
+                if count > 1 and cell_seg[k] != q:
                     continue
-                zc = zeta_cell[i]
+                zc = zeta_cell[k]
                 if zc < wlo:
                     below = max(below, zc)
                 elif zc > whi:
@@ -296,7 +327,7 @@ def build_segments(col_ptr, perm, z, d1, d2, fill, vol, tilt1, tilt2, window_k, 
                         cell_store[j] = cell_store[j - 1]
                         zeta_store[j] = zeta_store[j - 1]
                         j -= 1
-                    cell_store[j] = i
+                    cell_store[j] = k
                     zeta_store[j] = zc
                     write += 1
             win_count[s] = write - win_start[s]
@@ -304,7 +335,6 @@ def build_segments(col_ptr, perm, z, d1, d2, fill, vol, tilt1, tilt2, window_k, 
             _cell_intervals(zeta_store, first, write, lo_store, width_store, cell_store, vol, wall_section)
             valid_lo[s] = lo_store[first] if below > -math.inf else -math.inf
             valid_hi[s] = lo_store[write - 1] + width_store[write - 1] if above < math.inf else math.inf
-    return nseg
 
 
 @numba.njit(cache=True)
@@ -384,74 +414,122 @@ def segment_neighbours(nseg, half_width, seg_col, seg_b, seg_t, col_seg_start, c
     return n
 
 
+@dataclass
+class _Cut:
+    """The segments of one lattice orientation (what depends on the cells' heights alone), shared by its builds."""
+
+    axes: np.ndarray
+    nseg: int
+    seg_col: np.ndarray
+    seg_b: np.ndarray
+    seg_t: np.ndarray
+    col_seg_start: np.ndarray
+    col_seg_count: np.ndarray
+    neighbours: list  # xptr, xidx, yptr, yidx
+
+
+def _scratch(scratch: dict, cells: OpenCells) -> dict:
+    """The working arrays of ``build_model``, made on first use (per open cell, per column, per bin)."""
+    if not scratch:
+        n = cells.volume.shape[0]
+        side = 2 * cells.half_width + 1
+        ncol = side * side
+        cell_arrays = ("z", "d1", "d2", "vol", "zeta_cell", "zeta_store", "lo_store", "width_store", "valid_lo",
+                       "valid_hi")
+        scratch.update({name: np.empty(n) for name in cell_arrays})
+        scratch.update({name: np.empty(n, np.int64) for name in ("col", "perm", "cell_seg", "cell_store",
+                                                                  "win_start", "win_count")})
+        scratch.update(col_ptr=np.empty(ncol + 1, np.int64), unsettled=np.empty(n, np.bool_),
+                       bins=np.zeros(4 * cells.half_width + 8, np.bool_),
+                       seg_of_bin=np.zeros(4 * cells.half_width + 8, np.int64), cut=None, windows=None)
+    return scratch
+
+
+def _cut(cells: OpenCells, up, e1, e2, multi: bool, w: dict) -> _Cut:
+    """The segments for the lattice ``(up, e1, e2)``: binned and cut once, then shared by the builds on it."""
+    axes = np.concatenate([up, e1, e2])
+    if w["cut"] is not None and np.array_equal(w["cut"].axes, axes):
+        return w["cut"]
+    n = cells.volume.shape[0]
+    side = 2 * cells.half_width + 1
+    ncol = side * side
+    bin_cells(cells.position, cells.volume, e1, e2, up, cells.half_width, w["col"], w["col_ptr"], w["perm"], w["z"],
+              w["d1"], w["d2"], w["vol"])
+    seg_col = np.empty(n, np.int64)
+    seg_b = np.empty(n)
+    seg_t = np.empty(n)
+    col_seg_start = np.empty(ncol, np.int64)
+    col_seg_count = np.empty(ncol, np.int64)
+    nseg = cut_segments(w["col_ptr"], w["z"], bool(multi), seg_col, seg_b, seg_t, col_seg_start, col_seg_count,
+                        w["cell_seg"], w["bins"], w["seg_of_bin"])
+    seg_col, seg_b, seg_t = seg_col[:nseg], seg_b[:nseg], seg_t[:nseg]
+    neighbours = []
+    for axis in (0, 1):
+        nptr = np.empty(nseg + 1, np.int64)
+        nidx = np.empty(8 * nseg + 8, np.int64)
+        count = segment_neighbours(nseg, cells.half_width, seg_col, seg_b, seg_t, col_seg_start, col_seg_count,
+                                   axis, nptr, nidx)
+        neighbours += [nptr, nidx[:count].copy()]
+    w["cut"] = _Cut(axes, nseg, seg_col, seg_b, seg_t, col_seg_start, col_seg_count, neighbours)
+    w["windows"] = None  # the stored windows were of other segments
+    return w["cut"]
+
+
+def _columns_to_redo(w: dict, cut: _Cut, fill_open, tilt1, tilt2, window_k: float, wall_section: float):
+    """Which columns' windows must be picked again: all, unless the stored ones are of the same segments, fill,
+    window and wall section, and then those whose tilt changed (compared bit for bit)."""
+    kept = w["windows"]
+    if (kept is None or kept["fill_open"] is not fill_open or kept["window_k"] != window_k
+            or kept["wall_section"] != wall_section):
+        return np.ones(cut.col_seg_start.shape[0], np.bool_)
+    return (kept["tilt1"] != tilt1) | (kept["tilt2"] != tilt2)
+
+
 def build_model(cells: OpenCells, fill_open: np.ndarray, up, e1, e2, tilt1, tilt2, window_k: float,
                 multi: bool, scratch: dict, wall_section: float = 0.0) -> ColumnModel:
     """The segments of one step: bin the open cells into the lattice's columns, cut and window them.
 
     ``fill_open`` is the fill of the open cells (their order in ``cells``); ``tilt1``,
     ``tilt2`` the surface slope carried to each lattice column; ``wall_section`` the smallest
-    cross-section a cell's interval gives its segment (``_cell_intervals``).
+    cross-section a cell's interval gives its segment (``_cell_intervals``).  ``scratch``
+    (a dict, empty at first, one per solver) keeps what the builds of one step share: the
+    segments and their neighbours, which depend on the lattice alone, and the windows,
+    which depend on each column's own tilt, cells and fill.  A build on the same lattice
+    and the same ``fill_open`` object (a step's builds: the fill does not change between
+    them) picks again only the windows of the columns whose tilt changed, and the model
+    it returns is bit for bit the one a build from nothing gives (``tests/test_newton.py``).
+    The model's segment arrays and neighbour lists are shared by the builds of one lattice:
+    read them, do not write them.
     """
-    n = cells.volume.shape[0]
-    side = 2 * cells.half_width + 1
-    ncol = side * side
-    if not scratch:
-        scratch.update(
-            col=np.empty(n, np.int64), z=np.empty(n), d1=np.empty(n), d2=np.empty(n),
-            col_ptr=np.empty(ncol + 1, np.int64), perm=np.empty(n, np.int64), zeta_cell=np.empty(n),
-            bins=np.zeros(4 * cells.half_width + 8, np.bool_), seg_of_bin=np.zeros(4 * cells.half_width + 8, np.int64),
-            cell_store=np.empty(n, np.int64), zeta_store=np.empty(n), lo_store=np.empty(n), width_store=np.empty(n),
-        )
-    w = scratch
-    axes = np.concatenate([up, e1, e2])
-    if not np.array_equal(w.get("axes"), axes):
-        # the cells' columns, heights and offsets depend on the axes alone: a step's builds share them
-        bin_cells(cells.position, e1, e2, up, cells.half_width, w["col"], w["z"], w["d1"], w["d2"], w["col_ptr"],
-                  w["perm"])
-        w["axes"] = axes
-        # the cells' data in column order: the passes over a column's cells read memory in order (a build takes
-        # about two thirds of the time it takes on scattered cells); build_segments then sees the identity as its
-        # permutation
-        perm = w["perm"]
-        w["zs"], w["d1s"], w["d2s"], w["vols"] = w["z"][perm], w["d1"][perm], w["d2"][perm], cells.volume[perm]
-        if "ident" not in w:
-            w["ident"] = np.arange(n, dtype=np.int64)
-    fills = fill_open[w["perm"]]
-    seg_col = np.empty(n, np.int64)
-    seg_b = np.empty(n)
-    seg_t = np.empty(n)
-    valid_lo = np.empty(n)
-    valid_hi = np.empty(n)
-    unsettled = np.empty(n, np.bool_)
-    win_start = np.empty(n, np.int64)
-    win_count = np.empty(n, np.int64)
-    col_seg_start = np.empty(ncol, np.int64)
-    col_seg_count = np.empty(ncol, np.int64)
-    nseg = build_segments(w["col_ptr"], w["ident"], w["zs"], w["d1s"], w["d2s"], fills, w["vols"], tilt1, tilt2,
-                          float(window_k), bool(multi), seg_col, seg_b, seg_t, valid_lo, valid_hi, unsettled,
-                          win_start, win_count, w["cell_store"], w["zeta_store"], w["lo_store"], w["width_store"],
-                          col_seg_start, col_seg_count, w["bins"], w["seg_of_bin"], w["zeta_cell"],
-                          float(wall_section))
-    total = int(win_count[:nseg].sum())
+    w = _scratch(scratch, cells)
+    cut = _cut(cells, up, e1, e2, multi, w)
+    nseg = cut.nseg
+    window_k, wall_section = float(window_k), float(wall_section)
+    redo = _columns_to_redo(w, cut, fill_open, tilt1, tilt2, window_k, wall_section)
+    if w["windows"] is None or w["windows"]["fill_open"] is not fill_open:
+        fills = fill_open[w["perm"]]  # the fill in column order, gathered once for the builds of a step
+    else:
+        fills = w["windows"]["fills"]
+    if redo.any():
+        window_segments(redo, w["col_ptr"], w["z"], w["d1"], w["d2"], fills, w["vol"], tilt1, tilt2, window_k,
+                        cut.col_seg_start, cut.col_seg_count, w["cell_seg"], w["valid_lo"], w["valid_hi"],
+                        w["unsettled"], w["win_start"], w["win_count"], w["cell_store"], w["zeta_store"],
+                        w["lo_store"], w["width_store"], w["zeta_cell"], wall_section)
+    w["windows"] = {"fill_open": fill_open, "fills": fills, "tilt1": np.array(tilt1, copy=True),
+                    "tilt2": np.array(tilt2, copy=True), "window_k": window_k, "wall_section": wall_section}
+    total = int(w["win_count"][:nseg].sum())
     ptr = np.empty(nseg + 1, np.int64)
     cell = np.empty(total, np.int64)
     lo = np.empty(total)
     width = np.empty(total)
     wvol = np.empty(total)
     wfill = np.empty(total)
-    compact_windows(win_start, win_count, nseg, w["cell_store"], w["lo_store"], w["width_store"], fills, w["vols"],
-                    ptr, cell, lo, width, wvol, wfill)
+    compact_windows(w["win_start"], w["win_count"], nseg, w["cell_store"], w["lo_store"], w["width_store"], fills,
+                    w["vol"], ptr, cell, lo, width, wvol, wfill)
     cell = w["perm"][cell]  # from places in column order back to open cells
-    lists = []
-    for axis in (0, 1):
-        nptr = np.empty(nseg + 1, np.int64)
-        nidx = np.empty(8 * nseg + 8, np.int64)
-        count = segment_neighbours(nseg, cells.half_width, seg_col, seg_b, seg_t, col_seg_start, col_seg_count,
-                                   axis, nptr, nidx)
-        lists += [nptr, nidx[:count]]
-    return ColumnModel(up.copy(), e1.copy(), e2.copy(), float(window_k), seg_col[:nseg], seg_b[:nseg], seg_t[:nseg],
-                       valid_lo[:nseg], valid_hi[:nseg], unsettled[:nseg], ptr, cell, lo, width, wvol, wfill, *lists,
-                       col_seg_start, col_seg_count)
+    return ColumnModel(up.copy(), e1.copy(), e2.copy(), window_k, cut.seg_col, cut.seg_b, cut.seg_t,
+                       w["valid_lo"][:nseg].copy(), w["valid_hi"][:nseg].copy(), w["unsettled"][:nseg].copy(), ptr,
+                       cell, lo, width, wvol, wfill, *cut.neighbours, cut.col_seg_start, cut.col_seg_count)
 
 
 # -- back to cells ----------------------------------------------------------------------

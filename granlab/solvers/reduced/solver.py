@@ -209,7 +209,8 @@ class NewtonSolver:
         self.cells = C.OpenCells.of(grid, self.open_frac)
         side = 2 * self.cells.half_width + 1
         self._normal = np.full((side * side, 3), np.nan)  # surface normal per lattice column, container frame
-        self._scratch: dict = {}
+        self._scratch: dict = {}  # what a step's column builds share (columns.build_model)
+        self._compass = None  # (seg_col, nbr) of the last build's segments: nbr is shared by the builds on them
         self._normals_made = 0  # how often _normal was written (the key of _tilt's cache, with the axes)
         self._tilt_cache = None
         self._up = None
@@ -283,9 +284,12 @@ class NewtonSolver:
         wall_section = self.options.wall_section if wall_section is None else wall_section
         model = C.build_model(self.cells, fill_open, up, e1, e2, tilt[0], tilt[1], window, self.multi_segment,
                               self._scratch, wall_section)
+        if self._compass is not None and self._compass[0] is model.seg_col:
+            return model, self._compass[1]  # the same segments (a step's builds share them): the same neighbours
         nbr = np.full((model.size, 4), -1, np.int64)
         C.compass_neighbours(model.seg_b, model.seg_t, model.seg_col, 2 * self.cells.half_width + 1, model.xptr,
                              model.xidx, model.yptr, model.yidx, nbr)
+        self._compass = (model.seg_col, nbr)
         return model, nbr
 
     # -- the step -----------------------------------------------------------------------
