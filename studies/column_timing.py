@@ -8,8 +8,9 @@ Each tree (``--base``: a worktree of the code to compare against, e.g. ``git wor
 (``PYTHONPATH`` set to it), the two alternating ``--repeats`` times, so that both see the
 same load.  A run turns the half-filled pyramid about its base diagonal (or the drum
 about its axis), gamma = 0.7, 1200 steps a revolution, from rest to ``--until``
-revolutions with solver ``newton``, and records per step the wall time of the step and of
-the column model in it: ``NewtonSolver._build`` (binning the cells into columns, cutting
+revolutions with solver ``newton``, and records per step the processor time of the step and of
+the column model in it (the thread's, ``time.thread_time``: on a loaded machine a
+process's wall time is mostly its wait for a core): ``NewtonSolver._build`` (binning the cells into columns, cutting
 and windowing the segments, their neighbours) and ``NewtonSolver._remember_normals``
 (the surface slopes carried to the next build).  A step is *rigid* when the solver found
 it at rest (no iteration, nothing moved) and *flowing* when it moved material; the mean
@@ -55,11 +56,11 @@ def child(scene: str, n: int, until: float, out: str) -> None:
 
     def timed(name, method):
         def wrapper(self, *a, **k):
-            start = time.perf_counter()
+            start = time.thread_time()
             try:
                 return method(self, *a, **k)
             finally:
-                spent[name] += time.perf_counter() - start
+                spent[name] += time.thread_time() - start
         return wrapper
 
     S.NewtonSolver._build = timed("build", S.NewtonSolver._build)
@@ -71,9 +72,9 @@ def child(scene: str, n: int, until: float, out: str) -> None:
     rows, kept, kept_steps = [], [], []
     for k, (t, R) in enumerate(V.rotating(axis, STEPS_PER_REVOLUTION, until), start=1):
         spent["build"] = spent["normals"] = 0.0
-        start = time.perf_counter()
+        start = time.thread_time()
         r = solver.step(fill, R.T @ np.array([0.0, 0.0, 1.0]))
-        total = time.perf_counter() - start
+        total = time.thread_time() - start
         fill = r.fill
         rows.append((t / (2 * math.pi), total, spent["build"], spent["normals"], r.iterations, r.moved,
                      float(r.converged)))
@@ -109,7 +110,7 @@ def run_tree(tree: str, scene: str, n: int, until: float) -> np.lib.npyio.NpzFil
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--base", required=True, help="the code tree to compare against (a worktree)")
+    parser.add_argument("--base", help="the code tree to compare against (a worktree; required)")
     parser.add_argument("--new", default=".", help="the code tree measured (default: this checkout)")
     parser.add_argument("--n", type=int, nargs="+", default=[32, 60])
     parser.add_argument("--scene", default="pyramid_diag", choices=("pyramid_diag", "cylinder"))
@@ -121,6 +122,8 @@ def main(argv=None):
         scene, n, until, out = args.child
         child(scene, int(n), float(until), out)
         return
+    if not args.base:
+        parser.error("--base is required")
     trees = {"base": args.base, "new": args.new}
     for n in args.n:
         runs = {name: [] for name in trees}
