@@ -415,3 +415,13 @@ def test_until_periodic_stops_early_with_the_full_runs_diagnostics():
             < D.TOLERANCE_CELLS * h
     assert b.scalars["inclination_mean_deg"] == pytest.approx(a.scalars["inclination_mean_deg"], abs=0.01)
     np.testing.assert_array_equal(short.fill.values[-1], full.fill.values[list(full.frame.values).index(72)])
+
+
+def test_until_periodic_stops_a_steady_drum_after_its_first_whole_period_below_the_tolerance():
+    """A drum about its own axis stands still in the lab from its onset: it stops at 2 revolutions of at most 4."""
+    ds = run_scene(scene_from_dict({
+        "container": {"kind": "cylinder", "radius": 0.5, "length": 0.5}, "material": {"fill": 0.4},
+        "rotation": {"axis": [0, 1, 0], "revolutions": 4, "steps_per_revolution": 24, "until": "periodic"},
+        "grid": {"n": 16}, "output": {"every": 6}}))
+    assert ds.attrs["n_steps"] == 48
+    assert ds.attrs["until"].startswith("stopped after 2 revolutions: steady after 1 revolution")
