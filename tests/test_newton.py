@@ -508,7 +508,7 @@ def test_a_rebuild_with_some_tilts_changed_is_bit_for_bit_a_build_from_nothing(k
 
 
 def test_bin_cells_against_numpy():
-    """The cells' columns, heights and offsets in column order, against the same sums in numpy."""
+    """The cells' columns, heights and offsets, and their order by column, against the same sums in numpy."""
     from granlab.containers import Pyramid
     from granlab.solvers.reduced import columns as C
 
@@ -521,15 +521,15 @@ def test_bin_cells_against_numpy():
     n = cells.volume.shape[0]
     side = 2 * cells.half_width + 1
     col, perm, ptr = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(side * side + 1, np.int64)
-    z, d1, d2, vol = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    C.bin_cells(cells.position, cells.volume, e1, e2, up, cells.half_width, col, ptr, perm, z, d1, d2, vol)
+    z, d1, d2 = np.empty(n), np.empty(n), np.empty(n)
+    C.bin_cells(cells.position, e1, e2, up, cells.half_width, col, z, d1, d2, ptr, perm)
     p = cells.position.T
     a, b = np.floor(p @ e1 + 0.5), np.floor(p @ e2 + 0.5)
     column = (a + cells.half_width) * side + (b + cells.half_width)
+    np.testing.assert_array_equal(col, column)
     order = np.argsort(column, kind="stable")  # the counting sort keeps the cells' order within a column
     np.testing.assert_array_equal(perm, order)
     np.testing.assert_array_equal(ptr, np.searchsorted(column[order], np.arange(side * side + 1)))
-    np.testing.assert_allclose(z, (p @ up)[order], rtol=0, atol=1e-12)  # the same sums, maybe another rounding
-    np.testing.assert_allclose(d1, (p @ e1 - a)[order], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(d2, (p @ e2 - b)[order], rtol=0, atol=1e-12)
-    np.testing.assert_array_equal(vol, cells.volume[order])
+    np.testing.assert_allclose(z, p @ up, rtol=0, atol=1e-12)  # the same sums, maybe in another rounding
+    np.testing.assert_allclose(d1, p @ e1 - a, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(d2, p @ e2 - b, rtol=0, atol=1e-12)

@@ -148,14 +148,11 @@ class ColumnModel:
 
 
 @numba.njit(cache=True)
-def bin_cells(position, volume, e1, e2, up, half_width, col, col_ptr, perm, z, d1, d2, vol):
-    """Column, height and offset from the column's axis of every open cell, written in column order.
+def bin_cells(position, e1, e2, up, half_width, col, z, d1, d2, col_ptr, perm):
+    """Column, height and offset from the column's axis of every open cell; cells sorted by column.
 
     ``col_ptr``/``perm`` list the cells of each lattice column (a counting sort): the
-    ``k``-th cell in column order is open cell ``perm[k]``, at height ``z[k]`` along ``up``,
-    offset ``(d1[k], d2[k])`` from its column's axis, of open volume ``vol[k]``.  The passes
-    over a column's cells then read memory in order (a build takes about two thirds of the
-    time it takes on scattered cells).  ``col`` is scratch (the column of each open cell).
+    ``k``-th cell in column order is open cell ``perm[k]``.
     """
     n = position.shape[1]
     side = 2 * half_width + 1
@@ -164,8 +161,13 @@ def bin_cells(position, volume, e1, e2, up, half_width, col, col_ptr, perm, z, d
         col_ptr[c] = 0
     for i in range(n):
         x, y, w = position[0, i], position[1, i], position[2, i]
-        a = math.floor(x * e1[0] + y * e1[1] + w * e1[2] + 0.5)
-        b = math.floor(x * e2[0] + y * e2[1] + w * e2[2] + 0.5)
+        p1 = x * e1[0] + y * e1[1] + w * e1[2]
+        p2 = x * e2[0] + y * e2[1] + w * e2[2]
+        a = math.floor(p1 + 0.5)
+        b = math.floor(p2 + 0.5)
+        d1[i] = p1 - a
+        d2[i] = p2 - b
+        z[i] = x * up[0] + y * up[1] + w * up[2]
         c = (int(a) + half_width) * side + (int(b) + half_width)
         col[i] = c
         col_ptr[c + 1] += 1
@@ -174,16 +176,8 @@ def bin_cells(position, volume, e1, e2, up, half_width, col, col_ptr, perm, z, d
     at = col_ptr[:ncol].copy()
     for i in range(n):
         c = col[i]
-        k = at[c]
+        perm[at[c]] = i
         at[c] += 1
-        perm[k] = i
-        x, y, w = position[0, i], position[1, i], position[2, i]
-        p1 = x * e1[0] + y * e1[1] + w * e1[2]
-        p2 = x * e2[0] + y * e2[1] + w * e2[2]
-        d1[k] = p1 - math.floor(p1 + 0.5)
-        d2[k] = p2 - math.floor(p2 + 0.5)
-        z[k] = x * up[0] + y * up[1] + w * up[2]
-        vol[k] = volume[i]
 
 
 @numba.njit(cache=True)
@@ -283,8 +277,9 @@ def window_segments(redo, col_ptr, z, d1, d2, fill, vol, tilt1, tilt2, window_k,
         lo, hi = col_ptr[c], col_ptr[c + 1]
         g1 = tilt1[c]
         g2 = tilt2[c]
-        for k in range(lo, hi):
-            zeta_cell[k] = z[k] - g1 * d1[k] - g2 * d2[k]
+        if count > 1:
+            for k in range(lo, hi):
+                zeta_cell[k] = z[k] - g1 * d1[k] - g2 * d2[k]
         write = lo
         for q in range(count):
             s = col_seg_start[c] + q
@@ -293,9 +288,13 @@ def window_segments(redo, col_ptr, z, d1, d2, fill, vol, tilt1, tilt2, window_k,
             zlo = math.inf
             zhi = -math.inf
             for k in range(lo, hi):
-                if count > 1 and cell_seg[k] != q:
-                    continue
-                zc = zeta_cell[k]
+                if count > 1:
+                    if cell_seg[k] != q:
+                        continue
+                    zc = zeta_cell[k]
+                else:
+                    zc = z[k] - g1 * d1[k] - g2 * d2[k]
+                    zeta_cell[k] = zc
                 zlo = min(zlo, zc)
                 zhi = max(zhi, zc)
                 if fill[k] < vol[k]:
@@ -434,7 +433,7 @@ def _scratch(scratch: dict, cells: OpenCells) -> dict:
         n = cells.volume.shape[0]
         side = 2 * cells.half_width + 1
         ncol = side * side
-        cell_arrays = ("z", "d1", "d2", "vol", "zeta_cell", "zeta_store", "lo_store", "width_store", "valid_lo",
+        cell_arrays = ("z_cell", "d1_cell", "d2_cell", "zeta_cell", "zeta_store", "lo_store", "width_store", "valid_lo",
                        "valid_hi")
         scratch.update({name: np.empty(n) for name in cell_arrays})
         scratch.update({name: np.empty(n, np.int64) for name in ("col", "perm", "cell_seg", "cell_store",
@@ -453,8 +452,12 @@ def _cut(cells: OpenCells, up, e1, e2, multi: bool, w: dict) -> _Cut:
     n = cells.volume.shape[0]
     side = 2 * cells.half_width + 1
     ncol = side * side
-    bin_cells(cells.position, cells.volume, e1, e2, up, cells.half_width, w["col"], w["col_ptr"], w["perm"], w["z"],
-              w["d1"], w["d2"], w["vol"])
+    bin_cells(cells.position, e1, e2, up, cells.half_width, w["col"], w["z_cell"], w["d1_cell"], w["d2_cell"],
+              w["col_ptr"], w["perm"])
+    # the cells' data in column order: the passes over a column's cells then read memory in order (a build takes
+    # about two thirds of the time it takes on scattered cells; numpy's gathers are quicker than scattered writes)
+    perm = w["perm"]
+    w["z"], w["d1"], w["d2"], w["vol"] = w["z_cell"][perm], w["d1_cell"][perm], w["d2_cell"][perm], cells.volume[perm]
     seg_col = np.empty(n, np.int64)
     seg_b = np.empty(n)
     seg_t = np.empty(n)
