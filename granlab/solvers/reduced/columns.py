@@ -433,14 +433,18 @@ def _scratch(scratch: dict, cells: OpenCells) -> dict:
         n = cells.volume.shape[0]
         side = 2 * cells.half_width + 1
         ncol = side * side
-        cell_arrays = ("z_cell", "d1_cell", "d2_cell", "zeta_cell", "zeta_store", "lo_store", "width_store", "valid_lo",
+        cell_arrays = ("zeta_cell", "zeta_store", "lo_store", "width_store", "valid_lo",
                        "valid_hi")
         scratch.update({name: np.empty(n) for name in cell_arrays})
         scratch.update({name: np.empty(n, np.int64) for name in ("col", "perm", "cell_seg", "cell_store",
                                                                   "win_start", "win_count")})
         scratch.update(col_ptr=np.empty(ncol + 1, np.int64), unsettled=np.empty(n, np.bool_),
                        bins=np.zeros(4 * cells.half_width + 8, np.bool_),
-                       seg_of_bin=np.zeros(4 * cells.half_width + 8, np.int64), cut=None, windows=None)
+                       seg_of_bin=np.zeros(4 * cells.half_width + 8, np.int64), cut=None, windows=None,
+                       cell_record=np.empty((n, 4)), column_record=np.empty((n, 4)))
+        scratch["cell_record"][:, 3] = cells.volume
+        record = scratch["column_record"]  # its columns, as the kernels read them
+        scratch.update(z=record[:, 0], d1=record[:, 1], d2=record[:, 2], vol=record[:, 3])
     return scratch
 
 
@@ -452,12 +456,14 @@ def _cut(cells: OpenCells, up, e1, e2, multi: bool, w: dict) -> _Cut:
     n = cells.volume.shape[0]
     side = 2 * cells.half_width + 1
     ncol = side * side
-    bin_cells(cells.position, e1, e2, up, cells.half_width, w["col"], w["z_cell"], w["d1_cell"], w["d2_cell"],
-              w["col_ptr"], w["perm"])
+    cell_record = w["cell_record"]  # (z, d1, d2, open volume) of each open cell
+    bin_cells(cells.position, e1, e2, up, cells.half_width, w["col"], cell_record[:, 0], cell_record[:, 1],
+              cell_record[:, 2], w["col_ptr"], w["perm"])
     # the cells' data in column order: the passes over a column's cells then read memory in order (a build takes
-    # about two thirds of the time it takes on scattered cells; numpy's gathers are quicker than scattered writes)
-    perm = w["perm"]
-    w["z"], w["d1"], w["d2"], w["vol"] = w["z_cell"][perm], w["d1_cell"][perm], w["d2_cell"][perm], cells.volume[perm]
+    # about two thirds of the time it takes on scattered cells); one gather of whole records along the first axis is
+    # quicker than four gathers of one value each, or than writing them scattered (mode "clip": with "raise", numpy
+    # gathers into a buffer first; perm holds valid places only, so nothing is clipped)
+    np.take(cell_record, w["perm"], axis=0, out=w["column_record"], mode="clip")
     seg_col = np.empty(n, np.int64)
     seg_b = np.empty(n)
     seg_t = np.empty(n)
