@@ -433,9 +433,8 @@ def _scratch(scratch: dict, cells: OpenCells) -> dict:
         n = cells.volume.shape[0]
         side = 2 * cells.half_width + 1
         ncol = side * side
-        cell_arrays = ("zeta_cell", "zeta_store", "lo_store", "width_store", "valid_lo",
-                       "valid_hi")
-        scratch.update({name: np.empty(n) for name in cell_arrays})
+        scratch.update({name: np.empty(n) for name in ("zeta_cell", "zeta_store", "lo_store", "width_store",
+                                                        "valid_lo", "valid_hi")})
         scratch.update({name: np.empty(n, np.int64) for name in ("col", "perm", "cell_seg", "cell_store",
                                                                   "win_start", "win_count")})
         scratch.update(col_ptr=np.empty(ncol + 1, np.int64), unsettled=np.empty(n, np.bool_),
