@@ -25,7 +25,8 @@ releases it when the process dies, so a SIGKILL leaves no stale lock), removes t
 temporary files a killed predecessor left, records ``status = "running"``, runs, writes
 the dataset to a temporary name and renames it into place, and only then records
 ``status = "complete"`` together with the dataset's size and SHA-256 (``file_size``,
-``file_sha256``).  A record still saying ``running`` whose lock nobody holds is reported
+``file_sha256``), the steps it ran (``n_steps``: fewer than the scene's when it stopped
+once periodic, ``rotation.until``) and why it ended (``until``).  A record still saying ``running`` whose lock nobody holds is reported
 as ``interrupted``.  Nothing is created until the first run is written.
 
 **A damaged dataset is never trusted.**  :meth:`Store.is_complete` is true only for a run
@@ -381,6 +382,8 @@ class Store:
                 solver_warning_steps=int(ds.attrs["solver_warning_steps"]),
                 unconverged_steps=int((~ds.solver_converged.values).sum()),
                 solver_iterations=int(ds.solver_iterations.values.sum()),
+                n_steps=int(ds.attrs["n_steps"]),  # the steps it ran: fewer when it stopped once periodic
+                until=str(ds.attrs.get("until", "")),
             )
             self.write_record(key, record)
             return record

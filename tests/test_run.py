@@ -389,7 +389,7 @@ def test_run_json_prints_the_summary_as_one_json_line(tmp_path, tiny_scene_file)
         assert summary["wall_seconds"] == pytest.approx(ds.attrs["setup_seconds"] + ds.attrs["loop_seconds"])
 
 
-def test_until_periodic_stops_early_with_the_full_runs_diagnostics():
+def test_until_periodic_stops_early_with_the_full_runs_diagnostics(tmp_path):
     """``rotation.until = "periodic"``: the run stops at the end of the first whole period at which it is periodic.
 
     The paper's pyramid about its diagonal at n = 12, 24 steps a revolution, 4 revolutions at most: periodic from
@@ -405,6 +405,11 @@ def test_until_periodic_stops_early_with_the_full_runs_diagnostics():
     assert full.attrs["until"] == "turned all 4 revolutions" and full.attrs["n_steps"] == 96
     assert short.attrs["n_steps"] == 72 and len(short.time) == 73
     assert short.attrs["until"].startswith("stopped after 3 revolutions: periodic after 1 revolution")
+    from granlab.store import Store
+
+    store = Store(tmp_path / "store")
+    record = store.run(load_scene("pyramid_diag", overrides=overrides + ['rotation.until="periodic"']))
+    assert record["status"] == "complete" and record["n_steps"] == 72 and record["until"] == short.attrs["until"]
     a, b = D.diagnose(full), D.diagnose(short)
     assert b.scalars["verdict"] == a.scalars["verdict"]
     assert b.scalars["revolutions"] == 3.0
