@@ -2,6 +2,7 @@
 
 Usage:  python studies/column_timing.py --base /tmp/base-cols23 [--new .] [--n 32 60] [--until 0.32]
         [--repeats 2] [--scene pyramid_diag]
+        python studies/column_timing.py --base /tmp/base-cols23 --builds [--n 60] [--repeats 3]
 
 Each tree (``--base``: a worktree of the code to compare against, e.g. ``git worktree add
 /tmp/base a545e50``; ``--new``: this checkout) runs in a process of its own
@@ -16,6 +17,12 @@ and windowing the segments, their neighbours) and ``NewtonSolver._remember_norma
 it at rest (no iteration, nothing moved) and *flowing* when it moved material; the mean
 over the flowing steps from 0.25 revolutions on is reported (the onset of flow is at about
 0.1).  The first step, which also compiles what the numba cache lacks, is left out.
+
+With ``--builds`` it times ``columns.build_model`` alone, both trees' modules loaded into
+one process and called in turn (the steadiest comparison on a loaded machine): on the
+pyramid's open cells, 40 times a build on a new lattice (slightly turned each time) and
+then one on the same lattice with the slope of 60 % of the columns changed, as a flowing
+step's two builds are; the fastest of ``--repeats`` rounds of each.
 
 The fills of every 40th step are kept, and the largest difference between the trees'
 fills at those steps is printed: the column model is the same model, so they agree to
@@ -85,6 +92,55 @@ def child(scene: str, n: int, until: float, out: str) -> None:
              columns=np.array([solver.cells.volume.shape[0]]))
 
 
+def time_builds(trees: dict, n: int, repeats: int) -> dict:
+    """Milliseconds of a build on a new lattice and of the rebuild after a slope change, per tree (see the doc)."""
+    import importlib.util
+
+    from granlab.containers import Pyramid
+    from granlab.geometry import Grid, open_fraction, settled_fill
+
+    modules = {}
+    for name, tree in trees.items():
+        path = Path(tree).resolve() / "granlab" / "solvers" / "reduced" / "columns.py"
+        spec = importlib.util.spec_from_file_location(f"columns_{name}", path)
+        modules[name] = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = modules[name]
+        spec.loader.exec_module(modules[name])
+    C = modules["new"]
+    container = Pyramid(1.0, 1.0)
+    grid = Grid.around(container, n)
+    v = open_fraction(container, grid)
+    cells = C.OpenCells.of(grid, v)
+    fill_open = settled_fill(v, grid, 0.5)[0].ravel()[cells.index]
+    side = 2 * cells.half_width + 1
+    rng = np.random.default_rng(0)
+    tilt1, tilt2 = rng.uniform(-0.3, 0.3, side * side), rng.uniform(-0.3, 0.3, side * side)
+    changed = [np.where(rng.random(side * side) < 0.6, tilt1 + 1e-3, tilt1) for _ in range(40)]
+
+    def lattice(k):
+        up = np.array([0.3 + 0.001 * k, -0.2, 0.93])
+        up /= np.linalg.norm(up)
+        return (up, *C.initial_basis(up))
+
+    best = {name: {"new_lattice_ms": math.inf, "slope_changed_ms": math.inf} for name in trees}
+    for _ in range(repeats):
+        for name, M in modules.items():
+            scratch = {}
+            M.build_model(cells, fill_open, *lattice(0), tilt1, tilt2, 2.0, False, scratch, 0.2)  # compiles
+            first = second = 0.0
+            for k in range(1, 41):
+                fill = fill_open.copy()  # a new step's fill
+                start = time.thread_time()
+                M.build_model(cells, fill, *lattice(k), tilt1, tilt2, 2.0, False, scratch, 0.2)
+                middle = time.thread_time()
+                M.build_model(cells, fill, *lattice(k), changed[k - 1], tilt2, 2.0, False, scratch, 0.2)
+                first += middle - start
+                second += time.thread_time() - middle
+            best[name]["new_lattice_ms"] = min(best[name]["new_lattice_ms"], 1e3 * first / 40)
+            best[name]["slope_changed_ms"] = min(best[name]["slope_changed_ms"], 1e3 * second / 40)
+    return {"n": n, "open_cells": int(cells.volume.shape[0]), "repeats": repeats, **best}
+
+
 def summary(rows: np.ndarray) -> dict:
     rev, total, build, normals, its, moved = (rows[1:, i] for i in range(6))
     rigid = (its == 0) & (moved == 0)
@@ -116,6 +172,7 @@ def main(argv=None):
     parser.add_argument("--scene", default="pyramid_diag", choices=("pyramid_diag", "cylinder"))
     parser.add_argument("--until", type=float, default=0.32, help="revolutions each run turns")
     parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--builds", action="store_true", help="time columns.build_model alone, in one process")
     parser.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child:
@@ -125,6 +182,10 @@ def main(argv=None):
     if not args.base:
         parser.error("--base is required")
     trees = {"base": args.base, "new": args.new}
+    if args.builds:
+        for n in args.n:
+            print(json.dumps(time_builds(trees, n, args.repeats)), flush=True)
+        return
     for n in args.n:
         runs = {name: [] for name in trees}
         for _ in range(args.repeats):
