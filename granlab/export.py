@@ -22,6 +22,13 @@ the container's own frame, where the grid is fixed and gravity turns.
                                  container's radius about that origin, field data ``gravity``
                                  (unit vector; one ``STEM_gravity.vtp`` in the lab frame)
     STEM_axis_NNNN.vtp           the rotation axis through its origin, field data ``axis``
+    STEM_tracers_NNNN.vtp        a run with tracers: one point (vertex) per tracer at the
+                                 snapshot's step, point data ``tracer`` (its number),
+                                 ``at_surface`` and ``in_layer`` (0 or 1)
+    STEM_tracer_paths.vtp        a run with tracers, once, not in the collection: one polyline
+                                 per tracer through its position after every step (not only
+                                 the snapshots'), point data ``tracer``, ``time`` (rad),
+                                 ``revolutions``, ``at_surface``, ``in_layer``
     STEM.pvd                     the collection: every snapshot's files as the parts of one
                                  time step, time in revolutions (rotation angle / 2 pi)
 
@@ -49,6 +56,8 @@ FRAMES = ("lab", "container")
 
 #: the parts of each time step in the .pvd, in order
 PARTS = ("material", "surface", "container", "gravity", "axis")
+#: the part a run with tracers adds after them
+TRACER_PART = "tracers"
 
 
 class ExportError(ValueError):
@@ -129,6 +138,41 @@ def _axis_line(centre, direction, half_length: float):
     return pyvista.Line(tuple(c - half_length * d), tuple(c + half_length * d))
 
 
+def tracer_points(ds, snapshot: int, R, rot_origin, lab: bool):
+    """The tracers at snapshot ``snapshot`` as a point cloud (one vertex each) with their number and flags."""
+    import pyvista
+
+    step = int(ds.frame.values[snapshot])
+    p = np.asarray(ds.tracer_position.values[step], dtype=float)
+    cloud = pyvista.PolyData(D.to_lab(p, R, rot_origin) if lab else p.copy())
+    cloud.point_data["tracer"] = np.asarray(ds.tracer.values, dtype=np.int32)
+    cloud.point_data["at_surface"] = np.asarray(ds.tracer_at_surface.values[step], dtype=np.int8)
+    cloud.point_data["in_layer"] = np.asarray(ds.tracer_in_layer.values[step], dtype=np.int8)
+    return cloud
+
+
+def tracer_paths(ds, rot_origin, lab: bool):
+    """Every tracer's path through all the run's steps as one polyline each (lab: each step's point turned by
+    that step's orientation), with the point data of :func:`tracer_points` plus ``time`` and ``revolutions``."""
+    import pyvista
+
+    p = np.asarray(ds.tracer_position.values, dtype=float)  # (time, tracer, 3)
+    steps, count = p.shape[:2]
+    if lab:
+        R = np.asarray(ds.orientation.values, dtype=float)
+        p = np.einsum("tij,tnj->tni", R, p - np.asarray(rot_origin, dtype=float))
+    points = np.ascontiguousarray(p.transpose(1, 0, 2).reshape(-1, 3))  # tracer by tracer, steps in order
+    lines = np.hstack([np.full((count, 1), steps), np.arange(count * steps).reshape(count, steps)]).ravel()
+    paths = pyvista.PolyData(points, lines=lines)
+    t = np.asarray(ds.time.values, dtype=float)
+    paths.point_data["tracer"] = np.repeat(np.asarray(ds.tracer.values, dtype=np.int32), steps)
+    paths.point_data["time"] = np.tile(t, count)
+    paths.point_data["revolutions"] = np.tile(t / D.TWO_PI, count)
+    paths.point_data["at_surface"] = np.asarray(ds.tracer_at_surface.values, dtype=np.int8).T.ravel()
+    paths.point_data["in_layer"] = np.asarray(ds.tracer_in_layer.values, dtype=np.int8).T.ravel()
+    return paths
+
+
 def _stamp(mesh, t: float, step: int, R: np.ndarray, **vectors) -> None:
     mesh.field_data["time"] = np.array([t])
     mesh.field_data["revolutions"] = np.array([t / D.TWO_PI])
@@ -190,6 +234,8 @@ def export_vtk(ds, out_dir, stem: str = "run", frame: str = "lab") -> Path:
             meshes["gravity"] = (arrow, "vtp")
         axis = axes_lab[i] if lab else R.T @ axes_lab[i]
         meshes["axis"] = (_axis_line(centre, axis, 1.15 * radius), "vtp")
+        if "tracer_position" in ds:
+            meshes[TRACER_PART] = (tracer_points(ds, i, R, rot_origin, lab), "vtp")
         for part, (mesh, ext) in meshes.items():
             vectors = {"axis": axis} if part == "axis" else {}
             if part == "gravity":
@@ -199,6 +245,8 @@ def export_vtk(ds, out_dir, stem: str = "run", frame: str = "lab") -> Path:
             mesh.save(out / name)
             files[part] = name
         entries.append((float(t) / D.TWO_PI, files))
+    if "tracer_position" in ds:
+        tracer_paths(ds, rot_origin, lab).save(out / f"{stem}_tracer_paths.vtp")
     pvd = out / f"{stem}.pvd"
     pvd.write_text(_pvd_text(entries), encoding="utf-8")
     return pvd
@@ -209,11 +257,12 @@ def _pvd_text(entries) -> str:
     lines = ['<?xml version="1.0"?>', '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">',
              "  <Collection>"]
     for rev, files in entries:
-        for part_no, part in enumerate(PARTS):
+        for part_no, part in enumerate(PARTS + ((TRACER_PART,) if TRACER_PART in files else ())):
             lines.append(f'    <DataSet timestep="{rev:.12g}" group="" part="{part_no}" name="{part}" '
                          f'file="{files[part]}"/>')
     lines += ["  </Collection>", "</VTKFile>", ""]
     return "\n".join(lines)
 
 
-__all__ = ["FRAMES", "PARTS", "ExportError", "check_out_dir", "rotation_axes", "export_vtk"]
+__all__ = ["FRAMES", "PARTS", "TRACER_PART", "ExportError", "check_out_dir", "rotation_axes", "tracer_points",
+           "tracer_paths", "export_vtk"]

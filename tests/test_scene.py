@@ -64,7 +64,9 @@ BAD_SCENES = [
     ("until periodic, part steps", "[container]\nkind = 'box'\n[rotation]\nkind = 'sequence'\nsteps_per_revolution = 7\n"
      "revolutions = 3\nuntil = 'periodic'\n", "rotation.until", ["whole number of steps", "10.5 steps"]),
     ("until periodic, species", "[container]\nkind = 'box'\n[rotation]\nuntil = 'periodic'\n[species]\nkind = 'halves'\n",
-     "rotation.until", ["without [species]"]),
+     "rotation.until", ["without [species] or [tracers]"]),
+    ("until periodic, tracers", "[container]\nkind = 'box'\n[rotation]\nuntil = 'periodic'\n[tracers]\ncount = 10\n",
+     "rotation.until", ["without [species] or [tracers]"]),
     ("unknown schedule kind", "[container]\nkind = 'box'\n[rotation]\nkind = 'wobble'\n", "rotation.kind",
      ["unknown kind 'wobble'", "known: fixed_axis"]),
     ("axis of two numbers", "[container]\nkind = 'box'\n[rotation]\naxis = [1, 0]\n", "rotation.axis",

@@ -15,7 +15,7 @@ import numpy as np
 from ..dataset import species_variables
 from .measures import MixingMeter, MixingRecords, fit_tau_bias
 from ..scene import SceneError
-from .column_transport import SpeciesError, SpeciesField
+from .field import SpeciesError, SpeciesField, layer_spread
 
 
 class SpeciesRun:
@@ -24,7 +24,9 @@ class SpeciesRun:
     def __init__(self, scene, run):
         spec = scene.species
         try:
-            self.field = SpeciesField.initial(run.solver, spec.pattern, spec.count, run.initial_fill, run.grid)
+            spread = layer_spread(spec.diffusivity, 2.0 * np.pi / scene.steps_per_revolution, run.grid.h)
+            self.field = SpeciesField.initial(run.solver, spec.pattern, spec.count, run.initial_fill, run.grid,
+                                              layer=spec.layer, spread=spread)
         except SpeciesError as e:
             raise SceneError(scene.source, "species", str(e)) from None
         self.spec = spec
@@ -59,6 +61,35 @@ class SpeciesRun:
                                  self.config, cell, tau_bias)
         part["attrs"]["species_seconds"] = self.seconds
         return part
+
+
+def species_note(ds) -> str | None:
+    """The run summary's word on its species: the layer, the diffusivity, and whether the grid's own mixing exceeds it.
+
+    The stratified layer's own mixing is about one cell a pass through the layer (the
+    interface between two species smears by about a cell, measured on the drum's exact
+    cases); a diffusivity whose spread in a step, ``sqrt(2 D dt)``, is below a cell is
+    therefore swamped by the grid's.  None for a run without species.
+    """
+    config = ds.attrs.get("species_config")
+    if config is None:
+        return None
+    import json
+
+    c = json.loads(config)
+    layer = c.get("layer", "stratified")
+    if layer == "mixed":
+        return "species: mixed layer (an upper bound on mixing, not the model's answer)"
+    D = float(c.get("diffusivity", 0.0))
+    cell = float(ds.attrs.get("cell_size", 0.0)) or float(abs(ds.x.values[1] - ds.x.values[0]))
+    spread = layer_spread(D, 2.0 * np.pi / int(ds.attrs["steps_per_revolution"]), cell)
+    if D == 0:
+        return (f"species: stratified layer, no diffusion (the flow alone); the grid's own mixing is about a cell "
+                f"(h = {cell:.3g} m) a pass")
+    if spread < 1.0:
+        return (f"species: stratified layer, diffusivity {D:g} m2/rad; its spread a step ({spread * cell:.2g} m) is "
+                f"below the grid's own mixing, about a cell (h = {cell:.3g} m) a pass: refine the grid to see it")
+    return f"species: stratified layer, diffusivity {D:g} m2/rad (spread {spread * cell:.2g} m a step)"
 
 
 def species_run(scene, run) -> SpeciesRun | None:
