@@ -459,7 +459,8 @@ def test_paper_studies_hold_the_papers_settings(name):
     scene = study.runs[0]
     embedded = load_scene(name)
     assert scene.config["container"] == embedded.config["container"]
-    assert scene.config["rotation"] == embedded.config["rotation"]
+    # the studies stop once periodic (rotation.until); the embedded scenes turn all their revolutions
+    assert scene.config["rotation"] == {**embedded.config["rotation"], "until": "periodic"}
     assert (scene.gamma, scene.fill, scene.n, scene.steps_per_revolution, scene.revolutions) == (0.7, 0.5, 60, 1200, 4)
     default = scene_from_dict({"container": scene.config["container"]})
     assert scene.config["solver"] == default.config["solver"]  # no solver named: the default, whatever it is
