@@ -48,7 +48,7 @@ import numpy as np
 
 from ..solvers.reduced import columns as C
 from ..solvers.reduced.interior_point import QUADRANTS
-from .layer import stratified_carry
+from .layer import out_lists, stratified_carry
 
 
 class ColumnTransport:
@@ -400,27 +400,7 @@ def _carry(ptr, cell, old, new, ea, eb, ef, order, label, npockets, volume, unre
                     eroded[s, i] += volume[i, cell[k]] * share
             elif g > f:
                 lay[s] += g - f
-    # the routing graph: the balanced flows down the sweep's order, as out-lists per sweep position (CSR)
-    nout = np.zeros(n + 1, np.int64)
-    for e in range(ea.shape[0]):
-        u, v = pos[ea[e]], pos[eb[e]]
-        if ef[e] < 0.0:
-            u, v = v, u
-        if u >= 0 and v > u and ef[e] != 0.0:
-            nout[u + 1] += 1
-    for r in range(n):
-        nout[r + 1] += nout[r]
-    dst = np.empty(nout[n], np.int64)
-    wt = np.empty(nout[n])
-    at = nout[:n].copy()
-    for e in range(ea.shape[0]):
-        u, v = pos[ea[e]], pos[eb[e]]
-        if ef[e] < 0.0:
-            u, v = v, u
-        if u >= 0 and v > u and ef[e] != 0.0:
-            dst[at[u]] = v
-            wt[at[u]] = abs(ef[e])
-            at[u] += 1
+    nout, dst, wt = out_lists(ea, eb, ef, pos, n)  # the balanced flows down the sweep's order
     # the sweep
     inflow = np.zeros(n)
     inflow_sp = np.zeros((n, count))

@@ -70,6 +70,37 @@ HEIGHT_IN_ENTRY = 1e-4
 
 
 @numba.njit(cache=True)
+def out_lists(ea, eb, ef, pos, n):
+    """The flows down the sweep's order as out-lists per sweep position (CSR): ``nout`` (n + 1), ``dst``, ``wt``.
+
+    Flow ``e`` runs from ``ea[e]`` to ``eb[e]`` where ``ef[e] > 0`` (the other way where it
+    is negative); ``pos`` is each node's sweep position (-1: not swept).  The weight is the
+    flow's size.
+    """
+    nout = np.zeros(n + 1, np.int64)
+    for e in range(ea.shape[0]):
+        u, v = pos[ea[e]], pos[eb[e]]
+        if ef[e] < 0.0:
+            u, v = v, u
+        if u >= 0 and v > u and ef[e] != 0.0:
+            nout[u + 1] += 1
+    for r in range(n):
+        nout[r + 1] += nout[r]
+    dst = np.empty(nout[n], np.int64)
+    wt = np.empty(nout[n])
+    at = nout[:n].copy()
+    for e in range(ea.shape[0]):
+        u, v = pos[ea[e]], pos[eb[e]]
+        if ef[e] < 0.0:
+            u, v = v, u
+        if u >= 0 and v > u and ef[e] != 0.0:
+            dst[at[u]] = v
+            wt[at[u]] = abs(ef[e])
+            at[u] += 1
+    return nout, dst, wt
+
+
+@numba.njit(cache=True)
 def _grow(h, c, nxt):
     cap = 2 * h.shape[0]
     h2 = np.empty(cap)
@@ -374,27 +405,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                                    tr_entry, tr_head, tr_next, tr_moved)
             elif g > f:
                 lay[r] += g - f
-    # the flows down the sweep's order, as out-lists per sweep position
-    nout = np.zeros(n + 1, np.int64)
-    for e in range(ea.shape[0]):
-        u, v = pos[ea[e]], pos[eb[e]]
-        if ef[e] < 0.0:
-            u, v = v, u
-        if u >= 0 and v > u and ef[e] != 0.0:
-            nout[u + 1] += 1
-    for r in range(n):
-        nout[r + 1] += nout[r]
-    dst = np.empty(nout[n], np.int64)
-    wt = np.empty(nout[n])
-    at = nout[:n].copy()
-    for e in range(ea.shape[0]):
-        u, v = pos[ea[e]], pos[eb[e]]
-        if ef[e] < 0.0:
-            u, v = v, u
-        if u >= 0 and v > u and ef[e] != 0.0:
-            dst[at[u]] = v
-            wt[at[u]] = abs(ef[e])
-            at[u] += 1
+    nout, dst, wt = out_lists(ea, eb, ef, pos, n)
     pool = np.zeros(npockets)
     pool_c = np.zeros((npockets, count))
     owed_cell = np.full(n, -1, np.int64)  # sweep position -> first window cell short of material
