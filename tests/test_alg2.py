@@ -78,7 +78,8 @@ def test_one_step_matches_a_conic_reference(groupings, cell_energy, friction_set
     up = FixedAxis((0, 1, 0)).up(math.radians(50))
     solver = Alg2Solver(grid, v, GAMMA, band_width=100, tol_dual=1e-4, tol_complementarity=1e-4,
                         tol_gap=1e-4, tol_primal=1e-5, max_iterations=100_000, groupings=groupings,
-                        cell_energy=cell_energy, friction_set=friction_set)
+                        cell_energy=cell_energy, friction_set=friction_set,
+                        rho_ratio=0.3 if cell_energy == "centred" else 3.0)  # docs/alg2.md, "The two penalties"
     result = solver.step(fill, up)
     assert result.converged
     x, y, z = grid.centres()
@@ -169,7 +170,7 @@ def test_forward_grouping_and_centred_cells_still_work():
     With the flat disc, as it was built: with K+ the one-sided grouping stalls (docs/alg2.md).
     """
     r = V.plane_case("cylinder", 16, 0.5, options=dict(groupings="forward", cell_energy="centred",
-                                                       friction_set="disc"), revolutions=0.5)
+                                                       friction_set="disc", rho_ratio=0.3), revolutions=0.5)
     assert r.mass_drift < 1e-12
     assert r.max_error_deg < 6.0
 

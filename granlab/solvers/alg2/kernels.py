@@ -38,31 +38,17 @@ from .friction_set import project
 TINY = 1e-30
 
 
-@numba.njit(cache=True)
-def grad(u, nbr, sgn, out):
-    """D_g u for every grouping g: out[g, b, a] = s_ga (u[n] - u[b]) across the face to n = nbr[g, b, a].
-
-    Whatever the grouping, the value is the difference across that face in the +a
-    direction, and zero where the face is closed.
-    """
-    for b in range(u.shape[0]):
-        for gi in range(nbr.shape[0]):
-            for a in range(3):
-                n = nbr[gi, b, a]
-                out[gi, b, a] = sgn[gi, a] * (u[n] - u[b]) if n >= 0 else 0.0
-
-
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def grad_t(y, fwd, bwd, sgn, out):
     """sum_g D_g^T y_g = -div of the total face flux (y[g, b, a]: +a flux through b's face of grouping g).
 
-    Gathered, not scattered (ready for a parallel loop): first the total +a
-    flux through each cell's forward face (held by the cell itself in the groupings on the
-    + side, by its forward neighbour in the others), then the divergence.
+    Gathered, not scattered, so both loops run in parallel: first the total +a flux
+    through each cell's forward face (held by the cell itself in the groupings on the +
+    side, by its forward neighbour in the others), then the divergence.
     """
     count = out.shape[0]
     phi = np.zeros((count, 3))
-    for b in range(count):
+    for b in numba.prange(count):
         for a in range(3):
             n = fwd[b, a]
             if n < 0:
@@ -71,7 +57,7 @@ def grad_t(y, fwd, bwd, sgn, out):
             for gi in range(sgn.shape[0]):
                 f += y[gi, b, a] if sgn[gi, a] > 0 else y[gi, n, a]
             phi[b, a] = f
-    for b in range(count):
+    for b in numba.prange(count):
         s = 0.0
         for a in range(3):
             if fwd[b, a] >= 0:
@@ -192,115 +178,139 @@ def prox_g(z, c, v, tau, extent):
     return (z - tau * c) / (1.0 + tau * v / extent)
 
 
+@numba.njit(cache=True, inline="always")
+def _split_update(is_open, slope, p_old, f_old, p_new, rho_p, relax):
+    """One coordinate of a p_g split after its projection: (p, F, |p - p_old|, |D u - p|).
+
+    ``slope`` is the coordinate of D_g u; the multiplier steps along the over-relaxed
+    ``relax slope + (1 - relax) p_old``.  A closed face carries neither split nor flux.
+    """
+    if not is_open:
+        return 0.0, 0.0, 0.0, 0.0
+    f = f_old + rho_p * (relax * slope + (1.0 - relax) * p_old - p_new)
+    if abs(f) <= TINY:
+        f = 0.0
+    return p_new, f, abs(p_new - p_old), abs(slope - p_new)
+
+
 @numba.njit(cache=True)
-def _sweep_cell(b, u, w, lam, p, F, g, nbr, c, v, k0, k1, k2, gamma, half, rho_w, rho_p, relax, extent):
-    """One cell's share of admm_sweep; returns (largest change of p or w, largest primal residual)."""
+def _sweep_cell(b, u, w, lam, p, F, nbr, sgn, c, v, k0, k1, k2, gamma, half, rho_w, rho_p, relax, extent):
+    """One cell's share of admm_sweep; returns (largest change of p or w, largest primal residual).
+
+    D_g u is formed here from ``u`` (no stored gradient: the sweep reads each
+    neighbour's potential once per grouping and writes nothing but the splits).
+    """
     dp = 0.0
     res = 0.0
+    ub = u[b]
     for gi in range(nbr.shape[0]):
-        m0 = nbr[gi, b, 0] >= 0
-        m1 = nbr[gi, b, 1] >= 0
-        m2 = nbr[gi, b, 2] >= 0
-        a0 = relax * g[gi, b, 0] + (1.0 - relax) * p[gi, b, 0]
-        a1 = relax * g[gi, b, 1] + (1.0 - relax) * p[gi, b, 1]
-        a2 = relax * g[gi, b, 2] + (1.0 - relax) * p[gi, b, 2]
-        ga = (a0, a1, a2)
-        r0, r1, r2 = project(a0 + F[gi, b, 0] / rho_p, a1 + F[gi, b, 1] / rho_p, a2 + F[gi, b, 2] / rho_p,
+        n0, n1, n2 = nbr[gi, b, 0], nbr[gi, b, 1], nbr[gi, b, 2]
+        m0, m1, m2 = n0 >= 0, n1 >= 0, n2 >= 0
+        g0 = sgn[gi, 0] * (u[n0] - ub) if m0 else 0.0
+        g1 = sgn[gi, 1] * (u[n1] - ub) if m1 else 0.0
+        g2 = sgn[gi, 2] * (u[n2] - ub) if m2 else 0.0
+        p0, p1, p2 = p[gi, b, 0], p[gi, b, 1], p[gi, b, 2]
+        f0, f1, f2 = F[gi, b, 0], F[gi, b, 1], F[gi, b, 2]
+        r0, r1, r2 = project(relax * g0 + (1.0 - relax) * p0 + f0 / rho_p,
+                             relax * g1 + (1.0 - relax) * p1 + f1 / rho_p,
+                             relax * g2 + (1.0 - relax) * p2 + f2 / rho_p,
                              k0, k1, k2, gamma, m0, m1, m2, half)
-        pn = (r0, r1, r2)
-        for a in range(3):
-            if nbr[gi, b, a] >= 0:
-                dp = max(dp, abs(pn[a] - p[gi, b, a]))
-                p[gi, b, a] = pn[a]
-                res = max(res, abs(g[gi, b, a] - pn[a]))
-                f = F[gi, b, a] + rho_p * (ga[a] - pn[a])
-                F[gi, b, a] = f if abs(f) > TINY else 0.0
-            else:
-                p[gi, b, a] = 0.0
-                F[gi, b, a] = 0.0
-    ur = relax * u[b] + (1.0 - relax) * w[b]
+        p[gi, b, 0], F[gi, b, 0], d, e = _split_update(m0, g0, p0, f0, r0, rho_p, relax)
+        dp, res = max(dp, d), max(res, e)
+        p[gi, b, 1], F[gi, b, 1], d, e = _split_update(m1, g1, p1, f1, r1, rho_p, relax)
+        dp, res = max(dp, d), max(res, e)
+        p[gi, b, 2], F[gi, b, 2], d, e = _split_update(m2, g2, p2, f2, r2, rho_p, relax)
+        dp, res = max(dp, d), max(res, e)
+    ur = relax * ub + (1.0 - relax) * w[b]
     wb = prox_g(ur + lam[b] / rho_w, c[b], v[b], 1.0 / rho_w, extent)
     dp = max(dp, abs(wb - w[b]))
     w[b] = wb
-    res = max(res, abs(u[b] - wb))
+    res = max(res, abs(ub - wb))
     lb = lam[b] + rho_w * (ur - wb)
     lam[b] = lb if abs(lb) > TINY else 0.0
     return dp, res
 
 
-@numba.njit(cache=True)
-def admm_sweep(u, w, lam, p, F, g, nbr, sgn, c, v, up, gamma, half, rho_w, rho_p, relax, extent):
+@numba.njit(cache=True, parallel=True)
+def admm_sweep(u, w, lam, p, F, nbr, sgn, c, v, up, gamma, half, rho_w, rho_p, relax, extent):
     """Pointwise half of an ALG2 iteration after the u-solve: prox of H and G, multiplier steps.
 
     ``relax`` in (0, 2) over-relaxes (Eckstein & Bertsekas): the splits see
-    ``relax * (D u) + (1 - relax) * p_old`` instead of ``D u``.
+    ``relax * (D u) + (1 - relax) * p_old`` instead of ``D u``.  Cells are independent
+    given ``u``, so the loop runs in parallel.
     Returns max |p_new - p_old| (the dual residual's scale) and max |D u - p| (primal).
     """
-    grad(u, nbr, sgn, g)
     count = u.shape[0]
     change = np.zeros(count)
     primal = np.zeros(count)
-    for b in range(count):
-        change[b], primal[b] = _sweep_cell(b, u, w, lam, p, F, g, nbr, c, v, up[0], up[1], up[2], gamma, half,
+    for b in numba.prange(count):
+        change[b], primal[b] = _sweep_cell(b, u, w, lam, p, F, nbr, sgn, c, v, up[0], up[1], up[2], gamma, half,
                                            rho_w, rho_p, relax, extent)
     return change.max(), primal.max()
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def admm_rhs(w, lam, p, F, fwd, bwd, sgn, rho_w, rho_p, tmp, out):
     """rho_w w - lam + sum_g D_g^T (rho_p p_g - F_g)."""
     for gi in range(p.shape[0]):
-        for b in range(w.shape[0]):
+        for b in numba.prange(w.shape[0]):
             for a in range(3):
                 tmp[gi, b, a] = rho_p * p[gi, b, a] - F[gi, b, a]
     grad_t(tmp, fwd, bwd, sgn, out)
-    for b in range(w.shape[0]):
+    for b in numba.prange(w.shape[0]):
         out[b] += rho_w * w[b] - lam[b]
 
 
-@numba.njit(cache=True)
-def optimality(u, F, nbr, fwd, bwd, sgn, c, v, up, gamma, half, g, div):
+@numba.njit(cache=True, parallel=True)
+def optimality(u, F, nbr, fwd, bwd, sgn, c, v, up, gamma, half, div):
     """Measured optimality of (u, F): box violation of c + D^T F, dual infeasibility of D u, objectives.
 
     Returns (box_violation, dual_infeasibility, primal_objective, friction_gap, flux_norm,
     dissipation, moved) where ``primal_objective = sum sigma(F)``, ``friction_gap =
     sum sigma(F) - <D u, F>`` (zero at the optimum, where the flux runs along the edge of
-    the friction set), ``dissipation = gamma sum |P_perp F|`` and ``moved = sum |D^T F| / 2``.
+    the friction set), ``dissipation = gamma sum |P_perp F|`` and ``moved = sum |D^T F| / 2``;
+    ``div`` receives D^T F.  Cells are independent, so the loop runs in parallel.
     """
     k0, k1, k2 = up[0], up[1], up[2]
-    grad(u, nbr, sgn, g)
     grad_t(F, fwd, bwd, sgn, div)
-    box = 0.0
+    count = u.shape[0]
+    box = np.zeros(count)
+    dual = np.zeros(count)
     moved = 0.0
-    for b in range(u.shape[0]):
-        cn = c[b] + div[b]
-        box = max(box, -cn, cn - v[b])
-        moved += abs(div[b])
-    dual = 0.0
     prim = 0.0
     inner = 0.0
     norm = 0.0
     diss = 0.0
-    for gi in range(nbr.shape[0]):
-        for b in range(u.shape[0]):
-            m0 = nbr[gi, b, 0] >= 0
-            m1 = nbr[gi, b, 1] >= 0
-            m2 = nbr[gi, b, 2] >= 0
-            r0, r1, r2 = project(g[gi, b, 0], g[gi, b, 1], g[gi, b, 2], k0, k1, k2, gamma, m0, m1, m2, half)
+    for b in numba.prange(count):
+        cn = c[b] + div[b]
+        box[b] = max(-cn, cn - v[b])
+        moved += abs(div[b])
+        ub = u[b]
+        worst = 0.0
+        for gi in range(nbr.shape[0]):
+            n0, n1, n2 = nbr[gi, b, 0], nbr[gi, b, 1], nbr[gi, b, 2]
+            m0, m1, m2 = n0 >= 0, n1 >= 0, n2 >= 0
+            g0 = sgn[gi, 0] * (u[n0] - ub) if m0 else 0.0
+            g1 = sgn[gi, 1] * (u[n1] - ub) if m1 else 0.0
+            g2 = sgn[gi, 2] * (u[n2] - ub) if m2 else 0.0
+            r0, r1, r2 = project(g0, g1, g2, k0, k1, k2, gamma, m0, m1, m2, half)
             d = 0.0
             if m0:
-                d += (g[gi, b, 0] - r0) ** 2
+                d += (g0 - r0) ** 2
             if m1:
-                d += (g[gi, b, 1] - r1) ** 2
+                d += (g1 - r1) ** 2
             if m2:
-                d += (g[gi, b, 2] - r2) ** 2
-            dual = max(dual, math.sqrt(d))
+                d += (g2 - r2) ** 2
+            worst = max(worst, d)
             f0, f1, f2 = F[gi, b, 0], F[gi, b, 1], F[gi, b, 2]
             along = f0 * k0 + f1 * k1 + f2 * k2
             h0, h1, h2 = f0 - along * k0, f1 - along * k1, f2 - along * k2
             fr = gamma * math.sqrt(h0 * h0 + h1 * h1 + h2 * h2)
             prim += along + fr
             diss += fr
-            inner += g[gi, b, 0] * f0 + g[gi, b, 1] * f1 + g[gi, b, 2] * f2
+            inner += g0 * f0 + g1 * f1 + g2 * f2
             norm += abs(f0) + abs(f1) + abs(f2)
-    return max(box, 0.0), dual, prim, prim - inner, norm, diss, 0.5 * moved
+        dual[b] = math.sqrt(worst)
+    worst_box = max(box.max(), 0.0) if count else 0.0
+    worst_dual = dual.max() if count else 0.0
+    return worst_box, worst_dual, prim, prim - inner, norm, diss, 0.5 * moved

@@ -38,6 +38,7 @@ import math
 import warnings
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ...parameters import check_fields, parameter
@@ -60,10 +61,11 @@ class Alg2Options:
                                 low=0.0, low_open=True)
     tol_gap: float = parameter(1e-3, "friction complementarity per unit flux, slope units", low=0.0, low_open=True)
     max_iterations: int = parameter(20000, "ADMM iterations per step", low=1)
-    band_width: int = parameter(3, "cells (Chebyshev distance) around the free surface that take part in a step",
+    band_width: int = parameter(1, "cells (Chebyshev distance) around the free surface that take part in a step",
                                 low=0)
     rho: float = parameter(1.0, "penalty on p = D u", low=0.0, low_open=True)
-    rho_ratio: float = parameter(0.3, "penalty on w = u, relative to rho", low=0.0, low_open=True)
+    rho_ratio: float = parameter(3.0, "penalty on w = u, relative to rho (centred cells need 0.3: docs/alg2.md)",
+                                 low=0.0, low_open=True)
     relax: float = parameter(1.6, "over-relaxation of ADMM", low=0.0, low_open=True, high=2.0, high_open=True)
     tol_complementarity: float = parameter(1e-2, "material where the potential is above 0, void where below, cell lengths",
                                            low=0.0, low_open=True)
@@ -76,6 +78,8 @@ class Alg2Options:
     adapt_rule: str = parameter("measures", "measures: balance the stopping measures; residuals: ADMM's own",
                                 choices=("measures", "residuals"))
     adapt_every: int = parameter(20, "iterations between two changes of rho under the measures rule", low=1)
+    threads: int = parameter(1, "threads of the parallel kernels (numba, at most NUMBA_NUM_THREADS); more than one "
+                             "pays only on a machine with idle cores", low=1)
     on_failure: str = parameter("warn", "what an unconverged step does", choices=("warn", "raise"))
     groupings: str = parameter("octants", "octants: symmetric; forward: one-sided", choices=("octants", "forward"))
     cell_energy: str = parameter("stacked", "stacked: material at the bottom of its cell; centred: at its centre",
@@ -125,11 +129,15 @@ class Alg2Solver:
         self._signs = grouping_signs(self.options.groupings)
         self._half = self.options.friction_set == "half_cylinder"
         G = len(self._signs)
-        self._u = None  # dual potential, cell lengths
+        # the multipliers between steps, kept in the frame of the current gravity: the
+        # potential and its split w less r . up, the split p less up (docs of _load)
+        self._u = None  # dual potential less r . up, cell lengths
         self._w = np.zeros(size)
         self._lam = np.zeros(size)
         self._p = np.zeros((G, size, 3))
-        self._F = np.zeros((G, size, 3))
+        self._F = np.zeros((G, size, 3))  # zero outside the cells of the last band (self._F_cells)
+        self._F_cells = np.zeros(0, dtype=np.int64)
+        self._band_cache = None  # (width, fill, band, grouping neighbours) of the last band built
         self._up = None
         self._rho = None  # penalty carried from step to step when adapted
         #: what the last step moved, for the species (granlab.mixing.cell_transport): (band cells, forward table, F,
@@ -148,37 +156,91 @@ class Alg2Solver:
         return heights - heights[order[idx]]
 
     def _shift_to(self, fill, up):
+        """Start from the plane through the surface on the first step; later steps keep the multipliers.
+
+        Turning gravity from ``up_{k-1}`` to ``up_k`` shifts the potential by ``r . (up_k -
+        up_{k-1})`` and its split p by ``up_k - up_{k-1}`` (the shift's gradient), which keeps
+        them consistent with the turned gravity.  The shifts add up to ``r . up_k`` and
+        ``up_k`` plus constants, so the stored values are kept less those (``_load`` adds
+        them back on the band): a step costs nothing on the cells outside its band.
+        """
         if self._u is None:
-            self._u = self._initial_potential(fill.ravel(), up)
+            self._u = self._initial_potential(fill.ravel(), up) - self._position @ up
             self._w = self._u.copy()
-        else:
-            dk = up - self._up
-            shift = self._position @ dk
-            self._u += shift
-            self._w += shift
-            self._p += dk[None, None, :]
+            self._p -= up[None, None, :]
         self._up = up.copy()
+
+    def _load_potential(self, cells):
+        """u on the band's cells, in the frame of the current gravity."""
+        return self._u[cells] + self._position[cells] @ self._up
+
+    def _load_splits(self, cells):
+        """(w, lam, p, F) on the band's cells, in the frame of the current gravity (only a step that iterates needs them)."""
+        return (self._w[cells] + self._position[cells] @ self._up, self._lam[cells].copy(),
+                self._p[:, cells] + self._up[None, None, :], self._F[:, cells].copy())
+
+    def _store_still(self, cells, u):
+        """Keep a certified "nothing moves": the potential u (and w = u), no multiplier of the fill, no flux."""
+        lift = self._position[cells] @ self._up
+        self._u[cells] = u - lift
+        self._w[cells] = u - lift
+        self._lam[cells] = 0.0
+        self._F[:, self._F_cells] = 0.0
+        self._F_cells = cells[:0]
+
+    def _store(self, cells, u, w, lam, p, F):
+        """Keep the band's multipliers for the next step (the inverse of the loads); F is zero off the band."""
+        lift = self._position[cells] @ self._up
+        self._u[cells] = u - lift
+        self._w[cells] = w - lift
+        self._lam[cells] = lam
+        self._p[:, cells] = p - self._up[None, None, :]
+        self._F[:, self._F_cells] = 0.0
+        self._F[:, cells] = F
+        self._F_cells = cells
 
     # -- the step ---------------------------------------------------------------------
     def step(self, fill: np.ndarray, up: np.ndarray) -> StepResult:
         """Relax ``fill`` under gravity ``-up`` (container frame); returns the new fill."""
         up = np.asarray(up, dtype=float)
         up = up / np.linalg.norm(up)
+        threads = numba.get_num_threads()
+        numba.set_num_threads(min(self.options.threads, numba.config.NUMBA_NUM_THREADS))
+        try:
+            return self._step(fill, up)
+        finally:
+            numba.set_num_threads(threads)
+
+    def _step(self, fill, up):
         self._shift_to(fill, up)
         width = self.options.band_width
         total_iterations = 0
         while True:
-            band = narrow_band(fill, self.open_frac, width, self._origin_cells)
-            result, iterations, shell_moved = self._solve_band(fill, up, band)
+            band, nbr = self._band(fill, width)
+            result, iterations, shell_moved = self._solve_band(fill, up, band, nbr)
             total_iterations += iterations
-            grown = width * 2
+            grown = max(1, 2 * width)
             if not shell_moved or band.size == int((self.open_frac > 0).sum()) or grown > max(self.open_frac.shape):
                 break
             width = grown
         result.iterations = total_iterations
         return result
 
-    def _solve_band(self, fill, up, band):
+    def _band(self, fill, width):
+        """The narrow band of ``fill`` and its grouping neighbours.
+
+        The band depends on the fill and the width only, so after a step that moved
+        nothing the last one is reused (checked against the fill it was built for).
+        """
+        cached = self._band_cache
+        if cached is not None and cached[0] == width and np.array_equal(cached[1], fill):
+            return cached[2], cached[3]
+        band = narrow_band(fill, self.open_frac, width, self._origin_cells)
+        nbr = grouping_neighbours(band, self._signs)
+        self._band_cache = (width, fill.copy(), band, nbr)
+        return band, nbr
+
+    def _solve_band(self, fill, up, band, nbr):
         o = self.options
         cells = band.cells
         self.last_transport = None
@@ -186,36 +248,31 @@ class Alg2Solver:
             return StepResult(fill.copy(), 0, 0.0, 0.0, 0.0), 0, False
         fwd, bwd = band.forward, band.backward
         sgn = self._signs
-        nbr = grouping_neighbours(band, sgn)
         extent = 1.0 / float(np.abs(up).max()) if o.cell_energy == "stacked" else 0.0
         G = len(sgn)
         c = fill.ravel()[cells].copy()
         v = self.open_frac.ravel()[cells].copy()
         degree = ((fwd >= 0).sum(axis=1) + (bwd >= 0).sum(axis=1)).astype(float)
-        u = self._u[cells].copy()
-        w = self._w[cells].copy()
-        lam = self._lam[cells].copy()
-        p = self._p[:, cells].copy()
-        F = self._F[:, cells].copy()
-        F[nbr < 0] = 0.0
-        g = np.zeros((G, len(cells), 3))
+        u = self._load_potential(cells)
         div = np.zeros(len(cells))
 
         # the candidate "nothing moves", certified by the warm-started potential (shifted with
         # gravity: right for a surface at rest in the lab) or by the potential of a plane
         # surface (right for a surface at rest in the container, before the first avalanche)
-        zero = np.zeros_like(F)
-        still = self._planar_candidate(cells, band, c, v, up, extent)
+        zero = np.zeros((G, len(cells), 3))
         best = None
-        for candidate in (u, still):
+        for first in (True, False):
+            candidate = u if first else self._planar_candidate(cells, band, c, v, up, extent)
             if candidate is None:
                 continue
-            ok, residual, _ = self._acceptable(candidate, zero, band, nbr, c, v, up, g, div, extent)
+            ok, residual, _ = self._acceptable(candidate, zero, band, nbr, c, v, up, div, extent)
             if ok:
-                self._store(cells, candidate, candidate, np.zeros_like(lam), p, zero)
+                self._store_still(cells, candidate)
                 return StepResult(fill.copy(), 0, 0.0, 0.0, 0.0), 0, False
             if best is None or residual < best[0]:
                 best = (residual, candidate)
+        w, lam, p, F = self._load_splits(cells)
+        F[nbr < 0] = 0.0
         if best[1] is not u:  # start from the better candidate
             u = best[1].copy()
             w = u.copy()
@@ -238,7 +295,7 @@ class Alg2Solver:
                 u[:] = lu.solve(rhs / rho_p)
             else:
                 K.conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, G * rho_p, o.cg_tol, 200)
-            change, primal = K.admm_sweep(u, w, lam, p, F, g, nbr, sgn, c, v, up, self.gamma, self._half, rho_w, rho_p,
+            change, primal = K.admm_sweep(u, w, lam, p, F, nbr, sgn, c, v, up, self.gamma, self._half, rho_w, rho_p,
                                           o.relax, extent)
             primal_res = max(primal_res, primal)
             dual_res = max(dual_res, rho_p * change)
@@ -250,7 +307,7 @@ class Alg2Solver:
                     rho_p /= 2.0
                 primal_res = dual_res = 0.0
             if iterations % o.check_every == 0:
-                ok, residual, ms = self._acceptable(u, F, band, nbr, c, v, up, g, div, extent)
+                ok, residual, ms = self._acceptable(u, F, band, nbr, c, v, up, div, extent)
                 if iterations % 200 == 0 and log.isEnabledFor(logging.DEBUG):
                     log.debug("iteration %d, band %d cells, rho %.3g: %s", iterations, band.size, rho_p,
                               {k: f"{x:.2e}" for k, x in ms.items()})
@@ -262,7 +319,7 @@ class Alg2Solver:
                     if factor != 1.0 and RHO_RANGE[0] <= rho_p * factor / o.rho <= RHO_RANGE[1]:
                         rho_p *= factor
                         last_adapt = iterations
-        _, residual, measures = self._acceptable(u, F, band, nbr, c, v, up, g, div, extent)
+        _, residual, measures = self._acceptable(u, F, band, nbr, c, v, up, div, extent)
         if not converged:
             message = (
                 f"alg2 did not converge in {iterations} iterations: box violation "
@@ -326,11 +383,11 @@ class Alg2Solver:
             u -= 0.5 * extent
         return u
 
-    def _acceptable(self, u, F, band, nbr, c, v, up, g, div, extent):
+    def _acceptable(self, u, F, band, nbr, c, v, up, div, extent):
         """Measured optimality of (u, F); returns (ok, residual, measures)."""
         o = self.options
         box, dual, prim, friction_gap, flux, diss, moved = K.optimality(
-            u, F, nbr, band.forward, band.backward, self._signs, c, v, up, self.gamma, self._half, g, div
+            u, F, nbr, band.forward, band.backward, self._signs, c, v, up, self.gamma, self._half, div
         )
         c_new = c + div
         if extent > 0:  # the fill the potential asks for, against the fill the flux gives (cell lengths)
@@ -344,14 +401,6 @@ class Alg2Solver:
         ok = box <= o.tol_primal and dual <= o.tol_dual and comp <= o.tol_complementarity and gap <= o.tol_gap
         residual = max(box / o.tol_primal, dual / o.tol_dual, comp / o.tol_complementarity, gap / o.tol_gap)
         return ok, residual, measures
-
-    def _store(self, cells, u, w, lam, p, F):
-        self._u[cells] = u
-        self._w[cells] = w
-        self._lam[cells] = lam
-        self._p[:, cells] = p
-        self._F[:] = 0.0
-        self._F[:, cells] = F
 
 
 def screened_laplacian_factor(fwd: np.ndarray, ratio: float, groupings: int):
