@@ -6,7 +6,8 @@ Usage:  python studies/alg2_timing.py [--n 32 48 60] [--flowing 8] [--rigid 4] [
 The half-filled pyramid turned about its base diagonal (gamma = 0.7), 1200 steps a
 revolution.  To keep the record short the run starts with one rigid jump to a few steps
 before the angle of repose; then ``--rigid`` steps turn it rigidly (nothing slides) and
-``--flowing`` steps follow from the first one in which material moves.  For each grid it
+``--flowing`` steps follow from the first one in which material moves (0: the rigid
+steps only).  For each grid it
 prints the milliseconds of a rigid step, of a flowing step (mean and largest), the ADMM
 iterations of a flowing step, the milliseconds an iteration, and the split of the
 flowing steps' time among the kernels (the names the solver calls them by).
@@ -92,6 +93,8 @@ def worker(n: int, steps_per_revolution: int, rigid: int, flowing: int, options:
     rigid_ms, flowing_ms, iterations, unconverged = [], [], [], 0
     steps = orientations(steps_per_revolution, rigid, rigid + flowing + 40)
     for k, (_, R) in enumerate(steps):
+        if flowing == 0 and k > rigid:  # the rigid steps only
+            break
         if k == 1:
             instrument(timers)  # the jump (and the compilation it may need) is left out
         before = fill
@@ -111,9 +114,10 @@ def worker(n: int, steps_per_revolution: int, rigid: int, flowing: int, options:
             break
     total_iterations = max(sum(iterations), 1)
     return dict(n=n, shape=list(v.shape), rigid_ms=float(np.mean(rigid_ms)) if rigid_ms else float("nan"),
-                flowing_ms=float(np.mean(flowing_ms)), flowing_max_ms=float(np.max(flowing_ms)),
-                iterations=float(np.mean(iterations)), ms_per_iteration=sum(flowing_ms) / total_iterations,
-                unconverged=unconverged, split={k: round(v / sum(timers.values()), 3) for k, v in timers.items()})
+                flowing_ms=float(np.mean(flowing_ms)) if flowing_ms else float("nan"),
+                flowing_max_ms=float(np.max(flowing_ms)) if flowing_ms else float("nan"),
+                iterations=float(np.mean(iterations)) if iterations else float("nan"), ms_per_iteration=sum(flowing_ms) / total_iterations,
+                unconverged=unconverged, split={k: round(v / max(sum(timers.values()), 1e-300), 3) for k, v in timers.items()})
 
 
 def run_checkout(root: str, args, n: int) -> dict:
