@@ -156,3 +156,25 @@ def test_optimality_matches_the_reference(half):
     assert norm == pytest.approx(np.abs(F).sum(), rel=1e-12)
     assert diss == pytest.approx(friction.sum(), rel=1e-12)
     assert moved == pytest.approx(0.5 * np.abs(div_ref).sum(), rel=1e-12)
+
+
+def test_a_step_on_two_threads_matches_one():
+    """solver.threads changes only how the parallel loops are split: the same step to round-off.
+
+    The sums of the optimality measures are reduced in another order on two threads, so a
+    stopping test can in principle fall an iteration check later; the fills agree to the
+    tolerance the step is solved to (tol_primal, 1e-4 cell volumes), here far closer.
+    """
+    import numba
+
+    from granlab.solvers.alg2.solver import Alg2Solver
+
+    container = Cylinder(1.0, 1.0)
+    grid = Grid.around(container, 10)
+    v = open_fraction(container, grid)
+    fill, _ = settled_fill(v, grid, 0.5)
+    up = FixedAxis((0, 1, 0)).up(math.radians(45))
+    results = [Alg2Solver(grid, v, GAMMA, threads=t).step(fill, up) for t in (1, min(2, numba.config.NUMBA_NUM_THREADS))]
+    assert all(r.converged for r in results)
+    assert np.abs(results[0].fill - results[1].fill).max() < 1e-6
+    assert numba.get_num_threads() == numba.config.NUMBA_NUM_THREADS  # the solver restores the thread count
