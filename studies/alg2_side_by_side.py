@@ -65,7 +65,7 @@ def draw(scene, data, grid, n, path):
         for i, solver in enumerate(("alg2", "newton")):
             ax = axes[i, j]
             p = pts[solver]
-            ax.scatter(p[:, 0], p[:, 1], c=p[:, 2], s=2, vmin=lo, vmax=hi, cmap="viridis", linewidths=0)
+            ax.scatter(p[:, 0], p[:, 1], c=p[:, 2], s=5, vmin=lo, vmax=hi, cmap="viridis", linewidths=0)
             ax.set_aspect("equal")
             ax.set_xticks([])
             ax.set_yticks([])
