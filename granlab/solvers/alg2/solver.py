@@ -130,7 +130,7 @@ class Alg2Solver:
         self._half = self.options.friction_set == "half_cylinder"
         G = len(self._signs)
         # the multipliers between steps, kept in the frame of the current gravity: the
-        # potential and its split w less r . up, the split p less up (docs of _load)
+        # potential and its split w less r . up, the split p less up (_shift_to)
         self._u = None  # dual potential less r . up, cell lengths
         self._w = np.zeros(size)
         self._lam = np.zeros(size)
@@ -161,7 +161,7 @@ class Alg2Solver:
         Turning gravity from ``up_{k-1}`` to ``up_k`` shifts the potential by ``r . (up_k -
         up_{k-1})`` and its split p by ``up_k - up_{k-1}`` (the shift's gradient), which keeps
         them consistent with the turned gravity.  The shifts add up to ``r . up_k`` and
-        ``up_k`` plus constants, so the stored values are kept less those (``_load`` adds
+        ``up_k`` plus constants, so the stored values are kept less those (the loads add
         them back on the band): a step costs nothing on the cells outside its band.
         """
         if self._u is None:
