@@ -61,7 +61,7 @@ class Alg2Options:
                                 low=0.0, low_open=True)
     tol_gap: float = parameter(1e-3, "friction complementarity per unit flux, slope units", low=0.0, low_open=True)
     max_iterations: int = parameter(20000, "ADMM iterations per step", low=1)
-    band_width: int = parameter(1, "cells (Chebyshev distance) around the free surface that take part in a step",
+    band_width: int = parameter(3, "cells (Chebyshev distance) around the free surface that take part in a step",
                                 low=0)
     rho: float = parameter(1.0, "penalty on p = D u", low=0.0, low_open=True)
     rho_ratio: float = parameter(3.0, "penalty on w = u, relative to rho (centred cells need 0.3: docs/alg2.md)",
