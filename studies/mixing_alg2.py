@@ -33,6 +33,14 @@ def drum(n, solver, revolutions=1.0):
             "species": {"kind": "halves", "normal": [1, 0, 0]}}
 
 
+def core_shell_drum(n, solver, revolutions=1.0):
+    """The drum a third full with a coaxial core: the stratified layer keeps it unmixed in the limit (I stays 1)."""
+    return {"container": {"kind": "cylinder", "radius": 0.5, "length": 1.0}, "material": {"fill": 0.3},
+            "grid": {"n": n}, "solver": {"kind": solver},
+            "rotation": {"axis": [0, 1, 0], "steps_per_revolution": 40, "revolutions": revolutions},
+            "species": {"kind": "core_shell", "radius": 0.35, "axis": [0, 1, 0]}}
+
+
 SCENES = {
     "drum n=16 fill 0.5, halves, 40 steps/rev, 1 rev": drum(16, "alg2"),
     "sphere n=16 fill 0.5, octants, axis (1, 2, 1), 24 steps/rev, 1 rev": {
@@ -130,14 +138,22 @@ def main():
     share = flow_below_surface(drum(16, "alg2", 0.5))
     print(f"\nThe drum at n = 16, its first half revolution with alg2: {100 * share:.0f} % of the face flow "
           "(sum of |net flow| over the faces and steps) runs between two full cells.")
+    against_newton(drum, "The half-full drum, halves",
+                   "Drum, fill 0.5, halves split by the vertical plane through the axis, 40 steps a revolution.")
+    against_newton(core_shell_drum, "The core-shell drum",
+                   "Drum, fill 0.3, a coaxial core of radius 0.35 and its shell, 40 steps a revolution "
+                   "(the stratified layer's limit: I = 1 throughout).")
+
+
+def against_newton(make, title, what):
+    """Both solvers on the scene ``make(n, solver)`` at n = 16 and 24: I, Lacey and unreached at fractions of a rev."""
     for n in (16, 24):
-        print(f"\n## The drum at n = {n}: alg2 against newton\n")
-        print("Drum, fill 0.5, halves split by the vertical plane through the axis, 40 steps a revolution. "
-              "Unreached: the fraction of the material no step has moved.\n")
+        print(f"\n## {title} at n = {n}: alg2 against newton\n")
+        print(f"{what} Unreached: the fraction of the material no step has moved.\n")
         print("| revolutions | I newton | I alg2 | Lacey newton | Lacey alg2 | unreached newton | unreached alg2 |")
         print("|---|---|---|---|---|---|---|")
-        a = run(drum(n, "alg2"))
-        b = run(drum(n, "newton"))
+        a = run(make(n, "alg2"))
+        b = run(make(n, "newton"))
         for k in (5, 10, 20, 30, 40):
             print(f"| {k / 40:.3g} | {b['intensity'][k]:.4f} | {a['intensity'][k]:.4f} | {b['lacey'][k]:.4f} "
                   f"| {a['lacey'][k]:.4f} | {b['unreached'][k] / b['material']:.4f} "
