@@ -197,12 +197,11 @@ def test_alg2_and_newton_mix_the_drum_alike():
     """The drum (fill 0.5, halves, n = 12, 40 steps a revolution) over half a revolution, with either solver.
 
     The flow's reach agrees: the unreached volume depends only on which cells lose material, and both solvers move
-    the same material (measured unreached fractions, newton and alg2: 0.6942 and 0.6946 after a quarter revolution,
-    0.1942 and 0.1946 after half); allowed: 0.01 of the material, about a third of a cell layer of the surface at
-    n = 12.  The intensity of segregation differs by the transports' numerical diffusion, alg2's flux running in all
-    three directions and partly below the surface where newton's runs between columns (measured after half a revolution: 0.966 and
-    0.958; gaps up to 0.08 within a revolution at n = 12-24, reports/mixing_alg2); allowed: 0.1, alg2 not the slower
-    to mix."""
+    the same material (measured unreached fractions, newton and alg2: 0.6942 and 0.6948 after a quarter revolution,
+    0.1942 and 0.1947 after half); allowed: 0.01 of the material, about a third of a cell layer of the surface at
+    n = 12.  The intensity of segregation differs by the transports' numerical diffusion, both laying the layer down
+    column by column (measured after half a revolution: newton 0.976, alg2 0.977; reports/mixing_alg2 for n = 16 and
+    24); allowed: 0.1, alg2 not the slower to mix by more than 0.01."""
     from granlab.simulation import run_scene
 
     runs = {}
@@ -218,3 +217,47 @@ def test_alg2_and_newton_mix_the_drum_alike():
     newton, cells = (float(runs[k].segregation_intensity.values[-1]) for k in ("newton", "alg2"))
     assert newton < 0.99 and cells < 0.99  # both mixed something
     assert abs(cells - newton) <= 0.1 and cells <= newton + 0.01, (newton, cells)
+
+
+def test_band_columns_stack_the_cells_along_gravity():
+    """Cells over one point across gravity form one column from the lowest up; a gap of more than GAP cells in height
+    starts another column in the same bin."""
+    from granlab.mixing.cell_transport import band_columns
+
+    # up along +z: columns are the (x, y) pairs; (0, 0) holds z = 0, 1, 2 and, after a gap, z = 6
+    pos = np.array([[0, 0, 2], [1, 0, 0], [0, 0, 0], [0, 0, 6], [0, 0, 1], [1, 0, 1]], float).T
+    column, ptr, member = band_columns(pos, np.array([0.0, 0.0, 1.0]))
+    groups = sorted(tuple(int(m) for m in member[ptr[c]:ptr[c + 1]]) for c in range(ptr.size - 1))
+    assert groups == [(1, 5), (2, 4, 0), (3,)]
+    assert all((column[member[ptr[c]:ptr[c + 1]]] == c).all() for c in range(ptr.size - 1))
+    # up along the diagonal of the x-z plane: (0, 0, 0) and (1, 0, 1) lie over one point, (1, 0, 0) does not
+    pos = np.array([[0, 0, 0], [1, 0, 1], [1, 0, 0]], float).T
+    column, ptr, member = band_columns(pos, np.array([1.0, 0.0, 1.0]) / np.sqrt(2))
+    assert column[0] == column[1] != column[2]
+
+
+def core_shell_after_a_revolution(n, solver="alg2"):
+    """The intensity of segregation of a drum's coaxial core (drum a third full, core radius 0.35) after one revolution
+    of 40 steps."""
+    from granlab.mixing import MixingMeter
+
+    d = {"container": {"kind": "cylinder", "radius": 0.5, "length": 1.0}, "material": {"fill": 0.3},
+         "grid": {"n": n}, "solver": {"kind": solver},
+         "rotation": {"axis": [0, 1, 0], "steps_per_revolution": 40, "revolutions": 1},
+         "species": {"kind": "core_shell", "radius": 0.35, "axis": [0, 1, 0]}}
+    meter = None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # alg2 stopping short of a tolerance on a step
+        for run, field, k, old, new, before, changed in steps(d):
+            if meter is None:
+                meter = MixingMeter(old.shape, field.index, 2, before)
+    return meter.intensity(field.volume, new.ravel()[field.index])
+
+
+def test_alg2_keeps_a_drums_coaxial_core_the_better_the_finer_the_grid():
+    """The stratified layer on alg2's columns keeps every particle's distance from the axis in the limit, as on
+    newton's segments: after one revolution 1 - I falls with the cell size (alg2 0.78 / 0.59 / 0.36 at n = 12 / 16 /
+    24, newton 0.65 / 0.57 / 0.30).  A plan read off the 3-D flux's streamlines, every band cell a node, mixed the
+    core into its shell at every n (I = 0.08 / 0.08 / 0.06)."""
+    coarse, fine = (core_shell_after_a_revolution(n) for n in (12, 24))
+    assert fine > 0.5 and (1 - fine) < 0.6 * (1 - coarse), (coarse, fine)
