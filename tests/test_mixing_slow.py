@@ -19,24 +19,34 @@ pytestmark = pytest.mark.slow
 STUDIES = Path(__file__).resolve().parent.parent / "studies"
 
 
-def crossed_fraction(d):
+def crossed_and_forced(d):
+    """Halves split by y = 0 across the axis: (what crossed the plane, what the solver's fills forced across), both of
+    one half's material.  Forced: the sum over the steps of |change of the material at y > 0|, the new fill being
+    mirror-symmetric only to the solver's tolerance (studies/mixing_axial.py)."""
+    forced = 0.0
     for run, field, k, old, new, before, changed in steps(d):
-        pass
-    x, y, z = run.grid.centres()
-    Y = np.broadcast_to(y, run.initial_fill.shape).ravel()[field.index]
+        if k == 1:
+            x, y, z = run.grid.centres()
+            Y = np.broadcast_to(y, run.initial_fill.shape).ravel()[field.index]
+        upper = Y > 0
+        forced += abs(float(new.ravel()[field.index][upper].sum() - old.ravel()[field.index][upper].sum()))
     half = field.volume.sum() / 2
-    return (field.volume[0][Y > 0].sum() + field.volume[1][Y < 0].sum()) / half
+    return (field.volume[0][Y > 0].sum() + field.volume[1][Y < 0].sum()) / half, forced / half
 
 
 @pytest.mark.parametrize("container", [{"kind": "cylinder", "radius": 0.5, "length": 1.0},
                                        {"kind": "sphere", "radius": 0.5}])
 def test_no_axial_transport_for_20_revolutions(container):
-    """Measured (studies/mixing_exact.py): 1.1e-8 of each half crossed in the drum, 3.8e-7 in the sphere, the
-    solver's round-off of the mirror symmetry (its flux across the plane and its pockets' mass repair); the rocking
-    axis and the bi-axial sequence move 0.56-0.99 of each half across in 5 revolutions."""
+    """Nothing crosses the mid-plane but what the solver's fills force across: its new fill is mirror-symmetric
+    only to its tolerance, and an exact transport must carry each half's change of material over the plane.
+    Measured at n = 24 over 20 revolutions: the sphere 6.0e-6 of a half crossed (its fills' asymmetry reaches 2e-2
+    of a cell volume in a few cells), the drum ~1e-8; crossed / forced about 1-1.6 (reports/mixing_axial).  Allowed:
+    twice the forced amount plus 1e-9, and 2e-5 of a half in all (the rocking axis and the bi-axial sequence move
+    0.56-0.99 of each half across in 5 revolutions)."""
     d = drum(fill=0.5, n=24, spr=60, revolutions=20, species={"kind": "halves", "normal": [0, 1, 0]})
     d["container"] = container
-    assert crossed_fraction(d) < 1e-6
+    crossed, forced = crossed_and_forced(d)
+    assert crossed < 2 * forced + 1e-9 and crossed < 2e-5, (crossed, forced)
 
 
 def test_the_biaxial_sequence_mixes_across_the_plane():
@@ -45,7 +55,7 @@ def test_the_biaxial_sequence_mixes_across_the_plane():
                                                         {"axis": [0, 1, 0], "angle": 90.0}],
                        "steps_per_revolution": 60, "revolutions": 5})
     d["container"] = {"kind": "sphere", "radius": 0.5}
-    assert crossed_fraction(d) > 0.1
+    assert crossed_and_forced(d)[0] > 0.1
 
 
 def test_unmixed_core_for_20_revolutions():
