@@ -429,7 +429,7 @@ class _Cut:
 
 def _scratch(scratch: dict, cells: OpenCells) -> dict:
     """The working arrays of ``build_model``, made on first use (per open cell, per column, per bin)."""
-    if not scratch:
+    if "col_ptr" not in scratch:
         n = cells.volume.shape[0]
         side = 2 * cells.half_width + 1
         ncol = side * side
@@ -493,6 +493,175 @@ def _columns_to_redo(w: dict, cut: _Cut, fill_open, tilt1, tilt2, window_k: floa
     return (kept["tilt1"] != tilt1) | (kept["tilt2"] != tilt2)
 
 
+@numba.njit(cache=True)
+def single_columns(position, e1, e2, up, half_width, tilt1, tilt2, fill, vol, window_k, wall_section, cand, cand_zeta,
+                   cand_col, record, seg_of_col, placed, seg_col, seg_b, seg_t, col_seg_start, col_seg_count, valid_lo,
+                   valid_hi, unsettled, ptr, cell, lo, width, wvol, wfill):
+    """The segments and windows of a lattice where every column is one segment, from two passes over the open cells.
+
+    What ``bin_cells``, ``cut_segments`` (one segment a column), ``window_segments`` and
+    ``compact_windows`` make together, bit for bit, without ordering the cells by column:
+    the first pass bins each cell (its column, height ``z`` and offsets, the same sums) and
+    keeps per column the extremes the segment and its window need (the lowest and highest
+    ``z`` and ``zeta = z - tilt1 d1 - tilt2 d2``, the lowest not-full and the highest
+    not-empty ``zeta``: one record of eight a column, ``record``, so that a cell updates one
+    cache line); the second keeps the cells inside their column's window, in the order of
+    the open cells, which is the order within a column that the counting sort of
+    ``bin_cells`` gives.  Only those cells are then placed by height.  ``fill`` and ``vol``
+    are per open cell.  Returns ``(segments, window cells)``; the outputs are written into
+    the leading entries of the arrays given.
+    """
+    n = position.shape[1]
+    side = 2 * half_width + 1
+    ncol = side * side
+    inf = math.inf
+    for c in range(ncol):
+        record[c, 0] = inf  # lowest z
+        record[c, 1] = -inf  # highest z
+        record[c, 2] = inf  # lowest zeta, then the window's bottom
+        record[c, 3] = -inf  # highest zeta, then the window's top
+        record[c, 4] = inf  # lowest zeta of a cell not full
+        record[c, 5] = -inf  # highest zeta of a cell not empty
+        record[c, 6] = -inf  # highest zeta below the window
+        record[c, 7] = inf  # lowest zeta above it
+    # the axes as scalars: the stores below could alias the arrays for all the compiler knows, and it would load
+    # them again for every cell
+    a0, a1, a2 = e1[0], e1[1], e1[2]
+    b0, b1, b2 = e2[0], e2[1], e2[2]
+    u0, u1, u2 = up[0], up[1], up[2]
+    for i in range(n):
+        x, y, w = position[0, i], position[1, i], position[2, i]
+        p1 = x * a0 + y * a1 + w * a2
+        p2 = x * b0 + y * b1 + w * b2
+        a = math.floor(p1 + 0.5)
+        b = math.floor(p2 + 0.5)
+        d1 = p1 - a
+        d2 = p2 - b
+        z = x * u0 + y * u1 + w * u2
+        c = (int(a) + half_width) * side + (int(b) + half_width)
+        cand_col[i] = c
+        zc = z - tilt1[c] * d1 - tilt2[c] * d2
+        cand_zeta[i] = zc
+        record[c, 0] = min(record[c, 0], z)
+        record[c, 1] = max(record[c, 1], z)
+        record[c, 2] = min(record[c, 2], zc)
+        record[c, 3] = max(record[c, 3], zc)
+        record[c, 4] = min(record[c, 4], zc if fill[i] < vol[i] else inf)
+        record[c, 5] = max(record[c, 5], zc if fill[i] > 0.0 else -inf)
+    nseg = 0
+    for c in range(ncol):
+        col_seg_start[c] = nseg
+        r = record[c]
+        if r[0] == inf:
+            col_seg_count[c] = 0
+            seg_of_col[c] = -1
+            continue
+        col_seg_count[c] = 1
+        s = nseg
+        nseg += 1
+        seg_of_col[c] = s
+        seg_col[s] = c
+        seg_b[s] = r[0] - 0.5
+        seg_t[s] = r[1] + 0.5
+        lowest = r[4]
+        highest = r[5]
+        unsettled[s] = lowest < inf and highest > -inf and highest - lowest > UNSETTLED
+        if lowest == inf:
+            lowest = r[3]
+        if highest == -inf:
+            highest = r[2]
+        r[2] = min(lowest, highest) - window_k
+        r[3] = max(lowest, highest) + window_k
+        ptr[s + 1] = 0
+    # second pass: the window cells of each column, in the order of the open cells
+    m = 0
+    for i in range(n):
+        c = cand_col[i]
+        zc = cand_zeta[i]
+        r = record[c]
+        if zc < r[2]:
+            r[6] = max(r[6], zc)
+        elif zc > r[3]:
+            r[7] = min(r[7], zc)
+        else:
+            cand[m] = i
+            cand_zeta[m] = zc
+            cand_col[m] = c
+            m += 1
+            ptr[seg_of_col[c] + 1] += 1
+    ptr[0] = 0
+    for s in range(nseg):
+        ptr[s + 1] += ptr[s]
+        placed[s] = 0
+    for k in range(m):
+        s = seg_of_col[cand_col[k]]
+        zc = cand_zeta[k]
+        first = ptr[s]
+        j = first + placed[s]
+        # insertion into the window, kept in order of height (after the cells of the same height before it)
+        while j > first and lo[j - 1] > zc:
+            cell[j] = cell[j - 1]
+            lo[j] = lo[j - 1]
+            j -= 1
+        cell[j] = cand[k]
+        lo[j] = zc
+        placed[s] += 1
+    for s in range(nseg):
+        first, end = ptr[s], ptr[s + 1]
+        # lo holds the cells' heights zeta here: their intervals from them
+        _cell_intervals(lo, first, end, lo, width, cell, vol, wall_section)
+        for k in range(first, end):
+            wvol[k] = vol[cell[k]]
+            wfill[k] = fill[cell[k]]
+        r = record[seg_col[s]]
+        valid_lo[s] = lo[first] if r[6] > -inf else -inf
+        valid_hi[s] = lo[end - 1] + width[end - 1] if r[7] < inf else inf
+    return nseg, m
+
+
+def _build_single(cells: OpenCells, fill_open, up, e1, e2, tilt1, tilt2, window_k: float, scratch: dict,
+                  wall_section: float) -> ColumnModel:
+    """``build_model`` where every column is one segment (``single_columns``): the segments' neighbour lists are
+    made once a lattice and shared by its builds."""
+    n = cells.volume.shape[0]
+    side = 2 * cells.half_width + 1
+    ncol = side * side
+    if "single" not in scratch:
+        scratch["single"] = {
+            **{name: np.empty(n) for name in ("cand_zeta", "seg_b", "seg_t", "valid_lo", "valid_hi", "lo", "width",
+                                              "wvol", "wfill")},
+            **{name: np.empty(n, np.int64) for name in ("cand", "cand_col", "seg_col", "cell", "placed")},
+            "record": np.empty((ncol, 8)), "seg_of_col": np.empty(ncol, np.int64),
+            "col_seg_start": np.empty(ncol, np.int64), "col_seg_count": np.empty(ncol, np.int64),
+            "ptr": np.empty(n + 1, np.int64), "unsettled": np.empty(n, np.bool_), "cut": None,
+        }
+    w = scratch["single"]
+    window_k, wall_section = float(window_k), float(wall_section)
+    nseg, total = single_columns(
+        cells.position, e1, e2, up, cells.half_width, tilt1, tilt2, fill_open, cells.volume, window_k, wall_section,
+        w["cand"], w["cand_zeta"], w["cand_col"], w["record"], w["seg_of_col"], w["placed"], w["seg_col"], w["seg_b"],
+        w["seg_t"], w["col_seg_start"], w["col_seg_count"], w["valid_lo"], w["valid_hi"], w["unsettled"], w["ptr"],
+        w["cell"], w["lo"], w["width"], w["wvol"], w["wfill"])
+    axes = np.concatenate([up, e1, e2])
+    cut = w["cut"]
+    if cut is None or not np.array_equal(cut.axes, axes):
+        seg_col, seg_b, seg_t = w["seg_col"][:nseg].copy(), w["seg_b"][:nseg].copy(), w["seg_t"][:nseg].copy()
+        col_seg_start, col_seg_count = w["col_seg_start"].copy(), w["col_seg_count"].copy()
+        neighbours = []
+        for axis in (0, 1):
+            nptr = np.empty(nseg + 1, np.int64)
+            nidx = np.empty(8 * nseg + 8, np.int64)
+            count = segment_neighbours(nseg, cells.half_width, seg_col, seg_b, seg_t, col_seg_start, col_seg_count,
+                                       axis, nptr, nidx)
+            neighbours += [nptr, nidx[:count].copy()]
+        cut = w["cut"] = _Cut(axes, nseg, seg_col, seg_b, seg_t, col_seg_start, col_seg_count, neighbours)
+    return ColumnModel(up.copy(), e1.copy(), e2.copy(), window_k, cut.seg_col, cut.seg_b, cut.seg_t,
+                       w["valid_lo"][:nseg].copy(), w["valid_hi"][:nseg].copy(), w["unsettled"][:nseg].copy(),
+                       w["ptr"][:nseg + 1].copy(), w["cell"][:total].copy(), w["lo"][:total].copy(),
+                       w["width"][:total].copy(), w["wvol"][:total].copy(), w["wfill"][:total].copy(), *cut.neighbours,
+                       cut.col_seg_start, cut.col_seg_count)
+
+
 def build_model(cells: OpenCells, fill_open: np.ndarray, up, e1, e2, tilt1, tilt2, window_k: float,
                 multi: bool, scratch: dict, wall_section: float = 0.0) -> ColumnModel:
     """The segments of one step: bin the open cells into the lattice's columns, cut and window them.
@@ -509,6 +678,14 @@ def build_model(cells: OpenCells, fill_open: np.ndarray, up, e1, e2, tilt1, tilt
     The model's segment arrays and neighbour lists are shared by the builds of one lattice:
     read them, do not write them.
     """
+    if not multi:
+        return _build_single(cells, fill_open, up, e1, e2, tilt1, tilt2, window_k, scratch, wall_section)
+    return _build_cut(cells, fill_open, up, e1, e2, tilt1, tilt2, window_k, multi, scratch, wall_section)
+
+
+def _build_cut(cells: OpenCells, fill_open: np.ndarray, up, e1, e2, tilt1, tilt2, window_k: float, multi: bool,
+               scratch: dict, wall_section: float) -> ColumnModel:
+    """``build_model`` through the cells ordered by column, cut into segments (any number a column)."""
     w = _scratch(scratch, cells)
     cut = _cut(cells, up, e1, e2, multi, w)
     nseg = cut.nseg
