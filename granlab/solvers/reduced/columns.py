@@ -1003,3 +1003,47 @@ def surface_slopes(h, seg_col, seg_b, seg_t, half_width, xptr, xidx, yptr, yidx,
                 g1[s] = g
             else:
                 g2[s] = g
+
+
+@numba.njit(cache=True)
+def carry_normals(g1, g2, seg_col, old1, old2, e1, e2, up, normal):
+    """The unit surface normal (container frame) of every column whose segment's slope is known, into ``normal``.
+
+    ``g1``, ``g2`` are the slopes along the lattice's axes (``surface_slopes``; NaN where
+    not known), ``old1``, ``old2`` the slopes carried to each column before, taken where
+    only one of the two is known.  Returns how many columns were written.
+    """
+    written = 0
+    for s in range(seg_col.shape[0]):
+        k1 = g1[s] == g1[s]
+        k2 = g2[s] == g2[s]
+        if not (k1 or k2):
+            continue
+        c = seg_col[s]
+        a = g1[s] if k1 else old1[c]
+        b = g2[s] if k2 else old2[c]
+        n0 = -a * e1[0] - b * e2[0] + up[0]
+        n1 = -a * e1[1] - b * e2[1] + up[1]
+        n2 = -a * e1[2] - b * e2[2] + up[2]
+        r = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+        normal[c, 0] = n0 / r
+        normal[c, 1] = n1 / r
+        normal[c, 2] = n2 / r
+        written += 1
+    return written
+
+
+@numba.njit(cache=True)
+def tilt_of(normal, up, e1, e2, max_tilt, g1, g2):
+    """The slope along the lattice's axes of the surface with normal ``normal[c]`` (container frame) at every column
+    (zero where it has none, or none facing up), each clipped to ``[-max_tilt, max_tilt]``."""
+    for c in range(normal.shape[0]):
+        n0, n1, n2 = normal[c, 0], normal[c, 1], normal[c, 2]
+        nz = n0 * up[0] + n1 * up[1] + n2 * up[2]
+        a = -(n0 * e1[0] + n1 * e1[1] + n2 * e1[2]) / nz if nz != 0.0 else math.nan
+        b = -(n0 * e2[0] + n1 * e2[1] + n2 * e2[2]) / nz if nz != 0.0 else math.nan
+        if not (math.isfinite(a) and math.isfinite(b) and nz > 0.0):
+            a = 0.0
+            b = 0.0
+        g1[c] = min(max(a, -max_tilt), max_tilt)
+        g2[c] = min(max(b, -max_tilt), max_tilt)

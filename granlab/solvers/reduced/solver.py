@@ -62,6 +62,7 @@ from ...parameters import check_fields, parameter
 from ..base import SolverError, StepResult
 from . import columns as C
 from . import interior_point as Hs
+from . import rest as R
 
 #: container kinds known to be convex (one segment per column at every orientation)
 CONVEX_KINDS = frozenset({"box", "cylinder", "sphere", "ellipsoid", "cone", "pyramid"})
@@ -249,6 +250,7 @@ class NewtonSolver:
         self._scratch: dict = {}  # what a step's column builds share (columns.build_model)
         self._compass = None  # (seg_col, nbr) of the last build's segments: nbr is shared by the builds on them
         self._normals_made = 0  # how often _normal was written (the key of _tilt's cache, with the axes)
+        self._has_normals = False  # some column of _normal holds a normal
         self._tilt_cache = None
         self._up = None
         self._e1 = self._e2 = None
@@ -272,28 +274,19 @@ class NewtonSolver:
         return self._tilt_cache[1]
 
     def _tilt_of(self, up, e1, e2):
-        n = self._normal
-        nz = n @ up
-        with np.errstate(invalid="ignore", divide="ignore"):
-            g1 = -(n @ e1) / nz
-            g2 = -(n @ e2) / nz
-        bad = ~np.isfinite(g1) | ~np.isfinite(g2) | (nz <= 0)
-        g1[bad] = 0.0
-        g2[bad] = 0.0
-        return np.clip(g1, -MAX_TILT, MAX_TILT), np.clip(g2, -MAX_TILT, MAX_TILT)
+        g1 = np.empty(self._normal.shape[0])
+        g2 = np.empty(self._normal.shape[0])
+        C.tilt_of(self._normal, up, e1, e2, MAX_TILT, g1, g2)
+        return g1, g2
 
     def _remember_normals(self, model, h):
         g1 = np.empty(model.size)
         g2 = np.empty(model.size)
         C.surface_slopes(h, model.seg_col, model.seg_b, model.seg_t, self.cells.half_width, model.xptr, model.xidx,
                          model.yptr, model.yidx, g1, g2)
-        known = np.isfinite(g1) | np.isfinite(g2)
         old = self._tilt(model.up, model.e1, model.e2)
-        col = model.seg_col[known]
-        a = np.where(np.isfinite(g1[known]), g1[known], old[0][col])
-        b = np.where(np.isfinite(g2[known]), g2[known], old[1][col])
-        normal = -a[:, None] * model.e1 - b[:, None] * model.e2 + model.up
-        self._normal[col] = normal / np.linalg.norm(normal, axis=1)[:, None]
+        if C.carry_normals(g1, g2, model.seg_col, old[0], old[1], model.e1, model.e2, model.up, self._normal):
+            self._has_normals = True
         self._normals_made += 1
 
     def _warm_start(self, model, nbr=None):
@@ -339,7 +332,9 @@ class NewtonSolver:
         fill_open = np.ascontiguousarray(fill.ravel()[self.cells.index], dtype=float)
         turn = 0.0 if self._up is None else math.acos(min(1.0, max(-1.0, float(up @ self._up))))
         window = self.options.window + turn * self.cells.half_width
-        if np.isnan(self._normal).all():
+        if not self.__dict__.get("_has_normals"):  # (a solver pickled before the flag existed has it found)
+            self._has_normals = not np.isnan(self._normal).all()
+        if not self._has_normals:
             # no surface yet to carry: take the slope from the material itself first
             model, _ = self._build(fill_open, up, e1, e2, window)
             h, _ = self._warm_start(model)
@@ -349,10 +344,9 @@ class NewtonSolver:
         rest = self._at_rest(*built) if self._still else None
         if rest is not None:
             model, nbr = built
-            h, flux = rest, np.zeros((model.size, 4, 2))
-            stat, top, gap = Hs.measure(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr,
-                                        self.gamma)
-            residual = max(stat / o.tol_mass, top / o.tol_slope, gap / (o.tol_mass * o.tol_slope))
+            h, (stat, top) = rest
+            flux = np.zeros((model.size, 4, 2))
+            residual = max(stat / o.tol_mass, top / o.tol_slope)  # the friction gap of zero flux is zero
             return self._finish(model, h, flux, up, e1, e2, StepResult(fill.copy(), 0, residual, 0.0, 0.0, True))
         model, nbr, h, flux, result, iterations = self._solve(fill_open, up, e1, e2, window, built, o.wall_section)
         if not result.converged and o.wall_section > 0:
@@ -439,56 +433,46 @@ class NewtonSolver:
         self._still = result.moved == 0.0
         return result
 
-    def _plane_guess(self, model, h):
-        """Where the surface is a plane to within half a cell (at rest, as before the first avalanche), put the
-        heights of the full and empty segments on it (in place in ``h``, from the settled heights of the others)."""
-        total = np.add.reduceat(model.vol, model.ptr[:-1]) if model.ptr[-1] else np.zeros(model.size)
-        held = np.add.reduceat(model.fill, model.ptr[:-1]) if model.ptr[-1] else np.zeros(model.size)
-        empty_window = model.ptr[1:] == model.ptr[:-1]
-        total[empty_window] = 0.0
-        held[empty_window] = 0.0
-        crossed = np.flatnonzero((held > 0.0) & (held < total))
-        if crossed.size < 3:
-            return
-        side = 2 * self.cells.half_width + 1
-        a = (model.seg_col // side).astype(float)
-        b = (model.seg_col % side).astype(float)
-        settled = Hs.settled_heights(model.ptr, model.lo, model.width, model.vol, model.fill, crossed, h)
-        A = np.stack([np.ones(crossed.size), a[crossed], b[crossed]], axis=1)
-        coef, *_ = np.linalg.lstsq(A, settled, rcond=None)
-        if np.abs(A @ coef - settled).max() > 0.5:
-            return
-        free = np.ones(model.size, dtype=bool)
-        free[crossed] = False
-        h[free] = coef[0] + coef[1] * a[free] + coef[2] * b[free]
-
     def _at_rest(self, model, nbr):
-        """Heights at which nothing slides this step, else None (the step then solves for them).
+        """Heights at which nothing slides this step and their measures ``(mass balance, slope excess)``, else None
+        (the step then solves for them).
 
-        ``Hs.rest_heights`` looks for heights each within ``tau = REST_TOL * tol_mass`` cell
-        volumes of its segment's own material (a full segment anywhere above, an empty one
-        anywhere below) with no quadrant steeper than gamma.  With zero flux they are
-        feasible, the friction gap is zero and the mass balance is met to within ``tau``:
-        the solver's stopping test passes (``interior_point`` would accept them as its
-        start with no iteration), and since no segment's balance is off by the refill's
-        threshold (10 tol_mass) none is refilled: the fill as it stands is the step's
-        answer.  With ``tau = 0`` this is the exact condition (KKT: every ``F_s'`` zero,
-        slopes feasible, zero flux is the optimum iff such heights exist).  ``tau > 0``
-        because the exact condition fails at full columns by the walls whose top cell, of
-        a small open volume, stands above the neighbouring surface by half a cell: the
-        exact optimum moves a sliver of it, below the refill's threshold, so the solver's
-        answer is the unchanged fill as well.  Not where a segment holds a void under
-        material (the refill would settle it) or a height leaves its window.
+        ``rest.rest_ranges`` and ``rest.rest_level`` look for heights each within ``tau =
+        REST_TOL * tol_mass`` cell volumes of its segment's own material (a full segment
+        anywhere above, an empty one anywhere below) with no quadrant steeper than gamma:
+        the segments the surface crosses start at the height their material reaches, the
+        others on the plane fitted through those where the surface is a plane to within half
+        a cell (at rest, as before the first avalanche), else where the last step left them
+        (``_warm_start``).  With zero flux such heights are feasible, the friction gap is zero
+        and the mass balance is met to within ``tau``: the solver's stopping test passes
+        (``interior_point`` would accept them as its start with no iteration), and since no
+        segment's balance is off by the refill's threshold (10 tol_mass) none is refilled:
+        the fill as it stands is the step's answer.  With ``tau = 0`` this is the exact
+        condition (KKT: every ``F_s'`` zero, slopes feasible, zero flux is the optimum iff
+        such heights exist).  ``tau > 0`` because the exact condition fails at full columns
+        by the walls whose top cell, of a small open volume, stands above the neighbouring
+        surface by half a cell: the exact optimum moves a sliver of it, below the refill's
+        threshold, so the solver's answer is the unchanged fill as well.  Not where a segment
+        holds a void under material (the refill would settle it) or a height leaves its
+        window.
         """
         if model.size == 0 or model.unsettled.any():
             return None
-        h, _ = self._warm_start(model, nbr)
-        self._plane_guess(model, h)
-        steep = Hs.rest_heights(model.ptr, model.lo, model.width, model.vol, model.fill, nbr, self.gamma,
-                                REST_TOL * self.options.tol_mass, h, REST_SWEEPS)
+        S = model.size
+        h, hlo, hhi, level_lo, level_hi = (np.empty(S) for _ in range(5))
+        crossed = np.empty(S, np.bool_)
+        tau = REST_TOL * self.options.tol_mass
+        side = 2 * self.cells.half_width + 1
+        if not R.rest_ranges(model.ptr, model.lo, model.width, model.vol, model.fill, model.seg_col, side, tau, hlo,
+                             hhi, h, crossed, level_lo, level_hi):
+            warm, _ = self._warm_start(model, nbr)
+            h[~crossed] = warm[~crossed]
+        measures = np.zeros(3)
+        steep = R.rest_level(model.ptr, model.lo, model.width, model.vol, model.fill, nbr, self.gamma, hlo, hhi, h,
+                             REST_SWEEPS, measures)
         if steep > self.gamma or ((h < model.valid_lo) | (h > model.valid_hi)).any():
             return None
-        return h
+        return h, (float(measures[0]), float(measures[1]))
 
     def _refill(self, fill, fill_open, model, nbr, h, flux):
         """The new fill: the pockets of segments whose material changed (or holding a void) refilled, each exact."""

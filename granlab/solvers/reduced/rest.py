@@ -1,0 +1,244 @@
+"""The step where nothing slides: heights that certify that the fill as it stands is the step's answer.
+
+Zero flux is optimal for a step of the reduced form (``docs/physics.md``, "The reduced
+form (solver newton)") exactly when there are heights ``h_s``, each one its segment's own
+material reaches (``V_s(h_s) = m_s``; a full segment anywhere above its material, an empty
+one anywhere below), with no quadrant of the slope bound steeper than ``gamma``.  The
+solver accepts heights within ``tau`` cell volumes of that (``NewtonSolver._at_rest`` says
+why ``tau > 0``); where they are found, the step is at rest: no flux, the fill kept, no
+interior-point iteration.
+
+``rest_ranges`` gives each segment its range of heights ``[hlo, hhi]`` (where its window
+holds between ``m - tau`` and ``m + tau``) and the height its material reaches, and fits a
+plane to those of the segments the surface crosses: before the first avalanche of a run
+the surface is a plane, and the full and empty segments are started on it.
+``rest_level`` clips the heights into their ranges and levels them by Gauss-Seidel sweeps
+until no quadrant is steeper than ``gamma``, and measures the heights it ends with as the
+solver's stopping test does (mass balance and slope excess; with zero flux the friction gap
+is zero).  One pass over the windows' cells a segment, no bisection: ``V_s`` is piecewise
+linear, and its inverse is read off its breakpoints.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+#: the surface is taken as a plane where the crossed segments' heights lie this close to their fitted plane (cells)
+PLANE_FIT = 0.5
+
+
+@numba.njit(cache=True)
+def _inverse(ptr, lo, width, vol, s, targets, out, level, breaks, slopes):
+    """Heights where segment ``s``'s window holds each of ``targets`` below it (ascending, each in (0, total)): the
+    lowest such height of each; returns the highest of ``level`` too (``V_s`` is flat where the cells' intervals
+    leave a gap: its material's level is an interval there).
+
+    ``V_s(h) = sum_k vol_k clip((h - lo_k) / width_k, 0, 1)`` is piecewise linear with
+    breakpoints at every interval's ends: they are sorted (with the change of slope each
+    brings), ``V_s`` is accumulated from one to the next, and each target is found on its
+    linear piece.  ``breaks`` and ``slopes`` are scratch of twice the window's length.
+    """
+    count = 0
+    for k in range(ptr[s], ptr[s + 1]):
+        rate = vol[k] / width[k]
+        for end in range(2):
+            b = lo[k] + (width[k] if end else 0.0)
+            d = -rate if end else rate
+            j = count
+            while j > 0 and breaks[j - 1] > b:
+                breaks[j] = breaks[j - 1]
+                slopes[j] = slopes[j - 1]
+                j -= 1
+            breaks[j] = b
+            slopes[j] = d
+            count += 1
+    v = 0.0
+    rate = 0.0
+    t = 0
+    top = breaks[count - 1]
+    above = True  # the highest height holding level is still to be found
+    # V_s accumulated piece by piece is off by rounding: a flat stretch at a target's level (a gap above full cells)
+    # must still be seen as at that level, so a target counts as reached within ``slack``
+    slack = 1e-12 * (1.0 + abs(level))
+    for j in range(count):
+        if j > 0:
+            span = breaks[j] - breaks[j - 1]
+            step = rate * span
+            while t < targets.shape[0] and v + step >= targets[t] - slack:
+                out[t] = breaks[j - 1] + min(max((targets[t] - v) / rate, 0.0), span) if rate > 0.0 else breaks[j - 1]
+                t += 1
+            if above and v + step > level + slack:
+                top = breaks[j - 1] + min(max((level - v) / rate, 0.0), span)
+                above = False
+            v += step
+        rate += slopes[j]
+    while t < targets.shape[0]:  # rounding left a target at the top: the top of the window
+        out[t] = breaks[count - 1]
+        t += 1
+    return top
+
+
+@numba.njit(cache=True)
+def rest_ranges(ptr, lo, width, vol, fill, seg_col, side, tau, hlo, hhi, h, crossed, level_lo, level_hi):
+    """Each segment's range of heights at rest (``hlo``, ``hhi``), and the plane through the crossed segments.
+
+    ``crossed[s]``: the segment's window holds material and room (``0 < m < total``);
+    its material reaches the heights ``[level_lo[s], level_hi[s]]`` (one height unless its
+    cells' intervals leave a gap there), and a plane ``c0 + c1 a + c2 b`` at the columns
+    ``(a, b)`` (lattice coordinates, ``seg_col = a side + b``) is fitted to the middles of
+    these.  Returns whether the plane holds: three crossed segments or more, each within
+    ``PLANE_FIT`` cells of it; then ``h`` is the plane's height at every segment, clipped to
+    its level at the crossed ones, else the middle of the level at the crossed ones and
+    left as it was at the others.
+    """
+    S = ptr.shape[0] - 1
+    targets = np.empty(3)
+    found = np.empty(3)
+    longest = 0
+    for s in range(S):
+        longest = max(longest, ptr[s + 1] - ptr[s])
+    breaks = np.empty(2 * longest + 2)
+    slopes = np.empty(2 * longest + 2)
+    # sums for the least-squares plane, about the first crossed segment's column (well conditioned)
+    n = 0
+    a0 = b0 = 0.0
+    saa = sab = sbb = sa = sb = sy = say = sby = 0.0
+    for s in range(S):
+        m = 0.0
+        total = 0.0
+        for k in range(ptr[s], ptr[s + 1]):
+            m += fill[k]
+            total += vol[k]
+        crossed[s] = 0.0 < m < total
+        hlo[s] = -math.inf
+        hhi[s] = math.inf
+        if not crossed[s]:
+            if m - tau > 0.0:  # full to within tau: anywhere above where it holds m - tau
+                targets[0] = m - tau
+                _inverse(ptr, lo, width, vol, s, targets[:1], found, m, breaks, slopes)
+                hlo[s] = found[0]
+            elif m + tau < total:  # empty to within tau
+                targets[0] = m + tau
+                _inverse(ptr, lo, width, vol, s, targets[:1], found, m, breaks, slopes)
+                hhi[s] = found[0]
+            continue
+        t = 0
+        if m - tau > 0.0:
+            targets[t] = m - tau
+            t += 1
+        targets[t] = m
+        t += 1
+        if m + tau < total:
+            targets[t] = m + tau
+            t += 1
+        top = _inverse(ptr, lo, width, vol, s, targets[:t], found, m, breaks, slopes)
+        bottom = found[1] if m - tau > 0.0 else found[0]
+        if m - tau > 0.0:
+            hlo[s] = found[0]
+        if m + tau < total:
+            hhi[s] = found[t - 1]
+        level_lo[s] = bottom
+        level_hi[s] = top
+        h[s] = 0.5 * (bottom + top)
+        a = float(seg_col[s] // side)
+        b = float(seg_col[s] % side)
+        if n == 0:
+            a0, b0 = a, b
+        a -= a0
+        b -= b0
+        n += 1
+        saa += a * a
+        sab += a * b
+        sbb += b * b
+        sa += a
+        sb += b
+        sy += h[s]
+        say += a * h[s]
+        sby += b * h[s]
+    if n < 3:
+        return False
+    # the normal equations of the fit h = c0 + c1 a + c2 b, by Cramer's rule
+    m00, m01, m02, m11, m12, m22 = float(n), sa, sb, saa, sab, sbb
+    det = m00 * (m11 * m22 - m12 * m12) - m01 * (m01 * m22 - m12 * m02) + m02 * (m01 * m12 - m11 * m02)
+    if not abs(det) > 1e-12 * max(1.0, m11 * m22):
+        return False
+    c0 = (sy * (m11 * m22 - m12 * m12) - m01 * (say * m22 - m12 * sby) + m02 * (say * m12 - m11 * sby)) / det
+    c1 = (m00 * (say * m22 - m12 * sby) - sy * (m01 * m22 - m12 * m02) + m02 * (m01 * sby - say * m02)) / det
+    c2 = (m00 * (m11 * sby - say * m12) - m01 * (m01 * sby - say * m02) + sy * (m01 * m12 - m11 * m02)) / det
+    for s in range(S):
+        if crossed[s]:
+            p = c0 + c1 * (float(seg_col[s] // side) - a0) + c2 * (float(seg_col[s] % side) - b0)
+            if p < level_lo[s] - PLANE_FIT or p > level_hi[s] + PLANE_FIT:
+                return False
+    for s in range(S):
+        p = c0 + c1 * (float(seg_col[s] // side) - a0) + c2 * (float(seg_col[s] % side) - b0)
+        h[s] = min(max(p, level_lo[s]), level_hi[s]) if crossed[s] else p
+    return True
+
+
+@numba.njit(cache=True)
+def _steepest(h, nbr):
+    """The largest length of the one-sided gradients ``(h_s - h_a, h_s - h_b)`` of the slope bound (0: none)."""
+    top = 0.0
+    for s in range(h.shape[0]):
+        for q in range(4):
+            a = nbr[s, 0] if q < 2 else nbr[s, 1]
+            b = nbr[s, 2] if q % 2 == 0 else nbr[s, 3]
+            ux = h[s] - h[a] if a >= 0 else 0.0
+            uy = h[s] - h[b] if b >= 0 else 0.0
+            top = max(top, ux * ux + uy * uy)
+    return math.sqrt(top)
+
+
+@numba.njit(cache=True)
+def rest_level(ptr, lo, width, vol, fill, nbr, gamma, hlo, hhi, h, sweeps, out):
+    """Clip ``h`` into ``[hlo, hhi]`` and level it until no quadrant is steeper than ``gamma`` (at most ``sweeps``
+    Gauss-Seidel sweeps); returns the steepest quadrant left.
+
+    A sweep sets each height to the mean, clipped to its range, of the midpoints of its
+    neighbours along each lattice axis that has both (else of the neighbour there is),
+    which a plane keeps.  ``out`` gets the measures of the heights left, as
+    ``interior_point.measure`` takes them with zero flux: ``out[0]`` the largest
+    ``|V_s(h_s) - m_s|`` (cell volumes), ``out[1]`` the slope excess ``max(steepest -
+    gamma, 0)``, ``out[2]`` the sweeps made.
+    """
+    S = h.shape[0]
+    for s in range(S):
+        h[s] = min(max(h[s], hlo[s]), hhi[s])
+    steep = _steepest(h, nbr)
+    done = 0
+    while steep > gamma and done < sweeps:
+        for s in range(S):
+            total = 0.0
+            count = 0
+            for axis in range(2):
+                a = nbr[s, 2 * axis]
+                b = nbr[s, 2 * axis + 1]
+                if a >= 0 and b >= 0:
+                    total += 0.5 * (h[a] + h[b])
+                    count += 1
+                elif a >= 0:
+                    total += h[a]
+                    count += 1
+                elif b >= 0:
+                    total += h[b]
+                    count += 1
+            if count > 0:
+                h[s] = min(max(total / count, hlo[s]), hhi[s])
+        steep = _steepest(h, nbr)
+        done += 1
+    stat = 0.0
+    for s in range(S):
+        v = 0.0
+        for k in range(ptr[s], ptr[s + 1]):
+            u = (h[s] - lo[k]) / width[k]
+            u = 0.0 if u <= 0.0 else (1.0 if u >= 1.0 else u)
+            v += vol[k] * u - fill[k]
+        stat = max(stat, abs(v))
+    out[0] = stat if np.isfinite(h).all() else math.inf
+    out[1] = max(steep - gamma, 0.0)
+    out[2] = done
+    return steep
