@@ -59,21 +59,31 @@ MIN_WIDTH = 1e-3
 
 
 def transport_basis(e1: np.ndarray, e2: np.ndarray, old_up: np.ndarray, new_up: np.ndarray):
-    """Carry the lattice axes ``(e1, e2)`` (perpendicular to ``old_up``) to ``new_up`` by the smallest rotation."""
-    axis = np.cross(old_up, new_up)
-    s = float(np.linalg.norm(axis))
-    c = float(np.dot(old_up, new_up))
+    """Carry the lattice axes ``(e1, e2)`` (perpendicular to ``old_up``) to ``new_up`` by the smallest rotation.
+
+    In scalar arithmetic: numpy's calls on 3-vectors cost more than their sums.
+    """
+    ax, ay, az = (float(v) for v in old_up)
+    bx, by, bz = (float(v) for v in new_up)
+    kx, ky, kz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    s = math.sqrt(kx * kx + ky * ky + kz * kz)
+    c = ax * bx + ay * by + az * bz
     if s < 1e-15 and c > 0:
         return e1.copy(), e2.copy()
     if s < 1e-9:  # turned over: no smallest rotation, start again from the projection
         return initial_basis(new_up, e1)
-    k = axis / s
-    def rotate(v):
-        return v * c + np.cross(k, v) * s + k * np.dot(k, v) * (1.0 - c)
-    f1 = rotate(e1)
-    f1 -= np.dot(f1, new_up) * new_up
-    f1 /= np.linalg.norm(f1)
-    return f1, np.cross(new_up, f1)
+    kx, ky, kz = kx / s, ky / s, kz / s
+    vx, vy, vz = (float(v) for v in e1)
+    kv = (kx * vx + ky * vy + kz * vz) * (1.0 - c)
+    # Rodrigues' rotation of e1 about k by the angle between the two up vectors
+    fx = vx * c + (ky * vz - kz * vy) * s + kx * kv
+    fy = vy * c + (kz * vx - kx * vz) * s + ky * kv
+    fz = vz * c + (kx * vy - ky * vx) * s + kz * kv
+    along = fx * bx + fy * by + fz * bz
+    fx, fy, fz = fx - along * bx, fy - along * by, fz - along * bz
+    r = math.sqrt(fx * fx + fy * fy + fz * fz)
+    fx, fy, fz = fx / r, fy / r, fz / r
+    return np.array([fx, fy, fz]), np.array([by * fz - bz * fy, bz * fx - bx * fz, bx * fy - by * fx])
 
 
 def initial_basis(up: np.ndarray, hint=(1.0, 0.0, 0.0)):
@@ -628,38 +638,39 @@ def _build_single(cells: OpenCells, fill_open, up, e1, e2, tilt1, tilt2, window_
     ncol = side * side
     if "single" not in scratch:
         scratch["single"] = {
-            **{name: np.empty(n) for name in ("cand_zeta", "seg_b", "seg_t", "valid_lo", "valid_hi", "lo", "width",
-                                              "wvol", "wfill")},
-            **{name: np.empty(n, np.int64) for name in ("cand", "cand_col", "seg_col", "cell", "placed")},
+            **{name: np.empty(n) for name in ("cand_zeta", "seg_b", "seg_t")},
+            **{name: np.empty(n, np.int64) for name in ("cand", "cand_col", "seg_col", "placed")},
             "record": np.empty((ncol, 8)), "seg_of_col": np.empty(ncol, np.int64),
-            "col_seg_start": np.empty(ncol, np.int64), "col_seg_count": np.empty(ncol, np.int64),
-            "ptr": np.empty(n + 1, np.int64), "unsettled": np.empty(n, np.bool_), "cut": None,
+            "col_seg_start": np.empty(ncol, np.int64), "col_seg_count": np.empty(ncol, np.int64), "cut": None,
         }
     w = scratch["single"]
     window_k, wall_section = float(window_k), float(wall_section)
+    # the model's own arrays, written by the kernel and handed out as the leading parts (no copies)
+    ptr, cell = np.empty(n + 1, np.int64), np.empty(n, np.int64)
+    lo, width, wvol, wfill, valid_lo, valid_hi = (np.empty(n) for _ in range(6))
+    unsettled = np.empty(n, np.bool_)
     nseg, total = single_columns(
         cells.position, e1, e2, up, cells.half_width, tilt1, tilt2, fill_open, cells.volume, window_k, wall_section,
         w["cand"], w["cand_zeta"], w["cand_col"], w["record"], w["seg_of_col"], w["placed"], w["seg_col"], w["seg_b"],
-        w["seg_t"], w["col_seg_start"], w["col_seg_count"], w["valid_lo"], w["valid_hi"], w["unsettled"], w["ptr"],
-        w["cell"], w["lo"], w["width"], w["wvol"], w["wfill"])
-    axes = np.concatenate([up, e1, e2])
+        w["seg_t"], w["col_seg_start"], w["col_seg_count"], valid_lo, valid_hi, unsettled, ptr, cell, lo, width, wvol,
+        wfill)
     cut = w["cut"]
-    if cut is None or not np.array_equal(cut.axes, axes):
+    if cut is None or not (np.array_equal(cut.axes[:3], up) and np.array_equal(cut.axes[3:6], e1)
+                           and np.array_equal(cut.axes[6:], e2)):
         seg_col, seg_b, seg_t = w["seg_col"][:nseg].copy(), w["seg_b"][:nseg].copy(), w["seg_t"][:nseg].copy()
         col_seg_start, col_seg_count = w["col_seg_start"].copy(), w["col_seg_count"].copy()
         neighbours = []
         for axis in (0, 1):
             nptr = np.empty(nseg + 1, np.int64)
-            nidx = np.empty(8 * nseg + 8, np.int64)
+            nidx = np.empty(2 * nseg + 2, np.int64)
             count = segment_neighbours(nseg, cells.half_width, seg_col, seg_b, seg_t, col_seg_start, col_seg_count,
                                        axis, nptr, nidx)
-            neighbours += [nptr, nidx[:count].copy()]
-        cut = w["cut"] = _Cut(axes, nseg, seg_col, seg_b, seg_t, col_seg_start, col_seg_count, neighbours)
-    return ColumnModel(up.copy(), e1.copy(), e2.copy(), window_k, cut.seg_col, cut.seg_b, cut.seg_t,
-                       w["valid_lo"][:nseg].copy(), w["valid_hi"][:nseg].copy(), w["unsettled"][:nseg].copy(),
-                       w["ptr"][:nseg + 1].copy(), w["cell"][:total].copy(), w["lo"][:total].copy(),
-                       w["width"][:total].copy(), w["wvol"][:total].copy(), w["wfill"][:total].copy(), *cut.neighbours,
-                       cut.col_seg_start, cut.col_seg_count)
+            neighbours += [nptr, nidx[:count]]
+        cut = w["cut"] = _Cut(np.concatenate([up, e1, e2]), nseg, seg_col, seg_b, seg_t, col_seg_start,
+                              col_seg_count, neighbours)
+    return ColumnModel(up.copy(), e1.copy(), e2.copy(), window_k, cut.seg_col, cut.seg_b, cut.seg_t, valid_lo[:nseg],
+                       valid_hi[:nseg], unsettled[:nseg], ptr[:nseg + 1], cell[:total], lo[:total], width[:total],
+                       wvol[:total], wfill[:total], *cut.neighbours, cut.col_seg_start, cut.col_seg_count)
 
 
 def build_model(cells: OpenCells, fill_open: np.ndarray, up, e1, e2, tilt1, tilt2, window_k: float,
@@ -728,19 +739,20 @@ def compass_neighbours(seg_b, seg_t, seg_col, side, xptr, xidx, yptr, yidx, nbr)
     one overlapping most is the neighbour.
     """
     for s in range(seg_col.shape[0]):
-        best = np.zeros(4)
         for axis in range(2):
             ptr = xptr if axis == 0 else yptr
             idx = xidx if axis == 0 else yidx
+            back = ahead = 0.0  # the largest overlap found behind and ahead along this axis
             for k in range(ptr[s], ptr[s + 1]):
                 q = idx[k]
-                d = seg_col[q] - seg_col[s]
-                forward = d > 0
-                slot = 2 * axis + (1 if forward else 0)
                 o = min(seg_t[s], seg_t[q]) - max(seg_b[s], seg_b[q])
-                if o > best[slot]:
-                    best[slot] = o
-                    nbr[s, slot] = q
+                if seg_col[q] > seg_col[s]:
+                    if o > ahead:
+                        ahead = o
+                        nbr[s, 2 * axis + 1] = q
+                elif o > back:
+                    back = o
+                    nbr[s, 2 * axis] = q
 
 
 @numba.njit(cache=True)

@@ -322,6 +322,18 @@ class NewtonSolver:
         self._compass = (model.seg_col, nbr)
         return model, nbr
 
+    def _fill_open(self, fill):
+        """The fill of the open cells, in their order.  Convex containers' builds keep nothing of it between steps, so
+        it goes into one buffer (a new array of this size is fresh memory from the system, whose first writes fault);
+        the general builds tell a step's fill by the array's identity and get a new one each step."""
+        flat = np.asarray(fill, dtype=float).ravel()
+        if self.multi_segment:
+            return np.ascontiguousarray(flat[self.cells.index])
+        buffer = self.__dict__.get("_fill_open_buffer")
+        if buffer is None:
+            buffer = self._fill_open_buffer = np.empty(self.cells.index.shape[0])
+        return np.take(flat, self.cells.index, out=buffer)
+
     # -- the step -----------------------------------------------------------------------
     def step(self, fill: np.ndarray, up: np.ndarray) -> StepResult:
         """Relax ``fill`` under gravity ``-up`` (container frame); returns the new fill."""
@@ -329,7 +341,7 @@ class NewtonSolver:
         up = np.asarray(up, dtype=float)
         up = up / np.linalg.norm(up)
         e1, e2 = self._basis(up)
-        fill_open = np.ascontiguousarray(fill.ravel()[self.cells.index], dtype=float)
+        fill_open = self._fill_open(fill)
         turn = 0.0 if self._up is None else math.acos(min(1.0, max(-1.0, float(up @ self._up))))
         window = self.options.window + turn * self.cells.half_width
         if not self.__dict__.get("_has_normals"):  # (a solver pickled before the flag existed has it found)
