@@ -30,7 +30,7 @@ import numpy as np
 PLANE_FIT = 0.5
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _inverse(ptr, lo, width, vol, s, targets, out, level, breaks, slopes):
     """Heights where segment ``s``'s window holds each of ``targets`` below it (ascending, each in (0, total)): the
     lowest such height of each; returns the highest of ``level`` too (``V_s`` is flat where the cells' intervals
@@ -82,7 +82,7 @@ def _inverse(ptr, lo, width, vol, s, targets, out, level, breaks, slopes):
 
 
 @numba.njit(cache=True)
-def rest_ranges(ptr, lo, width, vol, fill, seg_col, side, tau, hlo, hhi, h, crossed, level_lo, level_hi):
+def rest_ranges(ptr, lo, width, vol, fill, seg_col, side, tau, hlo, hhi, h, crossed, level_lo, level_hi, scratch):
     """Each segment's range of heights at rest (``hlo``, ``hhi``), and the plane through the crossed segments.
 
     ``crossed[s]``: the segment's window holds material and room (``0 < m < total``);
@@ -95,13 +95,12 @@ def rest_ranges(ptr, lo, width, vol, fill, seg_col, side, tau, hlo, hhi, h, cros
     left as it was at the others.
     """
     S = ptr.shape[0] - 1
-    targets = np.empty(3)
-    found = np.empty(3)
-    longest = 0
-    for s in range(S):
-        longest = max(longest, ptr[s + 1] - ptr[s])
-    breaks = np.empty(2 * longest + 2)
-    slopes = np.empty(2 * longest + 2)
+    # scratch: 6 entries, then twice the longest window twice (``rest_scratch``)
+    targets = scratch[0:3]
+    found = scratch[3:6]
+    half = (scratch.shape[0] - 6) // 2
+    breaks = scratch[6:6 + half]
+    slopes = scratch[6 + half:6 + 2 * half]
     # sums for the least-squares plane, about the first crossed segment's column (well conditioned)
     n = 0
     a0 = b0 = 0.0
@@ -160,14 +159,23 @@ def rest_ranges(ptr, lo, width, vol, fill, seg_col, side, tau, hlo, hhi, h, cros
         sby += b * h[s]
     if n < 3:
         return False
-    # the normal equations of the fit h = c0 + c1 a + c2 b, by Cramer's rule
-    m00, m01, m02, m11, m12, m22 = float(n), sa, sb, saa, sab, sbb
-    det = m00 * (m11 * m22 - m12 * m12) - m01 * (m01 * m22 - m12 * m02) + m02 * (m01 * m12 - m11 * m02)
-    if not abs(det) > 1e-12 * max(1.0, m11 * m22):
-        return False
-    c0 = (sy * (m11 * m22 - m12 * m12) - m01 * (say * m22 - m12 * sby) + m02 * (say * m12 - m11 * sby)) / det
-    c1 = (m00 * (say * m22 - m12 * sby) - sy * (m01 * m22 - m12 * m02) + m02 * (m01 * sby - say * m02)) / det
-    c2 = (m00 * (m11 * sby - say * m12) - m01 * (m01 * sby - say * m02) + sy * (m01 * m12 - m11 * m02)) / det
+    # the normal equations of the fit h = c0 + c1 a + c2 b about the crossed columns' mean, by Cramer's rule; where the
+    # crossed columns lie on one line of the lattice (or at one column), the plane is level across it
+    ma, mb, my = sa / n, sb / n, sy / n
+    vaa, vab, vbb = saa - sa * ma, sab - sa * mb, sbb - sb * mb
+    vay, vby = say - sa * my, sby - sb * my
+    c1 = c2 = 0.0
+    det = vaa * vbb - vab * vab
+    if det > 1e-9 * max(vaa * vbb, 1.0):
+        c1 = (vay * vbb - vby * vab) / det
+        c2 = (vby * vaa - vay * vab) / det
+    elif vaa > 1e-9:
+        c1 = vay / vaa
+    elif vbb > 1e-9:
+        c2 = vby / vbb
+    a0 += ma
+    b0 += mb
+    c0 = my
     for s in range(S):
         if crossed[s]:
             p = c0 + c1 * (float(seg_col[s] // side) - a0) + c2 * (float(seg_col[s] % side) - b0)
@@ -179,7 +187,13 @@ def rest_ranges(ptr, lo, width, vol, fill, seg_col, side, tau, hlo, hhi, h, cros
     return True
 
 
-@numba.njit(cache=True)
+def rest_scratch(ptr: np.ndarray) -> np.ndarray:
+    """The scratch ``rest_ranges`` needs for the windows ``ptr``."""
+    longest = int(np.diff(ptr).max()) if ptr.shape[0] > 1 else 0
+    return np.empty(6 + 2 * (2 * longest + 2))
+
+
+@numba.njit(cache=True, inline="always")
 def _steepest(h, nbr):
     """The largest length of the one-sided gradients ``(h_s - h_a, h_s - h_b)`` of the slope bound (0: none)."""
     top = 0.0
@@ -238,7 +252,10 @@ def rest_level(ptr, lo, width, vol, fill, nbr, gamma, hlo, hhi, h, sweeps, out):
             u = 0.0 if u <= 0.0 else (1.0 if u >= 1.0 else u)
             v += vol[k] * u - fill[k]
         stat = max(stat, abs(v))
-    out[0] = stat if np.isfinite(h).all() else math.inf
+    for s in range(S):
+        if not math.isfinite(h[s]):
+            stat = math.inf
+    out[0] = stat
     out[1] = max(steep - gamma, 0.0)
     out[2] = done
     return steep

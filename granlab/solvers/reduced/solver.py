@@ -476,7 +476,7 @@ class NewtonSolver:
         tau = REST_TOL * self.options.tol_mass
         side = 2 * self.cells.half_width + 1
         if not R.rest_ranges(model.ptr, model.lo, model.width, model.vol, model.fill, model.seg_col, side, tau, hlo,
-                             hhi, h, crossed, level_lo, level_hi):
+                             hhi, h, crossed, level_lo, level_hi, R.rest_scratch(model.ptr)):
             warm, _ = self._warm_start(model, nbr)
             h[~crossed] = warm[~crossed]
         measures = np.zeros(3)
