@@ -138,6 +138,15 @@ def _periodic_so_far(scene: Scene, run: Run, records: StepRecords, k: int, snaps
     return f"stopped after {k / scene.steps_per_revolution:g} revolutions: {verdict.verdict}"
 
 
+def _volume_and_moment(fill: np.ndarray, axes) -> tuple[float, np.ndarray]:
+    """The material of ``fill`` and its first moment ``(sum fill x, sum fill y, sum fill z)``, in cell volumes (and
+    metres): the potential energy of a step is the moment along ``up``, so that the height ``r . up`` of every cell need
+    not be formed (two passes over the grid where that takes four and a grid-sized temporary)."""
+    x, y, z = axes
+    plane = fill.sum(axis=0)  # (y, x)
+    return float(plane.sum()), np.array([plane.sum(axis=0) @ x, plane.sum(axis=1) @ y, fill.sum(axis=(1, 2)) @ z])
+
+
 def _now() -> str:
     """The time now, UTC, ISO 8601 to the millisecond."""
     return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="milliseconds")
@@ -158,7 +167,7 @@ def run_scene(scene: Scene | Mapping, progress=None) -> xr.Dataset:
 
     grid, n_steps, spr = run.grid, scene.n_steps, scene.steps_per_revolution
     cell = grid.h**3
-    x, y, z = grid.centres()
+    axes = tuple(a.ravel() for a in grid.centres())  # x, y, z of the cell centres along each grid axis
     records = StepRecords.empty(n_steps)
     snapshot_steps = sorted(set(range(0, n_steps + 1, scene.output_every)) | {n_steps})
     period_steps = _period_steps(scene)
@@ -174,9 +183,9 @@ def run_scene(scene: Scene | Mapping, progress=None) -> xr.Dataset:
         records.time[k] = t
         records.orientation[k] = scene.schedule.orientation(t)
         records.up[k] = up
-        records.material_volume[k] = float(fill.sum()) * cell
-        height = x * up[0] + y * up[1] + z * up[2]
-        records.potential_energy[k] = float(np.sum(fill * height)) * cell
+        volume, moment = _volume_and_moment(fill, axes)
+        records.material_volume[k] = volume * cell
+        records.potential_energy[k] = float(moment @ up) * cell
         if result is not None:
             records.dissipation[k] = result.dissipation * grid.h**4
             records.solver_iterations[k] = result.iterations

@@ -346,7 +346,7 @@ def window_segments(redo, col_ptr, z, d1, d2, fill, vol, tilt1, tilt2, window_k,
             valid_hi[s] = lo_store[write - 1] + width_store[write - 1] if above < math.inf else math.inf
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _cell_intervals(zeta, first, end, lo, width, cell, vol, wall_section):
     """Height interval of each window cell: around its height relative to the local slope, a unit one where it can.
 
@@ -780,7 +780,7 @@ def flux_pockets(nseg: int, nbr: np.ndarray, lam: np.ndarray) -> np.ndarray:
     return _pockets(nseg, nbr, lam)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _root(parent, s):
     while parent[s] != s:
         parent[s] = parent[parent[s]]
@@ -859,7 +859,7 @@ def repair_pockets(ptr, cell, vol, fill, touched, label, npockets, new_fill_open
     return left
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _moved_share(c, v, share):
     """Cell fill ``c`` (open volume ``v``) less ``share`` of its room: of its material if positive, of its void if not.
 
@@ -872,7 +872,7 @@ def _moved_share(c, v, share):
     return c - share * c if share > 0.0 else c - share * (v - c)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _spread_over_partial(ptr, cell, vol, touched, label, defect, new_fill_open):
     """Take each pocket's defect out of its partly filled cells, in proportion to the room each has in the direction needed.
 
@@ -900,7 +900,7 @@ def _spread_over_partial(ptr, cell, vol, touched, label, defect, new_fill_open):
                     new_fill_open[i] = _moved_share(new_fill_open[i], vol[k], f)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _shares(defect, take, give):
     """Per pocket, the share of its room that removes its defect (signed as the defect, at most one in size).
 
@@ -922,7 +922,7 @@ def _shares(defect, take, give):
     return share
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _surface_cell(ptr, cell, vol, s, remove, new_fill_open):
     """The window cell of segment ``s`` next to its surface: the highest non-empty one, or the lowest non-full (-1: none)."""
     if remove:
@@ -936,7 +936,7 @@ def _surface_cell(ptr, cell, vol, s, remove, new_fill_open):
     return -1
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _place_at_surface(ptr, cell, vol, touched, label, defect, new_fill_open):
     """Put what is left of each pocket's defect into the cells next to its surface, cell by cell.
 

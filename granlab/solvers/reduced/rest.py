@@ -30,7 +30,7 @@ import numpy as np
 PLANE_FIT = 0.5
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _inverse(ptr, lo, width, vol, s, targets, out, level, breaks, slopes):
     """Heights where segment ``s``'s window holds each of ``targets`` below it (ascending, each in (0, total)): the
     lowest such height of each; returns the highest of ``level`` too (``V_s`` is flat where the cells' intervals
@@ -193,7 +193,7 @@ def rest_scratch(ptr: np.ndarray) -> np.ndarray:
     return np.empty(6 + 2 * (2 * longest + 2))
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _steepest(h, nbr):
     """The largest length of the one-sided gradients ``(h_s - h_a, h_s - h_b)`` of the slope bound (0: none)."""
     top = 0.0
