@@ -505,7 +505,7 @@ def _columns_to_redo(w: dict, cut: _Cut, fill_open, tilt1, tilt2, window_k: floa
 
 @numba.njit(cache=True)
 def single_columns(position, e1, e2, up, half_width, tilt1, tilt2, fill, vol, window_k, wall_section, cand, cand_zeta,
-                   cand_col, record, seg_of_col, placed, seg_col, seg_b, seg_t, col_seg_start, col_seg_count, valid_lo,
+                   cand_col, cand_z, record, seg_of_col, placed, seg_col, seg_b, seg_t, col_seg_start, col_seg_count, valid_lo,
                    valid_hi, unsettled, ptr, cell, lo, width, wvol, wfill):
     """The segments and windows of a lattice where every column is one segment, from two passes over the open cells.
 
@@ -550,8 +550,14 @@ def single_columns(position, e1, e2, up, half_width, tilt1, tilt2, fill, vol, wi
         z = x * u0 + y * u1 + w * u2
         c = (int(a) + half_width) * side + (int(b) + half_width)
         cand_col[i] = c
-        zc = z - tilt1[c] * d1 - tilt2[c] * d2
-        cand_zeta[i] = zc
+        cand_zeta[i] = z - tilt1[c] * d1 - tilt2[c] * d2
+        cand_z[i] = z
+    # the columns' extremes in a loop of their own: with the binning in the same loop, its loads and stores wait on
+    # the record's (the compiler cannot tell the arrays apart)
+    for i in range(n):
+        c = cand_col[i]
+        z = cand_z[i]
+        zc = cand_zeta[i]
         record[c, 0] = min(record[c, 0], z)
         record[c, 1] = max(record[c, 1], z)
         record[c, 2] = min(record[c, 2], zc)
@@ -638,7 +644,7 @@ def _build_single(cells: OpenCells, fill_open, up, e1, e2, tilt1, tilt2, window_
     ncol = side * side
     if "single" not in scratch:
         scratch["single"] = {
-            **{name: np.empty(n) for name in ("cand_zeta", "seg_b", "seg_t")},
+            **{name: np.empty(n) for name in ("cand_zeta", "cand_z", "seg_b", "seg_t")},
             **{name: np.empty(n, np.int64) for name in ("cand", "cand_col", "seg_col", "placed")},
             "record": np.empty((ncol, 8)), "seg_of_col": np.empty(ncol, np.int64),
             "col_seg_start": np.empty(ncol, np.int64), "col_seg_count": np.empty(ncol, np.int64), "cut": None,
@@ -651,7 +657,7 @@ def _build_single(cells: OpenCells, fill_open, up, e1, e2, tilt1, tilt2, window_
     unsettled = np.empty(n, np.bool_)
     nseg, total = single_columns(
         cells.position, e1, e2, up, cells.half_width, tilt1, tilt2, fill_open, cells.volume, window_k, wall_section,
-        w["cand"], w["cand_zeta"], w["cand_col"], w["record"], w["seg_of_col"], w["placed"], w["seg_col"], w["seg_b"],
+        w["cand"], w["cand_zeta"], w["cand_col"], w["cand_z"], w["record"], w["seg_of_col"], w["placed"], w["seg_col"], w["seg_b"],
         w["seg_t"], w["col_seg_start"], w["col_seg_count"], valid_lo, valid_hi, unsettled, ptr, cell, lo, width, wvol,
         wfill)
     cut = w["cut"]

@@ -332,7 +332,7 @@ class NewtonSolver:
         buffer = self.__dict__.get("_fill_open_buffer")
         if buffer is None:
             buffer = self._fill_open_buffer = np.empty(self.cells.index.shape[0])
-        return np.take(flat, self.cells.index, out=buffer)
+        return np.take(flat, self.cells.index, out=buffer, mode="clip")  # valid indices: "raise" gathers into a buffer first
 
     # -- the step -----------------------------------------------------------------------
     def step(self, fill: np.ndarray, up: np.ndarray) -> StepResult:
