@@ -35,7 +35,8 @@ def _cells(container, n, fraction=0.5):
 @pytest.mark.parametrize("container", [Pyramid(1.0, 1.0), Cylinder(1.0, 1.0), Sphere(1.0)],
                          ids=["pyramid", "cylinder", "sphere"])
 def test_single_segment_build_is_bit_for_bit_the_general_build(container):
-    """Random lattices, random tilts up to 0.8, two windows and wall sections: every array of the model the same."""
+    """Random lattices, random tilts up to 0.8, two windows and wall sections: every array of the model the same, and
+    the compass neighbours the single build makes with them are ``compass_neighbours``' of the general build."""
     cells, fill_open = _cells(container, 18)
     side = 2 * cells.half_width + 1
     rng = np.random.default_rng(3)
@@ -53,6 +54,10 @@ def test_single_segment_build_is_bit_for_bit_the_general_build(container):
             for name in MODEL_ARRAYS:
                 a, b = getattr(single, name), getattr(general, name)
                 assert a.shape == b.shape and np.array_equal(a, b), (trial, window, name)
+            compass = np.full((general.size, 4), -1, np.int64)  # the general path's compass neighbours
+            C.compass_neighbours(general.seg_b, general.seg_t, general.seg_col, side, general.xptr, general.xidx,
+                                 general.yptr, general.yidx, compass)
+            assert general.compass is None and np.array_equal(single.compass, compass)
 
 
 def _held(ptr, lo, width, vol, h):

@@ -151,6 +151,7 @@ class ColumnModel:
     yidx: np.ndarray
     col_seg_start: np.ndarray  # segments of lattice column c: col_seg_start[c] : + col_seg_count[c]
     col_seg_count: np.ndarray
+    compass: np.ndarray | None = None  # (W, E, S, N) neighbour of each segment where the build made them, else None
 
     @property
     def size(self) -> int:
@@ -435,6 +436,7 @@ class _Cut:
     col_seg_start: np.ndarray
     col_seg_count: np.ndarray
     neighbours: list  # xptr, xidx, yptr, yidx
+    compass: np.ndarray | None = None  # (W, E, S, N) of each segment, where the build made them
 
 
 def _scratch(scratch: dict, cells: OpenCells) -> dict:
@@ -635,6 +637,46 @@ def single_columns(position, e1, e2, up, half_width, tilt1, tilt2, fill, vol, wi
     return nseg, m
 
 
+@numba.njit(cache=True)
+def single_neighbours(seg_col, seg_b, seg_t, seg_of_col, side, xptr, xidx, yptr, yidx, nbr):
+    """Where every column is one segment: each segment's neighbours along the two lattice axes (the CSR lists of
+    ``segment_neighbours``) and its compass neighbours (``compass_neighbours``' ``(W, E, S, N)``), in one pass.
+
+    The neighbour along an axis is the segment of the next column that way, where it
+    overlaps ``s`` in height; a column holds one segment, so it is also the one
+    overlapping most.
+    """
+    nx = 0
+    ny = 0
+    xptr[0] = 0
+    yptr[0] = 0
+    for s in range(seg_col.shape[0]):
+        c = seg_col[s]
+        a = c // side
+        b = c - a * side
+        for slot in range(4):
+            nbr[s, slot] = -1
+            if slot < 2:
+                aa, bb = a + (1 if slot == 1 else -1), b
+            else:
+                aa, bb = a, b + (1 if slot == 3 else -1)
+            if aa < 0 or aa >= side or bb < 0 or bb >= side:
+                continue
+            q = seg_of_col[aa * side + bb]
+            if q < 0 or not min(seg_t[s], seg_t[q]) - max(seg_b[s], seg_b[q]) > 0.0:
+                continue
+            nbr[s, slot] = q
+            if slot < 2:
+                xidx[nx] = q
+                nx += 1
+            else:
+                yidx[ny] = q
+                ny += 1
+        xptr[s + 1] = nx
+        yptr[s + 1] = ny
+    return nx, ny
+
+
 def _build_single(cells: OpenCells, fill_open, up, e1, e2, tilt1, tilt2, window_k: float, scratch: dict,
                   wall_section: float) -> ColumnModel:
     """``build_model`` where every column is one segment (``single_columns``): the segments' neighbour lists are
@@ -665,18 +707,16 @@ def _build_single(cells: OpenCells, fill_open, up, e1, e2, tilt1, tilt2, window_
                            and np.array_equal(cut.axes[6:], e2)):
         seg_col, seg_b, seg_t = w["seg_col"][:nseg].copy(), w["seg_b"][:nseg].copy(), w["seg_t"][:nseg].copy()
         col_seg_start, col_seg_count = w["col_seg_start"].copy(), w["col_seg_count"].copy()
-        neighbours = []
-        for axis in (0, 1):
-            nptr = np.empty(nseg + 1, np.int64)
-            nidx = np.empty(2 * nseg + 2, np.int64)
-            count = segment_neighbours(nseg, cells.half_width, seg_col, seg_b, seg_t, col_seg_start, col_seg_count,
-                                       axis, nptr, nidx)
-            neighbours += [nptr, nidx[:count]]
+        xptr, yptr = np.empty(nseg + 1, np.int64), np.empty(nseg + 1, np.int64)
+        xidx, yidx = np.empty(2 * nseg + 2, np.int64), np.empty(2 * nseg + 2, np.int64)
+        compass = np.empty((nseg, 4), np.int64)
+        nx, ny = single_neighbours(seg_col, seg_b, seg_t, w["seg_of_col"], side, xptr, xidx, yptr, yidx, compass)
         cut = w["cut"] = _Cut(np.concatenate([up, e1, e2]), nseg, seg_col, seg_b, seg_t, col_seg_start,
-                              col_seg_count, neighbours)
+                              col_seg_count, [xptr, xidx[:nx], yptr, yidx[:ny]], compass)
     return ColumnModel(up.copy(), e1.copy(), e2.copy(), window_k, cut.seg_col, cut.seg_b, cut.seg_t, valid_lo[:nseg],
                        valid_hi[:nseg], unsettled[:nseg], ptr[:nseg + 1], cell[:total], lo[:total], width[:total],
-                       wvol[:total], wfill[:total], *cut.neighbours, cut.col_seg_start, cut.col_seg_count)
+                       wvol[:total], wfill[:total], *cut.neighbours, cut.col_seg_start, cut.col_seg_count,
+                       cut.compass)
 
 
 def build_model(cells: OpenCells, fill_open: np.ndarray, up, e1, e2, tilt1, tilt2, window_k: float,

@@ -316,9 +316,11 @@ class NewtonSolver:
                               self._scratch, wall_section)
         if self._compass is not None and self._compass[0] is model.seg_col:
             return model, self._compass[1]  # the same segments (a step's builds share them): the same neighbours
-        nbr = np.full((model.size, 4), -1, np.int64)
-        C.compass_neighbours(model.seg_b, model.seg_t, model.seg_col, 2 * self.cells.half_width + 1, model.xptr,
-                             model.xidx, model.yptr, model.yidx, nbr)
+        nbr = model.compass
+        if nbr is None:
+            nbr = np.full((model.size, 4), -1, np.int64)
+            C.compass_neighbours(model.seg_b, model.seg_t, model.seg_col, 2 * self.cells.half_width + 1, model.xptr,
+                                 model.xidx, model.yptr, model.yidx, nbr)
         self._compass = (model.seg_col, nbr)
         return model, nbr
 
