@@ -114,31 +114,30 @@ def rest_ranges(ptr, lo, width, vol, fill, seg_col, side, tau, hlo, hhi, h, cros
         crossed[s] = 0.0 < m < total
         hlo[s] = -math.inf
         hhi[s] = math.inf
-        if not crossed[s]:
-            if m - tau > 0.0:  # full to within tau: anywhere above where it holds m - tau
-                targets[0] = m - tau
-                _inverse(ptr, lo, width, vol, s, targets[:1], found, m, breaks, slopes)
-                hlo[s] = found[0]
-            elif m + tau < total:  # empty to within tau
-                targets[0] = m + tau
-                _inverse(ptr, lo, width, vol, s, targets[:1], found, m, breaks, slopes)
-                hhi[s] = found[0]
-            continue
+        # the heights wanted: where the window holds m - tau (unless that is empty to within tau), m (where the
+        # surface crosses) and m + tau (unless full to within tau)
         t = 0
-        if m - tau > 0.0:
+        low = m - tau > 0.0 and (crossed[s] or m >= total)
+        high = m + tau < total and (crossed[s] or not m - tau > 0.0)
+        if low:
             targets[t] = m - tau
             t += 1
-        targets[t] = m
-        t += 1
-        if m + tau < total:
+        if crossed[s]:
+            targets[t] = m
+            t += 1
+        if high:
             targets[t] = m + tau
             t += 1
+        if t == 0:
+            continue
         top = _inverse(ptr, lo, width, vol, s, targets[:t], found, m, breaks, slopes)
-        bottom = found[1] if m - tau > 0.0 else found[0]
-        if m - tau > 0.0:
+        if low:
             hlo[s] = found[0]
-        if m + tau < total:
+        if high:
             hhi[s] = found[t - 1]
+        if not crossed[s]:
+            continue
+        bottom = found[1] if low else found[0]
         level_lo[s] = bottom
         level_hi[s] = top
         h[s] = 0.5 * (bottom + top)
@@ -222,9 +221,11 @@ def rest_level(ptr, lo, width, vol, fill, nbr, gamma, hlo, hhi, h, sweeps, out):
     S = h.shape[0]
     for s in range(S):
         h[s] = min(max(h[s], hlo[s]), hhi[s])
-    steep = _steepest(h, nbr)
     done = 0
-    while steep > gamma and done < sweeps:
+    while True:
+        steep = _steepest(h, nbr)
+        if steep <= gamma or done >= sweeps:
+            break
         for s in range(S):
             total = 0.0
             count = 0
@@ -242,7 +243,6 @@ def rest_level(ptr, lo, width, vol, fill, nbr, gamma, hlo, hhi, h, sweeps, out):
                     count += 1
             if count > 0:
                 h[s] = min(max(total / count, hlo[s]), hhi[s])
-        steep = _steepest(h, nbr)
         done += 1
     stat = 0.0
     for s in range(S):
