@@ -212,3 +212,28 @@ def test_transport_basis_against_rodrigues_in_numpy():
         np.testing.assert_allclose(f1, ref, rtol=0, atol=1e-15)
         np.testing.assert_allclose(f2, np.cross(w, ref), rtol=0, atol=1e-15)
         assert abs(f1 @ w) < 1e-15 and abs(f2 @ w) < 1e-15 and abs(f1 @ f2) < 1e-15
+
+
+def test_a_pickled_solver_goes_on_bit_for_bit():
+    """A pickle keeps the state carried between steps, not the builds' caches: the solver read back from it turns on
+    through the first flow exactly as the one it was made from."""
+    import pickle
+
+    container = Pyramid(1.0, 1.0)
+    grid = Grid.around(container, 12)
+    v = open_fraction(container, grid)
+    fill = settled_fill(v, grid, 0.5)[0]
+    s = NewtonSolver(grid, v, 0.7, container=container)
+    ups = [Rm.T @ np.array([0.0, 0.0, 1.0]) for _, Rm in V.rotating((1, 1, 0), 60, 16 / 60)]
+    for up in ups[:8]:
+        fill = s.step(fill, up).fill
+    copy = pickle.loads(pickle.dumps(s))
+    assert copy._scratch == {} and copy._compass is None
+    a = b = fill
+    moved = 0.0
+    for up in ups[8:]:
+        ra, rb = s.step(a, up), copy.step(b, up)
+        a, b = ra.fill, rb.fill
+        moved += ra.moved
+        assert np.array_equal(a, b) and ra.iterations == rb.iterations
+    assert moved > 0  # the steps compared include flowing ones

@@ -260,6 +260,16 @@ class NewtonSolver:
         #: (model, nbr, flux, touched, h) of the last step that refilled segments, else None (granlab.mixing.column_transport)
         self.last_transport = None
 
+    def __getstate__(self):
+        """What a pickle keeps: the state carried between steps, not the builds' caches (scratch arrays, the last
+        lattice's segments and neighbours, the carried slope of the last lattice), which the next step remakes bit for
+        bit; so a pickle is small and another version of this class, whose caches are laid out otherwise, can read it
+        (``studies/step_timing.py`` turns one checkout's stored solver on with another's code)."""
+        state = dict(self.__dict__)
+        state.update(_scratch={}, _compass=None, _tilt_cache=None)
+        state.pop("_fill_open_buffer", None)
+        return state
+
     # -- the lattice and what is carried between steps ---------------------------------
     def _basis(self, up):
         if self._up is None:
