@@ -59,21 +59,31 @@ MIN_WIDTH = 1e-3
 
 
 def transport_basis(e1: np.ndarray, e2: np.ndarray, old_up: np.ndarray, new_up: np.ndarray):
-    """Carry the lattice axes ``(e1, e2)`` (perpendicular to ``old_up``) to ``new_up`` by the smallest rotation."""
-    axis = np.cross(old_up, new_up)
-    s = float(np.linalg.norm(axis))
-    c = float(np.dot(old_up, new_up))
+    """Carry the lattice axes ``(e1, e2)`` (perpendicular to ``old_up``) to ``new_up`` by the smallest rotation.
+
+    In scalar arithmetic: numpy's calls on 3-vectors cost more than their sums.
+    """
+    ax, ay, az = (float(v) for v in old_up)
+    bx, by, bz = (float(v) for v in new_up)
+    kx, ky, kz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    s = math.sqrt(kx * kx + ky * ky + kz * kz)
+    c = ax * bx + ay * by + az * bz
     if s < 1e-15 and c > 0:
         return e1.copy(), e2.copy()
     if s < 1e-9:  # turned over: no smallest rotation, start again from the projection
         return initial_basis(new_up, e1)
-    k = axis / s
-    def rotate(v):
-        return v * c + np.cross(k, v) * s + k * np.dot(k, v) * (1.0 - c)
-    f1 = rotate(e1)
-    f1 -= np.dot(f1, new_up) * new_up
-    f1 /= np.linalg.norm(f1)
-    return f1, np.cross(new_up, f1)
+    kx, ky, kz = kx / s, ky / s, kz / s
+    vx, vy, vz = (float(v) for v in e1)
+    kv = (kx * vx + ky * vy + kz * vz) * (1.0 - c)
+    # Rodrigues' rotation of e1 about k by the angle between the two up vectors
+    fx = vx * c + (ky * vz - kz * vy) * s + kx * kv
+    fy = vy * c + (kz * vx - kx * vz) * s + ky * kv
+    fz = vz * c + (kx * vy - ky * vx) * s + kz * kv
+    along = fx * bx + fy * by + fz * bz
+    fx, fy, fz = fx - along * bx, fy - along * by, fz - along * bz
+    r = math.sqrt(fx * fx + fy * fy + fz * fz)
+    fx, fy, fz = fx / r, fy / r, fz / r
+    return np.array([fx, fy, fz]), np.array([by * fz - bz * fy, bz * fx - bx * fz, bx * fy - by * fx])
 
 
 def initial_basis(up: np.ndarray, hint=(1.0, 0.0, 0.0)):
@@ -141,6 +151,7 @@ class ColumnModel:
     yidx: np.ndarray
     col_seg_start: np.ndarray  # segments of lattice column c: col_seg_start[c] : + col_seg_count[c]
     col_seg_count: np.ndarray
+    compass: np.ndarray | None = None  # (W, E, S, N) neighbour of each segment where the build made them, else None
 
     @property
     def size(self) -> int:
@@ -425,11 +436,12 @@ class _Cut:
     col_seg_start: np.ndarray
     col_seg_count: np.ndarray
     neighbours: list  # xptr, xidx, yptr, yidx
+    compass: np.ndarray | None = None  # (W, E, S, N) of each segment, where the build made them
 
 
 def _scratch(scratch: dict, cells: OpenCells) -> dict:
     """The working arrays of ``build_model``, made on first use (per open cell, per column, per bin)."""
-    if not scratch:
+    if "col_ptr" not in scratch:
         n = cells.volume.shape[0]
         side = 2 * cells.half_width + 1
         ncol = side * side
@@ -493,6 +505,220 @@ def _columns_to_redo(w: dict, cut: _Cut, fill_open, tilt1, tilt2, window_k: floa
     return (kept["tilt1"] != tilt1) | (kept["tilt2"] != tilt2)
 
 
+@numba.njit(cache=True)
+def single_columns(position, e1, e2, up, half_width, tilt1, tilt2, fill, vol, window_k, wall_section, cand, cand_zeta,
+                   cand_col, cand_z, record, seg_of_col, placed, seg_col, seg_b, seg_t, col_seg_start, col_seg_count, valid_lo,
+                   valid_hi, unsettled, ptr, cell, lo, width, wvol, wfill):
+    """The segments and windows of a lattice where every column is one segment, from two passes over the open cells.
+
+    What ``bin_cells``, ``cut_segments`` (one segment a column), ``window_segments`` and
+    ``compact_windows`` make together, bit for bit, without ordering the cells by column:
+    the first pass bins each cell (its column, height ``z`` and offsets, the same sums) and
+    keeps per column the extremes the segment and its window need (the lowest and highest
+    ``z`` and ``zeta = z - tilt1 d1 - tilt2 d2``, the lowest not-full and the highest
+    not-empty ``zeta``: one record of eight a column, ``record``, so that a cell updates one
+    cache line); the second keeps the cells inside their column's window, in the order of
+    the open cells, which is the order within a column that the counting sort of
+    ``bin_cells`` gives.  Only those cells are then placed by height.  ``fill`` and ``vol``
+    are per open cell.  Returns ``(segments, window cells)``; the outputs are written into
+    the leading entries of the arrays given.
+    """
+    n = position.shape[1]
+    side = 2 * half_width + 1
+    ncol = side * side
+    inf = math.inf
+    for c in range(ncol):
+        record[c, 0] = inf  # lowest z
+        record[c, 1] = -inf  # highest z
+        record[c, 2] = inf  # lowest zeta, then the window's bottom
+        record[c, 3] = -inf  # highest zeta, then the window's top
+        record[c, 4] = inf  # lowest zeta of a cell not full
+        record[c, 5] = -inf  # highest zeta of a cell not empty
+        record[c, 6] = -inf  # highest zeta below the window
+        record[c, 7] = inf  # lowest zeta above it
+    # the axes as scalars: the stores below could alias the arrays for all the compiler knows, and it would load
+    # them again for every cell
+    a0, a1, a2 = e1[0], e1[1], e1[2]
+    b0, b1, b2 = e2[0], e2[1], e2[2]
+    u0, u1, u2 = up[0], up[1], up[2]
+    for i in range(n):
+        x, y, w = position[0, i], position[1, i], position[2, i]
+        p1 = x * a0 + y * a1 + w * a2
+        p2 = x * b0 + y * b1 + w * b2
+        a = math.floor(p1 + 0.5)
+        b = math.floor(p2 + 0.5)
+        d1 = p1 - a
+        d2 = p2 - b
+        z = x * u0 + y * u1 + w * u2
+        c = (int(a) + half_width) * side + (int(b) + half_width)
+        cand_col[i] = c
+        cand_zeta[i] = z - tilt1[c] * d1 - tilt2[c] * d2
+        cand_z[i] = z
+    # the columns' extremes in a loop of their own: with the binning in the same loop, its loads and stores wait on
+    # the record's (the compiler cannot tell the arrays apart)
+    for i in range(n):
+        c = cand_col[i]
+        z = cand_z[i]
+        zc = cand_zeta[i]
+        record[c, 0] = min(record[c, 0], z)
+        record[c, 1] = max(record[c, 1], z)
+        record[c, 2] = min(record[c, 2], zc)
+        record[c, 3] = max(record[c, 3], zc)
+        record[c, 4] = min(record[c, 4], zc if fill[i] < vol[i] else inf)
+        record[c, 5] = max(record[c, 5], zc if fill[i] > 0.0 else -inf)
+    nseg = 0
+    for c in range(ncol):
+        col_seg_start[c] = nseg
+        r = record[c]
+        if r[0] == inf:
+            col_seg_count[c] = 0
+            seg_of_col[c] = -1
+            continue
+        col_seg_count[c] = 1
+        s = nseg
+        nseg += 1
+        seg_of_col[c] = s
+        seg_col[s] = c
+        seg_b[s] = r[0] - 0.5
+        seg_t[s] = r[1] + 0.5
+        lowest = r[4]
+        highest = r[5]
+        unsettled[s] = lowest < inf and highest > -inf and highest - lowest > UNSETTLED
+        if lowest == inf:
+            lowest = r[3]
+        if highest == -inf:
+            highest = r[2]
+        r[2] = min(lowest, highest) - window_k
+        r[3] = max(lowest, highest) + window_k
+        ptr[s + 1] = 0
+    # second pass: the window cells of each column, in the order of the open cells
+    m = 0
+    for i in range(n):
+        c = cand_col[i]
+        zc = cand_zeta[i]
+        r = record[c]
+        if zc < r[2]:
+            r[6] = max(r[6], zc)
+        elif zc > r[3]:
+            r[7] = min(r[7], zc)
+        else:
+            cand[m] = i
+            cand_zeta[m] = zc
+            cand_col[m] = c
+            m += 1
+            ptr[seg_of_col[c] + 1] += 1
+    ptr[0] = 0
+    for s in range(nseg):
+        ptr[s + 1] += ptr[s]
+        placed[s] = 0
+    for k in range(m):
+        s = seg_of_col[cand_col[k]]
+        zc = cand_zeta[k]
+        first = ptr[s]
+        j = first + placed[s]
+        # insertion into the window, kept in order of height (after the cells of the same height before it)
+        while j > first and lo[j - 1] > zc:
+            cell[j] = cell[j - 1]
+            lo[j] = lo[j - 1]
+            j -= 1
+        cell[j] = cand[k]
+        lo[j] = zc
+        placed[s] += 1
+    for s in range(nseg):
+        first, end = ptr[s], ptr[s + 1]
+        # lo holds the cells' heights zeta here: their intervals from them
+        _cell_intervals(lo, first, end, lo, width, cell, vol, wall_section)
+        for k in range(first, end):
+            wvol[k] = vol[cell[k]]
+            wfill[k] = fill[cell[k]]
+        r = record[seg_col[s]]
+        valid_lo[s] = lo[first] if r[6] > -inf else -inf
+        valid_hi[s] = lo[end - 1] + width[end - 1] if r[7] < inf else inf
+    return nseg, m
+
+
+@numba.njit(cache=True)
+def single_neighbours(seg_col, seg_b, seg_t, seg_of_col, side, xptr, xidx, yptr, yidx, nbr):
+    """Where every column is one segment: each segment's neighbours along the two lattice axes (the CSR lists of
+    ``segment_neighbours``) and its compass neighbours (``compass_neighbours``' ``(W, E, S, N)``), in one pass.
+
+    The neighbour along an axis is the segment of the next column that way, where it
+    overlaps ``s`` in height; a column holds one segment, so it is also the one
+    overlapping most.
+    """
+    nx = 0
+    ny = 0
+    xptr[0] = 0
+    yptr[0] = 0
+    for s in range(seg_col.shape[0]):
+        c = seg_col[s]
+        a = c // side
+        b = c - a * side
+        for slot in range(4):
+            nbr[s, slot] = -1
+            if slot < 2:
+                aa, bb = a + (1 if slot == 1 else -1), b
+            else:
+                aa, bb = a, b + (1 if slot == 3 else -1)
+            if aa < 0 or aa >= side or bb < 0 or bb >= side:
+                continue
+            q = seg_of_col[aa * side + bb]
+            if q < 0 or not min(seg_t[s], seg_t[q]) - max(seg_b[s], seg_b[q]) > 0.0:
+                continue
+            nbr[s, slot] = q
+            if slot < 2:
+                xidx[nx] = q
+                nx += 1
+            else:
+                yidx[ny] = q
+                ny += 1
+        xptr[s + 1] = nx
+        yptr[s + 1] = ny
+    return nx, ny
+
+
+def _build_single(cells: OpenCells, fill_open, up, e1, e2, tilt1, tilt2, window_k: float, scratch: dict,
+                  wall_section: float) -> ColumnModel:
+    """``build_model`` where every column is one segment (``single_columns``): the segments' neighbour lists are
+    made once a lattice and shared by its builds."""
+    n = cells.volume.shape[0]
+    side = 2 * cells.half_width + 1
+    ncol = side * side
+    if "single" not in scratch:
+        scratch["single"] = {
+            **{name: np.empty(n) for name in ("cand_zeta", "cand_z", "seg_b", "seg_t")},
+            **{name: np.empty(n, np.int64) for name in ("cand", "cand_col", "seg_col", "placed")},
+            "record": np.empty((ncol, 8)), "seg_of_col": np.empty(ncol, np.int64),
+            "col_seg_start": np.empty(ncol, np.int64), "col_seg_count": np.empty(ncol, np.int64), "cut": None,
+        }
+    w = scratch["single"]
+    window_k, wall_section = float(window_k), float(wall_section)
+    # the model's own arrays, written by the kernel and handed out as the leading parts (no copies)
+    ptr, cell = np.empty(n + 1, np.int64), np.empty(n, np.int64)
+    lo, width, wvol, wfill, valid_lo, valid_hi = (np.empty(n) for _ in range(6))
+    unsettled = np.empty(n, np.bool_)
+    nseg, total = single_columns(
+        cells.position, e1, e2, up, cells.half_width, tilt1, tilt2, fill_open, cells.volume, window_k, wall_section,
+        w["cand"], w["cand_zeta"], w["cand_col"], w["cand_z"], w["record"], w["seg_of_col"], w["placed"], w["seg_col"], w["seg_b"],
+        w["seg_t"], w["col_seg_start"], w["col_seg_count"], valid_lo, valid_hi, unsettled, ptr, cell, lo, width, wvol,
+        wfill)
+    cut = w["cut"]
+    if cut is None or not (np.array_equal(cut.axes[:3], up) and np.array_equal(cut.axes[3:6], e1)
+                           and np.array_equal(cut.axes[6:], e2)):
+        seg_col, seg_b, seg_t = w["seg_col"][:nseg].copy(), w["seg_b"][:nseg].copy(), w["seg_t"][:nseg].copy()
+        col_seg_start, col_seg_count = w["col_seg_start"].copy(), w["col_seg_count"].copy()
+        xptr, yptr = np.empty(nseg + 1, np.int64), np.empty(nseg + 1, np.int64)
+        xidx, yidx = np.empty(2 * nseg + 2, np.int64), np.empty(2 * nseg + 2, np.int64)
+        compass = np.empty((nseg, 4), np.int64)
+        nx, ny = single_neighbours(seg_col, seg_b, seg_t, w["seg_of_col"], side, xptr, xidx, yptr, yidx, compass)
+        cut = w["cut"] = _Cut(np.concatenate([up, e1, e2]), nseg, seg_col, seg_b, seg_t, col_seg_start,
+                              col_seg_count, [xptr, xidx[:nx], yptr, yidx[:ny]], compass)
+    return ColumnModel(up.copy(), e1.copy(), e2.copy(), window_k, cut.seg_col, cut.seg_b, cut.seg_t, valid_lo[:nseg],
+                       valid_hi[:nseg], unsettled[:nseg], ptr[:nseg + 1], cell[:total], lo[:total], width[:total],
+                       wvol[:total], wfill[:total], *cut.neighbours, cut.col_seg_start, cut.col_seg_count,
+                       cut.compass)
+
+
 def build_model(cells: OpenCells, fill_open: np.ndarray, up, e1, e2, tilt1, tilt2, window_k: float,
                 multi: bool, scratch: dict, wall_section: float = 0.0) -> ColumnModel:
     """The segments of one step: bin the open cells into the lattice's columns, cut and window them.
@@ -509,6 +735,14 @@ def build_model(cells: OpenCells, fill_open: np.ndarray, up, e1, e2, tilt1, tilt
     The model's segment arrays and neighbour lists are shared by the builds of one lattice:
     read them, do not write them.
     """
+    if not multi:
+        return _build_single(cells, fill_open, up, e1, e2, tilt1, tilt2, window_k, scratch, wall_section)
+    return _build_cut(cells, fill_open, up, e1, e2, tilt1, tilt2, window_k, multi, scratch, wall_section)
+
+
+def _build_cut(cells: OpenCells, fill_open: np.ndarray, up, e1, e2, tilt1, tilt2, window_k: float, multi: bool,
+               scratch: dict, wall_section: float) -> ColumnModel:
+    """``build_model`` through the cells ordered by column, cut into segments (any number a column)."""
     w = _scratch(scratch, cells)
     cut = _cut(cells, up, e1, e2, multi, w)
     nseg = cut.nseg
@@ -551,19 +785,20 @@ def compass_neighbours(seg_b, seg_t, seg_col, side, xptr, xidx, yptr, yidx, nbr)
     one overlapping most is the neighbour.
     """
     for s in range(seg_col.shape[0]):
-        best = np.zeros(4)
         for axis in range(2):
             ptr = xptr if axis == 0 else yptr
             idx = xidx if axis == 0 else yidx
+            back = ahead = 0.0  # the largest overlap found behind and ahead along this axis
             for k in range(ptr[s], ptr[s + 1]):
                 q = idx[k]
-                d = seg_col[q] - seg_col[s]
-                forward = d > 0
-                slot = 2 * axis + (1 if forward else 0)
                 o = min(seg_t[s], seg_t[q]) - max(seg_b[s], seg_b[q])
-                if o > best[slot]:
-                    best[slot] = o
-                    nbr[s, slot] = q
+                if seg_col[q] > seg_col[s]:
+                    if o > ahead:
+                        ahead = o
+                        nbr[s, 2 * axis + 1] = q
+                elif o > back:
+                    back = o
+                    nbr[s, 2 * axis] = q
 
 
 @numba.njit(cache=True)
@@ -762,8 +997,9 @@ def _place_at_surface(ptr, cell, vol, touched, label, defect, new_fill_open):
     take = np.zeros(npockets)
     give = np.zeros(npockets)
     for _ in range(ptr[-1] + 1):
-        take[:] = 0.0
-        give[:] = 0.0
+        for q in range(npockets):
+            take[q] = 0.0
+            give[q] = 0.0
         for s in range(label.shape[0]):
             d = defect[label[s]]
             if touched[s] and d != 0.0:
@@ -826,3 +1062,47 @@ def surface_slopes(h, seg_col, seg_b, seg_t, half_width, xptr, xidx, yptr, yidx,
                 g1[s] = g
             else:
                 g2[s] = g
+
+
+@numba.njit(cache=True)
+def carry_normals(g1, g2, seg_col, old1, old2, e1, e2, up, normal):
+    """The unit surface normal (container frame) of every column whose segment's slope is known, into ``normal``.
+
+    ``g1``, ``g2`` are the slopes along the lattice's axes (``surface_slopes``; NaN where
+    not known), ``old1``, ``old2`` the slopes carried to each column before, taken where
+    only one of the two is known.  Returns how many columns were written.
+    """
+    written = 0
+    for s in range(seg_col.shape[0]):
+        k1 = g1[s] == g1[s]
+        k2 = g2[s] == g2[s]
+        if not (k1 or k2):
+            continue
+        c = seg_col[s]
+        a = g1[s] if k1 else old1[c]
+        b = g2[s] if k2 else old2[c]
+        n0 = -a * e1[0] - b * e2[0] + up[0]
+        n1 = -a * e1[1] - b * e2[1] + up[1]
+        n2 = -a * e1[2] - b * e2[2] + up[2]
+        r = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+        normal[c, 0] = n0 / r
+        normal[c, 1] = n1 / r
+        normal[c, 2] = n2 / r
+        written += 1
+    return written
+
+
+@numba.njit(cache=True)
+def tilt_of(normal, up, e1, e2, max_tilt, g1, g2):
+    """The slope along the lattice's axes of the surface with normal ``normal[c]`` (container frame) at every column
+    (zero where it has none, or none facing up), each clipped to ``[-max_tilt, max_tilt]``."""
+    for c in range(normal.shape[0]):
+        n0, n1, n2 = normal[c, 0], normal[c, 1], normal[c, 2]
+        nz = n0 * up[0] + n1 * up[1] + n2 * up[2]
+        a = -(n0 * e1[0] + n1 * e1[1] + n2 * e1[2]) / nz if nz != 0.0 else math.nan
+        b = -(n0 * e2[0] + n1 * e2[1] + n2 * e2[2]) / nz if nz != 0.0 else math.nan
+        if not (math.isfinite(a) and math.isfinite(b) and nz > 0.0):
+            a = 0.0
+            b = 0.0
+        g1[c] = min(max(a, -max_tilt), max_tilt)
+        g2[c] = min(max(b, -max_tilt), max_tilt)
