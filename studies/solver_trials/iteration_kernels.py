@@ -6,12 +6,16 @@ Usage:  PYTHONPATH=TREE python studies/solver_trials/iteration_kernels.py STATE.
 revolution from ``studies/step_timing.py --start`` (0.28 revolutions: the step number is
 read as 336); the solver is turned ``STEPS`` steps on and the last final solve's inputs
 (the cones of its loose solve, recentred as the new code would) are kept; then each kernel
-of an iteration is timed on them, the best of ``REPS`` calls. Works with main's kernels
-(a545e50: ``_direction`` with its predictor/corrector flag, the stopping test in
-``_flux`` and ``measure``) and the new ones. Run it for both checkouts in one session,
-alternating, and compare ratios. Counts the band Cholesky's update flops over the
-envelope's tile pairs.
+of an iteration is timed on them, the best of ``REPS`` calls. The captured inputs are kept
+next to the state (``STATE.pkl.capSTEPS``) and reused, so that two checkouts time the same
+solve. Works with a545e50's kernels (``_direction`` with its predictor/corrector flag, the
+stopping test in ``_flux`` and ``measure``), with 1592128's (the cones' arrays (m, 3)) and
+with the structure-of-arrays ones (the cones' arrays (3, m), the cone arithmetic in loops
+of its own). Run it for both checkouts in one session, alternating, and compare ratios.
+Counts the band Cholesky's flops over the envelope (each column's entries below the
+diagonal, m: m + m (m + 1)).
 """
+import os
 import inspect
 import pickle
 import sys
@@ -22,6 +26,10 @@ import numpy as np
 
 
 def capture(state, steps):
+    kept_at = f"{state}.cap{steps}"
+    if os.path.exists(kept_at):
+        with open(kept_at, "rb") as f:
+            return pickle.load(f)
     from granlab import verification as V
     from granlab.solvers.reduced import interior_point as Hs
 
@@ -43,6 +51,8 @@ def capture(state, steps):
         fill = s.step(fill, R.T @ np.array([0.0, 0.0, 1.0])).fill
     Hs.interior_point = inner
     finals = [a for a in kept if a[13].shape[0] > 0]
+    with open(kept_at, "wb") as f:
+        pickle.dump(finals[-1], f)
     return finals[-1]
 
 
@@ -63,7 +73,8 @@ def main(state, steps, reps):
     args = capture(state, steps)
     h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass = args[:10]
     cones = args[13]
-    new = "jq" in inspect.signature(Hs._linearise.py_func).parameters
+    params = inspect.signature(Hs._linearise.py_func).parameters
+    api = "soa" if "ma" in params else ("folded" if "jq" in params else "a545e50")
     S = h.shape[0]
     js, ja, jb, jq = Hs._constraints(nbr)
     m = js.shape[0]
@@ -74,20 +85,43 @@ def main(state, steps, reps):
     inv = np.empty(NB * TILE)
     rhs = np.zeros(NB * TILE)
     curv, rd, dh, kty = (np.empty(S) for _ in range(4))
-    s = cones[:, :3].copy()
-    z = cones[:, 3:].copy()
-    s[:, 0] += Hs.START * gamma
-    z[:, 0] += Hs.START
-    rp, vr, ds, dz, u, wv, lam = (np.empty((m, 3)) for _ in range(7))
-    sc = np.empty((m, 6))
+    shape = (3, m) if api == "soa" else (m, 3)
+    s = np.empty(shape)
+    z = np.empty(shape)
+    if api == "soa":
+        s[:] = cones[:, :3].T
+        z[:] = cones[:, 3:].T
+        s[0] += Hs.START * gamma
+        z[0] += Hs.START
+    else:
+        s[:] = cones[:, :3]
+        z[:] = cones[:, 3:]
+        s[:, 0] += Hs.START * gamma
+        z[:, 0] += Hs.START
+    rp, vr, ds, dz, u, wv, lam = (np.empty(shape) for _ in range(7))
+    sc = np.empty((6, m) if api == "soa" else (m, 6))
+    U = np.empty((2, m))
+    M = np.empty((9, m))
     yy = np.zeros_like(y)
     first = Hs._envelope(pos, js, ja, jb, NB)
     ent, diag = Hs._entries(pos, js, ja, jb, P, L.shape[1], L.shape[0])
     t = {}
     t["per solve: lattice order"] = best_of(lambda: Hs._lattice_order(nbr, js, ja, jb), reps)
-    t["per solve: envelope and entries"] = best_of(
-        lambda: (Hs._envelope(pos, js, ja, jb, NB), Hs._entries(pos, js, ja, jb, P, L.shape[1], L.shape[0])), reps)
-    if new:
+    if api == "soa":
+        t["per solve: envelope, entries, cone indices"] = best_of(
+            lambda: (Hs._envelope(pos, js, ja, jb, NB), Hs._entries(pos, js, ja, jb, P, L.shape[1], L.shape[0]),
+                     Hs._cone_indices(js, ja, jb, pos)), reps)
+        jA, jB, ma, mb, pjs, pjA, pjB = Hs._cone_indices(js, ja, jb, pos)
+    else:
+        t["per solve: envelope and entries"] = best_of(
+            lambda: (Hs._envelope(pos, js, ja, jb, NB), Hs._entries(pos, js, ja, jb, P, L.shape[1], L.shape[0])), reps)
+    if api == "soa":
+        t["linearise (with the stopping test)"] = best_of(
+            lambda: Hs._linearise(h, s, z, js, jA, jB, jq, ma, mb, pos, ptr, lo, width, vol, fill, gamma, 0.01, curv,
+                                  rd, rp, vr, sc, lam, Lf, ent, diag, tol_mass, yy, kty, U, M), reps)
+        t["  its cone arithmetic (_cone_terms)"] = best_of(
+            lambda: Hs._cone_terms(U, s, z, ma, mb, gamma, rp, vr, sc, lam, M), reps)
+    elif api == "folded":
         t["linearise (with the stopping test)"] = best_of(
             lambda: Hs._linearise(h, s, z, js, ja, jb, jq, pos, ptr, lo, width, vol, fill, gamma, 0.01, curv, rd, rp,
                                   vr, sc, lam, Lf, ent, diag, tol_mass, yy, kty), reps)
@@ -96,12 +130,20 @@ def main(state, steps, reps):
                                                        curv, rd, rp, vr, sc, lam, Lf, ent, diag, tol_mass), reps)
         t["stopping test (_flux + measure)"] = best_of(
             lambda: (Hs._flux(js, jq, s, z, yy), Hs.measure(h, yy, ptr, lo, width, vol, fill, nbr, gamma)), reps)
+    t["  of which zeroing L"] = best_of(lambda: Lf.fill(0.0), reps)
     matrix = L.copy()
     copy = best_of(lambda: L.__setitem__(slice(None), matrix), reps)
     t["band Cholesky"] = best_of(lambda: (L.__setitem__(slice(None), matrix), band_cholesky(L, P, first, inv)),
                                  reps) - copy
     u[:] = lam
-    if new:
+    if api == "soa":
+        t["a direction (of two)"] = best_of(
+            lambda: Hs._direction(pos, js, jA, jB, pjs, pjA, pjB, ma, mb, sc, rd, rp, vr, s, z, L, P, first, inv, rhs,
+                                  dh, ds, dz, u, wv, U), reps)
+        t["corrector's right-hand side"] = best_of(lambda: Hs._corrector_rc(lam, wv, 1e-6, u), reps)
+        t["  its cone arithmetic (_rhs_terms + _cone_steps)"] = best_of(
+            lambda: (Hs._rhs_terms(sc, vr, u, ma, mb, U), Hs._cone_steps(sc, rp, u, s, z, U, ds, dz, wv)), reps)
+    elif api == "folded":
         t["a direction (of two)"] = best_of(
             lambda: Hs._direction(pos, js, ja, jb, sc, rd, rp, vr, s, z, L, P, first, inv, rhs, dh, ds, dz, u, wv), reps)
         t["corrector's right-hand side"] = best_of(lambda: Hs._corrector_rc(lam, wv, 1e-6, u), reps)
@@ -111,16 +153,21 @@ def main(state, steps, reps):
                                   ds, dz, u, wv), reps)
     t["  its band solve"] = best_of(lambda: band_solve(L, P, first, inv, rhs), reps)
     iteration = sum(v for k, v in t.items() if not k.startswith(("per solve", "  "))) + t["a direction (of two)"]
+    T = TILE
+    fi = np.repeat(first, T) * T
     flops = 0
-    for J in range(NB):
-        for I in range(J, min(J + P, NB - 1) + 1):
-            if first[I] <= J:
-                flops += 2 * TILE * TILE * TILE * max(J - max(first[I], first[J]), 0)
-    print(f"{'new' if new else 'main'}: {S} segments, {m} cones, a band of {P + 1} tiles; "
-          f"the Cholesky's updates {flops / 1e6:.1f} Mflop")
+    for j in range(NB * T):
+        below = int(np.count_nonzero(fi[j + 1:j + (P + 1) * T] <= j))
+        flops += below + below * (below + 1)
+    chol_gflops = flops / t["band Cholesky"] / 1e6
+    new = api != "a545e50"
+    print(f"{api}: {S} segments, {m} cones, a band of {P + 1} tiles; the Cholesky's {flops / 1e6:.1f} Mflop over "
+          f"the envelope at {chol_gflops:.1f} GFLOP/s")
     for k, v in t.items():
         print(f"  {k:38s} {v:.3f} ms")
     print(f"  {'an iteration':38s} {iteration:.3f} ms")
+    print(f"  ns a cone an iteration outside the Cholesky and the band solves: "
+          f"{1e6 * (iteration - t['band Cholesky'] - 2 * t['  its band solve']) / m:.0f}")
 
 
 if __name__ == "__main__":

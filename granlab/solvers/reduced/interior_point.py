@@ -73,13 +73,53 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import llvmlite.binding as llvm
 import numba
 import numpy as np
+from numba.core import event
 
 from .band_cholesky import TILE, band_cholesky, band_solve
 
 #: quadrants of a segment's neighbours: (west or east, south or north) as indices into nbr[s, :]
 QUADRANTS = ((0, 2), (0, 3), (1, 2), (1, 3))
+
+#: how many run-time checks that the rows a loop reads and writes do not overlap LLVM may make before it vectorises
+#: the loop, while this module's kernels compile (its own limits, 8 and 128, leave the cone kernels' loops scalar:
+#: they read and write tens of rows of the cones' arrays, which numba does not tell LLVM are apart)
+MEMORY_CHECKS = 1024
+#: LLVM's own limits (``-runtime-memory-check-threshold``, ``-vectorize-memory-check-threshold``), set back after
+LLVM_MEMORY_CHECKS = (8, 128)
+
+
+def _memory_checks(runtime: int, vectorize: int) -> None:
+    llvm.set_option("", f"-runtime-memory-check-threshold={runtime}")
+    llvm.set_option("", f"-vectorize-memory-check-threshold={vectorize}")
+
+
+class _Vectorising(event.Listener):
+    """Raises LLVM's limits on a loop's overlap checks (``MEMORY_CHECKS``) while a kernel of this module compiles, with
+    what it compiles inside, and sets them back after: numba's compile events (``numba:compile``, only where its cache
+    holds no machine code), so that the rest of the process compiles as it would without this module."""
+
+    def __init__(self):
+        self.depth = 0
+
+    def on_start(self, ev):
+        dispatcher = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
+        ours = getattr(getattr(dispatcher, "py_func", None), "__module__", None) == __name__
+        if self.depth or ours:
+            if self.depth == 0:
+                _memory_checks(MEMORY_CHECKS, MEMORY_CHECKS)
+            self.depth += 1
+
+    def on_end(self, ev):
+        if self.depth:
+            self.depth -= 1
+            if self.depth == 0:
+                _memory_checks(*LLVM_MEMORY_CHECKS)
+
+
+event.register("numba:compile", _Vectorising())
 
 
 @dataclass
@@ -329,7 +369,9 @@ def steepest(h, nbr):
 # flat start on them jumps to slopes far beyond gamma and stalls).
 
 #: the floating-point licences of the per-cone kernels: reassociation, reciprocals, contraction to FMA, fast
-#: library functions, but not the assumption of no NaN or infinity (the guards must stay)
+#: library functions, but not the assumption of no NaN or infinity (the guards must stay).  Those kernels also divide
+#: by zero as IEEE arithmetic does (``error_model="numpy"``: an infinity or NaN, which the finiteness tests catch,
+#: rather than a test and a branch on every division, which keeps their loops from vectorising)
 FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 #: the start of a solve: each cone's slack START gamma beyond the steeper of gamma and its warm slope, each dual
 #: (START + |flux|, -flux) from the warm flux
@@ -522,14 +564,16 @@ def _flat(P, ncols, p, q):
 def _entries(pos, js, ja, jb, P, ncols, n):
     """The flat places in ``L`` of every entry the assembly adds to, computed once a solve.
 
-    Per constraint (ss, aa, bb, sa, sb, ab), -1 where a neighbour is missing; and the
+    Per constraint (ss, aa, bb, sa, sb, ab); where a neighbour is missing, the place of ss
+    (the assembly adds a zero there: ``_linearise`` adds without branching); and the
     diagonal of each of the ``n`` rows (the segments at their positions, then the padding).
     """
     m = js.shape[0]
-    ent = np.full((m, 6), -1, np.int64)
+    ent = np.empty((m, 6), np.int64)
     for j in range(m):
         ps = pos[js[j]]
-        ent[j, 0] = _flat(P, ncols, ps, ps)
+        for k in range(6):
+            ent[j, k] = _flat(P, ncols, ps, ps)
         if ja[j] >= 0:
             pa = pos[ja[j]]
             ent[j, 1] = _flat(P, ncols, pa, pa)
@@ -546,107 +590,195 @@ def _entries(pos, js, ja, jb, P, ncols, n):
     return ent, diag
 
 
-@numba.njit(cache=True, fastmath=FAST)
-def _linearise(h, s, z, js, ja, jb, jq, pos, ptr, lo, width, vol, fill, gamma, eps, curv, rd, rp, vr, sc, lam, Lf,
-               ent, diag, bridge_above, y, kty):
-    """Everything a Newton step needs at (h, s, z), and the stopping test there, in one pass over the cones and one
-    over the segments.
+#: the rows of the cones' arrays (structure of arrays, x[row, j] for cone j).  ``K``: the slack s, the dual z, and
+#: 1.0 where the west or east (``MA``) and the south or north (``MB``) neighbour exists, else 0.0
+S0, Z0, MA, MB = 0, 3, 6, 7
+#: ``D``, made by ``_cone_terms`` at each iterate: the residual rp = s - (gamma, G h), vr = W^-1 rp, the scaling
+#: ``(w0, w1, w2, eta, 1 / (1 + w0), 1 / eta)``, lam = W z, and from ``OUT`` on the terms ``_linearise`` scatters
+RP, VR, SC, LAM, OUT = 0, 3, 6, 12, 15
+#: ``E`` (one for each direction): ds, dz, v = W^-1 (A dh + rp) and the cone's step limit
+DS, DZ, WV, LIMIT = 0, 3, 6, 9
+
+
+@numba.njit(cache=True)
+def _cone_indices(js, ja, jb, pos, K):
+    """Per constraint, the indices its kernels gather and scatter through, made once a solve: its west or east and
+    south or north neighbour, its own segment where one is missing (so that a difference to it is an exact zero and
+    an update to it adds zero: no branch in the loops), and the Newton matrix's positions of the three segments;
+    ``K[MA]``, ``K[MB]`` receive 1.0 where the neighbour exists, else 0.0.  Returns ``(jA, jB, pjs, pjA, pjB)``."""
+    m = js.shape[0]
+    jA = np.empty(m, np.int64)
+    jB = np.empty(m, np.int64)
+    pjs = np.empty(m, np.int64)
+    pjA = np.empty(m, np.int64)
+    pjB = np.empty(m, np.int64)
+    for j in range(m):
+        jA[j] = ja[j] if ja[j] >= 0 else js[j]
+        jB[j] = jb[j] if jb[j] >= 0 else js[j]
+        K[MA, j] = 1.0 if ja[j] >= 0 else 0.0
+        K[MB, j] = 1.0 if jb[j] >= 0 else 0.0
+        pjs[j] = pos[js[j]]
+        pjA[j] = pos[jA[j]]
+        pjB[j] = pos[jB[j]]
+    return jA, jB, pjs, pjA, pjB
+
+
+@numba.njit(cache=True, fastmath=FAST, error_model="numpy")
+def _cone_terms(U, K, gamma, D):
+    """Each cone's share of a Newton step and of the stopping test at (h, s, z), one loop of arithmetic alone.
+
+    ``U`` (2, m) holds the slopes ``g = G h``, ``K`` the cones (rows ``S0``, ``Z0``, ``MA``,
+    ``MB``).  The cones' arrays are laid out by fields, ``x[row, j]`` (structure of
+    arrays), nothing is gathered or scattered, and the loop reads two arrays and writes one
+    (LLVM checks at run time that the rows it cannot tell apart do not overlap, and gives
+    up beyond a few of them: see ``_vectorising``), so it vectorises: square roots and
+    divisions four cones at a time.  Writes into ``D`` the residual ``rp = s - (gamma, g)``, the Nesterov-Todd
+    scaling of s / |s| and z / |z| (|x| = sqrt(x0^2 - x1^2 - x2^2)), ``lam = W z`` and
+    ``vr = W^-1 rp``, and from row ``OUT`` on what ``_linearise`` scatters: the stopping test's
+    flux ``-z_1`` where the cone is active (else zero; rows 0, 1), the dual's flux ``-z_1``
+    on existing differences (2, 3), the Newton matrix's ``[W^-2]_11 = (I + 2 w1 w1^T) /
+    eta^2`` on existing differences (xx, yy, xy: 4-6), the slope excess ``|g| - gamma`` (7)
+    and the friction gap ``gamma |y| - y . g`` of the stopping test's flux (8).  Returns
+    the sum of s . z.
+    """
+    mu = 0.0
+    for j in range(K.shape[1]):
+        ux = U[0, j]
+        uy = U[1, j]
+        s0 = K[S0, j]
+        s1 = K[S0 + 1, j]
+        s2 = K[S0 + 2, j]
+        z0 = K[Z0, j]
+        z1 = K[Z0 + 1, j]
+        z2 = K[Z0 + 2, j]
+        hasa = K[MA, j] > 0.0
+        hasb = K[MB, j] > 0.0
+        active = z0 > s0 - math.sqrt(s1 * s1 + s2 * s2)
+        y0 = -z1 if active else 0.0
+        y1 = -z2 if active else 0.0
+        cx = y0 if hasa else 0.0
+        cy = y1 if hasb else 0.0
+        D[OUT + 0, j] = y0
+        D[OUT + 1, j] = y1
+        D[OUT + 2, j] = -z1 if hasa else 0.0
+        D[OUT + 3, j] = -z2 if hasb else 0.0
+        D[OUT + 7, j] = math.sqrt(ux * ux + uy * uy) - gamma
+        D[OUT + 8, j] = gamma * math.sqrt(cx * cx + cy * cy) - (cx * ux + cy * uy)
+        r0 = s0 - gamma
+        r1 = s1 - ux
+        r2 = s2 - uy
+        D[RP, j] = r0
+        D[RP + 1, j] = r1
+        D[RP + 2, j] = r2
+        sz = s0 * z0 + s1 * z1 + s2 * z2
+        mu += sz
+        ss = s0 * s0 - s1 * s1 - s2 * s2
+        zz = z0 * z0 - z1 * z1 - z2 * z2
+        sn = math.sqrt(1e-300 if ss < 1e-300 else ss)
+        zn = math.sqrt(1e-300 if zz < 1e-300 else zz)
+        isn = 1.0 / sn
+        izn = 1.0 / zn
+        qq = 0.5 * (1.0 + sz * isn * izn)
+        h2q = 0.5 / math.sqrt(1e-300 if qq < 1e-300 else qq)
+        w0 = (s0 * isn + z0 * izn) * h2q
+        w1 = (s1 * isn - z1 * izn) * h2q
+        w2 = (s2 * isn - z2 * izn) * h2q
+        eta = math.sqrt(sn * izn)
+        k1 = 1.0 / (1.0 + w0)
+        ie = math.sqrt(zn * isn)
+        D[SC, j] = w0
+        D[SC + 1, j] = w1
+        D[SC + 2, j] = w2
+        D[SC + 3, j] = eta
+        D[SC + 4, j] = k1
+        D[SC + 5, j] = ie
+        # lam = W z
+        k = z0 + (w1 * z1 + w2 * z2) * k1
+        D[LAM, j] = eta * (w0 * z0 + w1 * z1 + w2 * z2)
+        D[LAM + 1, j] = eta * (z1 + k * w1)
+        D[LAM + 2, j] = eta * (z2 + k * w2)
+        # vr = W^-1 rp
+        k = r0 - (w1 * r1 + w2 * r2) * k1
+        D[VR, j] = (w0 * r0 - w1 * r1 - w2 * r2) * ie
+        D[VR + 1, j] = (r1 - k * w1) * ie
+        D[VR + 2, j] = (r2 - k * w2) * ie
+        e2 = zn * isn  # 1 / eta^2
+        D[OUT + 4, j] = (1.0 + 2.0 * w1 * w1) * e2 if hasa else 0.0
+        D[OUT + 5, j] = (1.0 + 2.0 * w2 * w2) * e2 if hasb else 0.0
+        D[OUT + 6, j] = 2.0 * w1 * w2 * e2 if (hasa and hasb) else 0.0
+    return mu
+
+
+@numba.njit(cache=True, fastmath=FAST, error_model="numpy")
+def _linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, vol, fill, gamma, eps, curv, rd, D, Lf, ent, diag,
+               bridge_above, y, kty, U):
+    """Everything a Newton step needs at (h, s, z), and the stopping test there.
 
     The residuals ``rd = F'(h) - sum G^T z_1`` (F's kinks rounded over ``eps``; ``F''`` in
-    curv) and ``rp = s - (gamma, G h)``; each cone's Nesterov-Todd scaling ``sc = (w, eta)``
+    curv) and ``rp = s - (gamma, G h)``; each cone's Nesterov-Todd scaling ``(w, eta)``
     (``W = eta [[w0, w1^T], [w1, I + w1 w1^T / (1 + w0)]]``, w0^2 - |w1|^2 = 1) and
     ``lam = W z``; the Newton matrix ``F'' + sum G^T [W^-2]_11 G`` into ``L``, where
     ``[W^-2]_11 = (I + 2 w1 w1^T) / eta^2``, at the flat places ``ent`` and ``diag``
-    (``_entries``); ``vr = W^-1 rp``, which both of the iteration's directions use.
+    (``_entries``); ``vr = W^-1 rp``, which both of the iteration's directions use (the
+    cones' in ``D``, rows ``RP``, ``VR``, ``SC``, ``LAM``).
+
+    Three loops over the cones: the slopes gathered from the heights into ``U``, the
+    cones' arithmetic (``_cone_terms``, vectorised), and the scatter of its results into
+    the segments' sums and the matrix (``jA``, ``jB``, ``ent``: ``_cone_indices``), then
+    one over the segments.
 
     The stopping test rides along: the flux of every constraint into ``y`` (``-z_1``
     where its cone is active, else zero, as ``_flux``; ``y``'s quadrants without a
     constraint must hold zeros) and ``measure``'s mass balance, slope excess and friction
-    gap of (h, y), ``kty`` (S) its scratch: the same quantities, measured in these two
-    passes rather than in three more.  Returns (the mean of s . z, mass balance, slope
-    excess, friction gap), the last three infinite if any height or flux is not finite.
+    gap of (h, y), ``kty`` (S) its scratch: the same quantities, measured in these passes
+    rather than in three more.  Returns (the mean of s . z, mass balance, slope excess,
+    friction gap), the last three infinite if any height or flux is not finite.
     """
     for i in range(Lf.shape[0]):
         Lf[i] = 0.0
     S = h.shape[0]
+    m = js.shape[0]
     for i in range(S):
         rd[i] = 0.0
         kty[i] = 0.0
+    for j in range(m):
+        t = js[j]
+        U[0, j] = h[t] - h[jA[j]]
+        U[1, j] = h[t] - h[jB[j]]
+    mu = _cone_terms(U, K, gamma, D)
     finite = True
     top = 0.0
     gap = 0.0
-    mu = 0.0
-    for j in range(js.shape[0]):
+    for j in range(m):
         t = js[j]
-        a = ja[j]
-        b = jb[j]
-        ux = h[t] - h[a] if a >= 0 else 0.0
-        uy = h[t] - h[b] if b >= 0 else 0.0
-        s0 = s[j, 0]
-        s1 = s[j, 1]
-        s2 = s[j, 2]
-        z0 = z[j, 0]
-        z1 = z[j, 1]
-        z2 = z[j, 2]
-        # the stopping test's flux (-z_1 where the cone is active) and its share of the measures
-        active = z0 > s0 - math.sqrt(s1 * s1 + s2 * s2)
-        y0 = -z1 if active else 0.0
-        y1 = -z2 if active else 0.0
+        a = jA[j]
+        b = jB[j]
+        y0 = D[OUT + 0, j]
+        y1 = D[OUT + 1, j]
         y[t, jq[j], 0] = y0
         y[t, jq[j], 1] = y1
         finite = finite and math.isfinite(y0) and math.isfinite(y1)
-        cx = y0 if a >= 0 else 0.0
-        cy = y1 if b >= 0 else 0.0
+        cx = y0 * K[MA, j]
+        cy = y1 * K[MB, j]
         kty[t] += cx + cy
-        if a >= 0:
-            kty[a] -= cx
-        if b >= 0:
-            kty[b] -= cy
-        top = max(top, math.sqrt(ux * ux + uy * uy) - gamma)
-        gap = max(gap, gamma * math.sqrt(cx * cx + cy * cy) - (cx * ux + cy * uy))
-        # the residuals, the scaling and the cone's share of the Newton matrix
-        rp[j, 0] = s0 - gamma
-        rp[j, 1] = s1 - ux
-        rp[j, 2] = s2 - uy
-        fx = -z1 if a >= 0 else 0.0
-        fy = -z2 if b >= 0 else 0.0
+        kty[a] -= cx
+        kty[b] -= cy
+        top = max(top, D[OUT + 7, j])
+        gap = max(gap, D[OUT + 8, j])
+        fx = D[OUT + 2, j]
+        fy = D[OUT + 3, j]
         rd[t] += fx + fy
-        if a >= 0:
-            rd[a] -= fx
-        if b >= 0:
-            rd[b] -= fy
-        mu += s0 * z0 + s1 * z1 + s2 * z2
-        # the scaling point w of s / |s| and z / |z| (|x| = sqrt(x0^2 - x1^2 - x2^2))
-        sn = math.sqrt(max(s0 * s0 - s1 * s1 - s2 * s2, 1e-300))
-        zn = math.sqrt(max(z0 * z0 - z1 * z1 - z2 * z2, 1e-300))
-        isn = 1.0 / sn
-        izn = 1.0 / zn
-        q = math.sqrt(max(0.5 * (1.0 + (s0 * z0 + s1 * z1 + s2 * z2) * isn * izn), 1e-300))
-        h2q = 0.5 / q
-        w0 = (s0 * isn + z0 * izn) * h2q
-        w1 = (s1 * isn - z1 * izn) * h2q
-        w2 = (s2 * isn - z2 * izn) * h2q
-        sc[j, 0] = w0
-        sc[j, 1] = w1
-        sc[j, 2] = w2
-        sc[j, 3] = math.sqrt(sn * izn)  # eta
-        sc[j, 4] = 1.0 / (1.0 + w0)
-        sc[j, 5] = math.sqrt(zn * isn)  # 1 / eta
-        lam[j, 0], lam[j, 1], lam[j, 2] = _w_times(sc, j, z0, z1, z2)
-        vr[j, 0], vr[j, 1], vr[j, 2] = _winv_times(sc, j, rp[j, 0], rp[j, 1], rp[j, 2])
-        e2 = zn * isn  # 1 / eta^2
-        mxx = (1.0 + 2.0 * w1 * w1) * e2 if a >= 0 else 0.0
-        myy = (1.0 + 2.0 * w2 * w2) * e2 if b >= 0 else 0.0
-        mxy = 2.0 * w1 * w2 * e2 if (a >= 0 and b >= 0) else 0.0
+        rd[a] -= fx
+        rd[b] -= fy
+        mxx = D[OUT + 4, j]
+        myy = D[OUT + 5, j]
+        mxy = D[OUT + 6, j]
         Lf[ent[j, 0]] += mxx + 2.0 * mxy + myy
-        if a >= 0:
-            Lf[ent[j, 1]] += mxx
-            Lf[ent[j, 3]] -= mxx + mxy
-        if b >= 0:
-            Lf[ent[j, 2]] += myy
-            Lf[ent[j, 4]] -= mxy + myy
-        if a >= 0 and b >= 0:
-            Lf[ent[j, 5]] += mxy
+        Lf[ent[j, 1]] += mxx
+        Lf[ent[j, 3]] -= mxx + mxy
+        Lf[ent[j, 2]] += myy
+        Lf[ent[j, 4]] -= mxy + myy
+        Lf[ent[j, 5]] += mxy
     stat = 0.0
     for i in range(S):
         finite = finite and math.isfinite(h[i])
@@ -682,146 +814,198 @@ def _linearise(h, s, z, js, ja, jb, jq, pos, ptr, lo, width, vol, fill, gamma, e
         Lf[diag[pos[i]]] += d + REGULARISATION
     for i in range(S, diag.shape[0]):
         Lf[diag[i]] += 1.0  # the padding of the last tile
-    mu /= max(js.shape[0], 1)
+    mu /= max(m, 1)
     if not finite:
         return mu, math.inf, math.inf, math.inf
     return mu, stat, max(top, 0.0), gap
 
 
-@numba.njit(cache=True, fastmath=FAST)
-def _cone_step(x0, x1, x2, d0, d1, d2, bound):
-    """The largest t in [0, bound] keeping x + t d in the second-order cone (x interior).
+@numba.njit(cache=True, fastmath=FAST, error_model="numpy")
+def _cone_limit(x0, x1, x2, d0, d1, d2):
+    """The largest t in [0, 1] keeping x + t d in the second-order cone (x interior), without branches.
 
-    ``bound`` itself when x + bound d is inside (the cone is convex): no division for the
-    many cones that do not limit the step.
+    1 where x + d is inside (the cone is convex); else the first root beyond 0 of
+    ``|x + t d|^2 = a t^2 + 2 b t + c`` and of ``x0 + t d0``.  Every case is computed and
+    the answer selected, so that a loop of these over the cones vectorises (divisions by
+    zero are selected away).
     """
-    y0 = x0 + bound * d0
-    if y0 > 0.0 and y0 * y0 - (x1 + bound * d1) ** 2 - (x2 + bound * d2) ** 2 > 0.0:
-        return bound
-    # the first root of |x + t d|^2 = a t^2 + 2 b t + c (and of x0 + t d0) beyond 0
+    y0 = x0 + d0
+    y1 = x1 + d1
+    y2 = x2 + d2
+    inside = (y0 > 0.0) & (y0 * y0 - y1 * y1 - y2 * y2 > 0.0)
     a = d0 * d0 - d1 * d1 - d2 * d2
     b = x0 * d0 - x1 * d1 - x2 * d2
     c = x0 * x0 - x1 * x1 - x2 * x2
-    best = bound
-    if d0 < 0.0:
-        best = min(best, -x0 / d0)
-    if a == 0.0:
-        if b < 0.0:
-            best = min(best, -c / (2.0 * b))
-        return best
+    axis = -x0 / d0
+    best = axis if (d0 < 0.0) & (axis < 1.0) else 1.0
+    # a == 0: the one root of 2 b t + c
+    linear = -c / (2.0 * b)
+    flat = linear if (b < 0.0) & (linear < best) else best
     disc = b * b - a * c
-    if disc < 0.0:
-        return best
-    r = math.sqrt(disc)
+    r = math.sqrt(0.0 if disc < 0.0 else disc)
     q = -(b + (r if b >= 0.0 else -r))
     t1 = q / a
-    if t1 > 0.0:
-        best = min(best, t1)
-    if q != 0.0:
-        t2 = c / q
-        if t2 > 0.0:
-            best = min(best, t2)
-    return best
+    t2 = c / q
+    curved = t1 if (t1 > 0.0) & (t1 < best) else best
+    curved = t2 if (q != 0.0) & (t2 > 0.0) & (t2 < curved) else curved
+    curved = best if disc < 0.0 else curved
+    limit = flat if a == 0.0 else curved
+    return 1.0 if inside else limit
 
 
-@numba.njit(cache=True, fastmath=FAST)
-def _w_times(sc, j, v0, v1, v2):
-    """``W_j v`` from the scaling ``sc[j] = (w0, w1, w2, eta, 1 / (1 + w0), 1 / eta)``."""
-    w0 = sc[j, 0]
-    w1 = sc[j, 1]
-    w2 = sc[j, 2]
-    eta = sc[j, 3]
-    k = v0 + (w1 * v1 + w2 * v2) * sc[j, 4]
-    return eta * (w0 * v0 + w1 * v1 + w2 * v2), eta * (v1 + k * w1), eta * (v2 + k * w2)
-
-
-@numba.njit(cache=True, fastmath=FAST)
-def _winv_times(sc, j, v0, v1, v2):
-    """``W_j^-1 v`` (the scaling of w = (w0, -w1, -w2), divided by eta)."""
-    w0 = sc[j, 0]
-    w1 = sc[j, 1]
-    w2 = sc[j, 2]
-    e = sc[j, 5]
-    k = v0 - (w1 * v1 + w2 * v2) * sc[j, 4]
-    return (w0 * v0 - w1 * v1 - w2 * v2) * e, (v1 - k * w1) * e, (v2 - k * w2) * e
-
-
-@numba.njit(cache=True, fastmath=FAST)
-def _corrector_rc(lam, wv, sigma_mu, u):
+@numba.njit(cache=True, fastmath=FAST, error_model="numpy")
+def _corrector_rc(D, Ea, sigma_mu, u):
     """The corrector's ``u = lam \\ rc``, ``rc = lam o lam + (W^-1 ds_aff) o (W dz_aff) - sigma mu e``.
 
-    From the predictor's ``v = W^-1 (A dh_aff + rp)`` in ``wv``: ``W^-1 ds_aff = -v`` and
+    From the predictor's ``v = W^-1 (A dh_aff + rp)`` in ``Ea[WV]``: ``W^-1 ds_aff = -v`` and
     ``W dz_aff = v - lam`` (instead of two scalings a cone).  (The predictor's ``rc`` is
     ``lam o lam``, so its ``u`` is ``lam`` itself.)
     """
-    for j in range(lam.shape[0]):
-        l0 = lam[j, 0]
-        l1 = lam[j, 1]
-        l2 = lam[j, 2]
-        a0 = -wv[j, 0]
-        a1 = -wv[j, 1]
-        a2 = -wv[j, 2]
-        b0 = wv[j, 0] - l0
-        b1 = wv[j, 1] - l1
-        b2 = wv[j, 2] - l2
+    for j in range(D.shape[1]):
+        l0 = D[LAM, j]
+        l1 = D[LAM + 1, j]
+        l2 = D[LAM + 2, j]
+        a0 = -Ea[WV, j]
+        a1 = -Ea[WV + 1, j]
+        a2 = -Ea[WV + 2, j]
+        b0 = -a0 - l0
+        b1 = -a1 - l1
+        b2 = -a2 - l2
         r0 = l0 * l0 + l1 * l1 + l2 * l2 + a0 * b0 + a1 * b1 + a2 * b2 - sigma_mu
         r1 = 2.0 * l0 * l1 + a0 * b1 + b0 * a1
         r2 = 2.0 * l0 * l2 + a0 * b2 + b0 * a2
         # (guarded: lam on its cone's boundary, to round-off, must not stop the run)
-        u0 = (l0 * r0 - l1 * r1 - l2 * r2) / max(l0 * l0 - l1 * l1 - l2 * l2, 1e-300)
-        il0 = 1.0 / max(l0, 1e-300)
-        u[j, 0] = u0
-        u[j, 1] = (r1 - u0 * l1) * il0
-        u[j, 2] = (r2 - u0 * l2) * il0
+        ll = l0 * l0 - l1 * l1 - l2 * l2
+        u0 = (l0 * r0 - l1 * r1 - l2 * r2) / (1e-300 if ll < 1e-300 else ll)
+        il0 = 1.0 / (1e-300 if l0 < 1e-300 else l0)
+        u[0, j] = u0
+        u[1, j] = (r1 - u0 * l1) * il0
+        u[2, j] = (r2 - u0 * l2) * il0
 
 
-@numba.njit(cache=True, fastmath=FAST)
-def _direction(pos, js, ja, jb, sc, rd, rp, vr, s, z, L, P, first, inv, rhs, dh, ds, dz, u, wv):
+@numba.njit(cache=True, fastmath=FAST, error_model="numpy")
+def _rhs_terms(D, u, K, T):
+    """The cones' share of the direction's right-hand side, ``W^-1 (W^-1 rp - u)`` on each difference, into ``T``
+    (2, m); zero on a missing difference.  Arithmetic alone, so the loop vectorises."""
+    for j in range(D.shape[1]):
+        v0 = D[VR, j] - u[0, j]
+        v1 = D[VR + 1, j] - u[1, j]
+        v2 = D[VR + 2, j] - u[2, j]
+        w1 = D[SC + 1, j]
+        w2 = D[SC + 2, j]
+        e = D[SC + 5, j]
+        k = v0 - (w1 * v1 + w2 * v2) * D[SC + 4, j]
+        T[0, j] = (v1 - k * w1) * e if K[MA, j] > 0.0 else 0.0
+        T[1, j] = (v2 - k * w2) * e if K[MB, j] > 0.0 else 0.0
+
+
+@numba.njit(cache=True, fastmath=FAST, error_model="numpy")
+def _cone_steps(D, u, K, T, E):
+    """From the slopes' change ``T = -G dh`` (2, m), into ``E``: each cone's ``v = W^-1 (A dh + rp)``, ``dz = W^-1
+    (v - u)``, ``ds = -rp - A dh`` and the longest step in [0, 1] that keeps its s and z in their cones
+    (``_cone_limit``).  Arithmetic alone, two arrays read and two written, so the loop vectorises."""
+    for j in range(D.shape[1]):
+        e1 = T[0, j]
+        e2 = T[1, j]
+        w0 = D[SC, j]
+        w1 = D[SC + 1, j]
+        w2 = D[SC + 2, j]
+        k1 = D[SC + 4, j]
+        ie = D[SC + 5, j]
+        r0 = D[RP, j]
+        r1 = D[RP + 1, j] + e1
+        r2 = D[RP + 2, j] + e2
+        k = r0 - (w1 * r1 + w2 * r2) * k1
+        v0 = (w0 * r0 - w1 * r1 - w2 * r2) * ie
+        v1 = (r1 - k * w1) * ie
+        v2 = (r2 - k * w2) * ie
+        E[WV, j] = v0
+        E[WV + 1, j] = v1
+        E[WV + 2, j] = v2
+        p0 = v0 - u[0, j]
+        p1 = v1 - u[1, j]
+        p2 = v2 - u[2, j]
+        k = p0 - (w1 * p1 + w2 * p2) * k1
+        d0 = (w0 * p0 - w1 * p1 - w2 * p2) * ie
+        d1 = (p1 - k * w1) * ie
+        d2 = (p2 - k * w2) * ie
+        E[DZ, j] = d0
+        E[DZ + 1, j] = d1
+        E[DZ + 2, j] = d2
+        f0 = -r0
+        f1 = -r1
+        f2 = -r2
+        E[DS, j] = f0
+        E[DS + 1, j] = f1
+        E[DS + 2, j] = f2
+        ls = _cone_limit(K[S0, j], K[S0 + 1, j], K[S0 + 2, j], f0, f1, f2)
+        lz = _cone_limit(K[Z0, j], K[Z0 + 1, j], K[Z0 + 2, j], d0, d1, d2)
+        E[LIMIT, j] = ls if ls < lz else lz
+
+
+@numba.njit(cache=True, fastmath=FAST, error_model="numpy")
+def _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, E, T):
     """A Newton step for ``lam o (W dz + W^-1 ds) = -rc``, ``ds = -rp - A dh`` (A h = (0, -G h)), ``u = lam \\ rc``.
 
     Returns the longest step that keeps s and z in their cones.
 
     ``(F'' + A^T W^-2 A) dh = -rd - A^T W^-1 (W^-1 rp - u)`` and
-    ``dz = W^-1 (W^-1 (A dh + rp) - u)``; ``v = W^-1 (A dh + rp)`` is left in ``wv``, from
-    which the corrector's ``u`` is made (``_corrector_rc``).  One function for both
-    directions (``u`` is ``lam`` for the predictor), so it is compiled once.
+    ``dz = W^-1 (W^-1 (A dh + rp) - u)``; ``v = W^-1 (A dh + rp)`` is left in ``E[WV]``,
+    from which the corrector's ``u`` is made (``_corrector_rc``).  One function for both
+    directions (``u`` is ``lam`` for the predictor), so it is compiled once.  The cones'
+    arithmetic runs in loops of its own (``_rhs_terms``, ``_cone_steps``: vectorised), the
+    gathers and scatters through the segments in loops of theirs; ``T`` (2, m) is scratch.
     """
     for i in range(rhs.shape[0]):
         rhs[i] = 0.0
     for i in range(rd.shape[0]):
         rhs[pos[i]] = -rd[i]
+    _rhs_terms(D, u, K, T)
     for j in range(js.shape[0]):
-        _, t1, t2 = _winv_times(sc, j, vr[j, 0] - u[j, 0], vr[j, 1] - u[j, 1], vr[j, 2] - u[j, 2])
-        a = ja[j]
-        b = jb[j]
-        fx = t1 if a >= 0 else 0.0
-        fy = t2 if b >= 0 else 0.0
-        rhs[pos[js[j]]] += fx + fy
-        if a >= 0:
-            rhs[pos[a]] -= fx
-        if b >= 0:
-            rhs[pos[b]] -= fy
+        fx = T[0, j]
+        fy = T[1, j]
+        rhs[pjs[j]] += fx + fy
+        rhs[pjA[j]] -= fx
+        rhs[pjB[j]] -= fy
     band_solve(L, P, first, inv, rhs)
     for i in range(dh.shape[0]):
         dh[i] = rhs[pos[i]]
-    step = 1.0
     for j in range(js.shape[0]):
         t = js[j]
-        a = ja[j]
-        b = jb[j]
-        e1 = -(dh[t] - dh[a]) if a >= 0 else 0.0
-        e2 = -(dh[t] - dh[b]) if b >= 0 else 0.0
-        v0, v1, v2 = _winv_times(sc, j, rp[j, 0], e1 + rp[j, 1], e2 + rp[j, 2])
-        wv[j, 0] = v0
-        wv[j, 1] = v1
-        wv[j, 2] = v2
-        dz[j, 0], dz[j, 1], dz[j, 2] = _winv_times(sc, j, v0 - u[j, 0], v1 - u[j, 1], v2 - u[j, 2])
-        ds[j, 0] = -rp[j, 0]
-        ds[j, 1] = -rp[j, 1] - e1
-        ds[j, 2] = -rp[j, 2] - e2
-        step = _cone_step(s[j, 0], s[j, 1], s[j, 2], ds[j, 0], ds[j, 1], ds[j, 2], step)
-        step = _cone_step(z[j, 0], z[j, 1], z[j, 2], dz[j, 0], dz[j, 1], dz[j, 2], step)
+        T[0, j] = dh[jA[j]] - dh[t]
+        T[1, j] = dh[jB[j]] - dh[t]
+    _cone_steps(D, u, K, T, E)
+    step = 1.0
+    for j in range(js.shape[0]):
+        step = min(step, E[LIMIT, j])
     return step
+
+
+@numba.njit(cache=True, fastmath=FAST)
+def _take_lam(u, D):
+    """``u = lam`` (the predictor's), as a loop (see ``_assign``)."""
+    for r in range(3):
+        for j in range(u.shape[1]):
+            u[r, j] = D[LAM + r, j]
+
+
+@numba.njit(cache=True, fastmath=FAST)
+def _advance(K, E, step):
+    """``s += step ds``, ``z += step dz``, as a loop (see ``_assign``)."""
+    for r in range(3):
+        for j in range(K.shape[1]):
+            K[S0 + r, j] += step * E[DS + r, j]
+            K[Z0 + r, j] += step * E[DZ + r, j]
+
+
+@numba.njit(cache=True, fastmath=FAST)
+def _complementarity(K, E, step):
+    """``sum (s + step ds) . (z + step dz)`` over the cones."""
+    total = 0.0
+    for r in range(3):
+        for j in range(K.shape[1]):
+            total += (K[S0 + r, j] + step * E[DS + r, j]) * (K[Z0 + r, j] + step * E[DZ + r, j])
+    return total
 
 
 @numba.njit(cache=True)
@@ -851,13 +1035,13 @@ def _zero3(dst):
 
 
 @numba.njit(cache=True)
-def _flux(js, jq, s, z, y):
+def _flux(js, jq, K, y):
     """The flux down every quadrant: ``-z_1`` where its cone is active (``z_0`` above the slope's slack), else zero."""
     _zero3(y)
     for j in range(js.shape[0]):
-        if z[j, 0] > s[j, 0] - math.sqrt(s[j, 1] ** 2 + s[j, 2] ** 2):
-            y[js[j], jq[j], 0] = -z[j, 1]
-            y[js[j], jq[j], 1] = -z[j, 2]
+        if K[Z0, j] > K[S0, j] - math.sqrt(K[S0 + 1, j] ** 2 + K[S0 + 2, j] ** 2):
+            y[js[j], jq[j], 0] = -K[Z0 + 1, j]
+            y[js[j], jq[j], 1] = -K[Z0 + 2, j]
 
 
 @numba.njit(cache=True)
@@ -974,24 +1158,20 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         L = np.zeros((NB * TILE, (P + 1) * TILE))
         Lf = L.reshape(L.size)  # the same memory, flat
         ent, diag = _entries(pos, js, ja, jb, P, L.shape[1], L.shape[0])
+        # the cones' arrays by fields, x[row, j] (structure of arrays: the kernels' loops over j vectorise)
+        K = np.empty((8, m))
+        jA, jB, pjs, pjA, pjB = _cone_indices(js, ja, jb, pos, K)
         inv = np.empty(NB * TILE)
         rhs = np.zeros(NB * TILE)
         curv = np.empty(S)
         rd = np.empty(S)
         kty = np.empty(S)
         dh = np.empty(S)
-        s = np.empty((m, 3))
-        z = np.empty((m, 3))
-        rp = np.empty((m, 3))
-        vr = np.empty((m, 3))
-        ds = np.empty((m, 3))
-        dz = np.empty((m, 3))
-        ds_aff = np.empty((m, 3))
-        dz_aff = np.empty((m, 3))
-        u = np.empty((m, 3))
-        wv = np.empty((m, 3))
-        lam = np.empty((m, 3))
-        sc = np.empty((m, 6))
+        D = np.empty((OUT + 9, m))
+        E = np.empty((10, m))
+        Ea = np.empty((10, m))
+        u = np.empty((3, m))
+        U = np.empty((2, m))
         mu = 0.0
         for j in range(m):
             t = js[j]
@@ -1001,13 +1181,13 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
             uy = h[t] - h[b] if b >= 0 else 0.0
             fx = y[t, jq[j], 0] if a >= 0 else 0.0
             fy = y[t, jq[j], 1] if b >= 0 else 0.0
-            s[j, 0] = max(gamma, math.sqrt(ux * ux + uy * uy)) + START * gamma
-            s[j, 1] = ux
-            s[j, 2] = uy
-            z[j, 0] = START + math.sqrt(fx * fx + fy * fy)
-            z[j, 1] = -fx
-            z[j, 2] = -fy
-            mu += s[j, 0] * z[j, 0] + s[j, 1] * z[j, 1] + s[j, 2] * z[j, 2]
+            K[S0, j] = max(gamma, math.sqrt(ux * ux + uy * uy)) + START * gamma
+            K[S0 + 1, j] = ux
+            K[S0 + 2, j] = uy
+            K[Z0, j] = START + math.sqrt(fx * fx + fy * fy)
+            K[Z0 + 1, j] = -fx
+            K[Z0 + 2, j] = -fy
+            mu += K[S0, j] * K[Z0, j] + K[S0 + 1, j] * K[Z0 + 1, j] + K[S0 + 2, j] * K[Z0 + 2, j]
         warm = False
         if cones.shape[0] == m:
             inside = True
@@ -1019,9 +1199,9 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                 mu = 0.0
                 for j in range(m):
                     for r in range(3):
-                        s[j, r] = cones[j, r]
-                        z[j, r] = cones[j, 3 + r]
-                        mu += s[j, r] * z[j, r]
+                        K[S0 + r, j] = cones[j, r]
+                        K[Z0 + r, j] = cones[j, 3 + r]
+                        mu += K[S0 + r, j] * K[Z0 + r, j]
         mu /= m
         best = math.inf
         since = 0
@@ -1033,8 +1213,8 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
             # with the stopping test on every iterate (O(S), folded into the linearisation's passes): an iterate
             # can pass it before the complementarity mu is down to tol_gap, and a solve that then wanders off again
             # hands on the best it met
-            mu, stat, top, gap = _linearise(h, s, z, js, ja, jb, jq, pos, ptr, lo, width, vol, fill, gamma, eps,
-                                            curv, rd, rp, vr, sc, lam, Lf, ent, diag, tol_mass, y, kty)
+            mu, stat, top, gap = _linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, vol, fill, gamma, eps, curv, rd,
+                                            D, Lf, ent, diag, tol_mass, y, kty, U)
             converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
             score = max(stat / tol_mass, top / tol_slope, gap / tol_gap)
             if score < best:
@@ -1048,39 +1228,34 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                 break
             factored = band_cholesky(L, P, first, inv)
             if not factored:
-                _flux(js, jq, s, z, y)
+                _flux(js, jq, K, y)
                 stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
                 break
             # predictor: the affine step; corrector: centred by sigma = (mu_aff / mu)^3, with the second-order term
-            for j in range(m):
-                for r in range(3):
-                    u[j, r] = lam[j, r]
-            step = _direction(pos, js, ja, jb, sc, rd, rp, vr, s, z, L, P, first, inv, rhs, dh, ds_aff, dz_aff, u, wv)
+            _take_lam(u, D)
+            step = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, Ea, U)
             if warm and it == 0 and step < RECENTRE_BELOW:
                 # the warm cones are too near their boundaries for this problem (the final solve's columns differ
                 # from the loose solve's): each slack and dual moved RECENTRE * START along its cone's axis, and the
                 # iteration linearised again there
                 mu = 0.0
                 for j in range(m):
-                    s[j, 0] += RECENTRE * START * gamma
-                    z[j, 0] += RECENTRE * START
+                    K[S0, j] += RECENTRE * START * gamma
+                    K[Z0, j] += RECENTRE * START
                     for r in range(3):
-                        mu += s[j, r] * z[j, r]
+                        mu += K[S0 + r, j] * K[Z0 + r, j]
                 mu /= m
                 warm = False
                 it += 1
                 continue
-            mu_aff = 0.0
-            for j in range(m):
-                for r in range(3):
-                    mu_aff += (s[j, r] + step * ds_aff[j, r]) * (z[j, r] + step * dz_aff[j, r])
+            mu_aff = _complementarity(K, Ea, step)
             sigma = (mu_aff / m / mu) ** 3
             # the complementarity need not go far below the friction gap's tolerance: at mu ~ 1e-15 the cones'
             # weights outgrow double precision and the factor fails
             sigma = max(sigma, 1e-3 * tol_gap / mu)
-            _corrector_rc(lam, wv, sigma * mu, u)
-            step = TO_BOUNDARY * _direction(pos, js, ja, jb, sc, rd, rp, vr, s, z, L, P, first, inv, rhs, dh, ds, dz, u,
-                                            wv)
+            _corrector_rc(D, Ea, sigma * mu, u)
+            step = TO_BOUNDARY * _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u,
+                                            E, U)
             reach = 0.0
             for i in range(S):
                 reach = max(reach, abs(dh[i]))
@@ -1090,16 +1265,13 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                 step *= 0.5 ** (1 + (since - STALL) % 4)
             for i in range(S):
                 h[i] += step * dh[i]
-            for j in range(m):
-                for r in range(3):
-                    s[j, r] += step * ds[j, r]
-                    z[j, r] += step * dz[j, r]
+            _advance(K, E, step)
             it += 1
         kept = np.empty((m, 6))
         for j in range(m):
             for r in range(3):
-                kept[j, r] = s[j, r]
-                kept[j, 3 + r] = z[j, r]
+                kept[j, r] = K[S0 + r, j]
+                kept[j, 3 + r] = K[Z0 + r, j]
         if not converged and best < max(stat / tol_mass, top / tol_slope, gap / tol_gap):
             _assign(h, h_best)
             _assign3(y, y_best)

@@ -1,0 +1,130 @@
+"""The interior-point method's vectorised cone kernels against plain references.
+
+``_cone_limit`` (the step to a second-order cone's boundary, without branches) against
+the bisection of the same question, and against the branching form it replaced, on
+random cones and on the degenerate directions (d0 = 0, a = 0, a direction along the
+boundary); ``_cone_terms`` (the Nesterov-Todd scaling, ``lam``, ``vr`` and the Newton
+matrix's weights) against their definitions in numpy.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from granlab.solvers.reduced import interior_point as Hs
+
+
+def inside(x):
+    return x[0] > 0.0 and x[0] ** 2 - x[1] ** 2 - x[2] ** 2 > 0.0
+
+
+def branching_step(x0, x1, x2, d0, d1, d2, bound):
+    """The branching form (the largest t in [0, bound] keeping x + t d in the cone), as the kernel had it."""
+    y0 = x0 + bound * d0
+    if y0 > 0.0 and y0 * y0 - (x1 + bound * d1) ** 2 - (x2 + bound * d2) ** 2 > 0.0:
+        return bound
+    a = d0 * d0 - d1 * d1 - d2 * d2
+    b = x0 * d0 - x1 * d1 - x2 * d2
+    c = x0 * x0 - x1 * x1 - x2 * x2
+    best = bound
+    if d0 < 0.0:
+        best = min(best, -x0 / d0)
+    if a == 0.0:
+        if b < 0.0:
+            best = min(best, -c / (2.0 * b))
+        return best
+    disc = b * b - a * c
+    if disc < 0.0:
+        return best
+    r = math.sqrt(disc)
+    q = -(b + (r if b >= 0.0 else -r))
+    t1 = q / a
+    if t1 > 0.0:
+        best = min(best, t1)
+    if q != 0.0:
+        t2 = c / q
+        if t2 > 0.0:
+            best = min(best, t2)
+    return best
+
+
+def bisected_limit(x, d):
+    """The largest t in [0, 1] with x + t d in the cone, by bisection (x interior; the cone is convex)."""
+    if inside(x + d):
+        return 1.0
+    lo, hi = 0.0, 1.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if inside(x + mid * d) else (lo, mid)
+    return lo
+
+
+def random_cones(rng, count):
+    x = rng.normal(size=(count, 3))
+    x[:, 0] = np.hypot(x[:, 1], x[:, 2]) * rng.uniform(1.0001, 3.0, count)
+    d = rng.normal(size=(count, 3)) * rng.choice([0.1, 1.0, 10.0], size=(count, 1))
+    return x, d
+
+
+def test_the_step_to_the_boundary_is_the_bisected_one():
+    rng = np.random.default_rng(0)
+    x, d = random_cones(rng, 2000)
+    for xi, di in zip(x, d):
+        t = Hs._cone_limit(*xi, *di)
+        # the bisection's answer to 1e-9 of the step (the roots are found in closed form, to round-off of the cone's
+        # scale, which is at most 10 here)
+        assert t == pytest.approx(bisected_limit(xi, di), abs=1e-9)
+        assert t == pytest.approx(branching_step(*xi, *di, 1.0), rel=1e-12, abs=1e-15)
+
+
+@pytest.mark.parametrize("x, d", [
+    ((2.0, 1.0, 0.0), (0.0, 1.0, 0.0)),     # d0 = 0: leaves through the side
+    ((2.0, 1.0, 0.0), (1.0, 1.0, 0.0)),     # a = 0: along the boundary's direction, parallel
+    ((2.0, 1.0, 0.0), (-1.0, 1.0, 0.0)),    # a = 0, b < 0: one root
+    ((2.0, 0.0, 0.0), (-4.0, 0.0, 0.0)),    # straight to the apex and beyond
+    ((2.0, 0.5, 0.5), (0.1, 0.0, 0.0)),     # stays inside: the whole step
+    ((1.0, 0.0, 0.0), (-0.5, 0.0, 3.0)),
+])
+def test_the_degenerate_directions(x, d):
+    x, d = np.array(x), np.array(d)
+    t = Hs._cone_limit(*x, *d)
+    assert t == pytest.approx(bisected_limit(x, d), abs=1e-9)
+    assert t == pytest.approx(branching_step(*x, *d, 1.0), abs=1e-15)
+
+
+def test_the_cone_terms_are_their_definitions():
+    rng = np.random.default_rng(1)
+    m, gamma = 257, 0.7  # not a multiple of the vector width: the loop's remainder too
+    s, _ = random_cones(rng, m)
+    z, _ = random_cones(rng, m)
+    U = rng.normal(size=(2, m))
+    K = np.zeros((8, m))
+    K[Hs.S0:Hs.S0 + 3] = s.T
+    K[Hs.Z0:Hs.Z0 + 3] = z.T
+    K[Hs.MA] = rng.integers(0, 2, m)
+    K[Hs.MB] = np.where(K[Hs.MA] > 0, rng.integers(0, 2, m), 1.0)
+    D = np.full((Hs.OUT + 9, m), np.nan)
+    mu = Hs._cone_terms(U, K, gamma, D)
+    assert mu == pytest.approx(np.sum(s * z), rel=1e-12)
+    J = np.diag([1.0, -1.0, -1.0])
+    for j in range(m):
+        w0, w1, w2, eta, k1, ie = D[Hs.SC:Hs.SC + 6, j]
+        w = np.array([w0, w1, w2])
+        assert w @ J @ w == pytest.approx(1.0, rel=1e-12)
+        assert k1 == pytest.approx(1.0 / (1.0 + w0), rel=1e-12) and ie == pytest.approx(1.0 / eta, rel=1e-12)
+        W = eta * np.block([[w0, w[1:][None, :]], [w[1:][:, None], np.eye(2) + np.outer(w[1:], w[1:]) / (1.0 + w0)]])
+        # the Nesterov-Todd scaling: W z = W^-1 s = lam
+        assert np.allclose(W @ z[j], np.linalg.solve(W, s[j]), rtol=1e-10, atol=1e-12)
+        assert np.allclose(D[Hs.LAM:Hs.LAM + 3, j], W @ z[j], rtol=1e-10, atol=1e-12)
+        rp = s[j] - np.array([gamma, U[0, j], U[1, j]])
+        assert np.allclose(D[Hs.RP:Hs.RP + 3, j], rp, rtol=1e-12, atol=1e-14)
+        assert np.allclose(D[Hs.VR:Hs.VR + 3, j], np.linalg.solve(W, rp), rtol=1e-10, atol=1e-12)
+        # the Newton matrix's weights: [W^-2]_11 on the differences that exist
+        Wi2 = np.linalg.inv(W @ W)[1:, 1:]
+        ma, mb = K[Hs.MA, j], K[Hs.MB, j]
+        assert np.allclose(D[Hs.OUT + 4:Hs.OUT + 7, j], [Wi2[0, 0] * ma, Wi2[1, 1] * mb, Wi2[0, 1] * ma * mb],
+                           rtol=1e-9, atol=1e-12)
+        assert np.allclose(D[Hs.OUT + 2:Hs.OUT + 4, j], [-z[j, 1] * ma, -z[j, 2] * mb])
