@@ -128,3 +128,26 @@ def test_the_cone_terms_are_their_definitions():
         assert np.allclose(D[Hs.OUT + 4:Hs.OUT + 7, j], [Wi2[0, 0] * ma, Wi2[1, 1] * mb, Wi2[0, 1] * ma * mb],
                            rtol=1e-9, atol=1e-12)
         assert np.allclose(D[Hs.OUT + 2:Hs.OUT + 4, j], [-z[j, 1] * ma, -z[j, 2] * mb])
+
+
+def branching_clip(u, eps):
+    """The rounded clip as the branching form had it."""
+    if u <= -eps:
+        return 0.0, 0.0
+    if u >= 1.0 + eps:
+        return 1.0, 0.0
+    if u < eps:
+        return (u + eps) * (u + eps) / (4.0 * eps), (u + eps) / (2.0 * eps)
+    if u > 1.0 - eps:
+        return 1.0 - (1.0 + eps - u) * (1.0 + eps - u) / (4.0 * eps), (1.0 + eps - u) / (2.0 * eps)
+    return u, 1.0
+
+
+@pytest.mark.parametrize("eps", [2e-3, 0.05, 0.25])
+def test_the_rounded_clip_is_the_branching_one(eps):
+    u = np.concatenate([np.linspace(-1.0, 2.0, 3001), [-eps, eps, 1.0 - eps, 1.0 + eps, 0.0, 1.0]])
+    for x in u:
+        v, dv = Hs._smooth_clip(x, eps)
+        rv, rdv = branching_clip(x, eps)
+        # the same value to round-off (the divisions may become products by reciprocals)
+        assert v == pytest.approx(rv, rel=1e-14, abs=1e-16) and dv == pytest.approx(rdv, rel=1e-14, abs=1e-16)

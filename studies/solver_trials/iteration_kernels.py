@@ -74,7 +74,7 @@ def main(state, steps, reps):
     h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass = args[:10]
     cones = args[13]
     params = inspect.signature(Hs._linearise.py_func).parameters
-    api = "soa" if "ma" in params else ("folded" if "jq" in params else "a545e50")
+    api = "soa" if "K" in params else ("folded" if "jq" in params else "a545e50")
     S = h.shape[0]
     js, ja, jb, jq = Hs._constraints(nbr)
     m = js.shape[0]
@@ -89,19 +89,21 @@ def main(state, steps, reps):
     s = np.empty(shape)
     z = np.empty(shape)
     if api == "soa":
-        s[:] = cones[:, :3].T
-        z[:] = cones[:, 3:].T
-        s[0] += Hs.START * gamma
-        z[0] += Hs.START
-    else:
-        s[:] = cones[:, :3]
-        z[:] = cones[:, 3:]
+        K = np.empty((8, m))
+        D = np.empty((Hs.OUT + 9, m))
+        E = np.empty((10, m))
+        U = np.empty((2, m))
+        K[Hs.S0:Hs.S0 + 3] = cones[:, :3].T
+        K[Hs.Z0:Hs.Z0 + 3] = cones[:, 3:].T
+        K[Hs.S0] += Hs.START * gamma
+        K[Hs.Z0] += Hs.START
+    s[:] = cones[:, :3] if api != "soa" else 0.0
+    z[:] = cones[:, 3:] if api != "soa" else 0.0
+    if api != "soa":
         s[:, 0] += Hs.START * gamma
         z[:, 0] += Hs.START
     rp, vr, ds, dz, u, wv, lam = (np.empty(shape) for _ in range(7))
-    sc = np.empty((6, m) if api == "soa" else (m, 6))
-    U = np.empty((2, m))
-    M = np.empty((9, m))
+    sc = np.empty((m, 6))
     yy = np.zeros_like(y)
     first = Hs._envelope(pos, js, ja, jb, NB)
     ent, diag = Hs._entries(pos, js, ja, jb, P, L.shape[1], L.shape[0])
@@ -110,17 +112,16 @@ def main(state, steps, reps):
     if api == "soa":
         t["per solve: envelope, entries, cone indices"] = best_of(
             lambda: (Hs._envelope(pos, js, ja, jb, NB), Hs._entries(pos, js, ja, jb, P, L.shape[1], L.shape[0]),
-                     Hs._cone_indices(js, ja, jb, pos)), reps)
-        jA, jB, ma, mb, pjs, pjA, pjB = Hs._cone_indices(js, ja, jb, pos)
+                     Hs._cone_indices(js, ja, jb, pos, K)), reps)
+        jA, jB, pjs, pjA, pjB = Hs._cone_indices(js, ja, jb, pos, K)
     else:
         t["per solve: envelope and entries"] = best_of(
             lambda: (Hs._envelope(pos, js, ja, jb, NB), Hs._entries(pos, js, ja, jb, P, L.shape[1], L.shape[0])), reps)
     if api == "soa":
         t["linearise (with the stopping test)"] = best_of(
-            lambda: Hs._linearise(h, s, z, js, jA, jB, jq, ma, mb, pos, ptr, lo, width, vol, fill, gamma, 0.01, curv,
-                                  rd, rp, vr, sc, lam, Lf, ent, diag, tol_mass, yy, kty, U, M), reps)
-        t["  its cone arithmetic (_cone_terms)"] = best_of(
-            lambda: Hs._cone_terms(U, s, z, ma, mb, gamma, rp, vr, sc, lam, M), reps)
+            lambda: Hs._linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, vol, fill, gamma, 0.01, curv, rd, D,
+                                  Lf, ent, diag, tol_mass, yy, kty, U), reps)
+        t["  its cone arithmetic (_cone_terms)"] = best_of(lambda: Hs._cone_terms(U, K, gamma, D), reps)
     elif api == "folded":
         t["linearise (with the stopping test)"] = best_of(
             lambda: Hs._linearise(h, s, z, js, ja, jb, jq, pos, ptr, lo, width, vol, fill, gamma, 0.01, curv, rd, rp,
@@ -130,19 +131,18 @@ def main(state, steps, reps):
                                                        curv, rd, rp, vr, sc, lam, Lf, ent, diag, tol_mass), reps)
         t["stopping test (_flux + measure)"] = best_of(
             lambda: (Hs._flux(js, jq, s, z, yy), Hs.measure(h, yy, ptr, lo, width, vol, fill, nbr, gamma)), reps)
-    t["  of which zeroing L"] = best_of(lambda: Lf.fill(0.0), reps)
     matrix = L.copy()
     copy = best_of(lambda: L.__setitem__(slice(None), matrix), reps)
     t["band Cholesky"] = best_of(lambda: (L.__setitem__(slice(None), matrix), band_cholesky(L, P, first, inv)),
                                  reps) - copy
     u[:] = lam
     if api == "soa":
+        Hs._take_lam(u, D)
         t["a direction (of two)"] = best_of(
-            lambda: Hs._direction(pos, js, jA, jB, pjs, pjA, pjB, ma, mb, sc, rd, rp, vr, s, z, L, P, first, inv, rhs,
-                                  dh, ds, dz, u, wv, U), reps)
-        t["corrector's right-hand side"] = best_of(lambda: Hs._corrector_rc(lam, wv, 1e-6, u), reps)
+            lambda: Hs._direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, E, U), reps)
+        t["corrector's right-hand side"] = best_of(lambda: Hs._corrector_rc(D, E, 1e-6, u), reps)
         t["  its cone arithmetic (_rhs_terms + _cone_steps)"] = best_of(
-            lambda: (Hs._rhs_terms(sc, vr, u, ma, mb, U), Hs._cone_steps(sc, rp, u, s, z, U, ds, dz, wv)), reps)
+            lambda: (Hs._rhs_terms(D, u, K, U), Hs._cone_steps(D, u, K, U, E)), reps)
     elif api == "folded":
         t["a direction (of two)"] = best_of(
             lambda: Hs._direction(pos, js, ja, jb, sc, rd, rp, vr, s, z, L, P, first, inv, rhs, dh, ds, dz, u, wv), reps)
@@ -152,6 +152,7 @@ def main(state, steps, reps):
             lambda: Hs._direction(True, 1e-6, pos, js, ja, jb, sc, lam, rd, rp, vr, s, z, L, P, first, inv, rhs, dh,
                                   ds, dz, u, wv), reps)
     t["  its band solve"] = best_of(lambda: band_solve(L, P, first, inv, rhs), reps)
+    t["  zeroing L (in the linearisation)"] = best_of(lambda: Lf.fill(0.0), reps)
     iteration = sum(v for k, v in t.items() if not k.startswith(("per solve", "  "))) + t["a direction (of two)"]
     T = TILE
     fi = np.repeat(first, T) * T

@@ -529,7 +529,7 @@ def _envelope(pos, js, ja, jb, NB):
     return first
 
 
-@numba.njit(cache=True, fastmath=FAST)
+@numba.njit(cache=True, fastmath=FAST, error_model="numpy")
 def _smooth_clip(u, eps):
     """``clip(u, 0, 1)`` with its kinks rounded over ``|u| < eps`` and ``|u - 1| < eps`` (quadratics), and its slope.
 
@@ -540,15 +540,19 @@ def _smooth_clip(u, eps):
     fill by at most ``vol eps / 4``, half the mass tolerance (the floor also saves the
     final solves an iteration or so: the kinks need not be resolved below the tolerance).
     """
-    if u <= -eps:
-        return 0.0, 0.0
-    if u >= 1.0 + eps:
-        return 1.0, 0.0
-    if u < eps:
-        return (u + eps) * (u + eps) / (4.0 * eps), (u + eps) / (2.0 * eps)
-    if u > 1.0 - eps:
-        return 1.0 - (1.0 + eps - u) * (1.0 + eps - u) / (4.0 * eps), (1.0 + eps - u) / (2.0 * eps)
-    return u, 1.0
+    # every case computed and the answer selected (the cases exclude each other, eps <= 0.25), so that a loop of
+    # these vectorises
+    above = 1.0 + eps - u
+    below = u + eps
+    v = 1.0 - above * above / (4.0 * eps) if u > 1.0 - eps else u
+    dv = above / (2.0 * eps) if u > 1.0 - eps else 1.0
+    v = below * below / (4.0 * eps) if u < eps else v
+    dv = below / (2.0 * eps) if u < eps else dv
+    v = 1.0 if u >= 1.0 + eps else v
+    dv = 0.0 if u >= 1.0 + eps else dv
+    v = 0.0 if u <= -eps else v
+    dv = 0.0 if u <= -eps else dv
+    return v, dv
 
 
 @numba.njit(cache=True)
@@ -709,6 +713,17 @@ def _cone_terms(U, K, gamma, D):
     return mu
 
 
+@numba.njit(cache=True)
+def _within_span(ptr, lo, width, i, h):
+    """Whether height ``h`` lies strictly inside the span of segment ``i``'s cells."""
+    a = math.inf
+    b = -math.inf
+    for k in range(ptr[i], ptr[i + 1]):
+        a = min(a, lo[k])
+        b = max(b, lo[k] + width[k])
+    return a < h < b
+
+
 @numba.njit(cache=True, fastmath=FAST, error_model="numpy")
 def _linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, vol, fill, gamma, eps, curv, rd, D, Lf, ent, diag,
                bridge_above, y, kty, U):
@@ -725,7 +740,7 @@ def _linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, vol, fill, gamma, eps,
     Three loops over the cones: the slopes gathered from the heights into ``U``, the
     cones' arithmetic (``_cone_terms``, vectorised), and the scatter of its results into
     the segments' sums and the matrix (``jA``, ``jB``, ``ent``: ``_cone_indices``), then
-    one over the segments.
+    one over the segments, whose loop over their cells is arithmetic alone (vectorised).
 
     The stopping test rides along: the flux of every constraint into ``y`` (``-z_1``
     where its cone is active, else zero, as ``_flux``; ``y``'s quadrants without a
@@ -781,35 +796,37 @@ def _linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, vol, fill, gamma, eps,
         Lf[ent[j, 5]] += mxy
     stat = 0.0
     for i in range(S):
-        finite = finite and math.isfinite(h[i])
-        g = 0.0
+        hi = h[i]
+        finite = finite and math.isfinite(hi)
+        held = 0.0  # V_s(h), the kinks rounded (_smooth_clip has no branches: the loop over the cells vectorises)
         d = 0.0
-        balance = 0.0  # the stopping test's V_s(h) - m_s, the kinks not rounded
-        span_lo = math.inf
-        span_hi = -math.inf
-        below = -math.inf  # the nearest kink below h (a cell's top) and above it (a cell's bottom)
-        above = math.inf
+        balance = 0.0  # the stopping test's V_s(h), the kinks not rounded
+        mass = 0.0
         for k in range(ptr[i], ptr[i + 1]):
-            x = (h[i] - lo[k]) / width[k]
+            iw = 1.0 / width[k]
+            x = (hi - lo[k]) * iw
             v, dv = _smooth_clip(x, eps)
-            g += vol[k] * v - fill[k]
-            d += vol[k] / width[k] * dv
-            balance += vol[k] * (0.0 if x <= 0.0 else (1.0 if x >= 1.0 else x)) - fill[k]
-            span_lo = min(span_lo, lo[k])
-            span_hi = max(span_hi, lo[k] + width[k])
-            if below < lo[k] + width[k] <= h[i]:
-                below = lo[k] + width[k]
-            if h[i] <= lo[k] < above:
-                above = lo[k]
+            held += vol[k] * v
+            d += vol[k] * iw * dv
+            balance += vol[k] * (0.0 if x <= 0.0 else (1.0 if x >= 1.0 else x))
+            mass += fill[k]
+        g = held - mass
         curv[i] = d
         rd[i] += g
-        stat = max(stat, abs(balance + kty[i]))
-        if d < GAP_CURVATURE and abs(g) > bridge_above and span_lo < h[i] < span_hi:
+        stat = max(stat, abs(balance - mass + kty[i]))
+        if d < GAP_CURVATURE and abs(g) > bridge_above and _within_span(ptr, lo, width, i, hi):
             # h sits in a gap between its window's cells (their unit intervals need not meet), where F_s is flat:
             # the Newton matrix takes the curvature whose step alone would carry h across the gap to the kink its
             # residual points to (just past it, into the rounding), so that h leaves the gap there instead of
             # jumping across it or crawling (g, the residual without the flux, is F_s' itself)
-            reach = (h[i] - below if g > 0.0 else above - h[i]) + eps
+            below = -math.inf  # the nearest kink below h (a cell's top) and above it (a cell's bottom)
+            above = math.inf
+            for k in range(ptr[i], ptr[i + 1]):
+                if below < lo[k] + width[k] <= hi:
+                    below = lo[k] + width[k]
+                if hi <= lo[k] < above:
+                    above = lo[k]
+            reach = (hi - below if g > 0.0 else above - hi) + eps
             d = max(d, abs(g) / reach)
         Lf[diag[pos[i]]] += d + REGULARISATION
     for i in range(S, diag.shape[0]):
