@@ -83,6 +83,8 @@ def make_state(name, n, solver, steps_per_revolution, start, path):
     s = solver_class(solver)(grid, v, 0.7, container=container)
     for _, R in V.rotating(axis, steps_per_revolution, start):
         fill = s.step(fill, R.T @ np.array([0.0, 0.0, 1.0])).fill
+    if hasattr(s, "_scratch"):
+        s._scratch = {}  # the column builds' cache (rebuilt on the next step, bit for bit): not every checkout has its classes
     with open(path, "wb") as f:
         pickle.dump((fill, s), f)
 

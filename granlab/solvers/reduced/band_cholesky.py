@@ -21,8 +21,56 @@ from __future__ import annotations
 
 import math
 
+import llvmlite.binding as llvm
 import numba
 import numpy as np
+from numba.core import event
+
+#: how many run-time checks that the rows a loop reads and writes do not overlap LLVM may make before it vectorises
+#: the loop, while the reduced form's kernels compile (its own limits, 8 and 128, leave the interior-point method's
+#: cone kernels scalar: their loops read and write tens of rows of the cones' arrays, which numba does not tell LLVM
+#: are apart)
+MEMORY_CHECKS = 1024
+#: LLVM's own limits (``-runtime-memory-check-threshold``, ``-vectorize-memory-check-threshold``), set back after
+LLVM_MEMORY_CHECKS = (8, 128)
+
+
+def _memory_checks(runtime: int, vectorize: int) -> None:
+    """Set LLVM's limits on the run-time overlap checks of a loop it vectorises (process-wide, for what compiles next)."""
+    llvm.set_option("", f"-runtime-memory-check-threshold={runtime}")
+    llvm.set_option("", f"-vectorize-memory-check-threshold={vectorize}")
+
+
+#: the modules whose kernels compile with ``MEMORY_CHECKS``: this one and the interior-point method's (so that the
+#: factorisation's machine code is the same whichever of them compiles it first, and so caches it)
+VECTORISED_MODULES = frozenset({__name__, __name__.rsplit(".", 1)[0] + ".interior_point"})
+
+
+class _Vectorising(event.Listener):
+    """Raises LLVM's limits on a loop's overlap checks (``MEMORY_CHECKS``) while a kernel of ``VECTORISED_MODULES``
+    compiles, with what it compiles inside, and sets them back after: numba's compile events (``numba:compile``, only
+    where its cache holds no machine code), so that the rest of the process compiles as it would without them."""
+
+    def __init__(self):
+        self.depth = 0
+
+    def on_start(self, ev):
+        dispatcher = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
+        ours = getattr(getattr(dispatcher, "py_func", None), "__module__", None) in VECTORISED_MODULES
+        if self.depth or ours:
+            if self.depth == 0:
+                _memory_checks(MEMORY_CHECKS, MEMORY_CHECKS)
+            self.depth += 1
+
+    def on_end(self, ev):
+        if self.depth:
+            self.depth -= 1
+            if self.depth == 0:
+                _memory_checks(*LLVM_MEMORY_CHECKS)
+
+
+event.register("numba:compile", _Vectorising())
+
 
 #: the size of the dense tiles of the band Cholesky factorisation
 TILE = 8

@@ -73,53 +73,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import llvmlite.binding as llvm
 import numba
 import numpy as np
-from numba.core import event
 
 from .band_cholesky import TILE, band_cholesky, band_solve
 
 #: quadrants of a segment's neighbours: (west or east, south or north) as indices into nbr[s, :]
 QUADRANTS = ((0, 2), (0, 3), (1, 2), (1, 3))
 
-#: how many run-time checks that the rows a loop reads and writes do not overlap LLVM may make before it vectorises
-#: the loop, while this module's kernels compile (its own limits, 8 and 128, leave the cone kernels' loops scalar:
-#: they read and write tens of rows of the cones' arrays, which numba does not tell LLVM are apart)
-MEMORY_CHECKS = 1024
-#: LLVM's own limits (``-runtime-memory-check-threshold``, ``-vectorize-memory-check-threshold``), set back after
-LLVM_MEMORY_CHECKS = (8, 128)
-
-
-def _memory_checks(runtime: int, vectorize: int) -> None:
-    llvm.set_option("", f"-runtime-memory-check-threshold={runtime}")
-    llvm.set_option("", f"-vectorize-memory-check-threshold={vectorize}")
-
-
-class _Vectorising(event.Listener):
-    """Raises LLVM's limits on a loop's overlap checks (``MEMORY_CHECKS``) while a kernel of this module compiles, with
-    what it compiles inside, and sets them back after: numba's compile events (``numba:compile``, only where its cache
-    holds no machine code), so that the rest of the process compiles as it would without this module."""
-
-    def __init__(self):
-        self.depth = 0
-
-    def on_start(self, ev):
-        dispatcher = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
-        ours = getattr(getattr(dispatcher, "py_func", None), "__module__", None) == __name__
-        if self.depth or ours:
-            if self.depth == 0:
-                _memory_checks(MEMORY_CHECKS, MEMORY_CHECKS)
-            self.depth += 1
-
-    def on_end(self, ev):
-        if self.depth:
-            self.depth -= 1
-            if self.depth == 0:
-                _memory_checks(*LLVM_MEMORY_CHECKS)
-
-
-event.register("numba:compile", _Vectorising())
 
 
 @dataclass
@@ -635,7 +596,7 @@ def _cone_terms(U, K, gamma, D):
     ``MB``).  The cones' arrays are laid out by fields, ``x[row, j]`` (structure of
     arrays), nothing is gathered or scattered, and the loop reads two arrays and writes one
     (LLVM checks at run time that the rows it cannot tell apart do not overlap, and gives
-    up beyond a few of them: see ``_vectorising``), so it vectorises: square roots and
+    up beyond a few of them: ``band_cholesky.MEMORY_CHECKS``), so it vectorises: square roots and
     divisions four cones at a time.  Writes into ``D`` the residual ``rp = s - (gamma, g)``, the Nesterov-Todd
     scaling of s / |s| and z / |z| (|x| = sqrt(x0^2 - x1^2 - x2^2)), ``lam = W z`` and
     ``vr = W^-1 rp``, and from row ``OUT`` on what ``_linearise`` scatters: the stopping test's
