@@ -21,7 +21,9 @@ iterations (mean, largest, how many reached 40), ms per iteration and the unconv
 steps, and at the end how far the two codes' final fills lie apart (cell volumes).  The
 pyramid's final solves are hard at 0.30-0.40 revolutions at 1200 steps a revolution (a
 turn of 0.3 revolutions misses them).  Timings are of the computer that runs it, under its
-load at the time: compare codes within one run, as ratios.
+load at the time: compare codes within one run, as ratios.  ``--clock process`` times the
+workers by their processor time (``time.process_time``) rather than the wall clock: on a
+machine shared with other jobs the wall clock counts the waits for a core too.
 """
 
 from __future__ import annotations
@@ -89,6 +91,11 @@ def make_state(name, n, solver, steps_per_revolution, start, path):
         pickle.dump((fill, s), f)
 
 
+def _clock():
+    """The worker's clock: the wall clock, or the processor time where ``STEP_TIMING_CLOCK=process``."""
+    return time.process_time if os.environ.get("STEP_TIMING_CLOCK") == "process" else time.perf_counter
+
+
 def worker(name, n, solver, steps_per_revolution, start, end, state, fill_out):
     """Turn the stored fill and solver from ``start`` to ``end`` revolutions: per step (revolutions, seconds, loose
     iterations, final iterations, seconds in the solves, converged, moved), as JSON on stdout.  The solver pickled by
@@ -102,11 +109,12 @@ def worker(name, n, solver, steps_per_revolution, start, end, state, fill_out):
     loose_tol = N.LOOSE * s.options.tol_mass if hasattr(s, "options") else math.inf
     solves = []
     inner = N.solve_heights
+    clock = _clock()
 
     def timed(h, flux, model, nbr, gamma, tol_mass, *rest):
-        t = time.perf_counter()
+        t = clock()
         result, ended = inner(h, flux, model, nbr, gamma, tol_mass, *rest)
-        solves.append((tol_mass >= 0.5 * loose_tol, result.iterations, time.perf_counter() - t))
+        solves.append((tol_mass >= 0.5 * loose_tol, result.iterations, clock() - t))
         return result, ended
 
     N.solve_heights = timed
@@ -116,9 +124,9 @@ def worker(name, n, solver, steps_per_revolution, start, end, state, fill_out):
         if k <= k0:
             continue
         solves.clear()
-        begin = time.perf_counter()
+        begin = clock()
         r = s.step(fill, R.T @ np.array([0.0, 0.0, 1.0]))
-        seconds = time.perf_counter() - begin
+        seconds = clock() - begin
         fill = r.fill
         loose = sum(it for lo, it, _ in solves if lo)
         final = [it for lo, it, _ in solves if not lo]
@@ -129,7 +137,7 @@ def worker(name, n, solver, steps_per_revolution, start, end, state, fill_out):
 
 
 def run_worker(tree, args, name, n, state, fill_out):
-    env = dict(os.environ, PYTHONPATH=str(tree))
+    env = dict(os.environ, PYTHONPATH=str(tree), STEP_TIMING_CLOCK=args.clock)
     command = [sys.executable, str(Path(__file__).resolve()), "--worker", name, str(n), args.solver,
                str(args.steps_per_revolution), str(args.start), str(args.end), str(state), str(fill_out)]
     out = subprocess.run(command, env=env, capture_output=True, text=True, check=True, cwd=str(tree))
@@ -209,6 +217,8 @@ def main(argv=None):
     parser.add_argument("--phases", type=float, nargs="+", default=[0.30, 0.40])
     parser.add_argument("--baseline", help="another granlab checkout (a worktree) timed in the same run")
     parser.add_argument("--states", default="/tmp/granlab_step_timing", help="where the stored fills are kept")
+    parser.add_argument("--clock", choices=("wall", "process"), default="wall",
+                        help="the workers' clock (with --start): the wall clock or their processor time")
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore")
     if args.start is not None:

@@ -135,6 +135,22 @@ def main(state, steps, reps):
     copy = best_of(lambda: L.__setitem__(slice(None), matrix), reps)
     t["band Cholesky"] = best_of(lambda: (L.__setitem__(slice(None), matrix), band_cholesky(L, P, first, inv)),
                                  reps) - copy
+    # LAPACK's band Cholesky (dpbtrf, scipy, threads as OPENBLAS_NUM_THREADS says) on the same matrix, and the factors
+    from scipy.linalg import lapack
+
+    from granlab.solvers.reduced.band_cholesky import unpack
+    A = unpack(matrix, P, S)
+    A = A + np.tril(A, -1).T
+    kd = int(max(abs(p - q) for p, q in zip(*np.nonzero(np.tril(A)))))
+    ab = np.zeros((kd + 1, S))
+    for d in range(kd + 1):
+        ab[d, :S - d] = np.diagonal(A, -d)
+    ab = np.asfortranarray(ab)
+    t["  LAPACK dpbtrf on the same matrix"] = best_of(lambda: lapack.dpbtrf(ab, lower=1), reps)
+    factor, info = lapack.dpbtrf(ab, lower=1)
+    ours = unpack(L, P, S)
+    lapack_flops = sum(min(kd, S - 1 - j) * (min(kd, S - 1 - j) + 2) for j in range(S))
+    difference = max(float(np.max(np.abs(np.diagonal(ours, -d) - factor[d, :S - d]))) for d in range(kd + 1))
     u[:] = lam
     if api == "soa":
         Hs._take_lam(u, D)
@@ -164,6 +180,9 @@ def main(state, steps, reps):
     new = api != "a545e50"
     print(f"{api}: {S} segments, {m} cones, a band of {P + 1} tiles; the Cholesky's {flops / 1e6:.1f} Mflop over "
           f"the envelope at {chol_gflops:.1f} GFLOP/s")
+    print(f"  dpbtrf: band {kd}, {lapack_flops / 1e6:.1f} Mflop at "
+          f"{lapack_flops / t['  LAPACK dpbtrf on the same matrix'] / 1e6:.1f} GFLOP/s; its factor and ours differ by "
+          f"{difference:.1e} (largest entry {np.abs(factor).max():.2g})")
     for k, v in t.items():
         print(f"  {k:38s} {v:.3f} ms")
     print(f"  {'an iteration':38s} {iteration:.3f} ms")
