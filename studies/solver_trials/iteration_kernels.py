@@ -177,7 +177,6 @@ def main(state, steps, reps):
         below = int(np.count_nonzero(fi[j + 1:j + (P + 1) * T] <= j))
         flops += below + below * (below + 1)
     chol_gflops = flops / t["band Cholesky"] / 1e6
-    new = api != "a545e50"
     print(f"{api}: {S} segments, {m} cones, a band of {P + 1} tiles; the Cholesky's {flops / 1e6:.1f} Mflop over "
           f"the envelope at {chol_gflops:.1f} GFLOP/s")
     print(f"  dpbtrf: band {kd}, {lapack_flops / 1e6:.1f} Mflop at "
