@@ -9,6 +9,16 @@ revolutions, the fitted tau and bias, the largest difference of the curve from t
 finer grid's and the order that difference falls at (``log(d_coarse / d_fine) /
 log(n_fine / n_coarse)`` over successive pairs).
 
+Two scales.  The intensity of segregation of the run (``segregation_intensity``) is taken at
+the cell scale, which shrinks with the grid: even an exact transport, which keeps every
+point's species, gives a cell-scale intensity that rises with n wherever the flow has drawn
+the species into striations thinner than a cell (without diffusion it tends to 1 as n grows,
+whatever the flow).  So the table also gives the intensity at one physical scale for every
+grid, over blocks of ``n / 8`` cells (an eighth of the container's longest side), computed
+from the concentration snapshots (4 a revolution): that one has a limit to converge to.  The
+order is also estimated Richardson-style from the three finest grids,
+``I(n) = I_inf + C n^-p``.
+
     NUMBA_NUM_THREADS=1 python studies/mixing_convergence.py --n 24 32 48 64 > reports/mixing_convergence/README.md
     NUMBA_NUM_THREADS=1 python studies/mixing_convergence.py --scene v_blender --n 24 32 48 64 --revolutions 3
 """
@@ -20,20 +30,62 @@ import time
 
 import numpy as np
 
+from granlab.mixing.measures import block_sums, variance
 from granlab.simulation import run_scene
 
 AT = (0.5, 1, 2, 5, 10, 20)
+#: the fixed scale: blocks of n / BLOCKS cells (an eighth of the container's longest side)
+BLOCKS = 8
+#: snapshots a revolution (the fixed-scale intensity is computed from them)
+FRAMES = 4
+
+
+def fixed_scale_intensity(ds, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(revolutions, intensity) over blocks of ``n / BLOCKS`` cells from the run's concentration snapshots."""
+    b = max(n // BLOCKS, 1)
+    conc = ds.concentration.values
+    out = []
+    for k in range(conc.shape[0]):
+        fill = ds.fill.values[k].astype(float)
+        v = block_sums(conc[k].astype(float) * fill[None], b).reshape(conc.shape[1], -1)
+        out.append(variance(v, block_sums(fill, b).ravel()))
+    out = np.asarray(out)
+    return ds.frame_time.values / (2 * np.pi), out / out[0]
+
+
+def richardson(ns, values) -> tuple[float, float]:
+    """(p, I_inf) of ``I(n) = I_inf + C n^-p`` through three grids ``ns`` (ascending); NaN where it has none."""
+    (n1, n2, n3), (a, b, c) = ns, values
+    if (b - a) * (c - b) <= 0 or c == b:
+        return float("nan"), float("nan")
+    target = (b - a) / (c - b)
+
+    def ratio(p):
+        return (n1**-p - n2**-p) / (n2**-p - n3**-p)
+
+    lo, hi = 1e-3, 8.0
+    if not (ratio(lo) - target) * (ratio(hi) - target) < 0:
+        return float("nan"), float("nan")
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        if (ratio(lo) - target) * (ratio(mid) - target) <= 0:
+            hi = mid
+        else:
+            lo = mid
+    p = 0.5 * (lo + hi)
+    C = (c - b) / (n2**-p - n3**-p)
+    return p, c + C * n3**-p
 
 
 def scene(n: int, revolutions: float, kind: str = "sphere") -> dict:
     if kind == "v_blender":
         return {"container": {"kind": "v_blender"}, "material": {"fill": 0.5, "gamma": 0.7}, "grid": {"n": n},
-                "output": {"every": 600},
+                "output": {"every": 60 // FRAMES},
                 "rotation": {"axis": [0, 1, 0], "origin": [0, 0, 0], "steps_per_revolution": 60,
                              "revolutions": revolutions},
                 "species": {"kind": "layers", "axis": [0, 0, 1], "layers": 2}}
     return {"container": {"kind": "sphere", "radius": 0.5}, "material": {"fill": 0.5, "gamma": 0.7},
-            "grid": {"n": n}, "output": {"every": 600},
+            "grid": {"n": n}, "output": {"every": 60 // FRAMES},
             "rotation": {"kind": "sequence", "segments": [{"axis": [1, 0, 0], "angle": 90.0},
                                                            {"axis": [0, 1, 0], "angle": 90.0}],
                          "steps_per_revolution": 60, "revolutions": revolutions},
@@ -46,12 +98,13 @@ def main():
     ap.add_argument("--revolutions", type=float, default=10.0)
     ap.add_argument("--scene", choices=("sphere", "v_blender"), default="sphere")
     args = ap.parse_args()
-    curves, rows = {}, []
+    curves, fixed, rows = {}, {}, []
     for n in args.n:
         start = time.perf_counter()
         ds = run_scene(scene(n, args.revolutions, args.scene))
         rev = ds.time.values / (2 * np.pi)
         curves[n] = (rev, ds.segregation_intensity.values)
+        fixed[n] = fixed_scale_intensity(ds, n)
         drift = float(np.abs(ds.species_volume.values - ds.species_volume.values[0]).max()
                       / ds.material_volume.values[0])
         rows.append((n, ds, time.perf_counter() - start, drift))
@@ -79,6 +132,36 @@ def main():
         print(f"| {n} | " + " | ".join(f"{v:.4f}" for v in values)
               + f" | {ds.attrs['mixing_tau']:.3f} | {ds.attrs['mixing_bias']:.4f} | "
               f"{'' if diff is None else f'{diff:.4f}'} | {order} | {drift:.1e} | {seconds:.0f} |")
+    print(f"\nAt one scale for every grid, blocks of n / {BLOCKS} cells (from {FRAMES} snapshots a revolution; tau and "
+          "bias fitted to these points):\n")
+    print("| n | " + " | ".join(f"I at {a:g} rev" for a in at) + " | tau (rev) | bias | max abs(I - I_next finer) |")
+    print("|---|" + "---|" * (len(at) + 3))
+    from granlab.mixing.measures import fit_tau_bias
+
+    fits = {}
+    for n in ns:
+        rev, intensity = fixed[n]
+        fits[n] = fit_tau_bias(rev, intensity)
+        nxt = ns[ns.index(n) + 1] if ns.index(n) + 1 < len(ns) else None
+        diff = "" if nxt is None else f"{np.abs(intensity - fixed[nxt][1]).max():.4f}"
+        print(f"| {n} | " + " | ".join(f"{np.interp(a, rev, intensity):.4f}" for a in at)
+              + f" | {fits[n][0]:.3f} | {fits[n][1]:.4f} | {diff} |")
+    if len(ns) >= 3:
+        three = ns[-3:]
+        print(f"\nRichardson from n = {', '.join(map(str, three))} (I = I_inf + C n^-p):\n")
+        print("| measure | " + " | ".join(f"p at {a:g} rev" for a in at) + " | I_inf at the last |")
+        print("|---|" + "---|" * (len(at) + 1))
+        for label, series in (("cell scale", curves), (f"blocks of n/{BLOCKS}", fixed)):
+            ps = [richardson(three, [float(np.interp(a, *series[n])) for n in three]) for a in at]
+            print(f"| {label} | " + " | ".join(f"{p:.2f}" for p, _ in ps) + f" | {ps[-1][1]:.4f} |")
+        ds_rows = {n: ds for n, ds, *_ in rows}
+        a, b = ns[-2], ns[-1]
+        tau_c = ds_rows[b].attrs["mixing_tau"] / ds_rows[a].attrs["mixing_tau"] - 1
+        bias_c = ds_rows[b].attrs["mixing_bias"] / ds_rows[a].attrs["mixing_bias"] - 1
+        tau_f = fits[b][0] / fits[a][0] - 1
+        bias_f = fits[b][1] / fits[a][1] - 1
+        print(f"\nFrom n = {a} to {b}: cell scale tau {100 * tau_c:+.1f} %, bias {100 * bias_c:+.1f} %; "
+              f"blocks of n/{BLOCKS} tau {100 * tau_f:+.1f} %, bias {100 * bias_f:+.1f} %.")
 
 
 if __name__ == "__main__":

@@ -25,8 +25,12 @@ from granlab.mixing.field import SpeciesField
 # -- the kernel on hand-made flows ---------------------------------------------------------
 
 
-def chain(old, new, flows, edges=None):
-    """One step on nodes of one cell each, cell i pure species i: the species volumes (count, cells) after it."""
+def chain(old, new, flows, edges=None, position=None):
+    """One step on nodes of one cell each, cell i pure species i: the species volumes (count, cells) after it.
+
+    ``position`` (3, cells): the nodes' centres, for the layer that keeps its material's place
+    across the stream (off without).
+    """
     old = np.asarray(old, dtype=float)
     new = np.asarray(new, dtype=float)
     S = old.size
@@ -41,7 +45,9 @@ def chain(old, new, flows, edges=None):
                               np.asarray(flows, dtype=float), np.arange(S), np.zeros(S, np.int64), 1,
                               -np.arange(S, dtype=float), np.array([0.0, 0.0, 1.0]), markers.parcel, markers.offset,
                               markers.used, 0.05, 0.0, volume, unreached, np.zeros(0, np.int64), np.zeros((0, 3)),
-                              np.zeros(0), np.zeros(0, np.bool_))
+                              np.zeros(0), np.zeros(0, np.bool_),
+                              np.zeros((3, S)) if position is None else np.asarray(position, dtype=float),
+                              position is not None)
     return volume, pooled, markers
 
 
@@ -78,6 +84,23 @@ def test_a_split_divides_every_stratum_in_proportion():
     volume, pooled, _ = chain(old, new, [0.4, 0.6, 0.2], edges=[(0, 1), (1, 2), (1, 3)])
     assert np.abs(volume[:2, 2] / 0.6 - volume[:2, 3] / 0.2).max() <= 1e-14
     assert volume[:, 2].sum() == pytest.approx(0.6, abs=1e-15)
+
+
+def test_a_split_sends_each_side_of_the_stream_to_its_own_branch():
+    """Nodes 0 and 1 feed node 2 from either side of its stream (up z, the flow along x), which passes all of it to
+    nodes 3 (on node 0's side) and 4 (node 1's), 0.2 and 0.4: keeping the place across the stream, node 3 takes node 0's
+    material only, node 4 the rest of it and all of node 1's; in proportion, both would get the same mixture."""
+    old = [1.0, 1.0, 0.0, 0.0, 0.0]
+    new = [0.7, 0.7, 0.0, 0.2, 0.4]
+    edges = [(0, 2), (1, 2), (2, 3), (2, 4)]
+    flows = [0.3, 0.3, 0.2, 0.4]
+    position = np.array([[0.0, 0.0, 1.0, 2.0, 2.0], [-1.0, 1.0, 0.0, -1.0, 1.0], [0.0] * 5])
+    volume, pooled, _ = chain(old, new, flows, edges, position)
+    assert volume[0, 3] == pytest.approx(0.2, abs=1e-15) and volume[1, 3] <= 1e-15
+    assert volume[0, 4] == pytest.approx(0.1, abs=1e-15) and volume[1, 4] == pytest.approx(0.3, abs=1e-15)
+    assert np.abs(volume.sum(axis=1) - [1.0, 1.0, 0, 0, 0]).max() <= 1e-15  # each species kept
+    proportional, _, _ = chain(old, new, flows, edges)
+    assert np.abs(proportional[:2, 3] / 0.2 - proportional[:2, 4] / 0.4).max() <= 1e-14
 
 
 def test_markers_keep_the_order_inside_a_cell():

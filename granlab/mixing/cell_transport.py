@@ -140,7 +140,8 @@ def carry_cells(local, old, new_open, a, b, flow, size, height, field, up=None, 
     m = field.markers
     return stratified_carry(ptr, local, np.ones(S), vol, old, new_open, a, b, balanced, order, label, 1, centre_h,
                             np.ascontiguousarray(up, dtype=float), m.parcel, m.offset, m.used, field.stratum,
-                            field.spread, field.volume, field.unreached, *field.tracer_arrays())
+                            field.spread, field.volume, field.unreached, *field.tracer_arrays(),
+                            np.ascontiguousarray(position, dtype=float), field.lateral)
 
 
 class CellTransport:

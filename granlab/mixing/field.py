@@ -22,6 +22,8 @@ from .markers import CAPACITY, Markers
 
 #: the species.layer rules: the model's (thin-layer theory) and an upper bound on mixing
 LAYERS = ("stratified", "mixed")
+#: the layer keeps its material's place across the stream where the flow splits (granlab.mixing.layer.stream_geometry)
+LATERAL = True
 
 
 class SpeciesError(ValueError):
@@ -78,7 +80,7 @@ class SpeciesField:
     """
 
     def __init__(self, solver, volume: np.ndarray, layer: str = "stratified", spread: float = 0.0,
-                 stratum: float = STRATUM, capacity: int = CAPACITY):
+                 stratum: float = STRATUM, capacity: int = CAPACITY, lateral: bool = LATERAL):
         if layer not in LAYERS:
             raise ValueError(f"species layer must be one of {', '.join(LAYERS)}, got {layer!r}")
         self.solver = solver
@@ -89,6 +91,7 @@ class SpeciesField:
         self.layer = layer
         self.spread = float(spread)
         self.stratum = float(stratum)
+        self.lateral = bool(lateral)
         self.markers = Markers.initial(self.volume, capacity) if layer == "stratified" else None
         self.pooled = 0.0  # what the last step routed through the pools (cell volumes)
         #: tracers riding the layer (cell, offset, draw, moved arrays: granlab.mixing.motion), None without

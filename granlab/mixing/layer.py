@@ -101,15 +101,210 @@ def out_lists(ea, eb, ef, pos, n):
 
 
 @numba.njit(cache=True)
-def _grow(h, c, nxt):
+def _grow(h, c, nxt, u):
     cap = 2 * h.shape[0]
     h2 = np.empty(cap)
     c2 = np.empty((cap, c.shape[1]))
     n2 = np.empty(cap, np.int64)
+    u2 = np.empty((cap, 2))
     h2[: h.shape[0]] = h
     c2[: h.shape[0]] = c
     n2[: h.shape[0]] = nxt
-    return h2, c2, n2
+    u2[: h.shape[0]] = u
+    return h2, c2, n2, u2
+
+
+#: lateral intervals whose ends differ by less than this (a share of the stream's width) are one
+LATERAL_SAME = 0.02
+#: a node's stream has a lateral direction where its flow's horizontal part is at least this share of it
+LATERAL_MIN = 0.3
+
+
+@numba.njit(cache=True)
+def stream_geometry(ptr, cell, order, position, up, nout, dst, wt):
+    """Each swept node's lateral direction and each flow's band across the stream it enters.
+
+    A node's centre is the mean of its cells' ``position`` (3, n_open, cells); its stream
+    runs along ``v``, the flows' directions to the nodes it feeds weighted by their size
+    (the directions from the nodes feeding it where it feeds none), and its lateral
+    direction is ``up x v`` normalised: across the stream, in the free surface.
+    ``lateral[r]`` is False where ``v`` is too near the vertical (``LATERAL_MIN``) to have one.
+    ``band (E, 2)``: the interval of the receiving node's stream, in [0, 1] from one side
+    (its lateral direction's negative side) to the other, that the flow ``e`` (CSR index of
+    ``out_lists``) fills: the inflows side by side in the order of their sources across
+    the stream, each as wide as its share of the inflow.
+    """
+    n = order.shape[0]
+    E = dst.shape[0]
+    centre = np.zeros((n, 3))
+    for r in range(n):
+        s = order[r]
+        k0, k1 = ptr[s], ptr[s + 1]
+        for k in range(k0, k1):
+            for x in range(3):
+                centre[r, x] += position[x, cell[k]]
+        if k1 > k0:
+            for x in range(3):
+                centre[r, x] /= k1 - k0
+    v = np.zeros((n, 3))
+    vin = np.zeros((n, 3))
+    for r in range(n):
+        for e in range(nout[r], nout[r + 1]):
+            b = dst[e]
+            d = centre[b] - centre[r]
+            norm = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+            if norm > 0.0:
+                for x in range(3):
+                    v[r, x] += wt[e] * d[x] / norm
+                    vin[b, x] += wt[e] * d[x] / norm
+    perp = np.zeros((n, 3))
+    lateral = np.zeros(n, np.bool_)
+    for r in range(n):
+        w = v[r] if (v[r, 0] != 0.0 or v[r, 1] != 0.0 or v[r, 2] != 0.0) else vin[r]
+        p0 = up[1] * w[2] - up[2] * w[1]
+        p1 = up[2] * w[0] - up[0] * w[2]
+        p2 = up[0] * w[1] - up[1] * w[0]
+        pn = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+        wn = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+        if wn > 0.0 and pn >= LATERAL_MIN * wn:
+            lateral[r] = True
+            perp[r, 0], perp[r, 1], perp[r, 2] = p0 / pn, p1 / pn, p2 / pn
+    # the inflows of every node side by side across its stream
+    key = np.empty(E)
+    src = np.empty(E, np.int64)
+    for r in range(n):
+        for e in range(nout[r], nout[r + 1]):
+            src[e] = r
+    for e in range(E):
+        b = dst[e]
+        d = centre[src[e]] - centre[b]
+        norm = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        side = (d[0] * perp[b, 0] + d[1] * perp[b, 1] + d[2] * perp[b, 2]) / norm if norm > 0.0 else 0.0
+        key[e] = b + 0.4995 * (min(max(side, -1.0), 1.0) + 1.0)
+    by = np.argsort(key)
+    inflow = np.zeros(n)
+    for e in range(E):
+        inflow[dst[e]] += wt[e]
+    band = np.zeros((E, 2))
+    at = np.zeros(n)
+    for q in range(E):
+        e = by[q]
+        b = dst[e]
+        if inflow[b] > 0.0:
+            band[e, 0] = at[b] / inflow[b]
+            at[b] += wt[e]
+            band[e, 1] = min(at[b] / inflow[b], 1.0)
+        else:
+            band[e, 1] = 1.0
+    return centre, perp, lateral, band
+
+
+@numba.njit(cache=True)
+def _lateral_cuts(S_u, S_v, t, share, cuts):
+    """Where across the stream (``u`` in [0, 1]) the strata ``0..t``'s material reaches each cumulative ``share``.
+
+    The strata's material spreads evenly over their lateral intervals ``S_u``; ``share``
+    (the branches' cumulative shares of it, the last 1) is cut at the quantiles of that
+    spread into ``cuts`` (one more than the branches: 0 first).
+    """
+    nb = share.shape[0]
+    pts = np.empty(2 * (t + 1) + 2)
+    npts = 0
+    total = 0.0
+    for q in range(t + 1):
+        if S_v[q] > 0.0:
+            pts[npts] = S_u[q, 0]
+            pts[npts + 1] = S_u[q, 1]
+            npts += 2
+            total += S_v[q]
+    pts[npts] = 0.0
+    pts[npts + 1] = 1.0
+    npts += 2
+    pts = np.sort(pts[:npts])
+    cuts[0] = 0.0
+    for e in range(1, nb + 1):
+        cuts[e] = 1.0
+    e = 0
+    below = 0.0
+    for p in range(npts - 1):
+        lo, hi = pts[p], pts[p + 1]
+        if hi <= lo:
+            continue
+        dens = 0.0
+        for q in range(t + 1):
+            if S_v[q] > 0.0 and S_u[q, 0] <= lo and S_u[q, 1] >= hi:
+                dens += S_v[q] / (S_u[q, 1] - S_u[q, 0])
+        mass = dens * (hi - lo)
+        while e < nb - 1 and below + mass >= share[e] * total:
+            cuts[e + 1] = lo + (share[e] * total - below) / dens if dens > 0.0 else lo
+            e += 1
+        below += mass
+    for e in range(1, nb + 1):
+        cuts[e] = max(cuts[e], cuts[e - 1])
+    cuts[nb] = 1.0
+
+
+@numba.njit(cache=True)
+def _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp, centre, cuts, share, P_h, P_c, P_next,
+                  P_u, head, npieces):
+    """Node ``r`` passes its strata ``0..t`` on, each branch taking the material on its side of the stream.
+
+    The branches are ordered across the stream (by the side of ``r``'s lateral direction
+    ``perp[r]`` their node lies on) and cut the strata's lateral spread at the quantiles of
+    their shares of the flow (:func:`_lateral_cuts`): each gets exactly its share of the
+    material, the part of every stratum that lies within its cut, and that part enters the
+    receiving node within the flow's ``band`` across its stream.  Returns the pieces' new
+    count and arrays (grown where needed).
+    """
+    count = S_c.shape[1]
+    e0, e1 = nout[r], nout[r + 1]
+    nb = e1 - e0
+    side = np.empty(nb)
+    for k in range(nb):
+        e = e0 + k
+        d0 = centre[dst[e], 0] - centre[r, 0]
+        d1 = centre[dst[e], 1] - centre[r, 1]
+        d2 = centre[dst[e], 2] - centre[r, 2]
+        norm = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        side[k] = (d0 * perp[r, 0] + d1 * perp[r, 1] + d2 * perp[r, 2]) / norm if norm > 0.0 else 0.0
+    by = np.argsort(side)
+    acc = 0.0
+    for k in range(nb):
+        acc += wt[e0 + by[k]]
+        share[k] = acc / total
+    share[nb - 1] = 1.0
+    for q in range(t + 1):  # a stratum of no lateral extent: the narrowest interval round it
+        if S_u[q, 1] - S_u[q, 0] < 1e-9:
+            mid = min(max(0.5 * (S_u[q, 0] + S_u[q, 1]), 5e-10), 1.0 - 5e-10)
+            S_u[q, 0] = mid - 5e-10
+            S_u[q, 1] = mid + 5e-10
+    _lateral_cuts(S_u, S_v, t, share[:nb], cuts[: nb + 1])
+    for k in range(nb):
+        e = e0 + by[k]
+        b = dst[e]
+        u0, u1 = cuts[k], cuts[k + 1]
+        if u1 <= u0:
+            continue
+        lo, hi = band[e, 0], band[e, 1]
+        for q in range(t + 1):
+            if S_v[q] <= 0.0:
+                continue
+            a0 = max(S_u[q, 0], u0)
+            a1 = min(S_u[q, 1], u1)
+            if a1 <= a0:
+                continue
+            frac = (a1 - a0) / (S_u[q, 1] - S_u[q, 0])
+            if npieces == P_h.shape[0]:
+                P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
+            P_h[npieces] = S_h[q]
+            P_u[npieces, 0] = lo + (hi - lo) * (a0 - u0) / (u1 - u0)
+            P_u[npieces, 1] = lo + (hi - lo) * (a1 - u0) / (u1 - u0)
+            for i in range(count):
+                P_c[npieces, i] = S_c[q, i] * frac
+            P_next[npieces] = head[b]
+            head[b] = npieces
+            npieces += 1
+    return npieces, P_h, P_c, P_next, P_u
 
 
 @numba.njit(cache=True)
@@ -162,13 +357,22 @@ def _erode_cell(parcel, offset, used, j, amount, everything, up, base, heights, 
 
 
 @numba.njit(cache=True)
-def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v, S_first, merge_same):
+def _side_by_side(S_u, w, q):
+    """Whether strata ``w`` and ``q`` span nearly one lateral interval, or two that touch: merged, they span the union."""
+    if abs(S_u[w, 0] - S_u[q, 0]) <= LATERAL_SAME and abs(S_u[w, 1] - S_u[q, 1]) <= LATERAL_SAME:
+        return True
+    return abs(S_u[w, 1] - S_u[q, 0]) <= LATERAL_SAME or abs(S_u[q, 1] - S_u[w, 0]) <= LATERAL_SAME
+
+
+@numba.njit(cache=True)
+def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v, S_first, merge_same, P_u, S_u):
     """Merge the pieces ``idx[:n]`` into strata sorted by entry (first in first); returns the number of strata.
 
     ``S_e`` is a stratum's entry as it passes on (its latest piece's), ``S_first`` its
     earliest piece's (where a tracer's entry finds its stratum).  ``merge_same``: merge
     neighbours of one composition (not where tracers ride the layer: they need the order
-    whatever the species).
+    whatever the species).  ``P_u``/``S_u`` (., 2): the lateral interval across the stream a
+    piece / stratum spans (:func:`_lateral_split`); merged strata span the union.
     """
     count = P_c.shape[1]
     es = np.empty(n)
@@ -188,8 +392,12 @@ def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v, S_first, merge_same):
             S_e[m] = P_e[k]
             S_first[m] = P_e[k]
             S_v[m] = 0.0
+            S_u[m, 0] = P_u[k, 0]
+            S_u[m, 1] = P_u[k, 1]
             for i in range(count):
                 S_c[m, i] = 0.0
+        S_u[m, 0] = min(S_u[m, 0], P_u[k, 0])
+        S_u[m, 1] = max(S_u[m, 1], P_u[k, 1])
         S_v[m] += v
         for i in range(count):
             S_c[m, i] += P_c[k, i]
@@ -197,7 +405,7 @@ def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v, S_first, merge_same):
     # neighbours in entry order of one composition are one stratum (nothing is lost: the order among them is moot)
     w = 0
     for q in range(1, m):
-        same = merge_same and S_v[w] > 0.0 and S_v[q] > 0.0
+        same = merge_same and S_v[w] > 0.0 and S_v[q] > 0.0 and _side_by_side(S_u, w, q)
         if same:
             for i in range(count):
                 if abs(S_c[q, i] * S_v[w] - S_c[w, i] * S_v[q]) > SAME_COMPOSITION * S_v[w] * S_v[q]:
@@ -206,6 +414,8 @@ def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v, S_first, merge_same):
         if same:
             S_e[w] = S_e[q]  # the later entry: the merged stratum is laid down with the later one
             S_v[w] += S_v[q]
+            S_u[w, 0] = min(S_u[w, 0], S_u[q, 0])
+            S_u[w, 1] = max(S_u[w, 1], S_u[q, 1])
             for i in range(count):
                 S_c[w, i] += S_c[q, i]
         else:
@@ -213,6 +423,8 @@ def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v, S_first, merge_same):
             S_e[w] = S_e[q]
             S_first[w] = S_first[q]
             S_v[w] = S_v[q]
+            S_u[w, 0] = S_u[q, 0]
+            S_u[w, 1] = S_u[q, 1]
             for i in range(count):
                 S_c[w, i] = S_c[q, i]
     m = w + 1 if m > 0 else 0
@@ -222,11 +434,15 @@ def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v, S_first, merge_same):
             S_e[w] = S_e[q]
             S_first[w] = S_first[q]
             S_v[w] = S_v[q]
+            S_u[w, 0] = S_u[q, 0]
+            S_u[w, 1] = S_u[q, 1]
             for i in range(count):
                 S_c[w, i] = S_c[q, i]
             if q + 1 < m:
                 S_e[w] = S_e[q + 1]  # the later entry: the merged stratum is laid down with the later one
                 S_v[w] += S_v[q + 1]
+                S_u[w, 0] = min(S_u[w, 0], S_u[q + 1, 0])
+                S_u[w, 1] = max(S_u[w, 1], S_u[q + 1, 1])
                 for i in range(count):
                     S_c[w, i] += S_c[q + 1, i]
             w += 1
@@ -333,7 +549,8 @@ def _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_e, m, f
 
 @numba.njit(cache=True)
 def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, centre_h, up,
-                     parcel, offset, used, stratum, spread, volume, unreached, tr_cell, tr_off, tr_u, tr_moved):
+                     parcel, offset, used, stratum, spread, volume, unreached, tr_cell, tr_off, tr_u, tr_moved,
+                     position, lateral_on):
     """Move the markers (and ``volume``, ``unreached`` of the changed cells) with one step; returns the pooled volume.
 
     Tracers (``tr_cell``, ``tr_off``: each one's open cell and place in it, cells from the
@@ -348,6 +565,11 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     the step; ``new``: every open cell's fill after it; ``ea, eb, ef``: the balanced flows
     between nodes; ``order``: the nodes swept (flows run down the order); ``label``: each
     node's pocket; ``centre_h``: every open cell's centre height along ``up`` (cells).
+
+    ``lateral_on``: the layer keeps its material's place across the stream
+    (:func:`stream_geometry`, ``position`` (3, n_open): the open cells' centres, cells):
+    where the flow splits, each branch takes the material on its side of the stream, cut
+    at the share of its flow; otherwise every stratum splits in proportion to the flows.
     """
     count = parcel.shape[2] - 1
     cap_m = parcel.shape[1]
@@ -363,6 +585,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     P_h = np.empty(cap)
     P_c = np.empty((cap, count))
     P_next = np.empty(cap, np.int64)
+    P_u = np.empty((cap, 2))
     head = np.full(n, -1, np.int64)
     npieces = 0
     heights = np.empty(cap_m)
@@ -393,8 +616,10 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                     tmp_h[p] = r - HEIGHT_IN_ENTRY * tmp_h[p]
                 for p in range(got):
                     if npieces == P_h.shape[0]:
-                        P_h, P_c, P_next = _grow(P_h, P_c, P_next)
+                        P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
                     P_h[npieces] = tmp_h[p]
+                    P_u[npieces, 0] = 0.0
+                    P_u[npieces, 1] = 1.0
                     for i in range(count):
                         P_c[npieces, i] = tmp_c[p, i]
                     P_next[npieces] = head[r]
@@ -406,6 +631,14 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             elif g > f:
                 lay[r] += g - f
     nout, dst, wt = out_lists(ea, eb, ef, pos, n)
+    if lateral_on:
+        centre, perp, lateral, band = stream_geometry(ptr, cell, order, position, up, nout, dst, wt)
+    else:
+        lateral = np.zeros(n, np.bool_)
+        band = np.zeros((dst.shape[0], 2))
+        band[:, 1] = 1.0
+        perp = np.zeros((n, 3))
+        centre = np.zeros((n, 3))
     pool = np.zeros(npockets)
     pool_c = np.zeros((npockets, count))
     owed_cell = np.full(n, -1, np.int64)  # sweep position -> first window cell short of material
@@ -416,6 +649,9 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     S_c = np.empty((64, count))
     S_v = np.empty(64)
     S_first = np.empty(64)
+    S_u = np.empty((64, 2))
+    cuts = np.empty(16)
+    branch_share = np.empty(16)
     first_volume = np.empty(0)
     ch_q = np.empty(0, np.int64)
     ch_kk = np.empty(0, np.int64)
@@ -448,7 +684,8 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             S_c = np.empty((2 * m_in, count))
             S_v = np.empty(2 * m_in)
             S_first = np.empty(2 * m_in)
-        m = _strata(idx, m_in, P_h, P_c, stratum, S_h, S_c, S_v, S_first, NT == 0)
+            S_u = np.empty((2 * m_in, 2))
+        m = _strata(idx, m_in, P_h, P_c, stratum, S_h, S_c, S_v, S_first, NT == 0, P_u, S_u)
         if spread > 0.0 and m > 1:
             _diffuse(m, S_c, S_v, spread)
         nchunk = 0
@@ -506,14 +743,21 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
         total = 0.0
         for e in range(nout[r], nout[r + 1]):
             total += wt[e]
-        if total > 0.0:
+        if total > 0.0 and lateral[r] and nout[r + 1] - nout[r] > 1:
+            npieces, P_h, P_c, P_next, P_u = _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp,
+                                                           centre,
+                                                           cuts, branch_share, P_h, P_c, P_next, P_u, head, npieces)
+        elif total > 0.0:
             for e in range(nout[r], nout[r + 1]):
                 part = wt[e] / total
                 b = dst[e]
+                lo, hi = band[e, 0], band[e, 1]
                 if part < THIN_BRANCH:  # a trickle: one piece of the layer's mixture, entering with its next stratum
                     if npieces == P_h.shape[0]:
-                        P_h, P_c, P_next = _grow(P_h, P_c, P_next)
+                        P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
                     P_h[npieces] = S_h[t]
+                    P_u[npieces, 0] = lo
+                    P_u[npieces, 1] = hi
                     for i in range(count):
                         P_c[npieces, i] = 0.0
                         for q in range(t + 1):
@@ -526,8 +770,10 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                     if S_v[q] <= 0.0:
                         continue
                     if npieces == P_h.shape[0]:
-                        P_h, P_c, P_next = _grow(P_h, P_c, P_next)
+                        P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
                     P_h[npieces] = S_h[q]
+                    P_u[npieces, 0] = lo + (hi - lo) * S_u[q, 0]
+                    P_u[npieces, 1] = lo + (hi - lo) * S_u[q, 1]
                     for i in range(count):
                         P_c[npieces, i] = S_c[q, i] * part
                     P_next[npieces] = head[b]
