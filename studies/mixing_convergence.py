@@ -6,8 +6,10 @@ V-blender half full, bottom and top layers, turned about its horizontal axis (as
 ``studies/mixing_blenders.toml``).  60 steps a revolution of rotation angle, for
 ``--revolutions``; at each ``--n`` the table gives the intensity of segregation at chosen
 revolutions, the fitted tau and bias, the largest difference of the curve from the next
-finer grid's and the order that difference falls at (``log(d_coarse / d_fine) /
-log(n_fine / n_coarse)`` over successive pairs).
+finer grid's and the order that difference falls at (from three successive grids, whose
+refinement ratios differ: :func:`difference_order`).  ``--scene`` also takes the other
+rotations of ``studies/mixing_sphere.toml`` (``sphere_fixed``, ``sphere_rock``,
+``sphere_180_90``, ``sphere_45_45``), for their tau and bias at finer grids.
 
 Two scales.  The intensity of segregation of the run (``segregation_intensity``) is taken at
 the cell scale, which shrinks with the grid: even an exact transport, which keeps every
@@ -53,6 +55,15 @@ def fixed_scale_intensity(ds, n: int) -> tuple[np.ndarray, np.ndarray]:
     return ds.frame_time.values / (2 * np.pi), out / out[0]
 
 
+def difference_order(ns, d1: float, d2: float) -> float:
+    """The order p at which the differences ``d1 = |I(n1) - I(n2)|``, ``d2 = |I(n2) - I(n3)|`` fall: ``I = I_inf + C n^-p``.
+
+    Successive grids refine by different ratios (24, 32, 48, 64), so the ratio ``d1 / d2`` is
+    compared with ``(n1^-p - n2^-p) / (n2^-p - n3^-p)``; NaN where no p > 0 gives it.
+    """
+    return richardson(ns, [0.0, d1, d1 + d2])[0]
+
+
 def richardson(ns, values) -> tuple[float, float]:
     """(p, I_inf) of ``I(n) = I_inf + C n^-p`` through three grids ``ns`` (ascending); NaN where it has none."""
     (n1, n2, n3), (a, b, c) = ns, values
@@ -77,6 +88,18 @@ def richardson(ns, values) -> tuple[float, float]:
     return p, c + C * n3**-p
 
 
+#: the rotations of studies/mixing_sphere.toml, by name (``sphere`` is the bi-axial 90/90)
+SPHERE_ROTATIONS = {
+    "sphere": {"kind": "sequence", "segments": [{"axis": [1, 0, 0], "angle": 90.0}, {"axis": [0, 1, 0], "angle": 90.0}]},
+    "sphere_fixed": {"kind": "fixed_axis", "axis": [0, 1, 0]},
+    "sphere_rock": {"kind": "wobbled_axis", "axis": [0, 1, 0], "beta": 20.0, "ratio": 0.25, "mode": "rock"},
+    "sphere_180_90": {"kind": "sequence", "segments": [{"axis": [1, 0, 0], "angle": 180.0},
+                                                       {"axis": [0, 1, 0], "angle": 90.0}]},
+    "sphere_45_45": {"kind": "sequence", "segments": [{"axis": [1, 0, 0], "angle": 45.0},
+                                                      {"axis": [0, 1, 0], "angle": 45.0}]},
+}
+
+
 def scene(n: int, revolutions: float, kind: str = "sphere") -> dict:
     if kind == "v_blender":
         return {"container": {"kind": "v_blender"}, "material": {"fill": 0.5, "gamma": 0.7}, "grid": {"n": n},
@@ -86,9 +109,7 @@ def scene(n: int, revolutions: float, kind: str = "sphere") -> dict:
                 "species": {"kind": "layers", "axis": [0, 0, 1], "layers": 2}}
     return {"container": {"kind": "sphere", "radius": 0.5}, "material": {"fill": 0.5, "gamma": 0.7},
             "grid": {"n": n}, "output": {"every": 60 // FRAMES},
-            "rotation": {"kind": "sequence", "segments": [{"axis": [1, 0, 0], "angle": 90.0},
-                                                           {"axis": [0, 1, 0], "angle": 90.0}],
-                         "steps_per_revolution": 60, "revolutions": revolutions},
+            "rotation": dict(SPHERE_ROTATIONS[kind], steps_per_revolution=60, revolutions=revolutions),
             "species": {"kind": "octants"}}
 
 
@@ -96,7 +117,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, nargs="+", default=[24, 32, 48])
     ap.add_argument("--revolutions", type=float, default=10.0)
-    ap.add_argument("--scene", choices=("sphere", "v_blender"), default="sphere")
+    ap.add_argument("--scene", choices=("v_blender", *SPHERE_ROTATIONS), default="sphere")
     args = ap.parse_args()
     curves, fixed, rows = {}, {}, []
     for n in args.n:
@@ -109,7 +130,11 @@ def main():
                       / ds.material_volume.values[0])
         rows.append((n, ds, time.perf_counter() - start, drift))
     at = [a for a in AT if a <= args.revolutions]
-    title = {"sphere": "half-filled sphere, bi-axial 90/90, octants", "v_blender": "V-blender, half full, two layers"}
+    title = {"sphere": "half-filled sphere, bi-axial 90/90, octants", "v_blender": "V-blender, half full, two layers",
+             "sphere_fixed": "half-filled sphere, fixed axis, octants",
+             "sphere_rock": "half-filled sphere, rocking axis, octants",
+             "sphere_180_90": "half-filled sphere, bi-axial 180/90, octants",
+             "sphere_45_45": "half-filled sphere, bi-axial 45/45, octants"}
     print(f"# Convergence of the intensity of segregation: {title[args.scene]}\n")
     print(f"`NUMBA_NUM_THREADS=1 python studies/mixing_convergence.py --scene {args.scene} --n "
           f"{' '.join(map(str, args.n))} --revolutions {args.revolutions:g}`: gamma 0.7, 60 steps a revolution, the "
@@ -127,8 +152,8 @@ def main():
         diff = diffs.get(n)
         i = ns.index(n)
         order = ""
-        if diff is not None and i + 1 < len(ns) and ns[i + 1] in diffs and diffs[ns[i + 1]] > 0:
-            order = f"{np.log(diff / diffs[ns[i + 1]]) / np.log(ns[i + 1] / n):.2f}"
+        if diff is not None and i + 2 < len(ns) and diffs[ns[i + 1]] > 0:
+            order = f"{difference_order(ns[i:i + 3], diff, diffs[ns[i + 1]]):.2f}"
         print(f"| {n} | " + " | ".join(f"{v:.4f}" for v in values)
               + f" | {ds.attrs['mixing_tau']:.3f} | {ds.attrs['mixing_bias']:.4f} | "
               f"{'' if diff is None else f'{diff:.4f}'} | {order} | {drift:.1e} | {seconds:.0f} |")
