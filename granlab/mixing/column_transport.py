@@ -234,9 +234,8 @@ def carry(model, nbr, flux, touched, h, new_open, field, up, position) -> float:
     if field.layer == "mixed":
         return _carry(model.ptr, model.cell, model.fill, new_open, a, b, flow, order, label, npockets,
                       field.volume, field.unreached)
-    cells = np.unique(model.cell)
     centre_h = np.zeros(new_open.shape[0])
-    centre_h[cells] = up @ position[:, cells]
+    centre_h[model.cell] = up @ position[:, model.cell]  # a cell in two windows gets its one height twice
     m = field.markers
     return stratified_carry(model.ptr, model.cell, model.width, model.vol, model.fill, new_open, a, b, flow, order,
                             label, npockets, centre_h, up, m.parcel, m.offset, m.used, field.stratum, field.spread,

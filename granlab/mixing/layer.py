@@ -200,15 +200,15 @@ def stream_geometry(ptr, cell, order, position, up, nout, dst, wt):
 
 
 @numba.njit(cache=True)
-def _lateral_cuts(S_u, S_v, t, share, cuts):
+def _lateral_cuts(S_u, S_v, t, share, cuts, pts):
     """Where across the stream (``u`` in [0, 1]) the strata ``0..t``'s material reaches each cumulative ``share``.
 
     The strata's material spreads evenly over their lateral intervals ``S_u``; ``share``
     (the branches' cumulative shares of it, the last 1) is cut at the quantiles of that
-    spread into ``cuts`` (one more than the branches: 0 first).
+    spread into ``cuts`` (one more than the branches: 0 first).  ``pts``: room for the
+    intervals' ends (at least ``2 t + 4``).
     """
     nb = share.shape[0]
-    pts = np.empty(2 * (t + 1) + 2)
     npts = 0
     total = 0.0
     for q in range(t + 1):
@@ -220,7 +220,7 @@ def _lateral_cuts(S_u, S_v, t, share, cuts):
     pts[npts] = 0.0
     pts[npts + 1] = 1.0
     npts += 2
-    pts = np.sort(pts[:npts])
+    _sort_values(pts, npts)
     cuts[0] = 0.0
     for e in range(1, nb + 1):
         cuts[e] = 1.0
@@ -246,7 +246,7 @@ def _lateral_cuts(S_u, S_v, t, share, cuts):
 
 @numba.njit(cache=True)
 def _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp, centre, cuts, share, P_h, P_c, P_next,
-                  P_u, head, npieces):
+                  P_u, head, npieces, side, by, pts):
     """Node ``r`` passes its strata ``0..t`` on, each branch taking the material on its side of the stream.
 
     The branches are ordered across the stream (by the side of ``r``'s lateral direction
@@ -254,12 +254,12 @@ def _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp, ce
     their shares of the flow (:func:`_lateral_cuts`): each gets exactly its share of the
     material, the part of every stratum that lies within its cut, and that part enters the
     receiving node within the flow's ``band`` across its stream.  Returns the pieces' new
-    count and arrays (grown where needed).
+    count and arrays (grown where needed).  ``side``, ``by``: room for the branches; ``pts``:
+    for :func:`_lateral_cuts`.
     """
     count = S_c.shape[1]
     e0, e1 = nout[r], nout[r + 1]
     nb = e1 - e0
-    side = np.empty(nb)
     for k in range(nb):
         e = e0 + k
         d0 = centre[dst[e], 0] - centre[r, 0]
@@ -267,7 +267,9 @@ def _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp, ce
         d2 = centre[dst[e], 2] - centre[r, 2]
         norm = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         side[k] = (d0 * perp[r, 0] + d1 * perp[r, 1] + d2 * perp[r, 2]) / norm if norm > 0.0 else 0.0
-    by = np.argsort(side)
+    for k in range(nb):
+        by[k] = k
+    _sort_by(by, nb, side)
     acc = 0.0
     for k in range(nb):
         acc += wt[e0 + by[k]]
@@ -278,7 +280,7 @@ def _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp, ce
             mid = min(max(0.5 * (S_u[q, 0] + S_u[q, 1]), 5e-10), 1.0 - 5e-10)
             S_u[q, 0] = mid - 5e-10
             S_u[q, 1] = mid + 5e-10
-    _lateral_cuts(S_u, S_v, t, share[:nb], cuts[: nb + 1])
+    _lateral_cuts(S_u, S_v, t, share[:nb], cuts[: nb + 1], pts)
     for k in range(nb):
         e = e0 + by[k]
         b = dst[e]
@@ -356,6 +358,47 @@ def _erode_cell(parcel, offset, used, j, amount, everything, up, base, heights, 
     return n_out
 
 
+#: lists up to this long are sorted by insertion (no allocation), longer ones by numpy
+SHORT_SORT = 32
+
+
+@numba.njit(cache=True)
+def _sort_by(idx, n, key):
+    """Sort ``idx[:n]`` in place by ``key[idx]``, ascending (ties keep their order)."""
+    if n > SHORT_SORT:
+        ks = np.empty(n)
+        for p in range(n):
+            ks[p] = key[idx[p]]
+        srt = np.argsort(ks, kind="mergesort")
+        tmp = idx[:n].copy()
+        for p in range(n):
+            idx[p] = tmp[srt[p]]
+        return
+    for p in range(1, n):
+        v = idx[p]
+        kv = key[v]
+        q = p
+        while q > 0 and key[idx[q - 1]] > kv:
+            idx[q] = idx[q - 1]
+            q -= 1
+        idx[q] = v
+
+
+@numba.njit(cache=True)
+def _sort_values(a, n):
+    """Sort ``a[:n]`` in place, ascending."""
+    if n > SHORT_SORT:
+        a[:n] = np.sort(a[:n])
+        return
+    for p in range(1, n):
+        v = a[p]
+        q = p
+        while q > 0 and a[q - 1] > v:
+            a[q] = a[q - 1]
+            q -= 1
+        a[q] = v
+
+
 @numba.njit(cache=True)
 def _side_by_side(S_u, w, q):
     """Whether strata ``w`` and ``q`` span nearly one lateral interval, or two that touch: merged, they span the union."""
@@ -375,14 +418,11 @@ def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v, S_first, merge_same, P_u, 
     piece / stratum spans (:func:`_lateral_split`); merged strata span the union.
     """
     count = P_c.shape[1]
-    es = np.empty(n)
-    for p in range(n):
-        es[p] = P_e[idx[p]]
-    srt = np.argsort(es)
+    _sort_by(idx, n, P_e)
     m = -1
     first = -np.inf
     for p in range(n):
-        k = idx[srt[p]]
+        k = idx[p]
         v = 0.0
         for i in range(count):
             v += P_c[k, i]
@@ -650,8 +690,14 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     S_v = np.empty(64)
     S_first = np.empty(64)
     S_u = np.empty((64, 2))
-    cuts = np.empty(16)
-    branch_share = np.empty(16)
+    max_out = 1
+    for r in range(n):
+        max_out = max(max_out, nout[r + 1] - nout[r])
+    cuts = np.empty(max_out + 1)
+    branch_share = np.empty(max_out)
+    side_buf = np.empty(max_out)
+    by_buf = np.empty(max_out, np.int64)
+    pts_buf = np.empty(2 * 64 + 4)
     first_volume = np.empty(0)
     ch_q = np.empty(0, np.int64)
     ch_kk = np.empty(0, np.int64)
@@ -685,6 +731,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             S_v = np.empty(2 * m_in)
             S_first = np.empty(2 * m_in)
             S_u = np.empty((2 * m_in, 2))
+            pts_buf = np.empty(4 * m_in + 4)
         m = _strata(idx, m_in, P_h, P_c, stratum, S_h, S_c, S_v, S_first, NT == 0, P_u, S_u)
         if spread > 0.0 and m > 1:
             _diffuse(m, S_c, S_v, spread)
@@ -746,7 +793,8 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
         if total > 0.0 and lateral[r] and nout[r + 1] - nout[r] > 1:
             npieces, P_h, P_c, P_next, P_u = _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp,
                                                            centre,
-                                                           cuts, branch_share, P_h, P_c, P_next, P_u, head, npieces)
+                                                           cuts, branch_share, P_h, P_c, P_next, P_u, head, npieces,
+                                                           side_buf, by_buf, pts_buf)
         elif total > 0.0:
             for e in range(nout[r], nout[r + 1]):
                 part = wt[e] / total

@@ -72,6 +72,20 @@ def _variance(volume, fill):
     return max(out, 0.0)
 
 
+@numba.njit(cache=True)
+def _block_sums(volume, fill, block, nblocks):
+    """Each sample's species volumes (count, nblocks) and material (nblocks,): the cells' sums by ``block``, one pass."""
+    count, n = volume.shape
+    v = np.zeros((count, nblocks))
+    f = np.zeros(nblocks)
+    for k in range(n):
+        b = block[k]
+        f[b] += fill[k]
+        for i in range(count):
+            v[i, b] += volume[i, k]
+    return v, f
+
+
 def block_sums(a: np.ndarray, b: int) -> np.ndarray:
     """Sums of the last three axes of ``a`` over blocks of ``b`` cells a side (the last, partial block included)."""
     shape = a.shape[-3:]
@@ -96,7 +110,7 @@ class MixingMeter:
         b = self.sample
         nb = [-(-n // b) for n in self.shape]
         block = (k // b * nb[1] + j // b) * nb[2] + i // b
-        self._block = np.unique(block, return_inverse=True)[1]
+        self._block = np.ascontiguousarray(np.unique(block, return_inverse=True)[1], dtype=np.int64)
         self._nblocks = int(self._block.max()) + 1 if index.size else 0
 
     def grid(self, a: np.ndarray) -> np.ndarray:
@@ -113,9 +127,9 @@ class MixingMeter:
         """The Lacey index at the sample scale (``sample`` cells a side)."""
         if self.sigma0 <= 0:
             return 1.0
-        v = np.stack([np.bincount(self._block, w, minlength=self._nblocks) for w in volume])
-        f = np.bincount(self._block, fill, minlength=self._nblocks)
-        return 1.0 - variance(v, f) / self.sigma0
+        v, f = _block_sums(np.ascontiguousarray(volume, dtype=float), np.ascontiguousarray(fill, dtype=float),
+                           self._block, self._nblocks)
+        return 1.0 - float(_variance(v, f)) / self.sigma0
 
 
 def fit_tau_bias(revolutions: np.ndarray, intensity: np.ndarray, moved: np.ndarray | None = None) -> tuple[float, float]:
