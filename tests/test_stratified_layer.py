@@ -103,6 +103,34 @@ def test_a_split_sends_each_side_of_the_stream_to_its_own_branch():
     assert np.abs(proportional[:2, 3] / 0.2 - proportional[:2, 4] / 0.4).max() <= 1e-14
 
 
+def slabs_across_an_oblique_axis(n, lateral, revolutions=0.5):
+    """1 - I of four slabs across the axis of a half-full sphere turned about the horizontal axis [1, 1, 0] (oblique to
+    the lattice): the model keeps every point's distance along the axis, so I stays 1 exactly."""
+    axis = [1.0, 1.0, 0.0]
+    d = {"container": {"kind": "sphere", "radius": 0.5}, "material": {"fill": 0.5}, "grid": {"n": n},
+         "rotation": {"axis": axis, "steps_per_revolution": 60, "revolutions": revolutions},
+         "species": {"kind": "layers", "axis": axis, "layers": 4}}
+    scene = scene_from_dict(d)
+    run = build_run(scene)
+    field = SpeciesField.initial(run.solver, scene.species.pattern, 4, run.initial_fill, run.grid, lateral=lateral)
+    meter = MixingMeter(run.initial_fill.shape, field.index, 2, field.volume)
+    fill = run.initial_fill.copy()
+    for k in range(1, scene.n_steps + 1):
+        up = np.asarray(scene.schedule.up(2 * math.pi * k / scene.steps_per_revolution), dtype=float)
+        fill = run.solver.step(fill, up).fill
+        field.advance(fill)
+    return 1.0 - meter.intensity(field.volume, fill.ravel()[field.index])
+
+
+def test_the_layer_does_not_mix_across_an_oblique_stream():
+    """Splitting every stratum in proportion to the flows mixes across the stream by about a node at every split (the
+    crosswind diffusion of an upwind scheme) wherever the flow is oblique to the lattice; keeping each piece's place
+    across the stream much less (what is left is about a cell a pass: a node's own erosion spans its width).  Measured
+    after half a revolution at n = 16: 1 - I = 0.43 in proportion, 0.18 across the stream."""
+    across, proportional = (slabs_across_an_oblique_axis(16, lateral) for lateral in (True, False))
+    assert across < 0.25 and proportional > 0.35 and across < 0.6 * proportional, (across, proportional)
+
+
 def test_markers_keep_the_order_inside_a_cell():
     """A cell laid down in two strata gives them back in reverse: what was laid on top leaves first."""
     old = [1.0, 1.0, 0.0]
