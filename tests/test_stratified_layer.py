@@ -206,7 +206,7 @@ def reflection_mismatch(n, layer, spr=240, t0=0.25):
 def test_a_half_full_drum_reflects_its_species_through_the_axis_in_half_a_revolution():
     """What enters the layer at s from the middle of the surface leaves it at -s: over half a revolution every
     particle passes the layer once, so the container-frame field is the earlier one reflected through the axis (the
-    lab-frame picture has period half a revolution).  Measured at 240 steps a revolution: 0.051 / 0.027 / 0.024 /
+    lab-frame picture has period half a revolution).  Measured at 240 steps a revolution: 0.052 / 0.027 / 0.024 /
     0.015 of the material differs at n = 16 / 24 / 32 / 48; the mixed layer 0.18."""
     coarse, fine = (reflection_mismatch(n, "stratified") for n in (16, 32))
     assert fine < 0.035 and fine < 0.7 * coarse
