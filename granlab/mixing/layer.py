@@ -227,6 +227,8 @@ def _lateral_cuts(S_u, S_v, t, share, cuts, pts):
     e = 0
     below = 0.0
     for p in range(npts - 1):
+        if e >= nb - 1:  # every cut found
+            break
         lo, hi = pts[p], pts[p + 1]
         if hi <= lo:
             continue
