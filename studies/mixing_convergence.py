@@ -56,7 +56,7 @@ def fixed_scale_intensity(ds, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def difference_order(ns, d1: float, d2: float) -> float:
-    """The order p at which the differences ``d1 = |I(n1) - I(n2)|``, ``d2 = |I(n2) - I(n3)|`` fall: ``I = I_inf + C n^-p``.
+    """The order p at which ``d1 = |I(n1) - I(n2)|`` and ``d2 = |I(n2) - I(n3)|`` fall: ``I = I_inf + C n^-p``.
 
     Successive grids refine by different ratios (24, 32, 48, 64), so the ratio ``d1 / d2`` is
     compared with ``(n1^-p - n2^-p) / (n2^-p - n3^-p)``; NaN where no p > 0 gives it.
@@ -90,7 +90,8 @@ def richardson(ns, values) -> tuple[float, float]:
 
 #: the rotations of studies/mixing_sphere.toml, by name (``sphere`` is the bi-axial 90/90)
 SPHERE_ROTATIONS = {
-    "sphere": {"kind": "sequence", "segments": [{"axis": [1, 0, 0], "angle": 90.0}, {"axis": [0, 1, 0], "angle": 90.0}]},
+    "sphere": {"kind": "sequence", "segments": [{"axis": [1, 0, 0], "angle": 90.0},
+                                                {"axis": [0, 1, 0], "angle": 90.0}]},
     "sphere_fixed": {"kind": "fixed_axis", "axis": [0, 1, 0]},
     "sphere_rock": {"kind": "wobbled_axis", "axis": [0, 1, 0], "beta": 20.0, "ratio": 0.25, "mode": "rock"},
     "sphere_180_90": {"kind": "sequence", "segments": [{"axis": [1, 0, 0], "angle": 180.0},

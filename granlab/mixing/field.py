@@ -76,7 +76,10 @@ class SpeciesField:
     ``index``, the transport's open cells); ``unreached`` (n_open,): the volume of each
     cell's material that no step has moved; ``markers``: the sub-cell markers (None under
     ``layer = "mixed"``).  ``layer`` is the rule of the flowing layer (``LAYERS``),
-    ``spread`` the layer's diffusion a step, in cells (:func:`layer_spread`).
+    ``spread`` the layer's diffusion a step, in cells (:func:`layer_spread`); ``lateral``:
+    the stratified layer keeps its material's place across the stream where the flow splits
+    (the default; False splits every stratum in proportion to the flows, kept to measure
+    the difference: ``docs/mixing.md``).
     """
 
     def __init__(self, solver, volume: np.ndarray, layer: str = "stratified", spread: float = 0.0,

@@ -16,23 +16,35 @@ node's change of material: ``balanced_flows``).  That order is the order in whic
 layer picks its material up, so each piece of the layer carries its *entry*: the sweep
 position of the node where it eroded (within one node, material higher up enters first).
 A node lays down the material that entered last first; where flows merge, their strata
-interleave by entry; where the flow splits, every stratum splits in proportion to the
-flows.  On a single path this is exactly last-in-first-out, whatever the slope (an
-order by the height at which material eroded would be the same on a steep path, but a
-surface near the horizontal leaves its heights to the cells' sub-cell offsets).
+interleave by entry; where the flow splits, each branch takes the material on its side of
+the stream (below).  On a single path this is exactly last-in-first-out, whatever the
+slope (an order by the height at which material eroded would be the same on a steep path,
+but a surface near the horizontal leaves its heights to the cells' sub-cell offsets).
+
+**Across the stream** (``lateral_on``).  Each piece also spans an interval ``u`` in
+[0, 1] across its node's stream (:func:`stream_geometry`: a node's lateral direction is
+``up x v``, ``v`` the direction of its outflow): what a node erodes spans its whole width,
+and a node's inflows lie side by side in the order of their sources across its stream.
+Where the flow splits, the branches, ordered across the stream, cut the strata's lateral
+spread at the quantiles of their shares of the flow (:func:`_pass_lateral`): each gets
+exactly its share, the material on its side.  Splitting every stratum in proportion to
+the flows instead is crosswind diffusion, about a node across the stream at every split
+of a flow oblique to the lattice; it remains where a node's flow is too near the vertical
+to have a lateral direction (``LATERAL_MIN``).
 
 **Resolution.**  Pieces from one node within ``STRATUM`` cells of height of each other are
-one stratum, neighbouring strata (in entry order) of one composition are one (nothing is
-lost: the order among them does not matter to the species; where tracers ride the layer
-they are kept apart), and a layer of more than ``MAX_STRATA`` strata merges neighbouring strata
-(in entry order) until it has no more: the layer's own resolution.  Material leaves a
+one stratum, neighbouring strata (in entry order) of one composition are one where they lie
+side by side across the stream (``LATERAL_SAME``; nothing is lost: the order among them
+does not matter to the species; where tracers ride the layer they are kept apart), and a
+layer of more than ``MAX_STRATA`` strata merges neighbouring strata (in entry order) until
+it has no more: the layer's own resolution.  Material leaves a
 cell from its highest markers and is laid down as new markers at the height of the band
 it fills (:mod:`granlab.mixing.markers`).
 
-A branch that takes less than ``THIN_BRANCH`` of a node's outflow (the round-off and
-balancing corrections sideways of the flow) gets one piece of the layer's mixture instead
-of a share of every stratum: the strata would otherwise spread into every neighbouring
-lane, each carrying a sliver of all of them.
+Where the strata split in proportion, a branch that takes less than ``THIN_BRANCH`` of a
+node's outflow (the round-off and balancing corrections sideways of the flow) gets one
+piece of the layer's mixture instead of a share of every stratum: the strata would
+otherwise spread into every neighbouring lane, each carrying a sliver of all of them.
 
 **Diffusion** (``spread`` > 0): physical mixing across the layer, explicit and optional, as
 a Gaussian average of the strata's concentrations over the layer's depth (the volume of
@@ -403,7 +415,7 @@ def _sort_values(a, n):
 
 @numba.njit(cache=True)
 def _side_by_side(S_u, w, q):
-    """Whether strata ``w`` and ``q`` span nearly one lateral interval, or two that touch: merged, they span the union."""
+    """Whether strata ``w`` and ``q`` span nearly one lateral interval, or two that touch (merged: the union)."""
     if abs(S_u[w, 0] - S_u[q, 0]) <= LATERAL_SAME and abs(S_u[w, 1] - S_u[q, 1]) <= LATERAL_SAME:
         return True
     return abs(S_u[w, 1] - S_u[q, 0]) <= LATERAL_SAME or abs(S_u[q, 1] - S_u[w, 0]) <= LATERAL_SAME
@@ -417,7 +429,7 @@ def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v, S_first, merge_same, P_u, 
     earliest piece's (where a tracer's entry finds its stratum).  ``merge_same``: merge
     neighbours of one composition (not where tracers ride the layer: they need the order
     whatever the species).  ``P_u``/``S_u`` (., 2): the lateral interval across the stream a
-    piece / stratum spans (:func:`_lateral_split`); merged strata span the union.
+    piece / stratum spans (:func:`_pass_lateral`); merged strata span the union.
     """
     count = P_c.shape[1]
     _sort_by(idx, n, P_e)
@@ -783,7 +795,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
         if NT and tr_head[r] >= 0:
             _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_first, m, first_volume, ch_q,
                          ch_kk, ch_take, ch_rise, nchunk, cell, up, nout, dst, wt)
-        # what is left flows on, every stratum split in proportion to the flows
+        # what is left flows on: each branch its side of the stream, or every stratum in proportion to the flows
         rest = 0.0
         for q in range(t + 1):
             rest += S_v[q]
@@ -872,4 +884,4 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     return pooled
 
 
-__all__ = ["STRATUM", "MAX_STRATA", "stratified_carry"]
+__all__ = ["STRATUM", "MAX_STRATA", "stream_geometry", "stratified_carry"]
