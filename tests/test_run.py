@@ -392,13 +392,15 @@ def test_run_json_prints_the_summary_as_one_json_line(tmp_path, tiny_scene_file)
 def test_until_periodic_stops_early_with_the_full_runs_diagnostics(tmp_path):
     """``rotation.until = "periodic"``: the run stops at the end of the first whole period at which it is periodic.
 
-    The paper's pyramid about its diagonal at n = 12, 24 steps a revolution, 4 revolutions at most: periodic from
-    1.83 revolutions, a whole period below the tolerance by 3.  The last period of the short run is the full run's
-    one period earlier, step for step.
+    The paper's pyramid about its diagonal at n = 16, 24 steps a revolution, 4 revolutions at most: periodic from
+    1.33 revolutions, a whole period below the tolerance by 3 (after the onset d stays within 0.65 of the
+    tolerance).  The last period of the short run is the full run's one period earlier, step for step.  (At n = 12
+    a step near the threshold of an avalanche lands two tolerances off in the third revolution or not, by
+    round-off: no grid for a verdict.)
     """
     from granlab import diagnostics as D
 
-    overrides = ["grid.n=12", "rotation.steps_per_revolution=24", "rotation.revolutions=4"]
+    overrides = ["grid.n=16", "rotation.steps_per_revolution=24", "rotation.revolutions=4"]
     full = run_scene(load_scene("pyramid_diag", overrides=overrides))
     short = run_scene(load_scene("pyramid_diag", overrides=overrides + ['rotation.until="periodic"']))
     assert full.attrs["until"] == "turned all 4 revolutions" and full.attrs["n_steps"] == 96
