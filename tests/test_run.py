@@ -413,8 +413,7 @@ def test_until_periodic_stops_early_with_the_full_runs_diagnostics(tmp_path):
     assert record["status"] == "complete" and record["n_steps"] == 72 and record["until"] == short.attrs["until"]
     b = D.diagnose(short)
     # the short run is judged periodic, on the full run's own states: what it stopped at is the full run's step 72
-    # bit for bit (the full run's verdict after the stop may differ: at this coarse grid a step of its fourth
-    # revolution lands 0.024 cells from the third's, over the tolerance of a hundredth of a cell)
+    # bit for bit (the full run's verdict is taken on its own last period, which the short run never turns)
     assert b.scalars["periodic"] and b.scalars["revolutions"] == 3.0
     assert np.allclose(D.diagnose(full).phase.frame_phase, b.phase.frame_phase)
     np.testing.assert_array_equal(short.fill.values[-1], full.fill.values[list(full.frame.values).index(72)])
