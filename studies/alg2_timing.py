@@ -31,7 +31,7 @@ import warnings
 from pathlib import Path
 
 #: functions whose time is reported, where the solver has them (module, attribute)
-TIMED = (("kernels", "admm_rhs"), ("kernels", "conjugate_gradient"), ("kernels", "admm_sweep"),
+TIMED = (("kernels", "admm_rhs"), ("kernels", "admm_rhs_of_load"), ("kernels", "conjugate_gradient"), ("kernels", "admm_sweep"),
          ("kernels", "optimality"), ("solver", "narrow_band"), ("solver", "grouping_neighbours"))
 
 

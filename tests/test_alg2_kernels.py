@@ -92,12 +92,22 @@ def test_sweep_matches_the_reference(half, relax, extent):
     rho_w, rho_p = 0.7, 1.9
     expected, change_ref, primal_ref = reference_sweep(state, nbr, sgn, c, v, up, half, rho_w, rho_p, relax, extent)
     s = {k: x.copy() for k, x in state.items()}
+    load = np.full_like(s["p"], np.nan)
     change, primal = K.admm_sweep(s["u"], s["w"], s["lam"], s["p"], s["F"], nbr, sgn, c, v, up, GAMMA, half,
-                                  rho_w, rho_p, relax, extent)
+                                  rho_w, rho_p, relax, extent, load)
     for key, value in expected.items():
         assert np.allclose(s[key], value, rtol=1e-12, atol=1e-10), key
     assert change == pytest.approx(change_ref, rel=1e-12)
     assert primal == pytest.approx(primal_ref, rel=1e-12)
+    # the next right-hand side's load, rho_p p - F of the new splits, on every open face
+    is_open = nbr >= 0
+    assert np.allclose(load[is_open], (rho_p * expected["p"] - expected["F"])[is_open], rtol=1e-12, atol=1e-12)
+    # ... from which the right-hand side is the one admm_rhs forms from the splits
+    rhs_load, rhs_splits = np.empty(band.size), np.empty(band.size)
+    K.admm_rhs_of_load(load, s["w"], s["lam"], band.forward, band.backward, sgn, rho_w, rhs_load)
+    K.admm_rhs(s["w"], s["lam"], s["p"], s["F"], band.forward, band.backward, sgn, rho_w, rho_p,
+               np.empty_like(load), rhs_splits)
+    assert np.allclose(rhs_load, rhs_splits, rtol=1e-12, atol=1e-12)
 
 
 def test_rhs_and_conjugate_gradient_solve_the_u_update():

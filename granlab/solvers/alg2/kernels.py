@@ -194,11 +194,12 @@ def _split_update(is_open, slope, p_old, f_old, p_new, rho_p, relax):
 
 
 @numba.njit(cache=True)
-def _sweep_cell(b, u, w, lam, p, F, nbr, sgn, c, v, k0, k1, k2, gamma, half, rho_w, rho_p, relax, extent):
+def _sweep_cell(b, u, w, lam, p, F, load, nbr, sgn, c, v, k0, k1, k2, gamma, half, rho_w, rho_p, relax, extent):
     """One cell's share of admm_sweep; returns (largest change of p or w, largest primal residual).
 
     D_g u is formed here from ``u`` (no stored gradient: the sweep reads each
-    neighbour's potential once per grouping and writes nothing but the splits).
+    neighbour's potential once per grouping and writes the splits and the next
+    right-hand side's ``load = rho_p p - F``).
     """
     dp = 0.0
     res = 0.0
@@ -221,6 +222,9 @@ def _sweep_cell(b, u, w, lam, p, F, nbr, sgn, c, v, k0, k1, k2, gamma, half, rho
         dp, res = max(dp, d), max(res, e)
         p[gi, b, 2], F[gi, b, 2], d, e = _split_update(m2, g2, p2, f2, r2, rho_p, relax)
         dp, res = max(dp, d), max(res, e)
+        load[gi, b, 0] = rho_p * p[gi, b, 0] - F[gi, b, 0]
+        load[gi, b, 1] = rho_p * p[gi, b, 1] - F[gi, b, 1]
+        load[gi, b, 2] = rho_p * p[gi, b, 2] - F[gi, b, 2]
     ur = relax * ub + (1.0 - relax) * w[b]
     wb = prox_g(ur + lam[b] / rho_w, c[b], v[b], 1.0 / rho_w, extent)
     dp = max(dp, abs(wb - w[b]))
@@ -232,31 +236,39 @@ def _sweep_cell(b, u, w, lam, p, F, nbr, sgn, c, v, k0, k1, k2, gamma, half, rho
 
 
 @numba.njit(cache=True, parallel=True)
-def admm_sweep(u, w, lam, p, F, nbr, sgn, c, v, up, gamma, half, rho_w, rho_p, relax, extent):
+def admm_sweep(u, w, lam, p, F, nbr, sgn, c, v, up, gamma, half, rho_w, rho_p, relax, extent, load):
     """Pointwise half of an ALG2 iteration after the u-solve: prox of H and G, multiplier steps.
 
     ``relax`` in (0, 2) over-relaxes (Eckstein & Bertsekas): the splits see
     ``relax * (D u) + (1 - relax) * p_old`` instead of ``D u``.  Cells are independent
-    given ``u``, so the loop runs in parallel.
+    given ``u``, so the loop runs in parallel.  ``load`` receives ``rho_p p - F`` of the
+    new splits on the open faces, which the next u-update's right-hand side needs
+    (``admm_rhs_of_load``; its entries on closed faces are left as they were and never read).
     Returns max |p_new - p_old| (the dual residual's scale) and max |D u - p| (primal).
     """
     count = u.shape[0]
     change = np.zeros(count)
     primal = np.zeros(count)
     for b in numba.prange(count):
-        change[b], primal[b] = _sweep_cell(b, u, w, lam, p, F, nbr, sgn, c, v, up[0], up[1], up[2], gamma, half,
-                                           rho_w, rho_p, relax, extent)
+        change[b], primal[b] = _sweep_cell(b, u, w, lam, p, F, load, nbr, sgn, c, v, up[0], up[1], up[2], gamma,
+                                           half, rho_w, rho_p, relax, extent)
     return change.max(), primal.max()
 
 
 @numba.njit(cache=True, parallel=True)
 def admm_rhs(w, lam, p, F, fwd, bwd, sgn, rho_w, rho_p, tmp, out):
-    """rho_w w - lam + sum_g D_g^T (rho_p p_g - F_g)."""
+    """rho_w w - lam + sum_g D_g^T (rho_p p_g - F_g); ``tmp`` receives ``rho_p p - F``."""
     for gi in range(p.shape[0]):
         for b in numba.prange(w.shape[0]):
             for a in range(3):
                 tmp[gi, b, a] = rho_p * p[gi, b, a] - F[gi, b, a]
-    grad_t(tmp, fwd, bwd, sgn, out)
+    admm_rhs_of_load(tmp, w, lam, fwd, bwd, sgn, rho_w, out)
+
+
+@numba.njit(cache=True, parallel=True)
+def admm_rhs_of_load(load, w, lam, fwd, bwd, sgn, rho_w, out):
+    """rho_w w - lam + sum_g D_g^T load_g: the u-update's right-hand side from the load the sweep left."""
+    grad_t(load, fwd, bwd, sgn, out)
     for b in numba.prange(w.shape[0]):
         out[b] += rho_w * w[b] - lam[b]
 

@@ -61,8 +61,10 @@ class Alg2Options:
                                 low=0.0, low_open=True)
     tol_gap: float = parameter(1e-3, "friction complementarity per unit flux, slope units", low=0.0, low_open=True)
     max_iterations: int = parameter(20000, "ADMM iterations per step", low=1)
-    band_width: int = parameter(3, "cells (Chebyshev distance) around the free surface that take part in a step",
-                                low=0)
+    band_width: int = parameter(3, "cells (Chebyshev distance) around the free surface that take part in a step, "
+                                "in a container that is not convex", low=0)
+    band_width_convex: int = parameter(1, "the band width in a convex container (every vertical line meets it in "
+                                       "one segment: no overhang holds material)", low=0)
     rho: float = parameter(1.0, "penalty on p = D u", low=0.0, low_open=True)
     rho_ratio: float = parameter(3.0, "penalty on w = u, relative to rho (centred cells need 0.3: docs/alg2.md)",
                                  low=0.0, low_open=True)
@@ -127,6 +129,10 @@ class Alg2Solver:
         self._position = np.stack([i, j, k], axis=-1).reshape(-1, 3) + 0.5 + self._origin_cells
         size = self.open_frac.size
         self._signs = grouping_signs(self.options.groupings)
+        #: the band width of a step: a narrow band acts as a wall where it cuts the flow's path, and only an
+        #: overhang (a container that is not convex) makes a flow whose path leaves the surface's neighbourhood
+        convex = container is not None and bool(getattr(container, "convex", False))
+        self._band_width = self.options.band_width_convex if convex else self.options.band_width
         self._half = self.options.friction_set == "half_cylinder"
         G = len(self._signs)
         # the multipliers between steps, kept in the frame of the current gravity: the
@@ -213,7 +219,7 @@ class Alg2Solver:
 
     def _step(self, fill, up):
         self._shift_to(fill, up)
-        width = self.options.band_width
+        width = self._band_width
         total_iterations = 0
         while True:
             band, nbr = self._band(fill, width)
@@ -288,15 +294,20 @@ class Alg2Solver:
         primal_res = dual_res = 0.0
         last_adapt = 0
         lu = screened_laplacian_factor(fwd, o.rho_ratio, G) if o.u_solve == "splu" else None
+        load_rho = None  # the penalty tmp = rho_p p - F was formed with (by the last sweep), or None
         while iterations < o.max_iterations:
             rho_w = rho_p * o.rho_ratio
-            K.admm_rhs(w, lam, p, F, fwd, bwd, sgn, rho_w, rho_p, tmp, rhs)
+            if load_rho == rho_p:
+                K.admm_rhs_of_load(tmp, w, lam, fwd, bwd, sgn, rho_w, rhs)
+            else:
+                K.admm_rhs(w, lam, p, F, fwd, bwd, sgn, rho_w, rho_p, tmp, rhs)
             if lu is not None:  # (rho_w I + G rho_p L) = rho_p (rho_ratio I + G L): one factor for every rho
                 u[:] = lu.solve(rhs / rho_p)
             else:
                 K.conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, G * rho_p, o.cg_tol, 200)
             change, primal = K.admm_sweep(u, w, lam, p, F, nbr, sgn, c, v, up, self.gamma, self._half, rho_w, rho_p,
-                                          o.relax, extent)
+                                          o.relax, extent, tmp)
+            load_rho = rho_p
             primal_res = max(primal_res, primal)
             dual_res = max(dual_res, rho_p * change)
             iterations += 1
