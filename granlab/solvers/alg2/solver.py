@@ -129,10 +129,10 @@ class Alg2Solver:
         self._position = np.stack([i, j, k], axis=-1).reshape(-1, 3) + 0.5 + self._origin_cells
         size = self.open_frac.size
         self._signs = grouping_signs(self.options.groupings)
-        #: the band width of a step: a narrow band acts as a wall where it cuts the flow's path, and only an
-        #: overhang (a container that is not convex) makes a flow whose path leaves the surface's neighbourhood
-        convex = container is not None and bool(getattr(container, "convex", False))
-        self._band_width = self.options.band_width_convex if convex else self.options.band_width
+        self._convex = container is not None and bool(getattr(container, "convex", False))
+        #: half the grid's largest extent, cells: the farthest a surface point turning with gravity about the
+        #: grid's middle can be from the axis
+        self._reach = 0.5 * max(shape)
         self._half = self.options.friction_set == "half_cylinder"
         G = len(self._signs)
         # the multipliers between steps, kept in the frame of the current gravity: the
@@ -218,8 +218,8 @@ class Alg2Solver:
             numba.set_num_threads(threads)
 
     def _step(self, fill, up):
+        width = self._initial_width(up)
         self._shift_to(fill, up)
-        width = self._band_width
         total_iterations = 0
         while True:
             band, nbr = self._band(fill, width)
@@ -231,6 +231,23 @@ class Alg2Solver:
             width = grown
         result.iterations = total_iterations
         return result
+
+    def _initial_width(self, up):
+        """The band width a step starts from (it doubles when material reaches the band's outer layer).
+
+        ``band_width`` in a container that is not convex, where material pouring off an
+        overhang may need a path away from the surface that a narrower band would cut.  In a
+        convex one ``band_width_convex``, widened to the cells the surface can move in the
+        step: the angle gravity turns by times half the grid's extent (``band_width`` on the
+        first step, when that angle is unknown).
+        """
+        o = self.options
+        if not self._convex:
+            return o.band_width
+        if self._up is None:
+            return max(o.band_width_convex, o.band_width)
+        angle = math.acos(min(1.0, max(-1.0, float(self._up @ up))))
+        return max(o.band_width_convex, math.ceil(angle * self._reach - 1e-9))
 
     def _band(self, fill, width):
         """The narrow band of ``fill`` and its grouping neighbours.
