@@ -214,3 +214,33 @@ def test_penalty_moves_towards_the_lagging_measure():
     assert rho_factor(box_lags, o) == 0.5
     assert rho_factor(split_lags, o) == 2.0
     assert rho_factor(balanced, o) == 1.0
+
+
+def test_the_band_a_step_starts_from():
+    """Not convex: band_width.  Convex: band_width on the first step (its turn unknown), then
+    band_width_convex widened to ceil(turn * half the grid's extent), the cells a surface point
+    turning with gravity can move."""
+    from dataclasses import dataclass
+
+    @dataclass(frozen=True)
+    class Overhung(Cylinder):
+        convex = False
+
+    up = np.array([0.0, 0.0, 1.0])
+
+    def turned(angle):
+        return np.array([math.sin(angle), 0.0, math.cos(angle)])
+
+    for container, first, small, large in ((Cylinder(1.0, 1.0), 3, 1, None), (Overhung(1.0, 1.0), 3, 3, 3)):
+        grid = Grid.around(container, 16)
+        s = Alg2Solver(grid, open_fraction(container, grid), GAMMA, container=container)
+        assert s._initial_width(up) == first
+        s._up = up
+        assert s._initial_width(turned(0.01)) == small  # 0.01 rad moves the surface by a tenth of a cell here
+        expected = math.ceil(0.3 * 0.5 * max(grid.shape)) if large is None else large
+        assert expected >= 2
+        assert s._initial_width(turned(0.3)) == expected
+    grid = Grid.around(Cylinder(1.0, 1.0), 16)
+    s = Alg2Solver(grid, open_fraction(Cylinder(1.0, 1.0), grid), GAMMA)  # no container given: as if not convex
+    s._up = up
+    assert s._initial_width(turned(0.01)) == 3

@@ -64,7 +64,7 @@ class Alg2Options:
     band_width: int = parameter(3, "cells (Chebyshev distance) around the free surface that take part in a step, "
                                 "in a container that is not convex", low=0)
     band_width_convex: int = parameter(1, "the band width in a convex container (every vertical line meets it in "
-                                       "one segment: no overhang holds material)", low=0)
+                                       "one segment), widened to the cells the surface can move in the step", low=0)
     rho: float = parameter(1.0, "penalty on p = D u", low=0.0, low_open=True)
     rho_ratio: float = parameter(3.0, "penalty on w = u, relative to rho (centred cells need 0.3: docs/alg2.md)",
                                  low=0.0, low_open=True)
