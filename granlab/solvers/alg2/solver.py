@@ -61,8 +61,10 @@ class Alg2Options:
                                 low=0.0, low_open=True)
     tol_gap: float = parameter(1e-3, "friction complementarity per unit flux, slope units", low=0.0, low_open=True)
     max_iterations: int = parameter(20000, "ADMM iterations per step", low=1)
-    band_width: int = parameter(3, "cells (Chebyshev distance) around the free surface that take part in a step",
-                                low=0)
+    band_width: int = parameter(3, "cells (Chebyshev distance) around the free surface that take part in a step, "
+                                "in a container that is not convex", low=0)
+    band_width_convex: int = parameter(1, "the band width in a convex container (every vertical line meets it in "
+                                       "one segment), widened to the cells the surface can move in the step", low=0)
     rho: float = parameter(1.0, "penalty on p = D u", low=0.0, low_open=True)
     rho_ratio: float = parameter(3.0, "penalty on w = u, relative to rho (centred cells need 0.3: docs/alg2.md)",
                                  low=0.0, low_open=True)
@@ -127,6 +129,10 @@ class Alg2Solver:
         self._position = np.stack([i, j, k], axis=-1).reshape(-1, 3) + 0.5 + self._origin_cells
         size = self.open_frac.size
         self._signs = grouping_signs(self.options.groupings)
+        self._convex = container is not None and bool(getattr(container, "convex", False))
+        #: half the grid's largest extent, cells: the farthest a surface point turning with gravity about the
+        #: grid's middle can be from the axis
+        self._reach = 0.5 * max(shape)
         self._half = self.options.friction_set == "half_cylinder"
         G = len(self._signs)
         # the multipliers between steps, kept in the frame of the current gravity: the
@@ -212,8 +218,8 @@ class Alg2Solver:
             numba.set_num_threads(threads)
 
     def _step(self, fill, up):
+        width = self._initial_width(up)
         self._shift_to(fill, up)
-        width = self.options.band_width
         total_iterations = 0
         while True:
             band, nbr = self._band(fill, width)
@@ -225,6 +231,23 @@ class Alg2Solver:
             width = grown
         result.iterations = total_iterations
         return result
+
+    def _initial_width(self, up):
+        """The band width a step starts from (it doubles when material reaches the band's outer layer).
+
+        ``band_width`` in a container that is not convex, where material pouring off an
+        overhang may need a path away from the surface that a narrower band would cut.  In a
+        convex one ``band_width_convex``, widened to the cells the surface can move in the
+        step: the angle gravity turns by times half the grid's extent (``band_width`` on the
+        first step, when that angle is unknown).
+        """
+        o = self.options
+        if not self._convex:
+            return o.band_width
+        if self._up is None:
+            return max(o.band_width_convex, o.band_width)
+        angle = math.acos(min(1.0, max(-1.0, float(self._up @ up))))
+        return max(o.band_width_convex, math.ceil(angle * self._reach - 1e-9))
 
     def _band(self, fill, width):
         """The narrow band of ``fill`` and its grouping neighbours.
@@ -288,15 +311,20 @@ class Alg2Solver:
         primal_res = dual_res = 0.0
         last_adapt = 0
         lu = screened_laplacian_factor(fwd, o.rho_ratio, G) if o.u_solve == "splu" else None
+        load_rho = None  # the penalty tmp = rho_p p - F was formed with (by the last sweep), or None
         while iterations < o.max_iterations:
             rho_w = rho_p * o.rho_ratio
-            K.admm_rhs(w, lam, p, F, fwd, bwd, sgn, rho_w, rho_p, tmp, rhs)
+            if load_rho == rho_p:
+                K.admm_rhs_of_load(tmp, w, lam, fwd, bwd, sgn, rho_w, rhs)
+            else:
+                K.admm_rhs(w, lam, p, F, fwd, bwd, sgn, rho_w, rho_p, tmp, rhs)
             if lu is not None:  # (rho_w I + G rho_p L) = rho_p (rho_ratio I + G L): one factor for every rho
                 u[:] = lu.solve(rhs / rho_p)
             else:
                 K.conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, G * rho_p, o.cg_tol, 200)
             change, primal = K.admm_sweep(u, w, lam, p, F, nbr, sgn, c, v, up, self.gamma, self._half, rho_w, rho_p,
-                                          o.relax, extent)
+                                          o.relax, extent, tmp)
+            load_rho = rho_p
             primal_res = max(primal_res, primal)
             dual_res = max(dual_res, rho_p * change)
             iterations += 1
