@@ -39,10 +39,10 @@ def crossed_and_forced(d):
 def test_no_axial_transport_for_20_revolutions(container):
     """Nothing crosses the mid-plane but what the solver's fills force across: its new fill is mirror-symmetric
     only to its tolerance, and an exact transport must carry each half's change of material over the plane.
-    Measured at n = 24 over 20 revolutions: the sphere 6.0e-6 of a half crossed (its fills' asymmetry reaches 2e-2
-    of a cell volume in a few cells), the drum ~1e-8; crossed / forced about 1-1.6 (reports/mixing_axial).  Allowed:
-    twice the forced amount plus 1e-9, and 2e-5 of a half in all (the rocking axis and the bi-axial sequence move
-    0.56-0.99 of each half across in 5 revolutions)."""
+    Measured at n = 24 in 5 revolutions: 1.04 (sphere) and 1.10 (drum) times the forced amount, 4.7e-9 and 2.2e-9
+    of a half (reports/mixing_axial; the sphere crossed 6.0e-6 in 20 revolutions when its fills were asymmetric to
+    2e-2 of a cell volume).  Allowed: twice the forced amount plus 1e-9, and 2e-5 of a half in all (the rocking axis
+    and the bi-axial sequence move 0.56-0.99 of each half across in 5 revolutions)."""
     d = drum(fill=0.5, n=24, spr=60, revolutions=20, species={"kind": "halves", "normal": [0, 1, 0]})
     d["container"] = container
     crossed, forced = crossed_and_forced(d)

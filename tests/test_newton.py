@@ -246,29 +246,6 @@ def test_steps_where_nothing_slides_cost_no_iteration():
     assert at_rest >= 4
 
 
-def test_rest_heights_are_settled_and_no_steeper_than_gamma():
-    """``rest_heights``: every segment's window holds its own material to within tau, every quadrant within gamma."""
-    from granlab.solvers.reduced.interior_point import rest_heights, steepest
-
-    # a 1 x 3 row of unit columns of 4 cells: material 2.0, 2.2 and 4 (full, a top that may go anywhere above 4)
-    ptr = np.array([0, 4, 8, 12])
-    lo = np.tile(np.arange(4.0), 3)
-    width = np.ones(12)
-    vol = np.ones(12)
-    fill = np.array([1, 1, 0, 0, 1, 1, 0.2, 0, 1, 1, 1, 1.0])
-    nbr = np.array([[-1, 1, -1, -1], [0, 2, -1, -1], [1, -1, -1, -1]])
-    h = np.array([0.0, 0.0, 10.0])
-    steep = rest_heights(ptr, lo, width, vol, fill, nbr, 0.7, 0.0, h, 20)
-    assert h[0] == pytest.approx(2.0) and h[1] == pytest.approx(2.2)
-    assert h[2] >= 4.0 - 1e-9  # the full column stands at its top or above
-    assert steep == pytest.approx(steepest(h, nbr))
-    assert steep > 0.7  # 4 - 2.2 = 1.8: no heights at rest; the step must solve
-    fill[8:] = [1, 1, 0.5, 0]  # material 2.5: all partly filled, slopes 0.2 and 0.3
-    h[:] = 0.0
-    assert rest_heights(ptr, lo, width, vol, fill, nbr, 0.7, 0.0, h, 20) <= 0.7
-    assert np.allclose(h, [2.0, 2.2, 2.5])
-
-
 def test_level_new_brings_new_full_and_empty_segments_to_their_neighbours():
     """``level_new``: a new empty segment's warm height (its bottom, far above) comes down to its neighbours' level."""
     from granlab.solvers.reduced.interior_point import level_new

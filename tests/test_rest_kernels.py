@@ -2,10 +2,10 @@
 
 ``columns.single_columns`` (two passes over the open cells) against the general build
 through the cells ordered by column, bit for bit; ``rest.rest_ranges`` / ``rest.rest_level``
-against direct evaluation of ``V_s`` and against ``interior_point.rest_heights`` on the
-same windows; the carried slope kernels (``tilt_of``, ``carry_normals``) and the lattice's
-transport against the same formulas in numpy (to rounding: numpy's matrix products sum in
-another order).
+against direct evaluation of ``V_s`` and ``interior_point.measure`` on the same windows,
+and the heights it certifies against the slope bound in numpy; the carried slope kernels
+(``tilt_of``, ``carry_normals``) and the lattice's transport against the same formulas in
+numpy (to rounding: numpy's matrix products sum in another order).
 """
 
 import math
@@ -92,7 +92,7 @@ def test_rest_ranges_hold_the_material_to_within_tau():
     assert h[3] == pytest.approx(h[1] + (h[1] - h[0]), abs=0.2)
 
 
-def test_rest_level_certifies_or_refuses_as_rest_heights_does():
+def test_rest_level_certifies_or_refuses_a_row_of_columns():
     """The unit-column row of ``test_newton``: a full column 1.8 above its neighbour is refused, a row of slopes 0.2
     and 0.3 is at rest, with its measures as ``interior_point.measure`` takes them at zero flux."""
     from granlab.solvers.reduced.interior_point import measure
@@ -117,11 +117,20 @@ def test_rest_level_certifies_or_refuses_as_rest_heights_does():
     np.testing.assert_allclose(h, [2.0, 2.2, 2.5])
 
 
+def steepest(h, nbr):
+    """The largest one-sided gradient ``(h_s - h_a, h_s - h_b)`` over every segment's four quadrants, in numpy."""
+    west, east, south, north = (nbr[:, k] for k in range(4))
+    top = 0.0
+    for a, b in ((west, south), (west, north), (east, south), (east, north)):
+        ux = np.where(a >= 0, h - h[a], 0.0)
+        uy = np.where(b >= 0, h - h[b], 0.0)
+        top = max(top, float(np.max(ux * ux + uy * uy)))
+    return math.sqrt(top)
+
+
 def test_the_rest_test_finds_the_pyramid_at_rest_where_its_heights_are_checked():
     """The pyramid about its diagonal up to 30 degrees (n = 20): every step at rest, and the heights the solver took
     for it checked independently: each within tau of its segment's material, every quadrant within gamma."""
-    from granlab.solvers.reduced.interior_point import steepest
-
     container = Pyramid(1.0, 1.0)
     grid = Grid.around(container, 20)
     v = open_fraction(container, grid)
@@ -140,7 +149,7 @@ def test_the_rest_test_finds_the_pyramid_at_rest_where_its_heights_are_checked()
             held = _held(model.ptr, model.lo, model.width, model.vol, h)
             off = np.where(m >= total, np.minimum(held - m, 0), np.where(m <= 0, np.maximum(held - m, 0), held - m))
             assert np.abs(off).max() <= tau * (1 + 1e-9)
-            assert steepest(h, nbr) <= self.gamma
+            assert steepest(h, nbr) <= self.gamma + 1e-12
             checked.append(out[1])
         return out
 

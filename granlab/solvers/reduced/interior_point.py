@@ -194,54 +194,6 @@ def height_of(ptr, lo, width, vol, s, target):
 
 
 @numba.njit(cache=True)
-def settled_heights(ptr, lo, width, vol, fill, segments, h):
-    """``settle`` of each of ``segments`` (from its height in ``h``), as an array."""
-    out = np.empty(segments.shape[0])
-    for i in range(segments.shape[0]):
-        out[i] = settle(ptr, lo, width, vol, fill, segments[i], h[segments[i]])
-    return out
-
-
-@numba.njit(cache=True)
-def rest_heights(ptr, lo, width, vol, fill, nbr, gamma, tau, h, sweeps):
-    """Heights within ``tau`` of every segment's own material and no steeper than gamma, if some are found.
-
-    Segment ``s`` may stand anywhere in ``[lo_s, hi_s]``, where its window holds between
-    ``m_s - tau`` and ``m_s + tau`` below it (a full segment anywhere above, an empty one
-    anywhere below: its ``F_s'`` is zero there).  ``h`` holds a guess on entry; it starts
-    each segment at its own settled height (``settle``), one whose range is open above or
-    below (full or empty, to within ``tau``) at the guess clipped to its range, then
-    Gauss-Seidel sweeps (``_level``) set each height to the mean, clipped to its range, of
-    the midpoints of its neighbours along each lattice axis that has both (else of the
-    neighbour there is), which a plane keeps, until no quadrant is steeper than ``gamma``
-    or after ``sweeps`` sweeps.  Returns the steepest quadrant (``steepest``) of the
-    heights left in ``h``.
-    """
-    S = h.shape[0]
-    hlo = np.empty(S)
-    hhi = np.empty(S)
-    for s in range(S):
-        m = 0.0
-        total = 0.0
-        for k in range(ptr[s], ptr[s + 1]):
-            m += fill[k]
-            total += vol[k]
-        hlo[s] = -math.inf if m - tau <= 0.0 else height_of(ptr, lo, width, vol, s, m - tau)
-        hhi[s] = math.inf if m + tau >= total else height_of(ptr, lo, width, vol, s, m + tau)
-        if hlo[s] > -math.inf and hhi[s] < math.inf:
-            h[s] = settle(ptr, lo, width, vol, fill, s, h[s])
-        h[s] = min(max(h[s], hlo[s]), hhi[s])
-    steep = steepest(h, nbr)
-    every = np.ones(S, np.bool_)
-    for _ in range(sweeps):
-        if steep <= gamma:
-            break
-        _level(h, nbr, hlo, hhi, every)
-        steep = steepest(h, nbr)
-    return steep
-
-
-@numba.njit(cache=True)
 def _level(h, nbr, hlo, hhi, which):
     """A Gauss-Seidel sweep over the segments ``which``: each height to the mean, clipped to ``[hlo, hhi]``, of the
     midpoints of its neighbours along each lattice axis that has both (else of the neighbour there is)."""
@@ -297,20 +249,6 @@ def level_new(ptr, vol, fill, nbr, h, new, sweeps):
     if which.any():
         for _ in range(sweeps):
             _level(h, nbr, hlo, hhi, which)
-
-
-@numba.njit(cache=True)
-def steepest(h, nbr):
-    """The largest length of the one-sided gradients ``(h_s - h_a, h_s - h_b)`` of the slope bound (0: none)."""
-    top = 0.0
-    for s in range(h.shape[0]):
-        for q in range(4):
-            a = nbr[s, 0] if q < 2 else nbr[s, 1]
-            b = nbr[s, 2] if q % 2 == 0 else nbr[s, 3]
-            ux = h[s] - h[a] if a >= 0 else 0.0
-            uy = h[s] - h[b] if b >= 0 else 0.0
-            top = max(top, ux * ux + uy * uy)
-    return math.sqrt(top)
 
 
 # -- the method: a primal-dual interior-point method on second-order cones -----------------
