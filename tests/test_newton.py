@@ -574,3 +574,26 @@ def test_bin_cells_against_numpy():
     np.testing.assert_allclose(z, p @ up, rtol=0, atol=1e-12)  # the same sums, maybe in another rounding
     np.testing.assert_allclose(d1, p @ e1 - a, rtol=0, atol=1e-12)
     np.testing.assert_allclose(d2, p @ e2 - b, rtol=0, atol=1e-12)
+
+
+def test_a_run_that_compiles_equals_one_from_the_compile_cache(tmp_path):
+    """The first run of a scene compiles the solver's kernels; later runs load them from numba's cache.  Both must
+    give the same answer bit for bit: floating-point licences that let the compiler reassociate sums (fastmath
+    ``reassoc``) made the two round differently (iterations 2153 against 2163 over the README's first command).  Two
+    processes with one empty cache directory: the pyramid of the README's command, one revolution."""
+    import os
+    import subprocess
+    import sys
+
+    import xarray as xr
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "NUMBA_NUM_THREADS": "1"}
+    fills = []
+    for k in range(2):
+        out = tmp_path / f"run{k}.nc"
+        subprocess.run([sys.executable, "-c", "from granlab.cli import main; raise SystemExit(main())", "run",
+                        "pyramid_diag", "--set", "grid.n=12", "--set", "rotation.steps_per_revolution=24", "--set",
+                        "rotation.revolutions=1", "-o", str(out)], env=env, check=True, capture_output=True)
+        with xr.open_dataset(out) as ds:
+            fills.append(ds.fill.values.copy())
+    np.testing.assert_array_equal(fills[0], fills[1])

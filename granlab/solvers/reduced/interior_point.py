@@ -267,11 +267,13 @@ def level_new(ptr, vol, fill, nbr, h, new, sweeps):
 # c_j = (|g|^2 - gamma^2) / (2 gamma) <= 0 see no slope where g = 0, and a Newton step from a
 # flat start on them jumps to slopes far beyond gamma and stalls).
 
-#: the floating-point licences of the per-cone kernels: reassociation, reciprocals, contraction to FMA, fast
-#: library functions, but not the assumption of no NaN or infinity (the guards must stay).  Those kernels also divide
-#: by zero as IEEE arithmetic does (``error_model="numpy"``: an infinity or NaN, which the finiteness tests catch,
-#: rather than a test and a branch on every division, which keeps their loops from vectorising)
-FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
+#: the floating-point licences of the per-cone kernels: none.  Reassociation let LLVM vectorise their small sums
+#: (the cone arithmetic four times faster), but a kernel compiled in the running process then rounded otherwise than
+#: the same kernel loaded from numba's cache, so a scene's first run (the one that compiles) and its later runs gave
+#: different answers at round-off; without reassociation the other licences bought nothing measurable.  Those kernels
+#: divide by zero as IEEE arithmetic does (``error_model="numpy"``: an infinity or NaN, which the finiteness tests
+#: catch, rather than a test and a branch on every division, which keeps their loops from vectorising)
+FAST = False
 #: the start of a solve: each cone's slack START gamma beyond the steeper of gamma and its warm slope, each dual
 #: (START + |flux|, -flux) from the warm flux
 START = 0.03
