@@ -77,6 +77,7 @@ import numba
 import numpy as np
 
 from .band_cholesky import TILE, band_cholesky, band_solve
+from .rest import level_sweep
 
 #: quadrants of a segment's neighbours: (west or east, south or north) as indices into nbr[s, :]
 QUADRANTS = ((0, 2), (0, 3), (1, 2), (1, 3))
@@ -194,37 +195,12 @@ def height_of(ptr, lo, width, vol, s, target):
 
 
 @numba.njit(cache=True)
-def _level(h, nbr, hlo, hhi, which):
-    """A Gauss-Seidel sweep over the segments ``which``: each height to the mean, clipped to ``[hlo, hhi]``, of the
-    midpoints of its neighbours along each lattice axis that has both (else of the neighbour there is)."""
-    for s in range(h.shape[0]):
-        if not which[s]:
-            continue
-        total = 0.0
-        count = 0
-        for axis in range(2):
-            a = nbr[s, 2 * axis]
-            b = nbr[s, 2 * axis + 1]
-            if a >= 0 and b >= 0:
-                total += 0.5 * (h[a] + h[b])
-                count += 1
-            elif a >= 0:
-                total += h[a]
-                count += 1
-            elif b >= 0:
-                total += h[b]
-                count += 1
-        if count > 0:
-            h[s] = min(max(total / count, hlo[s]), hhi[s])
-
-
-@numba.njit(cache=True)
 def level_new(ptr, vol, fill, nbr, h, new, sweeps):
     """Heights for the full and empty segments among ``new`` (no warm start of their own), after their neighbours'.
 
     ``h`` holds ``settle``'s heights for them (a full segment at its top, an empty one at
     its bottom), which can lie tens of cells from their neighbours' surface; any height
-    above the top (below the bottom) is as settled, so ``sweeps`` sweeps of ``_level``
+    above the top (below the bottom) is as settled, so ``sweeps`` sweeps of ``rest.level_sweep``
     move them to their neighbours' level within that range.  The interior-point method
     started from such slopes took two or three short steps first.
     """
@@ -248,7 +224,7 @@ def level_new(ptr, vol, fill, nbr, h, new, sweeps):
             which[s] = True
     if which.any():
         for _ in range(sweeps):
-            _level(h, nbr, hlo, hhi, which)
+            level_sweep(h, nbr, hlo, hhi, which)
 
 
 # -- the method: a primal-dual interior-point method on second-order cones -----------------

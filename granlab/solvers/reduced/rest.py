@@ -207,6 +207,31 @@ def _steepest(h, nbr):
 
 
 @numba.njit(cache=True)
+def level_sweep(h, nbr, hlo, hhi, which):
+    """A Gauss-Seidel sweep over the segments ``which``: each height to the mean, clipped to ``[hlo, hhi]``, of the
+    midpoints of its neighbours along each lattice axis that has both (else of the neighbour there is)."""
+    for s in range(h.shape[0]):
+        if not which[s]:
+            continue
+        total = 0.0
+        count = 0
+        for axis in range(2):
+            a = nbr[s, 2 * axis]
+            b = nbr[s, 2 * axis + 1]
+            if a >= 0 and b >= 0:
+                total += 0.5 * (h[a] + h[b])
+                count += 1
+            elif a >= 0:
+                total += h[a]
+                count += 1
+            elif b >= 0:
+                total += h[b]
+                count += 1
+        if count > 0:
+            h[s] = min(max(total / count, hlo[s]), hhi[s])
+
+
+@numba.njit(cache=True)
 def rest_level(ptr, lo, width, vol, fill, nbr, gamma, hlo, hhi, h, sweeps, out):
     """Clip ``h`` into ``[hlo, hhi]`` and level it until no quadrant is steeper than ``gamma`` (at most ``sweeps``
     Gauss-Seidel sweeps); returns the steepest quadrant left.
@@ -221,28 +246,13 @@ def rest_level(ptr, lo, width, vol, fill, nbr, gamma, hlo, hhi, h, sweeps, out):
     S = h.shape[0]
     for s in range(S):
         h[s] = min(max(h[s], hlo[s]), hhi[s])
+    every = np.ones(S, np.bool_)
     done = 0
     while True:
         steep = _steepest(h, nbr)
         if steep <= gamma or done >= sweeps:
             break
-        for s in range(S):
-            total = 0.0
-            count = 0
-            for axis in range(2):
-                a = nbr[s, 2 * axis]
-                b = nbr[s, 2 * axis + 1]
-                if a >= 0 and b >= 0:
-                    total += 0.5 * (h[a] + h[b])
-                    count += 1
-                elif a >= 0:
-                    total += h[a]
-                    count += 1
-                elif b >= 0:
-                    total += h[b]
-                    count += 1
-            if count > 0:
-                h[s] = min(max(total / count, hlo[s]), hhi[s])
+        level_sweep(h, nbr, hlo, hhi, every)
         done += 1
     stat = 0.0
     for s in range(S):
