@@ -236,28 +236,14 @@ def test_band_columns_stack_the_cells_along_gravity():
     assert column[0] == column[1] != column[2]
 
 
-def core_shell_after_a_revolution(n, solver="alg2"):
-    """The intensity of segregation of a drum's coaxial core (drum a third full, core radius 0.35) after one revolution
-    of 40 steps."""
-    from granlab.mixing import MixingMeter
-
-    d = {"container": {"kind": "cylinder", "radius": 0.5, "length": 1.0}, "material": {"fill": 0.3},
-         "grid": {"n": n}, "solver": {"kind": solver},
-         "rotation": {"axis": [0, 1, 0], "steps_per_revolution": 40, "revolutions": 1},
-         "species": {"kind": "core_shell", "radius": 0.35, "axis": [0, 1, 0]}}
-    meter = None
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # alg2 stopping short of a tolerance on a step
-        for run, field, k, old, new, before, changed in steps(d):
-            if meter is None:
-                meter = MixingMeter(old.shape, field.index, 2, before)
-    return meter.intensity(field.volume, new.ravel()[field.index])
-
-
 def test_alg2_keeps_a_drums_coaxial_core_the_better_the_finer_the_grid():
     """The stratified layer on alg2's columns keeps every particle's distance from the axis in the limit, as on
     newton's segments: after one revolution 1 - I falls with the cell size (alg2 0.78 / 0.59 / 0.36 at n = 12 / 16 /
     24, newton 0.65 / 0.57 / 0.30).  A plan read off the 3-D flux's streamlines, every band cell a node, mixed the
     core into its shell at every n (I = 0.08 / 0.08 / 0.06)."""
-    coarse, fine = (core_shell_after_a_revolution(n) for n in (12, 24))
+    from test_stratified_layer import intensity_after_a_revolution
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # alg2 stopping short of a tolerance on a step
+        coarse, fine = (intensity_after_a_revolution(n, "stratified", "alg2", steps=40) for n in (12, 24))
     assert fine > 0.5 and (1 - fine) < 0.6 * (1 - coarse), (coarse, fine)

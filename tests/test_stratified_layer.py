@@ -163,9 +163,12 @@ def run_species(d, layer, every=None, at=None):
         yield k, scene, run, field, fill
 
 
-def intensity_after_a_revolution(n, layer):
+def intensity_after_a_revolution(n, layer, solver="newton", steps=60):
+    """The intensity of segregation of a drum's coaxial core (drum a third full, core radius 0.35) after one revolution
+    of ``steps`` steps with ``solver``."""
     d = {"container": {"kind": "cylinder", "radius": 0.5, "length": 1.0}, "material": {"fill": 0.3}, "grid": {"n": n},
-         "rotation": {"axis": [0, 1, 0], "steps_per_revolution": 60, "revolutions": 1},
+         "solver": {"kind": solver},
+         "rotation": {"axis": [0, 1, 0], "steps_per_revolution": steps, "revolutions": 1},
          "species": {"kind": "core_shell", "radius": 0.35, "axis": [0, 1, 0]}}
     scene = scene_from_dict({**d, "species": {**d["species"], "layer": layer}})
     run = build_run(scene)

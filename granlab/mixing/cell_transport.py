@@ -138,8 +138,9 @@ def carry_cells(local, old, new_open, a, b, flow, size, height, field, up=None, 
     up = np.ascontiguousarray(up, dtype=float)
     column, ptr, member = band_columns(position[:, local], up)
     nc = ptr.shape[0] - 1
-    across = column[a] != column[b]
-    ca, cb, cflow = _pair_flows(column[a][across], column[b][across], balanced[across], nc)
+    col_a, col_b = column[a], column[b]
+    across = col_a != col_b
+    ca, cb, cflow = _pair_flows(col_a[across], col_b[across], balanced[across], nc)
     top = np.full(nc, -np.inf)  # each column's highest cell holding material before or after the step
     present = (old > 0) | (new_open[local] > 0)
     np.maximum.at(top, column[present], height[present])
