@@ -450,27 +450,6 @@ def test_the_lattice_orders_counting_sort_is_the_stable_argsort():
         assert np.array_equal(_stable_order(comp, major, minor, ncomp, span), expected)
 
 
-def test_the_compile_notice_is_said_once_and_only_on_a_terminal(monkeypatch):
-    import io
-
-    from granlab.solvers.reduced import solver as N
-
-    class Terminal(io.StringIO):
-        def isatty(self):
-            return True
-
-    assert N._kernels_ready() in (True, False)
-    monkeypatch.setattr(N, "_kernels_ready", lambda: False)  # as if nothing were compiled or cached
-    monkeypatch.setattr(N, "_SAID_COMPILING", [])
-    monkeypatch.setattr(N.sys, "stderr", io.StringIO())  # captured, no terminal: nothing is said
-    assert N.say_if_compiling() is False and N.sys.stderr.getvalue() == ""
-    terminal = Terminal()
-    monkeypatch.setattr(N.sys, "stderr", terminal)
-    assert N.say_if_compiling() is True
-    assert N.say_if_compiling() is False
-    assert terminal.getvalue().count("compiling") == 1
-
-
 def test_a_final_solve_whose_warm_cones_sit_near_their_boundaries_is_recentred():
     # a final solve of the pyramid about its diagonal (n = 32, 1200 steps a revolution, step 442, in the hard phase
     # at 0.30-0.40 revolutions): its warm cones are the loose solve's, whose end is ~2e-5 from the cones' boundaries,

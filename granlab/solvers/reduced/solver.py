@@ -52,7 +52,6 @@ of this solver.
 from __future__ import annotations
 
 import math
-import sys
 import warnings
 from dataclasses import dataclass
 
@@ -186,41 +185,6 @@ def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iteration
     return Hs.HeightResult(h, flux, iterations, out[1], out[2], bool(out[3]), out[4]), ended
 
 
-#: whether this process has said that the solver's kernels are being compiled (``say_if_compiling``)
-_SAID_COMPILING = []
-
-
-def say_if_compiling() -> bool:
-    """Say once a process, on stderr where it is a terminal, that the first step compiles the interior-point kernels,
-    where numba's cache holds none for their current source (tens of seconds; the cache then makes later runs start in
-    a second or two).
-
-    Reads numba's cache index of ``interior_point.interior_point``, the largest kernel (a private numba interface:
-    where it is not there, nothing is said).  Only on a terminal, like the progress bars: a captured or redirected
-    stderr (a test, a study's log) gets nothing it did not ask for.  Returns whether it said so.
-    """
-    isatty = getattr(sys.stderr, "isatty", None)
-    if _SAID_COMPILING or not (isatty and isatty()):
-        return False
-    _SAID_COMPILING.append(True)
-    if _kernels_ready():
-        return False
-    print("granlab: compiling the newton solver's kernels (once: numba caches them for later runs)", file=sys.stderr,
-          flush=True)
-    return True
-
-
-def _kernels_ready() -> bool:
-    """Whether ``interior_point`` is compiled in this process or in numba's cache for its current source (True where
-    that cannot be read)."""
-    if Hs.interior_point.signatures:
-        return True
-    try:
-        return bool(Hs.interior_point._cache._cache_file._load_index())
-    except Exception:  # pragma: no cover - another numba's internals, or no cache directory
-        return True
-
-
 class NewtonSolver:
     """The reduced form of Eq. 14: one free-surface height per lab-frame column segment, by an interior-point method."""
 
@@ -244,7 +208,6 @@ class NewtonSolver:
                     "the reduced form cannot tell their two sides apart: raise grid.n or use solver 'alg2'"
                 )
         self.cells = C.OpenCells.of(grid, self.open_frac)
-        say_if_compiling()
         side = 2 * self.cells.half_width + 1
         self._normal = np.full((side * side, 3), np.nan)  # surface normal per lattice column, container frame
         self._scratch: dict = {}  # what a step's column builds share (columns.build_model)
