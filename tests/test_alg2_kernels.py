@@ -4,7 +4,9 @@ The references are written from the definitions in ``granlab/solvers/alg2/kernel
 module docstring (D_g as face differences, the proximal maps, the multiplier steps), loop
 over cells in Python and project with ``friction_set.project_array``; the kernels run
 in parallel over cells.  Both do the same arithmetic in a different order, so they agree
-to round-off (1e-12 relative on values of order one).
+to round-off (1e-12 relative on values of order one).  The references keep the groupings'
+splits grouping-major, (grouping, cell, axis); the kernels take them cell-major
+(``cell_major``).
 """
 
 import math
@@ -21,6 +23,15 @@ from granlab.solvers.alg2.narrow_band import narrow_band
 from granlab.solvers.alg2.solver import grouping_neighbours, grouping_signs
 
 GAMMA = 0.7
+
+
+def cell_major(x):
+    """(grouping, cell, axis) -> the kernels' (cell, grouping, axis), contiguous."""
+    return np.ascontiguousarray(np.transpose(x, (1, 0, 2)))
+
+
+def grouping_major(x):
+    return np.transpose(x, (1, 0, 2))
 
 
 def band_state(seed=0):
@@ -89,19 +100,23 @@ def reference_sweep(state, nbr, sgn, c, v, up, half, rho_w, rho_p, relax, extent
 @pytest.mark.parametrize("half,relax,extent", [(True, 1.6, 1.3), (False, 1.0, 1.3), (True, 1.2, 0.0)])
 def test_sweep_matches_the_reference(half, relax, extent):
     band, sgn, nbr, state, c, v, up = band_state()
+    all_open = ((band.forward >= 0) & (band.backward >= 0)).all(axis=1)
+    assert 0 < all_open.sum() < band.size  # both of the sweep's paths: six open faces, and a closed one
     rho_w, rho_p = 0.7, 1.9
     expected, change_ref, primal_ref = reference_sweep(state, nbr, sgn, c, v, up, half, rho_w, rho_p, relax, extent)
-    s = {k: x.copy() for k, x in state.items()}
+    s = {k: (cell_major(x) if x.ndim == 3 else x.copy()) for k, x in state.items()}
     load = np.full_like(s["p"], np.nan)
-    change, primal = K.admm_sweep(s["u"], s["w"], s["lam"], s["p"], s["F"], nbr, sgn, c, v, up, GAMMA, half,
-                                  rho_w, rho_p, relax, extent, load)
+    change, primal = K.admm_sweep(s["u"], s["w"], s["lam"], s["p"], s["F"], band.forward, band.backward, sgn, c, v,
+                                  up, GAMMA, half, rho_w, rho_p, relax, extent, load)
     for key, value in expected.items():
-        assert np.allclose(s[key], value, rtol=1e-12, atol=1e-10), key
+        got = grouping_major(s[key]) if s[key].ndim == 3 else s[key]
+        assert np.allclose(got, value, rtol=1e-12, atol=1e-10), key
     assert change == pytest.approx(change_ref, rel=1e-12)
     assert primal == pytest.approx(primal_ref, rel=1e-12)
     # the next right-hand side's load, rho_p p - F of the new splits, on every open face
     is_open = nbr >= 0
-    assert np.allclose(load[is_open], (rho_p * expected["p"] - expected["F"])[is_open], rtol=1e-12, atol=1e-12)
+    assert np.allclose(grouping_major(load)[is_open], (rho_p * expected["p"] - expected["F"])[is_open], rtol=1e-12,
+                       atol=1e-12)
     # ... from which the right-hand side is the one admm_rhs forms from the splits
     rhs_load, rhs_splits = np.empty(band.size), np.empty(band.size)
     K.admm_rhs_of_load(load, s["w"], s["lam"], band.forward, band.backward, sgn, rho_w, rhs_load)
@@ -116,6 +131,7 @@ def test_rhs_and_conjugate_gradient_solve_the_u_update():
     rho_w, rho_p = 0.9, 1.7
     G, N = nbr.shape[0], band.size
     y = rho_p * state["p"] - state["F"]
+    p, F = cell_major(state["p"]), cell_major(state["F"])
     # D_g^T y_g by the definition <D_g^T y, x> = <y, D_g x> on the unit vectors x
     D = np.zeros((G, N, 3, N))
     for b in range(N):
@@ -124,8 +140,7 @@ def test_rhs_and_conjugate_gradient_solve_the_u_update():
         D[..., b] = reference_gradient(e, nbr, sgn)
     expected = rho_w * state["w"] - state["lam"] + np.einsum("gba,gbac->c", y, D)
     rhs = np.empty(N)
-    K.admm_rhs(state["w"], state["lam"], state["p"], state["F"], band.forward, band.backward, sgn, rho_w, rho_p,
-               np.empty_like(y), rhs)
+    K.admm_rhs(state["w"], state["lam"], p, F, band.forward, band.backward, sgn, rho_w, rho_p, np.empty_like(p), rhs)
     assert np.allclose(rhs, expected, rtol=1e-12, atol=1e-10)
     L = np.einsum("gbai,gbaj->ij", D, D) / G  # every grouping covers every open face once
     degree = ((band.forward >= 0).sum(axis=1) + (band.backward >= 0).sum(axis=1)).astype(float)
@@ -156,8 +171,8 @@ def test_optimality_matches_the_reference(half):
     friction = GAMMA * np.linalg.norm(F - along[..., None] * up, axis=-1)
     prim_ref = np.sum(along + friction)
     div = np.empty(band.size)
-    box, dual, prim, gap, norm, diss, moved = K.optimality(u, F, nbr, band.forward, band.backward, sgn, c, v, up,
-                                                           GAMMA, half, div)
+    box, dual, prim, gap, norm, diss, moved = K.optimality(u, cell_major(F), band.forward, band.backward, sgn, c, v,
+                                                           up, GAMMA, half, div)
     assert np.allclose(div, div_ref, rtol=1e-12, atol=1e-12)
     assert box == pytest.approx(box_ref, rel=1e-12)
     assert dual == pytest.approx(dual_ref, rel=1e-9)

@@ -109,7 +109,13 @@ def _project_interval(q, k, gamma, half):
     return min(max(q, low), high)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
+def project_full(q0, q1, q2, k0, k1, k2, gamma, half):
+    """Nearest point of K (``half`` false) or K+ (true) itself, for a cell and grouping with all three faces open."""
+    return _project_disc(q0, q1, q2, k0, k1, k2, gamma, half)
+
+
+@numba.njit(cache=True, inline="always")
 def project(q0, q1, q2, k0, k1, k2, gamma, m0, m1, m2, half):
     """Nearest point of the shadow of K (``half`` false) or K+ (true) on the open coordinates (``m*`` true where open)."""
     count = int(m0) + int(m1) + int(m2)

@@ -21,6 +21,10 @@ so ``D_g^T D_g`` is the same graph Laplacian ``L`` for all g.
 The friction set is the half-cylinder K+ (no upward flux in any cell and grouping; ``half``
 true) or the flat disc K (``friction_set.py``'s module docstring and docs/alg2.md).
 
+The splits and multipliers of the groupings are stored cell-major, ``p[b, g, a]`` and
+``F[b, g, a]`` (cell, grouping, axis): the sweep reads and writes a cell's 24 values as
+one contiguous block.
+
 Each iteration: a screened-Poisson solve ``(rho_w I + G rho_p L) u = rho_w w - lam + sum_g D_g^T (rho_p p_g - F_g)``
 by preconditioned conjugate gradients, then pointwise proximal maps and multiplier steps.
 """
@@ -32,7 +36,7 @@ import math
 import numba
 import numpy as np
 
-from .friction_set import project
+from .friction_set import project, project_full
 
 #: values below this are flushed to zero (denormals slow first-order iterations tenfold)
 TINY = 1e-30
@@ -40,7 +44,7 @@ TINY = 1e-30
 
 @numba.njit(cache=True, parallel=True)
 def grad_t(y, fwd, bwd, sgn, out):
-    """sum_g D_g^T y_g = -div of the total face flux (y[g, b, a]: +a flux through b's face of grouping g).
+    """sum_g D_g^T y_g = -div of the total face flux (y[b, g, a]: +a flux through b's face of grouping g).
 
     Gathered, not scattered, so both loops run in parallel: first the total +a flux
     through each cell's forward face (held by the cell itself in the groupings on the +
@@ -55,7 +59,7 @@ def grad_t(y, fwd, bwd, sgn, out):
                 continue
             f = 0.0
             for gi in range(sgn.shape[0]):
-                f += y[gi, b, a] if sgn[gi, a] > 0 else y[gi, n, a]
+                f += y[b, gi, a] if sgn[gi, a] > 0 else y[n, gi, a]
             phi[b, a] = f
     for b in numba.prange(count):
         s = 0.0
@@ -179,6 +183,22 @@ def prox_g(z, c, v, tau, extent):
 
 
 @numba.njit(cache=True, inline="always")
+def _one_sided_slopes(u, fwd, bwd, b):
+    """The six one-sided differences of ``u`` at cell ``b``: (forward x, y, z, backward x, y, z).
+
+    Forward ``u[n] - u[b]`` towards the +a neighbour, backward ``-(u[m] - u[b])`` from the
+    -a one (0 where that face is closed).  Grouping ``g``'s ``D_g u`` picks, per axis, the
+    forward slope where ``sgn[g, a] > 0`` and the backward one otherwise, so the sweep reads
+    each neighbour's potential once for all groupings.
+    """
+    ub = u[b]
+    f0, f1, f2 = fwd[b, 0], fwd[b, 1], fwd[b, 2]
+    m0, m1, m2 = bwd[b, 0], bwd[b, 1], bwd[b, 2]
+    return ((u[f0] - ub) if f0 >= 0 else 0.0, (u[f1] - ub) if f1 >= 0 else 0.0, (u[f2] - ub) if f2 >= 0 else 0.0,
+            -(u[m0] - ub) if m0 >= 0 else 0.0, -(u[m1] - ub) if m1 >= 0 else 0.0, -(u[m2] - ub) if m2 >= 0 else 0.0)
+
+
+@numba.njit(cache=True, inline="always")
 def _split_update(is_open, slope, p_old, f_old, p_new, rho_p, relax):
     """One coordinate of a p_g split after its projection: (p, F, |p - p_old|, |D u - p|).
 
@@ -193,38 +213,107 @@ def _split_update(is_open, slope, p_old, f_old, p_new, rho_p, relax):
     return p_new, f, abs(p_new - p_old), abs(slope - p_new)
 
 
-@numba.njit(cache=True)
-def _sweep_cell(b, u, w, lam, p, F, load, nbr, sgn, c, v, k0, k1, k2, gamma, half, rho_w, rho_p, relax, extent):
-    """One cell's share of admm_sweep; returns (largest change of p or w, largest primal residual).
+@numba.njit(cache=True, inline="always")
+def _open_split(p, F, load, b, gi, a, slope, p_old, f_old, relaxed, p_new, rho_p):
+    """Store one coordinate of an open face's split, multiplier and load; returns (|p - p_old|, |D u - p|).
 
-    D_g u is formed here from ``u`` (no stored gradient: the sweep reads each
-    neighbour's potential once per grouping and writes the splits and the next
-    right-hand side's ``load = rho_p p - F``).
+    ``relaxed`` is ``relax slope + (1 - relax) p_old``, the point the multiplier steps along.
     """
+    f = f_old + rho_p * (relaxed - p_new)
+    if abs(f) <= TINY:
+        f = 0.0
+    p[b, gi, a] = p_new
+    F[b, gi, a] = f
+    load[b, gi, a] = rho_p * p_new - f
+    return abs(p_new - p_old), abs(slope - p_new)
+
+
+@numba.njit(cache=True, inline="always")
+def _sweep_open_cell(b, p, F, load, sgn, slopes, k0, k1, k2, gamma, half, rho_p, relax):
+    """The splits of a cell whose six faces are all open: every grouping projects onto the full set.
+
+    The same arithmetic as the general case with every coordinate open, without the
+    per-grouping tests of which faces are closed.
+    """
+    sf0, sf1, sf2, sb0, sb1, sb2 = slopes
+    om = 1.0 - relax
     dp = 0.0
     res = 0.0
-    ub = u[b]
-    for gi in range(nbr.shape[0]):
-        n0, n1, n2 = nbr[gi, b, 0], nbr[gi, b, 1], nbr[gi, b, 2]
-        m0, m1, m2 = n0 >= 0, n1 >= 0, n2 >= 0
-        g0 = sgn[gi, 0] * (u[n0] - ub) if m0 else 0.0
-        g1 = sgn[gi, 1] * (u[n1] - ub) if m1 else 0.0
-        g2 = sgn[gi, 2] * (u[n2] - ub) if m2 else 0.0
-        p0, p1, p2 = p[gi, b, 0], p[gi, b, 1], p[gi, b, 2]
-        f0, f1, f2 = F[gi, b, 0], F[gi, b, 1], F[gi, b, 2]
+    for gi in range(sgn.shape[0]):
+        g0 = sf0 if sgn[gi, 0] > 0 else sb0
+        g1 = sf1 if sgn[gi, 1] > 0 else sb1
+        g2 = sf2 if sgn[gi, 2] > 0 else sb2
+        p0, p1, p2 = p[b, gi, 0], p[b, gi, 1], p[b, gi, 2]
+        f0, f1, f2 = F[b, gi, 0], F[b, gi, 1], F[b, gi, 2]
+        a0 = relax * g0 + om * p0
+        a1 = relax * g1 + om * p1
+        a2 = relax * g2 + om * p2
+        r0, r1, r2 = project_full(a0 + f0 / rho_p, a1 + f1 / rho_p, a2 + f2 / rho_p, k0, k1, k2, gamma, half)
+        d0, e0 = _open_split(p, F, load, b, gi, 0, g0, p0, f0, a0, r0, rho_p)
+        d1, e1 = _open_split(p, F, load, b, gi, 1, g1, p1, f1, a1, r1, rho_p)
+        d2, e2 = _open_split(p, F, load, b, gi, 2, g2, p2, f2, a2, r2, rho_p)
+        dp = max(dp, d0, d1, d2)
+        res = max(res, e0, e1, e2)
+    return dp, res
+
+
+@numba.njit(cache=True, inline="always")
+def _sweep_bounded_cell(b, p, F, load, fwd, bwd, sgn, slopes, k0, k1, k2, gamma, half, rho_p, relax):
+    """The splits of a cell with a closed face (a wall or the band's edge): each grouping projects onto its shadow."""
+    sf0, sf1, sf2, sb0, sb1, sb2 = slopes
+    dp = 0.0
+    res = 0.0
+    for gi in range(sgn.shape[0]):
+        if sgn[gi, 0] > 0:
+            g0, m0 = sf0, fwd[b, 0] >= 0
+        else:
+            g0, m0 = sb0, bwd[b, 0] >= 0
+        if sgn[gi, 1] > 0:
+            g1, m1 = sf1, fwd[b, 1] >= 0
+        else:
+            g1, m1 = sb1, bwd[b, 1] >= 0
+        if sgn[gi, 2] > 0:
+            g2, m2 = sf2, fwd[b, 2] >= 0
+        else:
+            g2, m2 = sb2, bwd[b, 2] >= 0
+        p0, p1, p2 = p[b, gi, 0], p[b, gi, 1], p[b, gi, 2]
+        f0, f1, f2 = F[b, gi, 0], F[b, gi, 1], F[b, gi, 2]
         r0, r1, r2 = project(relax * g0 + (1.0 - relax) * p0 + f0 / rho_p,
                              relax * g1 + (1.0 - relax) * p1 + f1 / rho_p,
                              relax * g2 + (1.0 - relax) * p2 + f2 / rho_p,
                              k0, k1, k2, gamma, m0, m1, m2, half)
-        p[gi, b, 0], F[gi, b, 0], d, e = _split_update(m0, g0, p0, f0, r0, rho_p, relax)
+        p[b, gi, 0], F[b, gi, 0], d, e = _split_update(m0, g0, p0, f0, r0, rho_p, relax)
         dp, res = max(dp, d), max(res, e)
-        p[gi, b, 1], F[gi, b, 1], d, e = _split_update(m1, g1, p1, f1, r1, rho_p, relax)
+        p[b, gi, 1], F[b, gi, 1], d, e = _split_update(m1, g1, p1, f1, r1, rho_p, relax)
         dp, res = max(dp, d), max(res, e)
-        p[gi, b, 2], F[gi, b, 2], d, e = _split_update(m2, g2, p2, f2, r2, rho_p, relax)
+        p[b, gi, 2], F[b, gi, 2], d, e = _split_update(m2, g2, p2, f2, r2, rho_p, relax)
         dp, res = max(dp, d), max(res, e)
-        load[gi, b, 0] = rho_p * p[gi, b, 0] - F[gi, b, 0]
-        load[gi, b, 1] = rho_p * p[gi, b, 1] - F[gi, b, 1]
-        load[gi, b, 2] = rho_p * p[gi, b, 2] - F[gi, b, 2]
+        load[b, gi, 0] = rho_p * p[b, gi, 0] - F[b, gi, 0]
+        load[b, gi, 1] = rho_p * p[b, gi, 1] - F[b, gi, 1]
+        load[b, gi, 2] = rho_p * p[b, gi, 2] - F[b, gi, 2]
+    return dp, res
+
+
+@numba.njit(cache=True, inline="always")
+def _all_open(fwd, bwd, b):
+    return fwd[b, 0] >= 0 and fwd[b, 1] >= 0 and fwd[b, 2] >= 0 and bwd[b, 0] >= 0 and bwd[b, 1] >= 0 and bwd[b, 2] >= 0
+
+
+@numba.njit(cache=True, inline="always")
+def _sweep_cell(b, u, w, lam, p, F, load, fwd, bwd, sgn, c, v, k0, k1, k2, gamma, half, rho_w, rho_p, relax, extent):
+    """One cell's share of admm_sweep; returns (largest change of p or w, largest primal residual).
+
+    D_g u is formed here from ``u`` (no stored gradient: the sweep reads each of the six
+    neighbours' potential once and writes the splits and the next right-hand side's
+    ``load = rho_p p - F``).  A cell with all six faces open (most of the band) takes a
+    path without the tests for closed faces.
+    """
+    slopes = _one_sided_slopes(u, fwd, bwd, b)
+    if _all_open(fwd, bwd, b):
+        dp, res = _sweep_open_cell(b, p, F, load, sgn, slopes, k0, k1, k2, gamma, half, rho_p, relax)
+    else:
+        dp, res = _sweep_bounded_cell(b, p, F, load, fwd, bwd, sgn, slopes, k0, k1, k2, gamma, half, rho_p, relax)
+    ub = u[b]
     ur = relax * ub + (1.0 - relax) * w[b]
     wb = prox_g(ur + lam[b] / rho_w, c[b], v[b], 1.0 / rho_w, extent)
     dp = max(dp, abs(wb - w[b]))
@@ -236,21 +325,22 @@ def _sweep_cell(b, u, w, lam, p, F, load, nbr, sgn, c, v, k0, k1, k2, gamma, hal
 
 
 @numba.njit(cache=True, parallel=True)
-def admm_sweep(u, w, lam, p, F, nbr, sgn, c, v, up, gamma, half, rho_w, rho_p, relax, extent, load):
+def admm_sweep(u, w, lam, p, F, fwd, bwd, sgn, c, v, up, gamma, half, rho_w, rho_p, relax, extent, load):
     """Pointwise half of an ALG2 iteration after the u-solve: prox of H and G, multiplier steps.
 
     ``relax`` in (0, 2) over-relaxes (Eckstein & Bertsekas): the splits see
     ``relax * (D u) + (1 - relax) * p_old`` instead of ``D u``.  Cells are independent
-    given ``u``, so the loop runs in parallel.  ``load`` receives ``rho_p p - F`` of the
-    new splits on the open faces, which the next u-update's right-hand side needs
-    (``admm_rhs_of_load``; its entries on closed faces are left as they were and never read).
-    Returns max |p_new - p_old| (the dual residual's scale) and max |D u - p| (primal).
+    given ``u``, so the loop runs in parallel.  ``p``, ``F`` and ``load`` are cell-major
+    (cell, grouping, axis); ``load`` receives ``rho_p p - F`` of the new splits on the open
+    faces, which the next u-update's right-hand side needs (``admm_rhs_of_load``; its
+    entries on closed faces are zero).  Returns max |p_new - p_old| (the dual residual's
+    scale) and max |D u - p| (primal).
     """
     count = u.shape[0]
     change = np.zeros(count)
     primal = np.zeros(count)
     for b in numba.prange(count):
-        change[b], primal[b] = _sweep_cell(b, u, w, lam, p, F, load, nbr, sgn, c, v, up[0], up[1], up[2], gamma,
+        change[b], primal[b] = _sweep_cell(b, u, w, lam, p, F, load, fwd, bwd, sgn, c, v, up[0], up[1], up[2], gamma,
                                            half, rho_w, rho_p, relax, extent)
     return change.max(), primal.max()
 
@@ -258,10 +348,10 @@ def admm_sweep(u, w, lam, p, F, nbr, sgn, c, v, up, gamma, half, rho_w, rho_p, r
 @numba.njit(cache=True, parallel=True)
 def admm_rhs(w, lam, p, F, fwd, bwd, sgn, rho_w, rho_p, tmp, out):
     """rho_w w - lam + sum_g D_g^T (rho_p p_g - F_g); ``tmp`` receives ``rho_p p - F``."""
-    for gi in range(p.shape[0]):
-        for b in numba.prange(w.shape[0]):
+    for b in numba.prange(w.shape[0]):
+        for gi in range(p.shape[1]):
             for a in range(3):
-                tmp[gi, b, a] = rho_p * p[gi, b, a] - F[gi, b, a]
+                tmp[b, gi, a] = rho_p * p[b, gi, a] - F[b, gi, a]
     admm_rhs_of_load(tmp, w, lam, fwd, bwd, sgn, rho_w, out)
 
 
@@ -274,9 +364,10 @@ def admm_rhs_of_load(load, w, lam, fwd, bwd, sgn, rho_w, out):
 
 
 @numba.njit(cache=True, parallel=True)
-def optimality(u, F, nbr, fwd, bwd, sgn, c, v, up, gamma, half, div):
+def optimality(u, F, fwd, bwd, sgn, c, v, up, gamma, half, div):
     """Measured optimality of (u, F): box violation of c + D^T F, dual infeasibility of D u, objectives.
 
+    ``F`` is cell-major (cell, grouping, axis), as in ``admm_sweep``.
     Returns (box_violation, dual_infeasibility, primal_objective, friction_gap, flux_norm,
     dissipation, moved) where ``primal_objective = sum sigma(F)``, ``friction_gap =
     sum sigma(F) - <D u, F>`` (zero at the optimum, where the flux runs along the edge of
@@ -297,14 +388,21 @@ def optimality(u, F, nbr, fwd, bwd, sgn, c, v, up, gamma, half, div):
         cn = c[b] + div[b]
         box[b] = max(-cn, cn - v[b])
         moved += abs(div[b])
-        ub = u[b]
+        sf0, sf1, sf2, sb0, sb1, sb2 = _one_sided_slopes(u, fwd, bwd, b)
         worst = 0.0
-        for gi in range(nbr.shape[0]):
-            n0, n1, n2 = nbr[gi, b, 0], nbr[gi, b, 1], nbr[gi, b, 2]
-            m0, m1, m2 = n0 >= 0, n1 >= 0, n2 >= 0
-            g0 = sgn[gi, 0] * (u[n0] - ub) if m0 else 0.0
-            g1 = sgn[gi, 1] * (u[n1] - ub) if m1 else 0.0
-            g2 = sgn[gi, 2] * (u[n2] - ub) if m2 else 0.0
+        for gi in range(sgn.shape[0]):
+            if sgn[gi, 0] > 0:
+                g0, m0 = sf0, fwd[b, 0] >= 0
+            else:
+                g0, m0 = sb0, bwd[b, 0] >= 0
+            if sgn[gi, 1] > 0:
+                g1, m1 = sf1, fwd[b, 1] >= 0
+            else:
+                g1, m1 = sb1, bwd[b, 1] >= 0
+            if sgn[gi, 2] > 0:
+                g2, m2 = sf2, fwd[b, 2] >= 0
+            else:
+                g2, m2 = sb2, bwd[b, 2] >= 0
             r0, r1, r2 = project(g0, g1, g2, k0, k1, k2, gamma, m0, m1, m2, half)
             d = 0.0
             if m0:
@@ -314,7 +412,7 @@ def optimality(u, F, nbr, fwd, bwd, sgn, c, v, up, gamma, half, div):
             if m2:
                 d += (g2 - r2) ** 2
             worst = max(worst, d)
-            f0, f1, f2 = F[gi, b, 0], F[gi, b, 1], F[gi, b, 2]
+            f0, f1, f2 = F[b, gi, 0], F[b, gi, 1], F[b, gi, 2]
             along = f0 * k0 + f1 * k1 + f2 * k2
             h0, h1, h2 = f0 - along * k0, f1 - along * k1, f2 - along * k2
             fr = gamma * math.sqrt(h0 * h0 + h1 * h1 + h2 * h2)

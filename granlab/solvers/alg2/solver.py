@@ -140,14 +140,16 @@ class Alg2Solver:
         self._u = None  # dual potential less r . up, cell lengths
         self._w = np.zeros(size)
         self._lam = np.zeros(size)
-        self._p = np.zeros((G, size, 3))
-        self._F = np.zeros((G, size, 3))  # zero outside the cells of the last band (self._F_cells)
+        # the splits p and fluxes F of the groupings, cell-major (cell, grouping, axis) as the kernels keep them
+        self._p = np.zeros((size, G, 3))
+        self._F = np.zeros((size, G, 3))  # zero outside the cells of the last band (self._F_cells)
         self._F_cells = np.zeros(0, dtype=np.int64)
         self._band_cache = None  # (width, fill, band, grouping neighbours) of the last band built
         self._up = None
         self._rho = None  # penalty carried from step to step when adapted
-        #: what the last step moved, for the species (granlab.mixing.cell_transport): (band cells, forward table, F,
-        #: grouping signs, band fill before the step, heights along up), or None when it moved nothing
+        #: what the last step moved, for the species (granlab.mixing.cell_transport): (band cells, forward table, F
+        #: as (grouping, cell, axis), grouping signs, band fill before the step, heights along up), or None when it
+        #: moved nothing
         self.last_transport = None
 
     # -- warm start -------------------------------------------------------------------
@@ -183,7 +185,7 @@ class Alg2Solver:
     def _load_splits(self, cells):
         """(w, lam, p, F) on the band's cells, in the frame of the current gravity (only a step that iterates needs them)."""
         return (self._w[cells] + self._position[cells] @ self._up, self._lam[cells].copy(),
-                self._p[:, cells] + self._up[None, None, :], self._F[:, cells].copy())
+                self._p[cells] + self._up[None, None, :], self._F[cells])
 
     def _store_still(self, cells, u):
         """Keep a certified "nothing moves": the potential u (and w = u), no multiplier of the fill, no flux."""
@@ -191,7 +193,7 @@ class Alg2Solver:
         self._u[cells] = u - lift
         self._w[cells] = u - lift
         self._lam[cells] = 0.0
-        self._F[:, self._F_cells] = 0.0
+        self._F[self._F_cells] = 0.0
         self._F_cells = cells[:0]
 
     def _store(self, cells, u, w, lam, p, F):
@@ -200,9 +202,9 @@ class Alg2Solver:
         self._u[cells] = u - lift
         self._w[cells] = w - lift
         self._lam[cells] = lam
-        self._p[:, cells] = p - self._up[None, None, :]
-        self._F[:, self._F_cells] = 0.0
-        self._F[:, cells] = F
+        self._p[cells] = p - self._up[None, None, :]
+        self._F[self._F_cells] = 0.0
+        self._F[cells] = F
         self._F_cells = cells
 
     # -- the step ---------------------------------------------------------------------
@@ -222,8 +224,8 @@ class Alg2Solver:
         self._shift_to(fill, up)
         total_iterations = 0
         while True:
-            band, nbr = self._band(fill, width)
-            result, iterations, shell_moved = self._solve_band(fill, up, band, nbr)
+            band, closed = self._band(fill, width)
+            result, iterations, shell_moved = self._solve_band(fill, up, band, closed)
             total_iterations += iterations
             grown = max(1, 2 * width)
             if not shell_moved or band.size == int((self.open_frac > 0).sum()) or grown > max(self.open_frac.shape):
@@ -250,7 +252,7 @@ class Alg2Solver:
         return max(o.band_width_convex, math.ceil(angle * self._reach - 1e-9))
 
     def _band(self, fill, width):
-        """The narrow band of ``fill`` and its grouping neighbours.
+        """The narrow band of ``fill`` and its closed faces per grouping, cell-major (cell, grouping, axis).
 
         The band depends on the fill and the width only, so after a step that moved
         nothing the last one is reused (checked against the fill it was built for).
@@ -259,11 +261,11 @@ class Alg2Solver:
         if cached is not None and cached[0] == width and np.array_equal(cached[1], fill):
             return cached[2], cached[3]
         band = narrow_band(fill, self.open_frac, width, self._origin_cells)
-        nbr = grouping_neighbours(band, self._signs)
-        self._band_cache = (width, fill.copy(), band, nbr)
-        return band, nbr
+        closed = grouping_neighbours(band, self._signs).transpose(1, 0, 2) < 0
+        self._band_cache = (width, fill.copy(), band, closed)
+        return band, closed
 
-    def _solve_band(self, fill, up, band, nbr):
+    def _solve_band(self, fill, up, band, closed):
         o = self.options
         cells = band.cells
         self.last_transport = None
@@ -282,20 +284,20 @@ class Alg2Solver:
         # the candidate "nothing moves", certified by the warm-started potential (shifted with
         # gravity: right for a surface at rest in the lab) or by the potential of a plane
         # surface (right for a surface at rest in the container, before the first avalanche)
-        zero = np.zeros((G, len(cells), 3))
+        zero = np.zeros((len(cells), G, 3))
         best = None
         for first in (True, False):
             candidate = u if first else self._planar_candidate(cells, band, c, v, up, extent)
             if candidate is None:
                 continue
-            ok, residual, _ = self._acceptable(candidate, zero, band, nbr, c, v, up, div, extent)
+            ok, residual, _ = self._acceptable(candidate, zero, band, c, v, up, div, extent)
             if ok:
                 self._store_still(cells, candidate)
                 return StepResult(fill.copy(), 0, 0.0, 0.0, 0.0), 0, False
             if best is None or residual < best[0]:
                 best = (residual, candidate)
         w, lam, p, F = self._load_splits(cells)
-        F[nbr < 0] = 0.0
+        F[closed] = 0.0
         if best[1] is not u:  # start from the better candidate
             u = best[1].copy()
             w = u.copy()
@@ -304,7 +306,7 @@ class Alg2Solver:
 
         rho_p = self._rho if self._rho is not None else o.rho
         rhs = np.zeros(len(cells))
-        tmp = np.zeros((G, len(cells), 3))
+        tmp = np.zeros((len(cells), G, 3))
         iterations = 0
         converged = False
         residual = math.inf
@@ -322,7 +324,7 @@ class Alg2Solver:
                 u[:] = lu.solve(rhs / rho_p)
             else:
                 K.conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, G * rho_p, o.cg_tol, 200)
-            change, primal = K.admm_sweep(u, w, lam, p, F, nbr, sgn, c, v, up, self.gamma, self._half, rho_w, rho_p,
+            change, primal = K.admm_sweep(u, w, lam, p, F, fwd, bwd, sgn, c, v, up, self.gamma, self._half, rho_w, rho_p,
                                           o.relax, extent, tmp)
             load_rho = rho_p
             primal_res = max(primal_res, primal)
@@ -335,7 +337,7 @@ class Alg2Solver:
                     rho_p /= 2.0
                 primal_res = dual_res = 0.0
             if iterations % o.check_every == 0:
-                ok, residual, ms = self._acceptable(u, F, band, nbr, c, v, up, div, extent)
+                ok, residual, ms = self._acceptable(u, F, band, c, v, up, div, extent)
                 if iterations % 200 == 0 and log.isEnabledFor(logging.DEBUG):
                     log.debug("iteration %d, band %d cells, rho %.3g: %s", iterations, band.size, rho_p,
                               {k: f"{x:.2e}" for k, x in ms.items()})
@@ -347,7 +349,7 @@ class Alg2Solver:
                     if factor != 1.0 and RHO_RANGE[0] <= rho_p * factor / o.rho <= RHO_RANGE[1]:
                         rho_p *= factor
                         last_adapt = iterations
-        _, residual, measures = self._acceptable(u, F, band, nbr, c, v, up, div, extent)
+        _, residual, measures = self._acceptable(u, F, band, c, v, up, div, extent)
         if not converged:
             message = (
                 f"alg2 did not converge in {iterations} iterations: box violation "
@@ -364,7 +366,7 @@ class Alg2Solver:
         new_fill.ravel()[cells] = c_new
         self._store(cells, u, w, lam, p, F)
         self._rho = rho_p
-        self.last_transport = (cells, fwd, F, sgn, c, band.position @ up)
+        self.last_transport = (cells, fwd, np.ascontiguousarray(F.transpose(1, 0, 2)), sgn, c, band.position @ up)
         shell_moved = bool(np.any(np.abs(c_new - c)[band.shell] > 10 * o.tol_primal))
         result = StepResult(
             new_fill, iterations, residual, measures["dissipation"], measures["moved"], converged
@@ -411,11 +413,11 @@ class Alg2Solver:
             u -= 0.5 * extent
         return u
 
-    def _acceptable(self, u, F, band, nbr, c, v, up, div, extent):
+    def _acceptable(self, u, F, band, c, v, up, div, extent):
         """Measured optimality of (u, F); returns (ok, residual, measures)."""
         o = self.options
         box, dual, prim, friction_gap, flux, diss, moved = K.optimality(
-            u, F, nbr, band.forward, band.backward, self._signs, c, v, up, self.gamma, self._half, div
+            u, F, band.forward, band.backward, self._signs, c, v, up, self.gamma, self._half, div
         )
         c_new = c + div
         if extent > 0:  # the fill the potential asks for, against the fill the flux gives (cell lengths)
