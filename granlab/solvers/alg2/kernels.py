@@ -43,14 +43,13 @@ TINY = 1e-30
 
 
 @numba.njit(cache=True, parallel=True)
-def grad_t(y, fwd, bwd, sgn, out):
-    """sum_g D_g^T y_g = -div of the total face flux (y[b, g, a]: +a flux through b's face of grouping g).
+def _face_totals(y, fwd, sgn):
+    """phi[b, a]: the total +a flux through cell b's forward face, summed over the groupings (0 where closed).
 
-    Gathered, not scattered, so both loops run in parallel: first the total +a flux
-    through each cell's forward face (held by the cell itself in the groupings on the +
-    side, by its forward neighbour in the others), then the divergence.
+    Held by the cell itself in the groupings on the + side, by its forward neighbour in
+    the others; gathered, not scattered, so the loop runs in parallel.
     """
-    count = out.shape[0]
+    count = fwd.shape[0]
     phi = np.zeros((count, 3))
     for b in numba.prange(count):
         for a in range(3):
@@ -61,15 +60,32 @@ def grad_t(y, fwd, bwd, sgn, out):
             for gi in range(sgn.shape[0]):
                 f += y[b, gi, a] if sgn[gi, a] > 0 else y[n, gi, a]
             phi[b, a] = f
-    for b in numba.prange(count):
-        s = 0.0
-        for a in range(3):
-            if fwd[b, a] >= 0:
-                s -= phi[b, a]
-            m = bwd[b, a]
-            if m >= 0:
-                s += phi[m, a]
-        out[b] = s
+    return phi
+
+
+@numba.njit(cache=True, inline="always")
+def _divergence_at(phi, fwd, bwd, b):
+    """sum_g D_g^T y_g at cell b from the face totals: what enters through its backward faces less what leaves."""
+    s = 0.0
+    for a in range(3):
+        if fwd[b, a] >= 0:
+            s -= phi[b, a]
+        m = bwd[b, a]
+        if m >= 0:
+            s += phi[m, a]
+    return s
+
+
+@numba.njit(cache=True, parallel=True)
+def grad_t(y, fwd, bwd, sgn, out):
+    """sum_g D_g^T y_g = -div of the total face flux (y[b, g, a]: +a flux through b's face of grouping g).
+
+    Gathered, not scattered, so both loops run in parallel: first the total +a flux
+    through each cell's forward face (``_face_totals``), then the divergence.
+    """
+    phi = _face_totals(y, fwd, sgn)
+    for b in numba.prange(out.shape[0]):
+        out[b] = _divergence_at(phi, fwd, bwd, b)
 
 
 @numba.njit(cache=True)
@@ -88,22 +104,46 @@ def _apply(u, fwd, bwd, rho_w, rho_p, out):
 
 
 @numba.njit(cache=True)
+def _apply_dot(d, fwd, bwd, rho_w, rho_p, q):
+    """q = (rho_w I + rho_p D^T D) d, as ``_apply``; returns <d, q> (summed in the order of ``_dot``)."""
+    dq = 0.0
+    for b in range(d.shape[0]):
+        s = rho_w * d[b]
+        db = d[b]
+        for a in range(3):
+            n = fwd[b, a]
+            if n >= 0:
+                s += rho_p * (db - d[n])
+            m = bwd[b, a]
+            if m >= 0:
+                s += rho_p * (db - d[m])
+        q[b] = s
+        dq += db * s
+    return dq
+
+
+@numba.njit(cache=True)
+def _step_precondition(u, r, d, q, alpha, degree, rho_w, rho_p, z):
+    """u += alpha d, r -= alpha q, z = r / diag; returns (|r|^2, <r, z>), one pass for CG's two updates."""
+    rr = 0.0
+    rz = 0.0
+    for i in range(u.shape[0]):
+        u[i] += alpha * d[i]
+        ri = r[i] - alpha * q[i]
+        r[i] = ri
+        rr += ri * ri
+        zi = ri / (rho_w + rho_p * degree[i])
+        z[i] = zi
+        rz += ri * zi
+    return rr, rz
+
+
+@numba.njit(cache=True)
 def _dot(a, b):
     s = 0.0
     for i in range(a.shape[0]):
         s += a[i] * b[i]
     return s
-
-
-@numba.njit(cache=True)
-def _axpy_residual(u, r, d, q, alpha):
-    """u += alpha d, r -= alpha q; returns |r|^2."""
-    rr = 0.0
-    for i in range(u.shape[0]):
-        u[i] += alpha * d[i]
-        r[i] -= alpha * q[i]
-        rr += r[i] * r[i]
-    return rr
 
 
 @numba.njit(cache=True)
@@ -121,7 +161,9 @@ def conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, rho_p, tol, max_iter):
     """Jacobi-preconditioned CG for (rho_w I + rho_p D^T D) u = rhs, warm-started from ``u``.
 
     Stops when the residual's norm is below ``tol`` times the right-hand side's.
-    Returns the number of iterations.
+    Returns the number of iterations.  An iteration makes three passes over the band:
+    the product with its inner product, the updates of u, r and z with theirs, the
+    new direction.
     """
     n = u.shape[0]
     z = np.empty(n)
@@ -136,11 +178,10 @@ def conjugate_gradient(u, rhs, fwd, bwd, degree, rho_w, rho_p, tol, max_iter):
     it = 0
     while it < max_iter:
         it += 1
-        _apply(d, fwd, bwd, rho_w, rho_p, q)
-        alpha = rz / _dot(d, q)
-        if _axpy_residual(u, r, d, q, alpha) <= limit:
+        alpha = rz / _apply_dot(d, fwd, bwd, rho_w, rho_p, q)
+        rr, rz_new = _step_precondition(u, r, d, q, alpha, degree, rho_w, rho_p, z)
+        if rr <= limit:
             break
-        rz_new = _precondition(r, degree, rho_w, rho_p, z)
         beta = rz_new / rz
         rz = rz_new
         for i in range(n):
@@ -358,9 +399,9 @@ def admm_rhs(w, lam, p, F, fwd, bwd, sgn, rho_w, rho_p, tmp, out):
 @numba.njit(cache=True, parallel=True)
 def admm_rhs_of_load(load, w, lam, fwd, bwd, sgn, rho_w, out):
     """rho_w w - lam + sum_g D_g^T load_g: the u-update's right-hand side from the load the sweep left."""
-    grad_t(load, fwd, bwd, sgn, out)
+    phi = _face_totals(load, fwd, sgn)
     for b in numba.prange(w.shape[0]):
-        out[b] += rho_w * w[b] - lam[b]
+        out[b] = _divergence_at(phi, fwd, bwd, b) + (rho_w * w[b] - lam[b])
 
 
 @numba.njit(cache=True, parallel=True)
