@@ -53,8 +53,11 @@ def _nearest_on_ellipse(q1, q2, a1, a2):
     if (q1 / a1) ** 2 + (q2 / a2) ** 2 <= 1.0:
         return q1, q2
     # x_i = a_i^2 q_i / (a_i^2 + t), with t >= 0 the root of the convex, decreasing
-    # g(t) = sum (a_i q_i / (a_i^2 + t))^2 - 1; Newton from t = 0 rises to it.
-    t = 0.0
+    # g(t) = sum (a_i q_i / (a_i^2 + t))^2 - 1; Newton from below the root rises to it.
+    # Each term alone reaches 1 at t = a_i |q_i| - a_i^2, so g >= 0 there: the larger of
+    # those (and 0) is below the root, and starting there halves the Newton steps of
+    # starting from 0 on points just outside the ellipse, the usual case in ADMM.
+    t = max(0.0, a1 * abs(q1) - a1 * a1, a2 * abs(q2) - a2 * a2)
     for _ in range(100):
         s1 = a1 * q1 / (a1 * a1 + t)
         s2 = a2 * q2 / (a2 * a2 + t)
