@@ -176,6 +176,8 @@ def test_optimality_matches_the_reference(half):
     assert np.allclose(div, div_ref, rtol=1e-12, atol=1e-12)
     assert box == pytest.approx(box_ref, rel=1e-12)
     assert dual == pytest.approx(dual_ref, rel=1e-9)
+    # the measure alone, as the "nothing moves" test takes it, is the same number
+    assert K.dual_infeasibility(u, band.forward, band.backward, sgn, up, GAMMA, half) == dual
     assert prim == pytest.approx(prim_ref, rel=1e-12)
     assert gap == pytest.approx(prim_ref - np.sum(g * F), rel=1e-12)
     assert norm == pytest.approx(np.abs(F).sum(), rel=1e-12)

@@ -465,3 +465,42 @@ def optimality(u, F, fwd, bwd, sgn, c, v, up, gamma, half, div):
     worst_box = max(box.max(), 0.0) if count else 0.0
     worst_dual = dual.max() if count else 0.0
     return worst_box, worst_dual, prim, prim - inner, norm, diss, 0.5 * moved
+
+
+@numba.njit(cache=True, parallel=True)
+def dual_infeasibility(u, fwd, bwd, sgn, up, gamma, half):
+    """max over cells and groupings of the distance of D_g u from the shadow of the friction set.
+
+    ``optimality``'s dual infeasibility alone: the measure that decides a candidate with no
+    flux ("nothing moves"), whose other measures need no sweep over the groupings.
+    """
+    k0, k1, k2 = up[0], up[1], up[2]
+    count = u.shape[0]
+    dual = np.zeros(count)
+    for b in numba.prange(count):
+        sf0, sf1, sf2, sb0, sb1, sb2 = _one_sided_slopes(u, fwd, bwd, b)
+        worst = 0.0
+        for gi in range(sgn.shape[0]):
+            if sgn[gi, 0] > 0:
+                g0, m0 = sf0, fwd[b, 0] >= 0
+            else:
+                g0, m0 = sb0, bwd[b, 0] >= 0
+            if sgn[gi, 1] > 0:
+                g1, m1 = sf1, fwd[b, 1] >= 0
+            else:
+                g1, m1 = sb1, bwd[b, 1] >= 0
+            if sgn[gi, 2] > 0:
+                g2, m2 = sf2, fwd[b, 2] >= 0
+            else:
+                g2, m2 = sb2, bwd[b, 2] >= 0
+            r0, r1, r2 = project(g0, g1, g2, k0, k1, k2, gamma, m0, m1, m2, half)
+            d = 0.0
+            if m0:
+                d += (g0 - r0) ** 2
+            if m1:
+                d += (g1 - r1) ** 2
+            if m2:
+                d += (g2 - r2) ** 2
+            worst = max(worst, d)
+        dual[b] = math.sqrt(worst)
+    return dual.max() if count else 0.0

@@ -284,13 +284,12 @@ class Alg2Solver:
         # the candidate "nothing moves", certified by the warm-started potential (shifted with
         # gravity: right for a surface at rest in the lab) or by the potential of a plane
         # surface (right for a surface at rest in the container, before the first avalanche)
-        zero = np.zeros((len(cells), G, 3))
         best = None
         for first in (True, False):
             candidate = u if first else self._planar_candidate(cells, band, c, v, up, extent)
             if candidate is None:
                 continue
-            ok, residual, _ = self._acceptable(candidate, zero, band, c, v, up, div, extent)
+            ok, residual, _ = self._acceptable(candidate, None, band, c, v, up, div, extent)
             if ok:
                 self._store_still(cells, candidate)
                 return StepResult(fill.copy(), 0, 0.0, 0.0, 0.0), 0, False
@@ -414,11 +413,21 @@ class Alg2Solver:
         return u
 
     def _acceptable(self, u, F, band, c, v, up, div, extent):
-        """Measured optimality of (u, F); returns (ok, residual, measures)."""
+        """Measured optimality of (u, F); returns (ok, residual, measures).
+
+        ``F = None`` is the candidate "nothing moves": no flux, so ``div`` is zero, the box
+        violation is the fill's own and only the dual infeasibility needs the groupings.
+        """
         o = self.options
-        box, dual, prim, friction_gap, flux, diss, moved = K.optimality(
-            u, F, band.forward, band.backward, self._signs, c, v, up, self.gamma, self._half, div
-        )
+        if F is None:
+            div[:] = 0.0
+            box = max(float(np.max(-c)), float(np.max(c - v)), 0.0) if len(c) else 0.0
+            dual = K.dual_infeasibility(u, band.forward, band.backward, self._signs, up, self.gamma, self._half)
+            prim = friction_gap = flux = diss = moved = 0.0
+        else:
+            box, dual, prim, friction_gap, flux, diss, moved = K.optimality(
+                u, F, band.forward, band.backward, self._signs, c, v, up, self.gamma, self._half, div
+            )
         c_new = c + div
         if extent > 0:  # the fill the potential asks for, against the fill the flux gives (cell lengths)
             comp_cell = extent * np.abs(np.clip(-u * v / extent, 0, v) - c_new) / v
