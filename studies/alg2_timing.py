@@ -32,7 +32,8 @@ from pathlib import Path
 
 #: functions whose time is reported, where the solver has them (module, attribute)
 TIMED = (("kernels", "admm_rhs"), ("kernels", "admm_rhs_of_load"), ("kernels", "conjugate_gradient"), ("kernels", "admm_sweep"),
-         ("kernels", "optimality"), ("solver", "narrow_band"), ("solver", "grouping_neighbours"))
+         ("kernels", "optimality"), ("kernels", "dual_infeasibility"), ("solver", "narrow_band"),
+         ("solver", "grouping_neighbours"))
 
 
 def option_value(text: str):
