@@ -53,8 +53,11 @@ def _nearest_on_ellipse(q1, q2, a1, a2):
     if (q1 / a1) ** 2 + (q2 / a2) ** 2 <= 1.0:
         return q1, q2
     # x_i = a_i^2 q_i / (a_i^2 + t), with t >= 0 the root of the convex, decreasing
-    # g(t) = sum (a_i q_i / (a_i^2 + t))^2 - 1; Newton from t = 0 rises to it.
-    t = 0.0
+    # g(t) = sum (a_i q_i / (a_i^2 + t))^2 - 1; Newton from below the root rises to it.
+    # Each term alone reaches 1 at t = a_i |q_i| - a_i^2, so g >= 0 there: the larger of
+    # those (and 0) is below the root, and starting there halves the Newton steps of
+    # starting from 0 on points just outside the ellipse, the usual case in ADMM.
+    t = max(0.0, a1 * abs(q1) - a1 * a1, a2 * abs(q2) - a2 * a2)
     for _ in range(100):
         s1 = a1 * q1 / (a1 * a1 + t)
         s2 = a2 * q2 / (a2 * a2 + t)
@@ -109,7 +112,13 @@ def _project_interval(q, k, gamma, half):
     return min(max(q, low), high)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
+def project_full(q0, q1, q2, k0, k1, k2, gamma, half):
+    """Nearest point of K (``half`` false) or K+ (true) itself, for a cell and grouping with all three faces open."""
+    return _project_disc(q0, q1, q2, k0, k1, k2, gamma, half)
+
+
+@numba.njit(cache=True, inline="always")
 def project(q0, q1, q2, k0, k1, k2, gamma, m0, m1, m2, half):
     """Nearest point of the shadow of K (``half`` false) or K+ (true) on the open coordinates (``m*`` true where open)."""
     count = int(m0) + int(m1) + int(m2)
