@@ -101,77 +101,108 @@ SPHERE_ROTATIONS = {
 }
 
 
-def scene(n: int, revolutions: float, kind: str = "sphere") -> dict:
+def scene(n: int, revolutions: float, kind: str = "sphere", steps: int = 60) -> dict:
     if kind == "v_blender":
         return {"container": {"kind": "v_blender"}, "material": {"fill": 0.5, "gamma": 0.7}, "grid": {"n": n},
-                "output": {"every": 60 // FRAMES},
-                "rotation": {"axis": [0, 1, 0], "origin": [0, 0, 0], "steps_per_revolution": 60,
+                "output": {"every": steps // FRAMES},
+                "rotation": {"axis": [0, 1, 0], "origin": [0, 0, 0], "steps_per_revolution": steps,
                              "revolutions": revolutions},
                 "species": {"kind": "layers", "axis": [0, 0, 1], "layers": 2}}
     return {"container": {"kind": "sphere", "radius": 0.5}, "material": {"fill": 0.5, "gamma": 0.7},
-            "grid": {"n": n}, "output": {"every": 60 // FRAMES},
-            "rotation": dict(SPHERE_ROTATIONS[kind], steps_per_revolution=60, revolutions=revolutions),
+            "grid": {"n": n}, "output": {"every": steps // FRAMES},
+            "rotation": dict(SPHERE_ROTATIONS[kind], steps_per_revolution=steps, revolutions=revolutions),
             "species": {"kind": "octants"}}
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--n", type=int, nargs="+", default=[24, 32, 48])
-    ap.add_argument("--revolutions", type=float, default=10.0)
-    ap.add_argument("--scene", choices=("v_blender", *SPHERE_ROTATIONS), default="sphere")
-    args = ap.parse_args()
-    curves, fixed, rows = {}, {}, []
-    for n in args.n:
-        start = time.perf_counter()
-        ds = run_scene(scene(n, args.revolutions, args.scene))
-        rev = ds.time.values / (2 * np.pi)
-        curves[n] = (rev, ds.segregation_intensity.values)
-        fixed[n] = fixed_scale_intensity(ds, n)
-        drift = float(np.abs(ds.species_volume.values - ds.species_volume.values[0]).max()
-                      / ds.material_volume.values[0])
-        rows.append((n, ds, time.perf_counter() - start, drift))
-    at = [a for a in AT if a <= args.revolutions]
-    title = {"sphere": "half-filled sphere, bi-axial 90/90, octants", "v_blender": "V-blender, half full, two layers",
-             "sphere_fixed": "half-filled sphere, fixed axis, octants",
-             "sphere_rock": "half-filled sphere, rocking axis, octants",
-             "sphere_180_90": "half-filled sphere, bi-axial 180/90, octants",
-             "sphere_45_45": "half-filled sphere, bi-axial 45/45, octants"}
-    print(f"# Convergence of the intensity of segregation: {title[args.scene]}\n")
-    print(f"`NUMBA_NUM_THREADS=1 python studies/mixing_convergence.py --scene {args.scene} --n "
-          f"{' '.join(map(str, args.n))} --revolutions {args.revolutions:g}`: gamma 0.7, 60 steps a revolution, the "
-          "stratified layer.\n")
+def run_one(n: int, revolutions: float, kind: str, steps: int = 60) -> dict:
+    """One grid's curves: the cell-scale series, the block-scale series, the fitted tau / bias, drift, wall seconds."""
+    start = time.perf_counter()
+    ds = run_scene(scene(n, revolutions, kind, steps))
+    rev = ds.time.values / (2 * np.pi)
+    block_rev, block_i = fixed_scale_intensity(ds, n)
+    drift = float(np.abs(ds.species_volume.values - ds.species_volume.values[0]).max()
+                  / ds.material_volume.values[0])
+    moved = ds.moved_volume.values if "moved_volume" in ds else np.ones_like(rev)
+    return {"n": n, "rev": rev, "intensity": ds.segregation_intensity.values, "moved": moved,
+            "block_rev": block_rev, "block_intensity": block_i,
+            "tau": float(ds.attrs["mixing_tau"]), "bias": float(ds.attrs["mixing_bias"]),
+            "drift": drift, "seconds": time.perf_counter() - start, "revolutions": revolutions, "steps": steps}
+
+
+def save(result: dict, directory: str, kind: str) -> str:
+    """Write one grid's result to ``directory/KIND_nN.npz`` (so that a long series survives an interrupted study)."""
+    import os
+
+    os.makedirs(directory, exist_ok=True)
+    path = os.path.join(directory, f"{kind}_n{result['n']}.npz")
+    np.savez(path, **{k: np.asarray(v) for k, v in result.items()})
+    return path
+
+
+def load(directory: str, kind: str, ns) -> list[dict]:
+    """The saved results of ``kind`` at the grids ``ns`` (those present)."""
+    import os
+
+    out = []
+    for n in ns:
+        path = os.path.join(directory, f"{kind}_n{n}.npz")
+        if os.path.exists(path):
+            with np.load(path) as f:
+                r = {k: f[k] for k in f.files}
+            out.append({k: (v.item() if v.ndim == 0 else v) for k, v in r.items()})
+    return out
+
+
+TITLES = {"sphere": "half-filled sphere, bi-axial 90/90, octants", "v_blender": "V-blender, half full, two layers",
+          "sphere_fixed": "half-filled sphere, fixed axis, octants",
+          "sphere_rock": "half-filled sphere, rocking axis, octants",
+          "sphere_180_90": "half-filled sphere, bi-axial 180/90, octants",
+          "sphere_45_45": "half-filled sphere, bi-axial 45/45, octants"}
+
+
+def table(results: list[dict], kind: str, command: str) -> None:
+    """Print the convergence tables (cell scale, blocks of n / BLOCKS, Richardson, the change between the last two)."""
+    from granlab.mixing.measures import fit_tau_bias
+
+    results = sorted(results, key=lambda r: r["n"])
+    ns = [int(r["n"]) for r in results]
+    revolutions = float(results[0]["revolutions"])
+    steps = int(results[0]["steps"])
+    curves = {int(r["n"]): (r["rev"], r["intensity"]) for r in results}
+    fixed = {int(r["n"]): (r["block_rev"], r["block_intensity"]) for r in results}
+    at = [a for a in AT if a <= revolutions]
+    print(f"# Convergence of the intensity of segregation: {TITLES[kind]}\n")
+    print(f"`{command}`: gamma 0.7, {steps} steps a revolution, the stratified layer.\n")
     print("| n | " + " | ".join(f"I at {a:g} rev" for a in at) + " | tau (rev) | bias | max abs(I - I_next finer) | "
           "order | species drift | wall s |")
     print("|---|" + "---|" * (len(at) + 6))
-    ns = sorted(args.n)
-    diffs = {}
-    for a, b in zip(ns, ns[1:]):
-        diffs[a] = float(np.abs(curves[a][1] - curves[b][1]).max())
-    for n, ds, seconds, drift in sorted(rows, key=lambda r: r[0]):
+    diffs = {a: curve_difference(curves[a], curves[b]) for a, b in zip(ns, ns[1:])}
+    for i, r in enumerate(results):
+        n = ns[i]
         rev, intensity = curves[n]
         values = [float(np.interp(a, rev, intensity)) for a in at]
         diff = diffs.get(n)
-        i = ns.index(n)
         order = ""
         if diff is not None and i + 2 < len(ns) and diffs[ns[i + 1]] > 0:
             order = f"{difference_order(ns[i:i + 3], diff, diffs[ns[i + 1]]):.2f}"
         print(f"| {n} | " + " | ".join(f"{v:.4f}" for v in values)
-              + f" | {ds.attrs['mixing_tau']:.3f} | {ds.attrs['mixing_bias']:.4f} | "
-              f"{'' if diff is None else f'{diff:.4f}'} | {order} | {drift:.1e} | {seconds:.0f} |")
+              + f" | {r['tau']:.3f} | {r['bias']:.4f} | "
+              f"{'' if diff is None else f'{diff:.4f}'} | {order} | {r['drift']:.1e} | {r['seconds']:.0f} |")
     print(f"\nAt one scale for every grid, blocks of n / {BLOCKS} cells (from {FRAMES} snapshots a revolution; tau and "
           "bias fitted to these points):\n")
-    print("| n | " + " | ".join(f"I at {a:g} rev" for a in at) + " | tau (rev) | bias | max abs(I - I_next finer) |")
-    print("|---|" + "---|" * (len(at) + 3))
-    from granlab.mixing.measures import fit_tau_bias
-
-    fits = {}
-    for n in ns:
+    print("| n | " + " | ".join(f"I at {a:g} rev" for a in at) + " | tau (rev) | bias | max abs(I - I_next finer) | "
+          "order |")
+    print("|---|" + "---|" * (len(at) + 4))
+    fits = {n: fit_tau_bias(*fixed[n]) for n in ns}
+    bdiffs = {a: curve_difference(fixed[a], fixed[b]) for a, b in zip(ns, ns[1:])}
+    for i, n in enumerate(ns):
         rev, intensity = fixed[n]
-        fits[n] = fit_tau_bias(rev, intensity)
-        nxt = ns[ns.index(n) + 1] if ns.index(n) + 1 < len(ns) else None
-        diff = "" if nxt is None else f"{np.abs(intensity - fixed[nxt][1]).max():.4f}"
+        diff = bdiffs.get(n)
+        order = ""
+        if diff is not None and i + 2 < len(ns) and bdiffs[ns[i + 1]] > 0:
+            order = f"{difference_order(ns[i:i + 3], diff, bdiffs[ns[i + 1]]):.2f}"
         print(f"| {n} | " + " | ".join(f"{np.interp(a, rev, intensity):.4f}" for a in at)
-              + f" | {fits[n][0]:.3f} | {fits[n][1]:.4f} | {diff} |")
+              + f" | {fits[n][0]:.3f} | {fits[n][1]:.4f} | {'' if diff is None else f'{diff:.4f}'} | {order} |")
     if len(ns) >= 3:
         three = ns[-3:]
         print(f"\nRichardson from n = {', '.join(map(str, three))} (I = I_inf + C n^-p):\n")
@@ -180,14 +211,45 @@ def main():
         for label, series in (("cell scale", curves), (f"blocks of n/{BLOCKS}", fixed)):
             ps = [richardson(three, [float(np.interp(a, *series[n])) for n in three]) for a in at]
             print(f"| {label} | " + " | ".join(f"{p:.2f}" for p, _ in ps) + f" | {ps[-1][1]:.4f} |")
-        ds_rows = {n: ds for n, ds, *_ in rows}
-        a, b = ns[-2], ns[-1]
-        tau_c = ds_rows[b].attrs["mixing_tau"] / ds_rows[a].attrs["mixing_tau"] - 1
-        bias_c = ds_rows[b].attrs["mixing_bias"] / ds_rows[a].attrs["mixing_bias"] - 1
-        tau_f = fits[b][0] / fits[a][0] - 1
-        bias_f = fits[b][1] / fits[a][1] - 1
-        print(f"\nFrom n = {a} to {b}: cell scale tau {100 * tau_c:+.1f} %, bias {100 * bias_c:+.1f} %; "
+    if len(ns) >= 2:
+        a, b = results[-2], results[-1]
+        tau_c = b["tau"] / a["tau"] - 1
+        bias_c = b["bias"] / a["bias"] - 1 if a["bias"] > 0 else float("nan")
+        tau_f = fits[ns[-1]][0] / fits[ns[-2]][0] - 1
+        bias_f = fits[ns[-1]][1] / fits[ns[-2]][1] - 1 if fits[ns[-2]][1] > 0 else float("nan")
+        print(f"\nFrom n = {ns[-2]} to {ns[-1]}: cell scale tau {100 * tau_c:+.1f} %, bias {100 * bias_c:+.1f} %; "
               f"blocks of n/{BLOCKS} tau {100 * tau_f:+.1f} %, bias {100 * bias_f:+.1f} %.")
+
+
+def curve_difference(coarse, fine) -> float:
+    """The largest ``abs(I_coarse - I_fine)`` over the coarse curve's times (the fine one interpolated to them)."""
+    rev, intensity = coarse
+    return float(np.abs(intensity - np.interp(rev, *fine)).max())
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--n", type=int, nargs="+", default=[24, 32, 48])
+    ap.add_argument("--revolutions", type=float, default=10.0)
+    ap.add_argument("--steps", type=int, default=60, help="steps a revolution (of rotation angle)")
+    ap.add_argument("--scene", choices=("v_blender", *SPHERE_ROTATIONS), default="sphere")
+    ap.add_argument("--save", metavar="DIR", help="write each grid's curves to DIR/SCENE_nN.npz as it finishes")
+    ap.add_argument("--load", metavar="DIR", help="tabulate the curves saved in DIR (runs nothing)")
+    args = ap.parse_args()
+    if args.load:
+        results = load(args.load, args.scene, args.n)
+    else:
+        results = []
+        for n in args.n:
+            results.append(run_one(n, args.revolutions, args.scene, args.steps))
+            if args.save:
+                save(results[-1], args.save, args.scene)
+    revolutions = float(results[0]["revolutions"])
+    steps = int(results[0]["steps"])
+    command = (f"NUMBA_NUM_THREADS=1 python studies/mixing_convergence.py --scene {args.scene} --n "
+               f"{' '.join(str(int(r['n'])) for r in results)} --revolutions {revolutions:g}"
+               + ("" if steps == 60 else f" --steps {steps}"))
+    table(results, args.scene, command)
 
 
 if __name__ == "__main__":
