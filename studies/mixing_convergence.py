@@ -32,7 +32,7 @@ import time
 
 import numpy as np
 
-from granlab.mixing.measures import block_sums, variance
+from granlab.mixing.measures import variance
 from granlab.simulation import run_scene
 
 AT = (0.5, 1, 2, 5, 10, 20)
@@ -43,16 +43,60 @@ FRAMES = 4
 
 
 def fixed_scale_intensity(ds, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """(revolutions, intensity) over blocks of ``n / BLOCKS`` cells from the run's concentration snapshots."""
-    b = max(n // BLOCKS, 1)
+    """(revolutions, intensity) over blocks of an eighth of the grid's longest side, from the concentration snapshots."""
+    return ds.frame_time.values / (2 * np.pi), block_intensity(*fixed_blocks(ds, n))
+
+
+def block_intensity(volume: np.ndarray, fill: np.ndarray) -> np.ndarray:
+    """The intensity of segregation over blocks (species volumes (frames, species, blocks), material (frames, blocks))."""
+    out = np.array([variance(v, f) for v, f in zip(volume, fill)])
+    return out / out[0]
+
+
+def fixed_blocks(ds, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each snapshot's species volumes (frames, species, blocks) and material (frames, blocks) over fixed blocks.
+
+    The blocks are cubes of side ``n h / BLOCKS`` (an eighth of the grid's longest side, the
+    same length at every n) with faces at ``c + k n h / BLOCKS`` from the centre ``c`` of the
+    grid's box along every axis: one physical partition at every grid, numbered
+    ``(kz BLOCKS + ky) BLOCKS + kx``.  A cell that a block face cuts is shared between the
+    blocks in proportion to its volume on either side (the field taken uniform over the
+    cell), so the partition is exact at every n; where the grid's box is a cube of ``n``
+    cells (the sphere) and ``BLOCKS`` divides ``n``, every face is a cell face and the blocks
+    are the ``n / BLOCKS``-cell blocks of the grid.  Assigning a cut cell wholly to the block
+    of its centre would move the faces of the V-blender's blocks (its box is ``n`` cells
+    long but not ``n`` cells wide or high, so its sides' cell counts are not multiples of
+    ``n / BLOCKS``) by up to ``h / 2``, differently at every n.
+    """
+    h = float(ds.attrs["grid_h"])
+    side = n * h / BLOCKS
+    weights = [overlap_weights(ds[name].values, h, side) for name in ("z", "y", "x")]
     conc = ds.concentration.values
-    out = []
-    for k in range(conc.shape[0]):
-        fill = ds.fill.values[k].astype(float)
-        v = block_sums(conc[k].astype(float) * fill[None], b).reshape(conc.shape[1], -1)
-        out.append(variance(v, block_sums(fill, b).ravel()))
-    out = np.asarray(out)
-    return ds.frame_time.values / (2 * np.pi), out / out[0]
+    fills = ds.fill.values
+    frames, count = conc.shape[:2]
+    volume = np.zeros((frames, count, BLOCKS**3))
+    fill = np.zeros((frames, BLOCKS**3))
+    for k in range(frames):
+        f = fills[k].astype(float)
+        fill[k] = to_blocks(f, weights)
+        for i in range(count):
+            volume[k, i] = to_blocks(conc[k, i].astype(float) * f, weights)
+    return volume, fill
+
+
+def overlap_weights(centres: np.ndarray, h: float, side: float) -> np.ndarray:
+    """(cells, BLOCKS): the share of each cell ``[c - h/2, c + h/2]`` in each block of ``side``, faces from the middle."""
+    middle = 0.5 * (centres[0] + centres[-1])
+    faces = middle + (np.arange(BLOCKS + 1) - BLOCKS / 2) * side
+    lo = np.maximum((centres - h / 2)[:, None], faces[None, :-1])
+    hi = np.minimum((centres + h / 2)[:, None], faces[None, 1:])
+    return np.clip(hi - lo, 0.0, None) / h
+
+
+def to_blocks(a: np.ndarray, weights) -> np.ndarray:
+    """The sums of a cell field ``a`` (nz, ny, nx) over the blocks, each cell shared by ``weights`` (z, y, x)."""
+    wz, wy, wx = weights
+    return np.einsum("zyx,za,yb,xc->abc", a, wz, wy, wx, optimize=True).ravel()
 
 
 def difference_order(ns, d1: float, d2: float) -> float:
@@ -102,12 +146,14 @@ SPHERE_ROTATIONS = {
 
 
 def scene(n: int, revolutions: float, kind: str = "sphere", steps: int = 60) -> dict:
-    if kind == "v_blender":
+    if kind in ("v_blender", "v_blender_arms"):
+        species = ({"kind": "layers", "axis": [0, 0, 1], "layers": 2} if kind == "v_blender"
+                   else {"kind": "halves", "normal": [1, 0, 0], "offset": 0.0})
         return {"container": {"kind": "v_blender"}, "material": {"fill": 0.5, "gamma": 0.7}, "grid": {"n": n},
                 "output": {"every": steps // FRAMES},
                 "rotation": {"axis": [0, 1, 0], "origin": [0, 0, 0], "steps_per_revolution": steps,
                              "revolutions": revolutions},
-                "species": {"kind": "layers", "axis": [0, 0, 1], "layers": 2}}
+                "species": species}
     return {"container": {"kind": "sphere", "radius": 0.5}, "material": {"fill": 0.5, "gamma": 0.7},
             "grid": {"n": n}, "output": {"every": steps // FRAMES},
             "rotation": dict(SPHERE_ROTATIONS[kind], steps_per_revolution=steps, revolutions=revolutions),
@@ -119,12 +165,14 @@ def run_one(n: int, revolutions: float, kind: str, steps: int = 60) -> dict:
     start = time.perf_counter()
     ds = run_scene(scene(n, revolutions, kind, steps))
     rev = ds.time.values / (2 * np.pi)
-    block_rev, block_i = fixed_scale_intensity(ds, n)
+    block_volume, block_fill = fixed_blocks(ds, n)
+    block_rev, block_i = ds.frame_time.values / (2 * np.pi), block_intensity(block_volume, block_fill)
     drift = float(np.abs(ds.species_volume.values - ds.species_volume.values[0]).max()
                   / ds.material_volume.values[0])
     moved = ds.moved_volume.values if "moved_volume" in ds else np.ones_like(rev)
     return {"n": n, "rev": rev, "intensity": ds.segregation_intensity.values, "moved": moved,
-            "block_rev": block_rev, "block_intensity": block_i,
+            "block_rev": block_rev, "block_intensity": block_i, "block_volume": block_volume,
+            "block_fill": block_fill, "potential_energy": ds.potential_energy.values,
             "tau": float(ds.attrs["mixing_tau"]), "bias": float(ds.attrs["mixing_bias"]),
             "drift": drift, "seconds": time.perf_counter() - start, "revolutions": revolutions, "steps": steps}
 
@@ -153,7 +201,29 @@ def load(directory: str, kind: str, ns) -> list[dict]:
     return out
 
 
+def truncated(result: dict, revolutions: float) -> dict:
+    """A saved result cut to its first ``revolutions`` (a prefix of a longer run), tau and bias refitted to the prefix."""
+    from granlab.mixing.measures import fit_tau_bias
+
+    if revolutions >= float(result["revolutions"]):
+        return result
+    r = dict(result)
+    keep = r["rev"] <= revolutions + 1e-9
+    frames = r["block_rev"] <= revolutions + 1e-9
+    for key in ("rev", "intensity", "moved", "potential_energy"):
+        if key in r:
+            r[key] = r[key][keep]
+    for key in ("block_rev", "block_intensity", "block_volume", "block_fill"):
+        if key in r:
+            r[key] = r[key][frames]
+    r["tau"], r["bias"] = fit_tau_bias(r["rev"], r["intensity"], r["moved"])
+    r["revolutions"] = revolutions
+    r["seconds"] = float("nan")
+    return r
+
+
 TITLES = {"sphere": "half-filled sphere, bi-axial 90/90, octants", "v_blender": "V-blender, half full, two layers",
+          "v_blender_arms": "V-blender, half full, one species in each arm (halves across x = 0)",
           "sphere_fixed": "half-filled sphere, fixed axis, octants",
           "sphere_rock": "half-filled sphere, rocking axis, octants",
           "sphere_180_90": "half-filled sphere, bi-axial 180/90, octants",
@@ -212,6 +282,13 @@ def table(results: list[dict], kind: str, command: str) -> None:
             ps = [richardson(three, [float(np.interp(a, *series[n])) for n in three]) for a in at]
             print(f"| {label} | " + " | ".join(f"{p:.2f}" for p, _ in ps) + f" | {ps[-1][1]:.4f} |")
     if len(ns) >= 2:
+        print("\nOrder towards the cell scale's limit, I_inf = 1 (no diffusion: every point keeps its species), "
+              "p = log((1 - I_coarse) / (1 - I_fine)) / log(n_fine / n_coarse):\n")
+        print("| grids | " + " | ".join(f"p at {a:g} rev" for a in at) + " |")
+        print("|---|" + "---|" * len(at))
+        for a, b in zip(ns, ns[1:]):
+            ps = [order_to_one(a, b, float(np.interp(t, *curves[a])), float(np.interp(t, *curves[b]))) for t in at]
+            print(f"| {a} -> {b} | " + " | ".join(f"{p:.2f}" for p in ps) + " |")
         a, b = results[-2], results[-1]
         tau_c = b["tau"] / a["tau"] - 1
         bias_c = b["bias"] / a["bias"] - 1 if a["bias"] > 0 else float("nan")
@@ -219,6 +296,13 @@ def table(results: list[dict], kind: str, command: str) -> None:
         bias_f = fits[ns[-1]][1] / fits[ns[-2]][1] - 1 if fits[ns[-2]][1] > 0 else float("nan")
         print(f"\nFrom n = {ns[-2]} to {ns[-1]}: cell scale tau {100 * tau_c:+.1f} %, bias {100 * bias_c:+.1f} %; "
               f"blocks of n/{BLOCKS} tau {100 * tau_f:+.1f} %, bias {100 * bias_f:+.1f} %.")
+
+
+def order_to_one(n1: int, n2: int, i1: float, i2: float) -> float:
+    """The order p of ``1 - I = C n^-p`` through two grids; NaN where the finer is not nearer 1."""
+    if not (0 < 1 - i2 < 1 - i1):
+        return float("nan")
+    return float(np.log((1 - i1) / (1 - i2)) / np.log(n2 / n1))
 
 
 def curve_difference(coarse, fine) -> float:
@@ -232,12 +316,13 @@ def main():
     ap.add_argument("--n", type=int, nargs="+", default=[24, 32, 48])
     ap.add_argument("--revolutions", type=float, default=10.0)
     ap.add_argument("--steps", type=int, default=60, help="steps a revolution (of rotation angle)")
-    ap.add_argument("--scene", choices=("v_blender", *SPHERE_ROTATIONS), default="sphere")
+    ap.add_argument("--scene", choices=("v_blender", "v_blender_arms", *SPHERE_ROTATIONS), default="sphere")
     ap.add_argument("--save", metavar="DIR", help="write each grid's curves to DIR/SCENE_nN.npz as it finishes")
-    ap.add_argument("--load", metavar="DIR", help="tabulate the curves saved in DIR (runs nothing)")
+    ap.add_argument("--load", metavar="DIR", help="tabulate the curves saved in DIR (runs nothing; cut to "
+                    "--revolutions where those are fewer than were run, tau and bias refitted)")
     args = ap.parse_args()
     if args.load:
-        results = load(args.load, args.scene, args.n)
+        results = [truncated(r, args.revolutions) for r in load(args.load, args.scene, args.n)]
     else:
         results = []
         for n in args.n:
