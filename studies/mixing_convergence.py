@@ -298,6 +298,36 @@ def table(results: list[dict], kind: str, command: str) -> None:
               f"blocks of n/{BLOCKS} tau {100 * tau_f:+.1f} %, bias {100 * bias_f:+.1f} %.")
 
 
+def summary(directory: str, ns, revolutions: float) -> None:
+    """tau and bias of every rotation of ``SPHERE_ROTATIONS`` saved in ``directory``: one row a rotation, both scales."""
+    from granlab.mixing.measures import fit_tau_bias
+
+    rows = []
+    for kind in SPHERE_ROTATIONS:
+        results = {int(r["n"]): truncated(r, revolutions) for r in load(directory, kind, ns)}
+        if results:
+            rows.append((kind, results))
+    grids = sorted({n for _, results in rows for n in results})
+    for label in ("cell scale", f"blocks of n/{BLOCKS}"):
+        print(f"\n{label}, {revolutions:g} revolutions:\n")
+        print("| rotation | " + " | ".join(f"tau n={n}" for n in grids) + " | tau change | "
+              + " | ".join(f"bias n={n}" for n in grids) + " | bias change |")
+        print("|---|" + "---|" * (2 * len(grids) + 2))
+        for kind, results in rows:
+            if label == "cell scale":
+                fits = {n: (r["tau"], r["bias"]) for n, r in results.items()}
+            else:
+                fits = {n: fit_tau_bias(r["block_rev"], r["block_intensity"]) for n, r in results.items()}
+            cells = []
+            for k in (0, 1):
+                values = [f"{fits[n][k]:.3f}" if n in fits else "" for n in grids]
+                a, b = grids[-2], grids[-1]
+                change = (f"{100 * (fits[b][k] / fits[a][k] - 1):+.1f} %"
+                          if a in fits and b in fits and fits[a][k] > 1e-6 else "")
+                cells.append(" | ".join(values) + f" | {change}")
+            print(f"| {kind} | " + " | ".join(cells) + " |")
+
+
 def order_to_one(n1: int, n2: int, i1: float, i2: float) -> float:
     """The order p of ``1 - I = C n^-p`` through two grids; NaN where the finer is not nearer 1."""
     if not (0 < 1 - i2 < 1 - i1):
@@ -320,7 +350,11 @@ def main():
     ap.add_argument("--save", metavar="DIR", help="write each grid's curves to DIR/SCENE_nN.npz as it finishes")
     ap.add_argument("--load", metavar="DIR", help="tabulate the curves saved in DIR (runs nothing; cut to "
                     "--revolutions where those are fewer than were run, tau and bias refitted)")
+    ap.add_argument("--summary", metavar="DIR", help="tau and bias of the sphere's rotations saved in DIR")
     args = ap.parse_args()
+    if args.summary:
+        summary(args.summary, args.n, args.revolutions)
+        return
     if args.load:
         results = [truncated(r, args.revolutions) for r in load(args.load, args.scene, args.n)]
     else:
