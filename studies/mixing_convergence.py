@@ -273,6 +273,8 @@ def table(results: list[dict], kind: str, command: str) -> None:
             order = f"{difference_order(ns[i:i + 3], diff, bdiffs[ns[i + 1]]):.2f}"
         print(f"| {n} | " + " | ".join(f"{np.interp(a, rev, intensity):.4f}" for a in at)
               + f" | {fits[n][0]:.3f} | {fits[n][1]:.4f} | {'' if diff is None else f'{diff:.4f}'} | {order} |")
+    if len(ns) >= 2 and revolutions <= 5:
+        by_time(results, ns)
     if len(ns) >= 3:
         three = ns[-3:]
         print(f"\nRichardson from n = {', '.join(map(str, three))} (I = I_inf + C n^-p):\n")
@@ -296,6 +298,32 @@ def table(results: list[dict], kind: str, command: str) -> None:
         bias_f = fits[ns[-1]][1] / fits[ns[-2]][1] - 1 if fits[ns[-2]][1] > 0 else float("nan")
         print(f"\nFrom n = {ns[-2]} to {ns[-1]}: cell scale tau {100 * tau_c:+.1f} %, bias {100 * bias_c:+.1f} %; "
               f"blocks of n/{BLOCKS} tau {100 * tau_f:+.1f} %, bias {100 * bias_f:+.1f} %.")
+
+
+def by_time(results: list[dict], ns) -> None:
+    """At every snapshot: I - I_next finer at both scales, and how far apart the grids' material lies over the blocks.
+
+    The last is ``sum_b abs(m_b - m'_b)``, ``m_b`` a block's share of the material: the
+    flow's own difference between the grids at the blocks' scale, the species aside.
+    """
+    pairs = list(zip(ns, ns[1:]))
+    by_n = {int(r["n"]): r for r in results}
+    print(f"\nAt each snapshot, I(n) - I(next finer n) at the cell scale | over blocks of n/{BLOCKS} | the material's "
+          "difference over the blocks, sum abs(share - share'):\n")
+    print("| rev | " + " | ".join(f"cell {a}-{b}" for a, b in pairs) + " | "
+          + " | ".join(f"blocks {a}-{b}" for a, b in pairs) + " | " + " | ".join(f"material {a}-{b}" for a, b in pairs)
+          + " |")
+    print("|---|" + "---|" * (3 * len(pairs)))
+    for k, t in enumerate(by_n[ns[0]]["block_rev"]):
+        cell, block, material = [], [], []
+        for a, b in pairs:
+            ra, rb = by_n[a], by_n[b]
+            cell.append(np.interp(t, ra["rev"], ra["intensity"]) - np.interp(t, rb["rev"], rb["intensity"]))
+            block.append(ra["block_intensity"][k] - rb["block_intensity"][k])
+            fa, fb = ra["block_fill"][k], rb["block_fill"][k]
+            material.append(np.abs(fa / fa.sum() - fb / fb.sum()).sum())
+        print(f"| {t:.2f} | " + " | ".join(f"{v:+.4f}" for v in cell) + " | " + " | ".join(f"{v:+.4f}" for v in block)
+              + " | " + " | ".join(f"{v:.4f}" for v in material) + " |")
 
 
 def summary(directory: str, ns, revolutions: float) -> None:
