@@ -154,6 +154,12 @@ def scene(n: int, revolutions: float, kind: str = "sphere", steps: int = 60) -> 
                 "rotation": {"axis": [0, 1, 0], "origin": [0, 0, 0], "steps_per_revolution": steps,
                              "revolutions": revolutions},
                 "species": species}
+    if kind == "double_cone_halves":
+        return {"container": {"kind": "double_cone"}, "material": {"fill": 0.5, "gamma": 0.7}, "grid": {"n": n},
+                "output": {"every": steps // FRAMES},
+                "rotation": {"axis": [0, 1, 0], "origin": [0, 0, 0], "steps_per_revolution": steps,
+                             "revolutions": revolutions},
+                "species": {"kind": "halves", "normal": [1, 0, 0], "offset": 0.0}}
     return {"container": {"kind": "sphere", "radius": 0.5}, "material": {"fill": 0.5, "gamma": 0.7},
             "grid": {"n": n}, "output": {"every": steps // FRAMES},
             "rotation": dict(SPHERE_ROTATIONS[kind], steps_per_revolution=steps, revolutions=revolutions),
@@ -224,6 +230,7 @@ def truncated(result: dict, revolutions: float) -> dict:
 
 TITLES = {"sphere": "half-filled sphere, bi-axial 90/90, octants", "v_blender": "V-blender, half full, two layers",
           "v_blender_arms": "V-blender, half full, one species in each arm (halves across x = 0)",
+          "double_cone_halves": "double cone (convex), half full, halves across x = 0",
           "sphere_fixed": "half-filled sphere, fixed axis, octants",
           "sphere_rock": "half-filled sphere, rocking axis, octants",
           "sphere_180_90": "half-filled sphere, bi-axial 180/90, octants",
@@ -374,7 +381,7 @@ def main():
     ap.add_argument("--n", type=int, nargs="+", default=[24, 32, 48])
     ap.add_argument("--revolutions", type=float, default=10.0)
     ap.add_argument("--steps", type=int, default=60, help="steps a revolution (of rotation angle)")
-    ap.add_argument("--scene", choices=("v_blender", "v_blender_arms", *SPHERE_ROTATIONS), default="sphere")
+    ap.add_argument("--scene", choices=("v_blender", "v_blender_arms", "double_cone_halves", *SPHERE_ROTATIONS), default="sphere")
     ap.add_argument("--save", metavar="DIR", help="write each grid's curves to DIR/SCENE_nN.npz as it finishes")
     ap.add_argument("--load", metavar="DIR", help="tabulate the curves saved in DIR (runs nothing; cut to "
                     "--revolutions where those are fewer than were run, tau and bias refitted)")
