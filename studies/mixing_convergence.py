@@ -145,6 +145,11 @@ SPHERE_ROTATIONS = {
 }
 
 
+#: the rotations' names in the tables
+ROTATION_NAMES = {"sphere": "bi-axial 90/90", "sphere_fixed": "fixed axis", "sphere_rock": "rocking axis",
+                  "sphere_180_90": "bi-axial 180/90", "sphere_45_45": "bi-axial 45/45"}
+
+
 def scene(n: int, revolutions: float, kind: str = "sphere", steps: int = 60) -> dict:
     if kind in ("v_blender", "v_blender_arms"):
         species = ({"kind": "layers", "axis": [0, 0, 1], "layers": 2} if kind == "v_blender"
@@ -360,7 +365,7 @@ def summary(directory: str, ns, revolutions: float) -> None:
                 change = (f"{100 * (fits[b][k] / fits[a][k] - 1):+.1f} %"
                           if a in fits and b in fits and fits[a][k] > 1e-6 else "")
                 cells.append(" | ".join(values) + f" | {change}")
-            print(f"| {kind} | " + " | ".join(cells) + " |")
+            print(f"| {ROTATION_NAMES[kind]} | " + " | ".join(cells) + " |")
 
 
 def order_to_one(n1: int, n2: int, i1: float, i2: float) -> float:
