@@ -405,9 +405,15 @@ def main():
                 save(results[-1], args.save, args.scene)
     revolutions = float(results[0]["revolutions"])
     steps = int(results[0]["steps"])
-    command = (f"NUMBA_NUM_THREADS=1 python studies/mixing_convergence.py --scene {args.scene} --n "
-               f"{' '.join(str(int(r['n'])) for r in results)} --revolutions {revolutions:g}"
-               + ("" if steps == 60 else f" --steps {steps}"))
+    grids = " ".join(str(int(r["n"])) for r in results)
+    command = (f"NUMBA_NUM_THREADS=1 python studies/mixing_convergence.py --scene {args.scene} --n {grids} "
+               f"--revolutions {revolutions:g}" + ("" if steps == 60 else f" --steps {steps}"))
+    if args.load:
+        run = max(float(r["revolutions"]) for r in load(args.load, args.scene, args.n))
+        command = (f"NUMBA_NUM_THREADS=1 python studies/mixing_convergence.py --scene {args.scene} --n N "
+                   f"--revolutions {run:g}" + ("" if steps == 60 else f" --steps {steps}")
+                   + f" --save DIR` for each N, then `python studies/mixing_convergence.py --load DIR --scene "
+                   f"{args.scene} --n {grids} --revolutions {revolutions:g}")
     table(results, args.scene, command)
 
 
