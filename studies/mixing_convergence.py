@@ -3,26 +3,40 @@
 ``--scene sphere``: the sphere (radius 0.5, fill 0.5, gamma 0.7) starts in octants and is
 turned 90 degrees about x, then 90 about y, repeated.  ``--scene v_blender``: the
 V-blender half full, bottom and top layers, turned about its horizontal axis (as in
-``studies/mixing_blenders.toml``).  60 steps a revolution of rotation angle, for
-``--revolutions``; at each ``--n`` the table gives the intensity of segregation at chosen
-revolutions, the fitted tau and bias, the largest difference of the curve from the next
-finer grid's and the order that difference falls at (from three successive grids, whose
-refinement ratios differ: :func:`difference_order`).  ``--scene`` also takes the other
-rotations of ``studies/mixing_sphere.toml`` (``sphere_fixed``, ``sphere_rock``,
-``sphere_180_90``, ``sphere_45_45``), for their tau and bias at finer grids.
+``studies/mixing_blenders.toml``); ``v_blender_arms``: the same with one species in each
+arm (halves across x = 0, a cell face at every even n, so the initial state is the same at
+every grid, which the layers' is not); ``double_cone_halves``: a convex blender beside it.
+``--steps`` steps a revolution of rotation angle (60), for ``--revolutions``; at each
+``--n`` the table gives the intensity of segregation at chosen revolutions, the fitted tau
+and bias, the largest difference of the curve from the next finer grid's and the order
+that difference falls at (from three successive grids, whose refinement ratios differ:
+:func:`difference_order`).  ``--scene`` also takes the other rotations of
+``studies/mixing_sphere.toml`` (``sphere_fixed``, ``sphere_rock``, ``sphere_180_90``,
+``sphere_45_45``), for their tau and bias at finer grids.
 
 Two scales.  The intensity of segregation of the run (``segregation_intensity``) is taken at
 the cell scale, which shrinks with the grid: even an exact transport, which keeps every
 point's species, gives a cell-scale intensity that rises with n wherever the flow has drawn
 the species into striations thinner than a cell (without diffusion it tends to 1 as n grows,
-whatever the flow).  So the table also gives the intensity at one physical scale for every
-grid, over blocks of ``n / 8`` cells (an eighth of the container's longest side), computed
-from the concentration snapshots (4 a revolution): that one has a limit to converge to.  The
-order is also estimated Richardson-style from the three finest grids,
-``I(n) = I_inf + C n^-p``.
+whatever the flow; the table of the order towards 1 reads how fast).  So the table also
+gives the intensity at one physical scale for every grid, over blocks of an eighth of the
+grid's longest side, one partition at every n (:func:`fixed_blocks`), computed from the
+concentration snapshots (4 a revolution): that one has a limit to converge to.  The order
+is also estimated Richardson-style from the three finest grids, ``I(n) = I_inf + C n^-p``.
+For runs of up to 5 revolutions a table gives the differences between successive grids at
+every snapshot, at both scales, beside the material's own difference over the blocks (the
+flow's convergence, the species aside).
 
-    NUMBA_NUM_THREADS=1 python studies/mixing_convergence.py --n 24 32 48 64 > reports/mixing_convergence/README.md
-    NUMBA_NUM_THREADS=1 python studies/mixing_convergence.py --scene v_blender --n 24 32 48 64 --revolutions 3
+``--save DIR`` writes each grid's result as it finishes (``DIR/SCENE_nN.npz``: the curves,
+the block sums, the fit), so that a long series survives an interruption; ``--load DIR``
+tabulates saved runs (cut to ``--revolutions`` where those are fewer, tau and bias refitted
+to the prefix); ``--summary DIR`` gives the tau and bias of every saved rotation of the
+sphere, both scales.
+
+    NUMBA_NUM_THREADS=1 python studies/mixing_convergence.py --scene sphere --n 24 32 48 64 --revolutions 20 --save DIR
+    python studies/mixing_convergence.py --load DIR --scene sphere --n 24 32 48 64 --revolutions 5
+    python studies/mixing_convergence.py --summary DIR --n 32 48 64 --revolutions 20
+    NUMBA_NUM_THREADS=1 python studies/mixing_convergence.py --scene v_blender_arms --n 24 32 48 64 --revolutions 3 --steps 120
 """
 
 from __future__ import annotations
@@ -36,7 +50,7 @@ from granlab.mixing.measures import variance
 from granlab.simulation import run_scene
 
 AT = (0.5, 1, 2, 5, 10, 20)
-#: the fixed scale: blocks of n / BLOCKS cells (an eighth of the container's longest side)
+#: the fixed scale: blocks of an eighth of the grid's longest side (n / BLOCKS cells)
 BLOCKS = 8
 #: snapshots a revolution (the fixed-scale intensity is computed from them)
 FRAMES = 4
