@@ -113,17 +113,30 @@ def out_lists(ea, eb, ef, pos, n):
 
 
 @numba.njit(cache=True)
-def _grow(h, c, nxt, u):
+def _grow(h, g, f, nxt, u):
+    """The pieces' arrays with twice the room (entry, composition row, share of it, next piece, lateral interval)."""
     cap = 2 * h.shape[0]
     h2 = np.empty(cap)
-    c2 = np.empty((cap, c.shape[1]))
+    g2 = np.empty(cap, np.int64)
+    f2 = np.empty(cap)
     n2 = np.empty(cap, np.int64)
     u2 = np.empty((cap, 2))
     h2[: h.shape[0]] = h
-    c2[: h.shape[0]] = c
+    g2[: h.shape[0]] = g
+    f2[: h.shape[0]] = f
     n2[: h.shape[0]] = nxt
     u2[: h.shape[0]] = u
-    return h2, c2, n2, u2
+    return h2, g2, f2, n2, u2
+
+
+@numba.njit(cache=True)
+def _room(C, n, more):
+    """The composition store ``C`` (rows, count) with room for ``more`` rows after its first ``n``."""
+    if n + more <= C.shape[0]:
+        return C
+    C2 = np.empty((max(2 * C.shape[0], n + more), C.shape[1]))
+    C2[:n] = C[:n]
+    return C2
 
 
 #: lateral intervals whose ends differ by less than this (a share of the stream's width) are one
@@ -212,27 +225,27 @@ def stream_geometry(ptr, cell, order, position, up, nout, dst, wt):
 
 
 @numba.njit(cache=True)
-def _lateral_cuts(S_u, S_v, t, share, cuts, pts):
+def _lateral_cuts(S_u, S_v, t, share, cuts, pts, dens_q):
     """Where across the stream (``u`` in [0, 1]) the strata ``0..t``'s material reaches each cumulative ``share``.
 
     The strata's material spreads evenly over their lateral intervals ``S_u``; ``share``
     (the branches' cumulative shares of it, the last 1) is cut at the quantiles of that
     spread into ``cuts`` (one more than the branches: 0 first).  ``pts``: room for the
-    intervals' ends (at least ``2 t + 4``).
+    intervals' distinct ends (at least ``2 t + 4``); ``dens_q``: for each stratum's density
+    (at least ``t + 1``).
     """
     nb = share.shape[0]
     npts = 0
     total = 0.0
+    pts[0] = 0.0
+    pts[1] = 1.0
+    npts = 2
     for q in range(t + 1):
         if S_v[q] > 0.0:
-            pts[npts] = S_u[q, 0]
-            pts[npts + 1] = S_u[q, 1]
-            npts += 2
+            dens_q[q] = S_v[q] / (S_u[q, 1] - S_u[q, 0])
+            npts = _insert_distinct(pts, npts, S_u[q, 0])
+            npts = _insert_distinct(pts, npts, S_u[q, 1])
             total += S_v[q]
-    pts[npts] = 0.0
-    pts[npts + 1] = 1.0
-    npts += 2
-    _sort_values(pts, npts)
     cuts[0] = 0.0
     for e in range(1, nb + 1):
         cuts[e] = 1.0
@@ -242,12 +255,10 @@ def _lateral_cuts(S_u, S_v, t, share, cuts, pts):
         if e >= nb - 1:  # every cut found
             break
         lo, hi = pts[p], pts[p + 1]
-        if hi <= lo:
-            continue
         dens = 0.0
         for q in range(t + 1):
             if S_v[q] > 0.0 and S_u[q, 0] <= lo and S_u[q, 1] >= hi:
-                dens += S_v[q] / (S_u[q, 1] - S_u[q, 0])
+                dens += dens_q[q]
         mass = dens * (hi - lo)
         while e < nb - 1 and below + mass >= share[e] * total:
             cuts[e + 1] = lo + (share[e] * total - below) / dens if dens > 0.0 else lo
@@ -259,19 +270,33 @@ def _lateral_cuts(S_u, S_v, t, share, cuts, pts):
 
 
 @numba.njit(cache=True)
-def _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp, centre, cuts, share, P_h, P_c, P_next,
-                  P_u, head, npieces, side, by, pts):
+def _insert_distinct(a, n, x):
+    """Insert ``x`` into the ascending distinct values ``a[:n]`` unless it is one of them; returns the new count."""
+    q = n
+    while q > 0 and a[q - 1] > x:
+        q -= 1
+    if q > 0 and a[q - 1] == x:
+        return n
+    for p in range(n, q, -1):
+        a[p] = a[p - 1]
+    a[q] = x
+    return n + 1
+
+
+@numba.njit(cache=True)
+def _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, band, perp, centre, cuts, share, P_h, P_g, P_f,
+                  P_next, P_u, head, npieces, side, by, pts, dens_q):
     """Node ``r`` passes its strata ``0..t`` on, each branch taking the material on its side of the stream.
 
     The branches are ordered across the stream (by the side of ``r``'s lateral direction
     ``perp[r]`` their node lies on) and cut the strata's lateral spread at the quantiles of
     their shares of the flow (:func:`_lateral_cuts`): each gets exactly its share of the
     material, the part of every stratum that lies within its cut, and that part enters the
-    receiving node within the flow's ``band`` across its stream.  Returns the pieces' new
-    count and arrays (grown where needed).  ``side``, ``by``: room for the branches; ``pts``:
-    for :func:`_lateral_cuts`.
+    receiving node within the flow's ``band`` across its stream: a piece refers to its
+    stratum's composition (row ``base + q`` of the store) and the share of it it takes.
+    Returns the pieces' new count and arrays (grown where needed).  ``side``, ``by``: room
+    for the branches; ``pts``, ``dens_q``: for :func:`_lateral_cuts`.
     """
-    count = S_c.shape[1]
     e0, e1 = nout[r], nout[r + 1]
     nb = e1 - e0
     for k in range(nb):
@@ -294,7 +319,7 @@ def _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp, ce
             mid = min(max(0.5 * (S_u[q, 0] + S_u[q, 1]), 5e-10), 1.0 - 5e-10)
             S_u[q, 0] = mid - 5e-10
             S_u[q, 1] = mid + 5e-10
-    _lateral_cuts(S_u, S_v, t, share[:nb], cuts[: nb + 1], pts)
+    _lateral_cuts(S_u, S_v, t, share[:nb], cuts[: nb + 1], pts, dens_q)
     for k in range(nb):
         e = e0 + by[k]
         b = dst[e]
@@ -311,16 +336,16 @@ def _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp, ce
                 continue
             frac = (a1 - a0) / (S_u[q, 1] - S_u[q, 0])
             if npieces == P_h.shape[0]:
-                P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
+                P_h, P_g, P_f, P_next, P_u = _grow(P_h, P_g, P_f, P_next, P_u)
             P_h[npieces] = S_h[q]
             P_u[npieces, 0] = lo + (hi - lo) * (a0 - u0) / (u1 - u0)
             P_u[npieces, 1] = lo + (hi - lo) * (a1 - u0) / (u1 - u0)
-            for i in range(count):
-                P_c[npieces, i] = S_c[q, i] * frac
+            P_g[npieces] = base + q
+            P_f[npieces] = frac
             P_next[npieces] = head[b]
             head[b] = npieces
             npieces += 1
-    return npieces, P_h, P_c, P_next, P_u
+    return npieces, P_h, P_g, P_f, P_next, P_u
 
 
 @numba.njit(cache=True)
@@ -422,24 +447,90 @@ def _side_by_side(S_u, w, q):
 
 
 @numba.njit(cache=True)
-def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v, S_first, merge_same, P_u, S_u):
+def _sort_pieces(idx, n, key, tmp, runs):
+    """Sort the pieces ``idx[:n]`` by ``key`` (their entry), ascending, the later piece first among equal keys.
+
+    ``idx`` comes as a node's list holds it, the latest piece first; what reaches a node
+    from one source arrives in entry order, so oldest first the list is a few ascending
+    runs, merged here pairwise (``tmp``: room for ``n``, ``runs``: for ``n + 1``).  The
+    order is total (pieces are numbered as they are made), so it is the one any stable sort
+    of the list by entry gives.
+    """
+    for p in range(n // 2):  # oldest first
+        idx[p], idx[n - 1 - p] = idx[n - 1 - p], idx[p]
+    nr = 0
+    runs[0] = 0
+    for p in range(1, n):
+        if not key[idx[p - 1]] < key[idx[p]]:
+            nr += 1
+            runs[nr] = p
+    nr += 1
+    runs[nr] = n
+    src = idx
+    dst = tmp
+    in_tmp = False
+    while nr > 1:
+        w = 0
+        for q in range(0, nr, 2):
+            a0 = runs[q]
+            if q + 1 < nr:
+                a1, b1 = runs[q + 1], runs[q + 2]
+                i, j, o = a0, a1, a0
+                while i < a1 and j < b1:
+                    if key[src[i]] < key[src[j]]:
+                        dst[o] = src[i]
+                        i += 1
+                    else:  # on a tie the later piece (the right run's) first
+                        dst[o] = src[j]
+                        j += 1
+                    o += 1
+                while i < a1:
+                    dst[o] = src[i]
+                    i += 1
+                    o += 1
+                while j < b1:
+                    dst[o] = src[j]
+                    j += 1
+                    o += 1
+            else:
+                for o in range(a0, runs[q + 1]):
+                    dst[o] = src[o]
+            runs[w] = a0
+            w += 1
+        runs[w] = n
+        nr = w
+        src, dst = dst, src
+        in_tmp = not in_tmp
+    if in_tmp:
+        for p in range(n):
+            idx[p] = tmp[p]
+
+
+@numba.njit(cache=True)
+def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_same, P_u, S_u, tmp, runs, x):
     """Merge the pieces ``idx[:n]`` into strata sorted by entry (first in first); returns the number of strata.
 
+    A piece holds ``P_f`` of the composition in row ``P_g`` of the store ``C``; ``S_c`` (the
+    strata's compositions) are rows of the store after every row a piece refers to.
     ``S_e`` is a stratum's entry as it passes on (its latest piece's), ``S_first`` its
     earliest piece's (where a tracer's entry finds its stratum).  ``merge_same``: merge
     neighbours of one composition (not where tracers ride the layer: they need the order
     whatever the species).  ``P_u``/``S_u`` (., 2): the lateral interval across the stream a
-    piece / stratum spans (:func:`_pass_lateral`); merged strata span the union.
+    piece / stratum spans (:func:`_pass_lateral`); merged strata span the union.  ``tmp``,
+    ``runs``: for :func:`_sort_pieces`; ``x``: room for a composition.
     """
-    count = P_c.shape[1]
-    _sort_by(idx, n, P_e)
+    count = C.shape[1]
+    _sort_pieces(idx, n, P_e, tmp, runs)
     m = -1
     first = -np.inf
     for p in range(n):
         k = idx[p]
+        g = P_g[k]
+        f = P_f[k]
         v = 0.0
         for i in range(count):
-            v += P_c[k, i]
+            x[i] = C[g, i] * f
+            v += x[i]
         if m < 0 or P_e[k] - first > stratum * HEIGHT_IN_ENTRY:
             m += 1
             first = P_e[k]
@@ -454,7 +545,7 @@ def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v, S_first, merge_same, P_u, 
         S_u[m, 1] = max(S_u[m, 1], P_u[k, 1])
         S_v[m] += v
         for i in range(count):
-            S_c[m, i] += P_c[k, i]
+            S_c[m, i] += x[i]
     m += 1
     # neighbours in entry order of one composition are one stratum (nothing is lost: the order among them is moot)
     w = 0
@@ -632,16 +723,19 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     pos = np.full(S, -1, np.int64)
     for r in range(n):
         pos[order[r]] = r
-    # pieces of the layer: a linked list per sweep position
+    # pieces of the layer: a linked list per sweep position; each piece a share of a row of the composition store
     cap = 64
     for r in range(n):
         cap += cap_m * (ptr[order[r] + 1] - ptr[order[r]])
     P_h = np.empty(cap)
-    P_c = np.empty((cap, count))
+    P_g = np.empty(cap, np.int64)
+    P_f = np.empty(cap)
     P_next = np.empty(cap, np.int64)
     P_u = np.empty((cap, 2))
     head = np.full(n, -1, np.int64)
     npieces = 0
+    C = np.empty((cap, count))  # compositions: the eroded pieces', then each node's strata, the trickles'
+    nrows = 0
     heights = np.empty(cap_m)
     order_buf = np.empty(cap_m, np.int64)
     tmp_h = np.empty(cap_m)
@@ -668,14 +762,18 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                                   tmp_h, tmp_c, 0, gone_buf)
                 for p in range(got):
                     tmp_h[p] = r - HEIGHT_IN_ENTRY * tmp_h[p]
+                C = _room(C, nrows, got)
                 for p in range(got):
                     if npieces == P_h.shape[0]:
-                        P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
+                        P_h, P_g, P_f, P_next, P_u = _grow(P_h, P_g, P_f, P_next, P_u)
                     P_h[npieces] = tmp_h[p]
                     P_u[npieces, 0] = 0.0
                     P_u[npieces, 1] = 1.0
                     for i in range(count):
-                        P_c[npieces, i] = tmp_c[p, i]
+                        C[nrows, i] = tmp_c[p, i]
+                    P_g[npieces] = nrows
+                    P_f[npieces] = 1.0
+                    nrows += 1
                     P_next[npieces] = head[r]
                     head[r] = npieces
                     npieces += 1
@@ -700,7 +798,6 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     idx = np.empty(16, np.int64)
     comp = np.empty(count)
     S_h = np.empty(64)
-    S_c = np.empty((64, count))
     S_v = np.empty(64)
     S_first = np.empty(64)
     S_u = np.empty((64, 2))
@@ -712,6 +809,10 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     side_buf = np.empty(max_out)
     by_buf = np.empty(max_out, np.int64)
     pts_buf = np.empty(2 * 64 + 4)
+    dens_buf = np.empty(64)
+    sort_tmp = np.empty(64, np.int64)
+    sort_runs = np.empty(65, np.int64)
+    x_buf = np.empty(count)
     first_volume = np.empty(0)
     ch_q = np.empty(0, np.int64)
     ch_kk = np.empty(0, np.int64)
@@ -741,12 +842,19 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             continue
         if m_in > S_h.shape[0]:
             S_h = np.empty(2 * m_in)
-            S_c = np.empty((2 * m_in, count))
             S_v = np.empty(2 * m_in)
             S_first = np.empty(2 * m_in)
             S_u = np.empty((2 * m_in, 2))
             pts_buf = np.empty(4 * m_in + 4)
-        m = _strata(idx, m_in, P_h, P_c, stratum, S_h, S_c, S_v, S_first, NT == 0, P_u, S_u)
+            dens_buf = np.empty(2 * m_in)
+            sort_tmp = np.empty(2 * m_in, np.int64)
+            sort_runs = np.empty(2 * m_in + 1, np.int64)
+        C = _room(C, nrows, m_in)
+        base = nrows  # this node's strata: rows base.. of the store
+        S_c = C[base: base + m_in]
+        m = _strata(idx, m_in, P_h, P_g, P_f, C, stratum, S_h, S_c, S_v, S_first, NT == 0, P_u, S_u, sort_tmp,
+                    sort_runs, x_buf)
+        nrows = base + m
         if spread > 0.0 and m > 1:
             _diffuse(m, S_c, S_v, spread)
         nchunk = 0
@@ -805,10 +913,10 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
         for e in range(nout[r], nout[r + 1]):
             total += wt[e]
         if total > 0.0 and lateral[r] and nout[r + 1] - nout[r] > 1:
-            npieces, P_h, P_c, P_next, P_u = _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp,
-                                                           centre,
-                                                           cuts, branch_share, P_h, P_c, P_next, P_u, head, npieces,
-                                                           side_buf, by_buf, pts_buf)
+            npieces, P_h, P_g, P_f, P_next, P_u = _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, band,
+                                                                perp, centre, cuts, branch_share, P_h, P_g, P_f,
+                                                                P_next, P_u, head, npieces, side_buf, by_buf, pts_buf,
+                                                                dens_buf)
         elif total > 0.0:
             for e in range(nout[r], nout[r + 1]):
                 part = wt[e] / total
@@ -816,14 +924,19 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                 lo, hi = band[e, 0], band[e, 1]
                 if part < THIN_BRANCH:  # a trickle: one piece of the layer's mixture, entering with its next stratum
                     if npieces == P_h.shape[0]:
-                        P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
+                        P_h, P_g, P_f, P_next, P_u = _grow(P_h, P_g, P_f, P_next, P_u)
+                    C = _room(C, nrows, 1)
+                    S_c = C[base: base + m]
                     P_h[npieces] = S_h[t]
                     P_u[npieces, 0] = lo
                     P_u[npieces, 1] = hi
                     for i in range(count):
-                        P_c[npieces, i] = 0.0
+                        C[nrows, i] = 0.0
                         for q in range(t + 1):
-                            P_c[npieces, i] += S_c[q, i] * part
+                            C[nrows, i] += S_c[q, i] * part
+                    P_g[npieces] = nrows
+                    P_f[npieces] = 1.0
+                    nrows += 1
                     P_next[npieces] = head[b]
                     head[b] = npieces
                     npieces += 1
@@ -832,12 +945,12 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                     if S_v[q] <= 0.0:
                         continue
                     if npieces == P_h.shape[0]:
-                        P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
+                        P_h, P_g, P_f, P_next, P_u = _grow(P_h, P_g, P_f, P_next, P_u)
                     P_h[npieces] = S_h[q]
                     P_u[npieces, 0] = lo + (hi - lo) * S_u[q, 0]
                     P_u[npieces, 1] = lo + (hi - lo) * S_u[q, 1]
-                    for i in range(count):
-                        P_c[npieces, i] = S_c[q, i] * part
+                    P_g[npieces] = base + q
+                    P_f[npieces] = part
                     P_next[npieces] = head[b]
                     head[b] = npieces
                     npieces += 1
