@@ -113,9 +113,15 @@ def out_lists(ea, eb, ef, pos, n):
 
 
 @numba.njit(cache=True)
-def _grow(h, g, f, nxt, u):
-    """The pieces' arrays with twice the room (entry, composition row, share of it, next piece, lateral interval)."""
-    cap = 2 * h.shape[0]
+def _grow(h, g, f, nxt, u, need):
+    """The pieces' arrays (entry, composition row, share of it, next piece, lateral interval) with room for ``need``.
+
+    Callers make room before a loop that adds pieces: array variables reassigned inside a
+    hot loop cost numba reference counting at every iteration.
+    """
+    if need <= h.shape[0]:
+        return h, g, f, nxt, u
+    cap = max(2 * h.shape[0], need)
     h2 = np.empty(cap)
     g2 = np.empty(cap, np.int64)
     f2 = np.empty(cap)
@@ -294,8 +300,8 @@ def _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, band, perp, c
     material, the part of every stratum that lies within its cut, and that part enters the
     receiving node within the flow's ``band`` across its stream: a piece refers to its
     stratum's composition (row ``base + q`` of the store) and the share of it it takes.
-    Returns the pieces' new count and arrays (grown where needed).  ``side``, ``by``: room
-    for the branches; ``pts``, ``dens_q``: for :func:`_lateral_cuts`.
+    Returns the pieces' new count; the caller makes room for ``(t + 1)`` pieces a branch.
+    ``side``, ``by``: room for the branches; ``pts``, ``dens_q``: for :func:`_lateral_cuts`.
     """
     e0, e1 = nout[r], nout[r + 1]
     nb = e1 - e0
@@ -335,8 +341,6 @@ def _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, band, perp, c
             if a1 <= a0:
                 continue
             frac = (a1 - a0) / (S_u[q, 1] - S_u[q, 0])
-            if npieces == P_h.shape[0]:
-                P_h, P_g, P_f, P_next, P_u = _grow(P_h, P_g, P_f, P_next, P_u)
             P_h[npieces] = S_h[q]
             P_u[npieces, 0] = lo + (hi - lo) * (a0 - u0) / (u1 - u0)
             P_u[npieces, 1] = lo + (hi - lo) * (a1 - u0) / (u1 - u0)
@@ -345,7 +349,7 @@ def _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, band, perp, c
             P_next[npieces] = head[b]
             head[b] = npieces
             npieces += 1
-    return npieces, P_h, P_g, P_f, P_next, P_u
+    return npieces
 
 
 @numba.njit(cache=True)
@@ -763,9 +767,8 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                 for p in range(got):
                     tmp_h[p] = r - HEIGHT_IN_ENTRY * tmp_h[p]
                 C = _room(C, nrows, got)
+                P_h, P_g, P_f, P_next, P_u = _grow(P_h, P_g, P_f, P_next, P_u, npieces + got)
                 for p in range(got):
-                    if npieces == P_h.shape[0]:
-                        P_h, P_g, P_f, P_next, P_u = _grow(P_h, P_g, P_f, P_next, P_u)
                     P_h[npieces] = tmp_h[p]
                     P_u[npieces, 0] = 0.0
                     P_u[npieces, 1] = 1.0
@@ -823,10 +826,13 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
         m_in = 0
         k = head[r]
         while k >= 0:
-            if m_in == idx.shape[0]:
-                idx2 = np.empty(2 * idx.shape[0], np.int64)
-                idx2[:m_in] = idx[:m_in]
-                idx = idx2
+            m_in += 1
+            k = P_next[k]
+        if m_in > idx.shape[0]:
+            idx = np.empty(2 * m_in, np.int64)
+        m_in = 0
+        k = head[r]
+        while k >= 0:
             idx[m_in] = k
             m_in += 1
             k = P_next[k]
@@ -849,7 +855,9 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             dens_buf = np.empty(2 * m_in)
             sort_tmp = np.empty(2 * m_in, np.int64)
             sort_runs = np.empty(2 * m_in + 1, np.int64)
-        C = _room(C, nrows, m_in)
+        nb = nout[r + 1] - nout[r]
+        C = _room(C, nrows, m_in + nb)
+        P_h, P_g, P_f, P_next, P_u = _grow(P_h, P_g, P_f, P_next, P_u, npieces + nb * m_in)
         base = nrows  # this node's strata: rows base.. of the store
         S_c = C[base: base + m_in]
         m = _strata(idx, m_in, P_h, P_g, P_f, C, stratum, S_h, S_c, S_v, S_first, NT == 0, P_u, S_u, sort_tmp,
@@ -913,7 +921,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
         for e in range(nout[r], nout[r + 1]):
             total += wt[e]
         if total > 0.0 and lateral[r] and nout[r + 1] - nout[r] > 1:
-            npieces, P_h, P_g, P_f, P_next, P_u = _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, band,
+            npieces = _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, band,
                                                                 perp, centre, cuts, branch_share, P_h, P_g, P_f,
                                                                 P_next, P_u, head, npieces, side_buf, by_buf, pts_buf,
                                                                 dens_buf)
@@ -923,10 +931,6 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                 b = dst[e]
                 lo, hi = band[e, 0], band[e, 1]
                 if part < THIN_BRANCH:  # a trickle: one piece of the layer's mixture, entering with its next stratum
-                    if npieces == P_h.shape[0]:
-                        P_h, P_g, P_f, P_next, P_u = _grow(P_h, P_g, P_f, P_next, P_u)
-                    C = _room(C, nrows, 1)
-                    S_c = C[base: base + m]
                     P_h[npieces] = S_h[t]
                     P_u[npieces, 0] = lo
                     P_u[npieces, 1] = hi
@@ -944,8 +948,6 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                 for q in range(t + 1):
                     if S_v[q] <= 0.0:
                         continue
-                    if npieces == P_h.shape[0]:
-                        P_h, P_g, P_f, P_next, P_u = _grow(P_h, P_g, P_f, P_next, P_u)
                     P_h[npieces] = S_h[q]
                     P_u[npieces, 0] = lo + (hi - lo) * S_u[q, 0]
                     P_u[npieces, 1] = lo + (hi - lo) * S_u[q, 1]
