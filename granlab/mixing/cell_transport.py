@@ -155,7 +155,7 @@ def carry_cells(local, old, new_open, a, b, flow, size, height, field, up=None, 
     return stratified_carry(ptr, cell, width, vol, np.ascontiguousarray(old[member]), new_open, ca, cb, cflow,
                             order, np.zeros(nc, np.int64), 1, centre_h, up, m.parcel, m.offset, m.used,
                             field.stratum, field.spread, field.volume, field.unreached, *field.tracer_arrays(),
-                            np.ascontiguousarray(position, dtype=float), field.lateral)
+                            np.ascontiguousarray(position, dtype=float), field.lateral, field.layer_work)
 
 
 def band_columns(position, up, gap=GAP):

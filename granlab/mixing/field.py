@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .layer import STRATUM
+from .layer import STRATUM, LayerWork
 from .markers import CAPACITY, Markers
 
 #: the species.layer rules: the model's (thin-layer theory) and an upper bound on mixing
@@ -96,6 +96,7 @@ class SpeciesField:
         self.stratum = float(stratum)
         self.lateral = bool(lateral)
         self.markers = Markers.initial(self.volume, capacity) if layer == "stratified" else None
+        self.layer_work = LayerWork()  # the stratified layer's room, kept from step to step
         self.pooled = 0.0  # what the last step routed through the pools (cell volumes)
         #: tracers riding the layer (cell, offset, draw, moved arrays: granlab.mixing.motion), None without
         self.tracers = None

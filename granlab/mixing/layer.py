@@ -231,27 +231,35 @@ def stream_geometry(ptr, cell, order, position, up, nout, dst, wt):
 
 
 @numba.njit(cache=True)
-def _lateral_cuts(S_u, S_v, t, share, cuts, pts, dens_q):
+def _lateral_cuts(S_u, S_v, t, share, cuts, pts, dens):
     """Where across the stream (``u`` in [0, 1]) the strata ``0..t``'s material reaches each cumulative ``share``.
 
     The strata's material spreads evenly over their lateral intervals ``S_u``; ``share``
     (the branches' cumulative shares of it, the last 1) is cut at the quantiles of that
-    spread into ``cuts`` (one more than the branches: 0 first).  ``pts``: room for the
-    intervals' distinct ends (at least ``2 t + 4``); ``dens_q``: for each stratum's density
-    (at least ``t + 1``).
+    spread into ``cuts`` (one more than the branches: 0 first).  The density of the
+    material between two neighbouring ends of the intervals is the sum of the densities
+    of the strata spanning it, added in the strata's order.  ``pts``: room for the
+    intervals' distinct ends (at least ``2 t + 4``); ``dens``: for a density each (as many).
     """
     nb = share.shape[0]
-    npts = 0
     total = 0.0
     pts[0] = 0.0
     pts[1] = 1.0
     npts = 2
     for q in range(t + 1):
         if S_v[q] > 0.0:
-            dens_q[q] = S_v[q] / (S_u[q, 1] - S_u[q, 0])
             npts = _insert_distinct(pts, npts, S_u[q, 0])
             npts = _insert_distinct(pts, npts, S_u[q, 1])
             total += S_v[q]
+    for p in range(npts - 1):
+        dens[p] = 0.0
+    for q in range(t + 1):
+        if S_v[q] > 0.0:
+            d = S_v[q] / (S_u[q, 1] - S_u[q, 0])
+            p0 = _find(pts, npts, S_u[q, 0])
+            p1 = _find(pts, npts, S_u[q, 1])
+            for p in range(p0, p1):
+                dens[p] += d
     cuts[0] = 0.0
     for e in range(1, nb + 1):
         cuts[e] = 1.0
@@ -261,18 +269,27 @@ def _lateral_cuts(S_u, S_v, t, share, cuts, pts, dens_q):
         if e >= nb - 1:  # every cut found
             break
         lo, hi = pts[p], pts[p + 1]
-        dens = 0.0
-        for q in range(t + 1):
-            if S_v[q] > 0.0 and S_u[q, 0] <= lo and S_u[q, 1] >= hi:
-                dens += dens_q[q]
-        mass = dens * (hi - lo)
+        mass = dens[p] * (hi - lo)
         while e < nb - 1 and below + mass >= share[e] * total:
-            cuts[e + 1] = lo + (share[e] * total - below) / dens if dens > 0.0 else lo
+            cuts[e + 1] = lo + (share[e] * total - below) / dens[p] if dens[p] > 0.0 else lo
             e += 1
         below += mass
     for e in range(1, nb + 1):
         cuts[e] = max(cuts[e], cuts[e - 1])
     cuts[nb] = 1.0
+
+
+@numba.njit(cache=True)
+def _find(a, n, x):
+    """The place of ``x`` among the ascending distinct values ``a[:n]`` (it is one of them)."""
+    lo, hi = 0, n - 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if a[mid] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
 
 
 @numba.njit(cache=True)
@@ -451,29 +468,28 @@ def _side_by_side(S_u, w, q):
 
 
 @numba.njit(cache=True)
-def _sort_pieces(idx, n, key, tmp, runs):
+def _sort_pieces(idx, n, key, buf, runs):
     """Sort the pieces ``idx[:n]`` by ``key`` (their entry), ascending, the later piece first among equal keys.
 
     ``idx`` comes as a node's list holds it, the latest piece first; what reaches a node
     from one source arrives in entry order, so oldest first the list is a few ascending
-    runs, merged here pairwise (``tmp``: room for ``n``, ``runs``: for ``n + 1``).  The
+    runs, merged here pairwise (``buf``: room for ``2 n``, ``runs``: for ``n + 1``).  The
     order is total (pieces are numbered as they are made), so it is the one any stable sort
     of the list by entry gives.
     """
-    for p in range(n // 2):  # oldest first
-        idx[p], idx[n - 1 - p] = idx[n - 1 - p], idx[p]
+    for p in range(n):  # oldest first
+        buf[p] = idx[n - 1 - p]
     nr = 0
     runs[0] = 0
     for p in range(1, n):
-        if not key[idx[p - 1]] < key[idx[p]]:
+        if not key[buf[p - 1]] < key[buf[p]]:
             nr += 1
             runs[nr] = p
     nr += 1
     runs[nr] = n
-    src = idx
-    dst = tmp
-    in_tmp = False
+    src = 0  # the runs are in buf[src:src + n], merged into buf[dst:dst + n]
     while nr > 1:
+        dst = n - src
         w = 0
         for q in range(0, nr, 2):
             a0 = runs[q]
@@ -481,33 +497,33 @@ def _sort_pieces(idx, n, key, tmp, runs):
                 a1, b1 = runs[q + 1], runs[q + 2]
                 i, j, o = a0, a1, a0
                 while i < a1 and j < b1:
-                    if key[src[i]] < key[src[j]]:
-                        dst[o] = src[i]
+                    ki = buf[src + i]
+                    kj = buf[src + j]
+                    if key[ki] < key[kj]:
+                        buf[dst + o] = ki
                         i += 1
                     else:  # on a tie the later piece (the right run's) first
-                        dst[o] = src[j]
+                        buf[dst + o] = kj
                         j += 1
                     o += 1
                 while i < a1:
-                    dst[o] = src[i]
+                    buf[dst + o] = buf[src + i]
                     i += 1
                     o += 1
                 while j < b1:
-                    dst[o] = src[j]
+                    buf[dst + o] = buf[src + j]
                     j += 1
                     o += 1
             else:
                 for o in range(a0, runs[q + 1]):
-                    dst[o] = src[o]
+                    buf[dst + o] = buf[src + o]
             runs[w] = a0
             w += 1
         runs[w] = n
         nr = w
-        src, dst = dst, src
-        in_tmp = not in_tmp
-    if in_tmp:
-        for p in range(n):
-            idx[p] = tmp[p]
+        src = dst
+    for p in range(n):
+        idx[p] = buf[src + p]
 
 
 @numba.njit(cache=True)
@@ -696,10 +712,43 @@ def _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_e, m, f
         i = after
 
 
-@numba.njit(cache=True)
+class LayerWork:
+    """Room the layer's kernel keeps from one step to the next: its pieces and compositions.
+
+    Fresh memory costs a page fault for every page the kernel first writes (the pieces of
+    a step are a few megabytes at n = 48), so a run hands the kernel the same room every
+    step; it grows where a step needs more.
+    """
+
+    def __init__(self):
+        self.arrays = (np.empty(0), np.empty(0, np.int64), np.empty(0), np.empty(0, np.int64), np.empty((0, 2)),
+                       np.empty((0, 1)))
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in self.arrays)
+
+
 def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, centre_h, up,
                      parcel, offset, used, stratum, spread, volume, unreached, tr_cell, tr_off, tr_u, tr_moved,
-                     position, lateral_on):
+                     position, lateral_on, work=None):
+    """Move the markers (and ``volume``, ``unreached`` of the changed cells) with one step; returns the pooled volume.
+
+    The arguments are :func:`_stratified_carry`'s; ``work``: a :class:`LayerWork` whose room
+    the kernel reuses (a new one without).
+    """
+    work = LayerWork() if work is None else work
+    pooled, *arrays = _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, centre_h,
+                                        up, parcel, offset, used, stratum, spread, volume, unreached, tr_cell, tr_off,
+                                        tr_u, tr_moved, position, lateral_on, *work.arrays)
+    work.arrays = tuple(arrays)
+    return pooled
+
+
+@numba.njit(cache=True)
+def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, centre_h, up,
+                      parcel, offset, used, stratum, spread, volume, unreached, tr_cell, tr_off, tr_u, tr_moved,
+                      position, lateral_on, P_h, P_g, P_f, P_next, P_u, C):
     """Move the markers (and ``volume``, ``unreached`` of the changed cells) with one step; returns the pooled volume.
 
     Tracers (``tr_cell``, ``tr_off``: each one's open cell and place in it, cells from the
@@ -719,6 +768,9 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     (:func:`stream_geometry`, ``position`` (3, n_open): the open cells' centres, cells):
     where the flow splits, each branch takes the material on its side of the stream, cut
     at the share of its flow; otherwise every stratum splits in proportion to the flows.
+
+    ``P_h, P_g, P_f, P_next, P_u, C``: room for the pieces and compositions (used where
+    large enough); returned with the pooled volume, grown where the step needed more.
     """
     count = parcel.shape[2] - 1
     cap_m = parcel.shape[1]
@@ -731,14 +783,16 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     cap = 64
     for r in range(n):
         cap += cap_m * (ptr[order[r] + 1] - ptr[order[r]])
-    P_h = np.empty(cap)
-    P_g = np.empty(cap, np.int64)
-    P_f = np.empty(cap)
-    P_next = np.empty(cap, np.int64)
-    P_u = np.empty((cap, 2))
+    if P_h.shape[0] < cap:
+        P_h = np.empty(cap)
+        P_g = np.empty(cap, np.int64)
+        P_f = np.empty(cap)
+        P_next = np.empty(cap, np.int64)
+        P_u = np.empty((cap, 2))
     head = np.full(n, -1, np.int64)
     npieces = 0
-    C = np.empty((cap, count))  # compositions: the eroded pieces', then each node's strata, the trickles'
+    if C.shape[0] < cap or C.shape[1] != count:  # compositions: the eroded pieces', each node's strata, trickles'
+        C = np.empty((cap, count))
     nrows = 0
     heights = np.empty(cap_m)
     order_buf = np.empty(cap_m, np.int64)
@@ -812,8 +866,8 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     side_buf = np.empty(max_out)
     by_buf = np.empty(max_out, np.int64)
     pts_buf = np.empty(2 * 64 + 4)
-    dens_buf = np.empty(64)
-    sort_tmp = np.empty(64, np.int64)
+    dens_buf = np.empty(2 * 64 + 4)
+    sort_tmp = np.empty(128, np.int64)
     sort_runs = np.empty(65, np.int64)
     x_buf = np.empty(count)
     first_volume = np.empty(0)
@@ -852,8 +906,8 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             S_first = np.empty(2 * m_in)
             S_u = np.empty((2 * m_in, 2))
             pts_buf = np.empty(4 * m_in + 4)
-            dens_buf = np.empty(2 * m_in)
-            sort_tmp = np.empty(2 * m_in, np.int64)
+            dens_buf = np.empty(4 * m_in + 4)
+            sort_tmp = np.empty(4 * m_in, np.int64)
             sort_runs = np.empty(2 * m_in + 1, np.int64)
         nb = nout[r + 1] - nout[r]
         C = _room(C, nrows, m_in + nb)
@@ -996,7 +1050,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                 for i in range(count):
                     volume[i, j] += parcel[j, mm, i]
                 unreached[j] += parcel[j, mm, count]
-    return pooled
+    return pooled, P_h, P_g, P_f, P_next, P_u, C
 
 
-__all__ = ["STRATUM", "MAX_STRATA", "stream_geometry", "stratified_carry"]
+__all__ = ["STRATUM", "MAX_STRATA", "LayerWork", "stream_geometry", "stratified_carry"]
