@@ -527,6 +527,28 @@ def _sort_pieces(idx, n, key, buf, runs):
 
 
 @numba.njit(cache=True)
+def _keep_or_merge(w, c, merge_same, S_e, S_c, S_v, S_u):
+    """The stratum just built in slot ``c = w + 1`` is kept, or merged into ``w`` where one composition; returns the last kept.
+
+    Neighbours in entry order of one composition (lying side by side across the stream)
+    are one stratum: nothing is lost, the order among them is moot.
+    """
+    if not merge_same or w < 0 or S_v[w] <= 0.0 or S_v[c] <= 0.0 or not _side_by_side(S_u, w, c):
+        return c
+    count = S_c.shape[1]
+    for i in range(count):
+        if abs(S_c[c, i] * S_v[w] - S_c[w, i] * S_v[c]) > SAME_COMPOSITION * S_v[w] * S_v[c]:
+            return c
+    S_e[w] = S_e[c]  # the later entry: the merged stratum is laid down with the later one
+    S_v[w] += S_v[c]
+    S_u[w, 0] = min(S_u[w, 0], S_u[c, 0])
+    S_u[w, 1] = max(S_u[w, 1], S_u[c, 1])
+    for i in range(count):
+        S_c[w, i] += S_c[c, i]
+    return w
+
+
+@numba.njit(cache=True)
 def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_same, P_u, S_u, tmp, runs, x):
     """Merge the pieces ``idx[:n]`` into strata sorted by entry (first in first); returns the number of strata.
 
@@ -541,7 +563,9 @@ def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_sam
     """
     count = C.shape[1]
     _sort_pieces(idx, n, P_e, tmp, runs)
-    m = -1
+    # each stratum is built in the slot after the last one kept, then kept or merged into it
+    w = -1  # the last stratum kept
+    c = -1  # the slot of the stratum being built
     first = -np.inf
     for p in range(n):
         k = idx[p]
@@ -551,48 +575,26 @@ def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_sam
         for i in range(count):
             x[i] = C[g, i] * f
             v += x[i]
-        if m < 0 or P_e[k] - first > stratum * HEIGHT_IN_ENTRY:
-            m += 1
+        if c < 0 or P_e[k] - first > stratum * HEIGHT_IN_ENTRY:
+            if c >= 0:
+                w = _keep_or_merge(w, c, merge_same, S_e, S_c, S_v, S_u)
+            c = w + 1
             first = P_e[k]
-            S_e[m] = P_e[k]
-            S_first[m] = P_e[k]
-            S_v[m] = 0.0
-            S_u[m, 0] = P_u[k, 0]
-            S_u[m, 1] = P_u[k, 1]
+            S_e[c] = P_e[k]
+            S_first[c] = P_e[k]
+            S_v[c] = 0.0
+            S_u[c, 0] = P_u[k, 0]
+            S_u[c, 1] = P_u[k, 1]
             for i in range(count):
-                S_c[m, i] = 0.0
-        S_u[m, 0] = min(S_u[m, 0], P_u[k, 0])
-        S_u[m, 1] = max(S_u[m, 1], P_u[k, 1])
-        S_v[m] += v
+                S_c[c, i] = 0.0
+        S_u[c, 0] = min(S_u[c, 0], P_u[k, 0])
+        S_u[c, 1] = max(S_u[c, 1], P_u[k, 1])
+        S_v[c] += v
         for i in range(count):
-            S_c[m, i] += x[i]
-    m += 1
-    # neighbours in entry order of one composition are one stratum (nothing is lost: the order among them is moot)
-    w = 0
-    for q in range(1, m):
-        same = merge_same and S_v[w] > 0.0 and S_v[q] > 0.0 and _side_by_side(S_u, w, q)
-        if same:
-            for i in range(count):
-                if abs(S_c[q, i] * S_v[w] - S_c[w, i] * S_v[q]) > SAME_COMPOSITION * S_v[w] * S_v[q]:
-                    same = False
-                    break
-        if same:
-            S_e[w] = S_e[q]  # the later entry: the merged stratum is laid down with the later one
-            S_v[w] += S_v[q]
-            S_u[w, 0] = min(S_u[w, 0], S_u[q, 0])
-            S_u[w, 1] = max(S_u[w, 1], S_u[q, 1])
-            for i in range(count):
-                S_c[w, i] += S_c[q, i]
-        else:
-            w += 1
-            S_e[w] = S_e[q]
-            S_first[w] = S_first[q]
-            S_v[w] = S_v[q]
-            S_u[w, 0] = S_u[q, 0]
-            S_u[w, 1] = S_u[q, 1]
-            for i in range(count):
-                S_c[w, i] = S_c[q, i]
-    m = w + 1 if m > 0 else 0
+            S_c[c, i] += x[i]
+    if c >= 0:
+        w = _keep_or_merge(w, c, merge_same, S_e, S_c, S_v, S_u)
+    m = w + 1
     while m > MAX_STRATA:  # too fine a layer: merge neighbours in entry order, pair by pair
         w = 0
         for q in range(0, m, 2):
