@@ -103,6 +103,86 @@ def test_a_split_sends_each_side_of_the_stream_to_its_own_branch():
     assert np.abs(proportional[:2, 3] / 0.2 - proportional[:2, 4] / 0.4).max() <= 1e-14
 
 
+def random_step(seed, count, lateral, tracers):
+    """The kernel's arguments for one step on a random flow graph: 40 nodes of 1-3 cells in a shuffled sweep order,
+    flows between random pairs (some too small to be more than trickles, some against the order, none balanced: the
+    pools take the rest), cells holding 1-6 markers of random sparse compositions, some cells unchanged."""
+    rng = np.random.default_rng(seed)
+    S = 40
+    sizes = rng.integers(1, 4, S)
+    ptr = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    n_open = int(ptr[-1]) + 5  # a few open cells outside every window
+    cell = rng.permutation(n_open)[: ptr[-1]].astype(np.int64)
+    order = rng.permutation(S).astype(np.int64)
+    pos = np.empty(S, np.int64)
+    pos[order] = np.arange(S)
+    pairs = rng.integers(0, S, (120, 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    ea, eb = pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64)
+    ef = rng.random(ea.shape[0]) * np.where(rng.random(ea.shape[0]) < 0.1, 1e-3, 1.0)
+    ef *= np.where(pos[ea] < pos[eb], 1.0, -1.0) * np.where(rng.random(ea.shape[0]) < 0.1, -1.0, 1.0)
+    old = rng.random(ptr[-1]) * (rng.random(ptr[-1]) < 0.9)
+    new = np.zeros(n_open)
+    new[cell] = np.where(rng.random(ptr[-1]) < 0.3, old, rng.random(ptr[-1]) * (rng.random(ptr[-1]) < 0.9))
+    up = np.array([0.1, -0.2, -0.97])
+    up /= np.linalg.norm(up)
+    node_xy = rng.random((S, 2)) * 10
+    position = rng.random((3, n_open))
+    height = np.zeros(n_open)
+    for s in range(S):
+        for k in range(ptr[s], ptr[s + 1]):
+            position[:2, cell[k]] = node_xy[s] + 0.1 * rng.random(2)
+            height[cell[k]] = rng.random() * 5 + (k - ptr[s])
+    centre_h = height.copy()
+    markers = Markers.initial(np.zeros((count, n_open)))
+    parcel, offset, used = markers.parcel, markers.offset, markers.used
+    for k in range(ptr[-1]):
+        j, f = cell[k], old[k]
+        if f <= 0.0:
+            continue
+        nm = rng.integers(1, 7)
+        share = rng.dirichlet(np.ones(nm)) * f
+        for m in range(nm):
+            comp = rng.random(count) * (rng.random(count) < 0.4)
+            comp[rng.integers(count)] += 0.1
+            parcel[j, m, :count] = share[m] * comp / comp.sum()
+            parcel[j, m, count] = share[m] * rng.random()
+            offset[j, m] = rng.random(3) - 0.5
+        used[j] = nm
+    volume = np.ascontiguousarray(parcel[:, :, :count].sum(axis=1).T)
+    unreached = parcel[:, :, count].sum(axis=1)
+    nt = 12 if tracers else 0
+    tr_cell = cell[rng.integers(0, ptr[-1], nt)].astype(np.int64)
+    tr_off = (rng.random((nt, 3)) - 0.5) * 0.5
+    return (ptr, cell, np.ones(ptr[-1]), np.ones(ptr[-1]), old, new, ea, eb, ef, order,
+            rng.integers(0, 3, S).astype(np.int64), 3, centre_h, up, parcel, offset, used, 0.05, 0.0, volume, unreached,
+            tr_cell, tr_off, rng.random(nt), np.zeros(nt, np.bool_), position, lateral)
+
+
+@pytest.mark.parametrize("lateral", [True, False])
+@pytest.mark.parametrize("count, tracers", [(2, False), (8, False), (3, True)])
+def test_the_kernel_gives_its_reference_bit_for_bit(count, lateral, tracers):
+    """The layer's kernel against the reference it was made faster from (``stratified_reference``, the sweep before
+    pieces shared compositions and kept their room between steps): the same markers, species volumes, pooled volume
+    and tracers bit for bit on random flow graphs (merges, splits, trickles, flows against the sweep, pockets), the
+    second and third steps with room the first one left (as in a run)."""
+    import stratified_reference
+    from granlab.mixing.layer import LayerWork
+
+    work = LayerWork()
+    for seed in range(3):
+        args = random_step(100 * count + seed, count, lateral, tracers)
+        mutable = (14, 15, 16, 19, 20, 21, 22, 23, 24)
+        mine = [a.copy() if i in mutable else a for i, a in enumerate(args)]
+        theirs = [a.copy() if i in mutable else a for i, a in enumerate(args)]
+        pooled = stratified_carry(*mine, work=work)
+        assert pooled == stratified_reference.stratified_carry(*theirs)
+        for i in mutable:
+            assert np.array_equal(mine[i], theirs[i]), i
+        moved = np.flatnonzero(args[5][args[1]] != args[4])
+        assert moved.size and np.abs(mine[19] - args[19]).max() > 0.01  # the step moved material
+
+
 def slabs_across_an_oblique_axis(n, lateral, revolutions=0.5):
     """1 - I of four slabs across the axis of a half-full sphere turned about the horizontal axis [1, 1, 0] (oblique to
     the lattice): the model keeps every point's distance along the axis, so I stays 1 exactly."""

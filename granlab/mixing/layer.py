@@ -871,7 +871,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
     dens_buf = np.empty(2 * 64 + 4)
     sort_tmp = np.empty(128, np.int64)
     sort_runs = np.empty(65, np.int64)
-    x_buf = np.empty(count)
+    x_buf = np.empty(count + 1)
     first_volume = np.empty(0)
     ch_q = np.empty(0, np.int64)
     ch_kk = np.empty(0, np.int64)
@@ -1045,13 +1045,14 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             if g == old[kk]:
                 continue
             settle_cell(parcel, offset, used, j, g)
-            for i in range(count):
-                volume[i, j] = 0.0
-            unreached[j] = 0.0
+            for i in range(count + 1):  # summed here, stored once: volume's species lie far apart in memory
+                x_buf[i] = 0.0
             for mm in range(used[j]):
-                for i in range(count):
-                    volume[i, j] += parcel[j, mm, i]
-                unreached[j] += parcel[j, mm, count]
+                for i in range(count + 1):
+                    x_buf[i] += parcel[j, mm, i]
+            for i in range(count):
+                volume[i, j] = x_buf[i]
+            unreached[j] = x_buf[count]
     return pooled, P_h, P_g, P_f, P_next, P_u, C
 
 

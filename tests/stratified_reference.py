@@ -1,0 +1,833 @@
+"""The stratified layer's kernel as it was before its sweep was made faster: the reference its tests compare with.
+
+``granlab.mixing.layer`` must give the same markers, species volumes and tracers bit for
+bit (``tests/test_stratified_layer.py``, random flows): the faster sweep keeps the plan
+(which material is laid down where) and the order of every floating-point operation.
+The physics is documented there and in ``docs/mixing.md``; this copy is not used by runs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from granlab.mixing.markers import add_marker, marker_heights, remove_marker, settle_cell
+
+#: pieces of one node within this many cells of height of each other are one stratum
+STRATUM = 0.05
+#: neighbouring strata whose concentrations differ by less than this are one
+SAME_COMPOSITION = 1e-9
+#: the most strata a node's layer keeps (neighbours in entry order merge beyond it)
+MAX_STRATA = 96
+#: a branch taking less than this share of a node's outflow gets one piece of the layer's mixture, not its strata
+THIN_BRANCH = 0.02
+#: a piece's entry is its node's sweep position minus this times its height (cells): within a node, higher first
+HEIGHT_IN_ENTRY = 1e-4
+
+
+@numba.njit(cache=True)
+def out_lists(ea, eb, ef, pos, n):
+    """The flows down the sweep's order as out-lists per sweep position (CSR): ``nout`` (n + 1), ``dst``, ``wt``.
+
+    Flow ``e`` runs from ``ea[e]`` to ``eb[e]`` where ``ef[e] > 0`` (the other way where it
+    is negative); ``pos`` is each node's sweep position (-1: not swept).  The weight is the
+    flow's size.
+    """
+    nout = np.zeros(n + 1, np.int64)
+    for e in range(ea.shape[0]):
+        u, v = pos[ea[e]], pos[eb[e]]
+        if ef[e] < 0.0:
+            u, v = v, u
+        if u >= 0 and v > u and ef[e] != 0.0:
+            nout[u + 1] += 1
+    for r in range(n):
+        nout[r + 1] += nout[r]
+    dst = np.empty(nout[n], np.int64)
+    wt = np.empty(nout[n])
+    at = nout[:n].copy()
+    for e in range(ea.shape[0]):
+        u, v = pos[ea[e]], pos[eb[e]]
+        if ef[e] < 0.0:
+            u, v = v, u
+        if u >= 0 and v > u and ef[e] != 0.0:
+            dst[at[u]] = v
+            wt[at[u]] = abs(ef[e])
+            at[u] += 1
+    return nout, dst, wt
+
+
+@numba.njit(cache=True)
+def _grow(h, c, nxt, u):
+    cap = 2 * h.shape[0]
+    h2 = np.empty(cap)
+    c2 = np.empty((cap, c.shape[1]))
+    n2 = np.empty(cap, np.int64)
+    u2 = np.empty((cap, 2))
+    h2[: h.shape[0]] = h
+    c2[: h.shape[0]] = c
+    n2[: h.shape[0]] = nxt
+    u2[: h.shape[0]] = u
+    return h2, c2, n2, u2
+
+
+#: lateral intervals whose ends differ by less than this (a share of the stream's width) are one
+LATERAL_SAME = 0.02
+#: a node's stream has a lateral direction where its flow's horizontal part is at least this share of it
+LATERAL_MIN = 0.3
+
+
+@numba.njit(cache=True)
+def stream_geometry(ptr, cell, order, position, up, nout, dst, wt):
+    """Each swept node's lateral direction and each flow's band across the stream it enters.
+
+    A node's centre is the mean of its cells' ``position`` (3, n_open, cells); its stream
+    runs along ``v``, the flows' directions to the nodes it feeds weighted by their size
+    (the directions from the nodes feeding it where it feeds none), and its lateral
+    direction is ``up x v`` normalised: across the stream, in the free surface.
+    ``lateral[r]`` is False where ``v`` is too near the vertical (``LATERAL_MIN``) to have one.
+    ``band (E, 2)``: the interval of the receiving node's stream, in [0, 1] from one side
+    (its lateral direction's negative side) to the other, that the flow ``e`` (CSR index of
+    ``out_lists``) fills: the inflows side by side in the order of their sources across
+    the stream, each as wide as its share of the inflow.
+    """
+    n = order.shape[0]
+    E = dst.shape[0]
+    centre = np.zeros((n, 3))
+    for r in range(n):
+        s = order[r]
+        k0, k1 = ptr[s], ptr[s + 1]
+        for k in range(k0, k1):
+            for x in range(3):
+                centre[r, x] += position[x, cell[k]]
+        if k1 > k0:
+            for x in range(3):
+                centre[r, x] /= k1 - k0
+    v = np.zeros((n, 3))
+    vin = np.zeros((n, 3))
+    for r in range(n):
+        for e in range(nout[r], nout[r + 1]):
+            b = dst[e]
+            d = centre[b] - centre[r]
+            norm = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+            if norm > 0.0:
+                for x in range(3):
+                    v[r, x] += wt[e] * d[x] / norm
+                    vin[b, x] += wt[e] * d[x] / norm
+    perp = np.zeros((n, 3))
+    lateral = np.zeros(n, np.bool_)
+    for r in range(n):
+        w = v[r] if (v[r, 0] != 0.0 or v[r, 1] != 0.0 or v[r, 2] != 0.0) else vin[r]
+        p0 = up[1] * w[2] - up[2] * w[1]
+        p1 = up[2] * w[0] - up[0] * w[2]
+        p2 = up[0] * w[1] - up[1] * w[0]
+        pn = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+        wn = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+        if wn > 0.0 and pn >= LATERAL_MIN * wn:
+            lateral[r] = True
+            perp[r, 0], perp[r, 1], perp[r, 2] = p0 / pn, p1 / pn, p2 / pn
+    # the inflows of every node side by side across its stream
+    key = np.empty(E)
+    src = np.empty(E, np.int64)
+    for r in range(n):
+        for e in range(nout[r], nout[r + 1]):
+            src[e] = r
+    for e in range(E):
+        b = dst[e]
+        d = centre[src[e]] - centre[b]
+        norm = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        side = (d[0] * perp[b, 0] + d[1] * perp[b, 1] + d[2] * perp[b, 2]) / norm if norm > 0.0 else 0.0
+        key[e] = b + 0.4995 * (min(max(side, -1.0), 1.0) + 1.0)
+    by = np.argsort(key)
+    inflow = np.zeros(n)
+    for e in range(E):
+        inflow[dst[e]] += wt[e]
+    band = np.zeros((E, 2))
+    at = np.zeros(n)
+    for q in range(E):
+        e = by[q]
+        b = dst[e]
+        if inflow[b] > 0.0:
+            band[e, 0] = at[b] / inflow[b]
+            at[b] += wt[e]
+            band[e, 1] = min(at[b] / inflow[b], 1.0)
+        else:
+            band[e, 1] = 1.0
+    return centre, perp, lateral, band
+
+
+@numba.njit(cache=True)
+def _lateral_cuts(S_u, S_v, t, share, cuts, pts):
+    """Where across the stream (``u`` in [0, 1]) the strata ``0..t``'s material reaches each cumulative ``share``.
+
+    The strata's material spreads evenly over their lateral intervals ``S_u``; ``share``
+    (the branches' cumulative shares of it, the last 1) is cut at the quantiles of that
+    spread into ``cuts`` (one more than the branches: 0 first).  ``pts``: room for the
+    intervals' ends (at least ``2 t + 4``).
+    """
+    nb = share.shape[0]
+    npts = 0
+    total = 0.0
+    for q in range(t + 1):
+        if S_v[q] > 0.0:
+            pts[npts] = S_u[q, 0]
+            pts[npts + 1] = S_u[q, 1]
+            npts += 2
+            total += S_v[q]
+    pts[npts] = 0.0
+    pts[npts + 1] = 1.0
+    npts += 2
+    _sort_values(pts, npts)
+    cuts[0] = 0.0
+    for e in range(1, nb + 1):
+        cuts[e] = 1.0
+    e = 0
+    below = 0.0
+    for p in range(npts - 1):
+        if e >= nb - 1:  # every cut found
+            break
+        lo, hi = pts[p], pts[p + 1]
+        if hi <= lo:
+            continue
+        dens = 0.0
+        for q in range(t + 1):
+            if S_v[q] > 0.0 and S_u[q, 0] <= lo and S_u[q, 1] >= hi:
+                dens += S_v[q] / (S_u[q, 1] - S_u[q, 0])
+        mass = dens * (hi - lo)
+        while e < nb - 1 and below + mass >= share[e] * total:
+            cuts[e + 1] = lo + (share[e] * total - below) / dens if dens > 0.0 else lo
+            e += 1
+        below += mass
+    for e in range(1, nb + 1):
+        cuts[e] = max(cuts[e], cuts[e - 1])
+    cuts[nb] = 1.0
+
+
+@numba.njit(cache=True)
+def _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp, centre, cuts, share, P_h, P_c, P_next,
+                  P_u, head, npieces, side, by, pts):
+    """Node ``r`` passes its strata ``0..t`` on, each branch taking the material on its side of the stream.
+
+    The branches are ordered across the stream (by the side of ``r``'s lateral direction
+    ``perp[r]`` their node lies on) and cut the strata's lateral spread at the quantiles of
+    their shares of the flow (:func:`_lateral_cuts`): each gets exactly its share of the
+    material, the part of every stratum that lies within its cut, and that part enters the
+    receiving node within the flow's ``band`` across its stream.  Returns the pieces' new
+    count and arrays (grown where needed).  ``side``, ``by``: room for the branches; ``pts``:
+    for :func:`_lateral_cuts`.
+    """
+    count = S_c.shape[1]
+    e0, e1 = nout[r], nout[r + 1]
+    nb = e1 - e0
+    for k in range(nb):
+        e = e0 + k
+        d0 = centre[dst[e], 0] - centre[r, 0]
+        d1 = centre[dst[e], 1] - centre[r, 1]
+        d2 = centre[dst[e], 2] - centre[r, 2]
+        norm = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        side[k] = (d0 * perp[r, 0] + d1 * perp[r, 1] + d2 * perp[r, 2]) / norm if norm > 0.0 else 0.0
+    for k in range(nb):
+        by[k] = k
+    _sort_by(by, nb, side)
+    acc = 0.0
+    for k in range(nb):
+        acc += wt[e0 + by[k]]
+        share[k] = acc / total
+    share[nb - 1] = 1.0
+    for q in range(t + 1):  # a stratum of no lateral extent: the narrowest interval round it
+        if S_u[q, 1] - S_u[q, 0] < 1e-9:
+            mid = min(max(0.5 * (S_u[q, 0] + S_u[q, 1]), 5e-10), 1.0 - 5e-10)
+            S_u[q, 0] = mid - 5e-10
+            S_u[q, 1] = mid + 5e-10
+    _lateral_cuts(S_u, S_v, t, share[:nb], cuts[: nb + 1], pts)
+    for k in range(nb):
+        e = e0 + by[k]
+        b = dst[e]
+        u0, u1 = cuts[k], cuts[k + 1]
+        if u1 <= u0:
+            continue
+        lo, hi = band[e, 0], band[e, 1]
+        for q in range(t + 1):
+            if S_v[q] <= 0.0:
+                continue
+            a0 = max(S_u[q, 0], u0)
+            a1 = min(S_u[q, 1], u1)
+            if a1 <= a0:
+                continue
+            frac = (a1 - a0) / (S_u[q, 1] - S_u[q, 0])
+            if npieces == P_h.shape[0]:
+                P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
+            P_h[npieces] = S_h[q]
+            P_u[npieces, 0] = lo + (hi - lo) * (a0 - u0) / (u1 - u0)
+            P_u[npieces, 1] = lo + (hi - lo) * (a1 - u0) / (u1 - u0)
+            for i in range(count):
+                P_c[npieces, i] = S_c[q, i] * frac
+            P_next[npieces] = head[b]
+            head[b] = npieces
+            npieces += 1
+    return npieces, P_h, P_c, P_next, P_u
+
+
+@numba.njit(cache=True)
+def _erode_cell(parcel, offset, used, j, amount, everything, up, base, heights, order_buf, out_h, out_c, n_out,
+                gone=None):
+    """Take ``amount`` (cell volumes) from the top of cell ``j``'s markers into pieces ``out_*`` from ``n_out``.
+
+    Returns the new number of pieces; the caller makes room for ``capacity`` more.
+    """
+    count = parcel.shape[2] - 1
+    n = used[j]
+    marker_heights(offset, used, j, up, heights)
+    for m in range(n):
+        order_buf[m] = m
+    for p in range(1, n):  # insertion sort, highest first
+        q = p
+        while q > 0 and heights[order_buf[q - 1]] < heights[order_buf[q]]:
+            order_buf[q - 1], order_buf[q] = order_buf[q], order_buf[q - 1]
+            q -= 1
+    need = amount
+    if gone is None:
+        gone = np.zeros(n, np.bool_)
+    else:
+        gone[:n] = False
+    for p in range(n):
+        if need <= 0.0 and not everything:
+            break
+        m = order_buf[p]
+        v = 0.0
+        for i in range(count):
+            v += parcel[j, m, i]
+        if v <= 0.0:
+            gone[m] = True
+            continue
+        take = 1.0 if (everything or v <= need) else need / v
+        out_h[n_out] = base + heights[m]
+        for i in range(count):
+            out_c[n_out, i] = parcel[j, m, i] * take
+        n_out += 1
+        need -= v * take
+        if take >= 1.0:
+            gone[m] = True
+        else:
+            for i in range(count + 1):
+                parcel[j, m, i] *= 1.0 - take
+    for m in range(n - 1, -1, -1):  # from the end: remove_marker moves the last marker into the gap
+        if gone[m]:
+            remove_marker(parcel, offset, used, j, m)
+    return n_out
+
+
+#: lists up to this long are sorted by insertion (no allocation), longer ones by numpy
+SHORT_SORT = 32
+
+
+@numba.njit(cache=True)
+def _sort_by(idx, n, key):
+    """Sort ``idx[:n]`` in place by ``key[idx]``, ascending (ties keep their order)."""
+    if n > SHORT_SORT:
+        ks = np.empty(n)
+        for p in range(n):
+            ks[p] = key[idx[p]]
+        srt = np.argsort(ks, kind="mergesort")
+        tmp = idx[:n].copy()
+        for p in range(n):
+            idx[p] = tmp[srt[p]]
+        return
+    for p in range(1, n):
+        v = idx[p]
+        kv = key[v]
+        q = p
+        while q > 0 and key[idx[q - 1]] > kv:
+            idx[q] = idx[q - 1]
+            q -= 1
+        idx[q] = v
+
+
+@numba.njit(cache=True)
+def _sort_values(a, n):
+    """Sort ``a[:n]`` in place, ascending."""
+    if n > SHORT_SORT:
+        a[:n] = np.sort(a[:n])
+        return
+    for p in range(1, n):
+        v = a[p]
+        q = p
+        while q > 0 and a[q - 1] > v:
+            a[q] = a[q - 1]
+            q -= 1
+        a[q] = v
+
+
+@numba.njit(cache=True)
+def _side_by_side(S_u, w, q):
+    """Whether strata ``w`` and ``q`` span nearly one lateral interval, or two that touch (merged: the union)."""
+    if abs(S_u[w, 0] - S_u[q, 0]) <= LATERAL_SAME and abs(S_u[w, 1] - S_u[q, 1]) <= LATERAL_SAME:
+        return True
+    return abs(S_u[w, 1] - S_u[q, 0]) <= LATERAL_SAME or abs(S_u[q, 1] - S_u[w, 0]) <= LATERAL_SAME
+
+
+@numba.njit(cache=True)
+def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v, S_first, merge_same, P_u, S_u):
+    """Merge the pieces ``idx[:n]`` into strata sorted by entry (first in first); returns the number of strata.
+
+    ``S_e`` is a stratum's entry as it passes on (its latest piece's), ``S_first`` its
+    earliest piece's (where a tracer's entry finds its stratum).  ``merge_same``: merge
+    neighbours of one composition (not where tracers ride the layer: they need the order
+    whatever the species).  ``P_u``/``S_u`` (., 2): the lateral interval across the stream a
+    piece / stratum spans (:func:`_pass_lateral`); merged strata span the union.
+    """
+    count = P_c.shape[1]
+    _sort_by(idx, n, P_e)
+    m = -1
+    first = -np.inf
+    for p in range(n):
+        k = idx[p]
+        v = 0.0
+        for i in range(count):
+            v += P_c[k, i]
+        if m < 0 or P_e[k] - first > stratum * HEIGHT_IN_ENTRY:
+            m += 1
+            first = P_e[k]
+            S_e[m] = P_e[k]
+            S_first[m] = P_e[k]
+            S_v[m] = 0.0
+            S_u[m, 0] = P_u[k, 0]
+            S_u[m, 1] = P_u[k, 1]
+            for i in range(count):
+                S_c[m, i] = 0.0
+        S_u[m, 0] = min(S_u[m, 0], P_u[k, 0])
+        S_u[m, 1] = max(S_u[m, 1], P_u[k, 1])
+        S_v[m] += v
+        for i in range(count):
+            S_c[m, i] += P_c[k, i]
+    m += 1
+    # neighbours in entry order of one composition are one stratum (nothing is lost: the order among them is moot)
+    w = 0
+    for q in range(1, m):
+        same = merge_same and S_v[w] > 0.0 and S_v[q] > 0.0 and _side_by_side(S_u, w, q)
+        if same:
+            for i in range(count):
+                if abs(S_c[q, i] * S_v[w] - S_c[w, i] * S_v[q]) > SAME_COMPOSITION * S_v[w] * S_v[q]:
+                    same = False
+                    break
+        if same:
+            S_e[w] = S_e[q]  # the later entry: the merged stratum is laid down with the later one
+            S_v[w] += S_v[q]
+            S_u[w, 0] = min(S_u[w, 0], S_u[q, 0])
+            S_u[w, 1] = max(S_u[w, 1], S_u[q, 1])
+            for i in range(count):
+                S_c[w, i] += S_c[q, i]
+        else:
+            w += 1
+            S_e[w] = S_e[q]
+            S_first[w] = S_first[q]
+            S_v[w] = S_v[q]
+            S_u[w, 0] = S_u[q, 0]
+            S_u[w, 1] = S_u[q, 1]
+            for i in range(count):
+                S_c[w, i] = S_c[q, i]
+    m = w + 1 if m > 0 else 0
+    while m > MAX_STRATA:  # too fine a layer: merge neighbours in entry order, pair by pair
+        w = 0
+        for q in range(0, m, 2):
+            S_e[w] = S_e[q]
+            S_first[w] = S_first[q]
+            S_v[w] = S_v[q]
+            S_u[w, 0] = S_u[q, 0]
+            S_u[w, 1] = S_u[q, 1]
+            for i in range(count):
+                S_c[w, i] = S_c[q, i]
+            if q + 1 < m:
+                S_e[w] = S_e[q + 1]  # the later entry: the merged stratum is laid down with the later one
+                S_v[w] += S_v[q + 1]
+                S_u[w, 0] = min(S_u[w, 0], S_u[q + 1, 0])
+                S_u[w, 1] = max(S_u[w, 1], S_u[q + 1, 1])
+                for i in range(count):
+                    S_c[w, i] += S_c[q + 1, i]
+            w += 1
+        m = w
+    return m
+
+
+@numba.njit(cache=True)
+def _diffuse(m, S_c, S_v, spread):
+    """Average the strata's concentrations over the layer's depth with a Gaussian of std ``spread`` (volumes kept).
+
+    A stratum's depth is the volume of the strata laid before it plus half its own (cell volumes).
+    """
+    count = S_c.shape[1]
+    depth = np.empty(m)
+    below = 0.0
+    for s in range(m - 1, -1, -1):
+        depth[s] = below + 0.5 * S_v[s]
+        below += S_v[s]
+    conc = np.zeros((m, count))
+    for s in range(m):
+        wsum = 0.0
+        for t in range(m):
+            if S_v[t] <= 0.0:
+                continue
+            d = (depth[s] - depth[t]) / spread
+            w = math.exp(-0.5 * d * d) * S_v[t]
+            wsum += w
+            for i in range(count):
+                conc[s, i] += w * S_c[t, i] / S_v[t]
+        for i in range(count):
+            conc[s, i] /= wsum if wsum > 0.0 else 1.0
+    for s in range(m):
+        for i in range(count):
+            S_c[s, i] = conc[s, i] * S_v[s]
+
+
+@numba.njit(cache=True)
+def _draw(u):
+    """The next of a tracer's draws in [0, 1) (a fixed irrational rotation of the last: reproducible, well spread)."""
+    x = u * 7.0 + 0.6180339887498949
+    return x - math.floor(x)
+
+
+@numba.njit(cache=True)
+def _erode_tracers(keys, sorted_idx, j, f, g, vol, width, up, base, r, tr_off, tr_entry, tr_head, tr_next, moved):
+    """Send the tracers of cell ``j`` that sit in its eroded part (above the fill ``g`` of its slab) into node ``r``."""
+    a = np.searchsorted(keys, j)
+    while a < keys.shape[0] and keys[a] == j:
+        i = sorted_idx[a]
+        a += 1
+        rise = tr_off[i, 0] * up[0] + tr_off[i, 1] * up[1] + tr_off[i, 2] * up[2]
+        below = (rise / width + 0.5) * vol  # the cell's material under the tracer
+        if g <= 0.0 or below >= g:
+            tr_entry[i] = r - HEIGHT_IN_ENTRY * (base + rise)
+            tr_next[i] = tr_head[r]
+            tr_head[r] = i
+            moved[i] = True
+
+
+@numba.njit(cache=True)
+def _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_e, m, first_volume, ch_q, ch_kk, ch_take,
+                 ch_rise, nchunk, cell, up, nout, dst, wt):
+    """The tracers in node ``r``'s layer: laid down with the part of their stratum they sit in, or passed on."""
+    i = tr_head[r]
+    tr_head[r] = -1
+    while i >= 0:
+        after = tr_next[i]
+        q = np.searchsorted(S_e[:m], tr_entry[i], side="right") - 1
+        q = min(max(q, 0), m - 1) if m > 0 else -1
+        placed = False
+        if q >= 0:
+            target = tr_u[i] * first_volume[q]
+            tr_u[i] = _draw(tr_u[i])
+            seen = 0.0
+            for c in range(nchunk):
+                if ch_q[c] != q:
+                    continue
+                seen += ch_take[c]
+                if target < seen:
+                    tr_cell[i] = cell[ch_kk[c]]
+                    for x in range(3):
+                        tr_off[i, x] = ch_rise[c] * up[x]
+                    placed = True
+                    break
+        if not placed:
+            total = 0.0
+            for e in range(nout[r], nout[r + 1]):
+                total += wt[e]
+            if total > 0.0:
+                pick = tr_u[i] * total
+                tr_u[i] = _draw(tr_u[i])
+                seen = 0.0
+                for e in range(nout[r], nout[r + 1]):
+                    seen += wt[e]
+                    if pick < seen or e == nout[r + 1] - 1:
+                        b = dst[e]
+                        tr_next[i] = tr_head[b]
+                        tr_head[b] = i
+                        break
+            # else: nowhere to go (round-off); the tracer stays where it was
+        i = after
+
+
+@numba.njit(cache=True)
+def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, centre_h, up,
+                     parcel, offset, used, stratum, spread, volume, unreached, tr_cell, tr_off, tr_u, tr_moved,
+                     position, lateral_on):
+    """Move the markers (and ``volume``, ``unreached`` of the changed cells) with one step; returns the pooled volume.
+
+    Tracers (``tr_cell``, ``tr_off``: each one's open cell and place in it, cells from the
+    centre; may be empty) ride the layer with the material around them: one in the part of
+    its cell that erodes enters the layer at its own height and is laid down with its
+    stratum, at a place within the stratum's volume, or the branch of a split, drawn from
+    its ``tr_u`` (a number in [0, 1) each tracer carries, advanced at each draw, so a run is
+    reproducible); ``tr_moved`` is set for the tracers the step carried.
+
+    ``ptr``/``cell``: each node's cells (open-cell indices) in order of height; ``width``,
+    ``vol``, ``old``: each node cell's height interval (cells), open volume and fill before
+    the step; ``new``: every open cell's fill after it; ``ea, eb, ef``: the balanced flows
+    between nodes; ``order``: the nodes swept (flows run down the order); ``label``: each
+    node's pocket; ``centre_h``: every open cell's centre height along ``up`` (cells).
+
+    ``lateral_on``: the layer keeps its material's place across the stream
+    (:func:`stream_geometry`, ``position`` (3, n_open): the open cells' centres, cells):
+    where the flow splits, each branch takes the material on its side of the stream, cut
+    at the share of its flow; otherwise every stratum splits in proportion to the flows.
+    """
+    count = parcel.shape[2] - 1
+    cap_m = parcel.shape[1]
+    S = label.shape[0]
+    n = order.shape[0]
+    pos = np.full(S, -1, np.int64)
+    for r in range(n):
+        pos[order[r]] = r
+    # pieces of the layer: a linked list per sweep position
+    cap = 64
+    for r in range(n):
+        cap += cap_m * (ptr[order[r] + 1] - ptr[order[r]])
+    P_h = np.empty(cap)
+    P_c = np.empty((cap, count))
+    P_next = np.empty(cap, np.int64)
+    P_u = np.empty((cap, 2))
+    head = np.full(n, -1, np.int64)
+    npieces = 0
+    heights = np.empty(cap_m)
+    order_buf = np.empty(cap_m, np.int64)
+    tmp_h = np.empty(cap_m)
+    tmp_c = np.empty((cap_m, count))
+    gone_buf = np.zeros(cap_m, np.bool_)
+    erode = np.zeros(n)
+    lay = np.zeros(n)
+    NT = tr_cell.shape[0]
+    tr_sorted = np.argsort(tr_cell)
+    tr_keys = tr_cell[tr_sorted]
+    tr_head = np.full(n, -1, np.int64)
+    tr_next = np.full(NT, -1, np.int64)
+    tr_entry = np.zeros(NT)
+    # erosion: every cell whose fill drops gives its highest markers to its node's layer
+    for r in range(n):
+        s = order[r]
+        for k in range(ptr[s], ptr[s + 1]):
+            j = cell[k]
+            f = old[k]
+            g = new[j]
+            if g < f:
+                erode[r] += f - g
+                got = _erode_cell(parcel, offset, used, j, f - g, g <= 0.0, up, centre_h[j], heights, order_buf,
+                                  tmp_h, tmp_c, 0, gone_buf)
+                for p in range(got):
+                    tmp_h[p] = r - HEIGHT_IN_ENTRY * tmp_h[p]
+                for p in range(got):
+                    if npieces == P_h.shape[0]:
+                        P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
+                    P_h[npieces] = tmp_h[p]
+                    P_u[npieces, 0] = 0.0
+                    P_u[npieces, 1] = 1.0
+                    for i in range(count):
+                        P_c[npieces, i] = tmp_c[p, i]
+                    P_next[npieces] = head[r]
+                    head[r] = npieces
+                    npieces += 1
+                if NT:
+                    _erode_tracers(tr_keys, tr_sorted, j, f, g, vol[k], width[k], up, centre_h[j], r, tr_off,
+                                   tr_entry, tr_head, tr_next, tr_moved)
+            elif g > f:
+                lay[r] += g - f
+    nout, dst, wt = out_lists(ea, eb, ef, pos, n)
+    if lateral_on:
+        centre, perp, lateral, band = stream_geometry(ptr, cell, order, position, up, nout, dst, wt)
+    else:
+        lateral = np.zeros(n, np.bool_)
+        band = np.zeros((dst.shape[0], 2))
+        band[:, 1] = 1.0
+        perp = np.zeros((n, 3))
+        centre = np.zeros((n, 3))
+    pool = np.zeros(npockets)
+    pool_c = np.zeros((npockets, count))
+    owed_cell = np.full(n, -1, np.int64)  # sweep position -> first window cell short of material
+    laid_in = np.zeros(ptr[S] if S > 0 else 0)  # what each window cell has received
+    idx = np.empty(16, np.int64)
+    comp = np.empty(count)
+    S_h = np.empty(64)
+    S_c = np.empty((64, count))
+    S_v = np.empty(64)
+    S_first = np.empty(64)
+    S_u = np.empty((64, 2))
+    max_out = 1
+    for r in range(n):
+        max_out = max(max_out, nout[r + 1] - nout[r])
+    cuts = np.empty(max_out + 1)
+    branch_share = np.empty(max_out)
+    side_buf = np.empty(max_out)
+    by_buf = np.empty(max_out, np.int64)
+    pts_buf = np.empty(2 * 64 + 4)
+    first_volume = np.empty(0)
+    ch_q = np.empty(0, np.int64)
+    ch_kk = np.empty(0, np.int64)
+    ch_take = np.empty(0)
+    ch_rise = np.empty(0)
+    for r in range(n):
+        s = order[r]
+        m_in = 0
+        k = head[r]
+        while k >= 0:
+            if m_in == idx.shape[0]:
+                idx2 = np.empty(2 * idx.shape[0], np.int64)
+                idx2[:m_in] = idx[:m_in]
+                idx = idx2
+            idx[m_in] = k
+            m_in += 1
+            k = P_next[k]
+        if m_in == 0:  # nothing reached this node: it lays nothing down (a gain owed to the pools)
+            if lay[r] > 0.0:
+                for kk in range(ptr[s], ptr[s + 1]):
+                    if new[cell[kk]] > old[kk]:
+                        owed_cell[r] = kk
+                        break
+            if NT and tr_head[r] >= 0:
+                _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_h, 0, first_volume, ch_q,
+                             ch_kk, ch_take, ch_rise, 0, cell, up, nout, dst, wt)
+            continue
+        if m_in > S_h.shape[0]:
+            S_h = np.empty(2 * m_in)
+            S_c = np.empty((2 * m_in, count))
+            S_v = np.empty(2 * m_in)
+            S_first = np.empty(2 * m_in)
+            S_u = np.empty((2 * m_in, 2))
+            pts_buf = np.empty(4 * m_in + 4)
+        m = _strata(idx, m_in, P_h, P_c, stratum, S_h, S_c, S_v, S_first, NT == 0, P_u, S_u)
+        if spread > 0.0 and m > 1:
+            _diffuse(m, S_c, S_v, spread)
+        nchunk = 0
+        if NT:
+            first_volume = S_v[:m].copy()
+            ch_q = np.empty(m + ptr[s + 1] - ptr[s] + 1, np.int64)
+            ch_kk = np.empty_like(ch_q)
+            ch_take = np.empty(ch_q.shape[0])
+            ch_rise = np.empty(ch_q.shape[0])
+        # lay down: what entered last first, into the node's gaining cells from the lowest up
+        t = m - 1  # the stratum being laid down
+        for kk in range(ptr[s], ptr[s + 1]):
+            j = cell[kk]
+            f = old[kk]
+            g = new[j]
+            if g <= f:
+                continue
+            need = g - f
+            below = f  # the cell's fill under the part being laid down
+            while need > 0.0 and t >= 0:
+                v = S_v[t]
+                if v <= 0.0:
+                    t -= 1
+                    continue
+                take = min(v, need)
+                share = take / v
+                for i in range(count):
+                    comp[i] = S_c[t, i] * share
+                rise = width[kk] * ((below + 0.5 * take) / vol[kk] - 0.5)
+                rise = min(max(rise, -0.5), 0.5)
+                add_marker(parcel, offset, used, j, comp, rise, up, heights)
+                if NT and nchunk < ch_q.shape[0]:
+                    ch_q[nchunk], ch_kk[nchunk], ch_take[nchunk], ch_rise[nchunk] = t, kk, take, rise
+                    nchunk += 1
+                for i in range(count):
+                    S_c[t, i] -= comp[i]
+                S_v[t] -= take
+                if S_v[t] <= 1e-300 or take == v:
+                    S_v[t] = 0.0
+                    t -= 1
+                need -= take
+                below += take
+                laid_in[kk] += take
+            if need > 0.0 and owed_cell[r] < 0:
+                owed_cell[r] = kk
+        if NT and tr_head[r] >= 0:
+            _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_first, m, first_volume, ch_q,
+                         ch_kk, ch_take, ch_rise, nchunk, cell, up, nout, dst, wt)
+        # what is left flows on: each branch its side of the stream, or every stratum in proportion to the flows
+        rest = 0.0
+        for q in range(t + 1):
+            rest += S_v[q]
+        if rest <= 0.0:
+            continue
+        total = 0.0
+        for e in range(nout[r], nout[r + 1]):
+            total += wt[e]
+        if total > 0.0 and lateral[r] and nout[r + 1] - nout[r] > 1:
+            npieces, P_h, P_c, P_next, P_u = _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp,
+                                                           centre,
+                                                           cuts, branch_share, P_h, P_c, P_next, P_u, head, npieces,
+                                                           side_buf, by_buf, pts_buf)
+        elif total > 0.0:
+            for e in range(nout[r], nout[r + 1]):
+                part = wt[e] / total
+                b = dst[e]
+                lo, hi = band[e, 0], band[e, 1]
+                if part < THIN_BRANCH:  # a trickle: one piece of the layer's mixture, entering with its next stratum
+                    if npieces == P_h.shape[0]:
+                        P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
+                    P_h[npieces] = S_h[t]
+                    P_u[npieces, 0] = lo
+                    P_u[npieces, 1] = hi
+                    for i in range(count):
+                        P_c[npieces, i] = 0.0
+                        for q in range(t + 1):
+                            P_c[npieces, i] += S_c[q, i] * part
+                    P_next[npieces] = head[b]
+                    head[b] = npieces
+                    npieces += 1
+                    continue
+                for q in range(t + 1):
+                    if S_v[q] <= 0.0:
+                        continue
+                    if npieces == P_h.shape[0]:
+                        P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
+                    P_h[npieces] = S_h[q]
+                    P_u[npieces, 0] = lo + (hi - lo) * S_u[q, 0]
+                    P_u[npieces, 1] = lo + (hi - lo) * S_u[q, 1]
+                    for i in range(count):
+                        P_c[npieces, i] = S_c[q, i] * part
+                    P_next[npieces] = head[b]
+                    head[b] = npieces
+                    npieces += 1
+        else:
+            p = label[s]
+            for q in range(t + 1):
+                pool[p] += S_v[q]
+                for i in range(count):
+                    pool_c[p, i] += S_c[q, i]
+    pooled = 0.0
+    for p in range(npockets):
+        pooled += pool[p]
+    # the pools: laid down where material was lacking, as one mixed marker a cell
+    for r in range(n):
+        if owed_cell[r] < 0:
+            continue
+        s = order[r]
+        p = label[s]
+        for kk in range(owed_cell[r], ptr[s + 1]):
+            j = cell[kk]
+            short = new[j] - old[kk] - laid_in[kk]
+            if short <= 0.0 or pool[p] <= 0.0:
+                continue
+            for i in range(count):
+                comp[i] = pool_c[p, i] * (short / pool[p])
+            rise = min(max(width[kk] * ((old[kk] + laid_in[kk] + 0.5 * short) / vol[kk] - 0.5), -0.5), 0.5)
+            add_marker(parcel, offset, used, j, comp, rise, up, heights)
+    # the changed cells hold exactly their new fill; their species volumes are their markers' sums
+    for r in range(n):
+        s = order[r]
+        for kk in range(ptr[s], ptr[s + 1]):
+            j = cell[kk]
+            g = new[j]
+            if g == old[kk]:
+                continue
+            settle_cell(parcel, offset, used, j, g)
+            for i in range(count):
+                volume[i, j] = 0.0
+            unreached[j] = 0.0
+            for mm in range(used[j]):
+                for i in range(count):
+                    volume[i, j] += parcel[j, mm, i]
+                unreached[j] += parcel[j, mm, count]
+    return pooled
+
+
+__all__ = ["STRATUM", "MAX_STRATA", "stream_geometry", "stratified_carry"]
