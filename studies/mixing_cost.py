@@ -42,8 +42,9 @@ import stratified_reference  # noqa: E402
 _kernel = column_transport.stratified_carry
 
 
-def _reference_kernel(*args, work=None):
-    return stratified_reference.stratified_carry(*args)
+def _reference_kernel(*args):
+    """The reference kernel, with the arguments of ``stratified_carry`` (its ``work`` room dropped)."""
+    return stratified_reference.stratified_carry(*args[:27])
 
 SCENES = {
     "drum n=48 fill 0.5, 60 steps/rev, 3 rev": {
