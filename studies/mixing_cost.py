@@ -8,8 +8,9 @@ run in the same process, in alternating order, as a check on the loop's total.  
 are noisy wherever other work shares the cores: read the ratios, not the milliseconds.
 The last column runs the scene once more with the layer's kernel as it was before its sweep
 was made faster (``tests/stratified_reference.py``), in the same process, for the
-comparison the timings' noise allows.  The memory table gives the markers' places and the room the stratified layer's kernel
-keeps between steps (``LayerWork``, as large as the run's largest step needed).
+comparison the timings' noise allows.  The memory table gives the markers' places and the
+room the stratified layer's kernel keeps between steps (``LayerWork``, as large as the
+run's largest step needed).
 
     NUMBA_NUM_THREADS=1 python studies/mixing_cost.py > reports/mixing_cost/README.md
 """

@@ -528,7 +528,7 @@ def _sort_pieces(idx, n, key, buf, runs):
 
 @numba.njit(cache=True)
 def _keep_or_merge(w, c, merge_same, S_e, S_c, S_v, S_u):
-    """The stratum just built in slot ``c = w + 1`` is kept, or merged into ``w`` where one composition; returns the last kept.
+    """The stratum built in slot ``c = w + 1`` is kept, or merged into ``w`` (one composition); returns the last kept.
 
     Neighbours in entry order of one composition (lying side by side across the stream)
     are one stratum: nothing is lost, the order among them is moot.
@@ -717,9 +717,8 @@ def _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_e, m, f
 class LayerWork:
     """Room the layer's kernel keeps from one step to the next: its pieces and compositions.
 
-    Fresh memory costs a page fault for every page the kernel first writes (the pieces of
-    a step are a few megabytes at n = 48), so a run hands the kernel the same room every
-    step; it grows where a step needs more.
+    Fresh memory costs a page fault for every page the kernel first writes, so a run hands
+    the kernel the same room every step; it grows where a step needs more.
     """
 
     def __init__(self):
