@@ -113,17 +113,36 @@ def out_lists(ea, eb, ef, pos, n):
 
 
 @numba.njit(cache=True)
-def _grow(h, c, nxt, u):
-    cap = 2 * h.shape[0]
+def _grow(h, g, f, nxt, u, need):
+    """The pieces' arrays (entry, composition row, share of it, next piece, lateral interval) with room for ``need``.
+
+    Callers make room before a loop that adds pieces: array variables reassigned inside a
+    hot loop cost numba reference counting at every iteration.
+    """
+    if need <= h.shape[0]:
+        return h, g, f, nxt, u
+    cap = max(2 * h.shape[0], need)
     h2 = np.empty(cap)
-    c2 = np.empty((cap, c.shape[1]))
+    g2 = np.empty(cap, np.int64)
+    f2 = np.empty(cap)
     n2 = np.empty(cap, np.int64)
     u2 = np.empty((cap, 2))
     h2[: h.shape[0]] = h
-    c2[: h.shape[0]] = c
+    g2[: h.shape[0]] = g
+    f2[: h.shape[0]] = f
     n2[: h.shape[0]] = nxt
     u2[: h.shape[0]] = u
-    return h2, c2, n2, u2
+    return h2, g2, f2, n2, u2
+
+
+@numba.njit(cache=True)
+def _room(C, n, more):
+    """The composition store ``C`` (rows, count) with room for ``more`` rows after its first ``n``."""
+    if n + more <= C.shape[0]:
+        return C
+    C2 = np.empty((max(2 * C.shape[0], n + more), C.shape[1]))
+    C2[:n] = C[:n]
+    return C2
 
 
 #: lateral intervals whose ends differ by less than this (a share of the stream's width) are one
@@ -212,27 +231,35 @@ def stream_geometry(ptr, cell, order, position, up, nout, dst, wt):
 
 
 @numba.njit(cache=True)
-def _lateral_cuts(S_u, S_v, t, share, cuts, pts):
+def _lateral_cuts(S_u, S_v, t, share, cuts, pts, dens):
     """Where across the stream (``u`` in [0, 1]) the strata ``0..t``'s material reaches each cumulative ``share``.
 
     The strata's material spreads evenly over their lateral intervals ``S_u``; ``share``
     (the branches' cumulative shares of it, the last 1) is cut at the quantiles of that
-    spread into ``cuts`` (one more than the branches: 0 first).  ``pts``: room for the
-    intervals' ends (at least ``2 t + 4``).
+    spread into ``cuts`` (one more than the branches: 0 first).  The density of the
+    material between two neighbouring ends of the intervals is the sum of the densities
+    of the strata spanning it, added in the strata's order.  ``pts``: room for the
+    intervals' distinct ends (at least ``2 t + 4``); ``dens``: for a density each (as many).
     """
     nb = share.shape[0]
-    npts = 0
     total = 0.0
+    pts[0] = 0.0
+    pts[1] = 1.0
+    npts = 2
     for q in range(t + 1):
         if S_v[q] > 0.0:
-            pts[npts] = S_u[q, 0]
-            pts[npts + 1] = S_u[q, 1]
-            npts += 2
+            npts = _insert_distinct(pts, npts, S_u[q, 0])
+            npts = _insert_distinct(pts, npts, S_u[q, 1])
             total += S_v[q]
-    pts[npts] = 0.0
-    pts[npts + 1] = 1.0
-    npts += 2
-    _sort_values(pts, npts)
+    for p in range(npts - 1):
+        dens[p] = 0.0
+    for q in range(t + 1):
+        if S_v[q] > 0.0:
+            d = S_v[q] / (S_u[q, 1] - S_u[q, 0])
+            p0 = _find(pts, npts, S_u[q, 0])
+            p1 = _find(pts, npts, S_u[q, 1])
+            for p in range(p0, p1):
+                dens[p] += d
     cuts[0] = 0.0
     for e in range(1, nb + 1):
         cuts[e] = 1.0
@@ -242,15 +269,9 @@ def _lateral_cuts(S_u, S_v, t, share, cuts, pts):
         if e >= nb - 1:  # every cut found
             break
         lo, hi = pts[p], pts[p + 1]
-        if hi <= lo:
-            continue
-        dens = 0.0
-        for q in range(t + 1):
-            if S_v[q] > 0.0 and S_u[q, 0] <= lo and S_u[q, 1] >= hi:
-                dens += S_v[q] / (S_u[q, 1] - S_u[q, 0])
-        mass = dens * (hi - lo)
+        mass = dens[p] * (hi - lo)
         while e < nb - 1 and below + mass >= share[e] * total:
-            cuts[e + 1] = lo + (share[e] * total - below) / dens if dens > 0.0 else lo
+            cuts[e + 1] = lo + (share[e] * total - below) / dens[p] if dens[p] > 0.0 else lo
             e += 1
         below += mass
     for e in range(1, nb + 1):
@@ -259,19 +280,46 @@ def _lateral_cuts(S_u, S_v, t, share, cuts, pts):
 
 
 @numba.njit(cache=True)
-def _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp, centre, cuts, share, P_h, P_c, P_next,
-                  P_u, head, npieces, side, by, pts):
+def _find(a, n, x):
+    """The place of ``x`` among the ascending distinct values ``a[:n]`` (it is one of them)."""
+    lo, hi = 0, n - 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if a[mid] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@numba.njit(cache=True)
+def _insert_distinct(a, n, x):
+    """Insert ``x`` into the ascending distinct values ``a[:n]`` unless it is one of them; returns the new count."""
+    q = n
+    while q > 0 and a[q - 1] > x:
+        q -= 1
+    if q > 0 and a[q - 1] == x:
+        return n
+    for p in range(n, q, -1):
+        a[p] = a[p - 1]
+    a[q] = x
+    return n + 1
+
+
+@numba.njit(cache=True)
+def _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, band, perp, centre, cuts, share, P_h, P_g, P_f,
+                  P_next, P_u, head, npieces, side, by, pts, dens_q):
     """Node ``r`` passes its strata ``0..t`` on, each branch taking the material on its side of the stream.
 
     The branches are ordered across the stream (by the side of ``r``'s lateral direction
     ``perp[r]`` their node lies on) and cut the strata's lateral spread at the quantiles of
     their shares of the flow (:func:`_lateral_cuts`): each gets exactly its share of the
     material, the part of every stratum that lies within its cut, and that part enters the
-    receiving node within the flow's ``band`` across its stream.  Returns the pieces' new
-    count and arrays (grown where needed).  ``side``, ``by``: room for the branches; ``pts``:
-    for :func:`_lateral_cuts`.
+    receiving node within the flow's ``band`` across its stream: a piece refers to its
+    stratum's composition (row ``base + q`` of the store) and the share of it it takes.
+    Returns the pieces' new count; the caller makes room for ``(t + 1)`` pieces a branch.
+    ``side``, ``by``: room for the branches; ``pts``, ``dens_q``: for :func:`_lateral_cuts`.
     """
-    count = S_c.shape[1]
     e0, e1 = nout[r], nout[r + 1]
     nb = e1 - e0
     for k in range(nb):
@@ -294,7 +342,7 @@ def _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp, ce
             mid = min(max(0.5 * (S_u[q, 0] + S_u[q, 1]), 5e-10), 1.0 - 5e-10)
             S_u[q, 0] = mid - 5e-10
             S_u[q, 1] = mid + 5e-10
-    _lateral_cuts(S_u, S_v, t, share[:nb], cuts[: nb + 1], pts)
+    _lateral_cuts(S_u, S_v, t, share[:nb], cuts[: nb + 1], pts, dens_q)
     for k in range(nb):
         e = e0 + by[k]
         b = dst[e]
@@ -310,17 +358,15 @@ def _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp, ce
             if a1 <= a0:
                 continue
             frac = (a1 - a0) / (S_u[q, 1] - S_u[q, 0])
-            if npieces == P_h.shape[0]:
-                P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
             P_h[npieces] = S_h[q]
             P_u[npieces, 0] = lo + (hi - lo) * (a0 - u0) / (u1 - u0)
             P_u[npieces, 1] = lo + (hi - lo) * (a1 - u0) / (u1 - u0)
-            for i in range(count):
-                P_c[npieces, i] = S_c[q, i] * frac
+            P_g[npieces] = base + q
+            P_f[npieces] = frac
             P_next[npieces] = head[b]
             head[b] = npieces
             npieces += 1
-    return npieces, P_h, P_c, P_next, P_u
+    return npieces
 
 
 @numba.njit(cache=True)
@@ -422,66 +468,133 @@ def _side_by_side(S_u, w, q):
 
 
 @numba.njit(cache=True)
-def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v, S_first, merge_same, P_u, S_u):
+def _sort_pieces(idx, n, key, buf, runs):
+    """Sort the pieces ``idx[:n]`` by ``key`` (their entry), ascending, the later piece first among equal keys.
+
+    ``idx`` comes as a node's list holds it, the latest piece first; what reaches a node
+    from one source arrives in entry order, so oldest first the list is a few ascending
+    runs, merged here pairwise (``buf``: room for ``2 n``, ``runs``: for ``n + 1``).  The
+    order is total (pieces are numbered as they are made), so it is the one any stable sort
+    of the list by entry gives.
+    """
+    for p in range(n):  # oldest first
+        buf[p] = idx[n - 1 - p]
+    nr = 0
+    runs[0] = 0
+    for p in range(1, n):
+        if not key[buf[p - 1]] < key[buf[p]]:
+            nr += 1
+            runs[nr] = p
+    nr += 1
+    runs[nr] = n
+    src = 0  # the runs are in buf[src:src + n], merged into buf[dst:dst + n]
+    while nr > 1:
+        dst = n - src
+        w = 0
+        for q in range(0, nr, 2):
+            a0 = runs[q]
+            if q + 1 < nr:
+                a1, b1 = runs[q + 1], runs[q + 2]
+                i, j, o = a0, a1, a0
+                while i < a1 and j < b1:
+                    ki = buf[src + i]
+                    kj = buf[src + j]
+                    if key[ki] < key[kj]:
+                        buf[dst + o] = ki
+                        i += 1
+                    else:  # on a tie the later piece (the right run's) first
+                        buf[dst + o] = kj
+                        j += 1
+                    o += 1
+                while i < a1:
+                    buf[dst + o] = buf[src + i]
+                    i += 1
+                    o += 1
+                while j < b1:
+                    buf[dst + o] = buf[src + j]
+                    j += 1
+                    o += 1
+            else:
+                for o in range(a0, runs[q + 1]):
+                    buf[dst + o] = buf[src + o]
+            runs[w] = a0
+            w += 1
+        runs[w] = n
+        nr = w
+        src = dst
+    for p in range(n):
+        idx[p] = buf[src + p]
+
+
+@numba.njit(cache=True)
+def _keep_or_merge(w, c, merge_same, S_e, S_c, S_v, S_u):
+    """The stratum built in slot ``c = w + 1`` is kept, or merged into ``w`` (one composition); returns the last kept.
+
+    Neighbours in entry order of one composition (lying side by side across the stream)
+    are one stratum: nothing is lost, the order among them is moot.
+    """
+    if not merge_same or w < 0 or S_v[w] <= 0.0 or S_v[c] <= 0.0 or not _side_by_side(S_u, w, c):
+        return c
+    count = S_c.shape[1]
+    for i in range(count):
+        if abs(S_c[c, i] * S_v[w] - S_c[w, i] * S_v[c]) > SAME_COMPOSITION * S_v[w] * S_v[c]:
+            return c
+    S_e[w] = S_e[c]  # the later entry: the merged stratum is laid down with the later one
+    S_v[w] += S_v[c]
+    S_u[w, 0] = min(S_u[w, 0], S_u[c, 0])
+    S_u[w, 1] = max(S_u[w, 1], S_u[c, 1])
+    for i in range(count):
+        S_c[w, i] += S_c[c, i]
+    return w
+
+
+@numba.njit(cache=True)
+def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_same, P_u, S_u, tmp, runs, x):
     """Merge the pieces ``idx[:n]`` into strata sorted by entry (first in first); returns the number of strata.
 
+    A piece holds ``P_f`` of the composition in row ``P_g`` of the store ``C``; ``S_c`` (the
+    strata's compositions) are rows of the store after every row a piece refers to.
     ``S_e`` is a stratum's entry as it passes on (its latest piece's), ``S_first`` its
     earliest piece's (where a tracer's entry finds its stratum).  ``merge_same``: merge
     neighbours of one composition (not where tracers ride the layer: they need the order
     whatever the species).  ``P_u``/``S_u`` (., 2): the lateral interval across the stream a
-    piece / stratum spans (:func:`_pass_lateral`); merged strata span the union.
+    piece / stratum spans (:func:`_pass_lateral`); merged strata span the union.  ``tmp``,
+    ``runs``: for :func:`_sort_pieces`; ``x``: room for a composition.
     """
-    count = P_c.shape[1]
-    _sort_by(idx, n, P_e)
-    m = -1
+    count = C.shape[1]
+    _sort_pieces(idx, n, P_e, tmp, runs)
+    # each stratum is built in the slot after the last one kept, then kept or merged into it
+    w = -1  # the last stratum kept
+    c = -1  # the slot of the stratum being built
     first = -np.inf
     for p in range(n):
         k = idx[p]
+        g = P_g[k]
+        f = P_f[k]
         v = 0.0
         for i in range(count):
-            v += P_c[k, i]
-        if m < 0 or P_e[k] - first > stratum * HEIGHT_IN_ENTRY:
-            m += 1
+            x[i] = C[g, i] * f
+            v += x[i]
+        if c < 0 or P_e[k] - first > stratum * HEIGHT_IN_ENTRY:
+            if c >= 0:
+                w = _keep_or_merge(w, c, merge_same, S_e, S_c, S_v, S_u)
+            c = w + 1
             first = P_e[k]
-            S_e[m] = P_e[k]
-            S_first[m] = P_e[k]
-            S_v[m] = 0.0
-            S_u[m, 0] = P_u[k, 0]
-            S_u[m, 1] = P_u[k, 1]
+            S_e[c] = P_e[k]
+            S_first[c] = P_e[k]
+            S_v[c] = 0.0
+            S_u[c, 0] = P_u[k, 0]
+            S_u[c, 1] = P_u[k, 1]
             for i in range(count):
-                S_c[m, i] = 0.0
-        S_u[m, 0] = min(S_u[m, 0], P_u[k, 0])
-        S_u[m, 1] = max(S_u[m, 1], P_u[k, 1])
-        S_v[m] += v
+                S_c[c, i] = 0.0
+        S_u[c, 0] = min(S_u[c, 0], P_u[k, 0])
+        S_u[c, 1] = max(S_u[c, 1], P_u[k, 1])
+        S_v[c] += v
         for i in range(count):
-            S_c[m, i] += P_c[k, i]
-    m += 1
-    # neighbours in entry order of one composition are one stratum (nothing is lost: the order among them is moot)
-    w = 0
-    for q in range(1, m):
-        same = merge_same and S_v[w] > 0.0 and S_v[q] > 0.0 and _side_by_side(S_u, w, q)
-        if same:
-            for i in range(count):
-                if abs(S_c[q, i] * S_v[w] - S_c[w, i] * S_v[q]) > SAME_COMPOSITION * S_v[w] * S_v[q]:
-                    same = False
-                    break
-        if same:
-            S_e[w] = S_e[q]  # the later entry: the merged stratum is laid down with the later one
-            S_v[w] += S_v[q]
-            S_u[w, 0] = min(S_u[w, 0], S_u[q, 0])
-            S_u[w, 1] = max(S_u[w, 1], S_u[q, 1])
-            for i in range(count):
-                S_c[w, i] += S_c[q, i]
-        else:
-            w += 1
-            S_e[w] = S_e[q]
-            S_first[w] = S_first[q]
-            S_v[w] = S_v[q]
-            S_u[w, 0] = S_u[q, 0]
-            S_u[w, 1] = S_u[q, 1]
-            for i in range(count):
-                S_c[w, i] = S_c[q, i]
-    m = w + 1 if m > 0 else 0
+            S_c[c, i] += x[i]
+    if c >= 0:
+        w = _keep_or_merge(w, c, merge_same, S_e, S_c, S_v, S_u)
+    m = w + 1
     while m > MAX_STRATA:  # too fine a layer: merge neighbours in entry order, pair by pair
         w = 0
         for q in range(0, m, 2):
@@ -601,10 +714,42 @@ def _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_e, m, f
         i = after
 
 
-@numba.njit(cache=True)
+class LayerWork:
+    """Room the layer's kernel keeps from one step to the next: its pieces and compositions.
+
+    Fresh memory costs a page fault for every page the kernel first writes, so a run hands
+    the kernel the same room every step; it grows where a step needs more.
+    """
+
+    def __init__(self):
+        self.arrays = (np.empty(0), np.empty(0, np.int64), np.empty(0), np.empty(0, np.int64), np.empty((0, 2)),
+                       np.empty((0, 1)))
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in self.arrays)
+
+
 def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, centre_h, up,
                      parcel, offset, used, stratum, spread, volume, unreached, tr_cell, tr_off, tr_u, tr_moved,
-                     position, lateral_on):
+                     position, lateral_on, work=None):
+    """Move the markers (and ``volume``, ``unreached`` of the changed cells) with one step; returns the pooled volume.
+
+    The arguments are :func:`_stratified_carry`'s; ``work``: a :class:`LayerWork` whose room
+    the kernel reuses (a new one without).
+    """
+    work = LayerWork() if work is None else work
+    pooled, *arrays = _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, centre_h,
+                                        up, parcel, offset, used, stratum, spread, volume, unreached, tr_cell, tr_off,
+                                        tr_u, tr_moved, position, lateral_on, *work.arrays)
+    work.arrays = tuple(arrays)
+    return pooled
+
+
+@numba.njit(cache=True)
+def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, centre_h, up,
+                      parcel, offset, used, stratum, spread, volume, unreached, tr_cell, tr_off, tr_u, tr_moved,
+                      position, lateral_on, P_h, P_g, P_f, P_next, P_u, C):
     """Move the markers (and ``volume``, ``unreached`` of the changed cells) with one step; returns the pooled volume.
 
     Tracers (``tr_cell``, ``tr_off``: each one's open cell and place in it, cells from the
@@ -624,6 +769,9 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     (:func:`stream_geometry`, ``position`` (3, n_open): the open cells' centres, cells):
     where the flow splits, each branch takes the material on its side of the stream, cut
     at the share of its flow; otherwise every stratum splits in proportion to the flows.
+
+    ``P_h, P_g, P_f, P_next, P_u, C``: room for the pieces and compositions (used where
+    large enough); returned with the pooled volume, grown where the step needed more.
     """
     count = parcel.shape[2] - 1
     cap_m = parcel.shape[1]
@@ -632,16 +780,21 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     pos = np.full(S, -1, np.int64)
     for r in range(n):
         pos[order[r]] = r
-    # pieces of the layer: a linked list per sweep position
+    # pieces of the layer: a linked list per sweep position; each piece a share of a row of the composition store
     cap = 64
     for r in range(n):
         cap += cap_m * (ptr[order[r] + 1] - ptr[order[r]])
-    P_h = np.empty(cap)
-    P_c = np.empty((cap, count))
-    P_next = np.empty(cap, np.int64)
-    P_u = np.empty((cap, 2))
+    if P_h.shape[0] < cap:
+        P_h = np.empty(cap)
+        P_g = np.empty(cap, np.int64)
+        P_f = np.empty(cap)
+        P_next = np.empty(cap, np.int64)
+        P_u = np.empty((cap, 2))
     head = np.full(n, -1, np.int64)
     npieces = 0
+    if C.shape[0] < cap or C.shape[1] != count:  # compositions: the eroded pieces', each node's strata, trickles'
+        C = np.empty((cap, count))
+    nrows = 0
     heights = np.empty(cap_m)
     order_buf = np.empty(cap_m, np.int64)
     tmp_h = np.empty(cap_m)
@@ -668,14 +821,17 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                                   tmp_h, tmp_c, 0, gone_buf)
                 for p in range(got):
                     tmp_h[p] = r - HEIGHT_IN_ENTRY * tmp_h[p]
+                C = _room(C, nrows, got)
+                P_h, P_g, P_f, P_next, P_u = _grow(P_h, P_g, P_f, P_next, P_u, npieces + got)
                 for p in range(got):
-                    if npieces == P_h.shape[0]:
-                        P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
                     P_h[npieces] = tmp_h[p]
                     P_u[npieces, 0] = 0.0
                     P_u[npieces, 1] = 1.0
                     for i in range(count):
-                        P_c[npieces, i] = tmp_c[p, i]
+                        C[nrows, i] = tmp_c[p, i]
+                    P_g[npieces] = nrows
+                    P_f[npieces] = 1.0
+                    nrows += 1
                     P_next[npieces] = head[r]
                     head[r] = npieces
                     npieces += 1
@@ -700,7 +856,6 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     idx = np.empty(16, np.int64)
     comp = np.empty(count)
     S_h = np.empty(64)
-    S_c = np.empty((64, count))
     S_v = np.empty(64)
     S_first = np.empty(64)
     S_u = np.empty((64, 2))
@@ -712,6 +867,10 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     side_buf = np.empty(max_out)
     by_buf = np.empty(max_out, np.int64)
     pts_buf = np.empty(2 * 64 + 4)
+    dens_buf = np.empty(2 * 64 + 4)
+    sort_tmp = np.empty(128, np.int64)
+    sort_runs = np.empty(65, np.int64)
+    x_buf = np.empty(count + 1)
     first_volume = np.empty(0)
     ch_q = np.empty(0, np.int64)
     ch_kk = np.empty(0, np.int64)
@@ -722,10 +881,13 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
         m_in = 0
         k = head[r]
         while k >= 0:
-            if m_in == idx.shape[0]:
-                idx2 = np.empty(2 * idx.shape[0], np.int64)
-                idx2[:m_in] = idx[:m_in]
-                idx = idx2
+            m_in += 1
+            k = P_next[k]
+        if m_in > idx.shape[0]:
+            idx = np.empty(2 * m_in, np.int64)
+        m_in = 0
+        k = head[r]
+        while k >= 0:
             idx[m_in] = k
             m_in += 1
             k = P_next[k]
@@ -741,12 +903,21 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             continue
         if m_in > S_h.shape[0]:
             S_h = np.empty(2 * m_in)
-            S_c = np.empty((2 * m_in, count))
             S_v = np.empty(2 * m_in)
             S_first = np.empty(2 * m_in)
             S_u = np.empty((2 * m_in, 2))
             pts_buf = np.empty(4 * m_in + 4)
-        m = _strata(idx, m_in, P_h, P_c, stratum, S_h, S_c, S_v, S_first, NT == 0, P_u, S_u)
+            dens_buf = np.empty(4 * m_in + 4)
+            sort_tmp = np.empty(4 * m_in, np.int64)
+            sort_runs = np.empty(2 * m_in + 1, np.int64)
+        nb = nout[r + 1] - nout[r]
+        C = _room(C, nrows, m_in + nb)
+        P_h, P_g, P_f, P_next, P_u = _grow(P_h, P_g, P_f, P_next, P_u, npieces + nb * m_in)
+        base = nrows  # this node's strata: rows base.. of the store
+        S_c = C[base: base + m_in]
+        m = _strata(idx, m_in, P_h, P_g, P_f, C, stratum, S_h, S_c, S_v, S_first, NT == 0, P_u, S_u, sort_tmp,
+                    sort_runs, x_buf)
+        nrows = base + m
         if spread > 0.0 and m > 1:
             _diffuse(m, S_c, S_v, spread)
         nchunk = 0
@@ -805,25 +976,26 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
         for e in range(nout[r], nout[r + 1]):
             total += wt[e]
         if total > 0.0 and lateral[r] and nout[r + 1] - nout[r] > 1:
-            npieces, P_h, P_c, P_next, P_u = _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp,
-                                                           centre,
-                                                           cuts, branch_share, P_h, P_c, P_next, P_u, head, npieces,
-                                                           side_buf, by_buf, pts_buf)
+            npieces = _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, band,
+                                                                perp, centre, cuts, branch_share, P_h, P_g, P_f,
+                                                                P_next, P_u, head, npieces, side_buf, by_buf, pts_buf,
+                                                                dens_buf)
         elif total > 0.0:
             for e in range(nout[r], nout[r + 1]):
                 part = wt[e] / total
                 b = dst[e]
                 lo, hi = band[e, 0], band[e, 1]
                 if part < THIN_BRANCH:  # a trickle: one piece of the layer's mixture, entering with its next stratum
-                    if npieces == P_h.shape[0]:
-                        P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
                     P_h[npieces] = S_h[t]
                     P_u[npieces, 0] = lo
                     P_u[npieces, 1] = hi
                     for i in range(count):
-                        P_c[npieces, i] = 0.0
+                        C[nrows, i] = 0.0
                         for q in range(t + 1):
-                            P_c[npieces, i] += S_c[q, i] * part
+                            C[nrows, i] += S_c[q, i] * part
+                    P_g[npieces] = nrows
+                    P_f[npieces] = 1.0
+                    nrows += 1
                     P_next[npieces] = head[b]
                     head[b] = npieces
                     npieces += 1
@@ -831,13 +1003,11 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                 for q in range(t + 1):
                     if S_v[q] <= 0.0:
                         continue
-                    if npieces == P_h.shape[0]:
-                        P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
                     P_h[npieces] = S_h[q]
                     P_u[npieces, 0] = lo + (hi - lo) * S_u[q, 0]
                     P_u[npieces, 1] = lo + (hi - lo) * S_u[q, 1]
-                    for i in range(count):
-                        P_c[npieces, i] = S_c[q, i] * part
+                    P_g[npieces] = base + q
+                    P_f[npieces] = part
                     P_next[npieces] = head[b]
                     head[b] = npieces
                     npieces += 1
@@ -874,14 +1044,15 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             if g == old[kk]:
                 continue
             settle_cell(parcel, offset, used, j, g)
-            for i in range(count):
-                volume[i, j] = 0.0
-            unreached[j] = 0.0
+            for i in range(count + 1):  # summed here, stored once: volume's species lie far apart in memory
+                x_buf[i] = 0.0
             for mm in range(used[j]):
-                for i in range(count):
-                    volume[i, j] += parcel[j, mm, i]
-                unreached[j] += parcel[j, mm, count]
-    return pooled
+                for i in range(count + 1):
+                    x_buf[i] += parcel[j, mm, i]
+            for i in range(count):
+                volume[i, j] = x_buf[i]
+            unreached[j] = x_buf[count]
+    return pooled, P_h, P_g, P_f, P_next, P_u, C
 
 
-__all__ = ["STRATUM", "MAX_STRATA", "stream_geometry", "stratified_carry"]
+__all__ = ["STRATUM", "MAX_STRATA", "LayerWork", "stream_geometry", "stratified_carry"]
