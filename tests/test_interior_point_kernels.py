@@ -4,7 +4,9 @@
 the bisection of the same question, and against the branching form it replaced, on
 random cones and on the degenerate directions (d0 = 0, a = 0, a direction along the
 boundary); ``_cone_terms`` (the Nesterov-Todd scaling, ``lam``, ``vr`` and the Newton
-matrix's weights) against their definitions in numpy.
+matrix's weights) against their definitions in numpy; the segments' sums over their cells
+in the layout across segments (``_cell_rows``, ``_cell_sums``) against the loop over each
+segment's cells.
 """
 
 from __future__ import annotations
@@ -106,9 +108,15 @@ def test_the_cone_terms_are_their_definitions():
     K[Hs.Z0:Hs.Z0 + 3] = z.T
     K[Hs.MA] = rng.integers(0, 2, m)
     K[Hs.MB] = np.where(K[Hs.MA] > 0, rng.integers(0, 2, m), 1.0)
-    D = np.full((Hs.OUT + 9, m), np.nan)
+    D = np.full((Hs.D_ROWS, m), np.nan)
     mu = Hs._cone_terms(U, K, gamma, D)
     assert mu == pytest.approx(np.sum(s * z), rel=1e-12)
+    # the sum in the cones' order, as a loop over them adds (not reassociated: the same in a compiled and a cached run)
+    total = 0.0
+    for j in range(m):
+        assert D[Hs.OUT + 9, j] == s[j, 0] * z[j, 0] + s[j, 1] * z[j, 1] + s[j, 2] * z[j, 2]
+        total += D[Hs.OUT + 9, j]
+    assert mu == total
     J = np.diag([1.0, -1.0, -1.0])
     for j in range(m):
         w0, w1, w2, eta, k1, ie = D[Hs.SC:Hs.SC + 6, j]
@@ -151,3 +159,47 @@ def test_the_rounded_clip_is_the_branching_one(eps):
         rv, rdv = branching_clip(x, eps)
         # the same value to round-off (the divisions may become products by reciprocals)
         assert v == pytest.approx(rv, rel=1e-14, abs=1e-16) and dv == pytest.approx(rdv, rel=1e-14, abs=1e-16)
+
+
+def segment_sums(h, ptr, lo, width, vol, fill, eps):
+    """Per segment, over its cells in their order: V_s(h) rounded, V_s'(h), V_s(h) and its material (the loop the
+    layout across segments replaced)."""
+    out = np.zeros((4, h.shape[0]))
+    for i in range(h.shape[0]):
+        held = slope = balance = mass = 0.0
+        for k in range(ptr[i], ptr[i + 1]):
+            iw = 1.0 / width[k]
+            x = (h[i] - lo[k]) * iw
+            v, dv = Hs._smooth_clip.py_func(x, eps)
+            held += vol[k] * v
+            slope += vol[k] * iw * dv
+            balance += vol[k] * (0.0 if x <= 0.0 else (1.0 if x >= 1.0 else x))
+            mass += fill[k]
+        out[:, i] = held, slope, balance, mass
+    return out
+
+
+@pytest.mark.parametrize("eps", [2e-3, 0.25])
+def test_the_cells_sums_across_segments_are_each_segments_own_to_the_last_bit(eps):
+    rng = np.random.default_rng(2)
+    S = 301
+    count = rng.integers(0, 40, S)  # ragged, some segments without cells, ties in the ranking
+    count[:5] = (0, 39, 39, 1, 0)
+    ptr = np.concatenate([[0], np.cumsum(count)])
+    n = ptr[-1]
+    lo = rng.uniform(-5.0, 30.0, n)
+    width = rng.uniform(0.05, 1.0, n)
+    vol = rng.uniform(0.0, 1.0, n)
+    fill = vol * rng.uniform(0.0, 1.0, n)
+    h = rng.uniform(-6.0, 32.0, S)
+    cells, rank, rows, mass = Hs._cell_rows(ptr, lo, width, vol, fill)
+    assert np.array_equal(np.sort(rank), np.arange(S))
+    assert np.all(np.diff(count[rank]) <= 0)  # by decreasing number of cells
+    A = np.full((4, S), np.nan)
+    A[3] = h[rank]
+    Hs._cell_sums(cells, rows, A[3], eps, A[0], A[1], A[2])
+    expected = segment_sums(h, ptr, lo, width, vol, fill, eps)[:, rank]
+    # the same operations in the same order on every segment: equal bit for bit, not to round-off (the solver's
+    # answers must not depend on the layout)
+    np.testing.assert_array_equal(A[:3], expected[:3])
+    np.testing.assert_array_equal(mass, expected[3])

@@ -11,7 +11,7 @@ next to the state (``STATE.pkl.capSTEPS``) and reused, so that two checkouts tim
 solve. Works with a545e50's kernels (``_direction`` with its predictor/corrector flag, the
 stopping test in ``_flux`` and ``measure``), with 1592128's (the cones' arrays (m, 3)) and
 with the structure-of-arrays ones (the cones' arrays (3, m), the cone arithmetic in loops
-of its own). Run it for both checkouts in one session, alternating, and compare ratios.
+of its own), and with the cells' sums across the segments (``_cell_rows``, ``_cell_sums``). Run it for both checkouts in one session, alternating, and compare ratios.
 Counts the band Cholesky's flops over the envelope (each column's entries below the
 diagonal, m: m + m (m + 1)).
 """
@@ -90,7 +90,7 @@ def main(state, steps, reps):
     z = np.empty(shape)
     if api == "soa":
         K = np.empty((8, m))
-        D = np.empty((Hs.OUT + 9, m))
+        D = np.empty((getattr(Hs, "D_ROWS", Hs.OUT + 9), m))
         E = np.empty((10, m))
         U = np.empty((2, m))
         K[Hs.S0:Hs.S0 + 3] = cones[:, :3].T
@@ -117,7 +117,19 @@ def main(state, steps, reps):
     else:
         t["per solve: envelope and entries"] = best_of(
             lambda: (Hs._envelope(pos, js, ja, jb, NB), Hs._entries(pos, js, ja, jb, P, L.shape[1], L.shape[0])), reps)
-    if api == "soa":
+    if api == "soa" and "cells" in params:
+        # the cells laid out across the segments (_cell_rows, once a solve) for the sums over them (_cell_sums)
+        t["per solve: the cells' layout"] = best_of(lambda: Hs._cell_rows(ptr, lo, width, vol, fill), reps)
+        cells, rank, rows, mass = Hs._cell_rows(ptr, lo, width, vol, fill)
+        A = np.empty((4, S))
+        A[3] = h[rank]
+        t["linearise (with the stopping test)"] = best_of(
+            lambda: Hs._linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, cells, rank, rows, mass, gamma, 0.01,
+                                  curv, rd, D, Lf, ent, diag, tol_mass, yy, kty, U, A), reps)
+        t["  its cone arithmetic (_cone_terms)"] = best_of(lambda: Hs._cone_terms(U, K, gamma, D), reps)
+        t["  its cells' sums (_cell_sums)"] = best_of(lambda: Hs._cell_sums(cells, rows, A[3], 0.01, A[0], A[1], A[2]),
+                                                      reps)
+    elif api == "soa":
         t["linearise (with the stopping test)"] = best_of(
             lambda: Hs._linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, vol, fill, gamma, 0.01, curv, rd, D,
                                   Lf, ent, diag, tol_mass, yy, kty, U), reps)

@@ -477,6 +477,8 @@ S0, Z0, MA, MB = 0, 3, 6, 7
 #: ``D``, made by ``_cone_terms`` at each iterate: the residual rp = s - (gamma, G h), vr = W^-1 rp, the scaling
 #: ``(w0, w1, w2, eta, 1 / (1 + w0), 1 / eta)``, lam = W z, and from ``OUT`` on the terms ``_linearise`` scatters
 RP, VR, SC, LAM, OUT = 0, 3, 6, 12, 15
+#: ``D``'s rows: after the terms ``_linearise`` scatters (``OUT`` to ``OUT + 8``), each cone's s . z (``OUT + 9``)
+D_ROWS = OUT + 10
 #: ``E`` (one for each direction): ds, dz, v = W^-1 (A dh + rp) and the cone's step limit
 DS, DZ, WV, LIMIT = 0, 3, 6, 9
 
@@ -504,6 +506,96 @@ def _cone_indices(js, ja, jb, pos, K):
     return jA, jB, pjs, pjA, pjB
 
 
+#: the header of a plan (``plan_size``): whether it is made (1, else -1), the number of constraints, the band's width
+PLAN_HEADER = 3
+
+
+@numba.njit(cache=True)
+def plan_size(nbr):
+    """The length of a plan for the segments' neighbours ``nbr``: an int64 array of that length filled with -1 is an
+    unmade plan, which ``interior_point`` makes on its first iteration and a later solve with the same ``nbr`` hands
+    back (``order``), so that what depends on the neighbours alone is made once (the step's loose and final solves
+    have the same segments)."""
+    S = nbr.shape[0]
+    m = 0
+    for s in range(S):
+        for q in range(4):
+            if nbr[s, 0 if q < 2 else 1] >= 0 or nbr[s, 2 if q % 2 == 0 else 3] >= 0:
+                m += 1
+    NB = (S + TILE - 1) // TILE
+    return PLAN_HEADER + S + NB + NB * TILE + 15 * m
+
+
+@numba.njit(cache=True)
+def _plan_parts(plan, S, m):
+    """Views of a plan's parts: ``(js, ja, jb, jq, pos, first, ent, diag, jA, jB, pjs, pjA, pjB)`` (see ``_make_plan``)."""
+    NB = (S + TILE - 1) // TILE
+    o = PLAN_HEADER
+    js = plan[o:o + m]
+    ja = plan[o + m:o + 2 * m]
+    jb = plan[o + 2 * m:o + 3 * m]
+    jq = plan[o + 3 * m:o + 4 * m]
+    o += 4 * m
+    pos = plan[o:o + S]
+    o += S
+    first = plan[o:o + NB]
+    o += NB
+    ent = plan[o:o + 6 * m].reshape((m, 6))
+    o += 6 * m
+    diag = plan[o:o + NB * TILE]
+    o += NB * TILE
+    jA = plan[o:o + m]
+    jB = plan[o + m:o + 2 * m]
+    pjs = plan[o + 2 * m:o + 3 * m]
+    pjA = plan[o + 3 * m:o + 4 * m]
+    pjB = plan[o + 4 * m:o + 5 * m]
+    return js, ja, jb, jq, pos, first, ent, diag, jA, jB, pjs, pjA, pjB
+
+
+@numba.njit(cache=True)
+def _make_plan(plan, nbr, js, ja, jb, jq, K):
+    """Fill the unmade plan ``plan`` for ``nbr``, whose constraints are ``js, ja, jb, jq`` (``_constraints``): the
+    matrix's order and band (``_lattice_order``), its envelope (``_envelope``), the assembly's places (``_entries``)
+    and the cones' indices (``_cone_indices``, which also sets ``K[MA]``, ``K[MB]``)."""
+    S = nbr.shape[0]
+    m = js.shape[0]
+    NB = (S + TILE - 1) // TILE
+    pos, P = _lattice_order(nbr, js, ja, jb)
+    first = _envelope(pos, js, ja, jb, NB)
+    ent, diag = _entries(pos, js, ja, jb, P, (P + 1) * TILE, NB * TILE)
+    jA, jB, pjs, pjA, pjB = _cone_indices(js, ja, jb, pos, K)
+    pjs_, pja_, pjb_, pjq_, ppos, pfirst, pent, pdiag, pjA_, pjB_, ppjs, ppjA, ppjB = _plan_parts(plan, S, m)
+    for j in range(m):
+        pjs_[j] = js[j]
+        pja_[j] = ja[j]
+        pjb_[j] = jb[j]
+        pjq_[j] = jq[j]
+        pjA_[j] = jA[j]
+        pjB_[j] = jB[j]
+        ppjs[j] = pjs[j]
+        ppjA[j] = pjA[j]
+        ppjB[j] = pjB[j]
+        for k in range(6):
+            pent[j, k] = ent[j, k]
+    for i in range(S):
+        ppos[i] = pos[i]
+    for i in range(NB):
+        pfirst[i] = first[i]
+    for i in range(NB * TILE):
+        pdiag[i] = diag[i]
+    plan[1] = m
+    plan[2] = P
+    plan[0] = 1
+
+
+@numba.njit(cache=True)
+def _neighbour_masks(ja, jb, K):
+    """``K[MA]``, ``K[MB]``: 1.0 where the constraint's west or east (south or north) neighbour exists, else 0.0."""
+    for j in range(ja.shape[0]):
+        K[MA, j] = 1.0 if ja[j] >= 0 else 0.0
+        K[MB, j] = 1.0 if jb[j] >= 0 else 0.0
+
+
 @numba.njit(cache=True, fastmath=FAST, error_model="numpy")
 def _cone_terms(U, K, gamma, D):
     """Each cone's share of a Newton step and of the stopping test at (h, s, z), one loop of arithmetic alone.
@@ -519,10 +611,9 @@ def _cone_terms(U, K, gamma, D):
     flux ``-z_1`` where the cone is active (else zero; rows 0, 1), the dual's flux ``-z_1``
     on existing differences (2, 3), the Newton matrix's ``[W^-2]_11 = (I + 2 w1 w1^T) /
     eta^2`` on existing differences (xx, yy, xy: 4-6), the slope excess ``|g| - gamma`` (7)
-    and the friction gap ``gamma |y| - y . g`` of the stopping test's flux (8).  Returns
-    the sum of s . z.
+    and the friction gap ``gamma |y| - y . g`` of the stopping test's flux (8), and each
+    cone's s . z (9).  Returns the sum of s . z, in the cones' order.
     """
-    mu = 0.0
     for j in range(K.shape[1]):
         ux = U[0, j]
         uy = U[1, j]
@@ -552,7 +643,7 @@ def _cone_terms(U, K, gamma, D):
         D[RP + 1, j] = r1
         D[RP + 2, j] = r2
         sz = s0 * z0 + s1 * z1 + s2 * z2
-        mu += sz
+        D[OUT + 9, j] = sz
         ss = s0 * s0 - s1 * s1 - s2 * s2
         zz = z0 * z0 - z1 * z1 - z2 * z2
         sn = math.sqrt(1e-300 if ss < 1e-300 else ss)
@@ -587,7 +678,84 @@ def _cone_terms(U, K, gamma, D):
         D[OUT + 4, j] = (1.0 + 2.0 * w1 * w1) * e2 if hasa else 0.0
         D[OUT + 5, j] = (1.0 + 2.0 * w2 * w2) * e2 if hasb else 0.0
         D[OUT + 6, j] = 2.0 * w1 * w2 * e2 if (hasa and hasb) else 0.0
+    # the sum in a loop of its own, in the cones' order: summed in the loop above it keeps that loop scalar (a
+    # vectorised sum is a reassociated one, whose rounding numba's cache does not reproduce)
+    mu = 0.0
+    for j in range(K.shape[1]):
+        mu += D[OUT + 9, j]
     return mu
+
+
+#: the rows of the cells' array laid out by ``_cell_rows``: each cell's bottom, height (its width) and open volume
+C_LO, C_WIDTH, C_VOL = 0, 1, 2
+
+
+@numba.njit(cache=True)
+def _cell_rows(ptr, lo, width, vol, fill):
+    """The window cells laid out for sums over each segment's cells that vectorise across the segments, once a solve.
+
+    The segments are ranked by decreasing number of cells (ties in index order); row ``c``
+    of the layout, ``[rows[c], rows[c + 1])``, holds the ``c``-th cell of every segment
+    with more than ``c`` cells, in rank order, so that rank ``r``'s cell ``c`` is at
+    ``rows[c] + r``.  A loop over the ranks inside a loop over the rows then adds each
+    segment's cells in their order (the sums of the loop over a segment's cells, to the
+    last bit) while its inner loop runs across segments, elementwise: a sum over a
+    segment's cells in an inner loop vectorises only reassociated.  Returns ``(cells (3,
+    n): C_LO, C_WIDTH, C_VOL; rank (S): the segment of each rank; rows; mass (S): each
+    rank's material, summed in its cells' order)``.
+    """
+    S = ptr.shape[0] - 1
+    longest = 0
+    for s in range(S):
+        longest = max(longest, ptr[s + 1] - ptr[s])
+    key = np.empty(S, np.int64)
+    more = np.zeros(longest + 2, np.int64)  # more[c]: segments with at least c cells
+    for s in range(S):
+        n = ptr[s + 1] - ptr[s]
+        key[s] = longest - n
+        more[n] += 1
+    for c in range(longest - 1, -1, -1):
+        more[c] += more[c + 1]
+    rank = _counting_pass(np.arange(S), key, longest + 1)
+    rows = np.zeros(longest + 1, np.int64)
+    for c in range(longest):
+        rows[c + 1] = rows[c] + more[c + 1]
+    cells = np.empty((3, ptr[S]))
+    mass = np.empty(S)
+    for r in range(S):
+        k0 = ptr[rank[r]]
+        total = 0.0
+        for c in range(ptr[rank[r] + 1] - k0):
+            q = rows[c] + r
+            cells[C_LO, q] = lo[k0 + c]
+            cells[C_WIDTH, q] = width[k0 + c]
+            cells[C_VOL, q] = vol[k0 + c]
+            total += fill[k0 + c]
+        mass[r] = total
+    return cells, rank, rows, mass
+
+
+@numba.njit(cache=True, fastmath=FAST, error_model="numpy")
+def _cell_sums(cells, rows, hr, eps, held, slope, balance):
+    """Per rank ``r`` of ``_cell_rows``' layout, at the height ``hr[r]``: ``V_s(h)`` with F's kinks rounded over ``eps``
+    (``_smooth_clip``) into ``held``, its derivative ``V_s'(h)`` (``F''``) into ``slope`` and ``V_s(h)`` without the
+    rounding (the stopping test's) into ``balance``, in cell volumes.  Each segment's sums run over its cells in their
+    order; the inner loop runs across the segments, arithmetic alone, so it vectorises."""
+    for r in range(hr.shape[0]):
+        held[r] = 0.0
+        slope[r] = 0.0
+        balance[r] = 0.0
+    for c in range(rows.shape[0] - 1):
+        b = rows[c]
+        for r in range(rows[c + 1] - b):
+            q = b + r
+            iw = 1.0 / cells[C_WIDTH, q]
+            x = (hr[r] - cells[C_LO, q]) * iw
+            v, dv = _smooth_clip(x, eps)
+            w = cells[C_VOL, q]
+            held[r] += w * v
+            slope[r] += w * iw * dv
+            balance[r] += w * (0.0 if x <= 0.0 else (1.0 if x >= 1.0 else x))
 
 
 @numba.njit(cache=True)
@@ -602,8 +770,8 @@ def _within_span(ptr, lo, width, i, h):
 
 
 @numba.njit(cache=True, fastmath=FAST, error_model="numpy")
-def _linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, vol, fill, gamma, eps, curv, rd, D, Lf, ent, diag,
-               bridge_above, y, kty, U):
+def _linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, cells, rank, rows, mass, gamma, eps, curv, rd, D, Lf, ent,
+               diag, bridge_above, y, kty, U, A):
     """Everything a Newton step needs at (h, s, z), and the stopping test there.
 
     The residuals ``rd = F'(h) - sum G^T z_1`` (F's kinks rounded over ``eps``; ``F''`` in
@@ -616,8 +784,10 @@ def _linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, vol, fill, gamma, eps,
 
     Three loops over the cones: the slopes gathered from the heights into ``U``, the
     cones' arithmetic (``_cone_terms``, vectorised), and the scatter of its results into
-    the segments' sums and the matrix (``jA``, ``jB``, ``ent``: ``_cone_indices``), then
-    one over the segments, whose loop over their cells is arithmetic alone (vectorised).
+    the segments' sums and the matrix (``jA``, ``jB``, ``ent``: ``_cone_indices``); the
+    segments' sums over their cells (``_cell_sums`` on the layout ``cells``, ``rank``,
+    ``rows``, ``mass`` of ``_cell_rows``, ``A`` (4, S) its scratch: vectorised across the
+    segments, each sum in its cells' order), then one loop over the segments.
 
     The stopping test rides along: the flux of every constraint into ``y`` (``-z_1``
     where its cone is active, else zero, as ``_flux``; ``y``'s quadrants without a
@@ -671,26 +841,19 @@ def _linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, vol, fill, gamma, eps,
         Lf[ent[j, 2]] += myy
         Lf[ent[j, 4]] -= mxy + myy
         Lf[ent[j, 5]] += mxy
+    for r in range(S):
+        A[3, r] = h[rank[r]]
+    _cell_sums(cells, rows, A[3], eps, A[0], A[1], A[2])
     stat = 0.0
-    for i in range(S):
+    for r in range(S):
+        i = rank[r]
         hi = h[i]
         finite = finite and math.isfinite(hi)
-        held = 0.0  # V_s(h), the kinks rounded (_smooth_clip has no branches: the loop over the cells vectorises)
-        d = 0.0
-        balance = 0.0  # the stopping test's V_s(h), the kinks not rounded
-        mass = 0.0
-        for k in range(ptr[i], ptr[i + 1]):
-            iw = 1.0 / width[k]
-            x = (hi - lo[k]) * iw
-            v, dv = _smooth_clip(x, eps)
-            held += vol[k] * v
-            d += vol[k] * iw * dv
-            balance += vol[k] * (0.0 if x <= 0.0 else (1.0 if x >= 1.0 else x))
-            mass += fill[k]
-        g = held - mass
+        d = A[1, r]
+        g = A[0, r] - mass[r]
         curv[i] = d
         rd[i] += g
-        stat = max(stat, abs(balance - mass + kty[i]))
+        stat = max(stat, abs(A[2, r] - mass[r] + kty[i]))
         if d < GAP_CURVATURE and abs(g) > bridge_above and _within_span(ptr, lo, width, i, hi):
             # h sits in a gap between its window's cells (their unit intervals need not meet), where F_s is flat:
             # the Newton matrix takes the curvature whose step alone would carry h across the gap to the kink its
@@ -1007,16 +1170,22 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
     axis and the iteration begins again there (counted as one).  Without it such solves
     took tens of short steps, some the whole budget.
 
-    ``order`` (S + 1 integers) is the segments' order in the Newton matrix and its band
-    (``_lattice_order``: positions, then the band's width in tiles), which depends on
-    ``nbr`` alone: where its last entry is negative it is computed and written there, so
-    that a later solve with the same ``nbr`` can hand it back instead of computing it again.
+    ``order`` carries what depends on ``nbr`` alone from one solve to the next with the
+    same ``nbr``, either of two kinds: a plan (``plan_size(nbr)`` integers, -1 until made:
+    the constraints, the matrix's order and band, its envelope, the assembly's places and
+    the cones' indices, made on the first iteration and read by later solves), or S + 1
+    integers, the segments' order in the Newton matrix and its band alone (``_lattice_order``:
+    positions, then the band's width in tiles; made where its last entry is negative).
     """
     S = h.shape[0]
     tol_gap = tol_mass * tol_slope
     h_start = h.copy()
     y_start = y.copy()
-    js, ja, jb, jq = _constraints(nbr)
+    planned = order.shape[0] > S + 1 and order[0] > 0
+    if planned:
+        js, ja, jb, jq = _plan_parts(order, S, order[1])[:4]
+    else:
+        js, ja, jb, jq = _constraints(nbr)
     m = js.shape[0]
     # a segment no constraint reaches settles on its own, exactly: left to the iteration, its Newton row is the
     # regularisation alone wherever its height is off its window's cells, and its step of |F'| / REGULARISATION
@@ -1040,28 +1209,39 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
         converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
     if not converged and m > 0:
-        if order[S] < 0:
-            pos, P = _lattice_order(nbr, js, ja, jb)
-            for i in range(S):
-                order[i] = pos[i]
-            order[S] = P
-        pos = order[:S]
-        P = order[S]
         NB = (S + TILE - 1) // TILE
-        first = _envelope(pos, js, ja, jb, NB)
-        L = np.zeros((NB * TILE, (P + 1) * TILE))
-        Lf = L.reshape(L.size)  # the same memory, flat
-        ent, diag = _entries(pos, js, ja, jb, P, L.shape[1], L.shape[0])
         # the cones' arrays by fields, x[row, j] (structure of arrays: the kernels' loops over j vectorise)
         K = np.empty((8, m))
-        jA, jB, pjs, pjA, pjB = _cone_indices(js, ja, jb, pos, K)
+        if order.shape[0] == S + 1:
+            # the lattice order alone carried between solves (made here where its last entry is negative)
+            if order[S] < 0:
+                pos, P = _lattice_order(nbr, js, ja, jb)
+                for i in range(S):
+                    order[i] = pos[i]
+                order[S] = P
+            pos = order[:S]
+            P = order[S]
+            first = _envelope(pos, js, ja, jb, NB)
+            ent, diag = _entries(pos, js, ja, jb, P, (P + 1) * TILE, NB * TILE)
+            jA, jB, pjs, pjA, pjB = _cone_indices(js, ja, jb, pos, K)
+        else:
+            # a plan (plan_size): made here on its first use, handed back by later solves with the same nbr
+            if not planned:
+                _make_plan(order, nbr, js, ja, jb, jq, K)
+            P = order[2]
+            js, ja, jb, jq, pos, first, ent, diag, jA, jB, pjs, pjA, pjB = _plan_parts(order, S, m)
+            _neighbour_masks(ja, jb, K)
+        L = np.empty((NB * TILE, (P + 1) * TILE))  # zeroed by every _linearise
+        Lf = L.reshape(L.size)  # the same memory, flat
         inv = np.empty(NB * TILE)
         rhs = np.zeros(NB * TILE)
         curv = np.empty(S)
         rd = np.empty(S)
         kty = np.empty(S)
         dh = np.empty(S)
-        D = np.empty((OUT + 9, m))
+        D = np.empty((D_ROWS, m))
+        cells, rank, rows, mass = _cell_rows(ptr, lo, width, vol, fill)
+        A = np.empty((4, S))
         E = np.empty((10, m))
         Ea = np.empty((10, m))
         u = np.empty((3, m))
@@ -1107,8 +1287,8 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
             # with the stopping test on every iterate (O(S), folded into the linearisation's passes): an iterate
             # can pass it before the complementarity mu is down to tol_gap, and a solve that then wanders off again
             # hands on the best it met
-            mu, stat, top, gap = _linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, vol, fill, gamma, eps, curv, rd,
-                                            D, Lf, ent, diag, tol_mass, y, kty, U)
+            mu, stat, top, gap = _linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, cells, rank, rows, mass, gamma,
+                                            eps, curv, rd, D, Lf, ent, diag, tol_mass, y, kty, U, A)
             converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
             score = max(stat / tol_mass, top / tol_slope, gap / tol_gap)
             if score < best:

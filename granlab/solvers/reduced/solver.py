@@ -154,8 +154,8 @@ def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iteration
     """The step's heights and fluxes, in place in ``h`` and ``flux``, by ``interior_point.interior_point``.
 
     ``cones`` (the slacks and duals a solve with the same constraints ended on, or empty)
-    start the cones where they are given; ``order`` is the matrix order of these
-    constraints (``interior_point`` makes it on first use).  A solve can stall on the mass
+    start the cones where they are given; ``order`` is the plan of these constraints
+    (``interior_point.plan_size``: made by the first solve that iterates).  A solve can stall on the mass
     balance with the slope bound and the friction gap met: from warm cones the
     complementarity is already small, so the rounding of ``F_s'``'s kinks is at once at
     its narrowest and Newton's steps cycle across a kink.  Such steps occur in thin and
@@ -413,7 +413,8 @@ class NewtonSolver:
                 built = None
                 cones = np.empty((0, 6))
                 if order is None or not np.array_equal(order[0], nbr):
-                    order = (nbr, np.full(model.size + 1, -1, np.int64))  # the matrix's order, made by the solve
+                    # what the solves derive from the neighbours alone, made by the first one that iterates
+                    order = (nbr, np.full(Hs.plan_size(nbr), -1, np.int64))
                 if carried is not None and carried[0].shape[0] == model.size:
                     h, flux = carried[0].copy(), carried[1].copy()
                     if np.array_equal(carried[2], nbr):
