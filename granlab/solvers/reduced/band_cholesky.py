@@ -146,24 +146,27 @@ def band_cholesky(L, P, first, inv):
     lower part); row tile I starts at column tile ``first[I]`` (the envelope, which the
     factor keeps).  Left-looking by tiles of TILE x TILE: each tile's update from the tiles
     to its left is 2 x 4 blocks of dot products (``_dots``), then the diagonal tile is
-    factored or the tile divided by it.  ``inv`` receives the diagonal's inverses.  Tiles
+    factored and the tiles below it divided by it.  ``inv`` receives the diagonal's inverses.  Tiles
     with vectorised dot products rather than scalar updates, and inside the compiled
     iteration rather than LAPACK's ``dpbtrf`` called from Python: faster than both at the
     reduced form's sizes (thousands of unknowns, a band of tens), and single-threaded
     (threads do not pay on a factor this small: LAPACK's own made it slower).  The
-    diagonal tiles are factored and the others divided by them in local copies, column by
-    column, so that each column's sums run along the tile's eight rows at once (row by row
-    each sum waits on the last); the factor is bitwise the same either way.  The timings
+    diagonal tiles are factored in a local copy, column by column, so that each column's
+    sums run along the tile's eight rows at once (row by row each sum waits on the last);
+    the tiles below a diagonal tile are divided by it all together, in a copy holding their
+    rows side by side, so that each step of the division is one loop along all of them
+    that the compiler vectorises; the factor is bitwise the same either way.  The timings
     behind these choices are in ``docs/numerics-details.md`` (section "Design history").
     Returns False if the matrix is not positive definite.
     """
     NB = L.shape[0] // TILE
-    X = np.empty((TILE, TILE))
     D = np.empty((TILE, TILE))
+    X = np.empty((TILE, P * TILE))
     for J in range(NB):
         oj = (J - P) * TILE
         b = J * TILE
-        for I in range(J, min(J + P, NB - 1) + 1):
+        last = min(J + P, NB - 1)
+        for I in range(J, last + 1):
             if first[I] > J:
                 continue
             oi = (I - P) * TILE
@@ -202,23 +205,35 @@ def band_cholesky(L, P, first, inv):
                 for r in range(TILE):
                     for c in range(r + 1):
                         L[b + r, b + c - oi] = D[c, r]
-            else:
-                # the tile divided by the diagonal one, in a copy (its transpose), a column at a time: the eight
-                # rows' sums are independent; the same operations in the same order per entry as row by row
+        # the tiles below the diagonal one, all of them divided by it at once: their rows side by side in a copy
+        # (its transpose, column c in X[c]), so that each step of the division runs along all their rows (a loop
+        # the compiler vectorises; per entry the same operations in the same order as a tile at a time)
+        n = 0
+        for I in range(J + 1, last + 1):
+            if first[I] <= J:
+                oi = (I - P) * TILE
                 for r in range(TILE):
                     for c in range(TILE):
-                        X[c, r] = L[I * TILE + r, b + c - oi]
-                for c in range(TILE):
-                    for k in range(c):
-                        d = D[k, c]
-                        for r in range(TILE):
-                            X[c, r] -= X[k, r] * d
-                    ic = inv[b + c]
-                    for r in range(TILE):
-                        X[c, r] *= ic
+                        X[c, n + r] = L[I * TILE + r, b + c - oi]
+                n += TILE
+        for c in range(TILE):
+            xc = X[c]
+            for k in range(c):
+                xk = X[k]
+                d = D[k, c]
+                for q in range(n):
+                    xc[q] -= xk[q] * d
+            ic = inv[b + c]
+            for q in range(n):
+                xc[q] *= ic
+        n = 0
+        for I in range(J + 1, last + 1):
+            if first[I] <= J:
+                oi = (I - P) * TILE
                 for r in range(TILE):
                     for c in range(TILE):
-                        L[I * TILE + r, b + c - oi] = X[c, r]
+                        L[I * TILE + r, b + c - oi] = X[c, n + r]
+                n += TILE
     return True
 
 

@@ -243,10 +243,12 @@ def level_new(ptr, vol, fill, nbr, h, new, sweeps):
 # c_j = (|g|^2 - gamma^2) / (2 gamma) <= 0 see no slope where g = 0, and a Newton step from a
 # flat start on them jumps to slopes far beyond gamma and stalls).
 
-#: the floating-point licences of the per-cone kernels: none.  Reassociation let LLVM vectorise their small sums
-#: (the cone arithmetic four times faster), but a kernel compiled in the running process then rounded otherwise than
-#: the same kernel loaded from numba's cache, so a scene's first run (the one that compiles) and its later runs gave
-#: different answers at round-off; without reassociation the other licences bought nothing measurable.  Those kernels
+#: the floating-point licences of the per-cone kernels: none.  With reassociation a kernel compiled in the running
+#: process rounded otherwise than the same kernel loaded from numba's cache, so a scene's first run (the one that
+#: compiles) and its later runs gave different answers at round-off.  Without it LLVM vectorises no loop that sums
+#: floating-point numbers, so every sum runs in a loop of its own, in a fixed order (the cones' s . z after
+#: ``_cone_terms``' arithmetic; each segment's sums over its cells across the segments, ``_cell_sums``), and the
+#: arithmetic around it vectorises.  Those kernels
 #: divide by zero as IEEE arithmetic does (``error_model="numpy"``: an infinity or NaN, which the finiteness tests
 #: catch, rather than a test and a branch on every division, which keeps their loops from vectorising)
 FAST = False
