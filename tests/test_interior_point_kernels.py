@@ -192,7 +192,12 @@ def test_the_cells_sums_across_segments_are_each_segments_own_to_the_last_bit(ep
     vol = rng.uniform(0.0, 1.0, n)
     fill = vol * rng.uniform(0.0, 1.0, n)
     h = rng.uniform(-6.0, 32.0, S)
-    cells, rank, rows, mass = Hs._cell_rows(ptr, lo, width, vol, fill)
+    given = np.full((3, n), np.nan), np.full(S, np.nan)
+    cells, rank, rows, mass = Hs._cell_rows(ptr, lo, width, vol, fill, *given)
+    assert cells is given[0] or np.shares_memory(cells, given[0])  # written into the arrays given
+    made = Hs._cell_rows(ptr, lo, width, vol, fill, np.empty((3, 0)), np.empty(0))  # none given: made
+    for a, b in zip(made, (cells, rank, rows, mass)):
+        np.testing.assert_array_equal(a, b)
     assert np.array_equal(np.sort(rank), np.arange(S))
     assert np.all(np.diff(count[rank]) <= 0)  # by decreasing number of cells
     A = np.full((4, S), np.nan)

@@ -287,7 +287,7 @@ def test_a_warm_solve_that_stalled_converges_to_the_cold_solves_answer():
     assert result.stationarity <= tol_mass and result.slope_excess <= tol_slope
     cold_h, cold_flux, out = d["h"].copy(), d["flux"].copy(), np.zeros(5)
     interior_point(cold_h, cold_flux, d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"], float(d["gamma"]),
-                   tol_mass, tol_slope, budget, out, np.empty((0, 6)), order.copy())
+                   tol_mass, tol_slope, budget, out, np.empty((0, 6)), order.copy(), np.empty(0))
     assert out[3]
     # the same optimum within the tolerances: each segment's material within tol_mass
     seg = np.repeat(np.arange(h.size), np.diff(d["ptr"]))
@@ -314,7 +314,7 @@ def test_a_pocket_whose_heights_all_leave_their_windows_does_not_jump_away():
     gamma, tol_mass, S = float(d["gamma"]), float(d["tol_mass"]), d["h"].size
     h, flux, out = d["h"].copy(), d["flux"].copy(), np.zeros(5)
     interior_point(h, flux, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, float(d["tol_slope"]), 100, out,
-                   np.empty((0, 6)), np.full(S + 1, -1, np.int64))
+                   np.empty((0, 6)), np.full(S + 1, -1, np.int64), np.empty(0))
     assert out[3] and out[0] <= 30, out
     window_lo = np.minimum.reduceat(lo, ptr[:-1])
     window_hi = np.maximum.reduceat(lo + width, ptr[:-1])
@@ -357,7 +357,7 @@ def test_a_segment_no_constraint_reaches_settles_on_its_own():
     flux = np.zeros((3, 4, 2))
     out = np.zeros(5)
     interior_point(h, flux, ptr, lo, width, vol, fill, nbr, 0.1, 1e-6, 1e-6, 100, out, np.empty((0, 6)),
-                   np.full(4, -1, np.int64))
+                   np.full(4, -1, np.int64), np.empty(0))
     assert out[3], out
     assert h[0] == pytest.approx(0.9, abs=1e-12)  # its own material, settled
     assert abs(h[1] - h[2]) <= 0.1 + 1e-6 and h[1] + h[2] == pytest.approx(2.0 + 0.8, abs=1e-5)  # the pair levels
@@ -486,11 +486,12 @@ def test_a_final_solve_whose_warm_cones_sit_near_their_boundaries_is_recentred()
     order = np.full(d["h"].size + 1, -1, np.int64)
     h, flux, out = d["h"].copy(), d["flux"].copy(), np.zeros(5)
     interior_point(h, flux, d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"], float(d["gamma"]), tol_mass,
-                   tol_slope, int(d["max_iterations"]), out, d["cones"], order.copy())
+                   tol_slope, int(d["max_iterations"]), out, d["cones"], order.copy(), np.empty(0))
     assert out[3] and out[0] <= 25 < int(d["main_iterations"]), out
     cold_h, cold_flux, cold_out = d["h"].copy(), d["flux"].copy(), np.zeros(5)
     interior_point(cold_h, cold_flux, d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"], float(d["gamma"]),
-                   tol_mass, tol_slope, int(d["max_iterations"]), cold_out, np.empty((0, 6)), order.copy())
+                   tol_mass, tol_slope, int(d["max_iterations"]), cold_out, np.empty((0, 6)), order.copy(),
+                   np.empty(0))
     assert cold_out[3]
     # the same optimum within the tolerances: each segment's material within 2 tol_mass of the cold solve's
     seg = np.repeat(np.arange(h.size), np.diff(d["ptr"]))

@@ -24,10 +24,10 @@ wrap(C, "build_model")
 wrap(C, "compass_neighbours")
 orig_solve = N.solve_heights
 captured = []
-def solve(h, flux, model, nbr, gamma, tol_mass, tol_slope, maxit, cones, order):
+def solve(h, flux, model, nbr, gamma, tol_mass, tol_slope, maxit, cones, order, *scratch):
     h0, f0 = h.copy(), flux.copy()
     t = time.perf_counter()
-    r = orig_solve(h, flux, model, nbr, gamma, tol_mass, tol_slope, maxit, cones, order)
+    r = orig_solve(h, flux, model, nbr, gamma, tol_mass, tol_slope, maxit, cones, order, *scratch)
     T["solve"] = T.get("solve", 0.0) + time.perf_counter() - t
     T["iters"] = T.get("iters", 0) + r[0].iterations
     T["solves"] = T.get("solves", 0) + 1

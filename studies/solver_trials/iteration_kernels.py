@@ -119,8 +119,9 @@ def main(state, steps, reps):
             lambda: (Hs._envelope(pos, js, ja, jb, NB), Hs._entries(pos, js, ja, jb, P, L.shape[1], L.shape[0])), reps)
     if api == "soa" and "cells" in params:
         # the cells laid out across the segments (_cell_rows, once a solve) for the sums over them (_cell_sums)
-        t["per solve: the cells' layout"] = best_of(lambda: Hs._cell_rows(ptr, lo, width, vol, fill), reps)
-        cells, rank, rows, mass = Hs._cell_rows(ptr, lo, width, vol, fill)
+        into = np.empty((3, ptr[S])), np.empty(S)  # the solve's scratch, reused from solve to solve
+        t["per solve: the cells' layout"] = best_of(lambda: Hs._cell_rows(ptr, lo, width, vol, fill, *into), reps)
+        cells, rank, rows, mass = Hs._cell_rows(ptr, lo, width, vol, fill, *into)
         A = np.empty((4, S))
         A[3] = h[rank]
         t["linearise (with the stopping test)"] = best_of(

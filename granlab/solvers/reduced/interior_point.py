@@ -490,7 +490,8 @@ def _cone_indices(js, ja, jb, pos, K):
     """Per constraint, the indices its kernels gather and scatter through, made once a solve: its west or east and
     south or north neighbour, its own segment where one is missing (so that a difference to it is an exact zero and
     an update to it adds zero: no branch in the loops), and the Newton matrix's positions of the three segments;
-    ``K[MA]``, ``K[MB]`` receive 1.0 where the neighbour exists, else 0.0.  Returns ``(jA, jB, pjs, pjA, pjB)``."""
+    ``K[MA]``, ``K[MB]`` receive 1.0 where the neighbour exists, else 0.0 (where ``K`` has a column a constraint).
+    Returns ``(jA, jB, pjs, pjA, pjB)``."""
     m = js.shape[0]
     jA = np.empty(m, np.int64)
     jB = np.empty(m, np.int64)
@@ -500,8 +501,9 @@ def _cone_indices(js, ja, jb, pos, K):
     for j in range(m):
         jA[j] = ja[j] if ja[j] >= 0 else js[j]
         jB[j] = jb[j] if jb[j] >= 0 else js[j]
-        K[MA, j] = 1.0 if ja[j] >= 0 else 0.0
-        K[MB, j] = 1.0 if jb[j] >= 0 else 0.0
+        if K.shape[1] == m:
+            K[MA, j] = 1.0 if ja[j] >= 0 else 0.0
+            K[MB, j] = 1.0 if jb[j] >= 0 else 0.0
         pjs[j] = pos[js[j]]
         pjA[j] = pos[jA[j]]
         pjB[j] = pos[jB[j]]
@@ -509,7 +511,8 @@ def _cone_indices(js, ja, jb, pos, K):
 
 
 #: the header of a plan (``plan_size``): whether it is made (1, else -1), the number of constraints, the band's width
-PLAN_HEADER = 3
+#: in tiles, and the length of the float scratch the last solve with it needed (``interior_point``'s ``scratch``)
+PLAN_HEADER = 4
 
 
 @numba.njit(cache=True)
@@ -555,17 +558,17 @@ def _plan_parts(plan, S, m):
 
 
 @numba.njit(cache=True)
-def _make_plan(plan, nbr, js, ja, jb, jq, K):
+def _make_plan(plan, nbr, js, ja, jb, jq):
     """Fill the unmade plan ``plan`` for ``nbr``, whose constraints are ``js, ja, jb, jq`` (``_constraints``): the
     matrix's order and band (``_lattice_order``), its envelope (``_envelope``), the assembly's places (``_entries``)
-    and the cones' indices (``_cone_indices``, which also sets ``K[MA]``, ``K[MB]``)."""
+    and the cones' indices (``_cone_indices``)."""
     S = nbr.shape[0]
     m = js.shape[0]
     NB = (S + TILE - 1) // TILE
     pos, P = _lattice_order(nbr, js, ja, jb)
     first = _envelope(pos, js, ja, jb, NB)
     ent, diag = _entries(pos, js, ja, jb, P, (P + 1) * TILE, NB * TILE)
-    jA, jB, pjs, pjA, pjB = _cone_indices(js, ja, jb, pos, K)
+    jA, jB, pjs, pjA, pjB = _cone_indices(js, ja, jb, pos, np.empty((8, 0)))
     pjs_, pja_, pjb_, pjq_, ppos, pfirst, pent, pdiag, pjA_, pjB_, ppjs, ppjA, ppjB = _plan_parts(plan, S, m)
     for j in range(m):
         pjs_[j] = js[j]
@@ -588,6 +591,53 @@ def _make_plan(plan, nbr, js, ja, jb, jq, K):
     plan[1] = m
     plan[2] = P
     plan[0] = 1
+
+
+@numba.njit(cache=True)
+def _scratch_size(S, m, P, cells):
+    """How many float64 an iteration's arrays take (``_carve``): S segments, m constraints, a band of P + 1 tiles and
+    ``cells`` window cells."""
+    NB = (S + TILE - 1) // TILE
+    return m * (8 + D_ROWS + 10 + 10 + 3 + 2) + NB * TILE * (P + 1) * TILE + 2 * NB * TILE + 9 * S + 3 * cells
+
+
+@numba.njit(cache=True)
+def _carve(buf, S, m, P, cells):
+    """The iteration's float arrays as views of ``buf`` (at least ``_scratch_size`` long), so that a solve's arrays
+    are the last solve's memory rather than fresh pages (the pages a solve's new arrays are first written to cost
+    the system as much as the iterations' arithmetic): ``(K, D, E, Ea, u, U, L, inv, rhs, curv, rd, kty, dh, A, C,
+    mass)``.  Their contents are whatever was there: each is written before it is read."""
+    NB = (S + TILE - 1) // TILE
+    o = 0
+    K = buf[o:o + 8 * m].reshape((8, m))
+    o += 8 * m
+    D = buf[o:o + D_ROWS * m].reshape((D_ROWS, m))
+    o += D_ROWS * m
+    E = buf[o:o + 10 * m].reshape((10, m))
+    o += 10 * m
+    Ea = buf[o:o + 10 * m].reshape((10, m))
+    o += 10 * m
+    u = buf[o:o + 3 * m].reshape((3, m))
+    o += 3 * m
+    U = buf[o:o + 2 * m].reshape((2, m))
+    o += 2 * m
+    n = NB * TILE
+    L = buf[o:o + n * (P + 1) * TILE].reshape((n, (P + 1) * TILE))
+    o += n * (P + 1) * TILE
+    inv = buf[o:o + n]
+    rhs = buf[o + n:o + 2 * n]
+    o += 2 * n
+    curv = buf[o:o + S]
+    rd = buf[o + S:o + 2 * S]
+    kty = buf[o + 2 * S:o + 3 * S]
+    dh = buf[o + 3 * S:o + 4 * S]
+    o += 4 * S
+    A = buf[o:o + 4 * S].reshape((4, S))
+    o += 4 * S
+    mass = buf[o:o + S]
+    o += S
+    C = buf[o:o + 3 * cells].reshape((3, cells))
+    return K, D, E, Ea, u, U, L, inv, rhs, curv, rd, kty, dh, A, C, mass
 
 
 @numba.njit(cache=True)
@@ -693,7 +743,7 @@ C_LO, C_WIDTH, C_VOL = 0, 1, 2
 
 
 @numba.njit(cache=True)
-def _cell_rows(ptr, lo, width, vol, fill):
+def _cell_rows(ptr, lo, width, vol, fill, cells, mass):
     """The window cells laid out for sums over each segment's cells that vectorise across the segments, once a solve.
 
     The segments are ranked by decreasing number of cells (ties in index order); row ``c``
@@ -704,7 +754,8 @@ def _cell_rows(ptr, lo, width, vol, fill):
     last bit) while its inner loop runs across segments, elementwise: a sum over a
     segment's cells in an inner loop vectorises only reassociated.  Returns ``(cells (3,
     n): C_LO, C_WIDTH, C_VOL; rank (S): the segment of each rank; rows; mass (S): each
-    rank's material, summed in its cells' order)``.
+    rank's material, summed in its cells' order)``; ``cells`` and ``mass`` are written into
+    the arrays given where they have that shape, else made.
     """
     S = ptr.shape[0] - 1
     longest = 0
@@ -722,8 +773,9 @@ def _cell_rows(ptr, lo, width, vol, fill):
     rows = np.zeros(longest + 1, np.int64)
     for c in range(longest):
         rows[c + 1] = rows[c] + more[c + 1]
-    cells = np.empty((3, ptr[S]))
-    mass = np.empty(S)
+    if cells.shape[1] != ptr[S] or mass.shape[0] != S:
+        cells = np.empty((3, ptr[S]))
+        mass = np.empty(S)
     for r in range(S):
         k0 = ptr[rank[r]]
         total = 0.0
@@ -1151,7 +1203,7 @@ def measure(h, y, ptr, lo, width, vol, fill, nbr, gamma):
 
 @numba.njit(cache=True)
 def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_slope, max_iterations, out, cones,
-                   order):
+                   order, scratch):
     """Heights and fluxes of the step, in place in ``h`` and ``y`` (S, 4, 2), from their warm start.
 
     Stops when ``measure`` finds the mass balance within ``tol_mass``, the slope excess
@@ -1178,6 +1230,10 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
     the cones' indices, made on the first iteration and read by later solves), or S + 1
     integers, the segments' order in the Newton matrix and its band alone (``_lattice_order``:
     positions, then the band's width in tiles; made where its last entry is negative).
+    ``scratch`` (float64, 1-D) holds the iteration's arrays where it is long enough
+    (``_scratch_size``; a plan's ``order[3]`` receives the length this solve needed), else
+    they are made: a solve that reuses the last one's memory saves the system the fresh
+    pages (empty: always made).
     """
     S = h.shape[0]
     tol_gap = tol_mass * tol_slope
@@ -1212,42 +1268,36 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
     if not converged and m > 0:
         NB = (S + TILE - 1) // TILE
-        # the cones' arrays by fields, x[row, j] (structure of arrays: the kernels' loops over j vectorise)
-        K = np.empty((8, m))
-        if order.shape[0] == S + 1:
+        legacy = order.shape[0] == S + 1
+        if legacy:
             # the lattice order alone carried between solves (made here where its last entry is negative)
             if order[S] < 0:
                 pos, P = _lattice_order(nbr, js, ja, jb)
                 for i in range(S):
                     order[i] = pos[i]
                 order[S] = P
-            pos = order[:S]
             P = order[S]
+        else:
+            # a plan (plan_size): made here on its first use, handed back by later solves with the same nbr
+            if not planned:
+                _make_plan(order, nbr, js, ja, jb, jq)
+            P = order[2]
+        need = _scratch_size(S, m, P, ptr[S])
+        if not legacy:
+            order[3] = need
+        # the cones' arrays by fields, x[row, j] (structure of arrays: the kernels' loops over j vectorise)
+        K, D, E, Ea, u, U, L, inv, rhs, curv, rd, kty, dh, A, C, M = _carve(
+            scratch if scratch.shape[0] >= need else np.empty(need), S, m, P, ptr[S])
+        if legacy:
+            pos = order[:S]
             first = _envelope(pos, js, ja, jb, NB)
             ent, diag = _entries(pos, js, ja, jb, P, (P + 1) * TILE, NB * TILE)
             jA, jB, pjs, pjA, pjB = _cone_indices(js, ja, jb, pos, K)
         else:
-            # a plan (plan_size): made here on its first use, handed back by later solves with the same nbr
-            if not planned:
-                _make_plan(order, nbr, js, ja, jb, jq, K)
-            P = order[2]
             js, ja, jb, jq, pos, first, ent, diag, jA, jB, pjs, pjA, pjB = _plan_parts(order, S, m)
             _neighbour_masks(ja, jb, K)
-        L = np.empty((NB * TILE, (P + 1) * TILE))  # zeroed by every _linearise
         Lf = L.reshape(L.size)  # the same memory, flat
-        inv = np.empty(NB * TILE)
-        rhs = np.zeros(NB * TILE)
-        curv = np.empty(S)
-        rd = np.empty(S)
-        kty = np.empty(S)
-        dh = np.empty(S)
-        D = np.empty((D_ROWS, m))
-        cells, rank, rows, mass = _cell_rows(ptr, lo, width, vol, fill)
-        A = np.empty((4, S))
-        E = np.empty((10, m))
-        Ea = np.empty((10, m))
-        u = np.empty((3, m))
-        U = np.empty((2, m))
+        cells, rank, rows, mass = _cell_rows(ptr, lo, width, vol, fill, C, M)
         mu = 0.0
         for j in range(m):
             t = js[j]

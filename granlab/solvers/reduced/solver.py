@@ -150,12 +150,13 @@ def thin_walls(open_frac: np.ndarray, thickness: int = 3) -> int:
 RESTART_BUDGET = 4
 
 
-def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iterations, cones, order):
+def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iterations, cones, order, scratch=None):
     """The step's heights and fluxes, in place in ``h`` and ``flux``, by ``interior_point.interior_point``.
 
     ``cones`` (the slacks and duals a solve with the same constraints ended on, or empty)
     start the cones where they are given; ``order`` is the plan of these constraints
-    (``interior_point.plan_size``: made by the first solve that iterates).  A solve can stall on the mass
+    (``interior_point.plan_size``: made by the first solve that iterates); ``scratch`` the
+    float memory the solves' arrays are laid in where it is long enough (None: made).  A solve can stall on the mass
     balance with the slope bound and the friction gap met: from warm cones the
     complementarity is already small, so the rounding of ``F_s'``'s kinks is at once at
     its narrowest and Newton's steps cycle across a kink.  Such steps occur in thin and
@@ -169,9 +170,11 @@ def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iteration
     (the iterations of both solves) and the cones the last solve ended on.
     """
     h_start, flux_start = h.copy(), flux.copy()
+    if scratch is None:
+        scratch = np.empty(0)
     out = np.zeros(5)
     ended = Hs.interior_point(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr, gamma, tol_mass,
-                              tol_slope, max_iterations, out, cones, order)
+                              tol_slope, max_iterations, out, cones, order, scratch)
     iterations = int(out[0])
     if not out[3]:
         if cones.shape[0]:
@@ -181,7 +184,8 @@ def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iteration
         # with fresh cones, is not a repeat of its first ``max_iterations``
         out = np.zeros(5)
         ended = Hs.interior_point(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr, gamma,
-                                  tol_mass, tol_slope, RESTART_BUDGET * max_iterations, out, np.empty((0, 6)), order)
+                                  tol_mass, tol_slope, RESTART_BUDGET * max_iterations, out, np.empty((0, 6)), order,
+                                  scratch)
         iterations += int(out[0])
     return Hs.HeightResult(h, flux, iterations, out[1], out[2], bool(out[3]), out[4]), ended
 
@@ -268,6 +272,7 @@ class NewtonSolver:
         state = dict(self.__dict__)
         state.update(_scratch={}, _compass=None, _tilt_cache=None)
         state.pop("_fill_open_buffer", None)
+        state.pop("_ipm_scratch", None)
         return state
 
     # -- the lattice and what is carried between steps ---------------------------------
@@ -422,8 +427,12 @@ class NewtonSolver:
                 else:
                     h, flux = self._warm_start(model, nbr)
                 start = cones
+                scratch = getattr(self, "_ipm_scratch", None)
                 result, cones = solve_heights(h, flux, model, nbr, self.gamma, loose * o.tol_mass, loose * o.tol_slope,
-                                              o.max_iterations, cones, order[1])
+                                              o.max_iterations, cones, order[1], scratch)
+                if scratch is None or order[1][3] > scratch.shape[0]:
+                    # the solves' float memory, kept for the next ones (a little more than this one needed)
+                    self._ipm_scratch = np.empty(int(1.25 * max(order[1][3], 0)))
                 if result.iterations == 0 and result.converged:
                     cones = start  # accepted as it came: (h, flux) are still where those cones left them
                 iterations += result.iterations
