@@ -156,8 +156,9 @@ def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iteration
     ``cones`` (the slacks and duals a solve with the same constraints ended on, or empty)
     start the cones where they are given; ``order`` is the plan of these constraints
     (``interior_point.plan_size``: made by the first solve that iterates); ``scratch`` the
-    float memory the solves' arrays are laid in where it is long enough (None: made).  A solve can stall on the mass
-    balance with the slope bound and the friction gap met: from warm cones the
+    float memory the solves' arrays are laid in where it is long enough (None: made).  A
+    solve can stall on the mass balance with the slope bound and the friction gap met: from
+    warm cones the
     complementarity is already small, so the rounding of ``F_s'``'s kinks is at once at
     its narrowest and Newton's steps cycle across a kink.  Such steps occur in thin and
     narrow containers (needles, long boxes, thin discs, slender pyramids, steep cones,
