@@ -7,7 +7,7 @@ numbered so that its band is narrow.  LAPACK's band Cholesky (``scipy.linalg.cho
 threads; this factorisation runs inside the numba-compiled iteration, single-threaded, on
 the matrix's *envelope*: row tile ``I`` is stored from column tile ``first[I]`` on (what
 is left of it is zero in the matrix and stays zero in the factor), and the updates are
-dot products over tiles that LLVM vectorises.
+dot products over tiles, vectorised by hand in four lanes (``_lane_sums_codegen``).
 
 **Storage.**  ``L`` has ``NB * TILE`` rows (``NB`` tiles; the matrix padded with an
 identity to a whole tile) and ``(P + 1) * TILE`` columns: row ``i`` holds the matrix's
@@ -24,7 +24,10 @@ import math
 import llvmlite.binding as llvm
 import numba
 import numpy as np
-from numba.core import event
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils, event
+from numba.extending import intrinsic
 
 #: how many run-time checks that the rows a loop reads and writes do not overlap LLVM may make before it vectorises
 #: the loop, while the reduced form's kernels compile (its own limits, 8 and 128, leave the interior-point method's
@@ -108,34 +111,66 @@ def unpack(L: np.ndarray, P: int, n: int) -> np.ndarray:
     return out[:n, :n]
 
 
-@numba.njit(cache=True, fastmath=True)
+def _lane_sums_codegen(pairs):
+    """The code of a sum of products in four lanes: for each (a, b) of ``pairs`` (indices of the array arguments), the
+    sum over g < count (the last argument, a multiple of 4) of ``a[g] b[g]``, lane l holding the terms g = l mod 4,
+    each an exactly rounded ``fma`` onto the last, the lanes then added as ``(l0 + l2) + (l1 + l3)``.
+
+    The sums are vectorised by hand (``<4 x double>`` loads and ``llvm.fma`` in the IR) rather than by LLVM under
+    ``fastmath``: LLVM's reassociation of a sum depends on where the loop is compiled (on its own, or inlined into a
+    caller compiled in the same process), so a run whose compile cache was filled otherwise rounded otherwise; these
+    operations carry no licence, so every compile of them rounds alike.  The lanes and their order are the ones LLVM
+    chose for the same loop on its own, so the sums are those of the kernel as it was compiled alone."""
+
+    def codegen(context, builder, signature, args):
+        vt = ir.VectorType(ir.DoubleType(), 4)
+        fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(vt, [vt, vt, vt]), "llvm.fma.v4f64")
+        data = [context.make_array(ty)(context, builder, a).data for ty, a in zip(signature.args[:-1], args[:-1])]
+        count = args[-1]
+        accs = [cgutils.alloca_once_value(builder, ir.Constant(vt, [0.0] * 4)) for _ in pairs]
+        with cgutils.for_range(builder, builder.sdiv(count, ir.Constant(count.type, 4))) as loop:
+            g = builder.mul(loop.index, ir.Constant(count.type, 4))
+            rows = [builder.load(builder.bitcast(builder.gep(d, [g]), vt.as_pointer()), align=8) for d in data]
+            for acc, (a, b) in zip(accs, pairs):
+                builder.store(builder.call(fma, [rows[a], rows[b], builder.load(acc)]), acc)
+        out = cgutils.get_null_value(context.get_value_type(signature.return_type))
+        for k, acc in enumerate(accs):
+            v = builder.load(acc)
+            e = [builder.extract_element(v, ir.Constant(ir.IntType(32), lane)) for lane in range(4)]
+            out = builder.insert_value(out, builder.fadd(builder.fadd(e[0], e[2]), builder.fadd(e[1], e[3])), k)
+        return out
+
+    return codegen
+
+
+@intrinsic
+def _block_sums(typingctx, x0, x1, y0, y1, y2, y3, count):
+    """The eight sums over g < count of ``x_r[g] y_c[g]`` (r < 2, c < 4; 1-D contiguous float64 arrays), in four
+    lanes (``_lane_sums_codegen``): ``(x0 y0, x0 y1, x0 y2, x0 y3, x1 y0, ..., x1 y3)``."""
+    sig = types.UniTuple(types.float64, 8)(x0, x1, y0, y1, y2, y3, count)
+    return sig, _lane_sums_codegen([(r, 2 + c) for r in range(2) for c in range(4)])
+
+
+@intrinsic
+def _row_sums(typingctx, r0, r1, r2, r3, r4, r5, r6, r7, x, count):
+    """The eight sums over g < count of ``r_k[g] x[g]`` (1-D contiguous float64 arrays), in four lanes
+    (``_lane_sums_codegen``)."""
+    sig = types.UniTuple(types.float64, 8)(r0, r1, r2, r3, r4, r5, r6, r7, x, count)
+    return sig, _lane_sums_codegen([(k, 8) for k in range(8)])
+
+
+@numba.njit(cache=True)
 def _dots(L, i, oi, j, oj, g0, n):
     """Sums over g in [g0, g0 + 8 n) of ``L[i + r, g - oi] L[j + c, g - oj]`` for r < 2, c < 4 (8 at once).
 
-    Eight products a load of the rows' entries; the trip count a multiple of 8 and the
-    reordering of the sums allowed (fastmath) let LLVM vectorise the loop (numba does not
-    vectorise straight-line code: NUMBA_SLP_VECTORIZE is off by default).  Blocks of 2 x 4
-    rather than 4 x 4: the 4 x 4 loop's 16 accumulators and 8 rows do not fit AVX2's 16
-    vector registers and spill, which costs more than the extra loads of 2 x 4 once the
-    tiles are divided column by column (``band_cholesky``).
+    Eight products a load of the rows' entries, four lanes a sum (``_block_sums``).  Blocks
+    of 2 x 4 rather than 4 x 4: the 4 x 4 loop's 16 accumulators and 8 rows do not fit
+    AVX2's 16 vector registers and spill, which costs more than the extra loads of 2 x 4
+    once the tiles are divided column by column (``band_cholesky``).
     """
-    a00 = a01 = a02 = a03 = a10 = a11 = a12 = a13 = 0.0
-    x0 = L[i, g0 - oi:]
-    x1 = L[i + 1, g0 - oi:]
-    y0 = L[j, g0 - oj:]
-    y1 = L[j + 1, g0 - oj:]
-    y2 = L[j + 2, g0 - oj:]
-    y3 = L[j + 3, g0 - oj:]
-    for g in range(TILE * n):
-        a00 += x0[g] * y0[g]
-        a01 += x0[g] * y1[g]
-        a02 += x0[g] * y2[g]
-        a03 += x0[g] * y3[g]
-        a10 += x1[g] * y0[g]
-        a11 += x1[g] * y1[g]
-        a12 += x1[g] * y2[g]
-        a13 += x1[g] * y3[g]
-    return (a00, a01, a02, a03), (a10, a11, a12, a13)
+    s = _block_sums(L[i, g0 - oi:], L[i + 1, g0 - oi:], L[j, g0 - oj:], L[j + 1, g0 - oj:], L[j + 2, g0 - oj:],
+                    L[j + 3, g0 - oj:], TILE * n)
+    return (s[0], s[1], s[2], s[3]), (s[4], s[5], s[6], s[7])
 
 
 @numba.njit(cache=True)
@@ -237,13 +272,12 @@ def band_cholesky(L, P, first, inv):
     return True
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True)
 def band_solve(L, P, first, inv, x):
     """Solve ``L L^T x = b`` in place (``x`` holds b) with the factor of ``band_cholesky``, a row tile at a time.
 
-    Forward: the eight rows' sums over the tiles to their left in one pass (independent
-    sums, so they pipeline, where one row's sum after the other waits on each; the sums are
-    reassociated, which changes the result by round-off), then the diagonal tile;
+    Forward: the eight rows' sums over the tiles to their left in one pass, in four lanes
+    each (``_row_sums``: vectorised, the same in every compile), then the diagonal tile;
     backward: the diagonal tile transposed, then its eight rows' contributions to the
     entries on their left in one pass.
     """
@@ -253,25 +287,9 @@ def band_solve(L, P, first, inv, x):
         g0 = first[I] * TILE
         g1 = I * TILE
         # the eight rows' sums over the tiles to the left in one pass (independent of each other), then the tile
-        r0 = L[g1, g0 - o:]
-        r1 = L[g1 + 1, g0 - o:]
-        r2 = L[g1 + 2, g0 - o:]
-        r3 = L[g1 + 3, g0 - o:]
-        r4 = L[g1 + 4, g0 - o:]
-        r5 = L[g1 + 5, g0 - o:]
-        r6 = L[g1 + 6, g0 - o:]
-        r7 = L[g1 + 7, g0 - o:]
-        a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
-        for g in range(g1 - g0):
-            v = x[g0 + g]
-            a0 += r0[g] * v
-            a1 += r1[g] * v
-            a2 += r2[g] * v
-            a3 += r3[g] * v
-            a4 += r4[g] * v
-            a5 += r5[g] * v
-            a6 += r6[g] * v
-            a7 += r7[g] * v
+        a0, a1, a2, a3, a4, a5, a6, a7 = _row_sums(L[g1, g0 - o:], L[g1 + 1, g0 - o:], L[g1 + 2, g0 - o:],
+                                                   L[g1 + 3, g0 - o:], L[g1 + 4, g0 - o:], L[g1 + 5, g0 - o:],
+                                                   L[g1 + 6, g0 - o:], L[g1 + 7, g0 - o:], x[g0:], g1 - g0)
         x[g1] -= a0
         x[g1 + 1] -= a1
         x[g1 + 2] -= a2
