@@ -188,15 +188,15 @@ def band_cholesky(L, P, first, inv):
     (threads do not pay on a factor this small: LAPACK's own made it slower).  The
     diagonal tiles are factored in a local copy, column by column, so that each column's
     sums run along the tile's eight rows at once (row by row each sum waits on the last);
-    the tiles below a diagonal tile are divided by it all together, in a copy holding their
-    rows side by side, so that each step of the division is one loop along all of them
-    that the compiler vectorises; the factor is bitwise the same either way.  The timings
+    the tiles below a diagonal tile are divided by it one at a time, column by column in a
+    transposed copy (dividing them all together, their rows side by side, gave the same
+    factor bit for bit and a few per cent of its time for more compile time).  The timings
     behind these choices are in ``docs/numerics-details.md`` (section "Design history").
     Returns False if the matrix is not positive definite.
     """
     NB = L.shape[0] // TILE
     D = np.empty((TILE, TILE))
-    X = np.empty((TILE, P * TILE))
+    X = np.empty((TILE, TILE))
     for J in range(NB):
         oj = (J - P) * TILE
         b = J * TILE
@@ -240,35 +240,23 @@ def band_cholesky(L, P, first, inv):
                 for r in range(TILE):
                     for c in range(r + 1):
                         L[b + r, b + c - oi] = D[c, r]
-        # the tiles below the diagonal one, all of them divided by it at once: their rows side by side in a copy
-        # (its transpose, column c in X[c]), so that each step of the division runs along all their rows (a loop
-        # the compiler vectorises; per entry the same operations in the same order as a tile at a time)
-        n = 0
-        for I in range(J + 1, last + 1):
-            if first[I] <= J:
-                oi = (I - P) * TILE
+            else:
+                # the tile divided by the diagonal one, in a copy (its transpose), a column at a time: the eight
+                # rows' sums are independent; the same operations in the same order per entry as row by row
                 for r in range(TILE):
                     for c in range(TILE):
-                        X[c, n + r] = L[I * TILE + r, b + c - oi]
-                n += TILE
-        for c in range(TILE):
-            xc = X[c]
-            for k in range(c):
-                xk = X[k]
-                d = D[k, c]
-                for q in range(n):
-                    xc[q] -= xk[q] * d
-            ic = inv[b + c]
-            for q in range(n):
-                xc[q] *= ic
-        n = 0
-        for I in range(J + 1, last + 1):
-            if first[I] <= J:
-                oi = (I - P) * TILE
+                        X[c, r] = L[I * TILE + r, b + c - oi]
+                for c in range(TILE):
+                    for k in range(c):
+                        d = D[k, c]
+                        for r in range(TILE):
+                            X[c, r] -= X[k, r] * d
+                    ic = inv[b + c]
+                    for r in range(TILE):
+                        X[c, r] *= ic
                 for r in range(TILE):
                     for c in range(TILE):
-                        L[I * TILE + r, b + c - oi] = X[c, n + r]
-                n += TILE
+                        L[I * TILE + r, b + c - oi] = X[c, r]
     return True
 
 
