@@ -273,13 +273,13 @@ def test_a_warm_solve_that_stalled_converges_to_the_cold_solves_answer():
     from pathlib import Path
     from types import SimpleNamespace
 
-    from granlab.solvers.reduced.interior_point import interior_point
+    from granlab.solvers.reduced.interior_point import interior_point, plan_size
     from granlab.solvers.reduced.solver import solve_heights
 
     d = dict(np.load(Path(__file__).parent / "data" / "stalled_warm_solve.npz"))
     model = SimpleNamespace(ptr=d["ptr"], lo=d["lo"], width=d["width"], vol=d["vol"], fill=d["fill"])
     tol_mass, tol_slope, budget = float(d["tol_mass"]), float(d["tol_slope"]), int(d["max_iterations"])
-    order = np.full(d["h"].size + 1, -1, np.int64)
+    order = np.full(plan_size(d["nbr"]), -1, np.int64)
     h, flux = d["h"].copy(), d["flux"].copy()
     result, _ = solve_heights(h, flux, model, d["nbr"], float(d["gamma"]), tol_mass, tol_slope, budget, d["cones"],
                               order.copy())
@@ -307,14 +307,14 @@ def test_a_pocket_whose_heights_all_leave_their_windows_does_not_jump_away():
 
     import cvxpy as cp
 
-    from granlab.solvers.reduced.interior_point import MAX_MOVE, QUADRANTS, interior_point
+    from granlab.solvers.reduced.interior_point import MAX_MOVE, QUADRANTS, interior_point, plan_size
 
     d = dict(np.load(Path(__file__).parent / "data" / "flat_pocket_solve.npz"))
     ptr, lo, width, vol, fill, nbr = d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"]
     gamma, tol_mass, S = float(d["gamma"]), float(d["tol_mass"]), d["h"].size
     h, flux, out = d["h"].copy(), d["flux"].copy(), np.zeros(5)
     interior_point(h, flux, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, float(d["tol_slope"]), 100, out,
-                   np.empty((0, 6)), np.full(S + 1, -1, np.int64), np.empty(0))
+                   np.empty((0, 6)), np.full(plan_size(nbr), -1, np.int64), np.empty(0))
     assert out[3] and out[0] <= 30, out
     window_lo = np.minimum.reduceat(lo, ptr[:-1])
     window_hi = np.maximum.reduceat(lo + width, ptr[:-1])
@@ -345,7 +345,7 @@ def test_a_segment_no_constraint_reaches_settles_on_its_own():
     # a lone segment (no neighbour, none lists it) beside a pair: its height starts below its cells, where F_s is
     # flat; the Newton step would be |F_s'| / regularisation (in a long box at n = 120, 0.89 cell volumes in such a
     # segment held the whole solve still for 500 iterations)
-    from granlab.solvers.reduced.interior_point import interior_point
+    from granlab.solvers.reduced.interior_point import interior_point, plan_size
 
     ptr = np.array([0, 2, 4, 6])
     lo = np.array([0.0, 1.0, 0.0, 1.0, 0.0, 1.0])
@@ -357,7 +357,7 @@ def test_a_segment_no_constraint_reaches_settles_on_its_own():
     flux = np.zeros((3, 4, 2))
     out = np.zeros(5)
     interior_point(h, flux, ptr, lo, width, vol, fill, nbr, 0.1, 1e-6, 1e-6, 100, out, np.empty((0, 6)),
-                   np.full(4, -1, np.int64), np.empty(0))
+                   np.full(plan_size(nbr), -1, np.int64), np.empty(0))
     assert out[3], out
     assert h[0] == pytest.approx(0.9, abs=1e-12)  # its own material, settled
     assert abs(h[1] - h[2]) <= 0.1 + 1e-6 and h[1] + h[2] == pytest.approx(2.0 + 0.8, abs=1e-5)  # the pair levels
@@ -479,11 +479,11 @@ def test_a_final_solve_whose_warm_cones_sit_near_their_boundaries_is_recentred()
     # converges in 12 here; the bound of 25 leaves room for a build whose round-off differs (fastmath), far below 46
     from pathlib import Path
 
-    from granlab.solvers.reduced.interior_point import interior_point
+    from granlab.solvers.reduced.interior_point import interior_point, plan_size
 
     d = dict(np.load(Path(__file__).parent / "data" / "far_warm_solve.npz"))
     tol_mass, tol_slope = float(d["tol_mass"]), float(d["tol_slope"])
-    order = np.full(d["h"].size + 1, -1, np.int64)
+    order = np.full(plan_size(d["nbr"]), -1, np.int64)
     h, flux, out = d["h"].copy(), d["flux"].copy(), np.zeros(5)
     interior_point(h, flux, d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"], float(d["gamma"]), tol_mass,
                    tol_slope, int(d["max_iterations"]), out, d["cones"], order.copy(), np.empty(0))

@@ -35,7 +35,7 @@ for sgn in (1, -1):
     print("clarabel sign", sgn, "measure", stat, top, gap)
 yy = np.zeros((S, 4, 2)); yy[js, jq, 0] = d[1][0]; yy[js, jq, 1] = d[1][1]
 h2 = c["h"].copy(); y2 = c["y"].copy(); out = np.zeros(5)
-Hs.interior_point(h2, y2, ptr, lo, width, vol, fill, nbr, g, c["tol_mass"], c["tol_slope"], 100, out, c["cones"], c["order"].copy(), np.empty(0))
+Hs.interior_point(h2, y2, ptr, lo, width, vol, fill, nbr, g, c["tol_mass"], c["tol_slope"], 100, out, c["cones"], np.full(Hs.plan_size(c["nbr"]), -1, np.int64), np.empty(0))
 segv = lambda hh: np.bincount(seg, vol * np.clip((hh[seg] - lo) / width, 0, 1), minlength=S)
 print("ipm out", out, "max |fill diff| ipm vs clarabel", np.abs(segv(h2) - segv(hv)).max(), "max |dh|", np.abs(h2 - hv).max())
 w = int(np.argmax(np.abs(segv(h2) - segv(hv))))

@@ -12,14 +12,14 @@ for f in files:
             continue
         h = c["h"].copy(); y = c["y"].copy(); out = np.zeros(5)
         Hs.interior_point(h, y, c["ptr"], c["lo"], c["width"], c["vol"], c["fill"], c["nbr"], c["gamma"], c["tol_mass"],
-                          c["tol_slope"], 100, out, c["cones"], c["order"].copy(), np.empty(0))
+                          c["tol_slope"], 100, out, c["cones"], np.full(Hs.plan_size(c["nbr"]), -1, np.int64), np.empty(0))
         n_it = out[0]
         if not out[3]:
             if c["cones"].shape[0]:
                 h = c["h"].copy(); y = c["y"].copy()
             out = np.zeros(5)
             Hs.interior_point(h, y, c["ptr"], c["lo"], c["width"], c["vol"], c["fill"], c["nbr"], c["gamma"], c["tol_mass"],
-                              c["tol_slope"], 400, out, np.empty((0, 6)), c["order"].copy(), np.empty(0))
+                              c["tol_slope"], 400, out, np.empty((0, 6)), np.full(Hs.plan_size(c["nbr"]), -1, np.int64), np.empty(0))
             n_it += out[0]
         tot += 1; ok += bool(out[3]); its += n_it
         if not out[3]:

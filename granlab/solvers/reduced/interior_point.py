@@ -348,7 +348,7 @@ def _lattice_order(nbr, js, ja, jb):
     y = np.zeros(S, np.int64)
     comp = np.full(S, -1, np.int64)
     queue = np.empty(S, np.int64)
-    nc = 0
+    nc = np.int64(0)  # not the literal 0: _stable_order would also be compiled for nc typed as that literal
     for s0 in range(S):
         if comp[s0] >= 0:
             continue
@@ -605,39 +605,39 @@ def _scratch_size(S, m, P, cells):
 def _carve(buf, S, m, P, cells):
     """The iteration's float arrays as views of ``buf`` (at least ``_scratch_size`` long), so that a solve's arrays
     are the last solve's memory rather than fresh pages (the pages a solve's new arrays are first written to cost
-    the system as much as the iterations' arithmetic): ``(K, D, E, Ea, u, U, L, inv, rhs, curv, rd, kty, dh, A, C,
-    mass)``.  Their contents are whatever was there: each is written before it is read."""
+    the system as much as the iterations' arithmetic): ``(K, D, E, Ea, u, U, L, Lf, inv, rhs, curv, rd, kty, dh, A,
+    C, mass)``, ``Lf`` the memory of ``L`` flat.  Their contents are whatever was there: each is written before it
+    is read.  The arrays of a row per constraint are rows of one 2-D view, those of a row per segment rows of
+    another: four ``reshape``s rather than one an array (each compiles its own checks and error paths)."""
     NB = (S + TILE - 1) // TILE
-    o = 0
-    K = buf[o:o + 8 * m].reshape((8, m))
-    o += 8 * m
-    D = buf[o:o + D_ROWS * m].reshape((D_ROWS, m))
-    o += D_ROWS * m
-    E = buf[o:o + 10 * m].reshape((10, m))
-    o += 10 * m
-    Ea = buf[o:o + 10 * m].reshape((10, m))
-    o += 10 * m
-    u = buf[o:o + 3 * m].reshape((3, m))
-    o += 3 * m
-    U = buf[o:o + 2 * m].reshape((2, m))
-    o += 2 * m
     n = NB * TILE
-    L = buf[o:o + n * (P + 1) * TILE].reshape((n, (P + 1) * TILE))
+    rows = 8 + D_ROWS + 10 + 10 + 3 + 2
+    o = 0
+    Q = buf[o:o + rows * m].reshape((rows, m))
+    o += rows * m
+    K = Q[0:8]
+    D = Q[8:8 + D_ROWS]
+    r = 8 + D_ROWS
+    E = Q[r:r + 10]
+    Ea = Q[r + 10:r + 20]
+    u = Q[r + 20:r + 23]
+    U = Q[r + 23:r + 25]
+    Lf = buf[o:o + n * (P + 1) * TILE]
+    L = Lf.reshape((n, (P + 1) * TILE))
     o += n * (P + 1) * TILE
     inv = buf[o:o + n]
     rhs = buf[o + n:o + 2 * n]
     o += 2 * n
-    curv = buf[o:o + S]
-    rd = buf[o + S:o + 2 * S]
-    kty = buf[o + 2 * S:o + 3 * S]
-    dh = buf[o + 3 * S:o + 4 * S]
-    o += 4 * S
-    A = buf[o:o + 4 * S].reshape((4, S))
-    o += 4 * S
-    mass = buf[o:o + S]
-    o += S
+    V = buf[o:o + 9 * S].reshape((9, S))
+    o += 9 * S
+    curv = V[0]
+    rd = V[1]
+    kty = V[2]
+    dh = V[3]
+    A = V[4:8]
+    mass = V[8]
     C = buf[o:o + 3 * cells].reshape((3, cells))
-    return K, D, E, Ea, u, U, L, inv, rhs, curv, rd, kty, dh, A, C, mass
+    return K, D, E, Ea, u, U, L, Lf, inv, rhs, curv, rd, kty, dh, A, C, mass
 
 
 @numba.njit(cache=True)
@@ -1120,6 +1120,21 @@ def _complementarity(K, E, step):
 
 
 @numba.njit(cache=True)
+def _finite(h, y):
+    """Whether every entry of ``h`` (1-D) and ``y`` (3-D) is finite, as loops: ``np.isfinite(a).all()`` compiles a
+    ufunc and a reduction for each kind of array."""
+    for i in range(h.shape[0]):
+        if not math.isfinite(h[i]):
+            return False
+    for i in range(y.shape[0]):
+        for k in range(y.shape[1]):
+            for r in range(y.shape[2]):
+                if not math.isfinite(y[i, k, r]):
+                    return False
+    return True
+
+
+@numba.njit(cache=True)
 def _assign(dst, src):
     """``dst[:] = src`` for 1-D arrays, as a loop: a slice assignment compiles its shape checks and error paths, which
     cost more compile time than the copy costs run time."""
@@ -1196,7 +1211,7 @@ def measure(h, y, ptr, lo, width, vol, fill, nbr, gamma):
             u = 0.0 if u <= 0.0 else (1.0 if u >= 1.0 else u)
             v += vol[k] * u - fill[k]
         stat = max(stat, abs(v + kty[s]))
-    if not (np.isfinite(h).all() and np.isfinite(y).all()):
+    if not _finite(h, y):
         return math.inf, math.inf, math.inf
     return stat, max(top, 0.0), gap
 
@@ -1225,13 +1240,12 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
     took tens of short steps, some the whole budget.
 
     ``order`` carries what depends on ``nbr`` alone from one solve to the next with the
-    same ``nbr``, either of two kinds: a plan (``plan_size(nbr)`` integers, -1 until made:
-    the constraints, the matrix's order and band, its envelope, the assembly's places and
-    the cones' indices, made on the first iteration and read by later solves), or S + 1
-    integers, the segments' order in the Newton matrix and its band alone (``_lattice_order``:
-    positions, then the band's width in tiles; made where its last entry is negative).
+    same ``nbr``: a plan (``plan_size(nbr)`` integers, -1 until made: the constraints, the
+    matrix's order and band, its envelope, the assembly's places and the cones' indices,
+    made on the first iteration and read by later solves).  One kind of ``order`` only, so
+    that the iteration compiles once.
     ``scratch`` (float64, 1-D) holds the iteration's arrays where it is long enough
-    (``_scratch_size``; a plan's ``order[3]`` receives the length this solve needed), else
+    (``_scratch_size``; ``order[3]`` receives the length this solve needed), else
     they are made: a solve that reuses the last one's memory saves the system the fresh
     pages (empty: always made).
     """
@@ -1239,7 +1253,7 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
     tol_gap = tol_mass * tol_slope
     h_start = h.copy()
     y_start = y.copy()
-    planned = order.shape[0] > S + 1 and order[0] > 0
+    planned = order[0] > 0
     if planned:
         js, ja, jb, jq = _plan_parts(order, S, order[1])[:4]
     else:
@@ -1268,35 +1282,17 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
     if not converged and m > 0:
         NB = (S + TILE - 1) // TILE
-        legacy = order.shape[0] == S + 1
-        if legacy:
-            # the lattice order alone carried between solves (made here where its last entry is negative)
-            if order[S] < 0:
-                pos, P = _lattice_order(nbr, js, ja, jb)
-                for i in range(S):
-                    order[i] = pos[i]
-                order[S] = P
-            P = order[S]
-        else:
-            # a plan (plan_size): made here on its first use, handed back by later solves with the same nbr
-            if not planned:
-                _make_plan(order, nbr, js, ja, jb, jq)
-            P = order[2]
+        # a plan (plan_size): made here on its first use, handed back by later solves with the same nbr
+        if not planned:
+            _make_plan(order, nbr, js, ja, jb, jq)
+        P = order[2]
         need = _scratch_size(S, m, P, ptr[S])
-        if not legacy:
-            order[3] = need
+        order[3] = need
         # the cones' arrays by fields, x[row, j] (structure of arrays: the kernels' loops over j vectorise)
-        K, D, E, Ea, u, U, L, inv, rhs, curv, rd, kty, dh, A, C, M = _carve(
+        K, D, E, Ea, u, U, L, Lf, inv, rhs, curv, rd, kty, dh, A, C, M = _carve(
             scratch if scratch.shape[0] >= need else np.empty(need), S, m, P, ptr[S])
-        if legacy:
-            pos = order[:S]
-            first = _envelope(pos, js, ja, jb, NB)
-            ent, diag = _entries(pos, js, ja, jb, P, (P + 1) * TILE, NB * TILE)
-            jA, jB, pjs, pjA, pjB = _cone_indices(js, ja, jb, pos, K)
-        else:
-            js, ja, jb, jq, pos, first, ent, diag, jA, jB, pjs, pjA, pjB = _plan_parts(order, S, m)
-            _neighbour_masks(ja, jb, K)
-        Lf = L.reshape(L.size)  # the same memory, flat
+        js, ja, jb, jq, pos, first, ent, diag, jA, jB, pjs, pjA, pjB = _plan_parts(order, S, m)
+        _neighbour_masks(ja, jb, K)
         cells, rank, rows, mass = _cell_rows(ptr, lo, width, vol, fill, C, M)
         mu = 0.0
         for j in range(m):
@@ -1405,7 +1401,11 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
             stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
     else:
         kept = np.empty((0, 6))
-    if not (np.isfinite(h).all() and np.isfinite(y).all() and np.isfinite(kept).all()):
+    finite = _finite(h, y)
+    for j in range(kept.shape[0]):
+        for r in range(6):
+            finite = finite and math.isfinite(kept[j, r])
+    if not finite:
         # never hand on what round-off broke: the warm start, reported as not converged with its own residuals (the
         # broken iterate's are infinite)
         _assign(h, h_start)
