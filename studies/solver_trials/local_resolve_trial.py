@@ -57,7 +57,7 @@ def polish(h, y, c, k=2):
     sfill[sptr[:-1][counts > 0]] -= src[sub][counts > 0]   # V - (m - src) + internal = 0
     sh = h[sub].copy(); sy = y[sub].copy()
     out = np.zeros(5)
-    order = np.full(len(sub) + 1, -1, np.int64)
+    order = np.full(Hs.plan_size(snbr), -1, np.int64)
     Hs.interior_point(sh, sy, sptr, slo, swid, svol, sfill, snbr, c["gamma"], c["tol_mass"] * 0.5, c["tol_slope"] * 0.5,
                       200, out, np.empty((0, 6)), order, np.empty(0))
     h2 = h.copy(); y2 = y.copy()
@@ -74,7 +74,7 @@ if __name__ == "__main__":
                 continue
             h = c["h"].copy(); y = c["y"].copy(); out = np.zeros(5)
             Hs.interior_point(h, y, c["ptr"], c["lo"], c["width"], c["vol"], c["fill"], c["nbr"], c["gamma"], c["tol_mass"],
-                              c["tol_slope"], 100, out, c["cones"], c["order"].copy(), np.empty(0))
+                              c["tol_slope"], 100, out, c["cones"], np.full(Hs.plan_size(c["nbr"]), -1, np.int64), np.empty(0))
             tot += 1
             if out[3]:
                 ok0 += 1; ok += 1; continue
