@@ -149,13 +149,15 @@ def thin_walls(open_frac: np.ndarray, thickness: int = 3) -> int:
 RESTART_BUDGET = 4
 
 
-def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iterations, cones, order):
+def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iterations, cones, order, scratch=None):
     """The step's heights and fluxes, in place in ``h`` and ``flux``, by ``interior_point.interior_point``.
 
     ``cones`` (the slacks and duals a solve with the same constraints ended on, or empty)
-    start the cones where they are given; ``order`` is the matrix order of these
-    constraints (``interior_point`` makes it on first use).  A solve can stall on the mass
-    balance with the slope bound and the friction gap met: from warm cones the
+    start the cones where they are given; ``order`` is the plan of these constraints
+    (``interior_point.plan_size``: made by the first solve that iterates); ``scratch`` the
+    float memory the solves' arrays are laid in where it is long enough (None: made).  A
+    solve can stall on the mass balance with the slope bound and the friction gap met: from
+    warm cones the
     complementarity is already small, so the rounding of ``F_s'``'s kinks is at once at
     its narrowest and Newton's steps cycle across a kink.  Such steps occur in thin and
     narrow containers (needles, long boxes, thin discs, slender pyramids, steep cones,
@@ -168,9 +170,11 @@ def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iteration
     (the iterations of both solves) and the cones the last solve ended on.
     """
     h_start, flux_start = h.copy(), flux.copy()
+    if scratch is None:
+        scratch = np.empty(0)
     out = np.zeros(5)
     ended = Hs.interior_point(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr, gamma, tol_mass,
-                              tol_slope, max_iterations, out, cones, order)
+                              tol_slope, max_iterations, out, cones, order, scratch)
     iterations = int(out[0])
     if not out[3]:
         if cones.shape[0]:
@@ -180,7 +184,8 @@ def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iteration
         # with fresh cones, is not a repeat of its first ``max_iterations``
         out = np.zeros(5)
         ended = Hs.interior_point(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr, gamma,
-                                  tol_mass, tol_slope, RESTART_BUDGET * max_iterations, out, np.empty((0, 6)), order)
+                                  tol_mass, tol_slope, RESTART_BUDGET * max_iterations, out, np.empty((0, 6)), order,
+                                  scratch)
         iterations += int(out[0])
     return Hs.HeightResult(h, flux, iterations, out[1], out[2], bool(out[3]), out[4]), ended
 
@@ -231,6 +236,7 @@ class NewtonSolver:
         state = dict(self.__dict__)
         state.update(_scratch={}, _compass=None, _tilt_cache=None)
         state.pop("_fill_open_buffer", None)
+        state.pop("_ipm_scratch", None)
         return state
 
     # -- the lattice and what is carried between steps ---------------------------------
@@ -376,7 +382,8 @@ class NewtonSolver:
                 built = None
                 cones = np.empty((0, 6))
                 if order is None or not np.array_equal(order[0], nbr):
-                    order = (nbr, np.full(model.size + 1, -1, np.int64))  # the matrix's order, made by the solve
+                    # what the solves derive from the neighbours alone, made by the first one that iterates
+                    order = (nbr, np.full(Hs.plan_size(nbr), -1, np.int64))
                 if carried is not None and carried[0].shape[0] == model.size:
                     h, flux = carried[0].copy(), carried[1].copy()
                     if np.array_equal(carried[2], nbr):
@@ -384,8 +391,12 @@ class NewtonSolver:
                 else:
                     h, flux = self._warm_start(model, nbr)
                 start = cones
+                scratch = getattr(self, "_ipm_scratch", None)
                 result, cones = solve_heights(h, flux, model, nbr, self.gamma, loose * o.tol_mass, loose * o.tol_slope,
-                                              o.max_iterations, cones, order[1])
+                                              o.max_iterations, cones, order[1], scratch)
+                if scratch is None or order[1][3] > scratch.shape[0]:
+                    # the solves' float memory, kept for the next ones (a little more than this one needed)
+                    self._ipm_scratch = np.empty(int(1.25 * max(order[1][3], 0)))
                 if result.iterations == 0 and result.converged:
                     cones = start  # accepted as it came: (h, flux) are still where those cones left them
                 iterations += result.iterations
