@@ -4,6 +4,8 @@
 bit (``tests/test_stratified_layer.py``, random flows): the faster sweep keeps the plan
 (which material is laid down where) and the order of every floating-point operation.
 The physics is documented there and in ``docs/mixing.md``; this copy is not used by runs.
+Only the functions the faster sweep rewrote are copied here (the strata, the lateral cuts,
+the pass-on and the kernel itself); the helpers it kept unchanged are imported from it.
 """
 
 from __future__ import annotations
@@ -13,7 +15,11 @@ import math
 import numba
 import numpy as np
 
-from granlab.mixing.markers import add_marker, marker_heights, remove_marker, settle_cell
+from granlab.mixing.markers import add_marker, settle_cell
+from granlab.mixing.layer import (  # the helpers the faster sweep kept as they were
+    _diffuse, _erode_cell, _erode_tracers, _lay_tracers, _side_by_side, _sort_by, _sort_values, out_lists,
+    stream_geometry,
+)
 
 #: pieces of one node within this many cells of height of each other are one stratum
 STRATUM = 0.05
@@ -25,37 +31,6 @@ MAX_STRATA = 96
 THIN_BRANCH = 0.02
 #: a piece's entry is its node's sweep position minus this times its height (cells): within a node, higher first
 HEIGHT_IN_ENTRY = 1e-4
-
-
-@numba.njit(cache=True)
-def out_lists(ea, eb, ef, pos, n):
-    """The flows down the sweep's order as out-lists per sweep position (CSR): ``nout`` (n + 1), ``dst``, ``wt``.
-
-    Flow ``e`` runs from ``ea[e]`` to ``eb[e]`` where ``ef[e] > 0`` (the other way where it
-    is negative); ``pos`` is each node's sweep position (-1: not swept).  The weight is the
-    flow's size.
-    """
-    nout = np.zeros(n + 1, np.int64)
-    for e in range(ea.shape[0]):
-        u, v = pos[ea[e]], pos[eb[e]]
-        if ef[e] < 0.0:
-            u, v = v, u
-        if u >= 0 and v > u and ef[e] != 0.0:
-            nout[u + 1] += 1
-    for r in range(n):
-        nout[r + 1] += nout[r]
-    dst = np.empty(nout[n], np.int64)
-    wt = np.empty(nout[n])
-    at = nout[:n].copy()
-    for e in range(ea.shape[0]):
-        u, v = pos[ea[e]], pos[eb[e]]
-        if ef[e] < 0.0:
-            u, v = v, u
-        if u >= 0 and v > u and ef[e] != 0.0:
-            dst[at[u]] = v
-            wt[at[u]] = abs(ef[e])
-            at[u] += 1
-    return nout, dst, wt
 
 
 @numba.njit(cache=True)
@@ -76,85 +51,6 @@ def _grow(h, c, nxt, u):
 LATERAL_SAME = 0.02
 #: a node's stream has a lateral direction where its flow's horizontal part is at least this share of it
 LATERAL_MIN = 0.3
-
-
-@numba.njit(cache=True)
-def stream_geometry(ptr, cell, order, position, up, nout, dst, wt):
-    """Each swept node's lateral direction and each flow's band across the stream it enters.
-
-    A node's centre is the mean of its cells' ``position`` (3, n_open, cells); its stream
-    runs along ``v``, the flows' directions to the nodes it feeds weighted by their size
-    (the directions from the nodes feeding it where it feeds none), and its lateral
-    direction is ``up x v`` normalised: across the stream, in the free surface.
-    ``lateral[r]`` is False where ``v`` is too near the vertical (``LATERAL_MIN``) to have one.
-    ``band (E, 2)``: the interval of the receiving node's stream, in [0, 1] from one side
-    (its lateral direction's negative side) to the other, that the flow ``e`` (CSR index of
-    ``out_lists``) fills: the inflows side by side in the order of their sources across
-    the stream, each as wide as its share of the inflow.
-    """
-    n = order.shape[0]
-    E = dst.shape[0]
-    centre = np.zeros((n, 3))
-    for r in range(n):
-        s = order[r]
-        k0, k1 = ptr[s], ptr[s + 1]
-        for k in range(k0, k1):
-            for x in range(3):
-                centre[r, x] += position[x, cell[k]]
-        if k1 > k0:
-            for x in range(3):
-                centre[r, x] /= k1 - k0
-    v = np.zeros((n, 3))
-    vin = np.zeros((n, 3))
-    for r in range(n):
-        for e in range(nout[r], nout[r + 1]):
-            b = dst[e]
-            d = centre[b] - centre[r]
-            norm = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-            if norm > 0.0:
-                for x in range(3):
-                    v[r, x] += wt[e] * d[x] / norm
-                    vin[b, x] += wt[e] * d[x] / norm
-    perp = np.zeros((n, 3))
-    lateral = np.zeros(n, np.bool_)
-    for r in range(n):
-        w = v[r] if (v[r, 0] != 0.0 or v[r, 1] != 0.0 or v[r, 2] != 0.0) else vin[r]
-        p0 = up[1] * w[2] - up[2] * w[1]
-        p1 = up[2] * w[0] - up[0] * w[2]
-        p2 = up[0] * w[1] - up[1] * w[0]
-        pn = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
-        wn = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-        if wn > 0.0 and pn >= LATERAL_MIN * wn:
-            lateral[r] = True
-            perp[r, 0], perp[r, 1], perp[r, 2] = p0 / pn, p1 / pn, p2 / pn
-    # the inflows of every node side by side across its stream
-    key = np.empty(E)
-    src = np.empty(E, np.int64)
-    for r in range(n):
-        for e in range(nout[r], nout[r + 1]):
-            src[e] = r
-    for e in range(E):
-        b = dst[e]
-        d = centre[src[e]] - centre[b]
-        norm = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-        side = (d[0] * perp[b, 0] + d[1] * perp[b, 1] + d[2] * perp[b, 2]) / norm if norm > 0.0 else 0.0
-        key[e] = b + 0.4995 * (min(max(side, -1.0), 1.0) + 1.0)
-    by = np.argsort(key)
-    inflow = np.zeros(n)
-    for e in range(E):
-        inflow[dst[e]] += wt[e]
-    band = np.zeros((E, 2))
-    at = np.zeros(n)
-    for q in range(E):
-        e = by[q]
-        b = dst[e]
-        if inflow[b] > 0.0:
-            band[e, 0] = at[b] / inflow[b]
-            at[b] += wt[e]
-            band[e, 1] = min(at[b] / inflow[b], 1.0)
-        else:
-            band[e, 1] = 1.0
-    return centre, perp, lateral, band
 
 
 @numba.njit(cache=True)
@@ -269,102 +165,8 @@ def _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp, ce
     return npieces, P_h, P_c, P_next, P_u
 
 
-@numba.njit(cache=True)
-def _erode_cell(parcel, offset, used, j, amount, everything, up, base, heights, order_buf, out_h, out_c, n_out,
-                gone=None):
-    """Take ``amount`` (cell volumes) from the top of cell ``j``'s markers into pieces ``out_*`` from ``n_out``.
-
-    Returns the new number of pieces; the caller makes room for ``capacity`` more.
-    """
-    count = parcel.shape[2] - 1
-    n = used[j]
-    marker_heights(offset, used, j, up, heights)
-    for m in range(n):
-        order_buf[m] = m
-    for p in range(1, n):  # insertion sort, highest first
-        q = p
-        while q > 0 and heights[order_buf[q - 1]] < heights[order_buf[q]]:
-            order_buf[q - 1], order_buf[q] = order_buf[q], order_buf[q - 1]
-            q -= 1
-    need = amount
-    if gone is None:
-        gone = np.zeros(n, np.bool_)
-    else:
-        gone[:n] = False
-    for p in range(n):
-        if need <= 0.0 and not everything:
-            break
-        m = order_buf[p]
-        v = 0.0
-        for i in range(count):
-            v += parcel[j, m, i]
-        if v <= 0.0:
-            gone[m] = True
-            continue
-        take = 1.0 if (everything or v <= need) else need / v
-        out_h[n_out] = base + heights[m]
-        for i in range(count):
-            out_c[n_out, i] = parcel[j, m, i] * take
-        n_out += 1
-        need -= v * take
-        if take >= 1.0:
-            gone[m] = True
-        else:
-            for i in range(count + 1):
-                parcel[j, m, i] *= 1.0 - take
-    for m in range(n - 1, -1, -1):  # from the end: remove_marker moves the last marker into the gap
-        if gone[m]:
-            remove_marker(parcel, offset, used, j, m)
-    return n_out
-
-
 #: lists up to this long are sorted by insertion (no allocation), longer ones by numpy
 SHORT_SORT = 32
-
-
-@numba.njit(cache=True)
-def _sort_by(idx, n, key):
-    """Sort ``idx[:n]`` in place by ``key[idx]``, ascending (ties keep their order)."""
-    if n > SHORT_SORT:
-        ks = np.empty(n)
-        for p in range(n):
-            ks[p] = key[idx[p]]
-        srt = np.argsort(ks, kind="mergesort")
-        tmp = idx[:n].copy()
-        for p in range(n):
-            idx[p] = tmp[srt[p]]
-        return
-    for p in range(1, n):
-        v = idx[p]
-        kv = key[v]
-        q = p
-        while q > 0 and key[idx[q - 1]] > kv:
-            idx[q] = idx[q - 1]
-            q -= 1
-        idx[q] = v
-
-
-@numba.njit(cache=True)
-def _sort_values(a, n):
-    """Sort ``a[:n]`` in place, ascending."""
-    if n > SHORT_SORT:
-        a[:n] = np.sort(a[:n])
-        return
-    for p in range(1, n):
-        v = a[p]
-        q = p
-        while q > 0 and a[q - 1] > v:
-            a[q] = a[q - 1]
-            q -= 1
-        a[q] = v
-
-
-@numba.njit(cache=True)
-def _side_by_side(S_u, w, q):
-    """Whether strata ``w`` and ``q`` span nearly one lateral interval, or two that touch (merged: the union)."""
-    if abs(S_u[w, 0] - S_u[q, 0]) <= LATERAL_SAME and abs(S_u[w, 1] - S_u[q, 1]) <= LATERAL_SAME:
-        return True
-    return abs(S_u[w, 1] - S_u[q, 0]) <= LATERAL_SAME or abs(S_u[q, 1] - S_u[w, 0]) <= LATERAL_SAME
 
 
 @numba.njit(cache=True)
@@ -448,103 +250,6 @@ def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v, S_first, merge_same, P_u, 
             w += 1
         m = w
     return m
-
-
-@numba.njit(cache=True)
-def _diffuse(m, S_c, S_v, spread):
-    """Average the strata's concentrations over the layer's depth with a Gaussian of std ``spread`` (volumes kept).
-
-    A stratum's depth is the volume of the strata laid before it plus half its own (cell volumes).
-    """
-    count = S_c.shape[1]
-    depth = np.empty(m)
-    below = 0.0
-    for s in range(m - 1, -1, -1):
-        depth[s] = below + 0.5 * S_v[s]
-        below += S_v[s]
-    conc = np.zeros((m, count))
-    for s in range(m):
-        wsum = 0.0
-        for t in range(m):
-            if S_v[t] <= 0.0:
-                continue
-            d = (depth[s] - depth[t]) / spread
-            w = math.exp(-0.5 * d * d) * S_v[t]
-            wsum += w
-            for i in range(count):
-                conc[s, i] += w * S_c[t, i] / S_v[t]
-        for i in range(count):
-            conc[s, i] /= wsum if wsum > 0.0 else 1.0
-    for s in range(m):
-        for i in range(count):
-            S_c[s, i] = conc[s, i] * S_v[s]
-
-
-@numba.njit(cache=True)
-def _draw(u):
-    """The next of a tracer's draws in [0, 1) (a fixed irrational rotation of the last: reproducible, well spread)."""
-    x = u * 7.0 + 0.6180339887498949
-    return x - math.floor(x)
-
-
-@numba.njit(cache=True)
-def _erode_tracers(keys, sorted_idx, j, f, g, vol, width, up, base, r, tr_off, tr_entry, tr_head, tr_next, moved):
-    """Send the tracers of cell ``j`` that sit in its eroded part (above the fill ``g`` of its slab) into node ``r``."""
-    a = np.searchsorted(keys, j)
-    while a < keys.shape[0] and keys[a] == j:
-        i = sorted_idx[a]
-        a += 1
-        rise = tr_off[i, 0] * up[0] + tr_off[i, 1] * up[1] + tr_off[i, 2] * up[2]
-        below = (rise / width + 0.5) * vol  # the cell's material under the tracer
-        if g <= 0.0 or below >= g:
-            tr_entry[i] = r - HEIGHT_IN_ENTRY * (base + rise)
-            tr_next[i] = tr_head[r]
-            tr_head[r] = i
-            moved[i] = True
-
-
-@numba.njit(cache=True)
-def _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_e, m, first_volume, ch_q, ch_kk, ch_take,
-                 ch_rise, nchunk, cell, up, nout, dst, wt):
-    """The tracers in node ``r``'s layer: laid down with the part of their stratum they sit in, or passed on."""
-    i = tr_head[r]
-    tr_head[r] = -1
-    while i >= 0:
-        after = tr_next[i]
-        q = np.searchsorted(S_e[:m], tr_entry[i], side="right") - 1
-        q = min(max(q, 0), m - 1) if m > 0 else -1
-        placed = False
-        if q >= 0:
-            target = tr_u[i] * first_volume[q]
-            tr_u[i] = _draw(tr_u[i])
-            seen = 0.0
-            for c in range(nchunk):
-                if ch_q[c] != q:
-                    continue
-                seen += ch_take[c]
-                if target < seen:
-                    tr_cell[i] = cell[ch_kk[c]]
-                    for x in range(3):
-                        tr_off[i, x] = ch_rise[c] * up[x]
-                    placed = True
-                    break
-        if not placed:
-            total = 0.0
-            for e in range(nout[r], nout[r + 1]):
-                total += wt[e]
-            if total > 0.0:
-                pick = tr_u[i] * total
-                tr_u[i] = _draw(tr_u[i])
-                seen = 0.0
-                for e in range(nout[r], nout[r + 1]):
-                    seen += wt[e]
-                    if pick < seen or e == nout[r + 1] - 1:
-                        b = dst[e]
-                        tr_next[i] = tr_head[b]
-                        tr_head[b] = i
-                        break
-            # else: nowhere to go (round-off); the tracer stays where it was
-        i = after
 
 
 @numba.njit(cache=True)
