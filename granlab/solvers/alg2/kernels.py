@@ -240,6 +240,42 @@ def _one_sided_slopes(u, fwd, bwd, b):
 
 
 @numba.njit(cache=True, inline="always")
+def _grouping_slopes(sgn, gi, fwd, bwd, b, sf0, sf1, sf2, sb0, sb1, sb2):
+    """Grouping ``gi``'s ``D_g u`` at cell ``b`` and which of its faces are open: ``(g0, g1, g2, m0, m1, m2)``.
+
+    Per axis the forward slope (``sf``) where ``sgn[gi, a] > 0``, else the backward one
+    (``sb``), from :func:`_one_sided_slopes`; ``m_a`` whether that face is open.
+    """
+    if sgn[gi, 0] > 0:
+        g0, m0 = sf0, fwd[b, 0] >= 0
+    else:
+        g0, m0 = sb0, bwd[b, 0] >= 0
+    if sgn[gi, 1] > 0:
+        g1, m1 = sf1, fwd[b, 1] >= 0
+    else:
+        g1, m1 = sb1, bwd[b, 1] >= 0
+    if sgn[gi, 2] > 0:
+        g2, m2 = sf2, fwd[b, 2] >= 0
+    else:
+        g2, m2 = sb2, bwd[b, 2] >= 0
+    return g0, g1, g2, m0, m1, m2
+
+
+@numba.njit(cache=True, inline="always")
+def _shadow_distance2(g0, g1, g2, m0, m1, m2, k0, k1, k2, gamma, half):
+    """The squared distance of a grouping's ``D_g u`` from the shadow of the friction set on its open faces."""
+    r0, r1, r2 = project(g0, g1, g2, k0, k1, k2, gamma, m0, m1, m2, half)
+    d = 0.0
+    if m0:
+        d += (g0 - r0) ** 2
+    if m1:
+        d += (g1 - r1) ** 2
+    if m2:
+        d += (g2 - r2) ** 2
+    return d
+
+
+@numba.njit(cache=True, inline="always")
 def _split_update(is_open, slope, p_old, f_old, p_new, rho_p, relax):
     """One coordinate of a p_g split after its projection: (p, F, |p - p_old|, |D u - p|).
 
@@ -305,18 +341,7 @@ def _sweep_bounded_cell(b, p, F, load, fwd, bwd, sgn, slopes, k0, k1, k2, gamma,
     dp = 0.0
     res = 0.0
     for gi in range(sgn.shape[0]):
-        if sgn[gi, 0] > 0:
-            g0, m0 = sf0, fwd[b, 0] >= 0
-        else:
-            g0, m0 = sb0, bwd[b, 0] >= 0
-        if sgn[gi, 1] > 0:
-            g1, m1 = sf1, fwd[b, 1] >= 0
-        else:
-            g1, m1 = sb1, bwd[b, 1] >= 0
-        if sgn[gi, 2] > 0:
-            g2, m2 = sf2, fwd[b, 2] >= 0
-        else:
-            g2, m2 = sb2, bwd[b, 2] >= 0
+        g0, g1, g2, m0, m1, m2 = _grouping_slopes(sgn, gi, fwd, bwd, b, sf0, sf1, sf2, sb0, sb1, sb2)
         p0, p1, p2 = p[b, gi, 0], p[b, gi, 1], p[b, gi, 2]
         f0, f1, f2 = F[b, gi, 0], F[b, gi, 1], F[b, gi, 2]
         r0, r1, r2 = project(relax * g0 + (1.0 - relax) * p0 + f0 / rho_p,
@@ -432,27 +457,8 @@ def optimality(u, F, fwd, bwd, sgn, c, v, up, gamma, half, div):
         sf0, sf1, sf2, sb0, sb1, sb2 = _one_sided_slopes(u, fwd, bwd, b)
         worst = 0.0
         for gi in range(sgn.shape[0]):
-            if sgn[gi, 0] > 0:
-                g0, m0 = sf0, fwd[b, 0] >= 0
-            else:
-                g0, m0 = sb0, bwd[b, 0] >= 0
-            if sgn[gi, 1] > 0:
-                g1, m1 = sf1, fwd[b, 1] >= 0
-            else:
-                g1, m1 = sb1, bwd[b, 1] >= 0
-            if sgn[gi, 2] > 0:
-                g2, m2 = sf2, fwd[b, 2] >= 0
-            else:
-                g2, m2 = sb2, bwd[b, 2] >= 0
-            r0, r1, r2 = project(g0, g1, g2, k0, k1, k2, gamma, m0, m1, m2, half)
-            d = 0.0
-            if m0:
-                d += (g0 - r0) ** 2
-            if m1:
-                d += (g1 - r1) ** 2
-            if m2:
-                d += (g2 - r2) ** 2
-            worst = max(worst, d)
+            g0, g1, g2, m0, m1, m2 = _grouping_slopes(sgn, gi, fwd, bwd, b, sf0, sf1, sf2, sb0, sb1, sb2)
+            worst = max(worst, _shadow_distance2(g0, g1, g2, m0, m1, m2, k0, k1, k2, gamma, half))
             f0, f1, f2 = F[b, gi, 0], F[b, gi, 1], F[b, gi, 2]
             along = f0 * k0 + f1 * k1 + f2 * k2
             h0, h1, h2 = f0 - along * k0, f1 - along * k1, f2 - along * k2
@@ -481,26 +487,7 @@ def dual_infeasibility(u, fwd, bwd, sgn, up, gamma, half):
         sf0, sf1, sf2, sb0, sb1, sb2 = _one_sided_slopes(u, fwd, bwd, b)
         worst = 0.0
         for gi in range(sgn.shape[0]):
-            if sgn[gi, 0] > 0:
-                g0, m0 = sf0, fwd[b, 0] >= 0
-            else:
-                g0, m0 = sb0, bwd[b, 0] >= 0
-            if sgn[gi, 1] > 0:
-                g1, m1 = sf1, fwd[b, 1] >= 0
-            else:
-                g1, m1 = sb1, bwd[b, 1] >= 0
-            if sgn[gi, 2] > 0:
-                g2, m2 = sf2, fwd[b, 2] >= 0
-            else:
-                g2, m2 = sb2, bwd[b, 2] >= 0
-            r0, r1, r2 = project(g0, g1, g2, k0, k1, k2, gamma, m0, m1, m2, half)
-            d = 0.0
-            if m0:
-                d += (g0 - r0) ** 2
-            if m1:
-                d += (g1 - r1) ** 2
-            if m2:
-                d += (g2 - r2) ** 2
-            worst = max(worst, d)
+            g0, g1, g2, m0, m1, m2 = _grouping_slopes(sgn, gi, fwd, bwd, b, sf0, sf1, sf2, sb0, sb1, sb2)
+            worst = max(worst, _shadow_distance2(g0, g1, g2, m0, m1, m2, k0, k1, k2, gamma, half))
         dual[b] = math.sqrt(worst)
     return dual.max() if count else 0.0

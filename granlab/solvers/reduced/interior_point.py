@@ -278,17 +278,24 @@ STALL = 8
 
 
 @numba.njit(cache=True)
+def _constraint_count(nbr):
+    """How many quadrant constraints the segments' neighbours ``nbr`` make: the quadrants with at least one neighbour."""
+    m = 0
+    for s in range(nbr.shape[0]):
+        for q in range(4):
+            if nbr[s, 0 if q < 2 else 1] >= 0 or nbr[s, 2 if q % 2 == 0 else 3] >= 0:
+                m += 1
+    return m
+
+
+@numba.njit(cache=True)
 def _constraints(nbr):
     """The quadrant constraints with at least one neighbour.
 
     Returns (segment, west or east neighbour, south or north neighbour (-1: none), quadrant) per constraint.
     """
     S = nbr.shape[0]
-    m = 0
-    for s in range(S):
-        for q in range(4):
-            if nbr[s, 0 if q < 2 else 1] >= 0 or nbr[s, 2 if q % 2 == 0 else 3] >= 0:
-                m += 1
+    m = _constraint_count(nbr)
     js = np.empty(m, np.int64)
     ja = np.empty(m, np.int64)
     jb = np.empty(m, np.int64)
@@ -522,11 +529,7 @@ def plan_size(nbr):
     back (``order``), so that what depends on the neighbours alone is made once (the step's loose and final solves
     have the same segments)."""
     S = nbr.shape[0]
-    m = 0
-    for s in range(S):
-        for q in range(4):
-            if nbr[s, 0 if q < 2 else 1] >= 0 or nbr[s, 2 if q % 2 == 0 else 3] >= 0:
-                m += 1
+    m = _constraint_count(nbr)
     NB = (S + TILE - 1) // TILE
     return PLAN_HEADER + S + NB + NB * TILE + 15 * m
 
