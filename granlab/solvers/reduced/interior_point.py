@@ -77,7 +77,7 @@ import numba
 import numpy as np
 
 from .band_cholesky import TILE, band_cholesky, band_solve
-from .rest import level_sweep
+from .rest import level_sweep, segment_balance
 
 #: quadrants of a segment's neighbours: (west or east, south or north) as indices into nbr[s, :]
 QUADRANTS = ((0, 2), (0, 3), (1, 2), (1, 3))
@@ -1208,12 +1208,7 @@ def measure(h, y, ptr, lo, width, vol, fill, nbr, gamma):
             gap = max(gap, gamma * math.sqrt(fx * fx + fy * fy) - (fx * ux + fy * uy))
     stat = 0.0
     for s in range(S):
-        v = 0.0
-        for k in range(ptr[s], ptr[s + 1]):
-            u = (h[s] - lo[k]) / width[k]
-            u = 0.0 if u <= 0.0 else (1.0 if u >= 1.0 else u)
-            v += vol[k] * u - fill[k]
-        stat = max(stat, abs(v + kty[s]))
+        stat = max(stat, abs(segment_balance(h[s], s, ptr, lo, width, vol, fill) + kty[s]))
     if not _finite(h, y):
         return math.inf, math.inf, math.inf
     return stat, max(top, 0.0), gap

@@ -192,6 +192,17 @@ def rest_scratch(ptr: np.ndarray) -> np.ndarray:
     return np.empty(6 + 2 * (2 * longest + 2))
 
 
+@numba.njit(cache=True, inline="always")
+def segment_balance(height, s, ptr, lo, width, vol, fill):
+    """``V_s(height) - m_s``: the material segment ``s``'s cells hold below ``height`` less what they hold (cell volumes)."""
+    v = 0.0
+    for k in range(ptr[s], ptr[s + 1]):
+        u = (height - lo[k]) / width[k]
+        u = 0.0 if u <= 0.0 else (1.0 if u >= 1.0 else u)
+        v += vol[k] * u - fill[k]
+    return v
+
+
 @numba.njit(cache=True)
 def _steepest(h, nbr):
     """The largest length of the one-sided gradients ``(h_s - h_a, h_s - h_b)`` of the slope bound (0: none)."""
@@ -256,12 +267,7 @@ def rest_level(ptr, lo, width, vol, fill, nbr, gamma, hlo, hhi, h, sweeps, out):
         done += 1
     stat = 0.0
     for s in range(S):
-        v = 0.0
-        for k in range(ptr[s], ptr[s + 1]):
-            u = (h[s] - lo[k]) / width[k]
-            u = 0.0 if u <= 0.0 else (1.0 if u >= 1.0 else u)
-            v += vol[k] * u - fill[k]
-        stat = max(stat, abs(v))
+        stat = max(stat, abs(segment_balance(h[s], s, ptr, lo, width, vol, fill)))
     for s in range(S):
         if not math.isfinite(h[s]):
             stat = math.inf
