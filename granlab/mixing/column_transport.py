@@ -60,6 +60,10 @@ class ColumnTransport:
         self.index = solver.cells.index
         #: the open cells' centres (3, n_open), cells from a reference cell: their heights along up
         self.position = solver.cells.position
+        #: the same centres one row a cell (n_open, 3): a step's window cells gathered as rows
+        self.position_rows = np.ascontiguousarray(self.position.T)
+        #: the window cells' centre heights of the last step (n_open,; other cells hold stale heights)
+        self.centre_h = np.zeros(self.position.shape[1])
 
     def advance(self, fill: np.ndarray, field, up=None) -> float | None:
         """Move ``field``'s species with the solver's last step (new fill ``fill``, z, y, x); None if it refilled nothing."""
@@ -69,7 +73,8 @@ class ColumnTransport:
         model, nbr, flux, touched, h = last
         new_open = np.ascontiguousarray(fill.ravel()[self.index], dtype=float)
         up = np.ascontiguousarray(model.up if up is None else up, dtype=float)
-        return carry(model, nbr, flux, touched, h, new_open, field, up, self.position)
+        return carry(model, nbr, flux, touched, h, new_open, field, up, self.position, self.position_rows,
+                     self.centre_h)
 
 
 #: the quadrants (q, component) whose flux runs to the neighbour in each compass slot (west, east, south, north)
@@ -209,8 +214,12 @@ def _tree_balance(a, b, by_weight, r, S, flow):
             sub[a[e]] += sub[u]
 
 
-def carry(model, nbr, flux, touched, h, new_open, field, up, position) -> float:
+def carry(model, nbr, flux, touched, h, new_open, field, up, position, position_rows=None, centre_h=None) -> float:
     """Move ``field``'s species with one refill, in place, by its layer rule (``field.layer``).
+
+    ``position_rows`` (n_open, 3): ``position`` transposed and contiguous, and ``centre_h``
+    (n_open,): room for the window cells' heights, kept by the caller between steps (made
+    here without); the layer reads the heights of the step's window cells only.
 
     ``stratified`` (the default): the flowing layer lays down what entered it last first
     (:func:`granlab.mixing.layer.stratified_carry`, on the field's markers); ``mixed``: the
@@ -234,8 +243,12 @@ def carry(model, nbr, flux, touched, h, new_open, field, up, position) -> float:
     if field.layer == "mixed":
         return _carry(model.ptr, model.cell, model.fill, new_open, a, b, flow, order, label, npockets,
                       field.volume, field.unreached)
-    centre_h = np.zeros(new_open.shape[0])
-    centre_h[model.cell] = up @ position[:, model.cell]  # a cell in two windows gets its one height twice
+    if position_rows is None:
+        position_rows = np.ascontiguousarray(position.T)
+    if centre_h is None:
+        centre_h = np.zeros(new_open.shape[0])
+    # rows gathered and multiplied as one (cells, 3) matrix: a cell in two windows gets its one height twice
+    centre_h[model.cell] = position_rows.take(model.cell, axis=0) @ up
     m = field.markers
     return stratified_carry(model.ptr, model.cell, model.width, model.vol, model.fill, new_open, a, b, flow, order,
                             label, npockets, centre_h, up, m.parcel, m.offset, m.used, field.stratum, field.spread,

@@ -468,21 +468,24 @@ def _side_by_side(S_u, w, q):
 
 
 @numba.njit(cache=True)
-def _sort_pieces(idx, n, key, buf, runs):
+def _sort_pieces(idx, n, key, buf, kbuf, runs):
     """Sort the pieces ``idx[:n]`` by ``key`` (their entry), ascending, the later piece first among equal keys.
 
     ``idx`` comes as a node's list holds it, the latest piece first; what reaches a node
     from one source arrives in entry order, so oldest first the list is a few ascending
-    runs, merged here pairwise (``buf``: room for ``2 n``, ``runs``: for ``n + 1``).  The
-    order is total (pieces are numbered as they are made), so it is the one any stable sort
-    of the list by entry gives.
+    runs, merged here pairwise (``buf``: room for ``2 n``, ``kbuf``: for their keys, as
+    many; ``runs``: for ``n + 1``), each piece's key carried beside it.  The order is total
+    (pieces are numbered as they are made), so it is the one any stable sort of the list by
+    entry gives.  Returns where the sorted keys lie: ``kbuf[at:at + n]`` (``idx[:n]``'s).
     """
     for p in range(n):  # oldest first
-        buf[p] = idx[n - 1 - p]
+        k = idx[n - 1 - p]
+        buf[p] = k
+        kbuf[p] = key[k]
     nr = 0
     runs[0] = 0
     for p in range(1, n):
-        if not key[buf[p - 1]] < key[buf[p]]:
+        if not kbuf[p - 1] < kbuf[p]:
             nr += 1
             runs[nr] = p
     nr += 1
@@ -497,26 +500,31 @@ def _sort_pieces(idx, n, key, buf, runs):
                 a1, b1 = runs[q + 1], runs[q + 2]
                 i, j, o = a0, a1, a0
                 while i < a1 and j < b1:
-                    ki = buf[src + i]
-                    kj = buf[src + j]
-                    if key[ki] < key[kj]:
-                        buf[dst + o] = ki
+                    ei = kbuf[src + i]
+                    ej = kbuf[src + j]
+                    if ei < ej:
+                        buf[dst + o] = buf[src + i]
+                        kbuf[dst + o] = ei
                         i += 1
                     else:  # on a tie the later piece (the right run's) first
-                        buf[dst + o] = kj
+                        buf[dst + o] = buf[src + j]
+                        kbuf[dst + o] = ej
                         j += 1
                     o += 1
                 while i < a1:
                     buf[dst + o] = buf[src + i]
+                    kbuf[dst + o] = kbuf[src + i]
                     i += 1
                     o += 1
                 while j < b1:
                     buf[dst + o] = buf[src + j]
+                    kbuf[dst + o] = kbuf[src + j]
                     j += 1
                     o += 1
             else:
                 for o in range(a0, runs[q + 1]):
                     buf[dst + o] = buf[src + o]
+                    kbuf[dst + o] = kbuf[src + o]
             runs[w] = a0
             w += 1
         runs[w] = n
@@ -524,6 +532,7 @@ def _sort_pieces(idx, n, key, buf, runs):
         src = dst
     for p in range(n):
         idx[p] = buf[src + p]
+    return src
 
 
 @numba.njit(cache=True)
@@ -549,7 +558,7 @@ def _keep_or_merge(w, c, merge_same, S_e, S_c, S_v, S_u):
 
 
 @numba.njit(cache=True)
-def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_same, P_u, S_u, tmp, runs, x):
+def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_same, P_u, S_u, tmp, ktmp, runs):
     """Merge the pieces ``idx[:n]`` into strata sorted by entry (first in first); returns the number of strata.
 
     A piece holds ``P_f`` of the composition in row ``P_g`` of the store ``C``; ``S_c`` (the
@@ -559,29 +568,24 @@ def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_sam
     neighbours of one composition (not where tracers ride the layer: they need the order
     whatever the species).  ``P_u``/``S_u`` (., 2): the lateral interval across the stream a
     piece / stratum spans (:func:`_pass_lateral`); merged strata span the union.  ``tmp``,
-    ``runs``: for :func:`_sort_pieces`; ``x``: room for a composition.
+    ``ktmp``, ``runs``: for :func:`_sort_pieces`.
     """
     count = C.shape[1]
-    _sort_pieces(idx, n, P_e, tmp, runs)
+    at = _sort_pieces(idx, n, P_e, tmp, ktmp, runs)
     # each stratum is built in the slot after the last one kept, then kept or merged into it
     w = -1  # the last stratum kept
     c = -1  # the slot of the stratum being built
     first = -np.inf
     for p in range(n):
         k = idx[p]
-        g = P_g[k]
-        f = P_f[k]
-        v = 0.0
-        for i in range(count):
-            x[i] = C[g, i] * f
-            v += x[i]
-        if c < 0 or P_e[k] - first > stratum * HEIGHT_IN_ENTRY:
+        e = ktmp[at + p]  # P_e[k]
+        if c < 0 or e - first > stratum * HEIGHT_IN_ENTRY:
             if c >= 0:
                 w = _keep_or_merge(w, c, merge_same, S_e, S_c, S_v, S_u)
             c = w + 1
-            first = P_e[k]
-            S_e[c] = P_e[k]
-            S_first[c] = P_e[k]
+            first = e
+            S_e[c] = e
+            S_first[c] = e
             S_v[c] = 0.0
             S_u[c, 0] = P_u[k, 0]
             S_u[c, 1] = P_u[k, 1]
@@ -589,9 +593,14 @@ def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_sam
                 S_c[c, i] = 0.0
         S_u[c, 0] = min(S_u[c, 0], P_u[k, 0])
         S_u[c, 1] = max(S_u[c, 1], P_u[k, 1])
-        S_v[c] += v
+        g = P_g[k]
+        f = P_f[k]
+        v = 0.0
         for i in range(count):
-            S_c[c, i] += x[i]
+            y = C[g, i] * f
+            v += y
+            S_c[c, i] += y
+        S_v[c] += v
     if c >= 0:
         w = _keep_or_merge(w, c, merge_same, S_e, S_c, S_v, S_u)
     m = w + 1
@@ -869,6 +878,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
     pts_buf = np.empty(2 * 64 + 4)
     dens_buf = np.empty(2 * 64 + 4)
     sort_tmp = np.empty(128, np.int64)
+    sort_key = np.empty(128)
     sort_runs = np.empty(65, np.int64)
     x_buf = np.empty(count + 1)
     first_volume = np.empty(0)
@@ -909,6 +919,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             pts_buf = np.empty(4 * m_in + 4)
             dens_buf = np.empty(4 * m_in + 4)
             sort_tmp = np.empty(4 * m_in, np.int64)
+            sort_key = np.empty(4 * m_in)
             sort_runs = np.empty(2 * m_in + 1, np.int64)
         nb = nout[r + 1] - nout[r]
         C = _room(C, nrows, m_in + nb)
@@ -916,7 +927,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
         base = nrows  # this node's strata: rows base.. of the store
         S_c = C[base: base + m_in]
         m = _strata(idx, m_in, P_h, P_g, P_f, C, stratum, S_h, S_c, S_v, S_first, NT == 0, P_u, S_u, sort_tmp,
-                    sort_runs, x_buf)
+                    sort_key, sort_runs)
         nrows = base + m
         if spread > 0.0 and m > 1:
             _diffuse(m, S_c, S_v, spread)

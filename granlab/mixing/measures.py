@@ -86,6 +86,45 @@ def _block_sums(volume, fill, block, nblocks):
     return v, f
 
 
+@numba.njit(cache=True)
+def _cell_and_sample_variance(volume, fill, block, nblocks):
+    """``_variance(volume, fill)`` and the samples' sums ``_block_sums(volume, fill, block, nblocks)`` in one pass.
+
+    The same sums in the same order as the two functions (so the same numbers): each
+    species' sums over the cells run in the cells' order, the species side by side.
+    Returns ``(variance, v, f)``.
+    """
+    count, n = volume.shape
+    total = 0.0
+    for k in range(n):
+        if fill[k] > 0.0:
+            total += fill[k]
+    v = np.zeros((count, nblocks))
+    f = np.zeros(nblocks)
+    square = np.zeros(count)
+    mass = np.zeros(count)
+    for k in range(n):
+        b = block[k]
+        fk = fill[k]
+        f[b] += fk
+        if fk > 0.0:
+            for i in range(count):
+                x = volume[i, k]
+                v[i, b] += x
+                square[i] += x * x / fk
+                mass[i] += x
+        else:
+            for i in range(count):
+                v[i, b] += volume[i, k]
+    out = 0.0
+    if total > 0.0:
+        for i in range(count):
+            p = mass[i] / total
+            out += square[i] / total - p * p
+        out = max(out, 0.0)
+    return out, v, f
+
+
 def block_sums(a: np.ndarray, b: int) -> np.ndarray:
     """Sums of the last three axes of ``a`` over blocks of ``b`` cells a side (the last, partial block included)."""
     shape = a.shape[-3:]
@@ -122,6 +161,15 @@ class MixingMeter:
     def intensity(self, volume: np.ndarray, fill: np.ndarray) -> float:
         """The intensity of segregation: the cell-scale variance over the initial state's (1 at the start)."""
         return variance(volume, fill) / self.initial if self.initial > 0 else 0.0
+
+    def intensity_and_lacey(self, volume: np.ndarray, fill: np.ndarray) -> tuple[float, float]:
+        """``(intensity(volume, fill), lacey(volume, fill))``, the same numbers from one pass over the cells."""
+        if not (self.initial > 0 and self.sigma0 > 0):  # one of them trivial: no shared pass to gain
+            return self.intensity(volume, fill), self.lacey(volume, fill)
+        volume = np.ascontiguousarray(volume, dtype=float)
+        fill = np.ascontiguousarray(fill, dtype=float)
+        var, v, f = _cell_and_sample_variance(volume, fill, self._block, self._nblocks)
+        return var / self.initial, 1.0 - float(_variance(v, f)) / self.sigma0
 
     def lacey(self, volume: np.ndarray, fill: np.ndarray) -> float:
         """The Lacey index at the sample scale (``sample`` cells a side)."""
@@ -191,8 +239,7 @@ class MixingRecords:
                 a[k] = a[k - 1]
             return
         self.species_volume[k] = field.volume.sum(axis=1)
-        self.segregation_intensity[k] = meter.intensity(field.volume, fill_open)
-        self.lacey_index[k] = meter.lacey(field.volume, fill_open)
+        self.segregation_intensity[k], self.lacey_index[k] = meter.intensity_and_lacey(field.volume, fill_open)
         self.unreached_volume[k] = float(field.unreached.sum())
         self.pooled_volume[k] = field.pooled if k > 0 else 0.0
 
