@@ -256,10 +256,10 @@ def _lateral_cuts(S_u, S_v, t, share, cuts, pts, dens):
     for q in range(t + 1):
         if S_v[q] > 0.0:
             d = S_v[q] / (S_u[q, 1] - S_u[q, 0])
-            p0 = _find(pts, npts, S_u[q, 0])
-            p1 = _find(pts, npts, S_u[q, 1])
-            for p in range(p0, p1):
-                dens[p] += d
+            lo = S_u[q, 0]
+            hi = S_u[q, 1]
+            for p in range(npts - 1):  # the stretches the stratum spans: adding zero elsewhere leaves each sum as it is
+                dens[p] += d if (lo <= pts[p] and pts[p] < hi) else 0.0
     cuts[0] = 0.0
     for e in range(1, nb + 1):
         cuts[e] = 1.0
@@ -294,15 +294,21 @@ def _find(a, n, x):
 
 @numba.njit(cache=True)
 def _insert_distinct(a, n, x):
-    """Insert ``x`` into the ascending distinct values ``a[:n]`` unless it is one of them; returns the new count."""
-    q = n
-    while q > 0 and a[q - 1] > x:
-        q -= 1
-    if q > 0 and a[q - 1] == x:
+    """Insert ``x`` into the ascending distinct values ``a[:n]`` unless it is one of them; returns the new count.
+
+    Its place is counted over all of ``a[:n]`` (no early exit: no branch to mispredict, the
+    values being few).
+    """
+    below = 0
+    same = 0
+    for p in range(n):
+        below += a[p] < x
+        same += a[p] == x
+    if same:
         return n
-    for p in range(n, q, -1):
+    for p in range(n, below, -1):
         a[p] = a[p - 1]
-    a[q] = x
+    a[below] = x
     return n + 1
 
 
