@@ -836,9 +836,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
                                   tmp_h, tmp_c, 0, gone_buf)
                 for p in range(got):
                     tmp_h[p] = r - HEIGHT_IN_ENTRY * tmp_h[p]
-                C = _room(C, nrows, got)
-                P_h, P_g, P_f, P_next, P_u = _grow(P_h, P_g, P_f, P_next, P_u, npieces + got)
-                for p in range(got):
+                for p in range(got):  # room: at most cap_m pieces and rows a window cell, made above
                     P_h[npieces] = tmp_h[p]
                     P_u[npieces, 0] = 0.0
                     P_u[npieces, 1] = 1.0
