@@ -6,7 +6,9 @@ flowing steps in ``[first, last)`` of the calls, one ``.npz`` a step:
 
     NUMBA_NUM_THREADS=1 python studies/mixing_layer_capture.py OUTDIR [first last]
 
-``studies/mixing_layer_profile.py OUTDIR`` replays them.
+Replaying them (``np.load`` each file, the kernel called on copies of its mutable
+arguments) times the kernel alone and checks a change of it bit for bit
+(``reports/mixing_cost/README.md``).
 """
 
 from __future__ import annotations
