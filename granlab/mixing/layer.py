@@ -280,35 +280,23 @@ def _lateral_cuts(S_u, S_v, t, share, cuts, pts, dens):
 
 
 @numba.njit(cache=True)
-def _find(a, n, x):
-    """The place of ``x`` among the ascending distinct values ``a[:n]`` (it is one of them)."""
-    lo, hi = 0, n - 1
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if a[mid] < x:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
-
-
-@numba.njit(cache=True)
 def _insert_distinct(a, n, x):
     """Insert ``x`` into the ascending distinct values ``a[:n]`` unless it is one of them; returns the new count.
 
     Its place is counted over all of ``a[:n]`` (no early exit: no branch to mispredict, the
-    values being few).
+    values being few): after every value not above it.
     """
-    below = 0
+    above = 0
     same = 0
     for p in range(n):
-        below += a[p] < x
+        above += a[p] > x
         same += a[p] == x
     if same:
         return n
-    for p in range(n, below, -1):
+    q = n - above
+    for p in range(n, q, -1):
         a[p] = a[p - 1]
-    a[below] = x
+    a[q] = x
     return n + 1
 
 
