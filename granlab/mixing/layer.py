@@ -256,10 +256,10 @@ def _lateral_cuts(S_u, S_v, t, share, cuts, pts, dens):
     for q in range(t + 1):
         if S_v[q] > 0.0:
             d = S_v[q] / (S_u[q, 1] - S_u[q, 0])
-            p0 = _find(pts, npts, S_u[q, 0])
-            p1 = _find(pts, npts, S_u[q, 1])
-            for p in range(p0, p1):
-                dens[p] += d
+            lo = S_u[q, 0]
+            hi = S_u[q, 1]
+            for p in range(npts - 1):  # the stretches the stratum spans: adding zero elsewhere leaves each sum as it is
+                dens[p] += d if (lo <= pts[p] and pts[p] < hi) else 0.0
     cuts[0] = 0.0
     for e in range(1, nb + 1):
         cuts[e] = 1.0
@@ -280,26 +280,20 @@ def _lateral_cuts(S_u, S_v, t, share, cuts, pts, dens):
 
 
 @numba.njit(cache=True)
-def _find(a, n, x):
-    """The place of ``x`` among the ascending distinct values ``a[:n]`` (it is one of them)."""
-    lo, hi = 0, n - 1
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if a[mid] < x:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
-
-
-@numba.njit(cache=True)
 def _insert_distinct(a, n, x):
-    """Insert ``x`` into the ascending distinct values ``a[:n]`` unless it is one of them; returns the new count."""
-    q = n
-    while q > 0 and a[q - 1] > x:
-        q -= 1
-    if q > 0 and a[q - 1] == x:
+    """Insert ``x`` into the ascending distinct values ``a[:n]`` unless it is one of them; returns the new count.
+
+    Its place is counted over all of ``a[:n]`` (no early exit: no branch to mispredict, the
+    values being few): after every value not above it.
+    """
+    above = 0
+    same = 0
+    for p in range(n):
+        above += a[p] > x
+        same += a[p] == x
+    if same:
         return n
+    q = n - above
     for p in range(n, q, -1):
         a[p] = a[p - 1]
     a[q] = x
@@ -468,21 +462,24 @@ def _side_by_side(S_u, w, q):
 
 
 @numba.njit(cache=True)
-def _sort_pieces(idx, n, key, buf, runs):
+def _sort_pieces(idx, n, key, buf, kbuf, runs):
     """Sort the pieces ``idx[:n]`` by ``key`` (their entry), ascending, the later piece first among equal keys.
 
     ``idx`` comes as a node's list holds it, the latest piece first; what reaches a node
     from one source arrives in entry order, so oldest first the list is a few ascending
-    runs, merged here pairwise (``buf``: room for ``2 n``, ``runs``: for ``n + 1``).  The
-    order is total (pieces are numbered as they are made), so it is the one any stable sort
-    of the list by entry gives.
+    runs, merged here pairwise (``buf``: room for ``2 n``, ``kbuf``: for their keys, as
+    many; ``runs``: for ``n + 1``), each piece's key carried beside it.  The order is total
+    (pieces are numbered as they are made), so it is the one any stable sort of the list by
+    entry gives.  Returns where the sorted keys lie: ``kbuf[at:at + n]`` (``idx[:n]``'s).
     """
     for p in range(n):  # oldest first
-        buf[p] = idx[n - 1 - p]
+        k = idx[n - 1 - p]
+        buf[p] = k
+        kbuf[p] = key[k]
     nr = 0
     runs[0] = 0
     for p in range(1, n):
-        if not key[buf[p - 1]] < key[buf[p]]:
+        if not kbuf[p - 1] < kbuf[p]:
             nr += 1
             runs[nr] = p
     nr += 1
@@ -497,26 +494,31 @@ def _sort_pieces(idx, n, key, buf, runs):
                 a1, b1 = runs[q + 1], runs[q + 2]
                 i, j, o = a0, a1, a0
                 while i < a1 and j < b1:
-                    ki = buf[src + i]
-                    kj = buf[src + j]
-                    if key[ki] < key[kj]:
-                        buf[dst + o] = ki
+                    ei = kbuf[src + i]
+                    ej = kbuf[src + j]
+                    if ei < ej:
+                        buf[dst + o] = buf[src + i]
+                        kbuf[dst + o] = ei
                         i += 1
                     else:  # on a tie the later piece (the right run's) first
-                        buf[dst + o] = kj
+                        buf[dst + o] = buf[src + j]
+                        kbuf[dst + o] = ej
                         j += 1
                     o += 1
                 while i < a1:
                     buf[dst + o] = buf[src + i]
+                    kbuf[dst + o] = kbuf[src + i]
                     i += 1
                     o += 1
                 while j < b1:
                     buf[dst + o] = buf[src + j]
+                    kbuf[dst + o] = kbuf[src + j]
                     j += 1
                     o += 1
             else:
                 for o in range(a0, runs[q + 1]):
                     buf[dst + o] = buf[src + o]
+                    kbuf[dst + o] = kbuf[src + o]
             runs[w] = a0
             w += 1
         runs[w] = n
@@ -524,6 +526,7 @@ def _sort_pieces(idx, n, key, buf, runs):
         src = dst
     for p in range(n):
         idx[p] = buf[src + p]
+    return src
 
 
 @numba.njit(cache=True)
@@ -549,7 +552,7 @@ def _keep_or_merge(w, c, merge_same, S_e, S_c, S_v, S_u):
 
 
 @numba.njit(cache=True)
-def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_same, P_u, S_u, tmp, runs, x):
+def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_same, P_u, S_u, tmp, ktmp, runs):
     """Merge the pieces ``idx[:n]`` into strata sorted by entry (first in first); returns the number of strata.
 
     A piece holds ``P_f`` of the composition in row ``P_g`` of the store ``C``; ``S_c`` (the
@@ -559,29 +562,24 @@ def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_sam
     neighbours of one composition (not where tracers ride the layer: they need the order
     whatever the species).  ``P_u``/``S_u`` (., 2): the lateral interval across the stream a
     piece / stratum spans (:func:`_pass_lateral`); merged strata span the union.  ``tmp``,
-    ``runs``: for :func:`_sort_pieces`; ``x``: room for a composition.
+    ``ktmp``, ``runs``: for :func:`_sort_pieces`.
     """
     count = C.shape[1]
-    _sort_pieces(idx, n, P_e, tmp, runs)
+    at = _sort_pieces(idx, n, P_e, tmp, ktmp, runs)
     # each stratum is built in the slot after the last one kept, then kept or merged into it
     w = -1  # the last stratum kept
     c = -1  # the slot of the stratum being built
     first = -np.inf
     for p in range(n):
         k = idx[p]
-        g = P_g[k]
-        f = P_f[k]
-        v = 0.0
-        for i in range(count):
-            x[i] = C[g, i] * f
-            v += x[i]
-        if c < 0 or P_e[k] - first > stratum * HEIGHT_IN_ENTRY:
+        e = ktmp[at + p]  # P_e[k]
+        if c < 0 or e - first > stratum * HEIGHT_IN_ENTRY:
             if c >= 0:
                 w = _keep_or_merge(w, c, merge_same, S_e, S_c, S_v, S_u)
             c = w + 1
-            first = P_e[k]
-            S_e[c] = P_e[k]
-            S_first[c] = P_e[k]
+            first = e
+            S_e[c] = e
+            S_first[c] = e
             S_v[c] = 0.0
             S_u[c, 0] = P_u[k, 0]
             S_u[c, 1] = P_u[k, 1]
@@ -589,9 +587,14 @@ def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_sam
                 S_c[c, i] = 0.0
         S_u[c, 0] = min(S_u[c, 0], P_u[k, 0])
         S_u[c, 1] = max(S_u[c, 1], P_u[k, 1])
-        S_v[c] += v
+        g = P_g[k]
+        f = P_f[k]
+        v = 0.0
         for i in range(count):
-            S_c[c, i] += x[i]
+            y = C[g, i] * f
+            v += y
+            S_c[c, i] += y
+        S_v[c] += v
     if c >= 0:
         w = _keep_or_merge(w, c, merge_same, S_e, S_c, S_v, S_u)
     m = w + 1
@@ -821,9 +824,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
                                   tmp_h, tmp_c, 0, gone_buf)
                 for p in range(got):
                     tmp_h[p] = r - HEIGHT_IN_ENTRY * tmp_h[p]
-                C = _room(C, nrows, got)
-                P_h, P_g, P_f, P_next, P_u = _grow(P_h, P_g, P_f, P_next, P_u, npieces + got)
-                for p in range(got):
+                for p in range(got):  # room: at most cap_m pieces and rows a window cell, made above
                     P_h[npieces] = tmp_h[p]
                     P_u[npieces, 0] = 0.0
                     P_u[npieces, 1] = 1.0
@@ -869,6 +870,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
     pts_buf = np.empty(2 * 64 + 4)
     dens_buf = np.empty(2 * 64 + 4)
     sort_tmp = np.empty(128, np.int64)
+    sort_key = np.empty(128)
     sort_runs = np.empty(65, np.int64)
     x_buf = np.empty(count + 1)
     first_volume = np.empty(0)
@@ -909,6 +911,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             pts_buf = np.empty(4 * m_in + 4)
             dens_buf = np.empty(4 * m_in + 4)
             sort_tmp = np.empty(4 * m_in, np.int64)
+            sort_key = np.empty(4 * m_in)
             sort_runs = np.empty(2 * m_in + 1, np.int64)
         nb = nout[r + 1] - nout[r]
         C = _room(C, nrows, m_in + nb)
@@ -916,7 +919,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
         base = nrows  # this node's strata: rows base.. of the store
         S_c = C[base: base + m_in]
         m = _strata(idx, m_in, P_h, P_g, P_f, C, stratum, S_h, S_c, S_v, S_first, NT == 0, P_u, S_u, sort_tmp,
-                    sort_runs, x_buf)
+                    sort_key, sort_runs)
         nrows = base + m
         if spread > 0.0 and m > 1:
             _diffuse(m, S_c, S_v, spread)
