@@ -258,6 +258,10 @@ START = 0.03
 #: a warm start (the cones a solve with the same constraints ended on) whose first affine step is shorter than this is
 #: recentred: its slacks and duals moved ``RECENTRE * START`` along their cones' axes (see ``interior_point``)
 RECENTRE_BELOW = 0.2
+#: a warm start whose mass balance is off by more than this (times ``tol_mass``) is recentred at once, without the
+#: trial affine step: nearly all such starts fail the trial (the re-placed cells moved that much material), and the
+#: trial costs a factorisation
+RECENTRE_MASS = 100.0
 #: how far such a warm start is moved, in units of ``START``: a tenth of a fresh start's margin, enough to lengthen the
 #: steps, little enough to keep what the warm cones know (moved as far as a fresh start, some solves stalled as a
 #: fresh start does)
@@ -911,11 +915,14 @@ def _linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, cells, rank, rows, mas
         curv[i] = d
         rd[i] += g
         stat = max(stat, abs(A[2, r] - mass[r] + kty[i]))
-        if d < GAP_CURVATURE and abs(g) > bridge_above and _within_span(ptr, lo, width, i, hi):
+        res = rd[i]  # the whole residual F_s' - (K^T z)_s: what the step has to remove
+        if d < GAP_CURVATURE and abs(res) > bridge_above and _within_span(ptr, lo, width, i, hi):
             # h sits in a gap between its window's cells (their unit intervals need not meet), where F_s is flat:
-            # the Newton matrix takes the curvature whose step alone would carry h across the gap to the kink its
+            # the Newton matrix takes the curvature whose step alone would carry h across the gap to the kink the
             # residual points to (just past it, into the rounding), so that h leaves the gap there instead of
-            # jumping across it or crawling (g, the residual without the flux, is F_s' itself)
+            # jumping across it or crawling.  The residual with the flux, not F_s' alone: where the flux balances
+            # F_s' the height may rest in the gap, and a curvature from F_s' would hold it there so stiffly that the
+            # flux took only a part of each step's correction (such solves crawled for tens of iterations)
             below = -math.inf  # the nearest kink below h (a cell's top) and above it (a cell's bottom)
             above = math.inf
             for k in range(ptr[i], ptr[i + 1]):
@@ -923,8 +930,8 @@ def _linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, cells, rank, rows, mas
                     below = lo[k] + width[k]
                 if hi <= lo[k] < above:
                     above = lo[k]
-            reach = (hi - below if g > 0.0 else above - hi) + eps
-            d = max(d, abs(g) / reach)
+            reach = (hi - below if res > 0.0 else above - hi) + eps
+            d = max(d, abs(res) / reach)
         Lf[diag[pos[i]]] += d + REGULARISATION
     for i in range(S, diag.shape[0]):
         Lf[diag[i]] += 1.0  # the padding of the last tile
@@ -1123,6 +1130,20 @@ def _complementarity(K, E, step):
 
 
 @numba.njit(cache=True)
+def _recentre(K, gamma):
+    """Every cone's slack and dual moved ``RECENTRE * START`` along its axis (see ``interior_point``); returns the mean
+    complementarity there."""
+    m = K.shape[1]
+    mu = 0.0
+    for j in range(m):
+        K[S0, j] += RECENTRE * START * gamma
+        K[Z0, j] += RECENTRE * START
+        for r in range(3):
+            mu += K[S0 + r, j] * K[Z0 + r, j]
+    return mu / m
+
+
+@numba.njit(cache=True)
 def _finite(h, y):
     """Whether every entry of ``h`` (1-D) and ``y`` (3-D) is finite, as loops: ``np.isfinite(a).all()`` compiles a
     ufunc and a reduction for each kind of array."""
@@ -1235,7 +1256,8 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
     slope, which moves material between segments), the first affine step is short; below
     ``RECENTRE_BELOW`` every slack and dual is moved ``RECENTRE * START`` along its cone's
     axis and the iteration begins again there (counted as one).  Without it such solves
-    took tens of short steps, some the whole budget.
+    took tens of short steps, some the whole budget.  A warm start whose mass balance is
+    off by more than ``RECENTRE_MASS * tol_mass`` is recentred at once, without that trial.
 
     ``order`` carries what depends on ``nbr`` alone from one solve to the next with the
     same ``nbr``: a plan (``plan_size(nbr)`` integers, -1 until made: the constraints, the
@@ -1323,6 +1345,9 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                         K[Z0 + r, j] = cones[j, 3 + r]
                         mu += K[S0 + r, j] * K[Z0 + r, j]
         mu /= m
+        if warm and stat > RECENTRE_MASS * tol_mass:
+            mu = _recentre(K, gamma)
+            warm = False
         best = math.inf
         since = 0
         h_best = h.copy()
@@ -1358,13 +1383,7 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                 # the warm cones are too near their boundaries for this problem (the final solve's columns differ
                 # from the loose solve's): each slack and dual moved RECENTRE * START along its cone's axis, and the
                 # iteration linearised again there
-                mu = 0.0
-                for j in range(m):
-                    K[S0, j] += RECENTRE * START * gamma
-                    K[Z0, j] += RECENTRE * START
-                    for r in range(3):
-                        mu += K[S0 + r, j] * K[Z0 + r, j]
-                mu /= m
+                mu = _recentre(K, gamma)
                 warm = False
                 it += 1
                 continue
