@@ -208,3 +208,49 @@ def test_the_cells_sums_across_segments_are_each_segments_own_to_the_last_bit(ep
     # answers must not depend on the layout)
     np.testing.assert_array_equal(A[:3], expected[:3])
     np.testing.assert_array_equal(mass, expected[3])
+
+
+def jordan(x, y):
+    """The Jordan product of the second-order cone: (x . y, x0 y_1:2 + y0 x_1:2)."""
+    return np.array([x @ y, x[0] * y[1] + y[0] * x[1], x[0] * y[2] + y[0] * x[2]])
+
+
+def spectral(x):
+    """The two spectral values x0 +- |x_1:2| of a vector of the cone's algebra."""
+    r = math.hypot(x[1], x[2])
+    return x[0] + r, x[0] - r
+
+
+def test_the_centrality_corrector_moves_the_trial_products_into_their_band():
+    # _centrality_u: out = u - lam \ dv, where dv moves the spectral values of the trial point's scaled product
+    # (lam - t v) o (lam + t (v - u)) into [low, high] (a decrease capped at high): checked through its definition,
+    # lam o (u - out) = dv, and the corrected product's spectral values
+    rng = np.random.default_rng(3)
+    m, reach = 301, 0.7
+    lam, _ = random_cones(rng, m)
+    D = np.zeros((Hs.D_ROWS, m))
+    D[Hs.LAM:Hs.LAM + 3] = lam.T
+    E = np.zeros((10, m))
+    E[Hs.WV:Hs.WV + 3] = rng.normal(size=(3, m)) * lam[:, :1].T * rng.choice([0.01, 0.5, 2.0], size=m)
+    u = rng.normal(size=(3, m)) * lam[:, :1].T * 0.3
+    products = [jordan(lam[j] - reach * E[Hs.WV:Hs.WV + 3, j], lam[j] + reach * (E[Hs.WV:Hs.WV + 3, j] - u[:, j]))
+                for j in range(m)]
+    values = np.array([spectral(p) for p in products])
+    low, high = np.percentile(values, 30), np.percentile(values, 70)  # cones below, inside and above the band
+    out = np.full((3, m), np.nan)
+    Hs._centrality_u(D, E, u, reach, low, high, out)
+    inside_band = above = below = 0
+    for j in range(m):
+        dv = jordan(lam[j], u[:, j] - out[:, j])
+        e1, e2 = spectral(products[j] + dv)
+        for before, after in zip(spectral(products[j]), (e1, e2)):
+            if low <= before <= high:
+                assert after == pytest.approx(before, rel=1e-8, abs=1e-9 * high)
+                inside_band += 1
+            elif before < low:
+                assert after == pytest.approx(low, rel=1e-8, abs=1e-9 * high)
+                below += 1
+            else:
+                assert after == pytest.approx(max(high, before - high), rel=1e-8, abs=1e-9 * high)
+                above += 1
+    assert min(inside_band, above, below) > 50

@@ -577,3 +577,35 @@ def test_a_run_that_compiles_equals_one_from_the_compile_cache(tmp_path):
         with xr.open_dataset(out) as ds:
             fills.append(ds.fill.values.copy())
     np.testing.assert_array_equal(fills[0], fills[1])
+
+
+def test_a_final_solve_whose_height_rests_in_a_gap_of_its_cells_does_not_crawl():
+    # a final solve of the pyramid about its diagonal (n = 32, 1200 steps a revolution, step 452, in the hard phase):
+    # segment 413's height rests in a gap between its cells' intervals, 0.006 cell above one cell's top, where V_s is
+    # flat and V_s - m_s = 0.09 is balanced by the flux from its full neighbours at slope gamma. With the gap
+    # curvature taken from F_s' alone that height was held so stiffly that each step's correction went mostly into
+    # it and the flux took a few per cent: 100 iterations unconverged, then 109 more in the restart (main, the
+    # capture's count). From the whole residual (with the flux) it converges without a restart
+    from pathlib import Path
+
+    from granlab.solvers.reduced.interior_point import interior_point, plan_size
+
+    d = dict(np.load(Path(__file__).parent / "data" / "gap_crawl_solve.npz"))
+    tol_mass, tol_slope = float(d["tol_mass"]), float(d["tol_slope"])
+    order = np.full(plan_size(d["nbr"]), -1, np.int64)
+    h, flux, out = d["h"].copy(), d["flux"].copy(), np.zeros(5)
+    interior_point(h, flux, d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"], float(d["gamma"]), tol_mass,
+                   tol_slope, int(d["max_iterations"]), out, d["cones"], order.copy(), np.empty(0))
+    assert out[3] and out[0] <= 40 < int(d["main_iterations"]), out
+    cold_h, cold_flux, cold_out = d["h"].copy(), d["flux"].copy(), np.zeros(5)
+    interior_point(cold_h, cold_flux, d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"], float(d["gamma"]),
+                   tol_mass, tol_slope, 4 * int(d["max_iterations"]), cold_out, np.empty((0, 6)), order.copy(),
+                   np.empty(0))
+    assert cold_out[3]
+    # the same optimum within the tolerances: each segment's material within 2 tol_mass of the cold solve's
+    seg = np.repeat(np.arange(h.size), np.diff(d["ptr"]))
+
+    def held(heights):
+        return np.add.reduceat(d["vol"] * np.clip((heights[seg] - d["lo"]) / d["width"], 0.0, 1.0), d["ptr"][:-1])
+
+    assert np.abs(held(h) - held(cold_h)).max() < 2 * tol_mass

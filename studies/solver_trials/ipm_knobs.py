@@ -16,11 +16,11 @@ from granlab.solvers.reduced.interior_point import (
     _finite, _flux, _linearise, _make_plan, _neighbour_masks, _plan_parts, _scratch_size, _take_lam, _zero3, measure,
     settle)
 from granlab.solvers.reduced.band_cholesky import TILE, band_cholesky
-from granlab.solvers.reduced.interior_point import _cone_terms, _cell_sums, _within_span, D_ROWS, MA, MB
+from granlab.solvers.reduced.interior_point import _cone_terms, _cell_sums, _within_span, D_ROWS, MA, MB, WV
 
 KNOBS_DOC = "gap_mode: 0 main (the gap curvature where |V - m| > tol), 1 where the whole residual is, 2 none"
 KNOBS = dict(recentre_below=0.2, recentre=0.1, to_boundary=0.99, sigma_power=3.0, sigma_floor=1e-3, mode=0.0,
-             mu_from_warm=0.0, recentre_any=0.0, spare=0.0, gap_mode=0.0, smoothing=1.0)
+             mu_from_warm=0.0, recentre_any=0.0, spare=0.0, gap_mode=0.0, smoothing=1.0, local=0.0, local_move=0.1, correctors=0.0, reach=0.2, beta=10.0, below=0.999)
 
 
 def knobs(**kw):
@@ -139,6 +139,46 @@ def _linearise_k(gap_mode, h, K, js, jA, jB, jq, pos, ptr, lo, width, cells, ran
 
 
 
+@numba.njit(cache=True, error_model="numpy")
+def _centrality_u(D, E, u, at, lo_t, hi_t, out):
+    """Gondzio's centrality corrector for second-order cones: at the trial step ``at`` of the direction in ``E`` (made
+    with ``u``), each cone's scaled product (lam - at v) o (lam + at (v - u)) has its two spectral values clipped to
+    [lo_t, hi_t] (a decrease capped at hi_t); ``out = u - lam \\ (target - product)``."""
+    for j in range(D.shape[1]):
+        l0 = D[LAM, j]
+        l1 = D[LAM + 1, j]
+        l2 = D[LAM + 2, j]
+        v0 = E[WV, j]
+        v1 = E[WV + 1, j]
+        v2 = E[WV + 2, j]
+        s0 = l0 - at * v0
+        s1 = l1 - at * v1
+        s2 = l2 - at * v2
+        z0 = l0 + at * (v0 - u[0, j])
+        z1 = l1 + at * (v1 - u[1, j])
+        z2 = l2 + at * (v2 - u[2, j])
+        p0 = s0 * z0 + s1 * z1 + s2 * z2
+        p1 = s0 * z1 + z0 * s1
+        p2 = s0 * z2 + z0 * s2
+        nrm = math.sqrt(p1 * p1 + p2 * p2)
+        e1 = p0 + nrm
+        e2 = p0 - nrm
+        d1 = (lo_t - e1 if e1 < lo_t else (hi_t - e1 if e1 > hi_t else 0.0))
+        d2 = (lo_t - e2 if e2 < lo_t else (hi_t - e2 if e2 > hi_t else 0.0))
+        d1 = max(d1, -hi_t)
+        d2 = max(d2, -hi_t)
+        dv0 = 0.5 * (d1 + d2)
+        q = 0.5 * (d1 - d2) / nrm if nrm > 0.0 else 0.0
+        dv1 = q * p1
+        dv2 = q * p2
+        ll = l0 * l0 - l1 * l1 - l2 * l2
+        w0 = (l0 * dv0 - l1 * dv1 - l2 * dv2) / (1e-300 if ll < 1e-300 else ll)
+        il0 = 1.0 / (1e-300 if l0 < 1e-300 else l0)
+        out[0, j] = u[0, j] - w0
+        out[1, j] = u[1, j] - (dv1 - w0 * l1) * il0
+        out[2, j] = u[2, j] - (dv2 - w0 * l2) * il0
+
+
 @numba.njit(cache=True)
 def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_slope, max_iterations, out, cones,
                    order, scratch, kn, trace):
@@ -180,7 +220,7 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         P = order[2]
         need = _scratch_size(S, m, P, ptr[S])
         order[3] = need
-        K, D, E, Ea, u, U, L, Lf, inv, rhs, curv, rd, kty, dh, A, C, M = _carve(
+        K, D, E, Ea, u, _u2, U, L, Lf, inv, rhs, curv, rd, kty, dh, _dh2, A, C, M = _carve(
             scratch if scratch.shape[0] >= need else np.empty(need), S, m, P, ptr[S])
         js, ja, jb, jq, pos, first, ent, diag, jA, jB, pjs, pjA, pjB = _plan_parts(order, S, m)
         _neighbour_masks(ja, jb, K)
@@ -236,6 +276,23 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
             mu, stat, top, gap = _linearise_k(kn[9], h, K, js, jA, jB, jq, pos, ptr, lo, width, cells, rank, rows, mass, gamma,
                                             eps, curv, rd, D, Lf, ent, diag, tol_mass, y, kty, U, A)
             converged = stat <= tol_mass and top <= tol_slope and gap <= tol_gap
+            if warm and it == 0 and kn[5] == 2.0 and not converged:
+                # the cones at the segments whose residual is large moved along their axes, the others kept
+                thr = kn[11] * tol_mass
+                mu = 0.0
+                moved = 0
+                for j in range(m):
+                    big = abs(rd[js[j]]) > thr or abs(rd[jA[j]]) > thr or abs(rd[jB[j]]) > thr
+                    if big:
+                        K[S0, j] += kn[12] * START * gamma
+                        K[Z0, j] += kn[12] * START
+                        moved += 1
+                    for r in range(3):
+                        mu += K[S0 + r, j] * K[Z0 + r, j]
+                mu /= m
+                trace[0, 11] = moved
+                warm = False
+                continue
             score = max(stat / tol_mass, top / tol_slope, gap / tol_gap)
             if it < trace.shape[0]:
                 trace[it, 2] = mu
@@ -284,7 +341,26 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
             sigma = max(sigma, sigma_floor * tol_gap / mu)
             _corrector_rc(D, Ea, sigma * mu, u)
             full = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, E, U)
+            tried = 0
+            for _ in range(int(kn[13])):
+                if full >= kn[16]:
+                    break
+                tried += 1
+                at = min(1.0, full + kn[14])
+                u2 = np.empty_like(u)
+                _centrality_u(D, E, u, at, sigma * mu / kn[15], kn[15] * sigma * mu, u2)
+                E2 = E.copy()
+                dh2 = dh.copy()
+                full2 = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh2, u2, E2, U)
+                if full2 < 1.01 * full:
+                    break
+                full = full2
+                E[:, :] = E2
+                dh[:] = dh2
+                u[:, :] = u2
             step = to_boundary * full
+            if it < trace.shape[0]:
+                trace[it, 11] = tried
             if it < trace.shape[0]:
                 jmin = 0
                 for j in range(m):

@@ -123,7 +123,10 @@ def main(argv):
         its, restarted, ok, h, traces = replay(r, kn, h0=shifted(r, loose.get(r["k"])) if shift else None)
         dh = held_apart(r, h, r["h_end"])
         rows.append((r["k"], r["iterations"], its, restarted, ok, dh, traces))
+    tried = sum(float(t[:, 11].sum()) for x in rows for t in x[6])
     new = np.array([x[2] for x in rows])
+    print(f"  correctors tried: {tried / max(new.sum(), 1):.2f} an iteration; work in iterations if a corrector costs "
+          f"0.15 of one: {(new.sum() + 0.15 * tried) / len(rows):.2f} a solve")
     old = np.array([x[1] for x in rows])
     print(f"{path} {kind} {kw}{' shifted' if shift else ''}: {len(rows)} solves; captured {old.mean():.2f} (max {old.max()}), "
           f"replayed {new.mean():.2f} (max {new.max()}, >= 40: {(new >= 40).sum()}, >= 20: {(new >= 20).sum()}), "

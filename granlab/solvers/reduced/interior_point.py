@@ -25,7 +25,9 @@ is the second-order cone ``(gamma, g) in Q3``, linear in ``h``.  A missing neigh
 wall) drops that difference.
 
 **The method.**  A primal-dual interior-point method on these cones (Nesterov-Todd
-scaling, Mehrotra's predictor-corrector, as in CVXOPT and ECOS): each iteration factors
+scaling, Mehrotra's predictor-corrector, as in CVXOPT and ECOS, with up to ``CORRECTORS``
+of Gondzio's centrality correctors an iteration, each a band solve on the same factor,
+taken where it lengthens the step): each iteration factors
 one S x S matrix, a weighted 9-point Laplacian on the lattice of segments, by a Cholesky
 of its band in tiles of 8 x 8 (``band_cholesky``).  An interior-point method because the
 problem is degenerate at the angle of repose: on a plane at that slope the four quadrant
@@ -233,7 +235,7 @@ def level_new(ptr, vol, fill, nbr, h, new, sweeps):
 # (gamma, g_j) in Q3, g_j = G_j h = (h_s - h_a, h_s - h_b) (a missing neighbour's row is
 # zero), with the slack s_j = (gamma, g_j) and the dual z_j = (|flux|, -flux) in Q3.  Each
 # iteration is a Mehrotra predictor-corrector step (Nesterov-Todd scaling W_j, as in
-# CVXOPT and ECOS) on
+# CVXOPT and ECOS; Gondzio's centrality correctors after it, ``_centrality_u``) on
 #
 #     F'(h) - sum_j G_j^T z_j1 = 0,   s_j = (gamma, G_j h),   s_j o z_j = mu e,
 #
@@ -266,6 +268,16 @@ RECENTRE_MASS = 100.0
 #: steps, little enough to keep what the warm cones know (moved as far as a fresh start, some solves stalled as a
 #: fresh start does)
 RECENTRE = 0.1
+#: Gondzio's centrality correctors an iteration at most (each one more band solve and cone pass, no factorisation):
+#: the corrected direction is taken where it lengthens the step by ``CORRECTOR_GAIN``, else the iteration goes on with
+#: the last one taken (see ``interior_point``)
+CORRECTORS = 3
+#: how much longer than the direction's own step the trial step each corrector aims at is
+CORRECTOR_REACH = 0.2
+#: the band of the cones' scaled complementarity a corrector aims at: within ``[sigma mu / BETA, BETA sigma mu]``
+CORRECTOR_BETA = 10.0
+#: a corrected direction is taken where its step is at least this many times the one before
+CORRECTOR_GAIN = 1.01
 #: the fraction of the way to the cones' boundaries an iteration may go
 TO_BOUNDARY = 0.99
 #: the width of the rounding of F's kinks, relative to the square root of the mean complementarity
@@ -605,20 +617,20 @@ def _scratch_size(S, m, P, cells):
     """How many float64 an iteration's arrays take (``_carve``): S segments, m constraints, a band of P + 1 tiles and
     ``cells`` window cells."""
     NB = (S + TILE - 1) // TILE
-    return m * (8 + D_ROWS + 10 + 10 + 3 + 2) + NB * TILE * (P + 1) * TILE + 2 * NB * TILE + 9 * S + 3 * cells
+    return m * (8 + D_ROWS + 10 + 10 + 3 + 3 + 2) + NB * TILE * (P + 1) * TILE + 2 * NB * TILE + 10 * S + 3 * cells
 
 
 @numba.njit(cache=True)
 def _carve(buf, S, m, P, cells):
     """The iteration's float arrays as views of ``buf`` (at least ``_scratch_size`` long), so that a solve's arrays
     are the last solve's memory rather than fresh pages (the pages a solve's new arrays are first written to cost
-    the system as much as the iterations' arithmetic): ``(K, D, E, Ea, u, U, L, Lf, inv, rhs, curv, rd, kty, dh, A,
-    C, mass)``, ``Lf`` the memory of ``L`` flat.  Their contents are whatever was there: each is written before it
+    the system as much as the iterations' arithmetic): ``(K, D, E, Ea, u, u2, U, L, Lf, inv, rhs, curv, rd, kty, dh,
+    dh2, A, C, mass)``, ``Lf`` the memory of ``L`` flat.  Their contents are whatever was there: each is written before it
     is read.  The arrays of a row per constraint are rows of one 2-D view, those of a row per segment rows of
     another: four ``reshape``s rather than one an array (each compiles its own checks and error paths)."""
     NB = (S + TILE - 1) // TILE
     n = NB * TILE
-    rows = 8 + D_ROWS + 10 + 10 + 3 + 2
+    rows = 8 + D_ROWS + 10 + 10 + 3 + 3 + 2
     o = 0
     Q = buf[o:o + rows * m].reshape((rows, m))
     o += rows * m
@@ -628,23 +640,25 @@ def _carve(buf, S, m, P, cells):
     E = Q[r:r + 10]
     Ea = Q[r + 10:r + 20]
     u = Q[r + 20:r + 23]
-    U = Q[r + 23:r + 25]
+    u2 = Q[r + 23:r + 26]
+    U = Q[r + 26:r + 28]
     Lf = buf[o:o + n * (P + 1) * TILE]
     L = Lf.reshape((n, (P + 1) * TILE))
     o += n * (P + 1) * TILE
     inv = buf[o:o + n]
     rhs = buf[o + n:o + 2 * n]
     o += 2 * n
-    V = buf[o:o + 9 * S].reshape((9, S))
-    o += 9 * S
+    V = buf[o:o + 10 * S].reshape((10, S))
+    o += 10 * S
     curv = V[0]
     rd = V[1]
     kty = V[2]
     dh = V[3]
     A = V[4:8]
     mass = V[8]
+    dh2 = V[9]
     C = buf[o:o + 3 * cells].reshape((3, cells))
-    return K, D, E, Ea, u, U, L, Lf, inv, rhs, curv, rd, kty, dh, A, C, mass
+    return K, D, E, Ea, u, u2, U, L, Lf, inv, rhs, curv, rd, kty, dh, dh2, A, C, mass
 
 
 @numba.njit(cache=True)
@@ -1005,6 +1019,54 @@ def _corrector_rc(D, Ea, sigma_mu, u):
 
 
 @numba.njit(cache=True, fastmath=FAST, error_model="numpy")
+def _centrality_u(D, E, u, reach, low, high, out):
+    """Gondzio's centrality corrector on the cones (Gondzio 1996, for second-order cones as in Colombo and Gondzio
+    2008): ``out = u - lam \\ dv``, the ``u`` of a direction aiming at the products ``lam o lam - rc + dv``.
+
+    ``E`` holds a direction made with ``u`` (``_direction``: ``v = W^-1 (A dh + rp)`` in ``E[WV]``).  At the trial
+    step ``reach`` along it each cone's scaled slack and dual are ``lam - reach v`` and ``lam + reach (v - u)``
+    (``W^-1 ds = -v``, ``W dz = v - u``); ``dv`` moves the two spectral values of their Jordan product,
+    ``p0 +- |p_1:2|``, into ``[low, high]`` along the product's own frame (a decrease capped at ``high``, so that a
+    cone far above the band does not steer the direction), zero for a cone already inside.  Arithmetic alone, so the
+    loop vectorises.
+    """
+    for j in range(D.shape[1]):
+        l0 = D[LAM, j]
+        l1 = D[LAM + 1, j]
+        l2 = D[LAM + 2, j]
+        v0 = E[WV, j]
+        v1 = E[WV + 1, j]
+        v2 = E[WV + 2, j]
+        s0 = l0 - reach * v0
+        s1 = l1 - reach * v1
+        s2 = l2 - reach * v2
+        z0 = l0 + reach * (v0 - u[0, j])
+        z1 = l1 + reach * (v1 - u[1, j])
+        z2 = l2 + reach * (v2 - u[2, j])
+        p0 = s0 * z0 + s1 * z1 + s2 * z2
+        p1 = s0 * z1 + z0 * s1
+        p2 = s0 * z2 + z0 * s2
+        r = math.sqrt(p1 * p1 + p2 * p2)
+        e1 = p0 + r
+        e2 = p0 - r
+        d1 = low - e1 if e1 < low else (high - e1 if e1 > high else 0.0)
+        d2 = low - e2 if e2 < low else (high - e2 if e2 > high else 0.0)
+        d1 = -high if d1 < -high else d1
+        d2 = -high if d2 < -high else d2
+        dv0 = 0.5 * (d1 + d2)
+        q = 0.5 * (d1 - d2) / (1e-300 if r < 1e-300 else r)
+        dv1 = q * p1
+        dv2 = q * p2
+        # (guarded as in _corrector_rc)
+        ll = l0 * l0 - l1 * l1 - l2 * l2
+        w0 = (l0 * dv0 - l1 * dv1 - l2 * dv2) / (1e-300 if ll < 1e-300 else ll)
+        il0 = 1.0 / (1e-300 if l0 < 1e-300 else l0)
+        out[0, j] = u[0, j] - w0
+        out[1, j] = u[1, j] - (dv1 - w0 * l1) * il0
+        out[2, j] = u[2, j] - (dv2 - w0 * l2) * il0
+
+
+@numba.njit(cache=True, fastmath=FAST, error_model="numpy")
 def _rhs_terms(D, u, K, T):
     """The cones' share of the direction's right-hand side, ``W^-1 (W^-1 rp - u)`` on each difference, into ``T``
     (2, m); zero on a missing difference.  Arithmetic alone, so the loop vectorises."""
@@ -1309,7 +1371,7 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         need = _scratch_size(S, m, P, ptr[S])
         order[3] = need
         # the cones' arrays by fields, x[row, j] (structure of arrays: the kernels' loops over j vectorise)
-        K, D, E, Ea, u, U, L, Lf, inv, rhs, curv, rd, kty, dh, A, C, M = _carve(
+        K, D, E, Ea, u, u2, U, L, Lf, inv, rhs, curv, rd, kty, dh, dh2, A, C, M = _carve(
             scratch if scratch.shape[0] >= need else np.empty(need), S, m, P, ptr[S])
         js, ja, jb, jq, pos, first, ent, diag, jA, jB, pjs, pjA, pjB = _plan_parts(order, S, m)
         _neighbour_masks(ja, jb, K)
@@ -1393,8 +1455,25 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
             # weights outgrow double precision and the factor fails
             sigma = max(sigma, 1e-3 * tol_gap / mu)
             _corrector_rc(D, Ea, sigma * mu, u)
-            step = TO_BOUNDARY * _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u,
-                                            E, U)
+            full = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, E, U)
+            # centrality correctors: each aims the cones a trial step further along the direction at products within
+            # a band about sigma mu, and is taken where it lengthens the step (the predictor's Ea is free now: the
+            # trial directions go there, and a direction taken swaps places with the last one)
+            Eb = Ea
+            for _ in range(CORRECTORS):
+                if full >= 1.0:
+                    break
+                _centrality_u(D, E, u, min(1.0, full + CORRECTOR_REACH), sigma * mu / CORRECTOR_BETA,
+                              CORRECTOR_BETA * sigma * mu, u2)
+                trial = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh2, u2, Eb, U)
+                if trial < CORRECTOR_GAIN * full:
+                    break
+                full = trial
+                E, Eb = Eb, E
+                dh, dh2 = dh2, dh
+                u, u2 = u2, u
+            Ea = Eb  # the buffer not holding the direction taken
+            step = TO_BOUNDARY * full
             reach = 0.0
             for i in range(S):
                 reach = max(reach, abs(dh[i]))
