@@ -1,7 +1,13 @@
 """``interior_point`` with its rules' constants read from an array, and a trace of each iteration: the trials of
 ``replay_solves.py`` without a compile a variant.
 
-``knobs`` (float64): see ``KNOBS`` for the names and main's values.  ``trace`` (rows, 12) receives per iteration:
+``knobs`` (float64, made by ``knobs(name=value, ...)``; ``KNOBS`` has the names and the values of main at d6a4375):
+the recentring's trial threshold and size, the step's fraction to the boundary, sigma's power and floor; ``mode`` 2
+recentres only the cones at segments whose residual exceeds ``local`` tolerances (by ``local_move``); ``recentre_any``
+1 recentres every warm start at once, 2 those off by more than ``spare`` tolerances; ``gap_mode`` 0 takes the gap
+curvature from F_s' (main's rule), 1 from the whole residual (the new rule), 2 never; ``smoothing`` the kinks'
+rounding; ``correctors`` (at most, tried while the step is below ``below``), ``reach`` and ``beta`` Gondzio's
+centrality correctors (a copy of ``interior_point._centrality_u``).  ``trace`` (rows, 12) receives per iteration:
 (affine step, step taken, mu, mass balance, slope excess, friction gap, the limiting cone's segment, 1 where its slack
 (0 its dual) limited, the worst-balanced segment, sigma, 0, 0).
 """
@@ -18,7 +24,6 @@ from granlab.solvers.reduced.interior_point import (
 from granlab.solvers.reduced.band_cholesky import TILE, band_cholesky
 from granlab.solvers.reduced.interior_point import _cone_terms, _cell_sums, _within_span, D_ROWS, MA, MB, WV
 
-KNOBS_DOC = "gap_mode: 0 main (the gap curvature where |V - m| > tol), 1 where the whole residual is, 2 none"
 KNOBS = dict(recentre_below=0.2, recentre=0.1, to_boundary=0.99, sigma_power=3.0, sigma_floor=1e-3, mode=0.0,
              mu_from_warm=0.0, recentre_any=0.0, spare=0.0, gap_mode=0.0, smoothing=1.0, local=0.0, local_move=0.1, correctors=0.0, reach=0.2, beta=10.0, below=0.999)
 

@@ -625,8 +625,8 @@ def _carve(buf, S, m, P, cells):
     """The iteration's float arrays as views of ``buf`` (at least ``_scratch_size`` long), so that a solve's arrays
     are the last solve's memory rather than fresh pages (the pages a solve's new arrays are first written to cost
     the system as much as the iterations' arithmetic): ``(K, D, E, Ea, u, u2, U, L, Lf, inv, rhs, curv, rd, kty, dh,
-    dh2, A, C, mass)``, ``Lf`` the memory of ``L`` flat.  Their contents are whatever was there: each is written before it
-    is read.  The arrays of a row per constraint are rows of one 2-D view, those of a row per segment rows of
+    dh2, A, C, mass)``, ``Lf`` the memory of ``L`` flat.  Their contents are whatever was there: each is written
+    before it is read.  The arrays of a row per constraint are rows of one 2-D view, those of a row per segment rows of
     another: four ``reshape``s rather than one an array (each compiles its own checks and error paths)."""
     NB = (S + TILE - 1) // TILE
     n = NB * TILE
