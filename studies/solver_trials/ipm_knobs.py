@@ -25,7 +25,7 @@ from granlab.solvers.reduced.band_cholesky import TILE, band_cholesky
 from granlab.solvers.reduced.interior_point import _cone_terms, _cell_sums, _within_span, D_ROWS, MA, MB, WV
 
 KNOBS = dict(recentre_below=0.2, recentre=0.1, to_boundary=0.99, sigma_power=3.0, sigma_floor=1e-3, mode=0.0,
-             mu_from_warm=0.0, recentre_any=0.0, spare=0.0, gap_mode=0.0, smoothing=1.0, local=0.0, local_move=0.1, correctors=0.0, reach=0.2, beta=10.0, below=0.999)
+             mu_from_warm=0.0, recentre_any=0.0, spare=0.0, gap_mode=0.0, smoothing=1.0, local=0.0, local_move=0.1, correctors=0.0, reach=0.2, beta=10.0, below=0.999, corr_stall=1e9)
 
 
 def knobs(**kw):
@@ -347,7 +347,7 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
             _corrector_rc(D, Ea, sigma * mu, u)
             full = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, E, U)
             tried = 0
-            for _ in range(int(kn[13])):
+            for _ in range(int(kn[13]) if since < kn[17] else 0):
                 if full >= kn[16]:
                     break
                 tried += 1

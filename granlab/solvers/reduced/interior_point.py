@@ -25,9 +25,9 @@ is the second-order cone ``(gamma, g) in Q3``, linear in ``h``.  A missing neigh
 wall) drops that difference.
 
 **The method.**  A primal-dual interior-point method on these cones (Nesterov-Todd
-scaling, Mehrotra's predictor-corrector, as in CVXOPT and ECOS, with up to ``CORRECTORS``
-of Gondzio's centrality correctors an iteration, each a band solve on the same factor,
-taken where it lengthens the step): each iteration factors
+scaling, Mehrotra's predictor-corrector, as in CVXOPT and ECOS, with ``CORRECTORS`` of
+Gondzio's centrality correctors an iteration at most, each a band solve on the same
+factor, taken where it lengthens the step): each iteration factors
 one S x S matrix, a weighted 9-point Laplacian on the lattice of segments, by a Cholesky
 of its band in tiles of 8 x 8 (``band_cholesky``).  An interior-point method because the
 problem is degenerate at the angle of repose: on a plane at that slope the four quadrant
@@ -270,8 +270,10 @@ RECENTRE_MASS = 100.0
 RECENTRE = 0.1
 #: Gondzio's centrality correctors an iteration at most (each one more band solve and cone pass, no factorisation):
 #: the corrected direction is taken where it lengthens the step by ``CORRECTOR_GAIN``, else the iteration goes on with
-#: the last one taken (see ``interior_point``)
-CORRECTORS = 3
+#: the last one taken (see ``interior_point``).  One: more save factorisations but cost as much in band solves, and
+#: their longer steps cross more of F's kinks (a final solve of the pyramid that converges with one cycled across a
+#: kink with three)
+CORRECTORS = 1
 #: how much longer than the direction's own step the trial step each corrector aims at is
 CORRECTOR_REACH = 0.2
 #: the band of the cones' scaled complementarity a corrector aims at: within ``[sigma mu / BETA, BETA sigma mu]``
