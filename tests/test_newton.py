@@ -450,35 +450,44 @@ def test_the_lattice_orders_counting_sort_is_the_stable_argsort():
         assert np.array_equal(_stable_order(comp, major, minor, ncomp, span), expected)
 
 
-def test_a_final_solve_whose_warm_cones_sit_near_their_boundaries_is_recentred():
-    # a final solve of the pyramid about its diagonal (n = 32, 1200 steps a revolution, step 442, in the hard phase
-    # at 0.30-0.40 revolutions): its warm cones are the loose solve's, whose end is ~2e-5 from the cones' boundaries,
-    # and its columns were rebuilt with the loose solve's slope, which moved material (mass balance hundreds of times
-    # the tolerance at the start); main (a545e50) took 46 short steps from there. Recentred (RECENTRE_BELOW), it
-    # converges in 12 here; the bound of 25 leaves room for a build whose round-off differs (fastmath), far below 46
+def _replay_captured_solve(name, warm_bound, cold_budget):
+    """Replay a captured final solve (``tests/data/NAME``) from its warm cones and from cones of its own.
+
+    Asserts that the warm solve converges in at most ``warm_bound`` iterations, fewer than main took on it (the
+    capture's ``main_iterations``), that the cold solve converges within ``cold_budget`` times the iteration limit,
+    and that both reach the same optimum within the tolerances: each segment's material within 2 tol_mass.
+    """
     from pathlib import Path
 
     from granlab.solvers.reduced.interior_point import interior_point, plan_size
 
-    d = dict(np.load(Path(__file__).parent / "data" / "far_warm_solve.npz"))
+    d = dict(np.load(Path(__file__).parent / "data" / name))
     tol_mass, tol_slope = float(d["tol_mass"]), float(d["tol_slope"])
     order = np.full(plan_size(d["nbr"]), -1, np.int64)
     h, flux, out = d["h"].copy(), d["flux"].copy(), np.zeros(5)
     interior_point(h, flux, d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"], float(d["gamma"]), tol_mass,
                    tol_slope, int(d["max_iterations"]), out, d["cones"], order.copy(), np.empty(0))
-    assert out[3] and out[0] <= 25 < int(d["main_iterations"]), out
+    assert out[3] and out[0] <= warm_bound < int(d["main_iterations"]), out
     cold_h, cold_flux, cold_out = d["h"].copy(), d["flux"].copy(), np.zeros(5)
     interior_point(cold_h, cold_flux, d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"], float(d["gamma"]),
-                   tol_mass, tol_slope, int(d["max_iterations"]), cold_out, np.empty((0, 6)), order.copy(),
-                   np.empty(0))
+                   tol_mass, tol_slope, cold_budget * int(d["max_iterations"]), cold_out, np.empty((0, 6)),
+                   order.copy(), np.empty(0))
     assert cold_out[3]
-    # the same optimum within the tolerances: each segment's material within 2 tol_mass of the cold solve's
     seg = np.repeat(np.arange(h.size), np.diff(d["ptr"]))
 
     def held(heights):
         return np.add.reduceat(d["vol"] * np.clip((heights[seg] - d["lo"]) / d["width"], 0.0, 1.0), d["ptr"][:-1])
 
     assert np.abs(held(h) - held(cold_h)).max() < 2 * tol_mass
+
+
+def test_a_final_solve_whose_warm_cones_sit_near_their_boundaries_is_recentred():
+    # a final solve of the pyramid about its diagonal (n = 32, 1200 steps a revolution, step 442, in the hard phase
+    # at 0.30-0.40 revolutions): its warm cones are the loose solve's, whose end is ~2e-5 from the cones' boundaries,
+    # and its columns were rebuilt with the loose solve's slope, which moved material (mass balance hundreds of times
+    # the tolerance at the start); main (a545e50) took 46 short steps from there. Recentred (RECENTRE_BELOW), it
+    # converges in 12 here; the bound of 25 leaves room for a build whose round-off differs (fastmath), far below 46
+    _replay_captured_solve("far_warm_solve.npz", warm_bound=25, cold_budget=1)
 
 
 def _models_equal(a, b):
@@ -586,26 +595,4 @@ def test_a_final_solve_whose_height_rests_in_a_gap_of_its_cells_does_not_crawl()
     # curvature taken from F_s' alone that height was held so stiffly that each step's correction went mostly into
     # it and the flux took a few per cent: 100 iterations unconverged, then 109 more in the restart (main, the
     # capture's count). From the whole residual (with the flux) it converges without a restart
-    from pathlib import Path
-
-    from granlab.solvers.reduced.interior_point import interior_point, plan_size
-
-    d = dict(np.load(Path(__file__).parent / "data" / "gap_crawl_solve.npz"))
-    tol_mass, tol_slope = float(d["tol_mass"]), float(d["tol_slope"])
-    order = np.full(plan_size(d["nbr"]), -1, np.int64)
-    h, flux, out = d["h"].copy(), d["flux"].copy(), np.zeros(5)
-    interior_point(h, flux, d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"], float(d["gamma"]), tol_mass,
-                   tol_slope, int(d["max_iterations"]), out, d["cones"], order.copy(), np.empty(0))
-    assert out[3] and out[0] <= 40 < int(d["main_iterations"]), out
-    cold_h, cold_flux, cold_out = d["h"].copy(), d["flux"].copy(), np.zeros(5)
-    interior_point(cold_h, cold_flux, d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"], float(d["gamma"]),
-                   tol_mass, tol_slope, 4 * int(d["max_iterations"]), cold_out, np.empty((0, 6)), order.copy(),
-                   np.empty(0))
-    assert cold_out[3]
-    # the same optimum within the tolerances: each segment's material within 2 tol_mass of the cold solve's
-    seg = np.repeat(np.arange(h.size), np.diff(d["ptr"]))
-
-    def held(heights):
-        return np.add.reduceat(d["vol"] * np.clip((heights[seg] - d["lo"]) / d["width"], 0.0, 1.0), d["ptr"][:-1])
-
-    assert np.abs(held(h) - held(cold_h)).max() < 2 * tol_mass
+    _replay_captured_solve("gap_crawl_solve.npz", warm_bound=40, cold_budget=4)

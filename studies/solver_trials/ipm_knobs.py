@@ -7,7 +7,7 @@ recentres only the cones at segments whose residual exceeds ``local`` tolerances
 1 recentres every warm start at once, 2 those off by more than ``spare`` tolerances; ``gap_mode`` 0 takes the gap
 curvature from F_s' (main's rule), 1 from the whole residual (the new rule), 2 never; ``smoothing`` the kinks'
 rounding; ``correctors`` (at most, tried while the step is below ``below``), ``reach`` and ``beta`` Gondzio's
-centrality correctors (a copy of ``interior_point._centrality_u``).  ``trace`` (rows, 12) receives per iteration:
+centrality correctors (``interior_point._centrality_u``).  ``trace`` (rows, 12) receives per iteration:
 (affine step, step taken, mu, mass balance, slope excess, friction gap, the limiting cone's segment, 1 where its slack
 (0 its dual) limited, the worst-balanced segment, sigma, 0, 0).
 """
@@ -22,7 +22,7 @@ from granlab.solvers.reduced.interior_point import (
     _finite, _flux, _linearise, _make_plan, _neighbour_masks, _plan_parts, _scratch_size, _take_lam, _zero3, measure,
     settle)
 from granlab.solvers.reduced.band_cholesky import TILE, band_cholesky
-from granlab.solvers.reduced.interior_point import _cone_terms, _cell_sums, _within_span, D_ROWS, MA, MB, WV
+from granlab.solvers.reduced.interior_point import _centrality_u, _cone_terms, _cell_sums, _within_span, D_ROWS, MA, MB, WV
 
 KNOBS = dict(recentre_below=0.2, recentre=0.1, to_boundary=0.99, sigma_power=3.0, sigma_floor=1e-3, mode=0.0,
              mu_from_warm=0.0, recentre_any=0.0, spare=0.0, gap_mode=0.0, smoothing=1.0, local=0.0, local_move=0.1, correctors=0.0, reach=0.2, beta=10.0, below=0.999, corr_stall=1e9)
@@ -142,46 +142,6 @@ def _linearise_k(gap_mode, h, K, js, jA, jB, jq, pos, ptr, lo, width, cells, ran
         return mu, math.inf, math.inf, math.inf
     return mu, stat, max(top, 0.0), gap
 
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _centrality_u(D, E, u, at, lo_t, hi_t, out):
-    """Gondzio's centrality corrector for second-order cones: at the trial step ``at`` of the direction in ``E`` (made
-    with ``u``), each cone's scaled product (lam - at v) o (lam + at (v - u)) has its two spectral values clipped to
-    [lo_t, hi_t] (a decrease capped at hi_t); ``out = u - lam \\ (target - product)``."""
-    for j in range(D.shape[1]):
-        l0 = D[LAM, j]
-        l1 = D[LAM + 1, j]
-        l2 = D[LAM + 2, j]
-        v0 = E[WV, j]
-        v1 = E[WV + 1, j]
-        v2 = E[WV + 2, j]
-        s0 = l0 - at * v0
-        s1 = l1 - at * v1
-        s2 = l2 - at * v2
-        z0 = l0 + at * (v0 - u[0, j])
-        z1 = l1 + at * (v1 - u[1, j])
-        z2 = l2 + at * (v2 - u[2, j])
-        p0 = s0 * z0 + s1 * z1 + s2 * z2
-        p1 = s0 * z1 + z0 * s1
-        p2 = s0 * z2 + z0 * s2
-        nrm = math.sqrt(p1 * p1 + p2 * p2)
-        e1 = p0 + nrm
-        e2 = p0 - nrm
-        d1 = (lo_t - e1 if e1 < lo_t else (hi_t - e1 if e1 > hi_t else 0.0))
-        d2 = (lo_t - e2 if e2 < lo_t else (hi_t - e2 if e2 > hi_t else 0.0))
-        d1 = max(d1, -hi_t)
-        d2 = max(d2, -hi_t)
-        dv0 = 0.5 * (d1 + d2)
-        q = 0.5 * (d1 - d2) / nrm if nrm > 0.0 else 0.0
-        dv1 = q * p1
-        dv2 = q * p2
-        ll = l0 * l0 - l1 * l1 - l2 * l2
-        w0 = (l0 * dv0 - l1 * dv1 - l2 * dv2) / (1e-300 if ll < 1e-300 else ll)
-        il0 = 1.0 / (1e-300 if l0 < 1e-300 else l0)
-        out[0, j] = u[0, j] - w0
-        out[1, j] = u[1, j] - (dv1 - w0 * l1) * il0
-        out[2, j] = u[2, j] - (dv2 - w0 * l2) * il0
 
 
 @numba.njit(cache=True)
