@@ -90,22 +90,13 @@ def grad_t(y, fwd, bwd, sgn, out):
 
 @numba.njit(cache=True)
 def _apply(u, fwd, bwd, rho_w, rho_p, out):
-    for b in range(u.shape[0]):
-        s = rho_w * u[b]
-        ub = u[b]
-        for a in range(3):
-            n = fwd[b, a]
-            if n >= 0:
-                s += rho_p * (ub - u[n])
-            m = bwd[b, a]
-            if m >= 0:
-                s += rho_p * (ub - u[m])
-        out[b] = s
+    """out = (rho_w I + rho_p D^T D) u: ``_apply_dot`` without its inner product."""
+    _apply_dot(u, fwd, bwd, rho_w, rho_p, out)
 
 
 @numba.njit(cache=True)
 def _apply_dot(d, fwd, bwd, rho_w, rho_p, q):
-    """q = (rho_w I + rho_p D^T D) d, as ``_apply``; returns <d, q> (summed in the order of ``_dot``)."""
+    """q = (rho_w I + rho_p D^T D) d; returns <d, q> (summed in the order of ``_dot``)."""
     dq = 0.0
     for b in range(d.shape[0]):
         s = rho_w * d[b]
