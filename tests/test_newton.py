@@ -123,6 +123,27 @@ def test_thin_walls_are_refused_and_auto_runs_alg2():
     assert isinstance(s, Alg2Solver)
 
 
+def test_the_notch_of_a_v_blender_is_not_a_thin_wall():
+    """The solid wedge between a V-blender's arms thins to its tip, where the two sides are one space.
+
+    At n = 96 six cells at the tip have open cells within three cells on both sides along x;
+    their sides meet over the tip, so they are no wall, and ``auto`` keeps the reduced form.
+    """
+    from granlab.containers import VBlender
+    from granlab.solvers.reduced.solver import thin_walls
+
+    c = VBlender()
+    grid = Grid.around(c, 96)
+    v = open_fraction(c, grid)
+    inside = np.pad(v >= 0.5, ((0, 0), (0, 0), (2, 2)))
+    x = v.shape[2]
+    tip = (v <= 0.0) & inside[:, :, 1 : 1 + x] & inside[:, :, 4 : 4 + x]  # open 1 cell before, 2 after along x
+    tip |= (v <= 0.0) & inside[:, :, 0:x] & inside[:, :, 3 : 3 + x]  # 2 before, 1 after
+    assert tip.sum() > 0  # cells the axis-wise test alone counts as a wall
+    assert thin_walls(v) == 0
+    assert isinstance(solver_class("auto")(grid, v, 0.7, container=c), NewtonSolver)
+
+
 def test_newton_and_alg2_agree_on_a_drum():
     """The two methods of the same model: at n = 24, 60 steps a revolution, half a revolution, at every 5th step."""
     from granlab.testing import agreement

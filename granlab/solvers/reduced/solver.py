@@ -117,7 +117,7 @@ def is_convex(container) -> bool:
     return getattr(container, "kind", None) in CONVEX_KINDS and type(container).__module__ == "granlab.containers"
 
 
-def thin_walls(open_frac: np.ndarray, thickness: int = 3) -> int:
+def thin_walls(open_frac: np.ndarray, thickness: int = 3, reach: int = 3) -> int:
     """Closed cells with open cells on both sides, closer than ``thickness`` cells apart along a grid axis.
 
     The columns of the reduced form cannot tell such a wall's two sides apart, so a
@@ -127,22 +127,49 @@ def thin_walls(open_frac: np.ndarray, thickness: int = 3) -> int:
     column that cuts such a corner crosses a sliver of it, not the wall.  A wall oblique
     to the grid is still found: its thickness along some axis is at most sqrt(3) times
     its true thickness.
+
+    A wall separates two spaces; the tip of a solid wedge (the notch between a
+    V-blender's arms) does not: its two sides are one space a cell or two above the
+    tip, and every fine enough grid resolves a few thin cells there.  So a thin cell
+    counts only where its two open sides are not connected (through faces of open
+    cells) within the cube of ``reach`` cells about it.  The cells of a wall within
+    about ``reach`` cells of its free edge are not counted either; the cells farther in
+    are, so a wall of more than a few cells' extent is still found.
     """
     solid = open_frac <= 0.0
-    inside = np.pad(open_frac >= 0.5, thickness)
+    open_cells = open_frac >= 0.5
+    inside = np.pad(open_cells, thickness)
     shape = open_frac.shape
-    found = np.zeros(shape, dtype=bool)
     directions = [(1, 0, 0), (0, 1, 0), (0, 0, 1)]
 
     def shifted(k, d):
         sl = tuple(slice(thickness + k * d[i], thickness + k * d[i] + shape[i]) for i in range(3))
         return inside[sl]
 
-    for d in directions:
-        for back in range(1, thickness):
-            for ahead in range(1, thickness - back + 1):
-                found |= solid & shifted(-back, d) & shifted(ahead, d)
-    return int(found.sum())
+    pairs = [(d, back, ahead) for d in directions for back in range(1, thickness)
+             for ahead in range(1, thickness - back + 1)]
+    found = np.zeros(shape, dtype=bool)
+    for d, back, ahead in pairs:
+        found |= solid & shifted(-back, d) & shifted(ahead, d)
+    return sum(1 for cell in np.argwhere(found) if _sides_apart(open_cells, cell, pairs, reach))
+
+
+def _sides_apart(open_cells, cell, pairs, reach):
+    """Whether some pair of open cells across ``cell`` (a ``thin_walls`` pair) lies in two spaces within ``reach``."""
+    from scipy import ndimage
+
+    lo = np.maximum(cell - reach, 0)
+    hi = np.minimum(cell + reach + 1, open_cells.shape)
+    labels, _ = ndimage.label(open_cells[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]])
+    here = cell - lo
+    for d, back, ahead in pairs:
+        a, b = here - back * np.array(d), here + ahead * np.array(d)
+        if min(a.min(), b.min()) < 0 or np.any(b >= labels.shape) or np.any(a >= labels.shape):
+            continue
+        la, lb = labels[tuple(a)], labels[tuple(b)]
+        if la and lb and la != lb:
+            return True
+    return False
 
 
 #: a solve that stalls is restarted from cones of its own with this many times the iterations (see ``solve_heights``)
