@@ -515,8 +515,8 @@ def single_columns(position, e1, e2, up, half_width, tilt1, tilt2, fill, vol, wi
     ``compact_windows`` make together, bit for bit, without ordering the cells by column:
     the first pass bins each cell (its column, height ``z`` and offsets, the same sums) and
     keeps per column the extremes the segment and its window need (the lowest and highest
-    ``z`` and ``zeta = z - tilt1 d1 - tilt2 d2``, the lowest not-full and the highest
-    not-empty ``zeta``: one record of eight a column, ``record``, so that a cell updates one
+    ``z``; of ``zeta = z - tilt1 d1 - tilt2 d2``, the lowest not-full and the highest
+    not-empty ``zeta``: one record of four a column, ``record``, so that a cell updates one
     cache line); the second keeps the cells inside their column's window, in the order of
     the open cells, which is the order within a column that the counting sort of
     ``bin_cells`` gives.  Only those cells are then placed by height.  ``fill`` and ``vol``
@@ -528,14 +528,10 @@ def single_columns(position, e1, e2, up, half_width, tilt1, tilt2, fill, vol, wi
     ncol = side * side
     inf = math.inf
     for c in range(ncol):
-        record[c, 0] = inf  # lowest z
-        record[c, 1] = -inf  # highest z
-        record[c, 2] = inf  # lowest zeta, then the window's bottom
-        record[c, 3] = -inf  # highest zeta, then the window's top
-        record[c, 4] = inf  # lowest zeta of a cell not full
-        record[c, 5] = -inf  # highest zeta of a cell not empty
-        record[c, 6] = -inf  # highest zeta below the window
-        record[c, 7] = inf  # lowest zeta above it
+        record[c, 0] = inf  # lowest z, then the highest zeta below the window
+        record[c, 1] = -inf  # highest z, then the lowest zeta above the window
+        record[c, 2] = inf  # lowest zeta of a cell not full, then the window's bottom
+        record[c, 3] = -inf  # highest zeta of a cell not empty, then the window's top
     # the axes as scalars: the stores below could alias the arrays for all the compiler knows, and it would load
     # them again for every cell
     a0, a1, a2 = e1[0], e1[1], e1[2]
@@ -562,10 +558,8 @@ def single_columns(position, e1, e2, up, half_width, tilt1, tilt2, fill, vol, wi
         zc = cand_zeta[i]
         record[c, 0] = min(record[c, 0], z)
         record[c, 1] = max(record[c, 1], z)
-        record[c, 2] = min(record[c, 2], zc)
-        record[c, 3] = max(record[c, 3], zc)
-        record[c, 4] = min(record[c, 4], zc if fill[i] < vol[i] else inf)
-        record[c, 5] = max(record[c, 5], zc if fill[i] > 0.0 else -inf)
+        record[c, 2] = min(record[c, 2], zc if fill[i] < vol[i] else inf)
+        record[c, 3] = max(record[c, 3], zc if fill[i] > 0.0 else -inf)
     nseg = 0
     for c in range(ncol):
         col_seg_start[c] = nseg
@@ -581,15 +575,19 @@ def single_columns(position, e1, e2, up, half_width, tilt1, tilt2, fill, vol, wi
         seg_col[s] = c
         seg_b[s] = r[0] - 0.5
         seg_t[s] = r[1] + 0.5
-        lowest = r[4]
-        highest = r[5]
+        lowest = r[2]
+        highest = r[3]
         unsettled[s] = lowest < inf and highest > -inf and highest - lowest > UNSETTLED
+        # a column of full cells has its window about its highest cell, one of empty cells about its lowest: its
+        # cells are all not empty (all not full; an open cell's volume is > 0), so that is the one found
         if lowest == inf:
-            lowest = r[3]
+            lowest = highest
         if highest == -inf:
-            highest = r[2]
+            highest = lowest
         r[2] = min(lowest, highest) - window_k
         r[3] = max(lowest, highest) + window_k
+        r[0] = -inf
+        r[1] = inf
         ptr[s + 1] = 0
     # second pass: the window cells of each column, in the order of the open cells
     m = 0
@@ -598,9 +596,9 @@ def single_columns(position, e1, e2, up, half_width, tilt1, tilt2, fill, vol, wi
         zc = cand_zeta[i]
         r = record[c]
         if zc < r[2]:
-            r[6] = max(r[6], zc)
+            r[0] = max(r[0], zc)
         elif zc > r[3]:
-            r[7] = min(r[7], zc)
+            r[1] = min(r[1], zc)
         else:
             cand[m] = i
             cand_zeta[m] = zc
@@ -632,8 +630,8 @@ def single_columns(position, e1, e2, up, half_width, tilt1, tilt2, fill, vol, wi
             wvol[k] = vol[cell[k]]
             wfill[k] = fill[cell[k]]
         r = record[seg_col[s]]
-        valid_lo[s] = lo[first] if r[6] > -inf else -inf
-        valid_hi[s] = lo[end - 1] + width[end - 1] if r[7] < inf else inf
+        valid_lo[s] = lo[first] if r[0] > -inf else -inf
+        valid_hi[s] = lo[end - 1] + width[end - 1] if r[1] < inf else inf
     return nseg, m
 
 
@@ -688,7 +686,7 @@ def _build_single(cells: OpenCells, fill_open, up, e1, e2, tilt1, tilt2, window_
         scratch["single"] = {
             **{name: np.empty(n) for name in ("cand_zeta", "cand_z", "seg_b", "seg_t")},
             **{name: np.empty(n, np.int64) for name in ("cand", "cand_col", "seg_col", "placed")},
-            "record": np.empty((ncol, 8)), "seg_of_col": np.empty(ncol, np.int64),
+            "record": np.empty((ncol, 4)), "seg_of_col": np.empty(ncol, np.int64),
             "col_seg_start": np.empty(ncol, np.int64), "col_seg_count": np.empty(ncol, np.int64), "cut": None,
         }
     w = scratch["single"]

@@ -317,7 +317,11 @@ class NewtonSolver:
 
     # -- the step -----------------------------------------------------------------------
     def step(self, fill: np.ndarray, up: np.ndarray) -> StepResult:
-        """Relax ``fill`` under gravity ``-up`` (container frame); returns the new fill."""
+        """Relax ``fill`` under gravity ``-up`` (container frame); returns the new fill.
+
+        Where nothing moves, the result's fill is ``fill`` itself, not a copy: a step never writes into the fill it
+        is given, and the run loop writes into neither.
+        """
         self.last_transport = None
         up = np.asarray(up, dtype=float)
         up = up / np.linalg.norm(up)
@@ -340,7 +344,9 @@ class NewtonSolver:
             h, (stat, top) = rest
             flux = np.zeros((model.size, 4, 2))
             residual = max(stat / o.tol_mass, top / o.tol_slope)  # the friction gap of zero flux is zero
-            return self._finish(model, h, flux, up, e1, e2, StepResult(fill.copy(), 0, residual, 0.0, 0.0, True))
+            # the fill as it stands is the answer: handed back as it came (no copy of the whole fill), and h and
+            # flux, made for this step alone, carried as they are
+            return self._finish(model, h, flux, up, e1, e2, StepResult(fill, 0, residual, 0.0, 0.0, True), copy=False)
         model, nbr, h, flux, result, iterations = self._solve(fill_open, up, e1, e2, window, built, o.wall_section)
         if not result.converged and o.wall_section > 0:
             # the other discretisation of the walls' slivers: a step that stalls with one mostly converges with
@@ -421,10 +427,12 @@ class NewtonSolver:
                 final = True
         return model, nbr, h, flux, result, iterations
 
-    def _finish(self, model, h, flux, up, e1, e2, result):
-        """Carry the step's segments, heights, fluxes and surface slope to the next step; returns ``result``."""
-        self._prev = (model.seg_col, model.seg_b, model.seg_t, h.copy(), flux.copy(), model.col_seg_start,
-                      model.col_seg_count)
+    def _finish(self, model, h, flux, up, e1, e2, result, copy=True):
+        """Carry the step's segments, heights, fluxes and surface slope to the next step; returns ``result``
+        (``copy = False``: ``h`` and ``flux`` are the step's own, carried without a copy)."""
+        if copy:
+            h, flux = h.copy(), flux.copy()
+        self._prev = (model.seg_col, model.seg_b, model.seg_t, h, flux, model.col_seg_start, model.col_seg_count)
         self._remember_normals(model, h)
         self._up, self._e1, self._e2 = up, e1, e2
         self._model = model
@@ -482,7 +490,7 @@ class NewtonSolver:
         threshold = 10.0 * self.options.tol_mass
         touched = (np.abs(excess) > threshold) | model.unsettled
         if not touched.any():
-            return fill.copy(), 0.0
+            return fill, 0.0  # nothing moved: the fill as it came (``step``)
         label = C.flux_pockets(S, nbr, np.sqrt((flux**2).sum(axis=2)))
         # refill every segment of a pocket that has one to refill: a segment's new material came from (or went
         # to) the others of its pocket, whose own change can be below the threshold; left as they were, their
