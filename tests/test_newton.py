@@ -76,7 +76,7 @@ def test_empty_and_full_containers_do_not_change(fraction):
     s = NewtonSolver(grid, v, 0.7, container=c)
     r = s.step(fill, np.array([math.sin(0.3), 0.0, math.cos(0.3)]))
     assert r.converged and r.moved == 0.0
-    assert np.array_equal(r.fill, fill)
+    assert np.array_equal(r.fill, v * fraction) and np.array_equal(fill, v * fraction)
 
 
 def test_settle_finds_the_height_of_a_segments_own_material():
@@ -227,7 +227,8 @@ def test_repair_keeps_each_pockets_defect_in_the_pocket():
 
 
 def test_steps_where_nothing_slides_cost_no_iteration():
-    """Before the angle of repose the pyramid turns rigidly: the step finds heights at rest and keeps the fill."""
+    """Before the angle of repose the pyramid turns rigidly: the step finds heights at rest and keeps the fill, handed
+    back as it came (the same array, not a copy) and not written into."""
     from granlab.containers import Pyramid
 
     container = Pyramid(1.0, 1.0)
@@ -237,11 +238,12 @@ def test_steps_where_nothing_slides_cost_no_iteration():
     s = NewtonSolver(grid, v, 0.7, container=container)
     at_rest = 0
     for t, R in V.rotating((1, 1, 0), 120, 5 / 120):  # 15 degrees, below the angle of repose (35)
+        before = fill.copy()
         r = s.step(fill, R.T @ np.array([0.0, 0.0, 1.0]))
         assert r.converged and r.residual <= 1.0
         if r.iterations == 0:
             at_rest += 1
-            assert np.array_equal(r.fill, fill) and r.moved == 0.0 and r.dissipation == 0.0
+            assert r.fill is fill and np.array_equal(fill, before) and r.moved == 0.0 and r.dissipation == 0.0
         fill = r.fill
     assert at_rest >= 4
 

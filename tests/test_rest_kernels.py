@@ -156,8 +156,9 @@ def test_the_rest_test_finds_the_pyramid_at_rest_where_its_heights_are_checked()
     NewtonSolver._at_rest = check
     try:
         for t, Rm in V.rotating((1, 1, 0), 120, 10 / 120):  # 30 degrees
+            before = fill.copy()
             r = s.step(fill, Rm.T @ np.array([0.0, 0.0, 1.0]))
-            assert r.iterations == 0 and np.array_equal(r.fill, fill)
+            assert r.iterations == 0 and np.array_equal(r.fill, before)
             fill = r.fill
     finally:
         NewtonSolver._at_rest = at_rest
