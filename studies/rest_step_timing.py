@@ -85,11 +85,13 @@ def phases(scene: str, n: int, steps: int) -> dict:
     build = "column model: binning, cutting, windows, gathers"
     wraps = [(S.NewtonSolver, "step", "the rest of step (the fill's gather and copy)"),
              (S.NewtonSolver, "_finish", "the rest of step (the fill's gather and copy)"),
+             (S.NewtonSolver, "_fill_open", "the fill's gather (the open cells)"),
              (S.NewtonSolver, "_basis", "the lattice's axes"),
              (S.NewtonSolver, "_tilt", "slopes carried (tilt, surface slopes, normals)"),
              (S.NewtonSolver, "_remember_normals", "slopes carried (tilt, surface slopes, normals)"),
              (C, "surface_slopes", "slopes carried (tilt, surface slopes, normals)"),
              (S.NewtonSolver, "_build", build), (C, "build_model", build),
+             (C, "single_columns", "its kernel (single_columns: binning, windows, placing by height)"),
              (C, "segment_neighbours", "neighbour lists and compass neighbours"),
              (C, "compass_neighbours", "neighbour lists and compass neighbours"),
              (S.NewtonSolver, "_at_rest", "stability test"), (S.NewtonSolver, "_warm_start", "stability test"),
@@ -98,7 +100,8 @@ def phases(scene: str, n: int, steps: int) -> dict:
     try:
         from granlab.solvers.reduced import rest as R
 
-        wraps += [(R, "rest_ranges", "stability test"), (R, "rest_level", "stability test")]
+        wraps += [(R, "rest_ranges", "stability test: rest_ranges (ranges, plane)"),
+                  (R, "rest_level", "stability test: rest_level (sweeps, measures)")]
     except ImportError:
         pass
     for owner, name, label in wraps:

@@ -1,6 +1,6 @@
 """Processor time of a step where nothing slides: alg2, newton, and the run loop's own work a step.
 
-Usage:  python studies/rigid_step_cost.py [n]        (default n = 60)
+Usage:  python studies/rigid_step_cost.py [n] [--newton-only]        (default n = 60)
 
 The half-filled pyramid turned about its base diagonal (gamma = 0.7, 1200 steps a
 revolution): one jump to 40 steps before the angle of repose (it compiles), then 35 steps
@@ -8,7 +8,7 @@ in which nothing slides, each timed with ``time.process_time``, for each solver 
 this process; and the work the run loop does a step besides the solver (the orientation,
 gravity's direction, the volume and moment it records).  Every timed step is checked to
 have moved nothing.  Compare within one run: the numbers are this computer's, under its
-load.
+load.  ``--newton-only`` leaves alg2 out (its rigid step is several times newton's and compiles longer).
 """
 import math
 import sys
@@ -24,7 +24,9 @@ from granlab.schedules import FixedAxis
 from granlab import simulation
 
 warnings.simplefilter("ignore")
-n = int(sys.argv[1]) if len(sys.argv) > 1 else 60
+args = [a for a in sys.argv[1:] if not a.startswith("--")]
+n = int(args[0]) if args else 60
+kinds = ("newton",) if "--newton-only" in sys.argv[1:] else ("alg2", "newton")
 spr = 1200
 container = Pyramid(1.0, 1.0)
 grid = Grid.around(container, n)
@@ -34,7 +36,7 @@ schedule = FixedAxis((1.0, 1.0, 0.0))
 onset = int(math.floor(math.atan(0.7) / (2 * math.pi) * spr))
 axes = tuple(a.ravel() for a in grid.centres())
 ks = list(range(onset - 40, onset - 5))
-for kind in ("alg2", "newton"):
+for kind in kinds:
     solver = solver_class(kind)(grid, v, 0.7, container=container)
     fill = fill0.copy()
     R = schedule.orientation(2 * math.pi * (ks[0] - 1) / spr)
