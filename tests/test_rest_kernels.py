@@ -172,6 +172,7 @@ def test_carried_slopes_against_numpy():
     normal = rng.normal(size=(N, 3))
     normal /= np.linalg.norm(normal, axis=1)[:, None]
     normal[::7] = np.nan
+    normal[3, 1] = np.nan  # one component not known: no normal either
     up = rng.normal(size=3)
     up /= np.linalg.norm(up)
     e1, e2 = C.initial_basis(up)

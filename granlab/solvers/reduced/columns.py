@@ -1096,6 +1096,11 @@ def tilt_of(normal, up, e1, e2, max_tilt, g1, g2):
     (zero where it has none, or none facing up), each clipped to ``[-max_tilt, max_tilt]``."""
     for c in range(normal.shape[0]):
         n0, n1, n2 = normal[c, 0], normal[c, 1], normal[c, 2]
+        if n0 != n0 or n1 != n1 or n2 != n2:
+            # no normal (most columns of the lattice): the slope below would be NaN, taken as zero
+            g1[c] = 0.0
+            g2[c] = 0.0
+            continue
         nz = n0 * up[0] + n1 * up[1] + n2 * up[2]
         a = -(n0 * e1[0] + n1 * e1[1] + n2 * e1[2]) / nz if nz != 0.0 else math.nan
         b = -(n0 * e2[0] + n1 * e2[1] + n2 * e2[2]) / nz if nz != 0.0 else math.nan
