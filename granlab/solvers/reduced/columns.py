@@ -371,11 +371,17 @@ def _cell_intervals(zeta, first, end, lo, width, cell, vol, wall_section):
     cell keeps its unit interval.
     """
     for k in range(first, end):
-        w = 1.0
-        if wall_section > 0.0:
-            w = min(1.0, max(vol[cell[k]] / wall_section, MIN_WIDTH))
+        w = _interval_width(vol[cell[k]], wall_section)
         lo[k] = zeta[k] - 0.5 * w
         width[k] = w
+
+
+@numba.njit(cache=True)
+def _interval_width(v, wall_section):
+    """The width of the height interval of a window cell of open volume ``v`` (``_cell_intervals``)."""
+    if wall_section > 0.0:
+        return min(1.0, max(v / wall_section, MIN_WIDTH))
+    return 1.0
 
 
 @numba.njit(cache=True)
@@ -528,8 +534,8 @@ def single_columns(position, e1, e2, up, half_width, tilt1, tilt2, fill, vol, wi
     ncol = side * side
     inf = math.inf
     for c in range(ncol):
-        record[c, 0] = inf  # lowest z, then the highest zeta below the window
-        record[c, 1] = -inf  # highest z, then the lowest zeta above the window
+        record[c, 0] = inf  # lowest z, then inf where a cell lies below the window
+        record[c, 1] = -inf  # highest z, then -inf where a cell lies above it
         record[c, 2] = inf  # lowest zeta of a cell not full, then the window's bottom
         record[c, 3] = -inf  # highest zeta of a cell not empty, then the window's top
     # the axes as scalars: the stores below could alias the arrays for all the compiler knows, and it would load
@@ -589,28 +595,30 @@ def single_columns(position, e1, e2, up, half_width, tilt1, tilt2, fill, vol, wi
         r[0] = -inf
         r[1] = inf
         ptr[s + 1] = 0
-    # second pass: the window cells of each column, in the order of the open cells
+    # second pass: the window cells of each column, in the order of the open cells (cand_col then holds the
+    # window cell's segment)
     m = 0
     for i in range(n):
         c = cand_col[i]
         zc = cand_zeta[i]
         r = record[c]
         if zc < r[2]:
-            r[0] = max(r[0], zc)
+            r[0] = inf  # a cell below the window
         elif zc > r[3]:
-            r[1] = min(r[1], zc)
+            r[1] = -inf  # a cell above it
         else:
+            s = seg_of_col[c]
             cand[m] = i
             cand_zeta[m] = zc
-            cand_col[m] = c
+            cand_col[m] = s
             m += 1
-            ptr[seg_of_col[c] + 1] += 1
+            ptr[s + 1] += 1
     ptr[0] = 0
     for s in range(nseg):
         ptr[s + 1] += ptr[s]
         placed[s] = 0
     for k in range(m):
-        s = seg_of_col[cand_col[k]]
+        s = cand_col[k]
         zc = cand_zeta[k]
         first = ptr[s]
         j = first + placed[s]
@@ -624,11 +632,16 @@ def single_columns(position, e1, e2, up, half_width, tilt1, tilt2, fill, vol, wi
         placed[s] += 1
     for s in range(nseg):
         first, end = ptr[s], ptr[s + 1]
-        # lo holds the cells' heights zeta here: their intervals from them
-        _cell_intervals(lo, first, end, lo, width, cell, vol, wall_section)
+        # lo holds the cells' heights zeta here: their intervals from them (``_cell_intervals``, with each cell's open
+        # volume read once)
         for k in range(first, end):
-            wvol[k] = vol[cell[k]]
-            wfill[k] = fill[cell[k]]
+            i = cell[k]
+            v = vol[i]
+            wvol[k] = v
+            wfill[k] = fill[i]
+            w = _interval_width(v, wall_section)
+            lo[k] = lo[k] - 0.5 * w
+            width[k] = w
         r = record[seg_col[s]]
         valid_lo[s] = lo[first] if r[0] > -inf else -inf
         valid_hi[s] = lo[end - 1] + width[end - 1] if r[1] < inf else inf
