@@ -73,6 +73,8 @@ def _inverse(ptr, lo, width, vol, s, targets, out, level, breaks, slopes):
             if above and v + step > level + slack:
                 top = breaks[j - 1] + min(max((level - v) / rate, 0.0), span)
                 above = False
+            if not above and t == targets.shape[0]:
+                break  # all found: the pieces above change nothing returned
             v += step
         rate += slopes[j]
     while t < targets.shape[0]:  # rounding left a target at the top: the top of the window
