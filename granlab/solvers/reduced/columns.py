@@ -371,11 +371,17 @@ def _cell_intervals(zeta, first, end, lo, width, cell, vol, wall_section):
     cell keeps its unit interval.
     """
     for k in range(first, end):
-        w = 1.0
-        if wall_section > 0.0:
-            w = min(1.0, max(vol[cell[k]] / wall_section, MIN_WIDTH))
+        w = _interval_width(vol[cell[k]], wall_section)
         lo[k] = zeta[k] - 0.5 * w
         width[k] = w
+
+
+@numba.njit(cache=True)
+def _interval_width(v, wall_section):
+    """The width of the height interval of a window cell of open volume ``v`` (``_cell_intervals``)."""
+    if wall_section > 0.0:
+        return min(1.0, max(v / wall_section, MIN_WIDTH))
+    return 1.0
 
 
 @numba.njit(cache=True)
@@ -515,8 +521,8 @@ def single_columns(position, e1, e2, up, half_width, tilt1, tilt2, fill, vol, wi
     ``compact_windows`` make together, bit for bit, without ordering the cells by column:
     the first pass bins each cell (its column, height ``z`` and offsets, the same sums) and
     keeps per column the extremes the segment and its window need (the lowest and highest
-    ``z`` and ``zeta = z - tilt1 d1 - tilt2 d2``, the lowest not-full and the highest
-    not-empty ``zeta``: one record of eight a column, ``record``, so that a cell updates one
+    ``z``; of ``zeta = z - tilt1 d1 - tilt2 d2``, the lowest not-full and the highest
+    not-empty ``zeta``: one record of four a column, ``record``, so that a cell updates one
     cache line); the second keeps the cells inside their column's window, in the order of
     the open cells, which is the order within a column that the counting sort of
     ``bin_cells`` gives.  Only those cells are then placed by height.  ``fill`` and ``vol``
@@ -528,14 +534,10 @@ def single_columns(position, e1, e2, up, half_width, tilt1, tilt2, fill, vol, wi
     ncol = side * side
     inf = math.inf
     for c in range(ncol):
-        record[c, 0] = inf  # lowest z
-        record[c, 1] = -inf  # highest z
-        record[c, 2] = inf  # lowest zeta, then the window's bottom
-        record[c, 3] = -inf  # highest zeta, then the window's top
-        record[c, 4] = inf  # lowest zeta of a cell not full
-        record[c, 5] = -inf  # highest zeta of a cell not empty
-        record[c, 6] = -inf  # highest zeta below the window
-        record[c, 7] = inf  # lowest zeta above it
+        record[c, 0] = inf  # lowest z, then inf where a cell lies below the window
+        record[c, 1] = -inf  # highest z, then -inf where a cell lies above it
+        record[c, 2] = inf  # lowest zeta of a cell not full, then the window's bottom
+        record[c, 3] = -inf  # highest zeta of a cell not empty, then the window's top
     # the axes as scalars: the stores below could alias the arrays for all the compiler knows, and it would load
     # them again for every cell
     a0, a1, a2 = e1[0], e1[1], e1[2]
@@ -562,10 +564,8 @@ def single_columns(position, e1, e2, up, half_width, tilt1, tilt2, fill, vol, wi
         zc = cand_zeta[i]
         record[c, 0] = min(record[c, 0], z)
         record[c, 1] = max(record[c, 1], z)
-        record[c, 2] = min(record[c, 2], zc)
-        record[c, 3] = max(record[c, 3], zc)
-        record[c, 4] = min(record[c, 4], zc if fill[i] < vol[i] else inf)
-        record[c, 5] = max(record[c, 5], zc if fill[i] > 0.0 else -inf)
+        record[c, 2] = min(record[c, 2], zc if fill[i] < vol[i] else inf)
+        record[c, 3] = max(record[c, 3], zc if fill[i] > 0.0 else -inf)
     nseg = 0
     for c in range(ncol):
         col_seg_start[c] = nseg
@@ -581,38 +581,44 @@ def single_columns(position, e1, e2, up, half_width, tilt1, tilt2, fill, vol, wi
         seg_col[s] = c
         seg_b[s] = r[0] - 0.5
         seg_t[s] = r[1] + 0.5
-        lowest = r[4]
-        highest = r[5]
+        lowest = r[2]
+        highest = r[3]
         unsettled[s] = lowest < inf and highest > -inf and highest - lowest > UNSETTLED
+        # a column of full cells has its window about its highest cell, one of empty cells about its lowest: its
+        # cells are all not empty (all not full; an open cell's volume is > 0), so that is the one found
         if lowest == inf:
-            lowest = r[3]
+            lowest = highest
         if highest == -inf:
-            highest = r[2]
+            highest = lowest
         r[2] = min(lowest, highest) - window_k
         r[3] = max(lowest, highest) + window_k
+        r[0] = -inf
+        r[1] = inf
         ptr[s + 1] = 0
-    # second pass: the window cells of each column, in the order of the open cells
+    # second pass: the window cells of each column, in the order of the open cells (cand_col then holds the
+    # window cell's segment)
     m = 0
     for i in range(n):
         c = cand_col[i]
         zc = cand_zeta[i]
         r = record[c]
         if zc < r[2]:
-            r[6] = max(r[6], zc)
+            r[0] = inf  # a cell below the window
         elif zc > r[3]:
-            r[7] = min(r[7], zc)
+            r[1] = -inf  # a cell above it
         else:
+            s = seg_of_col[c]
             cand[m] = i
             cand_zeta[m] = zc
-            cand_col[m] = c
+            cand_col[m] = s
             m += 1
-            ptr[seg_of_col[c] + 1] += 1
+            ptr[s + 1] += 1
     ptr[0] = 0
     for s in range(nseg):
         ptr[s + 1] += ptr[s]
         placed[s] = 0
     for k in range(m):
-        s = seg_of_col[cand_col[k]]
+        s = cand_col[k]
         zc = cand_zeta[k]
         first = ptr[s]
         j = first + placed[s]
@@ -626,14 +632,19 @@ def single_columns(position, e1, e2, up, half_width, tilt1, tilt2, fill, vol, wi
         placed[s] += 1
     for s in range(nseg):
         first, end = ptr[s], ptr[s + 1]
-        # lo holds the cells' heights zeta here: their intervals from them
-        _cell_intervals(lo, first, end, lo, width, cell, vol, wall_section)
+        # lo holds the cells' heights zeta here: their intervals from them (``_cell_intervals``, with each cell's open
+        # volume read once)
         for k in range(first, end):
-            wvol[k] = vol[cell[k]]
-            wfill[k] = fill[cell[k]]
+            i = cell[k]
+            v = vol[i]
+            wvol[k] = v
+            wfill[k] = fill[i]
+            w = _interval_width(v, wall_section)
+            lo[k] = lo[k] - 0.5 * w
+            width[k] = w
         r = record[seg_col[s]]
-        valid_lo[s] = lo[first] if r[6] > -inf else -inf
-        valid_hi[s] = lo[end - 1] + width[end - 1] if r[7] < inf else inf
+        valid_lo[s] = lo[first] if r[0] > -inf else -inf
+        valid_hi[s] = lo[end - 1] + width[end - 1] if r[1] < inf else inf
     return nseg, m
 
 
@@ -688,7 +699,7 @@ def _build_single(cells: OpenCells, fill_open, up, e1, e2, tilt1, tilt2, window_
         scratch["single"] = {
             **{name: np.empty(n) for name in ("cand_zeta", "cand_z", "seg_b", "seg_t")},
             **{name: np.empty(n, np.int64) for name in ("cand", "cand_col", "seg_col", "placed")},
-            "record": np.empty((ncol, 8)), "seg_of_col": np.empty(ncol, np.int64),
+            "record": np.empty((ncol, 4)), "seg_of_col": np.empty(ncol, np.int64),
             "col_seg_start": np.empty(ncol, np.int64), "col_seg_count": np.empty(ncol, np.int64), "cut": None,
         }
     w = scratch["single"]
@@ -1098,6 +1109,11 @@ def tilt_of(normal, up, e1, e2, max_tilt, g1, g2):
     (zero where it has none, or none facing up), each clipped to ``[-max_tilt, max_tilt]``."""
     for c in range(normal.shape[0]):
         n0, n1, n2 = normal[c, 0], normal[c, 1], normal[c, 2]
+        if n0 != n0 or n1 != n1 or n2 != n2:
+            # no normal (most columns of the lattice): the slope below would be NaN, taken as zero
+            g1[c] = 0.0
+            g2[c] = 0.0
+            continue
         nz = n0 * up[0] + n1 * up[1] + n2 * up[2]
         a = -(n0 * e1[0] + n1 * e1[1] + n2 * e1[2]) / nz if nz != 0.0 else math.nan
         b = -(n0 * e2[0] + n1 * e2[1] + n2 * e2[2]) / nz if nz != 0.0 else math.nan
