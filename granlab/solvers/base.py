@@ -4,7 +4,10 @@ A solver is built once per run for a (grid, open fraction, angle of repose) and 
 called once per time step with the fill before the step and the up vector of the step.
 It returns the fill after the step, which must hold exactly the same material volume (to
 round-off, not to the solver's tolerance: alg2's new fill is ``c - div F``, newton refills
-each pocket of material with what it held), with the solver's effort.
+each pocket of material with what it held), with the solver's effort.  A step never
+writes into the fill it is given, and where nothing moves it may hand that same array
+back: a caller keeps the fills it is given and returns unchanged, and writes into none
+of them.
 """
 
 from __future__ import annotations
