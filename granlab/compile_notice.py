@@ -12,10 +12,20 @@ machine code from the cache).
 
 The notice is the command line's (``granlab run``, ``granlab study``); the library itself
 prints nothing, so :func:`enable` is called by :mod:`granlab.cli`, not on import.
+
+:func:`enable` also registers :class:`CollectLess`: while numba compiles granlab's kernels,
+Python's cyclic garbage collector runs a young-generation pass every
+:data:`COMPILE_GC_THRESHOLD` allocations instead of every 700.  A compile allocates and
+frees millions of small objects (numba's IR, types, llvmlite's IR builder), and each of the
+collector's passes costs a pause, now and then a full pass over every object the imports
+made too: with the default thresholds those pauses are a tenth of the compiles' processor
+time.  Nothing numba computes depends on when garbage is collected,
+and the memory the compile's cycles hold until the next pass is bounded by the threshold.
 """
 
 from __future__ import annotations
 
+import gc
 import sys
 import time
 
@@ -79,16 +89,58 @@ class CompileNotice(event.Listener):
         self._check(now)
 
 
+#: allocations between two young-generation passes of the garbage collector while granlab's kernels compile
+COMPILE_GC_THRESHOLD = 50_000
+
+
+class CollectLess(event.Listener):
+    """Raises the garbage collector's first threshold to ``threshold`` while dispatchers of ``package`` compile.
+
+    Set when an outermost compile of one of ``package``'s dispatchers starts (with what it
+    compiles inside), set back to what it was when that compile ends; a threshold already
+    above ``threshold`` is left as it is, and so is a collector that is disabled.
+    """
+
+    def __init__(self, package: str = "granlab", threshold: int = COMPILE_GC_THRESHOLD):
+        self.package = package
+        self.threshold = threshold
+        self._depth = 0
+        self._saved = None
+
+    def _ours(self, ev) -> bool:
+        dispatcher = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
+        module = getattr(getattr(dispatcher, "py_func", None), "__module__", None) or ""
+        return module == self.package or module.startswith(self.package + ".")
+
+    def on_start(self, ev):
+        if self._depth == 0:
+            if not self._ours(ev):
+                return
+            self._saved = gc.get_threshold()
+            if self._saved[0] < self.threshold:
+                gc.set_threshold(self.threshold, *self._saved[1:])
+        self._depth += 1
+
+    def on_end(self, ev):
+        if self._depth == 0:
+            return
+        self._depth -= 1
+        if self._depth == 0 and self._saved is not None:
+            gc.set_threshold(*self._saved)
+            self._saved = None
+
+
 _installed: CompileNotice | None = None
 
 
 def enable(after: float = NOTICE_AFTER) -> CompileNotice:
-    """Register the notice for this process (once; a second call returns the first listener)."""
+    """Register the notice and :class:`CollectLess` for this process (once; a second call returns the first notice)."""
     global _installed
     if _installed is None:
         _installed = CompileNotice(after=after)
         event.register("numba:compile", _installed)
+        event.register("numba:compile", CollectLess())
     return _installed
 
 
-__all__ = ["CompileNotice", "enable", "NOTICE_AFTER", "MESSAGE"]
+__all__ = ["CollectLess", "CompileNotice", "enable", "COMPILE_GC_THRESHOLD", "NOTICE_AFTER", "MESSAGE"]

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import gc
+
 import numba
 from numba.core import event
 
-from granlab.compile_notice import CompileNotice
+from granlab.compile_notice import CollectLess, CompileNotice
 
 
 def _fresh_kernels(count: int, module: str):
@@ -45,3 +47,48 @@ def test_no_notice_below_the_threshold_or_for_other_packages():
     other = CompileNotice(package="granlab_probe", after=0.0, write=lines.append)
     _listen(other, _fresh_kernels(2, "granlab_probe_not.kernels"))  # a name that only starts like ours
     assert lines == [] and other.seconds == 0.0
+
+
+class _Thresholds(event.Listener):
+    """Records the garbage collector's thresholds when each compile starts and ends."""
+
+    def __init__(self):
+        self.seen = []
+
+    def on_start(self, ev):
+        self.seen.append(gc.get_threshold())
+
+    def on_end(self, ev):
+        self.seen.append(gc.get_threshold())
+
+
+def _compile_with(listener, kernels):
+    probe = _Thresholds()
+    event.register("numba:compile", listener)
+    event.register("numba:compile", probe)  # after the listener: sees what it set
+    try:
+        for kernel in kernels:
+            kernel(1.5)
+    finally:
+        event.unregister("numba:compile", probe)
+        event.unregister("numba:compile", listener)
+    return probe.seen
+
+
+def test_the_collector_runs_less_while_granlab_compiles_and_as_before_after():
+    before = gc.get_threshold()
+    assert before[0] < 10_000  # the test's premise: Python's default (700), not a raised one
+    seen = _compile_with(CollectLess(package="granlab_probe", threshold=10_000),
+                         _fresh_kernels(2, "granlab_probe.kernels"))
+    assert gc.get_threshold() == before
+    starts = seen[0::2]
+    assert starts and all(t == (10_000,) + before[1:] for t in starts)
+    assert seen[-1] == before  # the listener ahead of the probe set the threshold back when the compile ended
+
+
+def test_other_packages_compile_with_the_collector_as_it_was():
+    before = gc.get_threshold()
+    seen = _compile_with(CollectLess(package="granlab_probe", threshold=10_000),
+                         _fresh_kernels(2, "granlab_probe_not.kernels"))
+    assert seen and all(t == before for t in seen)
+    assert gc.get_threshold() == before
