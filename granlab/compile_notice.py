@@ -18,9 +18,10 @@ Python's cyclic garbage collector runs a young-generation pass every
 :data:`COMPILE_GC_THRESHOLD` allocations instead of every 700.  A compile allocates and
 frees millions of small objects (numba's IR, types, llvmlite's IR builder), and each of the
 collector's passes costs a pause, now and then a full pass over every object the imports
-made too: with the default thresholds those pauses are a tenth of the compiles' processor
-time.  Nothing numba computes depends on when garbage is collected,
-and the memory the compile's cycles hold until the next pass is bounded by the threshold.
+made too: with the default thresholds those pauses are a share of the compile's processor
+time worth saving (``reports/cold_start/README.md`` measures it).  Nothing numba computes
+depends on when garbage is collected, and the memory the compile's cycles hold until the
+next pass is bounded by the threshold.
 """
 
 from __future__ import annotations
@@ -98,7 +99,7 @@ class CollectLess(event.Listener):
 
     Set when an outermost compile of one of ``package``'s dispatchers starts (with what it
     compiles inside), set back to what it was when that compile ends; a threshold already
-    above ``threshold`` is left as it is, and so is a collector that is disabled.
+    above ``threshold`` is left as it is, and a disabled collector stays disabled.
     """
 
     def __init__(self, package: str = "granlab", threshold: int = COMPILE_GC_THRESHOLD):
