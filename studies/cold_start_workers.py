@@ -6,7 +6,7 @@ Usage (with an empty cache, else nothing compiles):
 
 numba compiles under one lock a process, so the only way to compile two kernels at once
 is two processes: this one starts a worker that compiles
-``interior_point.interior_point`` (with its 35 callees, most of the compile) for the
+``interior_point.interior_point`` (with its 38 callees, most of the compile) for the
 signature the reduced form's solver calls it with and writes it to the cache, while this
 process runs the command (the column model and the rest test compile here); the first
 call of ``interior_point`` here waits for the worker and then loads the kernel from the
