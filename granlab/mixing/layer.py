@@ -279,7 +279,7 @@ def _lateral_cuts(S_u, S_v, t, share, cuts, pts, dens):
     cuts[nb] = 1.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _insert_distinct(a, n, x):
     """Insert ``x`` into the ascending distinct values ``a[:n]`` unless it is one of them; returns the new count.
 
@@ -453,7 +453,7 @@ def _sort_values(a, n):
         a[q] = v
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _side_by_side(S_u, w, q):
     """Whether strata ``w`` and ``q`` span nearly one lateral interval, or two that touch (merged: the union)."""
     if abs(S_u[w, 0] - S_u[q, 0]) <= LATERAL_SAME and abs(S_u[w, 1] - S_u[q, 1]) <= LATERAL_SAME:
@@ -529,7 +529,7 @@ def _sort_pieces(idx, n, key, buf, kbuf, runs):
     return src
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _keep_or_merge(w, c, merge_same, S_e, S_c, S_v, S_u):
     """The stratum built in slot ``c = w + 1`` is kept, or merged into ``w`` (one composition); returns the last kept.
 
