@@ -230,7 +230,7 @@ def stream_geometry(ptr, cell, order, position, up, nout, dst, wt):
     return centre, perp, lateral, band
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _lateral_cuts(S_u, S_v, t, share, cuts, pts, dens):
     """Where across the stream (``u`` in [0, 1]) the strata ``0..t``'s material reaches each cumulative ``share``.
 
@@ -300,7 +300,7 @@ def _insert_distinct(a, n, x):
     return n + 1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, band, perp, centre, cuts, share, P_h, P_g, P_f,
                   P_next, P_u, head, npieces, side, by, pts, dens_q):
     """Node ``r`` passes its strata ``0..t`` on, each branch taking the material on its side of the stream.
@@ -461,7 +461,7 @@ def _side_by_side(S_u, w, q):
     return abs(S_u[w, 1] - S_u[q, 0]) <= LATERAL_SAME or abs(S_u[q, 1] - S_u[w, 0]) <= LATERAL_SAME
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _sort_pieces(idx, n, key, buf, kbuf, runs):
     """Sort the pieces ``idx[:n]`` by ``key`` (their entry), ascending, the later piece first among equal keys.
 
@@ -529,29 +529,44 @@ def _sort_pieces(idx, n, key, buf, kbuf, runs):
     return src
 
 
-@numba.njit(cache=True, inline="always")
-def _keep_or_merge(w, c, merge_same, S_e, S_c, S_v, S_u):
-    """The stratum built in slot ``c = w + 1`` is kept, or merged into ``w`` (one composition); returns the last kept.
-
-    Neighbours in entry order of one composition (lying side by side across the stream)
-    are one stratum: nothing is lost, the order among them is moot.
-    """
-    if not merge_same or w < 0 or S_v[w] <= 0.0 or S_v[c] <= 0.0 or not _side_by_side(S_u, w, c):
-        return c
-    count = S_c.shape[1]
-    for i in range(count):
-        if abs(S_c[c, i] * S_v[w] - S_c[w, i] * S_v[c]) > SAME_COMPOSITION * S_v[w] * S_v[c]:
-            return c
-    S_e[w] = S_e[c]  # the later entry: the merged stratum is laid down with the later one
-    S_v[w] += S_v[c]
-    S_u[w, 0] = min(S_u[w, 0], S_u[c, 0])
-    S_u[w, 1] = max(S_u[w, 1], S_u[c, 1])
-    for i in range(count):
-        S_c[w, i] += S_c[c, i]
-    return w
-
-
 @numba.njit(cache=True)
+def _merge_same(m, S_e, S_c, S_v, S_first, S_u):
+    """Merge neighbouring strata ``0..m-1`` (in entry order) of one composition lying side by side; returns their number.
+
+    Nothing is lost: the order among them is moot to the species.  Each stratum is
+    compared with the last one kept (itself possibly merged) and merged into it or kept
+    after it: one pass, left to right, in place.
+    """
+    count = S_c.shape[1]
+    w = -1  # the last stratum kept
+    for c in range(m):
+        if w >= 0 and S_v[w] > 0.0 and S_v[c] > 0.0 and _side_by_side(S_u, w, c):
+            same = True
+            for i in range(count):
+                if abs(S_c[c, i] * S_v[w] - S_c[w, i] * S_v[c]) > SAME_COMPOSITION * S_v[w] * S_v[c]:
+                    same = False
+                    break
+            if same:
+                S_e[w] = S_e[c]  # the later entry: the merged stratum is laid down with the later one
+                S_v[w] += S_v[c]
+                S_u[w, 0] = min(S_u[w, 0], S_u[c, 0])
+                S_u[w, 1] = max(S_u[w, 1], S_u[c, 1])
+                for i in range(count):
+                    S_c[w, i] += S_c[c, i]
+                continue
+        w += 1
+        if w < c:
+            S_e[w] = S_e[c]
+            S_first[w] = S_first[c]
+            S_v[w] = S_v[c]
+            S_u[w, 0] = S_u[c, 0]
+            S_u[w, 1] = S_u[c, 1]
+            for i in range(count):
+                S_c[w, i] = S_c[c, i]
+    return w + 1
+
+
+@numba.njit(cache=True, inline="always")
 def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_same, P_u, S_u, tmp, ktmp, runs):
     """Merge the pieces ``idx[:n]`` into strata sorted by entry (first in first); returns the number of strata.
 
@@ -566,17 +581,14 @@ def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_sam
     """
     count = C.shape[1]
     at = _sort_pieces(idx, n, P_e, tmp, ktmp, runs)
-    # each stratum is built in the slot after the last one kept, then kept or merged into it
-    w = -1  # the last stratum kept
-    c = -1  # the slot of the stratum being built
+    # the pieces within ``stratum`` of the first one's entry are one stratum
+    c = -1  # the stratum being built
     first = -np.inf
     for p in range(n):
         k = idx[p]
         e = ktmp[at + p]  # P_e[k]
         if c < 0 or e - first > stratum * HEIGHT_IN_ENTRY:
-            if c >= 0:
-                w = _keep_or_merge(w, c, merge_same, S_e, S_c, S_v, S_u)
-            c = w + 1
+            c += 1
             first = e
             S_e[c] = e
             S_first[c] = e
@@ -595,9 +607,9 @@ def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_sam
             v += y
             S_c[c, i] += y
         S_v[c] += v
-    if c >= 0:
-        w = _keep_or_merge(w, c, merge_same, S_e, S_c, S_v, S_u)
-    m = w + 1
+    m = c + 1
+    if merge_same:
+        m = _merge_same(m, S_e, S_c, S_v, S_first, S_u)
     while m > MAX_STRATA:  # too fine a layer: merge neighbours in entry order, pair by pair
         w = 0
         for q in range(0, m, 2):
