@@ -182,12 +182,17 @@ def stream_geometry(ptr, cell, order, position, up, nout, dst, wt):
     for r in range(n):
         for e in range(nout[r], nout[r + 1]):
             b = dst[e]
-            d = centre[b] - centre[r]
-            norm = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-            if norm > 0.0:
-                for x in range(3):
-                    v[r, x] += wt[e] * d[x] / norm
-                    vin[b, x] += wt[e] * d[x] / norm
+            d0 = centre[b, 0] - centre[r, 0]
+            d1 = centre[b, 1] - centre[r, 1]
+            d2 = centre[b, 2] - centre[r, 2]
+            norm = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            if norm > 0.0:  # the components one by one: no array made a flow
+                v[r, 0] += wt[e] * d0 / norm
+                v[r, 1] += wt[e] * d1 / norm
+                v[r, 2] += wt[e] * d2 / norm
+                vin[b, 0] += wt[e] * d0 / norm
+                vin[b, 1] += wt[e] * d1 / norm
+                vin[b, 2] += wt[e] * d2 / norm
     perp = np.zeros((n, 3))
     lateral = np.zeros(n, np.bool_)
     for r in range(n):
@@ -208,9 +213,11 @@ def stream_geometry(ptr, cell, order, position, up, nout, dst, wt):
             src[e] = r
     for e in range(E):
         b = dst[e]
-        d = centre[src[e]] - centre[b]
-        norm = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-        side = (d[0] * perp[b, 0] + d[1] * perp[b, 1] + d[2] * perp[b, 2]) / norm if norm > 0.0 else 0.0
+        d0 = centre[src[e], 0] - centre[b, 0]
+        d1 = centre[src[e], 1] - centre[b, 1]
+        d2 = centre[src[e], 2] - centre[b, 2]
+        norm = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        side = (d0 * perp[b, 0] + d1 * perp[b, 1] + d2 * perp[b, 2]) / norm if norm > 0.0 else 0.0
         key[e] = b + 0.4995 * (min(max(side, -1.0), 1.0) + 1.0)
     by = np.argsort(key)
     inflow = np.zeros(n)

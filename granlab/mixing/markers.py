@@ -73,13 +73,20 @@ def marker_heights(offset, used, j, up, out):
 
 @numba.njit(cache=True, inline="always")
 def remove_marker(parcel, offset, used, j, m):
-    """Take marker ``m`` out of cell ``j`` (the last marker takes its place)."""
+    """Take marker ``m`` out of cell ``j`` (the last marker takes its place).
+
+    Element by element: a slice would be an array view, counted in and out at every call.
+    """
     last = used[j] - 1
     if m != last:
-        parcel[j, m, :] = parcel[j, last, :]
-        offset[j, m, :] = offset[j, last, :]
-    parcel[j, last, :] = 0.0
-    offset[j, last, :] = 0.0
+        for i in range(parcel.shape[2]):
+            parcel[j, m, i] = parcel[j, last, i]
+        for x in range(3):
+            offset[j, m, x] = offset[j, last, x]
+    for i in range(parcel.shape[2]):
+        parcel[j, last, i] = 0.0
+    for x in range(3):
+        offset[j, last, x] = 0.0
     used[j] = last
 
 
@@ -160,9 +167,11 @@ def settle_cell(parcel, offset, used, j, target):
             total += parcel[j, m, i]
     if total <= 0.0:  # round-off: a gain with nothing to lay down
         used[j] = 1
-        parcel[j, 0, :] = 0.0
+        for i in range(count + 1):
+            parcel[j, 0, i] = 0.0
         parcel[j, 0, 0] = target
-        offset[j, 0, :] = 0.0
+        for x in range(3):
+            offset[j, 0, x] = 0.0
         return target
     scale = target / total
     for m in range(used[j]):
