@@ -463,9 +463,9 @@ def _sort_values(a, n):
 @numba.njit(cache=True, inline="always")
 def _side_by_side(S_u, w, q):
     """Whether strata ``w`` and ``q`` span nearly one lateral interval, or two that touch (merged: the union)."""
-    if abs(S_u[w, 0] - S_u[q, 0]) <= LATERAL_SAME and abs(S_u[w, 1] - S_u[q, 1]) <= LATERAL_SAME:
-        return True
-    return abs(S_u[w, 1] - S_u[q, 0]) <= LATERAL_SAME or abs(S_u[q, 1] - S_u[w, 0]) <= LATERAL_SAME
+    w0, w1, q0, q1 = S_u[w, 0], S_u[w, 1], S_u[q, 0], S_u[q, 1]
+    return ((abs(w0 - q0) <= LATERAL_SAME) & (abs(w1 - q1) <= LATERAL_SAME)) | (abs(w1 - q0) <= LATERAL_SAME) | (
+        abs(q1 - w0) <= LATERAL_SAME)  # every test made: no branch to mispredict
 
 
 @numba.njit(cache=True, inline="always")
@@ -899,13 +899,8 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
     ch_rise = np.empty(0)
     for r in range(n):
         s = order[r]
-        m_in = 0
-        k = head[r]
-        while k >= 0:
-            m_in += 1
-            k = P_next[k]
-        if m_in > idx.shape[0]:
-            idx = np.empty(2 * m_in, np.int64)
+        if npieces > idx.shape[0]:  # room for every piece so far: a node's list is walked once
+            idx = np.empty(max(2 * idx.shape[0], npieces), np.int64)
         m_in = 0
         k = head[r]
         while k >= 0:
