@@ -4,8 +4,11 @@
 bit (``tests/test_stratified_layer.py``, random flows): the faster sweep keeps the plan
 (which material is laid down where) and the order of every floating-point operation.
 The physics is documented there and in ``docs/mixing.md``; this copy is not used by runs.
-Only the functions the faster sweep rewrote are copied here (the strata, the lateral cuts,
-the pass-on and the kernel itself); the helpers it kept unchanged are imported from it.
+Only what the faster sweep rewrote is copied here (pieces carrying their compositions, the
+strata's sums, the lateral cuts, the pass-on and the kernel's sweep); what it kept
+unchanged is imported from it: the erosion, the merges of the strata (by composition,
+``_merge_same``, and beyond ``MAX_STRATA``, ``_coarsen``), the lay-down (``_lay_down``),
+the tracers and the stream's geometry.
 """
 
 from __future__ import annotations
@@ -17,14 +20,12 @@ import numpy as np
 
 from granlab.mixing.markers import add_marker, settle_cell
 from granlab.mixing.layer import (  # the helpers the faster sweep kept as they were
-    _diffuse, _erode_cell, _erode_tracers, _lay_tracers, _side_by_side, _sort_by, _sort_values, out_lists,
-    stream_geometry,
+    _coarsen, _diffuse, _erode_cell, _erode_tracers, _lay_down, _lay_tracers, _merge_same, _sort_by, _sort_values,
+    out_lists, stream_geometry,
 )
 
 #: pieces of one node within this many cells of height of each other are one stratum
 STRATUM = 0.05
-#: neighbouring strata whose concentrations differ by less than this are one
-SAME_COMPOSITION = 1e-9
 #: the most strata a node's layer keeps (neighbours in entry order merge beyond it)
 MAX_STRATA = 96
 #: a branch taking less than this share of a node's outflow gets one piece of the layer's mixture, not its strata
@@ -204,52 +205,9 @@ def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v, S_first, merge_same, P_u, 
         for i in range(count):
             S_c[m, i] += P_c[k, i]
     m += 1
-    # neighbours in entry order of one composition are one stratum (nothing is lost: the order among them is moot)
-    w = 0
-    for q in range(1, m):
-        same = merge_same and S_v[w] > 0.0 and S_v[q] > 0.0 and _side_by_side(S_u, w, q)
-        if same:
-            for i in range(count):
-                if abs(S_c[q, i] * S_v[w] - S_c[w, i] * S_v[q]) > SAME_COMPOSITION * S_v[w] * S_v[q]:
-                    same = False
-                    break
-        if same:
-            S_e[w] = S_e[q]  # the later entry: the merged stratum is laid down with the later one
-            S_v[w] += S_v[q]
-            S_u[w, 0] = min(S_u[w, 0], S_u[q, 0])
-            S_u[w, 1] = max(S_u[w, 1], S_u[q, 1])
-            for i in range(count):
-                S_c[w, i] += S_c[q, i]
-        else:
-            w += 1
-            S_e[w] = S_e[q]
-            S_first[w] = S_first[q]
-            S_v[w] = S_v[q]
-            S_u[w, 0] = S_u[q, 0]
-            S_u[w, 1] = S_u[q, 1]
-            for i in range(count):
-                S_c[w, i] = S_c[q, i]
-    m = w + 1 if m > 0 else 0
-    while m > MAX_STRATA:  # too fine a layer: merge neighbours in entry order, pair by pair
-        w = 0
-        for q in range(0, m, 2):
-            S_e[w] = S_e[q]
-            S_first[w] = S_first[q]
-            S_v[w] = S_v[q]
-            S_u[w, 0] = S_u[q, 0]
-            S_u[w, 1] = S_u[q, 1]
-            for i in range(count):
-                S_c[w, i] = S_c[q, i]
-            if q + 1 < m:
-                S_e[w] = S_e[q + 1]  # the later entry: the merged stratum is laid down with the later one
-                S_v[w] += S_v[q + 1]
-                S_u[w, 0] = min(S_u[w, 0], S_u[q + 1, 0])
-                S_u[w, 1] = max(S_u[w, 1], S_u[q + 1, 1])
-                for i in range(count):
-                    S_c[w, i] += S_c[q + 1, i]
-            w += 1
-        m = w
-    return m
+    if merge_same:  # neighbours in entry order of one composition are one stratum
+        m = _merge_same(m, S_e, S_c, S_v, S_first, S_u)
+    return _coarsen(m, S_e, S_c, S_v, S_first, S_u)
 
 
 @numba.njit(cache=True)
@@ -400,7 +358,6 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
         m = _strata(idx, m_in, P_h, P_c, stratum, S_h, S_c, S_v, S_first, NT == 0, P_u, S_u)
         if spread > 0.0 and m > 1:
             _diffuse(m, S_c, S_v, spread)
-        nchunk = 0
         if NT:
             first_volume = S_v[:m].copy()
             ch_q = np.empty(m + ptr[s + 1] - ptr[s] + 1, np.int64)
@@ -408,41 +365,10 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             ch_take = np.empty(ch_q.shape[0])
             ch_rise = np.empty(ch_q.shape[0])
         # lay down: what entered last first, into the node's gaining cells from the lowest up
-        t = m - 1  # the stratum being laid down
-        for kk in range(ptr[s], ptr[s + 1]):
-            j = cell[kk]
-            f = old[kk]
-            g = new[j]
-            if g <= f:
-                continue
-            need = g - f
-            below = f  # the cell's fill under the part being laid down
-            while need > 0.0 and t >= 0:
-                v = S_v[t]
-                if v <= 0.0:
-                    t -= 1
-                    continue
-                take = min(v, need)
-                share = take / v
-                for i in range(count):
-                    comp[i] = S_c[t, i] * share
-                rise = width[kk] * ((below + 0.5 * take) / vol[kk] - 0.5)
-                rise = min(max(rise, -0.5), 0.5)
-                add_marker(parcel, offset, used, j, comp, rise, up, heights)
-                if NT and nchunk < ch_q.shape[0]:
-                    ch_q[nchunk], ch_kk[nchunk], ch_take[nchunk], ch_rise[nchunk] = t, kk, take, rise
-                    nchunk += 1
-                for i in range(count):
-                    S_c[t, i] -= comp[i]
-                S_v[t] -= take
-                if S_v[t] <= 1e-300 or take == v:
-                    S_v[t] = 0.0
-                    t -= 1
-                need -= take
-                below += take
-                laid_in[kk] += take
-            if need > 0.0 and owed_cell[r] < 0:
-                owed_cell[r] = kk
+        t, nchunk, short = _lay_down(s, m - 1, ptr, cell, width, vol, old, new, S_c, S_v, parcel, offset, used, up,
+                                     heights, comp, laid_in, ch_q, ch_kk, ch_take, ch_rise)
+        if short >= 0:
+            owed_cell[r] = short
         if NT and tr_head[r] >= 0:
             _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_first, m, first_volume, ch_q,
                          ch_kk, ch_take, ch_rise, nchunk, cell, up, nout, dst, wt)

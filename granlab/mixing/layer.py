@@ -617,7 +617,17 @@ def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_sam
     m = c + 1
     if merge_same:
         m = _merge_same(m, S_e, S_c, S_v, S_first, S_u)
-    while m > MAX_STRATA:  # too fine a layer: merge neighbours in entry order, pair by pair
+    return _coarsen(m, S_e, S_c, S_v, S_first, S_u)
+
+
+@numba.njit(cache=True)
+def _coarsen(m, S_e, S_c, S_v, S_first, S_u):
+    """A layer of more than ``MAX_STRATA`` strata merges neighbours in entry order, pair by pair, until it has no more.
+
+    The layer's own resolution; returns the number of strata.
+    """
+    count = S_c.shape[1]
+    while m > MAX_STRATA:
         w = 0
         for q in range(0, m, 2):
             S_e[w] = S_e[q]
@@ -637,6 +647,60 @@ def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_sam
             w += 1
         m = w
     return m
+
+
+@numba.njit(cache=True)
+def _lay_down(s, t, ptr, cell, width, vol, old, new, S_c, S_v, parcel, offset, used, up, heights, comp, laid_in,
+              ch_q, ch_kk, ch_take, ch_rise):
+    """Node ``s`` lays down its strata ``0..t``, what entered last first, into its gaining cells from the lowest up.
+
+    Each part laid down is a new marker at the height of the band it fills (``width``,
+    ``vol``: each node cell's height interval and open volume; ``old``/``new``: fills
+    before and after the step); the strata keep what is left (``S_c``, ``S_v``) and
+    ``laid_in`` what each window cell received.  The parts are recorded in the chunk
+    arrays ``ch_q, ch_kk, ch_take, ch_rise`` (stratum, window cell, volume, rise) as far as
+    they have room (none: no tracers to place).  ``heights``, ``comp``: room for a cell's
+    markers' heights and a composition.  Returns the stratum left being laid down (-1:
+    none), the parts recorded and the first window cell short of material (-1: none).
+    """
+    count = S_c.shape[1]
+    nchunk = 0
+    short = -1
+    for kk in range(ptr[s], ptr[s + 1]):
+        j = cell[kk]
+        f = old[kk]
+        g = new[j]
+        if g <= f:
+            continue
+        need = g - f
+        below = f  # the cell's fill under the part being laid down
+        while need > 0.0 and t >= 0:
+            v = S_v[t]
+            if v <= 0.0:
+                t -= 1
+                continue
+            take = min(v, need)
+            share = take / v
+            for i in range(count):
+                comp[i] = S_c[t, i] * share
+            rise = width[kk] * ((below + 0.5 * take) / vol[kk] - 0.5)
+            rise = min(max(rise, -0.5), 0.5)
+            add_marker(parcel, offset, used, j, comp, rise, up, heights)
+            if nchunk < ch_q.shape[0]:
+                ch_q[nchunk], ch_kk[nchunk], ch_take[nchunk], ch_rise[nchunk] = t, kk, take, rise
+                nchunk += 1
+            for i in range(count):
+                S_c[t, i] -= comp[i]
+            S_v[t] -= take
+            if S_v[t] <= 1e-300 or take == v:
+                S_v[t] = 0.0
+                t -= 1
+            need -= take
+            below += take
+            laid_in[kk] += take
+        if need > 0.0 and short < 0:
+            short = kk
+    return t, nchunk, short
 
 
 @numba.njit(cache=True)
@@ -937,7 +1001,6 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
         nrows = base + m
         if spread > 0.0 and m > 1:
             _diffuse(m, S_c, S_v, spread)
-        nchunk = 0
         if NT:
             first_volume = S_v[:m].copy()
             ch_q = np.empty(m + ptr[s + 1] - ptr[s] + 1, np.int64)
@@ -945,41 +1008,10 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             ch_take = np.empty(ch_q.shape[0])
             ch_rise = np.empty(ch_q.shape[0])
         # lay down: what entered last first, into the node's gaining cells from the lowest up
-        t = m - 1  # the stratum being laid down
-        for kk in range(ptr[s], ptr[s + 1]):
-            j = cell[kk]
-            f = old[kk]
-            g = new[j]
-            if g <= f:
-                continue
-            need = g - f
-            below = f  # the cell's fill under the part being laid down
-            while need > 0.0 and t >= 0:
-                v = S_v[t]
-                if v <= 0.0:
-                    t -= 1
-                    continue
-                take = min(v, need)
-                share = take / v
-                for i in range(count):
-                    comp[i] = S_c[t, i] * share
-                rise = width[kk] * ((below + 0.5 * take) / vol[kk] - 0.5)
-                rise = min(max(rise, -0.5), 0.5)
-                add_marker(parcel, offset, used, j, comp, rise, up, heights)
-                if NT and nchunk < ch_q.shape[0]:
-                    ch_q[nchunk], ch_kk[nchunk], ch_take[nchunk], ch_rise[nchunk] = t, kk, take, rise
-                    nchunk += 1
-                for i in range(count):
-                    S_c[t, i] -= comp[i]
-                S_v[t] -= take
-                if S_v[t] <= 1e-300 or take == v:
-                    S_v[t] = 0.0
-                    t -= 1
-                need -= take
-                below += take
-                laid_in[kk] += take
-            if need > 0.0 and owed_cell[r] < 0:
-                owed_cell[r] = kk
+        t, nchunk, short = _lay_down(s, m - 1, ptr, cell, width, vol, old, new, S_c, S_v, parcel, offset, used, up,
+                                     heights, comp, laid_in, ch_q, ch_kk, ch_take, ch_rise)
+        if short >= 0:
+            owed_cell[r] = short
         if NT and tr_head[r] >= 0:
             _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_first, m, first_volume, ch_q,
                          ch_kk, ch_take, ch_rise, nchunk, cell, up, nout, dst, wt)
