@@ -64,14 +64,14 @@ class Markers:
         return np.ascontiguousarray(total[:, :-1].T), np.ascontiguousarray(total[:, -1])
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def marker_heights(offset, used, j, up, out):
     """Heights along ``up`` of cell ``j``'s markers (cells, from the cell's centre) into ``out[:used[j]]``."""
     for m in range(used[j]):
         out[m] = offset[j, m, 0] * up[0] + offset[j, m, 1] * up[1] + offset[j, m, 2] * up[2]
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def remove_marker(parcel, offset, used, j, m):
     """Take marker ``m`` out of cell ``j`` (the last marker takes its place).
 
@@ -120,7 +120,7 @@ def merge_nearest(parcel, offset, used, j, up, heights):
     remove_marker(parcel, offset, used, j, b)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def add_marker(parcel, offset, used, j, composition, rise, up, heights):
     """A new marker in cell ``j`` holding ``composition`` (count,), ``rise`` cells above the centre along ``up``.
 
