@@ -69,6 +69,10 @@ import numpy as np
 
 from .markers import add_marker, marker_heights, remove_marker, settle_cell
 
+# The sweep's helpers called once a node, and its smallest ones, are inlined (numba's IR
+# inlining, ``inline="always"``); the markers' helpers, called in loops with several array
+# arguments, are not: numba counts an inlined helper's array arguments in and out at each call.
+
 #: pieces of one node within this many cells of height of each other are one stratum
 STRATUM = 0.05
 #: neighbouring strata whose concentrations differ by less than this are one
