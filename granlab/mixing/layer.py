@@ -558,23 +558,35 @@ def _merge_same(m, S_e, S_c, S_v, S_first, S_u):
                     same = False
                     break
             if same:
-                S_e[w] = S_e[c]  # the later entry: the merged stratum is laid down with the later one
-                S_v[w] += S_v[c]
-                S_u[w, 0] = min(S_u[w, 0], S_u[c, 0])
-                S_u[w, 1] = max(S_u[w, 1], S_u[c, 1])
-                for i in range(count):
-                    S_c[w, i] += S_c[c, i]
+                _absorb(w, c, S_e, S_c, S_v, S_u)
                 continue
         w += 1
         if w < c:
-            S_e[w] = S_e[c]
-            S_first[w] = S_first[c]
-            S_v[w] = S_v[c]
-            S_u[w, 0] = S_u[c, 0]
-            S_u[w, 1] = S_u[c, 1]
-            for i in range(count):
-                S_c[w, i] = S_c[c, i]
+            _move(w, c, S_e, S_c, S_v, S_first, S_u)
     return w + 1
+
+
+@numba.njit(cache=True)
+def _absorb(w, c, S_e, S_c, S_v, S_u):
+    """Stratum ``c`` merged into ``w``, its neighbour before it in entry order: one stratum with the later entry."""
+    S_e[w] = S_e[c]  # the merged stratum is laid down with the later one
+    S_v[w] += S_v[c]
+    S_u[w, 0] = min(S_u[w, 0], S_u[c, 0])
+    S_u[w, 1] = max(S_u[w, 1], S_u[c, 1])
+    for i in range(S_c.shape[1]):
+        S_c[w, i] += S_c[c, i]
+
+
+@numba.njit(cache=True)
+def _move(w, c, S_e, S_c, S_v, S_first, S_u):
+    """Stratum ``c`` copied into slot ``w``."""
+    S_e[w] = S_e[c]
+    S_first[w] = S_first[c]
+    S_v[w] = S_v[c]
+    S_u[w, 0] = S_u[c, 0]
+    S_u[w, 1] = S_u[c, 1]
+    for i in range(S_c.shape[1]):
+        S_c[w, i] = S_c[c, i]
 
 
 @numba.njit(cache=True, inline="always")
@@ -630,24 +642,12 @@ def _coarsen(m, S_e, S_c, S_v, S_first, S_u):
 
     The layer's own resolution; returns the number of strata.
     """
-    count = S_c.shape[1]
     while m > MAX_STRATA:
         w = 0
         for q in range(0, m, 2):
-            S_e[w] = S_e[q]
-            S_first[w] = S_first[q]
-            S_v[w] = S_v[q]
-            S_u[w, 0] = S_u[q, 0]
-            S_u[w, 1] = S_u[q, 1]
-            for i in range(count):
-                S_c[w, i] = S_c[q, i]
+            _move(w, q, S_e, S_c, S_v, S_first, S_u)
             if q + 1 < m:
-                S_e[w] = S_e[q + 1]  # the later entry: the merged stratum is laid down with the later one
-                S_v[w] += S_v[q + 1]
-                S_u[w, 0] = min(S_u[w, 0], S_u[q + 1, 0])
-                S_u[w, 1] = max(S_u[w, 1], S_u[q + 1, 1])
-                for i in range(count):
-                    S_c[w, i] += S_c[q + 1, i]
+                _absorb(w, q + 1, S_e, S_c, S_v, S_u)
             w += 1
         m = w
     return m
