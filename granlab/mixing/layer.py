@@ -69,6 +69,10 @@ import numpy as np
 
 from .markers import add_marker, marker_heights, remove_marker, settle_cell
 
+# The sweep's helpers called once a node, and its smallest ones, are inlined (numba's IR
+# inlining, ``inline="always"``); the markers' helpers, called in loops with several array
+# arguments, are not: numba counts an inlined helper's array arguments in and out at each call.
+
 #: pieces of one node within this many cells of height of each other are one stratum
 STRATUM = 0.05
 #: neighbouring strata whose concentrations differ by less than this are one
@@ -182,12 +186,17 @@ def stream_geometry(ptr, cell, order, position, up, nout, dst, wt):
     for r in range(n):
         for e in range(nout[r], nout[r + 1]):
             b = dst[e]
-            d = centre[b] - centre[r]
-            norm = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-            if norm > 0.0:
-                for x in range(3):
-                    v[r, x] += wt[e] * d[x] / norm
-                    vin[b, x] += wt[e] * d[x] / norm
+            d0 = centre[b, 0] - centre[r, 0]
+            d1 = centre[b, 1] - centre[r, 1]
+            d2 = centre[b, 2] - centre[r, 2]
+            norm = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            if norm > 0.0:  # the components one by one: no array made a flow
+                v[r, 0] += wt[e] * d0 / norm
+                v[r, 1] += wt[e] * d1 / norm
+                v[r, 2] += wt[e] * d2 / norm
+                vin[b, 0] += wt[e] * d0 / norm
+                vin[b, 1] += wt[e] * d1 / norm
+                vin[b, 2] += wt[e] * d2 / norm
     perp = np.zeros((n, 3))
     lateral = np.zeros(n, np.bool_)
     for r in range(n):
@@ -208,9 +217,11 @@ def stream_geometry(ptr, cell, order, position, up, nout, dst, wt):
             src[e] = r
     for e in range(E):
         b = dst[e]
-        d = centre[src[e]] - centre[b]
-        norm = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-        side = (d[0] * perp[b, 0] + d[1] * perp[b, 1] + d[2] * perp[b, 2]) / norm if norm > 0.0 else 0.0
+        d0 = centre[src[e], 0] - centre[b, 0]
+        d1 = centre[src[e], 1] - centre[b, 1]
+        d2 = centre[src[e], 2] - centre[b, 2]
+        norm = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        side = (d0 * perp[b, 0] + d1 * perp[b, 1] + d2 * perp[b, 2]) / norm if norm > 0.0 else 0.0
         key[e] = b + 0.4995 * (min(max(side, -1.0), 1.0) + 1.0)
     by = np.argsort(key)
     inflow = np.zeros(n)
@@ -230,7 +241,7 @@ def stream_geometry(ptr, cell, order, position, up, nout, dst, wt):
     return centre, perp, lateral, band
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _lateral_cuts(S_u, S_v, t, share, cuts, pts, dens):
     """Where across the stream (``u`` in [0, 1]) the strata ``0..t``'s material reaches each cumulative ``share``.
 
@@ -279,7 +290,7 @@ def _lateral_cuts(S_u, S_v, t, share, cuts, pts, dens):
     cuts[nb] = 1.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _insert_distinct(a, n, x):
     """Insert ``x`` into the ascending distinct values ``a[:n]`` unless it is one of them; returns the new count.
 
@@ -300,7 +311,7 @@ def _insert_distinct(a, n, x):
     return n + 1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, band, perp, centre, cuts, share, P_h, P_g, P_f,
                   P_next, P_u, head, npieces, side, by, pts, dens_q):
     """Node ``r`` passes its strata ``0..t`` on, each branch taking the material on its side of the stream.
@@ -453,15 +464,15 @@ def _sort_values(a, n):
         a[q] = v
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _side_by_side(S_u, w, q):
     """Whether strata ``w`` and ``q`` span nearly one lateral interval, or two that touch (merged: the union)."""
-    if abs(S_u[w, 0] - S_u[q, 0]) <= LATERAL_SAME and abs(S_u[w, 1] - S_u[q, 1]) <= LATERAL_SAME:
-        return True
-    return abs(S_u[w, 1] - S_u[q, 0]) <= LATERAL_SAME or abs(S_u[q, 1] - S_u[w, 0]) <= LATERAL_SAME
+    w0, w1, q0, q1 = S_u[w, 0], S_u[w, 1], S_u[q, 0], S_u[q, 1]
+    return ((abs(w0 - q0) <= LATERAL_SAME) & (abs(w1 - q1) <= LATERAL_SAME)) | (abs(w1 - q0) <= LATERAL_SAME) | (
+        abs(q1 - w0) <= LATERAL_SAME)  # every test made: no branch to mispredict
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _sort_pieces(idx, n, key, buf, kbuf, runs):
     """Sort the pieces ``idx[:n]`` by ``key`` (their entry), ascending, the later piece first among equal keys.
 
@@ -530,28 +541,55 @@ def _sort_pieces(idx, n, key, buf, kbuf, runs):
 
 
 @numba.njit(cache=True)
-def _keep_or_merge(w, c, merge_same, S_e, S_c, S_v, S_u):
-    """The stratum built in slot ``c = w + 1`` is kept, or merged into ``w`` (one composition); returns the last kept.
+def _merge_same(m, S_e, S_c, S_v, S_first, S_u):
+    """Merge neighbouring strata ``0..m-1`` (in entry order) of one composition lying side by side; returns their number.
 
-    Neighbours in entry order of one composition (lying side by side across the stream)
-    are one stratum: nothing is lost, the order among them is moot.
+    Nothing is lost: the order among them is moot to the species.  Each stratum is
+    compared with the last one kept (itself possibly merged) and merged into it or kept
+    after it: one pass, left to right, in place.
     """
-    if not merge_same or w < 0 or S_v[w] <= 0.0 or S_v[c] <= 0.0 or not _side_by_side(S_u, w, c):
-        return c
     count = S_c.shape[1]
-    for i in range(count):
-        if abs(S_c[c, i] * S_v[w] - S_c[w, i] * S_v[c]) > SAME_COMPOSITION * S_v[w] * S_v[c]:
-            return c
-    S_e[w] = S_e[c]  # the later entry: the merged stratum is laid down with the later one
-    S_v[w] += S_v[c]
-    S_u[w, 0] = min(S_u[w, 0], S_u[c, 0])
-    S_u[w, 1] = max(S_u[w, 1], S_u[c, 1])
-    for i in range(count):
-        S_c[w, i] += S_c[c, i]
-    return w
+    w = -1  # the last stratum kept
+    for c in range(m):
+        if w >= 0 and S_v[w] > 0.0 and S_v[c] > 0.0 and _side_by_side(S_u, w, c):
+            same = True
+            for i in range(count):
+                if abs(S_c[c, i] * S_v[w] - S_c[w, i] * S_v[c]) > SAME_COMPOSITION * S_v[w] * S_v[c]:
+                    same = False
+                    break
+            if same:
+                _absorb(w, c, S_e, S_c, S_v, S_u)
+                continue
+        w += 1
+        if w < c:
+            _move(w, c, S_e, S_c, S_v, S_first, S_u)
+    return w + 1
 
 
 @numba.njit(cache=True)
+def _absorb(w, c, S_e, S_c, S_v, S_u):
+    """Stratum ``c`` merged into ``w``, its neighbour before it in entry order: one stratum with the later entry."""
+    S_e[w] = S_e[c]  # the merged stratum is laid down with the later one
+    S_v[w] += S_v[c]
+    S_u[w, 0] = min(S_u[w, 0], S_u[c, 0])
+    S_u[w, 1] = max(S_u[w, 1], S_u[c, 1])
+    for i in range(S_c.shape[1]):
+        S_c[w, i] += S_c[c, i]
+
+
+@numba.njit(cache=True)
+def _move(w, c, S_e, S_c, S_v, S_first, S_u):
+    """Stratum ``c`` copied into slot ``w``."""
+    S_e[w] = S_e[c]
+    S_first[w] = S_first[c]
+    S_v[w] = S_v[c]
+    S_u[w, 0] = S_u[c, 0]
+    S_u[w, 1] = S_u[c, 1]
+    for i in range(S_c.shape[1]):
+        S_c[w, i] = S_c[c, i]
+
+
+@numba.njit(cache=True, inline="always")
 def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_same, P_u, S_u, tmp, ktmp, runs):
     """Merge the pieces ``idx[:n]`` into strata sorted by entry (first in first); returns the number of strata.
 
@@ -566,17 +604,14 @@ def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_sam
     """
     count = C.shape[1]
     at = _sort_pieces(idx, n, P_e, tmp, ktmp, runs)
-    # each stratum is built in the slot after the last one kept, then kept or merged into it
-    w = -1  # the last stratum kept
-    c = -1  # the slot of the stratum being built
+    # the pieces within ``stratum`` of the first one's entry are one stratum
+    c = -1  # the stratum being built
     first = -np.inf
     for p in range(n):
         k = idx[p]
         e = ktmp[at + p]  # P_e[k]
         if c < 0 or e - first > stratum * HEIGHT_IN_ENTRY:
-            if c >= 0:
-                w = _keep_or_merge(w, c, merge_same, S_e, S_c, S_v, S_u)
-            c = w + 1
+            c += 1
             first = e
             S_e[c] = e
             S_first[c] = e
@@ -595,29 +630,81 @@ def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_sam
             v += y
             S_c[c, i] += y
         S_v[c] += v
-    if c >= 0:
-        w = _keep_or_merge(w, c, merge_same, S_e, S_c, S_v, S_u)
-    m = w + 1
-    while m > MAX_STRATA:  # too fine a layer: merge neighbours in entry order, pair by pair
+    m = c + 1
+    if merge_same:
+        m = _merge_same(m, S_e, S_c, S_v, S_first, S_u)
+    return _coarsen(m, S_e, S_c, S_v, S_first, S_u)
+
+
+@numba.njit(cache=True)
+def _coarsen(m, S_e, S_c, S_v, S_first, S_u):
+    """A layer of more than ``MAX_STRATA`` strata merges neighbours in entry order, pair by pair, until it has no more.
+
+    The layer's own resolution; returns the number of strata.
+    """
+    while m > MAX_STRATA:
         w = 0
         for q in range(0, m, 2):
-            S_e[w] = S_e[q]
-            S_first[w] = S_first[q]
-            S_v[w] = S_v[q]
-            S_u[w, 0] = S_u[q, 0]
-            S_u[w, 1] = S_u[q, 1]
-            for i in range(count):
-                S_c[w, i] = S_c[q, i]
+            _move(w, q, S_e, S_c, S_v, S_first, S_u)
             if q + 1 < m:
-                S_e[w] = S_e[q + 1]  # the later entry: the merged stratum is laid down with the later one
-                S_v[w] += S_v[q + 1]
-                S_u[w, 0] = min(S_u[w, 0], S_u[q + 1, 0])
-                S_u[w, 1] = max(S_u[w, 1], S_u[q + 1, 1])
-                for i in range(count):
-                    S_c[w, i] += S_c[q + 1, i]
+                _absorb(w, q + 1, S_e, S_c, S_v, S_u)
             w += 1
         m = w
     return m
+
+
+@numba.njit(cache=True)
+def _lay_down(s, t, ptr, cell, width, vol, old, new, S_c, S_v, parcel, offset, used, up, heights, comp, laid_in,
+              ch_q, ch_kk, ch_take, ch_rise):
+    """Node ``s`` lays down its strata ``0..t``, what entered last first, into its gaining cells from the lowest up.
+
+    Each part laid down is a new marker at the height of the band it fills (``width``,
+    ``vol``: each node cell's height interval and open volume; ``old``/``new``: fills
+    before and after the step); the strata keep what is left (``S_c``, ``S_v``) and
+    ``laid_in`` what each window cell received.  The parts are recorded in the chunk
+    arrays ``ch_q, ch_kk, ch_take, ch_rise`` (stratum, window cell, volume, rise) as far as
+    they have room (none: no tracers to place).  ``heights``, ``comp``: room for a cell's
+    markers' heights and a composition.  Returns the stratum left being laid down (-1:
+    none), the parts recorded and the first window cell short of material (-1: none).
+    """
+    count = S_c.shape[1]
+    nchunk = 0
+    short = -1
+    for kk in range(ptr[s], ptr[s + 1]):
+        j = cell[kk]
+        f = old[kk]
+        g = new[j]
+        if g <= f:
+            continue
+        need = g - f
+        below = f  # the cell's fill under the part being laid down
+        while need > 0.0 and t >= 0:
+            v = S_v[t]
+            if v <= 0.0:
+                t -= 1
+                continue
+            take = min(v, need)
+            share = take / v
+            for i in range(count):
+                comp[i] = S_c[t, i] * share
+            rise = width[kk] * ((below + 0.5 * take) / vol[kk] - 0.5)
+            rise = min(max(rise, -0.5), 0.5)
+            add_marker(parcel, offset, used, j, comp, rise, up, heights)
+            if nchunk < ch_q.shape[0]:
+                ch_q[nchunk], ch_kk[nchunk], ch_take[nchunk], ch_rise[nchunk] = t, kk, take, rise
+                nchunk += 1
+            for i in range(count):
+                S_c[t, i] -= comp[i]
+            S_v[t] -= take
+            if S_v[t] <= 1e-300 or take == v:
+                S_v[t] = 0.0
+                t -= 1
+            need -= take
+            below += take
+            laid_in[kk] += take
+        if need > 0.0 and short < 0:
+            short = kk
+    return t, nchunk, short
 
 
 @numba.njit(cache=True)
@@ -880,13 +967,8 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
     ch_rise = np.empty(0)
     for r in range(n):
         s = order[r]
-        m_in = 0
-        k = head[r]
-        while k >= 0:
-            m_in += 1
-            k = P_next[k]
-        if m_in > idx.shape[0]:
-            idx = np.empty(2 * m_in, np.int64)
+        if npieces > idx.shape[0]:  # room for every piece so far: a node's list is walked once
+            idx = np.empty(max(2 * idx.shape[0], npieces), np.int64)
         m_in = 0
         k = head[r]
         while k >= 0:
@@ -923,7 +1005,6 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
         nrows = base + m
         if spread > 0.0 and m > 1:
             _diffuse(m, S_c, S_v, spread)
-        nchunk = 0
         if NT:
             first_volume = S_v[:m].copy()
             ch_q = np.empty(m + ptr[s + 1] - ptr[s] + 1, np.int64)
@@ -931,41 +1012,10 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             ch_take = np.empty(ch_q.shape[0])
             ch_rise = np.empty(ch_q.shape[0])
         # lay down: what entered last first, into the node's gaining cells from the lowest up
-        t = m - 1  # the stratum being laid down
-        for kk in range(ptr[s], ptr[s + 1]):
-            j = cell[kk]
-            f = old[kk]
-            g = new[j]
-            if g <= f:
-                continue
-            need = g - f
-            below = f  # the cell's fill under the part being laid down
-            while need > 0.0 and t >= 0:
-                v = S_v[t]
-                if v <= 0.0:
-                    t -= 1
-                    continue
-                take = min(v, need)
-                share = take / v
-                for i in range(count):
-                    comp[i] = S_c[t, i] * share
-                rise = width[kk] * ((below + 0.5 * take) / vol[kk] - 0.5)
-                rise = min(max(rise, -0.5), 0.5)
-                add_marker(parcel, offset, used, j, comp, rise, up, heights)
-                if NT and nchunk < ch_q.shape[0]:
-                    ch_q[nchunk], ch_kk[nchunk], ch_take[nchunk], ch_rise[nchunk] = t, kk, take, rise
-                    nchunk += 1
-                for i in range(count):
-                    S_c[t, i] -= comp[i]
-                S_v[t] -= take
-                if S_v[t] <= 1e-300 or take == v:
-                    S_v[t] = 0.0
-                    t -= 1
-                need -= take
-                below += take
-                laid_in[kk] += take
-            if need > 0.0 and owed_cell[r] < 0:
-                owed_cell[r] = kk
+        t, nchunk, short = _lay_down(s, m - 1, ptr, cell, width, vol, old, new, S_c, S_v, parcel, offset, used, up,
+                                     heights, comp, laid_in, ch_q, ch_kk, ch_take, ch_rise)
+        if short >= 0:
+            owed_cell[r] = short
         if NT and tr_head[r] >= 0:
             _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_first, m, first_volume, ch_q,
                          ch_kk, ch_take, ch_rise, nchunk, cell, up, nout, dst, wt)
