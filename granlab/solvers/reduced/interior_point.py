@@ -78,6 +78,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from . import nested_dissection as ND
 from .band_cholesky import TILE, band_cholesky, band_solve
 from .rest import level_sweep, segment_balance
 
@@ -360,14 +361,9 @@ def _stable_order(comp, major, minor, ncomp, span):
 
 
 @numba.njit(cache=True)
-def _lattice_order(nbr, js, ja, jb):
-    """Positions of the segments in rows of the lattice, along whichever axis gives the narrower band.
-
-    The lattice coordinates come from the neighbours (a breadth-first walk, each pocket of
-    connected segments after the other).  Returns (position of each segment, the band's
-    width in tiles).  Rows along the shorter axis: the band is then about one lattice row
-    wide, where the segments' own order can make it as wide as the matrix.
-    """
+def _lattice_coordinates(nbr):
+    """The segments' lattice coordinates from their neighbours: (x, y, pocket, pockets), by a breadth-first walk,
+    each pocket of connected segments after the other, x and y from 0."""
     S = nbr.shape[0]
     x = np.zeros(S, np.int64)
     y = np.zeros(S, np.int64)
@@ -393,8 +389,23 @@ def _lattice_order(nbr, js, ja, jb):
                     queue[tail] = t
                     tail += 1
         nc += 1
-    x -= x.min()
-    y -= y.min()
+    if S > 0:
+        x -= x.min()
+        y -= y.min()
+    return x, y, comp, nc
+
+
+@numba.njit(cache=True)
+def _lattice_order(nbr, js, ja, jb):
+    """Positions of the segments in rows of the lattice, along whichever axis gives the narrower band.
+
+    The lattice coordinates come from the neighbours (``_lattice_coordinates``).  Returns
+    (position of each segment, the band's width in tiles).  Rows along the shorter axis: the
+    band is then about one lattice row wide, where the segments' own order can make it as
+    wide as the matrix.
+    """
+    S = nbr.shape[0]
+    x, y, comp, nc = _lattice_coordinates(nbr)
     span = max(x.max(), y.max()) + 1
     best = np.arange(S)
     best_width = S
@@ -536,8 +547,17 @@ def _cone_indices(js, ja, jb, pos, K):
 
 
 #: the header of a plan (``plan_size``): whether it is made (1, else -1), the number of constraints, the band's width
-#: in tiles, and the length of the float scratch the last solve with it needed (``interior_point``'s ``scratch``)
-PLAN_HEADER = 4
+#: in tiles (a dissection plan: its blocks), the length of the float scratch the last solve with it needed
+#: (``interior_point``'s ``scratch``), which factorisation it is for (``KIND``: ``DISSECTION``, else the band's),
+#: and a dissection plan's sizes: its factor's entries, its blocks' rows, their runs of updates, the runs' places,
+#: its padding columns
+PLAN_HEADER = 10
+KIND = 4
+#: the factorisations of the Newton matrix: ``band_cholesky`` in the lattice's row order, or ``nested_dissection``'s
+#: supernodal one in a nested-dissection order
+BAND, DISSECTION = 0, 1
+#: the largest part of the lattice a dissection leaves whole (one dense block of the factor)
+LEAF = 16
 
 
 @numba.njit(cache=True)
@@ -615,19 +635,149 @@ def _make_plan(plan, nbr, js, ja, jb, jq):
 
 
 @numba.njit(cache=True)
-def _scratch_size(S, m, P, cells):
-    """How many float64 an iteration's arrays take (``_carve``): S segments, m constraints, a band of P + 1 tiles and
-    ``cells`` window cells."""
+def _dissection_parts(plan, S, m):
+    """Views of a dissection plan's own parts, after the band plan's (``_plan_parts``): ``(c0, rptr, rows, width,
+    base, sptr, seg, relptr, rel, diag)`` (``nested_dissection.analyse``; ``diag``: where each row's diagonal lies
+    in the factor, the segments' in their new order, then the padding columns').  Empty for a band plan."""
     NB = (S + TILE - 1) // TILE
-    return m * (8 + D_ROWS + 10 + 10 + 3 + 3 + 2) + NB * TILE * (P + 1) * TILE + 2 * NB * TILE + 10 * S + 3 * cells
+    dissected = plan[KIND] == DISSECTION
+    N = plan[2] if dissected else 0
+    nrows = plan[6] if dissected else 0
+    nseg = plan[7] if dissected else 0
+    nrel = plan[8] if dissected else 0
+    npad = plan[9] if dissected else 0
+    o = PLAN_HEADER + S + NB + NB * TILE + 15 * m
+    c0 = plan[o:o + N + 1]
+    o += N + 1
+    rptr = plan[o:o + N + 1]
+    o += N + 1
+    rows = plan[o:o + nrows]
+    o += nrows
+    width = plan[o:o + N]
+    o += N
+    base = plan[o:o + N]
+    o += N
+    sptr = plan[o:o + N + 1]
+    o += N + 1
+    seg = plan[o:o + 3 * nseg].reshape((nseg, 3))
+    o += 3 * nseg
+    relptr = plan[o:o + nseg + 1]
+    o += nseg + 1
+    rel = plan[o:o + nrel]
+    o += nrel
+    diag = plan[o:o + (S + npad if dissected else 0)]
+    return c0, rptr, rows, width, base, sptr, seg, relptr, rel, diag
 
 
 @numba.njit(cache=True)
-def _carve(buf, S, m, P, cells):
+def dissection_plan(nbr):
+    """The made plan (see ``plan_size``) of the supernodal factorisation in a nested-dissection order
+    (``nested_dissection``) for the segments' neighbours ``nbr``: the constraints, the segments' order
+    (``nested_dissection.dissection`` of their lattice coordinates, parts of at most ``LEAF``), the factor's blocks
+    and updates (``nested_dissection.analyse``), the assembly's places in the factor and the cones' indices.  Made
+    at once, its length depending on the dissection (a band plan is made by the first solve that iterates)."""
+    S = nbr.shape[0]
+    js, ja, jb, jq = _constraints(nbr)
+    m = js.shape[0]
+    NB = (S + TILE - 1) // TILE
+    x, y, comp, nc = _lattice_coordinates(nbr)
+    new, c0 = ND.dissection(x, y, comp, nc, LEAF)
+    pos = np.empty(S, np.int64)
+    for i in range(S):
+        pos[new[i]] = i
+    adjptr, adj = ND.neighbours(pos, js, ja, jb, S)
+    rptr, rows, width, base, size, sptr, seg, relptr, rel = ND.analyse(adjptr, adj, c0)
+    N = c0.shape[0] - 1
+    npad = 0
+    for J in range(N):
+        npad += width[J] - (c0[J + 1] - c0[J])
+    nseg = seg.shape[0]
+    band = PLAN_HEADER + S + NB + NB * TILE + 15 * m
+    plan = np.full(band + 5 * N + 3 + rows.shape[0] + 4 * nseg + 1 + rel.shape[0] + S + npad, -1, np.int64)
+    plan[1] = m
+    plan[2] = N
+    plan[KIND] = DISSECTION
+    plan[5] = size
+    plan[6] = rows.shape[0]
+    plan[7] = nseg
+    plan[8] = rel.shape[0]
+    plan[9] = npad
+    pjs_, pja_, pjb_, pjq_, ppos, pfirst, pent, pdiag, pjA_, pjB_, ppjs, ppjA, ppjB = _plan_parts(plan, S, m)
+    jA, jB, pjs, pjA, pjB = _cone_indices(js, ja, jb, pos, np.empty((8, 0)))
+    for j in range(m):
+        pjs_[j] = js[j]
+        pja_[j] = ja[j]
+        pjb_[j] = jb[j]
+        pjq_[j] = jq[j]
+        pjA_[j] = jA[j]
+        pjB_[j] = jB[j]
+        ppjs[j] = pjs[j]
+        ppjA[j] = pjA[j]
+        ppjB[j] = pjB[j]
+        p = pos[js[j]]
+        at = ND.place(c0, rptr, rows, width, base, p, p)
+        for k in range(6):
+            pent[j, k] = at
+        if ja[j] >= 0:
+            pa = pos[ja[j]]
+            pent[j, 1] = ND.place(c0, rptr, rows, width, base, pa, pa)
+            pent[j, 3] = ND.place(c0, rptr, rows, width, base, max(p, pa), min(p, pa))
+        if jb[j] >= 0:
+            pb = pos[jb[j]]
+            pent[j, 2] = ND.place(c0, rptr, rows, width, base, pb, pb)
+            pent[j, 4] = ND.place(c0, rptr, rows, width, base, max(p, pb), min(p, pb))
+            if ja[j] >= 0:
+                pa = pos[ja[j]]
+                pent[j, 5] = ND.place(c0, rptr, rows, width, base, max(pa, pb), min(pa, pb))
+    for i in range(S):
+        ppos[i] = pos[i]
+    qc0, qrptr, qrows, qwidth, qbase, qsptr, qseg, qrelptr, qrel, qdiag = _dissection_parts(plan, S, m)
+    qc0[:] = c0
+    qrptr[:] = rptr
+    qrows[:] = rows
+    qwidth[:] = width
+    qbase[:] = base
+    qsptr[:] = sptr
+    qseg[:, :] = seg
+    qrelptr[:] = relptr
+    qrel[:] = rel
+    for i in range(S):
+        qdiag[i] = ND.place(c0, rptr, rows, width, base, i, i)
+    k = S
+    for J in range(N):
+        for c in range(c0[J + 1] - c0[J], width[J]):
+            qdiag[k] = base[J] + c * width[J] + c
+            k += 1
+    plan[0] = 1
+    return plan
+
+
+@numba.njit(cache=True)
+def _scratch_size(S, m, factor, cells):
+    """How many float64 an iteration's arrays take (``_carve``): S segments, m constraints, ``factor`` entries of the
+    factor's storage (``_factor_shape``) and ``cells`` window cells."""
+    NB = (S + TILE - 1) // TILE
+    return m * (8 + D_ROWS + 10 + 10 + 3 + 3 + 2) + factor + 2 * NB * TILE + TILE + 10 * S + 3 * cells
+
+
+@numba.njit(cache=True)
+def _factor_shape(plan, S):
+    """The shape of the Newton matrix's storage for ``plan``: the band's rows and their length, or (1, the
+    dissection factor's entries)."""
+    if plan[KIND] == DISSECTION:
+        return 1, plan[5]
+    NB = (S + TILE - 1) // TILE
+    return NB * TILE, (plan[2] + 1) * TILE
+
+
+@numba.njit(cache=True)
+def _carve(buf, S, m, nrows, ncols, cells):
     """The iteration's float arrays as views of ``buf`` (at least ``_scratch_size`` long), so that a solve's arrays
     are the last solve's memory rather than fresh pages (the pages a solve's new arrays are first written to cost
     the system as much as the iterations' arithmetic): ``(K, D, E, Ea, u, u2, U, L, Lf, inv, rhs, curv, rd, kty, dh,
-    dh2, A, C, mass)``, ``Lf`` the memory of ``L`` flat.  Their contents are whatever was there: each is written
+    dh2, A, C, mass)``, ``L`` the factor's storage (``nrows`` x ``ncols``, ``_factor_shape``), ``Lf`` its memory
+    flat, ``inv`` the band factor's diagonal's inverses (the dissection's solve's scratch: a tile longer than the
+    rows).  Their contents are whatever was there: each is written
     before it is read.  The arrays of a row per constraint are rows of one 2-D view, those of a row per segment rows of
     another: four ``reshape``s rather than one an array (each compiles its own checks and error paths)."""
     NB = (S + TILE - 1) // TILE
@@ -644,12 +794,12 @@ def _carve(buf, S, m, P, cells):
     u = Q[r + 20:r + 23]
     u2 = Q[r + 23:r + 26]
     U = Q[r + 26:r + 28]
-    Lf = buf[o:o + n * (P + 1) * TILE]
-    L = Lf.reshape((n, (P + 1) * TILE))
-    o += n * (P + 1) * TILE
-    inv = buf[o:o + n]
-    rhs = buf[o + n:o + 2 * n]
-    o += 2 * n
+    Lf = buf[o:o + nrows * ncols]
+    L = Lf.reshape((nrows, ncols))
+    o += nrows * ncols
+    inv = buf[o:o + n + TILE]
+    rhs = buf[o + n + TILE:o + 2 * n + TILE]
+    o += 2 * n + TILE
     V = buf[o:o + 10 * S].reshape((10, S))
     o += 10 * S
     curv = V[0]
@@ -1129,7 +1279,8 @@ def _cone_steps(D, u, K, T, E):
 
 
 @numba.njit(cache=True, fastmath=FAST, error_model="numpy")
-def _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, E, T):
+def _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, E, T, dissected, Lf, c0, rptr,
+               rows, width, base):
     """A Newton step for ``lam o (W dz + W^-1 ds) = -rc``, ``ds = -rp - A dh`` (A h = (0, -G h)), ``u = lam \\ rc``.
 
     Returns the longest step that keeps s and z in their cones.
@@ -1139,7 +1290,9 @@ def _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, 
     from which the corrector's ``u`` is made (``_corrector_rc``).  One function for both
     directions (``u`` is ``lam`` for the predictor), so it is compiled once.  The cones'
     arithmetic runs in loops of its own (``_rhs_terms``, ``_cone_steps``: vectorised), the
-    gathers and scatters through the segments in loops of theirs; ``T`` (2, m) is scratch.
+    gathers and scatters through the segments in loops of theirs; ``T`` (2, m) is scratch.  The
+    matrix's factor is the band's (``L``, ``P``, ``first``, ``inv``) or, where ``dissected``,
+    the supernodal one in ``Lf`` (``c0`` to ``base``: the dissection plan's, ``inv`` scratch).
     """
     for i in range(rhs.shape[0]):
         rhs[i] = 0.0
@@ -1152,7 +1305,10 @@ def _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, 
         rhs[pjs[j]] += fx + fy
         rhs[pjA[j]] -= fx
         rhs[pjB[j]] -= fy
-    band_solve(L, P, first, inv, rhs)
+    if dissected:
+        ND.supernodal_solve(Lf, c0, rptr, rows, width, base, rhs, inv)
+    else:
+        band_solve(L, P, first, inv, rhs)
     for i in range(dh.shape[0]):
         dh[i] = rhs[pos[i]]
     for j in range(js.shape[0]):
@@ -1370,12 +1526,17 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         if not planned:
             _make_plan(order, nbr, js, ja, jb, jq)
         P = order[2]
-        need = _scratch_size(S, m, P, ptr[S])
+        dissected = order[KIND] == DISSECTION
+        nrows, ncols = _factor_shape(order, S)
+        need = _scratch_size(S, m, nrows * ncols, ptr[S])
         order[3] = need
         # the cones' arrays by fields, x[row, j] (structure of arrays: the kernels' loops over j vectorise)
         K, D, E, Ea, u, u2, U, L, Lf, inv, rhs, curv, rd, kty, dh, dh2, A, C, M = _carve(
-            scratch if scratch.shape[0] >= need else np.empty(need), S, m, P, ptr[S])
+            scratch if scratch.shape[0] >= need else np.empty(need), S, m, nrows, ncols, ptr[S])
         js, ja, jb, jq, pos, first, ent, diag, jA, jB, pjs, pjA, pjB = _plan_parts(order, S, m)
+        c0, rptr, brows, bwidth, base, sptr, seg, relptr, rel, ndiag = _dissection_parts(order, S, m)
+        if dissected:
+            diag = ndiag
         _neighbour_masks(ja, jb, K)
         cells, rank, rows, mass = _cell_rows(ptr, lo, width, vol, fill, C, M)
         mu = 0.0
@@ -1435,14 +1596,18 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                 since += 1
             if converged or it >= max_iterations:
                 break
-            factored = band_cholesky(L, P, first, inv)
+            if dissected:
+                factored = ND.supernodal_cholesky(Lf, c0, rptr, brows, bwidth, base, sptr, seg, relptr, rel)
+            else:
+                factored = band_cholesky(L, P, first, inv)
             if not factored:
                 _flux(js, jq, K, y)
                 stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
                 break
             # predictor: the affine step; corrector: centred by sigma = (mu_aff / mu)^3, with the second-order term
             _take_lam(u, D)
-            step = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, Ea, U)
+            step = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, Ea, U,
+                              dissected, Lf, c0, rptr, brows, bwidth, base)
             if warm and it == 0 and step < RECENTRE_BELOW:
                 # the warm cones are too near their boundaries for this problem (the final solve's columns differ
                 # from the loose solve's): each slack and dual moved RECENTRE * START along its cone's axis, and the
@@ -1457,7 +1622,8 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
             # weights outgrow double precision and the factor fails
             sigma = max(sigma, 1e-3 * tol_gap / mu)
             _corrector_rc(D, Ea, sigma * mu, u)
-            full = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, E, U)
+            full = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, E, U,
+                              dissected, Lf, c0, rptr, brows, bwidth, base)
             # centrality correctors: each aims the cones a trial step further along the direction at products within
             # a band about sigma mu, and is taken where it lengthens the step (the predictor's Ea is free now: the
             # trial directions go there, and a direction taken swaps places with the last one)
@@ -1467,7 +1633,8 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                     break
                 _centrality_u(D, E, u, min(1.0, full + CORRECTOR_REACH), sigma * mu / CORRECTOR_BETA,
                               CORRECTOR_BETA * sigma * mu, u2)
-                trial = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh2, u2, Eb, U)
+                trial = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh2, u2, Eb, U,
+                                   dissected, Lf, c0, rptr, brows, bwidth, base)
                 if trial < CORRECTOR_GAIN * full:
                     break
                 full = trial

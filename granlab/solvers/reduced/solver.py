@@ -98,6 +98,10 @@ class NewtonOptions:
     wall_section: float = parameter(0.2, "a cut cell with less open volume (cell volumes) is concentrated about its "
                                          "centre height; 0 keeps every cell's own cross-section", low=0.0, high=1.0)
     on_failure: str = parameter("warn", "what an unconverged step does", choices=("warn", "raise"))
+    factorisation: str = parameter("band", "the interior-point method's Cholesky factorisation of its Newton matrix: "
+                                           "'band' (the lattice's row order) or 'dissection' (supernodal, in a "
+                                           "nested-dissection order: fewer operations)",
+                                   choices=("band", "dissection"))
 
     def __post_init__(self):
         check_fields(self)
@@ -415,8 +419,10 @@ class NewtonSolver:
                 built = None
                 cones = np.empty((0, 6))
                 if order is None or not np.array_equal(order[0], nbr):
-                    # what the solves derive from the neighbours alone, made by the first one that iterates
-                    order = (nbr, np.full(Hs.plan_size(nbr), -1, np.int64))
+                    # what the solves derive from the neighbours alone: the band's made by the first one that
+                    # iterates, the dissection's (whose length depends on it) at once
+                    order = (nbr, Hs.dissection_plan(nbr) if o.factorisation == "dissection"
+                             else np.full(Hs.plan_size(nbr), -1, np.int64))
                 if carried is not None and carried[0].shape[0] == model.size:
                     h, flux = carried[0].copy(), carried[1].copy()
                     if np.array_equal(carried[2], nbr):
