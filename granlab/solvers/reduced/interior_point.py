@@ -685,8 +685,9 @@ def dissection_plan(nbr):
     pos = np.empty(S, np.int64)
     for i in range(S):
         pos[new[i]] = i
-    adjptr, adj = ND.neighbours(pos, js, ja, jb, S)
+    adjptr, adj, slot = ND.neighbours(pos, js, ja, jb, S)
     rptr, rows, width, base, size, sptr, seg, relptr, rel = ND.analyse(adjptr, adj, c0)
+    at, diag = ND.places_of(adjptr, adj, c0, rptr, rows, width, base)
     N = c0.shape[0] - 1
     npad = 0
     for J in range(N):
@@ -714,21 +715,13 @@ def dissection_plan(nbr):
         ppjs[j] = pjs[j]
         ppjA[j] = pjA[j]
         ppjB[j] = pjB[j]
-        p = pos[js[j]]
-        at = ND.place(c0, rptr, rows, width, base, p, p)
-        for k in range(6):
-            pent[j, k] = at
-        if ja[j] >= 0:
-            pa = pos[ja[j]]
-            pent[j, 1] = ND.place(c0, rptr, rows, width, base, pa, pa)
-            pent[j, 3] = ND.place(c0, rptr, rows, width, base, max(p, pa), min(p, pa))
-        if jb[j] >= 0:
-            pb = pos[jb[j]]
-            pent[j, 2] = ND.place(c0, rptr, rows, width, base, pb, pb)
-            pent[j, 4] = ND.place(c0, rptr, rows, width, base, max(p, pb), min(p, pb))
-            if ja[j] >= 0:
-                pa = pos[ja[j]]
-                pent[j, 5] = ND.place(c0, rptr, rows, width, base, max(pa, pb), min(pa, pb))
+        # the places of (ss, aa, bb, sa, sb, ab); where a neighbour is missing, ss's (the assembly adds a zero there)
+        ss = diag[pos[js[j]]]
+        pent[j, 0] = ss
+        pent[j, 1] = diag[pos[ja[j]]] if ja[j] >= 0 else ss
+        pent[j, 2] = diag[pos[jb[j]]] if jb[j] >= 0 else ss
+        for k in range(3):
+            pent[j, 3 + k] = at[slot[j, k]] if slot[j, k] >= 0 else ss
     for i in range(S):
         ppos[i] = pos[i]
     qc0, qrptr, qrows, qwidth, qbase, qsptr, qseg, qrelptr, qrel, qdiag = _dissection_parts(plan, S, m)
@@ -742,7 +735,7 @@ def dissection_plan(nbr):
     qrelptr[:] = relptr
     qrel[:] = rel
     for i in range(S):
-        qdiag[i] = ND.place(c0, rptr, rows, width, base, i, i)
+        qdiag[i] = diag[i]
     k = S
     for J in range(N):
         for c in range(c0[J + 1] - c0[J], width[J]):

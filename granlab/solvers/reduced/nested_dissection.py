@@ -632,9 +632,11 @@ def place(c0, rptr, rows, width, base, r, c):
 @numba.njit(cache=True)
 def neighbours(pos, js, ja, jb, n):
     """The matrix's pattern as each point's neighbours (CSR ``adjptr, adj``, new numbering ``pos``): a constraint's
-    segment and its two neighbours (-1: none) are coupled in pairs."""
+    segment and its two neighbours (-1: none) are coupled in pairs (s, a), (s, b), (a, b).  Also ``slot`` (m, 3):
+    for each pair, where in ``adj`` the later point is listed among the earlier one's neighbours (-1: no pair)."""
+    m = js.shape[0]
     count = np.zeros(n + 1, np.int64)
-    for j in range(js.shape[0]):
+    for j in range(m):
         a = ja[j]
         b = jb[j]
         count[pos[js[j]] + 1] += (a >= 0) + (b >= 0)
@@ -645,15 +647,45 @@ def neighbours(pos, js, ja, jb, n):
     for i in range(n):
         count[i + 1] += count[i]
     adj = np.empty(count[n], np.int64)
+    slot = np.full((m, 3), -1, np.int64)
     fill = count[:n].copy()
-    for j in range(js.shape[0]):
+    for j in range(m):
         p = pos[js[j]]
         pa = pos[ja[j]] if ja[j] >= 0 else -1
         pb = pos[jb[j]] if jb[j] >= 0 else -1
-        for u, v in ((p, pa), (p, pb), (pa, pb)):
+        for k in range(3):
+            u = p if k < 2 else pa
+            v = pa if k == 0 else pb
             if u >= 0 and v >= 0:
+                if u < v:
+                    slot[j, k] = fill[u]
                 adj[fill[u]] = v
                 fill[u] += 1
+                if v < u:
+                    slot[j, k] = fill[v]
                 adj[fill[v]] = u
                 fill[v] += 1
-    return count, adj
+    return count, adj, slot
+
+
+@numba.njit(cache=True)
+def places_of(adjptr, adj, c0, rptr, rows, width, base):
+    """Where in ``Lx`` each entry of the matrix's pattern lies: ``at[t]`` for the neighbour ``adj[t]`` of point c
+    (``adjptr[c] <= t < adjptr[c + 1]``) later than c (else -1), and each point's diagonal (``diag``)."""
+    n = c0[-1]
+    at = np.full(adj.shape[0], -1, np.int64)
+    diag = np.empty(n, np.int64)
+    where = np.empty(n, np.int64)
+    for J in range(c0.shape[0] - 1):
+        R = rptr[J]
+        for i in range(rptr[J + 1] - R):
+            if rows[R + i] >= 0:
+                where[rows[R + i]] = i
+        w = width[J]
+        for c in range(c0[J], c0[J + 1]):
+            col = base[J] + c - c0[J]
+            diag[c] = col + (c - c0[J]) * w
+            for t in range(adjptr[c], adjptr[c + 1]):
+                if adj[t] > c:
+                    at[t] = col + where[adj[t]] * w
+    return at, diag
