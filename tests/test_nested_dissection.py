@@ -155,11 +155,11 @@ def test_a_solve_with_the_dissections_plan_is_the_bands():
 
     d = dict(np.load(Path(__file__).parent / "data" / "stalled_warm_solve.npz"))
     answers = []
-    for order in (np.full(plan_size(d["nbr"]), -1, np.int64), dissection_plan(d["nbr"])):
+    for order, dissection in ((np.full(plan_size(d["nbr"]), -1, np.int64), None), (dissection_plan(d["nbr"]), True)):
         h, flux, out = d["h"].copy(), d["flux"].copy(), np.zeros(5)
         interior_point(h, flux, d["ptr"], d["lo"], d["width"], d["vol"], d["fill"], d["nbr"], float(d["gamma"]),
                        float(d["tol_mass"]), float(d["tol_slope"]), 4 * int(d["max_iterations"]), out,
-                       np.empty((0, 6)), order, np.empty(0))
+                       np.empty((0, 6)), order, np.empty(0), dissection)
         assert out[3]
         answers.append((h, out[0]))
     (band, band_its), (nested, nested_its) = answers

@@ -1272,7 +1272,7 @@ def _cone_steps(D, u, K, T, E):
 
 
 @numba.njit(cache=True, fastmath=FAST, error_model="numpy")
-def _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, E, T, dissected, Lf, c0, rptr,
+def _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, E, T, dissection, Lf, c0, rptr,
                rows, width, base):
     """A Newton step for ``lam o (W dz + W^-1 ds) = -rc``, ``ds = -rp - A dh`` (A h = (0, -G h)), ``u = lam \\ rc``.
 
@@ -1284,8 +1284,10 @@ def _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, 
     directions (``u`` is ``lam`` for the predictor), so it is compiled once.  The cones'
     arithmetic runs in loops of its own (``_rhs_terms``, ``_cone_steps``: vectorised), the
     gathers and scatters through the segments in loops of theirs; ``T`` (2, m) is scratch.  The
-    matrix's factor is the band's (``L``, ``P``, ``first``, ``inv``) or, where ``dissected``,
-    the supernodal one in ``Lf`` (``c0`` to ``base``: the dissection plan's, ``inv`` scratch).
+    matrix's factor is the band's (``L``, ``P``, ``first``, ``inv``) or the supernodal one in
+    ``Lf`` where ``dissection`` is not None (``c0`` to ``base``: the
+    dissection plan's, ``inv`` scratch; ``None`` is told apart at compile time, so the band's
+    path compiles without the other).
     """
     for i in range(rhs.shape[0]):
         rhs[i] = 0.0
@@ -1298,10 +1300,10 @@ def _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, 
         rhs[pjs[j]] += fx + fy
         rhs[pjA[j]] -= fx
         rhs[pjB[j]] -= fy
-    if dissected:
-        ND.supernodal_solve(Lf, c0, rptr, rows, width, base, rhs, inv)
-    else:
+    if dissection is None:
         band_solve(L, P, first, inv, rhs)
+    else:
+        ND.supernodal_solve(Lf, c0, rptr, rows, width, base, rhs, inv)
     for i in range(dh.shape[0]):
         dh[i] = rhs[pos[i]]
     for j in range(js.shape[0]):
@@ -1450,7 +1452,7 @@ def measure(h, y, ptr, lo, width, vol, fill, nbr, gamma):
 
 @numba.njit(cache=True)
 def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_slope, max_iterations, out, cones,
-                   order, scratch):
+                   order, scratch, dissection=None):
     """Heights and fluxes of the step, in place in ``h`` and ``y`` (S, 4, 2), from their warm start.
 
     Stops when ``measure`` finds the mass balance within ``tol_mass``, the slope excess
@@ -1481,6 +1483,9 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
     (``_scratch_size``; ``order[3]`` receives the length this solve needed), else
     they are made: a solve that reuses the last one's memory saves the system the fresh
     pages (empty: always made).
+    ``dissection``: None for a band plan (``plan_size``), True for a dissection plan
+    (``dissection_plan``: the supernodal factorisation in a nested-dissection order).  None
+    is told apart at compile time: the band's iteration compiles without the other's kernels.
     """
     S = h.shape[0]
     tol_gap = tol_mass * tol_slope
@@ -1529,6 +1534,8 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         js, ja, jb, jq, pos, first, ent, diag, jA, jB, pjs, pjA, pjB = _plan_parts(order, S, m)
         c0, rptr, brows, bwidth, base, sptr, seg, relptr, rel, ndiag = _dissection_parts(order, S, m)
         if dissected:
+            if dissection is None:
+                raise ValueError("a dissection plan needs interior_point's dissection=True")
             diag = ndiag
         _neighbour_masks(ja, jb, K)
         cells, rank, rows, mass = _cell_rows(ptr, lo, width, vol, fill, C, M)
@@ -1589,10 +1596,10 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                 since += 1
             if converged or it >= max_iterations:
                 break
-            if dissected:
-                factored = ND.supernodal_cholesky(Lf, c0, rptr, brows, bwidth, base, sptr, seg, relptr, rel)
-            else:
+            if dissection is None:
                 factored = band_cholesky(L, P, first, inv)
+            else:
+                factored = ND.supernodal_cholesky(Lf, c0, rptr, brows, bwidth, base, sptr, seg, relptr, rel)
             if not factored:
                 _flux(js, jq, K, y)
                 stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
@@ -1600,7 +1607,7 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
             # predictor: the affine step; corrector: centred by sigma = (mu_aff / mu)^3, with the second-order term
             _take_lam(u, D)
             step = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, Ea, U,
-                              dissected, Lf, c0, rptr, brows, bwidth, base)
+                              dissection, Lf, c0, rptr, brows, bwidth, base)
             if warm and it == 0 and step < RECENTRE_BELOW:
                 # the warm cones are too near their boundaries for this problem (the final solve's columns differ
                 # from the loose solve's): each slack and dual moved RECENTRE * START along its cone's axis, and the
@@ -1616,7 +1623,7 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
             sigma = max(sigma, 1e-3 * tol_gap / mu)
             _corrector_rc(D, Ea, sigma * mu, u)
             full = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, E, U,
-                              dissected, Lf, c0, rptr, brows, bwidth, base)
+                              dissection, Lf, c0, rptr, brows, bwidth, base)
             # centrality correctors: each aims the cones a trial step further along the direction at products within
             # a band about sigma mu, and is taken where it lengthens the step (the predictor's Ea is free now: the
             # trial directions go there, and a direction taken swaps places with the last one)
@@ -1627,7 +1634,7 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                 _centrality_u(D, E, u, min(1.0, full + CORRECTOR_REACH), sigma * mu / CORRECTOR_BETA,
                               CORRECTOR_BETA * sigma * mu, u2)
                 trial = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh2, u2, Eb, U,
-                                   dissected, Lf, c0, rptr, brows, bwidth, base)
+                                   dissection, Lf, c0, rptr, brows, bwidth, base)
                 if trial < CORRECTOR_GAIN * full:
                     break
                 full = trial

@@ -185,7 +185,8 @@ def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iteration
 
     ``cones`` (the slacks and duals a solve with the same constraints ended on, or empty)
     start the cones where they are given; ``order`` is the plan of these constraints
-    (``interior_point.plan_size``: made by the first solve that iterates); ``scratch`` the
+    (``interior_point.plan_size``: made by the first solve that iterates; or
+    ``interior_point.dissection_plan``, for the supernodal factorisation); ``scratch`` the
     float memory the solves' arrays are laid in where it is long enough (None: made).  A
     solve can stall on the mass balance with the slope bound and the friction gap met: from
     warm cones the
@@ -204,8 +205,9 @@ def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iteration
     if scratch is None:
         scratch = np.empty(0)
     out = np.zeros(5)
+    dissection = True if order[Hs.KIND] == Hs.DISSECTION else None
     ended = Hs.interior_point(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr, gamma, tol_mass,
-                              tol_slope, max_iterations, out, cones, order, scratch)
+                              tol_slope, max_iterations, out, cones, order, scratch, dissection)
     iterations = int(out[0])
     if not out[3]:
         if cones.shape[0]:
@@ -216,7 +218,7 @@ def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iteration
         out = np.zeros(5)
         ended = Hs.interior_point(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr, gamma,
                                   tol_mass, tol_slope, RESTART_BUDGET * max_iterations, out, np.empty((0, 6)), order,
-                                  scratch)
+                                  scratch, dissection)
         iterations += int(out[0])
     return Hs.HeightResult(h, flux, iterations, out[1], out[2], bool(out[3]), out[4]), ended
 
