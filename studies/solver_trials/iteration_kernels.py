@@ -165,10 +165,14 @@ def main(state, steps, reps):
     lapack_flops = sum(min(kd, S - 1 - j) * (min(kd, S - 1 - j) + 2) for j in range(S))
     difference = max(float(np.max(np.abs(np.diagonal(ours, -d) - factor[d, :S - d]))) for d in range(kd + 1))
     u[:] = lam
+    # the band's path of a _direction that also takes the dissection's factor (dissection=None, then its arrays)
+    none = np.empty(0, np.int64)
+    band_only = ((None, Lf) + (none,) * 5) if "dissection" in inspect.signature(Hs._direction.py_func).parameters else ()
     if api == "soa":
         Hs._take_lam(u, D)
         t["a direction (of two)"] = best_of(
-            lambda: Hs._direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, E, U), reps)
+            lambda: Hs._direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, E, U, *band_only),
+            reps)
         t["corrector's right-hand side"] = best_of(lambda: Hs._corrector_rc(D, E, 1e-6, u), reps)
         t["  its cone arithmetic (_rhs_terms + _cone_steps)"] = best_of(
             lambda: (Hs._rhs_terms(D, u, K, U), Hs._cone_steps(D, u, K, U, E)), reps)
