@@ -98,6 +98,10 @@ class NewtonOptions:
     wall_section: float = parameter(0.2, "a cut cell with less open volume (cell volumes) is concentrated about its "
                                          "centre height; 0 keeps every cell's own cross-section", low=0.0, high=1.0)
     on_failure: str = parameter("warn", "what an unconverged step does", choices=("warn", "raise"))
+    factorisation: str = parameter("band", "the interior-point method's Cholesky factorisation of its Newton matrix: "
+                                           "'band' (the lattice's row order) or 'dissection' (supernodal, in a "
+                                           "nested-dissection order: fewer operations)",
+                                   choices=("band", "dissection"))
 
     def __post_init__(self):
         check_fields(self)
@@ -181,7 +185,8 @@ def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iteration
 
     ``cones`` (the slacks and duals a solve with the same constraints ended on, or empty)
     start the cones where they are given; ``order`` is the plan of these constraints
-    (``interior_point.plan_size``: made by the first solve that iterates); ``scratch`` the
+    (``interior_point.plan_size``: made by the first solve that iterates; or
+    ``interior_point.dissection_plan``, for the supernodal factorisation); ``scratch`` the
     float memory the solves' arrays are laid in where it is long enough (None: made).  A
     solve can stall on the mass balance with the slope bound and the friction gap met: from
     warm cones the
@@ -200,8 +205,9 @@ def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iteration
     if scratch is None:
         scratch = np.empty(0)
     out = np.zeros(5)
+    dissection = True if order[Hs.KIND] == Hs.DISSECTION else None
     ended = Hs.interior_point(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr, gamma, tol_mass,
-                              tol_slope, max_iterations, out, cones, order, scratch)
+                              tol_slope, max_iterations, out, cones, order, scratch, dissection)
     iterations = int(out[0])
     if not out[3]:
         if cones.shape[0]:
@@ -212,7 +218,7 @@ def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iteration
         out = np.zeros(5)
         ended = Hs.interior_point(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr, gamma,
                                   tol_mass, tol_slope, RESTART_BUDGET * max_iterations, out, np.empty((0, 6)), order,
-                                  scratch)
+                                  scratch, dissection)
         iterations += int(out[0])
     return Hs.HeightResult(h, flux, iterations, out[1], out[2], bool(out[3]), out[4]), ended
 
@@ -415,8 +421,10 @@ class NewtonSolver:
                 built = None
                 cones = np.empty((0, 6))
                 if order is None or not np.array_equal(order[0], nbr):
-                    # what the solves derive from the neighbours alone, made by the first one that iterates
-                    order = (nbr, np.full(Hs.plan_size(nbr), -1, np.int64))
+                    # what the solves derive from the neighbours alone: the band's made by the first one that
+                    # iterates, the dissection's (whose length depends on it) at once
+                    order = (nbr, Hs.dissection_plan(nbr) if o.factorisation == "dissection"
+                             else np.full(Hs.plan_size(nbr), -1, np.int64))
                 if carried is not None and carried[0].shape[0] == model.size:
                     h, flux = carried[0].copy(), carried[1].copy()
                     if np.array_equal(carried[2], nbr):
