@@ -19,7 +19,7 @@ import numpy as np
 from granlab.solvers.reduced.interior_point import (
     GAP_CURVATURE, LAM, MAX_MOVE, OUT, REGULARISATION, S0, SMOOTHING, STALL, START, Z0, DS, DZ, LIMIT, _advance,
     _assign, _assign3, _carve, _cell_rows, _complementarity, _cone_limit, _constraints, _corrector_rc, _direction,
-    _finite, _flux, _linearise, _make_plan, _neighbour_masks, _plan_parts, _scratch_size, _take_lam, _zero3, measure,
+    _factor_shape, _finite, _flux, _linearise, _make_plan, _neighbour_masks, _plan_parts, _scratch_size, _take_lam, _zero3, measure,
     settle)
 from granlab.solvers.reduced.band_cholesky import TILE, band_cholesky
 from granlab.solvers.reduced.interior_point import _centrality_u, _cone_terms, _cell_sums, _within_span, D_ROWS, MA, MB, WV
@@ -183,12 +183,14 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         if not planned:
             _make_plan(order, nbr, js, ja, jb, jq)
         P = order[2]
-        need = _scratch_size(S, m, P, ptr[S])
+        nrows, ncols = _factor_shape(order, S)
+        need = _scratch_size(S, m, nrows * ncols, ptr[S])
         order[3] = need
         K, D, E, Ea, u, _u2, U, L, Lf, inv, rhs, curv, rd, kty, dh, _dh2, A, C, M = _carve(
-            scratch if scratch.shape[0] >= need else np.empty(need), S, m, P, ptr[S])
+            scratch if scratch.shape[0] >= need else np.empty(need), S, m, nrows, ncols, ptr[S])
         js, ja, jb, jq, pos, first, ent, diag, jA, jB, pjs, pjA, pjB = _plan_parts(order, S, m)
         _neighbour_masks(ja, jb, K)
+        nil = np.empty(0, np.int64)  # the dissection's arrays, unused on the band's path
         cells, rank, rows, mass = _cell_rows(ptr, lo, width, vol, fill, C, M)
         mu = 0.0
         for j in range(m):
@@ -287,7 +289,8 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                 stat, top, gap = measure(h, y, ptr, lo, width, vol, fill, nbr, gamma)
                 break
             _take_lam(u, D)
-            step = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, Ea, U)
+            step = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, Ea, U,
+                              None, Lf, nil, nil, nil, nil, nil)
             if it < trace.shape[0]:
                 trace[it, 0] = step
             if warm and it == 0 and step < recentre_below:
@@ -305,7 +308,8 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
             sigma = (mu_aff / m / mu) ** sigma_power
             sigma = max(sigma, sigma_floor * tol_gap / mu)
             _corrector_rc(D, Ea, sigma * mu, u)
-            full = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, E, U)
+            full = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh, u, E, U,
+                              None, Lf, nil, nil, nil, nil, nil)
             tried = 0
             for _ in range(int(kn[13]) if since < kn[17] else 0):
                 if full >= kn[16]:
@@ -316,7 +320,8 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
                 _centrality_u(D, E, u, at, sigma * mu / kn[15], kn[15] * sigma * mu, u2)
                 E2 = E.copy()
                 dh2 = dh.copy()
-                full2 = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh2, u2, E2, U)
+                full2 = _direction(pos, js, jA, jB, pjs, pjA, pjB, K, D, rd, L, P, first, inv, rhs, dh2, u2, E2, U,
+                              None, Lf, nil, nil, nil, nil, nil)
                 if full2 < 1.01 * full:
                     break
                 full = full2
