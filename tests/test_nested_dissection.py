@@ -165,3 +165,42 @@ def test_a_solve_with_the_dissections_plan_is_the_bands():
     (band, band_its), (nested, nested_its) = answers
     assert abs(band_its - nested_its) <= 2
     assert np.max(np.abs(band - nested)) <= 1e-3 * max(1.0, np.max(np.abs(band)))
+
+
+def test_auto_factors_by_dissection_from_its_size_on_and_moves_what_the_band_moves(monkeypatch):
+    # factorisation = "auto" takes the dissection where the lattice has DISSECTION_SEGMENTS segments or more (here
+    # lowered so that a small pyramid is above it): the plans it makes are the dissection's, and the fills of a few
+    # flowing steps are the band's to well within the solves' tolerance (1e-3 cell volumes a segment): the two
+    # factors of each Newton matrix differ by round-off only
+    from granlab import verification as V
+    from granlab.containers import Pyramid
+    from granlab.geometry import Grid, open_fraction, settled_fill
+    from granlab.solvers.reduced import interior_point as Hs
+    from granlab.solvers.reduced import solver as N
+
+    container = Pyramid(1.0, 1.0)
+    grid = Grid.around(container, 16)
+    v = open_fraction(container, grid)
+    start = settled_fill(v, grid, 0.5)[0]
+    kinds = []
+    plan = Hs.dissection_plan
+
+    def noted(nbr):
+        kinds.append(nbr.shape[0])
+        return plan(nbr)
+
+    monkeypatch.setattr(Hs, "dissection_plan", noted)
+    fills = {}
+    for choice, threshold in (("band", N.DISSECTION_SEGMENTS), ("auto", 50), ("auto", 10 ** 9)):
+        monkeypatch.setattr(N, "DISSECTION_SEGMENTS", threshold)
+        kinds.clear()
+        solver = N.NewtonSolver(grid, v, 0.7, container=container, factorisation=choice)
+        fill = start
+        for _, R in V.rotating((1, 1, 0), 60, 0.2):
+            fill = solver.step(fill, R.T @ np.array([0.0, 0.0, 1.0])).fill
+        fills[choice, threshold] = fill
+        assert (len(kinds) > 0) == (choice == "auto" and threshold == 50)
+        assert all(size >= threshold for size in kinds)
+    band = next(f for (c, _), f in fills.items() if c == "band")
+    assert np.array_equal(fills["auto", 10 ** 9], band)
+    assert np.max(np.abs(fills["auto", 50] - band)) <= 1e-6

@@ -98,10 +98,12 @@ class NewtonOptions:
     wall_section: float = parameter(0.2, "a cut cell with less open volume (cell volumes) is concentrated about its "
                                          "centre height; 0 keeps every cell's own cross-section", low=0.0, high=1.0)
     on_failure: str = parameter("warn", "what an unconverged step does", choices=("warn", "raise"))
-    factorisation: str = parameter("band", "the interior-point method's Cholesky factorisation of its Newton matrix: "
-                                           "'band' (the lattice's row order) or 'dissection' (supernodal, in a "
-                                           "nested-dissection order: fewer operations)",
-                                   choices=("band", "dissection"))
+    factorisation: str = parameter("auto", "the interior-point method's Cholesky factorisation of its Newton matrix: "
+                                           "'band' (the lattice's row order), 'dissection' (supernodal, in a "
+                                           "nested-dissection order: fewer operations, a longer first compile) or "
+                                           "'auto' (the dissection where the lattice holds DISSECTION_SEGMENTS "
+                                           "segments or more)",
+                                   choices=("auto", "band", "dissection"))
 
     def __post_init__(self):
         check_fields(self)
@@ -176,6 +178,11 @@ def _sides_apart(open_cells, cell, pairs, reach):
     return False
 
 
+#: ``factorisation = "auto"`` factors in a nested-dissection order from this many segments on: its factor takes
+#: about S^1.5 operations against the band's S^2 (S segments on a lattice about sqrt(S) wide), so it gains more the
+#: larger the lattice, and below this size what it gains a step does not repay its first compile within a run
+#: (docs/numerics-details.md, "Nested dissection")
+DISSECTION_SEGMENTS = 6000
 #: a solve that stalls is restarted from cones of its own with this many times the iterations (see ``solve_heights``)
 RESTART_BUDGET = 4
 
@@ -404,6 +411,12 @@ class NewtonSolver:
         return self._finish(model, h, flux, up, e1, e2,
                             StepResult(new_fill, iterations, residual, dissipation, moved, converged))
 
+    def _dissects(self, nbr) -> bool:
+        """Whether the solves on the segments' lattice ``nbr`` (a row per segment) factor in a nested-dissection order:
+        as the ``factorisation`` option says, ``auto`` from ``DISSECTION_SEGMENTS`` segments on."""
+        choice = self.options.factorisation
+        return choice == "dissection" or (choice == "auto" and nbr.shape[0] >= DISSECTION_SEGMENTS)
+
     def _solve(self, fill_open, up, e1, e2, window, built, wall_section):
         """The step's loose and final solves on columns built with ``wall_section`` (``built``: the columns already
         built for the first solve, or None): ``(model, nbr, h, flux, result, iterations)``."""
@@ -423,7 +436,7 @@ class NewtonSolver:
                 if order is None or not np.array_equal(order[0], nbr):
                     # what the solves derive from the neighbours alone: the band's made by the first one that
                     # iterates, the dissection's (whose length depends on it) at once
-                    order = (nbr, Hs.dissection_plan(nbr) if o.factorisation == "dissection"
+                    order = (nbr, Hs.dissection_plan(nbr) if self._dissects(nbr)
                              else np.full(Hs.plan_size(nbr), -1, np.int64))
                 if carried is not None and carried[0].shape[0] == model.size:
                     h, flux = carried[0].copy(), carried[1].copy()
