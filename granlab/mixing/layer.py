@@ -633,7 +633,9 @@ def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_sam
     m = c + 1
     if merge_same:
         m = _merge_same(m, S_e, S_c, S_v, S_first, S_u)
-    return _coarsen(m, S_e, S_c, S_v, S_first, S_u)
+    if m > MAX_STRATA:
+        m = _coarsen(m, S_e, S_c, S_v, S_first, S_u)
+    return m
 
 
 @numba.njit(cache=True)
@@ -898,6 +900,8 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
     tr_head = np.full(n, -1, np.int64)
     tr_next = np.full(NT, -1, np.int64)
     tr_entry = np.zeros(NT)
+    changed = np.empty(ptr[S] if S > 0 else 0, np.int64)  # the window cells whose fill changes, in sweep order
+    nchanged = 0
     # erosion: every cell whose fill drops gives its highest markers to its node's layer
     for r in range(n):
         s = order[r]
@@ -905,6 +909,8 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             j = cell[k]
             f = old[k]
             g = new[j]
+            changed[nchanged] = k
+            nchanged += g != f
             if g < f:
                 erode[r] += f - g
                 got = _erode_cell(parcel, offset, used, j, f - g, g <= 0.0, up, centre_h[j], heights, order_buf,
@@ -1012,10 +1018,12 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             ch_take = np.empty(ch_q.shape[0])
             ch_rise = np.empty(ch_q.shape[0])
         # lay down: what entered last first, into the node's gaining cells from the lowest up
-        t, nchunk, short = _lay_down(s, m - 1, ptr, cell, width, vol, old, new, S_c, S_v, parcel, offset, used, up,
-                                     heights, comp, laid_in, ch_q, ch_kk, ch_take, ch_rise)
-        if short >= 0:
-            owed_cell[r] = short
+        t, nchunk = m - 1, 0
+        if lay[r] > 0.0:  # a node that gains nothing lays nothing down
+            t, nchunk, short = _lay_down(s, m - 1, ptr, cell, width, vol, old, new, S_c, S_v, parcel, offset, used,
+                                         up, heights, comp, laid_in, ch_q, ch_kk, ch_take, ch_rise)
+            if short >= 0:
+                owed_cell[r] = short
         if NT and tr_head[r] >= 0:
             _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_first, m, first_volume, ch_q,
                          ch_kk, ch_take, ch_rise, nchunk, cell, up, nout, dst, wt)
@@ -1089,22 +1097,18 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             rise = min(max(width[kk] * ((old[kk] + laid_in[kk] + 0.5 * short) / vol[kk] - 0.5), -0.5), 0.5)
             add_marker(parcel, offset, used, j, comp, rise, up, heights)
     # the changed cells hold exactly their new fill; their species volumes are their markers' sums
-    for r in range(n):
-        s = order[r]
-        for kk in range(ptr[s], ptr[s + 1]):
-            j = cell[kk]
-            g = new[j]
-            if g == old[kk]:
-                continue
-            settle_cell(parcel, offset, used, j, g)
-            for i in range(count + 1):  # summed here, stored once: volume's species lie far apart in memory
-                x_buf[i] = 0.0
-            for mm in range(used[j]):
-                for i in range(count + 1):
-                    x_buf[i] += parcel[j, mm, i]
-            for i in range(count):
-                volume[i, j] = x_buf[i]
-            unreached[j] = x_buf[count]
+    for q in range(nchanged):
+        kk = changed[q]
+        j = cell[kk]
+        settle_cell(parcel, offset, used, j, new[j])
+        for i in range(count + 1):  # summed here, stored once: volume's species lie far apart in memory
+            x_buf[i] = 0.0
+        for mm in range(used[j]):
+            for i in range(count + 1):
+                x_buf[i] += parcel[j, mm, i]
+        for i in range(count):
+            volume[i, j] = x_buf[i]
+        unreached[j] = x_buf[count]
     return pooled, P_h, P_g, P_f, P_next, P_u, C
 
 
