@@ -60,6 +60,27 @@ def test_lacey_samples_are_blocks_of_the_grid(sample):
         assert meter.lacey(v, fill) == pytest.approx(1 - variance(v, fill) / segregated_variance(v.sum(axis=1)))
 
 
+def test_measures_of_the_changed_cells_are_the_full_passes_to_round_off():
+    """A run's measures (``measure_changed``: partial sums recomputed only where the fill changed) against the full
+    passes after every one of a series of steps that each change a few cells' fill and species (some emptied, some
+    filled from empty), in groups of cells and samples apart from each other."""
+    rng = np.random.default_rng(7)
+    shape = (9, 10, 140)  # 6000 open cells: trees of partial sums five levels deep
+    index = np.sort(rng.choice(int(np.prod(shape)), 6000, replace=False))
+    v = rng.random((3, index.size)) * (rng.random((3, index.size)) < 0.6)
+    v[0] += 0.01
+    meter = MixingMeter(shape, index, 2, v)
+    for step in range(12):
+        fill = v.sum(axis=0)
+        got = meter.measure_changed(v, fill)
+        full = meter.intensity_and_lacey(v, fill)
+        assert got == pytest.approx(full, rel=1e-12, abs=1e-14), step
+        cells = rng.choice(index.size, 40, replace=False)
+        v = v.copy()
+        v[:, cells] = rng.random((3, 40)) * (rng.random(40) < 0.8)
+    assert abs(got[0] - meter.intensity_and_lacey(v, v.sum(axis=0))[0]) > 1e-6  # the last change was not measured
+
+
 def test_fit_recovers_tau_and_bias():
     t = np.linspace(0, 20, 401)
     moved = np.r_[np.zeros(40), np.ones(361)]

@@ -125,6 +125,132 @@ def _cell_and_sample_variance(volume, fill, block, nblocks):
     return out, v, f
 
 
+#: the measures' partial sums form trees: each node sums this many of the level below (cells or samples at the bottom)
+FAN = 8
+
+
+def _tree_levels(n: int) -> np.ndarray:
+    """Where each level of a tree of partial sums over ``n`` entries starts (bottom first, one root last; FAN a node)."""
+    starts = [0]
+    size = n
+    while True:
+        size = -(-size // FAN)
+        starts.append(starts[-1] + size)
+        if size <= 1:
+            return np.array(starts, np.int64)
+
+
+@numba.njit(cache=True)
+def _tree_up(T, dirty, levels):
+    """Recompute the dirty nodes above the bottom level of the tree ``T`` (nodes, terms) from their children, in order.
+
+    A node of level ``l`` sums its ``FAN`` children of level ``l - 1`` (fewer at the end) in
+    their order; a recomputed node marks its parent.  ``levels``: each level's first node,
+    the last entry the node count.  Returns the root (its row of ``T``).
+    """
+    width = T.shape[1]
+    for lv in range(1, levels.shape[0] - 1):
+        below0, below1 = levels[lv - 1], levels[lv]
+        for node in range(levels[lv], levels[lv + 1]):
+            if not dirty[node]:
+                continue
+            dirty[node] = False
+            if lv + 1 < levels.shape[0] - 1:
+                dirty[levels[lv + 1] + (node - levels[lv]) // FAN] = True
+            for w in range(width):
+                T[node, w] = 0.0
+            c0 = below0 + (node - levels[lv]) * FAN
+            for c in range(c0, min(c0 + FAN, below1)):
+                for w in range(width):
+                    T[node, w] += T[c, w]
+    return T[levels[levels.shape[0] - 2]]
+
+
+@numba.njit(cache=True)
+def _variance_of_root(root, count):
+    """``sum_i (sum v_i^2 / f) / F - p_i^2`` from a tree's root (``sum v_i^2 / f``, ``sum v_i``, ``sum f``), as ``_variance``."""
+    total = root[2 * count]
+    if total <= 0.0:
+        return 0.0
+    out = 0.0
+    for i in range(count):
+        p = root[count + i] / total
+        out += root[i] / total - p * p
+    return max(out, 0.0)
+
+
+@numba.njit(cache=True)
+def _changed_sums(volume, fill, last, block, b_ptr, b_cells, first, cells, c_dirty, c_levels, V, F, samples,
+                  s_dirty, s_levels):
+    """The cell-scale and sample-scale variances of ``volume``, ``fill``, recomputing only what changed since ``last``.
+
+    ``last`` (n,): the fill of the previous call (updated here); a cell whose fill is as it
+    was holds the species it held (the transports touch no other cell).  Two trees of partial
+    sums kept between calls (:func:`_tree_up`), each node ``(sum v_i^2 / f, sum v_i, sum f)``
+    over the entries with material: ``cells``, whose bottom nodes sum ``FAN`` cells each, and
+    ``samples``, whose bottom nodes sum ``FAN`` samples each (a sample's species volumes ``V``
+    (count, nblocks) and material ``F`` summed over its cells ``b_cells[b_ptr[b]:b_ptr[b +
+    1]]`` in their order).  A node is recomputed from its members where one of them changed
+    (``first``: all of them), never updated by differences, so the result is the state's
+    alone.  Returns ``(cell-scale variance, sample-scale variance)``.
+    """
+    count, n = volume.shape
+    nblocks = F.shape[0]
+    b_dirty = np.zeros(nblocks, np.bool_)
+    for k in range(n):
+        if first or fill[k] != last[k]:
+            c_dirty[k // FAN] = True
+            b_dirty[block[k]] = True
+            last[k] = fill[k]
+    for node in range(c_levels[1]):
+        if not c_dirty[node]:
+            continue
+        c_dirty[node] = False
+        if c_levels.shape[0] > 2:
+            c_dirty[c_levels[1] + node // FAN] = True
+        for w in range(2 * count + 1):
+            cells[node, w] = 0.0
+        for k in range(node * FAN, min((node + 1) * FAN, n)):
+            f = fill[k]
+            if f > 0.0:
+                cells[node, 2 * count] += f
+                for i in range(count):
+                    x = volume[i, k]
+                    cells[node, i] += x * x / f
+                    cells[node, count + i] += x
+    for b in range(nblocks):
+        if not b_dirty[b]:
+            continue
+        s_dirty[b // FAN] = True
+        fb = 0.0
+        for i in range(count):
+            V[i, b] = 0.0
+        for q in range(b_ptr[b], b_ptr[b + 1]):
+            k = b_cells[q]
+            fb += fill[k]
+            for i in range(count):
+                V[i, b] += volume[i, k]
+        F[b] = fb
+    for node in range(s_levels[1]):
+        if not s_dirty[node]:
+            continue
+        s_dirty[node] = False
+        if s_levels.shape[0] > 2:
+            s_dirty[s_levels[1] + node // FAN] = True
+        for w in range(2 * count + 1):
+            samples[node, w] = 0.0
+        for b in range(node * FAN, min((node + 1) * FAN, nblocks)):
+            f = F[b]
+            if f > 0.0:
+                samples[node, 2 * count] += f
+                for i in range(count):
+                    x = V[i, b]
+                    samples[node, i] += x * x / f
+                    samples[node, count + i] += x
+    return (_variance_of_root(_tree_up(cells, c_dirty, c_levels), count),
+            _variance_of_root(_tree_up(samples, s_dirty, s_levels), count))
+
+
 def block_sums(a: np.ndarray, b: int) -> np.ndarray:
     """Sums of the last three axes of ``a`` over blocks of ``b`` cells a side (the last, partial block included)."""
     shape = a.shape[-3:]
@@ -151,6 +277,7 @@ class MixingMeter:
         block = (k // b * nb[1] + j // b) * nb[2] + i // b
         self._block = np.ascontiguousarray(np.unique(block, return_inverse=True)[1], dtype=np.int64)
         self._nblocks = int(self._block.max()) + 1 if index.size else 0
+        self._sums = None  # the partial sums of measure_changed, made at its first call
 
     def grid(self, a: np.ndarray) -> np.ndarray:
         """Open-cell values (..., n_open) on the full grid (..., nz, ny, nx), zero outside."""
@@ -170,6 +297,33 @@ class MixingMeter:
         fill = np.ascontiguousarray(fill, dtype=float)
         var, v, f = _cell_and_sample_variance(volume, fill, self._block, self._nblocks)
         return var / self.initial, 1.0 - float(_variance(v, f)) / self.sigma0
+
+    def measure_changed(self, volume: np.ndarray, fill: np.ndarray) -> tuple[float, float]:
+        """``intensity_and_lacey(volume, fill)`` from partial sums recomputed where the fill changed since the last call.
+
+        For a run's steps: a cell whose fill a step leaves as it was keeps its species (the
+        transports touch no other cell), so only the groups of cells and samples holding a
+        changed cell are summed again (:func:`_changed_sums`); the same measures to round-off
+        (a sum of the groups' sums in place of one running sum).
+        """
+        if not (self.initial > 0 and self.sigma0 > 0):
+            return self.intensity_and_lacey(volume, fill)
+        volume = np.ascontiguousarray(volume, dtype=float)
+        fill = np.ascontiguousarray(fill, dtype=float)
+        first = self._sums is None
+        if first:
+            count, n = volume.shape
+            nb = self._nblocks
+            b_ptr = np.zeros(nb + 1, np.int64)
+            b_ptr[1:] = np.cumsum(np.bincount(self._block, minlength=nb))
+            c_levels, s_levels = _tree_levels(n), _tree_levels(nb)
+            self._sums = (np.zeros(n), b_ptr, np.argsort(self._block, kind="stable").astype(np.int64),  # samples' cells
+                          np.zeros((c_levels[-1], 2 * count + 1)), np.zeros(c_levels[-1], np.bool_), c_levels,
+                          np.zeros((count, nb)), np.zeros(nb), np.zeros((s_levels[-1], 2 * count + 1)),
+                          np.zeros(s_levels[-1], np.bool_), s_levels)
+        last, b_ptr, b_cells, *rest = self._sums
+        var, var_b = _changed_sums(volume, fill, last, self._block, b_ptr, b_cells, first, *rest)
+        return var / self.initial, 1.0 - var_b / self.sigma0
 
     def lacey(self, volume: np.ndarray, fill: np.ndarray) -> float:
         """The Lacey index at the sample scale (``sample`` cells a side)."""
@@ -239,7 +393,7 @@ class MixingRecords:
                 a[k] = a[k - 1]
             return
         self.species_volume[k] = field.volume.sum(axis=1)
-        self.segregation_intensity[k], self.lacey_index[k] = meter.intensity_and_lacey(field.volume, fill_open)
+        self.segregation_intensity[k], self.lacey_index[k] = meter.measure_changed(field.volume, fill_open)
         self.unreached_volume[k] = float(field.unreached.sum())
         self.pooled_volume[k] = field.pooled if k > 0 else 0.0
 
