@@ -180,6 +180,23 @@ def _variance_of_root(root, count):
 
 
 @numba.njit(cache=True)
+def _leaf_sums(T, node, fill, volume, end, count):
+    """Node ``node`` of a tree's leaf level ``T`` (``_tree_up``) summed afresh over its members ``node * FAN`` to
+    ``end``: each species' ``x^2 / f``, then its ``x``, then ``f``, over the members holding material (``fill``
+    ``f``, species volumes ``volume[:, k]``)."""
+    for w in range(2 * count + 1):
+        T[node, w] = 0.0
+    for k in range(node * FAN, end):
+        f = fill[k]
+        if f > 0.0:
+            T[node, 2 * count] += f
+            for i in range(count):
+                x = volume[i, k]
+                T[node, i] += x * x / f
+                T[node, count + i] += x
+
+
+@numba.njit(cache=True)
 def _changed_sums(volume, fill, last, block, b_ptr, b_cells, first, cells, c_dirty, c_levels, V, F, samples,
                   s_dirty, s_levels):
     """The cell-scale and sample-scale variances of ``volume``, ``fill``, recomputing only what changed since ``last``.
@@ -208,16 +225,7 @@ def _changed_sums(volume, fill, last, block, b_ptr, b_cells, first, cells, c_dir
         c_dirty[node] = False
         if c_levels.shape[0] > 2:
             c_dirty[c_levels[1] + node // FAN] = True
-        for w in range(2 * count + 1):
-            cells[node, w] = 0.0
-        for k in range(node * FAN, min((node + 1) * FAN, n)):
-            f = fill[k]
-            if f > 0.0:
-                cells[node, 2 * count] += f
-                for i in range(count):
-                    x = volume[i, k]
-                    cells[node, i] += x * x / f
-                    cells[node, count + i] += x
+        _leaf_sums(cells, node, fill, volume, min((node + 1) * FAN, n), count)
     for b in range(nblocks):
         if not b_dirty[b]:
             continue
@@ -237,16 +245,7 @@ def _changed_sums(volume, fill, last, block, b_ptr, b_cells, first, cells, c_dir
         s_dirty[node] = False
         if s_levels.shape[0] > 2:
             s_dirty[s_levels[1] + node // FAN] = True
-        for w in range(2 * count + 1):
-            samples[node, w] = 0.0
-        for b in range(node * FAN, min((node + 1) * FAN, nblocks)):
-            f = F[b]
-            if f > 0.0:
-                samples[node, 2 * count] += f
-                for i in range(count):
-                    x = V[i, b]
-                    samples[node, i] += x * x / f
-                    samples[node, count + i] += x
+        _leaf_sums(samples, node, F, V, min((node + 1) * FAN, nblocks), count)
     return (_variance_of_root(_tree_up(cells, c_dirty, c_levels), count),
             _variance_of_root(_tree_up(samples, s_dirty, s_levels), count))
 

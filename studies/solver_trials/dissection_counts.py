@@ -29,23 +29,8 @@ def graph(nbr):
     return A, js, ja, jb
 
 def coords(nbr):
-    S = nbr.shape[0]
-    x = np.zeros(S, int); y = np.zeros(S, int); comp = np.full(S, -1)
-    nc = 0
-    for s0 in range(S):
-        if comp[s0] >= 0: continue
-        comp[s0] = nc; q = [s0]; h = 0
-        while h < len(q):
-            s = q[h]; h += 1
-            for d in range(4):
-                t = nbr[s, d]
-                if t >= 0 and comp[t] < 0:
-                    comp[t] = nc
-                    x[t] = x[s] + (-1 if d == 0 else (1 if d == 1 else 0))
-                    y[t] = y[s] + (-1 if d == 2 else (1 if d == 3 else 0))
-                    q.append(t)
-        nc += 1
-    return x, y, comp
+    """The segments' lattice coordinates and pockets: the solver's own walk (``interior_point._lattice_coordinates``)."""
+    return Hs._lattice_coordinates(nbr)[:3]
 
 def column_counts(A, perm):
     """Column counts (below the diagonal) of the Cholesky factor of A[perm][:, perm], by the elimination tree."""

@@ -111,6 +111,17 @@ def unpack(L: np.ndarray, P: int, n: int) -> np.ndarray:
     return out[:n, :n]
 
 
+def lane_totals(context, builder, signature, accs):
+    """The tuple (``signature``'s return type) of the ``<4 x double>`` accumulators ``accs``' totals, each added as
+    ``(l0 + l2) + (l1 + l3)``: the order of the lane sums of this module's and ``nested_dissection``'s kernels."""
+    out = cgutils.get_null_value(context.get_value_type(signature.return_type))
+    for k, acc in enumerate(accs):
+        v = builder.load(acc)
+        e = [builder.extract_element(v, ir.Constant(ir.IntType(32), lane)) for lane in range(4)]
+        out = builder.insert_value(out, builder.fadd(builder.fadd(e[0], e[2]), builder.fadd(e[1], e[3])), k)
+    return out
+
+
 def _lane_sums_codegen(pairs):
     """The code of a sum of products in four lanes: for each (a, b) of ``pairs`` (indices of the array arguments), the
     sum over g < count (the last argument, a multiple of 4) of ``a[g] b[g]``, lane l holding the terms g = l mod 4,
@@ -133,12 +144,7 @@ def _lane_sums_codegen(pairs):
             rows = [builder.load(builder.bitcast(builder.gep(d, [g]), vt.as_pointer()), align=8) for d in data]
             for acc, (a, b) in zip(accs, pairs):
                 builder.store(builder.call(fma, [rows[a], rows[b], builder.load(acc)]), acc)
-        out = cgutils.get_null_value(context.get_value_type(signature.return_type))
-        for k, acc in enumerate(accs):
-            v = builder.load(acc)
-            e = [builder.extract_element(v, ir.Constant(ir.IntType(32), lane)) for lane in range(4)]
-            out = builder.insert_value(out, builder.fadd(builder.fadd(e[0], e[2]), builder.fadd(e[1], e[3])), k)
-        return out
+        return lane_totals(context, builder, signature, accs)
 
     return codegen
 

@@ -599,18 +599,12 @@ def _plan_parts(plan, S, m):
 
 
 @numba.njit(cache=True)
-def _make_plan(plan, nbr, js, ja, jb, jq):
-    """Fill the unmade plan ``plan`` for ``nbr``, whose constraints are ``js, ja, jb, jq`` (``_constraints``): the
-    matrix's order and band (``_lattice_order``), its envelope (``_envelope``), the assembly's places (``_entries``)
-    and the cones' indices (``_cone_indices``)."""
-    S = nbr.shape[0]
+def _keep_constraints(plan, S, js, ja, jb, jq, pos):
+    """Write into ``plan`` (``_plan_parts``) the constraints ``js, ja, jb, jq`` (``_constraints``) and their cones'
+    indices in the matrix's order ``pos`` (``_cone_indices``): the part of a plan both factorisations' plans share."""
     m = js.shape[0]
-    NB = (S + TILE - 1) // TILE
-    pos, P = _lattice_order(nbr, js, ja, jb)
-    first = _envelope(pos, js, ja, jb, NB)
-    ent, diag = _entries(pos, js, ja, jb, P, (P + 1) * TILE, NB * TILE)
     jA, jB, pjs, pjA, pjB = _cone_indices(js, ja, jb, pos, np.empty((8, 0)))
-    pjs_, pja_, pjb_, pjq_, ppos, pfirst, pent, pdiag, pjA_, pjB_, ppjs, ppjA, ppjB = _plan_parts(plan, S, m)
+    pjs_, pja_, pjb_, pjq_, _pos, _first, _ent, _diag, pjA_, pjB_, ppjs, ppjA, ppjB = _plan_parts(plan, S, m)
     for j in range(m):
         pjs_[j] = js[j]
         pja_[j] = ja[j]
@@ -621,6 +615,22 @@ def _make_plan(plan, nbr, js, ja, jb, jq):
         ppjs[j] = pjs[j]
         ppjA[j] = pjA[j]
         ppjB[j] = pjB[j]
+
+
+@numba.njit(cache=True)
+def _make_plan(plan, nbr, js, ja, jb, jq):
+    """Fill the unmade plan ``plan`` for ``nbr``, whose constraints are ``js, ja, jb, jq`` (``_constraints``): the
+    matrix's order and band (``_lattice_order``), its envelope (``_envelope``), the assembly's places (``_entries``)
+    and the cones' indices (``_cone_indices``)."""
+    S = nbr.shape[0]
+    m = js.shape[0]
+    NB = (S + TILE - 1) // TILE
+    pos, P = _lattice_order(nbr, js, ja, jb)
+    first = _envelope(pos, js, ja, jb, NB)
+    ent, diag = _entries(pos, js, ja, jb, P, (P + 1) * TILE, NB * TILE)
+    ppos, pfirst, pent, pdiag = _plan_parts(plan, S, m)[4:8]
+    _keep_constraints(plan, S, js, ja, jb, jq, pos)
+    for j in range(m):
         for k in range(6):
             pent[j, k] = ent[j, k]
     for i in range(S):
@@ -703,18 +713,9 @@ def dissection_plan(nbr):
     plan[7] = nseg
     plan[8] = rel.shape[0]
     plan[9] = npad
-    pjs_, pja_, pjb_, pjq_, ppos, pfirst, pent, pdiag, pjA_, pjB_, ppjs, ppjA, ppjB = _plan_parts(plan, S, m)
-    jA, jB, pjs, pjA, pjB = _cone_indices(js, ja, jb, pos, np.empty((8, 0)))
+    ppos, pfirst, pent, pdiag = _plan_parts(plan, S, m)[4:8]
+    _keep_constraints(plan, S, js, ja, jb, jq, pos)
     for j in range(m):
-        pjs_[j] = js[j]
-        pja_[j] = ja[j]
-        pjb_[j] = jb[j]
-        pjq_[j] = jq[j]
-        pjA_[j] = jA[j]
-        pjB_[j] = jB[j]
-        ppjs[j] = pjs[j]
-        ppjA[j] = pjA[j]
-        ppjB[j] = pjB[j]
         # the places of (ss, aa, bb, sa, sb, ab); where a neighbour is missing, ss's (the assembly adds a zero there)
         ss = diag[pos[js[j]]]
         pent[j, 0] = ss

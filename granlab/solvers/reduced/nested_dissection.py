@@ -36,6 +36,8 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
+from .band_cholesky import lane_totals
+
 
 #: the blocks' columns are padded to a multiple of this (the sums of products run in four lanes), their rows too
 LANES = 4
@@ -99,12 +101,7 @@ def _sums_at_codegen(nx, ny):
                 for c in range(ny):
                     acc = accs[r * ny + c]
                     builder.store(builder.call(fma, [xs[r], ys[c], builder.load(acc)]), acc)
-        out = cgutils.get_null_value(context.get_value_type(signature.return_type))
-        for k, acc in enumerate(accs):
-            v = builder.load(acc)
-            e = [builder.extract_element(v, ir.Constant(ir.IntType(32), lane)) for lane in range(4)]
-            out = builder.insert_value(out, builder.fadd(builder.fadd(e[0], e[2]), builder.fadd(e[1], e[3])), k)
-        return out
+        return lane_totals(context, builder, signature, accs)
 
     return codegen
 
@@ -474,6 +471,19 @@ def dissection(x, y, comp, ncomp, leaf):
 
 
 @numba.njit(cache=True)
+def _gather_below(rows, start, stop, hi, J, mark, tmp, k):
+    """Append to ``tmp[k:]`` the rows ``rows[start:stop]`` at or beyond ``hi`` not yet marked for part ``J`` (and
+    mark them): the new length of ``tmp``."""
+    for t in range(start, stop):
+        r = rows[t]
+        if r >= hi and mark[r] != J:
+            mark[r] = J
+            tmp[k] = r
+            k += 1
+    return k
+
+
+@numba.njit(cache=True)
 def _below(adjptr, adj, c0):
     """The rows of each block below its own columns, in the factor (new numbering): ``(bptr, buf)``, block J's
     increasing in ``buf[bptr[J]:bptr[J + 1]]``.  ``adjptr, adj``: each point's neighbours in the matrix.  A block's
@@ -497,20 +507,10 @@ def _below(adjptr, adj, c0):
         hi = c0[J + 1]
         k = 0
         for c in range(lo, hi):
-            for t in range(adjptr[c], adjptr[c + 1]):
-                r = adj[t]
-                if r >= hi and mark[r] != J:
-                    mark[r] = J
-                    tmp[k] = r
-                    k += 1
+            k = _gather_below(adj, adjptr[c], adjptr[c + 1], hi, J, mark, tmp, k)
         ch = head[J]
         while ch >= 0:
-            for t in range(bptr[ch], bptr[ch + 1]):
-                r = buf[t]
-                if r >= hi and mark[r] != J:
-                    mark[r] = J
-                    tmp[k] = r
-                    k += 1
+            k = _gather_below(buf, bptr[ch], bptr[ch + 1], hi, J, mark, tmp, k)
             ch = nxt[ch]
         for i in range(k):
             keys[i] = tmp[i]
