@@ -619,3 +619,40 @@ def test_a_final_solve_whose_height_rests_in_a_gap_of_its_cells_does_not_crawl()
     # it and the flux took a few per cent: 100 iterations unconverged, then 109 more in the restart (main, the
     # capture's count). From the whole residual (with the flux) it converges without a restart
     _replay_captured_solve("gap_crawl_solve.npz", warm_bound=40, cold_budget=4)
+
+
+def test_a_step_that_stalls_from_the_carried_heights_is_solved_again_from_settled_ones(monkeypatch):
+    # the heights and fluxes carried from the last step can be a start from which the interior-point method stalls
+    # on a problem it solves from settled heights (the stress study's slender pyramid at fill 0.98); a step that
+    # fails with both wall discretisations from the carried start is solved once more without it, and keeps that
+    # answer when it converges. Here every solve from a carried start is made to fail.
+    import dataclasses
+
+    container = Box(1.0, 1.0, 1.0)
+    grid = Grid.around(container, 12)
+    v = open_fraction(container, grid)
+    fill = settled_fill(v, grid, 0.5)[0]
+    solver = NewtonSolver(grid, v, 0.7, container=container)
+    steps = list(V.rotating((0, 1, 0), 24, 0.5))
+    for _, R in steps[:8]:
+        fill = solver.step(fill, R.T @ np.array([0.0, 0.0, 1.0])).fill
+    solve = solver._solve
+    starts = []
+
+    def failing_when_carried(*args):
+        carried = solver._prev is not None
+        starts.append(carried)
+        out = solve(*args)
+        return out[:4] + (dataclasses.replace(out[4], converged=False),) + out[5:] if carried else out
+
+    monkeypatch.setattr(solver, "_solve", failing_when_carried)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for _, R in steps[8:]:
+            r = solver.step(fill, R.T @ np.array([0.0, 0.0, 1.0]))
+            assert r.converged
+            fill = r.fill
+            if starts and starts[-1] is False:
+                break
+    assert starts[-3:] == [True, True, False]  # the carried start, the other walls' retry, then the cold start
+    assert abs(fill.sum() - settled_fill(v, grid, 0.5)[0].sum()) < 1e-9 * fill.sum()

@@ -395,6 +395,15 @@ class NewtonSolver:
             iterations += retry[5]
             if retry[4].converged:
                 model, nbr, h, flux, result = retry[:5]
+        if not result.converged and self._prev is not None:
+            # a cold start: the heights and fluxes carried from the last step can leave the interior-point method a
+            # start from which it stalls on a problem it solves from settled heights (the previous step's answer is
+            # no longer carried; _finish carries this step's)
+            self._prev = None
+            retry = self._solve(fill_open, up, e1, e2, window, None, o.wall_section)
+            iterations += retry[5]
+            if retry[4].converged:
+                model, nbr, h, flux, result = retry[:5]
         converged = result.converged
         residual = max(result.stationarity / o.tol_mass, result.slope_excess / o.tol_slope,
                        result.friction_gap / (o.tol_mass * o.tol_slope))
