@@ -180,20 +180,27 @@ def _variance_of_root(root, count):
 
 
 @numba.njit(cache=True)
-def _leaf_sums(T, node, fill, volume, end, count):
-    """Node ``node`` of a tree's leaf level ``T`` (``_tree_up``) summed afresh over its members ``node * FAN`` to
-    ``end``: each species' ``x^2 / f``, then its ``x``, then ``f``, over the members holding material (``fill``
-    ``f``, species volumes ``volume[:, k]``)."""
-    for w in range(2 * count + 1):
-        T[node, w] = 0.0
-    for k in range(node * FAN, end):
-        f = fill[k]
-        if f > 0.0:
-            T[node, 2 * count] += f
-            for i in range(count):
-                x = volume[i, k]
-                T[node, i] += x * x / f
-                T[node, count + i] += x
+def _dirty_leaves(T, dirty, levels, fill, volume, count):
+    """The dirty nodes of the bottom level of the tree ``T`` (``_tree_up``) summed afresh over their ``FAN`` members
+    (each species' ``x^2 / f``, then its ``x``, then ``f``, over the members holding material: ``fill`` ``f``,
+    species volumes ``volume[:, k]``); each marks its parent."""
+    n = fill.shape[0]
+    for node in range(levels[1]):
+        if not dirty[node]:
+            continue
+        dirty[node] = False
+        if levels.shape[0] > 2:
+            dirty[levels[1] + node // FAN] = True
+        for w in range(2 * count + 1):
+            T[node, w] = 0.0
+        for k in range(node * FAN, min((node + 1) * FAN, n)):
+            f = fill[k]
+            if f > 0.0:
+                T[node, 2 * count] += f
+                for i in range(count):
+                    x = volume[i, k]
+                    T[node, i] += x * x / f
+                    T[node, count + i] += x
 
 
 @numba.njit(cache=True)
@@ -219,13 +226,7 @@ def _changed_sums(volume, fill, last, block, b_ptr, b_cells, first, cells, c_dir
             c_dirty[k // FAN] = True
             b_dirty[block[k]] = True
             last[k] = fill[k]
-    for node in range(c_levels[1]):
-        if not c_dirty[node]:
-            continue
-        c_dirty[node] = False
-        if c_levels.shape[0] > 2:
-            c_dirty[c_levels[1] + node // FAN] = True
-        _leaf_sums(cells, node, fill, volume, min((node + 1) * FAN, n), count)
+    _dirty_leaves(cells, c_dirty, c_levels, fill, volume, count)
     for b in range(nblocks):
         if not b_dirty[b]:
             continue
@@ -239,13 +240,7 @@ def _changed_sums(volume, fill, last, block, b_ptr, b_cells, first, cells, c_dir
             for i in range(count):
                 V[i, b] += volume[i, k]
         F[b] = fb
-    for node in range(s_levels[1]):
-        if not s_dirty[node]:
-            continue
-        s_dirty[node] = False
-        if s_levels.shape[0] > 2:
-            s_dirty[s_levels[1] + node // FAN] = True
-        _leaf_sums(samples, node, F, V, min((node + 1) * FAN, nblocks), count)
+    _dirty_leaves(samples, s_dirty, s_levels, F, V, count)
     return (_variance_of_root(_tree_up(cells, c_dirty, c_levels), count),
             _variance_of_root(_tree_up(samples, s_dirty, s_levels), count))
 
