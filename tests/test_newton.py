@@ -656,3 +656,37 @@ def test_a_step_that_stalls_from_the_carried_heights_is_solved_again_from_settle
                 break
     assert starts[-3:] == [True, True, False]  # the carried start, the other walls' retry, then the cold start
     assert abs(fill.sum() - settled_fill(v, grid, 0.5)[0].sum()) < 1e-9 * fill.sum()
+
+
+def test_a_retry_solves_the_step_from_the_surface_normals_the_step_began_with(monkeypatch):
+    # a solve's slope sweeps write its surface's normals into the solver; a retry after a failed solve must build its
+    # columns with the normals the step began with, not with those of the solve that failed (the stress study's
+    # needle drum at gamma 3: its step 23,929 converged with the other walls' discretisation from the step's own
+    # normals, and stalled at 1.04 tolerances from the failed solve's)
+    import dataclasses
+
+    container = Box(1.0, 1.0, 1.0)
+    grid = Grid.around(container, 12)
+    v = open_fraction(container, grid)
+    fill = settled_fill(v, grid, 0.5)[0]
+    solver = NewtonSolver(grid, v, 0.7, container=container)
+    steps = list(V.rotating((0, 1, 0), 24, 0.5))
+    for _, R in steps[:8]:
+        fill = solver.step(fill, R.T @ np.array([0.0, 0.0, 1.0])).fill
+    solve = solver._solve
+    seen = []
+
+    def first_try_fails(*args):
+        entry = solver._normal.copy()
+        out = solve(*args)
+        seen.append((entry, solver._normal.copy()))
+        return out[:4] + (dataclasses.replace(out[4], converged=False),) + out[5:] if len(seen) == 1 else out
+
+    monkeypatch.setattr(solver, "_solve", first_try_fails)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        r = solver.step(fill, steps[8][1].T @ np.array([0.0, 0.0, 1.0]))
+    assert r.converged and len(seen) == 2
+    (entry, after_first), (retry_entry, _) = seen
+    assert not np.array_equal(entry, after_first, equal_nan=True)  # the failed solve did move the normals
+    np.testing.assert_array_equal(retry_entry, entry)

@@ -308,6 +308,14 @@ class NewtonSolver:
             self._has_normals = True
         self._normals_made += 1
 
+    def _restore_normals(self, normals):
+        """Put back the surface normals a step began with (``(normal, has_normals)``), so that a retry solves the
+        same step as the first try did: a failed solve's sweeps carry its own slope into ``_normal``, and the columns
+        of the retry would be built with it."""
+        self._normal[:] = normals[0]
+        self._has_normals = normals[1]
+        self._normals_made += 1  # a new key for _tilt's cache
+
     def _warm_start(self, model, nbr=None):
         """Heights and fluxes from the last step's segment in the same column overlapping most; else settled (a full
         or an empty segment at its neighbours' level, ``Hs.level_new``, where ``nbr`` is given)."""
@@ -387,10 +395,12 @@ class NewtonSolver:
             # the fill as it stands is the answer: handed back as it came (no copy of the whole fill), and h and
             # flux, made for this step alone, carried as they are
             return self._finish(model, h, flux, up, e1, e2, StepResult(fill, 0, residual, 0.0, 0.0, True), copy=False)
+        normals = self._normal.copy(), self._has_normals
         model, nbr, h, flux, result, iterations = self._solve(fill_open, up, e1, e2, window, built, o.wall_section)
         if not result.converged and o.wall_section > 0:
             # the other discretisation of the walls' slivers: a step that stalls with one mostly converges with
             # the other (a sliver's flat F_s against a cell's interval concentrated about its centre height)
+            self._restore_normals(normals)
             retry = self._solve(fill_open, up, e1, e2, window, None, 0.0)
             iterations += retry[5]
             if retry[4].converged:
@@ -400,6 +410,7 @@ class NewtonSolver:
             # start from which it stalls on a problem it solves from settled heights (the previous step's answer is
             # no longer carried; _finish carries this step's)
             self._prev = None
+            self._restore_normals(normals)
             retry = self._solve(fill_open, up, e1, e2, window, None, o.wall_section)
             iterations += retry[5]
             if retry[4].converged:
