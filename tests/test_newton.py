@@ -621,6 +621,20 @@ def test_a_final_solve_whose_height_rests_in_a_gap_of_its_cells_does_not_crawl()
     _replay_captured_solve("gap_crawl_solve.npz", warm_bound=40, cold_budget=4)
 
 
+def _half_box_turned(k):
+    """A half-filled unit box at n = 12 turned ``k`` steps of 24 a revolution about y: ``(solver, fill, steps, open
+    fraction, grid)``, with ``steps`` the whole half revolution."""
+    container = Box(1.0, 1.0, 1.0)
+    grid = Grid.around(container, 12)
+    v = open_fraction(container, grid)
+    fill = settled_fill(v, grid, 0.5)[0]
+    solver = NewtonSolver(grid, v, 0.7, container=container)
+    steps = list(V.rotating((0, 1, 0), 24, 0.5))
+    for _, R in steps[:k]:
+        fill = solver.step(fill, R.T @ np.array([0.0, 0.0, 1.0])).fill
+    return solver, fill, steps, v, grid
+
+
 def test_a_step_that_stalls_from_the_carried_heights_is_solved_again_from_settled_ones(monkeypatch):
     # the heights and fluxes carried from the last step can be a start from which the interior-point method stalls
     # on a problem it solves from settled heights (the stress study's slender pyramid at fill 0.98); a step that
@@ -628,14 +642,7 @@ def test_a_step_that_stalls_from_the_carried_heights_is_solved_again_from_settle
     # answer when it converges. Here every solve from a carried start is made to fail.
     import dataclasses
 
-    container = Box(1.0, 1.0, 1.0)
-    grid = Grid.around(container, 12)
-    v = open_fraction(container, grid)
-    fill = settled_fill(v, grid, 0.5)[0]
-    solver = NewtonSolver(grid, v, 0.7, container=container)
-    steps = list(V.rotating((0, 1, 0), 24, 0.5))
-    for _, R in steps[:8]:
-        fill = solver.step(fill, R.T @ np.array([0.0, 0.0, 1.0])).fill
+    solver, fill, steps, v, grid = _half_box_turned(8)
     solve = solver._solve
     starts = []
 
@@ -665,14 +672,7 @@ def test_a_retry_solves_the_step_from_the_surface_normals_the_step_began_with(mo
     # normals, and stalled at 1.04 tolerances from the failed solve's)
     import dataclasses
 
-    container = Box(1.0, 1.0, 1.0)
-    grid = Grid.around(container, 12)
-    v = open_fraction(container, grid)
-    fill = settled_fill(v, grid, 0.5)[0]
-    solver = NewtonSolver(grid, v, 0.7, container=container)
-    steps = list(V.rotating((0, 1, 0), 24, 0.5))
-    for _, R in steps[:8]:
-        fill = solver.step(fill, R.T @ np.array([0.0, 0.0, 1.0])).fill
+    solver, fill, steps, v, grid = _half_box_turned(8)
     solve = solver._solve
     seen = []
 
