@@ -32,12 +32,16 @@ the flows instead is crosswind diffusion, about a node across the stream at ever
 of a flow oblique to the lattice; it remains where a node's flow is too near the vertical
 to have a lateral direction (``LATERAL_MIN``).
 
-**Resolution.**  Pieces from one node within ``STRATUM`` cells of height of each other are
-one stratum, neighbouring strata (in entry order) of one composition are one where they lie
-side by side across the stream (``LATERAL_SAME``; nothing is lost: the order among them
-does not matter to the species; where tracers ride the layer they are kept apart), and a
-layer of more than ``MAX_STRATA`` strata merges neighbouring strata (in entry order) until
-it has no more: the layer's own resolution.  Material leaves a
+**Resolution.**  Pieces of one node's own erosion within ``STRATUM`` cells of height of
+each other are one stratum (pieces of different nodes never are: the order along the flow
+is kept whatever ``STRATUM``; within one node and one step the order by height is below
+the step's own resolution, ``docs/mixing.md``, "The layer's resolution"), neighbouring
+strata (in entry order) of one composition are one where they lie side by side across
+the stream (``LATERAL_SAME``; nothing is lost: the order among them does not matter to
+the species; where tracers ride the layer they are kept apart), and a layer of more than
+``MAX_STRATA`` strata merges neighbouring strata (in entry order, across nodes) until it
+has no more: the layer's own resolution, and a mixing of the layer's order wherever it
+acts, which finer strata of a node's erosion make more frequent.  Material leaves a
 cell from its highest markers and is laid down as new markers at the height of the band
 it fills (:mod:`granlab.mixing.markers`).
 
@@ -73,8 +77,9 @@ from .markers import add_marker, marker_heights, remove_marker, settle_cell
 # inlining, ``inline="always"``); the markers' helpers, called in loops with several array
 # arguments, are not: numba counts an inlined helper's array arguments in and out at each call.
 
-#: pieces of one node within this many cells of height of each other are one stratum
-STRATUM = 0.05
+#: pieces of one node's erosion within this many cells of height of each other are one stratum (one cell: the
+#: grid's own resolution of where the node's material lies; docs/mixing.md, "The layer's resolution")
+STRATUM = 1.0
 #: neighbouring strata whose concentrations differ by less than this are one
 SAME_COMPOSITION = 1e-9
 #: the most strata a node's layer keeps (neighbours in entry order merge beyond it)
