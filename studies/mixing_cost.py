@@ -3,7 +3,9 @@
 For each scene: the run with ``[species]`` records the solver's time per step
 (``wall_seconds``) and the time spent moving and measuring the species
 (``species_seconds``, all steps); the ratio per flowing step is the species' seconds over
-the solver's seconds on the steps that moved material.  The same scene without species is
+the solver's seconds on the steps that moved material, and the species' share of the whole
+flowing step (solver and species together: the reading of "species <= 30 % of a flowing
+step").  The same scene without species is
 run in the same process, in alternating order, as a check on the loop's total.  Timings
 are noisy wherever other work shares the cores: read the ratios, not the milliseconds.
 The last column runs the scene once more with the layer's kernel as it was before its sweep
@@ -73,10 +75,11 @@ def main():
     print("# Cost of species per flowing step\n")
     print("`NUMBA_NUM_THREADS=1 python studies/mixing_cost.py`; ratios within one process, timings noisy "
           "(on a loaded machine).\n")
-    print("| scene | flowing steps | solver ms / flowing step | species ms / flowing step | ratio | "
+    print("| scene | flowing steps | solver ms / flowing step | species ms / flowing step | ratio species / solver | "
+          "share of the flowing step, species / (solver + species) | "
           "solver ms / flowing step without species | loop s with species | loop s without | loop ratio | "
           "ratio, the reference kernel |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     rows = []
     for name, d in SCENES.items():
         plain = {k: v for k, v in d.items() if k != "species"}
@@ -99,7 +102,7 @@ def main():
         with_s = min(loops["with"], loops["with2"])
         without_s = min(loops["without"], loops["without2"])
         print(f"| {name} | {nflow} | {1e3 * solver / nflow:.2f} | {1e3 * species / nflow:.2f} | "
-              f"{species / solver:.3f} | {1e3 * plain_solver:.2f} | {with_s:.2f} | {without_s:.2f} | "
+              f"{species / solver:.3f} | {species / (solver + species):.3f} | {1e3 * plain_solver:.2f} | {with_s:.2f} | {without_s:.2f} | "
               f"{with_s / without_s:.3f} | {reference:.3f} |")
         rows.append((name, d, room))
     print("\nMarkers (sub-cell species): memory of the marker places, all open cells, and the room the layer's kernel "
