@@ -34,8 +34,9 @@ to have a lateral direction (``LATERAL_MIN``).
 
 **Resolution.**  Pieces of one node's own erosion within ``STRATUM`` cells of height of
 each other are one stratum (pieces of different nodes never are: the order along the flow
-is kept whatever ``STRATUM``; within one node and one step the order by height is below
-the step's own resolution, ``docs/mixing.md``, "The layer's resolution"), neighbouring
+is kept whatever ``STRATUM``; within one node the order by height is the sub-cell part of
+the order along the path, which one cell of height bounds by the grid's own scale:
+``docs/mixing.md``, "The layer's resolution"), neighbouring
 strata (in entry order) of one composition are one where they lie side by side across
 the stream (``LATERAL_SAME``; nothing is lost: the order among them does not matter to
 the species; where tracers ride the layer they are kept apart), and a layer of more than
