@@ -32,8 +32,8 @@ the flows instead is crosswind diffusion, about a node across the stream at ever
 of a flow oblique to the lattice; it remains where a node's flow is too near the vertical
 to have a lateral direction (``LATERAL_MIN``).
 
-**Resolution.**  Pieces of one node's own erosion within ``STRATUM`` cells of height of
-each other are one stratum (pieces of different nodes never are: the order along the flow
+**Resolution.**  Pieces that eroded at one node within ``STRATUM`` cells of height of each
+other are one stratum at every node they reach (pieces of different nodes never are: the order along the flow
 is kept whatever ``STRATUM``; within one node the order by height is the sub-cell part of
 the order along the path, which one cell of height bounds by the grid's own scale:
 ``docs/mixing.md``, "The layer's resolution"), neighbouring
@@ -78,7 +78,7 @@ from .markers import add_marker, marker_heights, remove_marker, settle_cell
 # inlining, ``inline="always"``); the markers' helpers, called in loops with several array
 # arguments, are not: numba counts an inlined helper's array arguments in and out at each call.
 
-#: pieces of one node's erosion within this many cells of height of each other are one stratum (one cell: the
+#: pieces that eroded at one node within this many cells of height of each other are one stratum (one cell: the
 #: grid's own resolution of where the node's material lies; docs/mixing.md, "The layer's resolution")
 STRATUM = 1.0
 #: neighbouring strata whose concentrations differ by less than this are one
