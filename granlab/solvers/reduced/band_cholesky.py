@@ -150,14 +150,6 @@ def _lane_sums_codegen(pairs):
 
 
 @intrinsic
-def _block_sums(typingctx, x0, x1, y0, y1, y2, y3, count):
-    """The eight sums over g < count of ``x_r[g] y_c[g]`` (r < 2, c < 4; 1-D contiguous float64 arrays), in four
-    lanes (``_lane_sums_codegen``): ``(x0 y0, x0 y1, x0 y2, x0 y3, x1 y0, ..., x1 y3)``."""
-    sig = types.UniTuple(types.float64, 8)(x0, x1, y0, y1, y2, y3, count)
-    return sig, _lane_sums_codegen([(r, 2 + c) for r in range(2) for c in range(4)])
-
-
-@intrinsic
 def _row_sums(typingctx, r0, r1, r2, r3, r4, r5, r6, r7, x, count):
     """The eight sums over g < count of ``r_k[g] x[g]`` (1-D contiguous float64 arrays), in four lanes
     (``_lane_sums_codegen``)."""
@@ -165,18 +157,138 @@ def _row_sums(typingctx, r0, r1, r2, r3, r4, r5, r6, r7, x, count):
     return sig, _lane_sums_codegen([(k, 8) for k in range(8)])
 
 
-@numba.njit(cache=True)
-def _dots(L, i, oi, j, oj, g0, n):
-    """Sums over g in [g0, g0 + 8 n) of ``L[i + r, g - oi] L[j + c, g - oj]`` for r < 2, c < 4 (8 at once).
+def _vector_type():
+    return ir.VectorType(ir.DoubleType(), 4)
 
-    Eight products a load of the rows' entries, four lanes a sum (``_block_sums``).  Blocks
-    of 2 x 4 rather than 4 x 4: the 4 x 4 loop's 16 accumulators and 8 rows do not fit
-    AVX2's 16 vector registers and spill, which costs more than the extra loads of 2 x 4
-    once the tiles are divided column by column (``band_cholesky``).
-    """
-    s = _block_sums(L[i, g0 - oi:], L[i + 1, g0 - oi:], L[j, g0 - oj:], L[j + 1, g0 - oj:], L[j + 2, g0 - oj:],
-                    L[j + 3, g0 - oj:], TILE * n)
-    return (s[0], s[1], s[2], s[3]), (s[4], s[5], s[6], s[7])
+
+def _element(builder, data, ncols, row, col):
+    """The address of entry (row, col) of a C-ordered 2-D float64 array (``data``, ``ncols`` columns)."""
+    return builder.gep(data, [builder.add(builder.mul(row, ncols), col)])
+
+
+def _vector_at(builder, address):
+    """``address`` (a double*) as a <4 x double>*."""
+    return builder.bitcast(address, _vector_type().as_pointer())
+
+
+def _shuffle(builder, a, b, mask):
+    return builder.shuffle_vector(a, b, ir.Constant(ir.VectorType(ir.IntType(32), 4), mask))
+
+
+def _lane_totals4(builder, a, b, c, d):
+    """The four accumulators' totals as one vector ``(total(a), total(b), total(c), total(d))``, each added as
+    ``(l0 + l2) + (l1 + l3)`` (``lane_totals``' order), by shuffles: the same sums, four at a time."""
+    ab = builder.fadd(_shuffle(builder, a, b, [0, 1, 4, 5]), _shuffle(builder, a, b, [2, 3, 6, 7]))
+    cd = builder.fadd(_shuffle(builder, c, d, [0, 1, 4, 5]), _shuffle(builder, c, d, [2, 3, 6, 7]))
+    return builder.fadd(_shuffle(builder, ab, cd, [0, 2, 4, 6]), _shuffle(builder, ab, cd, [1, 3, 5, 7]))
+
+
+def _transpose4(builder, a, b, c, d):
+    """The 4 x 4 block whose rows are the vectors ``a, b, c, d``, transposed (its columns)."""
+    t0 = _shuffle(builder, a, b, [0, 4, 2, 6])
+    t1 = _shuffle(builder, a, b, [1, 5, 3, 7])
+    t2 = _shuffle(builder, c, d, [0, 4, 2, 6])
+    t3 = _shuffle(builder, c, d, [1, 5, 3, 7])
+    return (_shuffle(builder, t0, t2, [0, 1, 4, 5]), _shuffle(builder, t1, t3, [0, 1, 4, 5]),
+            _shuffle(builder, t0, t2, [2, 3, 6, 7]), _shuffle(builder, t1, t3, [2, 3, 6, 7]))
+
+
+def _splat(builder, x):
+    vt = _vector_type()
+    v = builder.insert_element(ir.Constant(vt, ir.Undefined), x, ir.Constant(ir.IntType(32), 0))
+    return _shuffle(builder, v, v, [0, 0, 0, 0])
+
+
+@intrinsic
+def _tile_update(typingctx, L, i, oi, j, oj, g0, n):
+    """Tile (i, j) of ``band_cholesky`` updated from the tiles to its left, in place: for r, c < TILE,
+    ``L[i + r, j + c - oi] -= sum over g in [g0, g0 + TILE n) of L[i + r, g - oi] L[j + c, g - oj]``
+    (``L`` 2-D, C-ordered, float64; ``n`` >= 1 tiles).
+
+    By blocks of 2 rows x 4 columns, each entry's sum in four lanes (``_lane_sums_codegen``'s sums, term by term the
+    same ``fma``\\ s), the lanes of four entries then added at once by shuffles in ``lane_totals``' order and taken from
+    the row's four entries by one vector subtraction: every entry rounds as the sum of its 2 x 4 block taken from it
+    one by one.  One call a tile: no slices made, and four horizontal sums a vector instead of a scalar each (2 x 4
+    rather than 4 x 4 blocks: the 4 x 4 loop's 16 accumulators and 8 rows do not fit AVX2's 16 vector registers and
+    spill)."""
+    sig = types.none(L, types.intp, types.intp, types.intp, types.intp, types.intp, types.intp)
+
+    def codegen(context, builder, signature, args):
+        vt = _vector_type()
+        fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(vt, [vt, vt, vt]), "llvm.fma.v4f64")
+        arr = context.make_array(signature.args[0])(context, builder, args[0])
+        data = arr.data
+        ncols = cgutils.unpack_tuple(builder, arr.shape, 2)[1]
+        _, i, oi, j, oj, g0, n = args
+        k = lambda v: ir.Constant(i.type, v)  # noqa: E731
+        count = builder.mul(n, k(TILE // 4))
+        left_i = builder.sub(g0, oi)
+        left_j = builder.sub(g0, oj)
+        for r in range(0, TILE, 2):
+            xs = [_element(builder, data, ncols, builder.add(i, k(r + rr)), left_i) for rr in range(2)]
+            for c in range(0, TILE, 4):
+                ys = [_element(builder, data, ncols, builder.add(j, k(c + cc)), left_j) for cc in range(4)]
+                accs = [[cgutils.alloca_once_value(builder, ir.Constant(vt, [0.0] * 4)) for _ in range(4)]
+                        for _ in range(2)]
+                with cgutils.for_range(builder, count) as loop:
+                    g = builder.mul(loop.index, k(4))
+                    xv = [builder.load(_vector_at(builder, builder.gep(x, [g])), align=8) for x in xs]
+                    yv = [builder.load(_vector_at(builder, builder.gep(y, [g])), align=8) for y in ys]
+                    for rr in range(2):
+                        for cc in range(4):
+                            acc = accs[rr][cc]
+                            builder.store(builder.call(fma, [xv[rr], yv[cc], builder.load(acc)]), acc)
+                for rr in range(2):
+                    total = _lane_totals4(builder, *[builder.load(a) for a in accs[rr]])
+                    out = _vector_at(builder, _element(builder, data, ncols, builder.add(i, k(r + rr)),
+                                                       builder.sub(builder.add(j, k(c)), oi)))
+                    builder.store(builder.fsub(builder.load(out, align=8), total), out, align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def _divide_tile(typingctx, L, row, col, D, inv, b):
+    """The tile ``L[row:row + TILE, col:col + TILE]`` divided, in place, by the transposed diagonal factor ``D``
+    (``D[k, c]`` its entry (c, k)) whose inverse diagonal is ``inv[b:b + TILE]``: a column at a time,
+    ``X[:, c] = (X[:, c] - X[:, 0] D[0, c] - ... - X[:, c - 1] D[c - 1, c]) inv[b + c]``, each product rounded, then
+    subtracted, in that order (what the scalar loop does); four rows at once, their columns by a transpose in
+    registers."""
+    sig = types.none(L, types.intp, types.intp, D, inv, types.intp)
+
+    def codegen(context, builder, signature, args):
+        arr = context.make_array(signature.args[0])(context, builder, args[0])
+        data = arr.data
+        ncols = cgutils.unpack_tuple(builder, arr.shape, 2)[1]
+        dd = context.make_array(signature.args[3])(context, builder, args[3]).data
+        iv = context.make_array(signature.args[4])(context, builder, args[4]).data
+        _, row, col, _, _, b = args
+        k = lambda v: ir.Constant(row.type, v)  # noqa: E731
+        dsplat = {}
+        for c in range(TILE):
+            for kk in range(c):
+                dsplat[kk, c] = _splat(builder, builder.load(builder.gep(dd, [k(kk * TILE + c)])))
+        isplat = [_splat(builder, builder.load(builder.gep(iv, [builder.add(b, k(c))]))) for c in range(TILE)]
+        for h in range(0, TILE, 4):
+            outs = [[_vector_at(builder, _element(builder, data, ncols, builder.add(row, k(h + r)),
+                                                  builder.add(col, k(q)))) for q in range(0, TILE, 4)]
+                    for r in range(4)]
+            C = []
+            for q in range(TILE // 4):
+                C.extend(_transpose4(builder, *[builder.load(outs[r][q], align=8) for r in range(4)]))
+            for c in range(TILE):
+                v = C[c]
+                for kk in range(c):
+                    v = builder.fsub(v, builder.fmul(C[kk], dsplat[kk, c]))
+                C[c] = builder.fmul(v, isplat[c])
+            for q in range(TILE // 4):
+                rows = _transpose4(builder, *C[4 * q:4 * q + 4])
+                for r in range(4):
+                    builder.store(rows[r], outs[r][q], align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
 
 
 @numba.njit(cache=True)
@@ -186,23 +298,22 @@ def band_cholesky(L, P, first, inv):
     Row i of ``L`` holds the matrix's row i from column ``(i // TILE - P) * TILE`` on (its
     lower part); row tile I starts at column tile ``first[I]`` (the envelope, which the
     factor keeps).  Left-looking by tiles of TILE x TILE: each tile's update from the tiles
-    to its left is 2 x 4 blocks of dot products (``_dots``), then the diagonal tile is
-    factored and the tiles below it divided by it.  ``inv`` receives the diagonal's inverses.  Tiles
+    to its left is 2 x 4 blocks of dot products (``_tile_update``), then the diagonal tile is
+    factored and the tiles below it divided by it (``_divide_tile``).  ``inv`` receives the diagonal's inverses.  Tiles
     with vectorised dot products rather than scalar updates, and inside the compiled
     iteration rather than LAPACK's ``dpbtrf`` called from Python: faster than both at the
     reduced form's sizes (thousands of unknowns, a band of tens), and single-threaded
     (threads do not pay on a factor this small: LAPACK's own made it slower).  The
     diagonal tiles are factored in a local copy, column by column, so that each column's
     sums run along the tile's eight rows at once (row by row each sum waits on the last);
-    the tiles below a diagonal tile are divided by it one at a time, column by column in a
-    transposed copy (dividing them all together, their rows side by side, gave the same
-    factor bit for bit and a few per cent of its time for more compile time).  The timings
+    the tiles below a diagonal tile are divided by it one at a time, column by column, four
+    rows at once in registers (transposed by shuffles, each entry's operations those of the
+    scalar loop in its order).  The timings
     behind these choices are in ``docs/numerics-details.md`` (section "Design history").
     Returns False if the matrix is not positive definite.
     """
     NB = L.shape[0] // TILE
     D = np.empty((TILE, TILE))
-    X = np.empty((TILE, TILE))
     for J in range(NB):
         oj = (J - P) * TILE
         b = J * TILE
@@ -213,17 +324,7 @@ def band_cholesky(L, P, first, inv):
             oi = (I - P) * TILE
             k0 = max(first[I], first[J])
             if k0 < J:
-                for r in range(0, TILE, 2):
-                    i = I * TILE + r
-                    for c in range(0, TILE, 4):
-                        t = b + c - oi
-                        blocks = _dots(L, i, oi, b + c, oj, k0 * TILE, J - k0)
-                        for rr in range(2):
-                            row = blocks[rr]
-                            L[i + rr, t] -= row[0]
-                            L[i + rr, t + 1] -= row[1]
-                            L[i + rr, t + 2] -= row[2]
-                            L[i + rr, t + 3] -= row[3]
+                _tile_update(L, I * TILE, oi, b, oj, k0 * TILE, J - k0)
             if I == J:
                 # factored in a copy, its transpose (column c in D[c]): each column's update runs along the
                 # rows below it (the same operations in the same order per entry as row by row)
@@ -247,22 +348,7 @@ def band_cholesky(L, P, first, inv):
                     for c in range(r + 1):
                         L[b + r, b + c - oi] = D[c, r]
             else:
-                # the tile divided by the diagonal one, in a copy (its transpose), a column at a time: the eight
-                # rows' sums are independent; the same operations in the same order per entry as row by row
-                for r in range(TILE):
-                    for c in range(TILE):
-                        X[c, r] = L[I * TILE + r, b + c - oi]
-                for c in range(TILE):
-                    for k in range(c):
-                        d = D[k, c]
-                        for r in range(TILE):
-                            X[c, r] -= X[k, r] * d
-                    ic = inv[b + c]
-                    for r in range(TILE):
-                        X[c, r] *= ic
-                for r in range(TILE):
-                    for c in range(TILE):
-                        L[I * TILE + r, b + c - oi] = X[c, r]
+                _divide_tile(L, I * TILE, b - oi, D, inv, b)
     return True
 
 
