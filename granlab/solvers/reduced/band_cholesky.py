@@ -270,22 +270,26 @@ def _divide_tile(typingctx, L, row, col, D, inv, b):
             for kk in range(c):
                 dsplat[kk, c] = _splat(builder, builder.load(builder.gep(dd, [k(kk * TILE + c)])))
         isplat = [_splat(builder, builder.load(builder.gep(iv, [builder.add(b, k(c))]))) for c in range(TILE)]
-        for h in range(0, TILE, 4):
-            outs = [[_vector_at(builder, _element(builder, data, ncols, builder.add(row, k(h + r)),
+        halves = range(0, TILE, 4)
+        outs = {h: [[_vector_at(builder, _element(builder, data, ncols, builder.add(row, k(h + r)),
                                                   builder.add(col, k(q)))) for q in range(0, TILE, 4)]
-                    for r in range(4)]
-            C = []
+                    for r in range(4)] for h in halves}
+        C = {h: [] for h in halves}
+        for h in halves:
             for q in range(TILE // 4):
-                C.extend(_transpose4(builder, *[builder.load(outs[r][q], align=8) for r in range(4)]))
-            for c in range(TILE):
-                v = C[c]
+                C[h].extend(_transpose4(builder, *[builder.load(outs[h][r][q], align=8) for r in range(4)]))
+        # the two halves' columns interleaved: each column waits on the one before it, the halves do not
+        for c in range(TILE):
+            for h in halves:
+                v = C[h][c]
                 for kk in range(c):
-                    v = builder.fsub(v, builder.fmul(C[kk], dsplat[kk, c]))
-                C[c] = builder.fmul(v, isplat[c])
+                    v = builder.fsub(v, builder.fmul(C[h][kk], dsplat[kk, c]))
+                C[h][c] = builder.fmul(v, isplat[c])
+        for h in halves:
             for q in range(TILE // 4):
-                rows = _transpose4(builder, *C[4 * q:4 * q + 4])
+                rows = _transpose4(builder, *C[h][4 * q:4 * q + 4])
                 for r in range(4):
-                    builder.store(rows[r], outs[r][q], align=8)
+                    builder.store(rows[r], outs[h][r][q], align=8)
         return context.get_dummy_value()
 
     return sig, codegen
