@@ -1029,30 +1029,33 @@ def _linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, cells, rank, rows, mas
         U[0, j] = h[t] - h[jA[j]]
         U[1, j] = h[t] - h[jB[j]]
     mu = _cone_terms(U, K, gamma, D)
+    # the scatters in loops of their own, one destination each, each destination's sums in the cones' order (what
+    # one loop over the cones adds, bit for bit): one loop writing through all their indices ran slower
     finite = True
     top = 0.0
     gap = 0.0
     for j in range(m):
-        t = js[j]
-        a = jA[j]
-        b = jB[j]
         y0 = D[OUT + 0, j]
         y1 = D[OUT + 1, j]
-        y[t, jq[j], 0] = y0
-        y[t, jq[j], 1] = y1
-        finite = finite and math.isfinite(y0) and math.isfinite(y1)
-        cx = y0 * K[MA, j]
-        cy = y1 * K[MB, j]
-        kty[t] += cx + cy
-        kty[a] -= cx
-        kty[b] -= cy
+        y[js[j], jq[j], 0] = y0
+        y[js[j], jq[j], 1] = y1
+        finite = finite & math.isfinite(y0) & math.isfinite(y1)
+    for j in range(m):
         top = max(top, D[OUT + 7, j])
         gap = max(gap, D[OUT + 8, j])
+    for j in range(m):
+        cx = D[OUT + 0, j] * K[MA, j]
+        cy = D[OUT + 1, j] * K[MB, j]
+        kty[js[j]] += cx + cy
+        kty[jA[j]] -= cx
+        kty[jB[j]] -= cy
+    for j in range(m):
         fx = D[OUT + 2, j]
         fy = D[OUT + 3, j]
-        rd[t] += fx + fy
-        rd[a] -= fx
-        rd[b] -= fy
+        rd[js[j]] += fx + fy
+        rd[jA[j]] -= fx
+        rd[jB[j]] -= fy
+    for j in range(m):
         mxx = D[OUT + 4, j]
         myy = D[OUT + 5, j]
         mxy = D[OUT + 6, j]
@@ -1101,6 +1104,19 @@ def _linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, cells, rank, rows, mas
     return mu, stat, max(top, 0.0), gap
 
 
+#: ``_cone_steps``' mark of a cone whose s or z a whole step leaves (its limit, below 1, is computed after)
+OUTSIDE = 2.0
+
+
+@numba.njit(cache=True, fastmath=FAST, error_model="numpy")
+def _inside(x0, x1, x2, d0, d1, d2):
+    """Whether x + d lies inside the second-order cone (``_cone_limit`` is 1 there)."""
+    y0 = x0 + d0
+    y1 = x1 + d1
+    y2 = x2 + d2
+    return (y0 > 0.0) & (y0 * y0 - y1 * y1 - y2 * y2 > 0.0)
+
+
 @numba.njit(cache=True, fastmath=FAST, error_model="numpy")
 def _cone_limit(x0, x1, x2, d0, d1, d2):
     """The largest t in [0, 1] keeping x + t d in the second-order cone (x interior), without branches.
@@ -1110,10 +1126,7 @@ def _cone_limit(x0, x1, x2, d0, d1, d2):
     the answer selected, so that a loop of these over the cones vectorises (divisions by
     zero are selected away).
     """
-    y0 = x0 + d0
-    y1 = x1 + d1
-    y2 = x2 + d2
-    inside = (y0 > 0.0) & (y0 * y0 - y1 * y1 - y2 * y2 > 0.0)
+    inside = _inside(x0, x1, x2, d0, d1, d2)
     a = d0 * d0 - d1 * d1 - d2 * d2
     b = x0 * d0 - x1 * d1 - x2 * d2
     c = x0 * x0 - x1 * x1 - x2 * x2
@@ -1232,7 +1245,10 @@ def _rhs_terms(D, u, K, T):
 def _cone_steps(D, u, K, T, E):
     """From the slopes' change ``T = -G dh`` (2, m), into ``E``: each cone's ``v = W^-1 (A dh + rp)``, ``dz = W^-1
     (v - u)``, ``ds = -rp - A dh`` and the longest step in [0, 1] that keeps its s and z in their cones
-    (``_cone_limit``).  Arithmetic alone, two arrays read and two written, so the loop vectorises."""
+    (``_cone_limit``).  Arithmetic alone, two arrays read and two written, so the loop vectorises; it tells whether
+    a whole step keeps a cone's s and z inside (its limit 1), and a second loop computes the limits of the few
+    others (their divisions and square roots, which took most of the vectorised loop's time when computed for
+    every cone and selected)."""
     for j in range(D.shape[1]):
         e1 = T[0, j]
         e2 = T[1, j]
@@ -1267,9 +1283,22 @@ def _cone_steps(D, u, K, T, E):
         E[DS, j] = f0
         E[DS + 1, j] = f1
         E[DS + 2, j] = f2
-        ls = _cone_limit(K[S0, j], K[S0 + 1, j], K[S0 + 2, j], f0, f1, f2)
-        lz = _cone_limit(K[Z0, j], K[Z0 + 1, j], K[Z0 + 2, j], d0, d1, d2)
+        E[LIMIT, j] = 1.0 if _inside(K[S0, j], K[S0 + 1, j], K[S0 + 2, j], f0, f1, f2) & _inside(
+            K[Z0, j], K[Z0 + 1, j], K[Z0 + 2, j], d0, d1, d2) else OUTSIDE
+    # the limits of the cones that a whole step leaves (about one in a hundred), theirs alone; a search with an exit
+    # (a loop LLVM leaves scalar: a counted loop over all cones with this branch was vectorised, every cone's limit
+    # computed and masked, and cost more than the arithmetic above)
+    m = D.shape[1]
+    j = 0
+    while True:
+        while j < m and E[LIMIT, j] != OUTSIDE:
+            j += 1
+        if j >= m:
+            break
+        ls = _cone_limit(K[S0, j], K[S0 + 1, j], K[S0 + 2, j], E[DS, j], E[DS + 1, j], E[DS + 2, j])
+        lz = _cone_limit(K[Z0, j], K[Z0 + 1, j], K[Z0 + 2, j], E[DZ, j], E[DZ + 1, j], E[DZ + 2, j])
         E[LIMIT, j] = ls if ls < lz else lz
+        j += 1
 
 
 @numba.njit(cache=True, fastmath=FAST, error_model="numpy")
