@@ -221,7 +221,6 @@ def _tile_update(typingctx, L, i, oi, j, oj, g0, n):
         ncols = cgutils.unpack_tuple(builder, arr.shape, 2)[1]
         _, i, oi, j, oj, g0, n = args
         k = lambda v: ir.Constant(i.type, v)  # noqa: E731
-        count = builder.mul(n, k(TILE // 4))
         left_i = builder.sub(g0, oi)
         left_j = builder.sub(g0, oj)
         for r in range(0, TILE, 2):
@@ -230,14 +229,16 @@ def _tile_update(typingctx, L, i, oi, j, oj, g0, n):
                 ys = [_element(builder, data, ncols, builder.add(j, k(c + cc)), left_j) for cc in range(4)]
                 accs = [[cgutils.alloca_once_value(builder, ir.Constant(vt, [0.0] * 4)) for _ in range(4)]
                         for _ in range(2)]
-                with cgutils.for_range(builder, count) as loop:
-                    g = builder.mul(loop.index, k(4))
-                    xv = [builder.load(_vector_at(builder, builder.gep(x, [g])), align=8) for x in xs]
-                    yv = [builder.load(_vector_at(builder, builder.gep(y, [g])), align=8) for y in ys]
-                    for rr in range(2):
-                        for cc in range(4):
-                            acc = accs[rr][cc]
-                            builder.store(builder.call(fma, [xv[rr], yv[cc], builder.load(acc)]), acc)
+                with cgutils.for_range(builder, n) as loop:
+                    # a tile's width (two vectors) an iteration: half the loop's control, the same sums in order
+                    for half in range(0, TILE, 4):
+                        g = builder.add(builder.mul(loop.index, k(TILE)), k(half))
+                        xv = [builder.load(_vector_at(builder, builder.gep(x, [g])), align=8) for x in xs]
+                        yv = [builder.load(_vector_at(builder, builder.gep(y, [g])), align=8) for y in ys]
+                        for rr in range(2):
+                            for cc in range(4):
+                                acc = accs[rr][cc]
+                                builder.store(builder.call(fma, [xv[rr], yv[cc], builder.load(acc)]), acc)
                 for rr in range(2):
                     total = _lane_totals4(builder, *[builder.load(a) for a in accs[rr]])
                     out = _vector_at(builder, _element(builder, data, ncols, builder.add(i, k(r + rr)),
