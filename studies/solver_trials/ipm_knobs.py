@@ -90,7 +90,7 @@ def _linearise_k(gap_mode, h, K, js, jA, jB, jq, pos, ptr, lo, width, cells, ran
         kty[t] += cx + cy
         kty[a] -= cx
         kty[b] -= cy
-        top = max(top, D[OUT + 7, j])
+        top = max(top, D[OUT + 7, j])  # |g|^2 (_cone_terms)
         gap = max(gap, D[OUT + 8, j])
         fx = D[OUT + 2, j]
         fy = D[OUT + 3, j]
@@ -140,7 +140,7 @@ def _linearise_k(gap_mode, h, K, js, jA, jB, jq, pos, ptr, lo, width, cells, ran
     mu /= max(m, 1)
     if not finite:
         return mu, math.inf, math.inf, math.inf
-    return mu, stat, max(top, 0.0), gap
+    return mu, stat, max(math.sqrt(top) - gamma, 0.0), gap
 
 
 

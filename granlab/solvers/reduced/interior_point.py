@@ -829,7 +829,9 @@ def _cone_terms(U, K, gamma, D):
     ``vr = W^-1 rp``, and from row ``OUT`` on what ``_linearise`` scatters: the stopping test's
     flux ``-z_1`` where the cone is active (else zero; rows 0, 1), the dual's flux ``-z_1``
     on existing differences (2, 3), the Newton matrix's ``[W^-2]_11 = (I + 2 w1 w1^T) /
-    eta^2`` on existing differences (xx, yy, xy: 4-6), the slope excess ``|g| - gamma`` (7)
+    eta^2`` on existing differences (xx, yy, xy: 4-6), the slope's square ``|g|^2`` (7: the
+    stopping test's slope excess is ``sqrt(max |g|^2) - gamma``, the largest ``|g| - gamma`` to the last bit
+    since a rounded square root and subtraction are monotone, for one square root a cone fewer)
     and the friction gap ``gamma |y| - y . g`` of the stopping test's flux (8), and each
     cone's s . z (9).  Returns the sum of s . z, in the cones' order.
     """
@@ -853,7 +855,7 @@ def _cone_terms(U, K, gamma, D):
         D[OUT + 1, j] = y1
         D[OUT + 2, j] = -z1 if hasa else 0.0
         D[OUT + 3, j] = -z2 if hasb else 0.0
-        D[OUT + 7, j] = math.sqrt(ux * ux + uy * uy) - gamma
+        D[OUT + 7, j] = ux * ux + uy * uy
         D[OUT + 8, j] = gamma * math.sqrt(cx * cx + cy * cy) - (cx * ux + cy * uy)
         r0 = s0 - gamma
         r1 = s1 - ux
@@ -1032,7 +1034,6 @@ def _linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, cells, rank, rows, mas
     # the scatters in loops of their own, one destination each, each destination's sums in the cones' order (what
     # one loop over the cones adds, bit for bit): one loop writing through all their indices ran slower
     finite = True
-    top = 0.0
     gap = 0.0
     for j in range(m):
         y0 = D[OUT + 0, j]
@@ -1040,9 +1041,11 @@ def _linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, cells, rank, rows, mas
         y[js[j], jq[j], 0] = y0
         y[js[j], jq[j], 1] = y1
         finite = finite & math.isfinite(y0) & math.isfinite(y1)
+    steepest = 0.0
     for j in range(m):
-        top = max(top, D[OUT + 7, j])
+        steepest = max(steepest, D[OUT + 7, j])
         gap = max(gap, D[OUT + 8, j])
+    top = math.sqrt(steepest) - gamma
     for j in range(m):
         cx = D[OUT + 0, j] * K[MA, j]
         cy = D[OUT + 1, j] * K[MB, j]
