@@ -7,7 +7,8 @@ numbered so that its band is narrow.  LAPACK's band Cholesky (``scipy.linalg.cho
 threads; this factorisation runs inside the numba-compiled iteration, single-threaded, on
 the matrix's *envelope*: row tile ``I`` is stored from column tile ``first[I]`` on (what
 is left of it is zero in the matrix and stays zero in the factor), and the updates are
-dot products over tiles, vectorised by hand in four lanes (``_lane_sums_codegen``).
+dot products over tiles, vectorised by hand in four lanes (``_tile_update``; the band solve's
+``_lane_sums_codegen``).
 
 **Storage.**  ``L`` has ``NB * TILE`` rows (``NB`` tiles; the matrix padded with an
 identity to a whole tile) and ``(P + 1) * TILE`` columns: row ``i`` holds the matrix's
@@ -158,6 +159,7 @@ def _row_sums(typingctx, r0, r1, r2, r3, r4, r5, r6, r7, x, count):
 
 
 def _vector_type():
+    """LLVM's ``<4 x double>``."""
     return ir.VectorType(ir.DoubleType(), 4)
 
 
@@ -172,6 +174,7 @@ def _vector_at(builder, address):
 
 
 def _shuffle(builder, a, b, mask):
+    """The lanes ``mask`` of the concatenation of ``a`` and ``b`` (``<4 x double>`` each)."""
     return builder.shuffle_vector(a, b, ir.Constant(ir.VectorType(ir.IntType(32), 4), mask))
 
 
@@ -194,6 +197,7 @@ def _transpose4(builder, a, b, c, d):
 
 
 def _splat(builder, x):
+    """The double ``x`` in all four lanes."""
     vt = _vector_type()
     v = builder.insert_element(ir.Constant(vt, ir.Undefined), x, ir.Constant(ir.IntType(32), 0))
     return _shuffle(builder, v, v, [0, 0, 0, 0])
@@ -207,8 +211,8 @@ def _tile_update(typingctx, L, i, oi, j, oj, g0, n):
 
     By blocks of 2 rows x 4 columns, each entry's sum in four lanes (``_lane_sums_codegen``'s sums, term by term the
     same ``fma``\\ s), the lanes of four entries then added at once by shuffles in ``lane_totals``' order and taken from
-    the row's four entries by one vector subtraction: every entry rounds as the sum of its 2 x 4 block taken from it
-    one by one.  One call a tile: no slices made, and four horizontal sums a vector instead of a scalar each (2 x 4
+    the row's four entries by one vector subtraction: each entry rounds as its own lane sum subtracted from it alone
+    would.  One call a tile: no slices made, and four horizontal sums a vector instead of a scalar each (2 x 4
     rather than 4 x 4 blocks: the 4 x 4 loop's 16 accumulators and 8 rows do not fit AVX2's 16 vector registers and
     spill)."""
     sig = types.none(L, types.intp, types.intp, types.intp, types.intp, types.intp, types.intp)
@@ -357,6 +361,30 @@ def band_cholesky(L, P, first, inv):
     return True
 
 
+@intrinsic
+def _rows_axpy(typingctx, x, r0, r1, r2, r3, r4, r5, r6, r7, v, count):
+    """``x[g] -= r0[g] v[0] + r1[g] v[1] + ... + r7[g] v[7]`` for g < count (a multiple of 4; 1-D contiguous float64
+    arrays, ``v`` a UniTuple of 8 floats), the sum added left to right, each product rounded, four g at a time in
+    ``<4 x double>``: what the scalar loop computes, element by element."""
+    sig = types.none(x, r0, r1, r2, r3, r4, r5, r6, r7, v, count)
+
+    def codegen(context, builder, signature, args):
+        data = [context.make_array(ty)(context, builder, a).data for ty, a in zip(signature.args[:9], args[:9])]
+        vs = [_splat(builder, builder.extract_value(args[9], k)) for k in range(8)]
+        count = args[10]
+        with cgutils.for_range(builder, builder.sdiv(count, ir.Constant(count.type, 4))) as loop:
+            g = builder.mul(loop.index, ir.Constant(count.type, 4))
+            rows = [builder.load(_vector_at(builder, builder.gep(d, [g])), align=8) for d in data[1:]]
+            total = builder.fmul(rows[0], vs[0])
+            for k in range(1, 8):
+                total = builder.fadd(total, builder.fmul(rows[k], vs[k]))
+            at = _vector_at(builder, builder.gep(data[0], [g]))
+            builder.store(builder.fsub(builder.load(at, align=8), total), at, align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
 @numba.njit(cache=True)
 def band_solve(L, P, first, inv, x):
     """Solve ``L L^T x = b`` in place (``x`` holds b) with the factor of ``band_cholesky``, a row tile at a time.
@@ -364,7 +392,7 @@ def band_solve(L, P, first, inv, x):
     Forward: the eight rows' sums over the tiles to their left in one pass, in four lanes
     each (``_row_sums``: vectorised, the same in every compile), then the diagonal tile;
     backward: the diagonal tile transposed, then its eight rows' contributions to the
-    entries on their left in one pass.
+    entries on their left in one pass, four entries at a time (``_rows_axpy``).
     """
     NB = L.shape[0] // TILE
     for I in range(NB):
@@ -398,22 +426,6 @@ def band_solve(L, P, first, inv, x):
             for k in range(r + 1, TILE):
                 s -= L[g1 + k, g1 + r - o] * x[g1 + k]
             x[g1 + r] = s * inv[g1 + r]
-        v0 = x[g1]
-        v1 = x[g1 + 1]
-        v2 = x[g1 + 2]
-        v3 = x[g1 + 3]
-        v4 = x[g1 + 4]
-        v5 = x[g1 + 5]
-        v6 = x[g1 + 6]
-        v7 = x[g1 + 7]
-        r0 = L[g1, g0 - o:]
-        r1 = L[g1 + 1, g0 - o:]
-        r2 = L[g1 + 2, g0 - o:]
-        r3 = L[g1 + 3, g0 - o:]
-        r4 = L[g1 + 4, g0 - o:]
-        r5 = L[g1 + 5, g0 - o:]
-        r6 = L[g1 + 6, g0 - o:]
-        r7 = L[g1 + 7, g0 - o:]
-        for g in range(g1 - g0):
-            x[g0 + g] -= (r0[g] * v0 + r1[g] * v1 + r2[g] * v2 + r3[g] * v3 + r4[g] * v4 + r5[g] * v5
-                          + r6[g] * v6 + r7[g] * v7)
+        _rows_axpy(x[g0:], L[g1, g0 - o:], L[g1 + 1, g0 - o:], L[g1 + 2, g0 - o:], L[g1 + 3, g0 - o:],
+                   L[g1 + 4, g0 - o:], L[g1 + 5, g0 - o:], L[g1 + 6, g0 - o:], L[g1 + 7, g0 - o:],
+                   (x[g1], x[g1 + 1], x[g1 + 2], x[g1 + 3], x[g1 + 4], x[g1 + 5], x[g1 + 6], x[g1 + 7]), g1 - g0)
