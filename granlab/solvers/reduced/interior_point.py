@@ -1107,19 +1107,6 @@ def _linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, cells, rank, rows, mas
     return mu, stat, max(top, 0.0), gap
 
 
-#: ``_cone_steps``' mark of a cone whose s or z a whole step leaves (its limit, below 1, is computed after)
-OUTSIDE = 2.0
-
-
-@numba.njit(cache=True, fastmath=FAST, error_model="numpy")
-def _inside(x0, x1, x2, d0, d1, d2):
-    """Whether x + d lies inside the second-order cone (``_cone_limit`` is 1 there)."""
-    y0 = x0 + d0
-    y1 = x1 + d1
-    y2 = x2 + d2
-    return (y0 > 0.0) & (y0 * y0 - y1 * y1 - y2 * y2 > 0.0)
-
-
 @numba.njit(cache=True, fastmath=FAST, error_model="numpy")
 def _cone_limit(x0, x1, x2, d0, d1, d2):
     """The largest t in [0, 1] keeping x + t d in the second-order cone (x interior), without branches.
@@ -1129,7 +1116,10 @@ def _cone_limit(x0, x1, x2, d0, d1, d2):
     the answer selected, so that a loop of these over the cones vectorises (divisions by
     zero are selected away).
     """
-    inside = _inside(x0, x1, x2, d0, d1, d2)
+    y0 = x0 + d0
+    y1 = x1 + d1
+    y2 = x2 + d2
+    inside = (y0 > 0.0) & (y0 * y0 - y1 * y1 - y2 * y2 > 0.0)
     a = d0 * d0 - d1 * d1 - d2 * d2
     b = x0 * d0 - x1 * d1 - x2 * d2
     c = x0 * x0 - x1 * x1 - x2 * x2
@@ -1248,10 +1238,7 @@ def _rhs_terms(D, u, K, T):
 def _cone_steps(D, u, K, T, E):
     """From the slopes' change ``T = -G dh`` (2, m), into ``E``: each cone's ``v = W^-1 (A dh + rp)``, ``dz = W^-1
     (v - u)``, ``ds = -rp - A dh`` and the longest step in [0, 1] that keeps its s and z in their cones
-    (``_cone_limit``).  Arithmetic alone, two arrays read and two written, so the loop vectorises; it tells whether
-    a whole step keeps a cone's s and z inside (its limit 1), and a second loop computes the limits of the few
-    others (their divisions and square roots, which took most of the vectorised loop's time when computed for
-    every cone and selected)."""
+    (``_cone_limit``).  Arithmetic alone, two arrays read and two written, so the loop vectorises."""
     for j in range(D.shape[1]):
         e1 = T[0, j]
         e2 = T[1, j]
@@ -1286,22 +1273,9 @@ def _cone_steps(D, u, K, T, E):
         E[DS, j] = f0
         E[DS + 1, j] = f1
         E[DS + 2, j] = f2
-        E[LIMIT, j] = 1.0 if _inside(K[S0, j], K[S0 + 1, j], K[S0 + 2, j], f0, f1, f2) & _inside(
-            K[Z0, j], K[Z0 + 1, j], K[Z0 + 2, j], d0, d1, d2) else OUTSIDE
-    # the limits of the cones that a whole step leaves (about one in a hundred), theirs alone; a search with an exit
-    # (a loop LLVM leaves scalar: a counted loop over all cones with this branch was vectorised, every cone's limit
-    # computed and masked, and cost more than the arithmetic above)
-    m = D.shape[1]
-    j = 0
-    while True:
-        while j < m and E[LIMIT, j] != OUTSIDE:
-            j += 1
-        if j >= m:
-            break
-        ls = _cone_limit(K[S0, j], K[S0 + 1, j], K[S0 + 2, j], E[DS, j], E[DS + 1, j], E[DS + 2, j])
-        lz = _cone_limit(K[Z0, j], K[Z0 + 1, j], K[Z0 + 2, j], E[DZ, j], E[DZ + 1, j], E[DZ + 2, j])
+        ls = _cone_limit(K[S0, j], K[S0 + 1, j], K[S0 + 2, j], f0, f1, f2)
+        lz = _cone_limit(K[Z0, j], K[Z0 + 1, j], K[Z0 + 2, j], d0, d1, d2)
         E[LIMIT, j] = ls if ls < lz else lz
-        j += 1
 
 
 @numba.njit(cache=True, fastmath=FAST, error_model="numpy")
