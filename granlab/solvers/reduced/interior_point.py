@@ -829,7 +829,9 @@ def _cone_terms(U, K, gamma, D):
     ``vr = W^-1 rp``, and from row ``OUT`` on what ``_linearise`` scatters: the stopping test's
     flux ``-z_1`` where the cone is active (else zero; rows 0, 1), the dual's flux ``-z_1``
     on existing differences (2, 3), the Newton matrix's ``[W^-2]_11 = (I + 2 w1 w1^T) /
-    eta^2`` on existing differences (xx, yy, xy: 4-6), the slope excess ``|g| - gamma`` (7)
+    eta^2`` on existing differences (xx, yy, xy: 4-6), the slope's square ``|g|^2`` (7: the
+    stopping test's slope excess is ``sqrt(max |g|^2) - gamma``, the largest ``|g| - gamma`` to the last bit
+    since a rounded square root and subtraction are monotone, for one square root a cone fewer)
     and the friction gap ``gamma |y| - y . g`` of the stopping test's flux (8), and each
     cone's s . z (9).  Returns the sum of s . z, in the cones' order.
     """
@@ -853,7 +855,7 @@ def _cone_terms(U, K, gamma, D):
         D[OUT + 1, j] = y1
         D[OUT + 2, j] = -z1 if hasa else 0.0
         D[OUT + 3, j] = -z2 if hasb else 0.0
-        D[OUT + 7, j] = math.sqrt(ux * ux + uy * uy) - gamma
+        D[OUT + 7, j] = ux * ux + uy * uy
         D[OUT + 8, j] = gamma * math.sqrt(cx * cx + cy * cy) - (cx * ux + cy * uy)
         r0 = s0 - gamma
         r1 = s1 - ux
@@ -1029,30 +1031,34 @@ def _linearise(h, K, js, jA, jB, jq, pos, ptr, lo, width, cells, rank, rows, mas
         U[0, j] = h[t] - h[jA[j]]
         U[1, j] = h[t] - h[jB[j]]
     mu = _cone_terms(U, K, gamma, D)
+    # the scatters in loops of their own, one destination each, each destination's sums in the cones' order (what
+    # one loop over the cones adds, bit for bit): one loop writing through all their indices ran slower
     finite = True
-    top = 0.0
     gap = 0.0
     for j in range(m):
-        t = js[j]
-        a = jA[j]
-        b = jB[j]
         y0 = D[OUT + 0, j]
         y1 = D[OUT + 1, j]
-        y[t, jq[j], 0] = y0
-        y[t, jq[j], 1] = y1
-        finite = finite and math.isfinite(y0) and math.isfinite(y1)
-        cx = y0 * K[MA, j]
-        cy = y1 * K[MB, j]
-        kty[t] += cx + cy
-        kty[a] -= cx
-        kty[b] -= cy
-        top = max(top, D[OUT + 7, j])
+        y[js[j], jq[j], 0] = y0
+        y[js[j], jq[j], 1] = y1
+        finite = finite & math.isfinite(y0) & math.isfinite(y1)
+    steepest = 0.0
+    for j in range(m):
+        steepest = max(steepest, D[OUT + 7, j])
         gap = max(gap, D[OUT + 8, j])
+    top = math.sqrt(steepest) - gamma
+    for j in range(m):
+        cx = D[OUT + 0, j] * K[MA, j]
+        cy = D[OUT + 1, j] * K[MB, j]
+        kty[js[j]] += cx + cy
+        kty[jA[j]] -= cx
+        kty[jB[j]] -= cy
+    for j in range(m):
         fx = D[OUT + 2, j]
         fy = D[OUT + 3, j]
-        rd[t] += fx + fy
-        rd[a] -= fx
-        rd[b] -= fy
+        rd[js[j]] += fx + fy
+        rd[jA[j]] -= fx
+        rd[jB[j]] -= fy
+    for j in range(m):
         mxx = D[OUT + 4, j]
         myy = D[OUT + 5, j]
         mxy = D[OUT + 6, j]
