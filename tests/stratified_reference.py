@@ -27,7 +27,7 @@ from granlab.mixing.layer import (  # the helpers the faster sweep kept as they 
 #: pieces of one node within this many cells of height of each other are one stratum
 STRATUM = 0.05
 #: the most strata a node's layer keeps (neighbours in entry order merge beyond it)
-MAX_STRATA = 96
+MAX_STRATA = 4096
 #: a branch taking less than this share of a node's outflow gets one piece of the layer's mixture, not its strata
 THIN_BRANCH = 0.02
 #: a piece's entry is its node's sweep position minus this times its height (cells): within a node, higher first

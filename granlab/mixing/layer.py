@@ -83,8 +83,9 @@ from .markers import add_marker, marker_heights, remove_marker, settle_cell
 STRATUM = 1.0
 #: neighbouring strata whose concentrations differ by less than this are one
 SAME_COMPOSITION = 1e-9
-#: the most strata a node's layer keeps (neighbours in entry order merge beyond it)
-MAX_STRATA = 96
+#: the most strata a node's layer keeps (neighbours in entry order merge beyond it): a bound on the layer's work in
+#: a pathological flow, far above what a layer of one-cell strata holds (docs/mixing.md, "The layer's resolution")
+MAX_STRATA = 4096
 #: a branch taking less than this share of a node's outflow gets one piece of the layer's mixture, not its strata
 THIN_BRANCH = 0.02
 #: a piece's entry is its node's sweep position minus this times its height (cells): within a node, higher first
