@@ -70,11 +70,14 @@ def test_measures_of_the_changed_cells_are_the_full_passes_to_round_off():
     v = rng.random((3, index.size)) * (rng.random((3, index.size)) < 0.6)
     v[0] += 0.01
     meter = MixingMeter(shape, index, 2, v)
+    listed = MixingMeter(shape, index, 2, v)  # told which cells changed, as a run's transport tells it
+    cells = None
     for step in range(12):
         fill = v.sum(axis=0)
         got = meter.measure_changed(v, fill)
         full = meter.intensity_and_lacey(v, fill)
         assert got == pytest.approx(full, rel=1e-12, abs=1e-14), step
+        assert listed.measure_changed(v, fill, cells) == got, step
         cells = rng.choice(index.size, 40, replace=False)
         v = v.copy()
         v[:, cells] = rng.random((3, 40)) * (rng.random(40) < 0.8)

@@ -64,6 +64,8 @@ def check_exact(d):
         if changed:
             flowing += 1
             assert field.pooled <= 1e-12 * material
+            # the measures recompute only the cells the transport lists: exactly those whose fill changed
+            assert np.array_equal(np.unique(field.changed_cells), np.flatnonzero(~same)), f"step {k}"
         else:
             assert np.array_equal(v, before)
     return flowing, field, run

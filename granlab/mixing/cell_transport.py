@@ -129,6 +129,7 @@ def carry_cells(local, old, new_open, a, b, flow, size, height, field, up=None, 
     """
     S = local.shape[0]
     change = new_open[local] - old
+    field.changed_cells = local[change != 0.0]
     balanced = balanced_flows(a, b, flow, size, change, S)
     if field.layer == "mixed":
         cells = np.arange(S)
@@ -231,6 +232,7 @@ class CellTransport:
             up = self.solver._up
         local = np.searchsorted(self.index, cells)
         new_open = np.ascontiguousarray(fill.ravel()[self.index], dtype=float)
+        field.fill_open = new_open
         a, b, flow, size = face_flows(F, forward, signs)
         return carry_cells(local, np.ascontiguousarray(old, dtype=float), new_open, a, b, flow, size,
                            np.asarray(height, dtype=float), field, up, self.position)

@@ -60,9 +60,9 @@ class ColumnTransport:
         self.index = solver.cells.index
         #: the open cells' centres (3, n_open), cells from a reference cell: their heights along up
         self.position = solver.cells.position
-        #: the same centres one row a cell (n_open, 3): a step's window cells gathered as rows
+        #: the same centres one row a cell (n_open, 3): a step's eroding cells gathered as rows
         self.position_rows = np.ascontiguousarray(self.position.T)
-        #: the window cells' centre heights of the last step (n_open,; other cells hold stale heights)
+        #: the eroding cells' centre heights of the last step (n_open,; other cells hold stale heights)
         self.centre_h = np.zeros(self.position.shape[1])
 
     def advance(self, fill: np.ndarray, field, up=None) -> float | None:
@@ -72,6 +72,7 @@ class ColumnTransport:
             return None
         model, nbr, flux, touched, h = last
         new_open = np.ascontiguousarray(fill.ravel()[self.index], dtype=float)
+        field.fill_open = new_open
         up = np.ascontiguousarray(model.up if up is None else up, dtype=float)
         return carry(model, nbr, flux, touched, h, new_open, field, up, self.position, self.position_rows,
                      self.centre_h)
@@ -88,6 +89,17 @@ _SLOT_Q = np.array([[q for q, c in pairs] for pairs in _SLOT_FLUX], dtype=np.int
 _SLOT_C = np.array([[c for q, c in pairs] for pairs in _SLOT_FLUX], dtype=np.int64)
 
 
+@numba.njit(cache=True)
+def flux_sizes(flux):
+    """Each constraint's flux size (S, 4): ``|flux[s, q]|`` over the two neighbours a quadrant names."""
+    S, Q = flux.shape[0], flux.shape[1]
+    out = np.empty((S, Q))
+    for s in range(S):
+        for q in range(Q):
+            out[s, q] = math.sqrt(flux[s, q, 0] * flux[s, q, 0] + flux[s, q, 1] * flux[s, q, 1])
+    return out
+
+
 def edge_flows(nbr, flux, touched):
     """The net flow between neighbouring refilled segments: (a, b, flow from a to b, |flux| on the pair), a < b."""
     return _edge_flows(nbr, flux, touched, _SLOT_Q, _SLOT_C)
@@ -95,10 +107,23 @@ def edge_flows(nbr, flux, touched):
 
 @numba.njit(cache=True)
 def _edge_flows(nbr, flux, touched, slot_q, slot_c):
+    """``edge_flows``: each pair's entries bucketed by its first segment, a bucket's few sorted by the second."""
     S = nbr.shape[0]
-    key = np.empty(4 * S, np.int64)
-    f = np.empty(4 * S)
-    m = 0
+    start = np.zeros(S + 1, np.int64)
+    for s in range(S):
+        if not touched[s]:
+            continue
+        for slot in range(4):
+            t = nbr[s, slot]
+            if t < 0 or t == s or not touched[t]:
+                continue
+            start[min(s, t) + 1] += 1
+    for s in range(S):
+        start[s + 1] += start[s]
+    m = start[S]
+    other = np.empty(m, np.int64)
+    f = np.empty(m)
+    at = start[:S].copy()
     for s in range(S):
         if not touched[s]:
             continue
@@ -107,29 +132,30 @@ def _edge_flows(nbr, flux, touched, slot_q, slot_c):
             if t < 0 or t == s or not touched[t]:
                 continue
             v = flux[s, slot_q[slot, 0], slot_c[slot, 0]] + flux[s, slot_q[slot, 1], slot_c[slot, 1]]
-            if s < t:
-                key[m] = s * S + t
-                f[m] = v
-            else:
-                key[m] = t * S + s
-                f[m] = -v
-            m += 1
-    order = np.argsort(key[:m])
+            lo = min(s, t)
+            q = at[lo]
+            at[lo] += 1
+            other[q] = max(s, t)
+            f[q] = v if s < t else -v
+            while q > start[lo] and other[q - 1] > other[q]:  # a bucket holds a few: insertion
+                other[q - 1], other[q] = other[q], other[q - 1]
+                f[q - 1], f[q] = f[q], f[q - 1]
+                q -= 1
     a = np.empty(m, np.int64)
     b = np.empty(m, np.int64)
     flow = np.zeros(m)
     size = np.zeros(m)
     n = -1
-    last = -1
-    for j in range(m):
-        i = order[j]
-        if key[i] != last:
-            n += 1
-            last = key[i]
-            a[n] = last // S
-            b[n] = last % S
-        flow[n] += f[i]
-        size[n] += abs(f[i])
+    for lo in range(S):
+        last = -1
+        for q in range(start[lo], start[lo + 1]):
+            if other[q] != last:
+                n += 1
+                last = other[q]
+                a[n] = lo
+                b[n] = last
+            flow[n] += f[q]
+            size[n] += abs(f[q])
     n += 1
     return a[:n], b[:n], flow[:n], size[:n]
 
@@ -218,8 +244,8 @@ def carry(model, nbr, flux, touched, h, new_open, field, up, position, position_
     """Move ``field``'s species with one refill, in place, by its layer rule (``field.layer``).
 
     ``position_rows`` (n_open, 3): ``position`` transposed and contiguous, and ``centre_h``
-    (n_open,): room for the window cells' heights, kept by the caller between steps (made
-    here without); the layer reads the heights of the step's window cells only.
+    (n_open,): room for the cells' heights, kept by the caller between steps (made here
+    without); the layer reads the heights of the step's eroding cells only, the only ones set.
 
     ``stratified`` (the default): the flowing layer lays down what entered it last first
     (:func:`granlab.mixing.layer.stratified_carry`, on the field's markers); ``mixed``: the
@@ -228,13 +254,14 @@ def carry(model, nbr, flux, touched, h, new_open, field, up, position, position_
     could not route down the sweep's order, round-off where the flows are consistent.
     """
     S = model.size
-    label = C.flux_pockets(S, nbr, np.sqrt((flux**2).sum(axis=2)))
+    label = C.flux_pockets(S, nbr, flux_sizes(flux))
     new_window = new_open[model.cell]
     change = np.zeros(S)
     if model.ptr[-1]:
         change = np.add.reduceat(new_window - model.fill, model.ptr[:-1])
         change[model.ptr[1:] == model.ptr[:-1]] = 0.0
     change[~touched] = 0.0
+    field.changed_cells = model.cell[new_window != model.fill]
     a, b, flow, size = edge_flows(nbr, flux, touched)
     flow = balanced_flows(a, b, flow, size, change, S)
     segs = np.flatnonzero(touched)
@@ -247,8 +274,9 @@ def carry(model, nbr, flux, touched, h, new_open, field, up, position, position_
         position_rows = np.ascontiguousarray(position.T)
     if centre_h is None:
         centre_h = np.zeros(new_open.shape[0])
-    # rows gathered and multiplied as one (cells, 3) matrix: a cell in two windows gets its one height twice
-    centre_h[model.cell] = position_rows.take(model.cell, axis=0) @ up
+    # the layer reads the heights of the eroding cells only; their rows gathered and multiplied as one matrix
+    eroding = model.cell[new_window < model.fill]
+    centre_h[eroding] = position_rows.take(eroding, axis=0) @ up
     m = field.markers
     return stratified_carry(model.ptr, model.cell, model.width, model.vol, model.fill, new_open, a, b, flow, order,
                             label, npockets, centre_h, up, m.parcel, m.offset, m.used, field.stratum, field.spread,

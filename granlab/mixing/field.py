@@ -98,6 +98,11 @@ class SpeciesField:
         self.markers = Markers.initial(self.volume, capacity) if layer == "stratified" else None
         self.layer_work = LayerWork()  # the stratified layer's room, kept from step to step
         self.pooled = 0.0  # what the last step routed through the pools (cell volumes)
+        #: the open cells' fill (n_open,) after the last step that moved material, as its transport gathered it
+        self.fill_open = None
+        #: the open cells (indices into ``index``) whose fill the last step that moved material changed, as its
+        #: transport lists them: every other open cell kept its fill and its species
+        self.changed_cells = None
         #: tracers riding the layer (cell, offset, draw, moved arrays: granlab.mixing.motion), None without
         self.tracers = None
 

@@ -663,14 +663,15 @@ def _coarsen(m, S_e, S_c, S_v, S_first, S_u):
 
 
 @numba.njit(cache=True)
-def _lay_down(s, t, ptr, cell, width, vol, old, new, S_c, S_v, parcel, offset, used, up, heights, comp, laid_in,
+def _lay_down(s, t, cptr, kch, cell, width, vol, old, new, S_c, S_v, parcel, offset, used, up, heights, comp, laid_in,
               ch_q, ch_kk, ch_take, ch_rise):
     """Node ``s`` lays down its strata ``0..t``, what entered last first, into its gaining cells from the lowest up.
 
-    Each part laid down is a new marker at the height of the band it fills (``width``,
+    Each part laid down is a new marker at the height of the band it fills (``cptr``,
+    ``kch``: the node's changing window cells, :func:`_stratified_carry`; ``width``,
     ``vol``: each node cell's height interval and open volume; ``old``/``new``: fills
     before and after the step); the strata keep what is left (``S_c``, ``S_v``) and
-    ``laid_in`` what each window cell received.  The parts are recorded in the chunk
+    ``laid_in`` what each changing window cell (by its place in ``kch``) received.  The parts are recorded in the chunk
     arrays ``ch_q, ch_kk, ch_take, ch_rise`` (stratum, window cell, volume, rise) as far as
     they have room (none: no tracers to place).  ``heights``, ``comp``: room for a cell's
     markers' heights and a composition.  Returns the stratum left being laid down (-1:
@@ -679,7 +680,8 @@ def _lay_down(s, t, ptr, cell, width, vol, old, new, S_c, S_v, parcel, offset, u
     count = S_c.shape[1]
     nchunk = 0
     short = -1
-    for kk in range(ptr[s], ptr[s + 1]):
+    for c in range(cptr[s], cptr[s + 1]):
+        kk = kch[c]
         j = cell[kk]
         f = old[kk]
         g = new[j]
@@ -710,7 +712,7 @@ def _lay_down(s, t, ptr, cell, width, vol, old, new, S_c, S_v, parcel, offset, u
                 t -= 1
             need -= take
             below += take
-            laid_in[kk] += take
+            laid_in[c] += take
         if need > 0.0 and short < 0:
             short = kk
     return t, nchunk, short
@@ -838,9 +840,11 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     the kernel reuses (a new one without).
     """
     work = LayerWork() if work is None else work
+    kch = np.flatnonzero(new[cell] != old)  # the window cells whose fill changes: the only ones the step moves
+    cptr = np.searchsorted(kch, ptr)
     pooled, *arrays = _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, centre_h,
                                         up, parcel, offset, used, stratum, spread, volume, unreached, tr_cell, tr_off,
-                                        tr_u, tr_moved, position, lateral_on, *work.arrays)
+                                        tr_u, tr_moved, position, lateral_on, cptr, kch, *work.arrays)
     work.arrays = tuple(arrays)
     return pooled
 
@@ -848,7 +852,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
 @numba.njit(cache=True)
 def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, centre_h, up,
                       parcel, offset, used, stratum, spread, volume, unreached, tr_cell, tr_off, tr_u, tr_moved,
-                      position, lateral_on, P_h, P_g, P_f, P_next, P_u, C):
+                      position, lateral_on, cptr, kch, P_h, P_g, P_f, P_next, P_u, C):
     """Move the markers (and ``volume``, ``unreached`` of the changed cells) with one step; returns the pooled volume.
 
     Tracers (``tr_cell``, ``tr_off``: each one's open cell and place in it, cells from the
@@ -862,15 +866,20 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
     ``vol``, ``old``: each node cell's height interval (cells), open volume and fill before
     the step; ``new``: every open cell's fill after it; ``ea, eb, ef``: the balanced flows
     between nodes; ``order``: the nodes swept (flows run down the order); ``label``: each
-    node's pocket; ``centre_h``: every open cell's centre height along ``up`` (cells).
+    node's pocket; ``centre_h``: the open cells' centre heights along ``up`` (cells; read at the
+    eroding cells only).
 
     ``lateral_on``: the layer keeps its material's place across the stream
     (:func:`stream_geometry`, ``position`` (3, n_open): the open cells' centres, cells):
     where the flow splits, each branch takes the material on its side of the stream, cut
     at the share of its flow; otherwise every stratum splits in proportion to the flows.
 
-    ``P_h, P_g, P_f, P_next, P_u, C``: room for the pieces and compositions (used where
-    large enough); returned with the pooled volume, grown where the step needed more.
+    ``kch``: the window cells (indices into ``cell``) whose fill the step changes, in
+    ascending order, and ``cptr`` (S + 1): where each node's cells start in it (``kch[cptr[s]:cptr[s +
+    1]]``, a node's changing cells in its order of height): the erosion, the lay-down and the
+    pools visit only these, the cells a step moves.  ``P_h, P_g, P_f, P_next, P_u, C``: room
+    for the pieces and compositions (used where large enough); returned with the pooled
+    volume, grown where the step needed more.
     """
     count = parcel.shape[2] - 1
     cap_m = parcel.shape[1]
@@ -882,7 +891,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
     # pieces of the layer: a linked list per sweep position; each piece a share of a row of the composition store
     cap = 64
     for r in range(n):
-        cap += cap_m * (ptr[order[r] + 1] - ptr[order[r]])
+        cap += cap_m * (cptr[order[r] + 1] - cptr[order[r]])
     if P_h.shape[0] < cap:
         P_h = np.empty(cap)
         P_g = np.empty(cap, np.int64)
@@ -907,12 +916,13 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
     tr_head = np.full(n, -1, np.int64)
     tr_next = np.full(NT, -1, np.int64)
     tr_entry = np.zeros(NT)
-    changed = np.empty(ptr[S] if S > 0 else 0, np.int64)  # the window cells whose fill changes, in sweep order
+    changed = np.empty(kch.shape[0], np.int64)  # the window cells whose fill changes, in sweep order
     nchanged = 0
     # erosion: every cell whose fill drops gives its highest markers to its node's layer
     for r in range(n):
         s = order[r]
-        for k in range(ptr[s], ptr[s + 1]):
+        for c in range(cptr[s], cptr[s + 1]):
+            k = kch[c]
             j = cell[k]
             f = old[k]
             g = new[j]
@@ -953,7 +963,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
     pool = np.zeros(npockets)
     pool_c = np.zeros((npockets, count))
     owed_cell = np.full(n, -1, np.int64)  # sweep position -> first window cell short of material
-    laid_in = np.zeros(ptr[S] if S > 0 else 0)  # what each window cell has received
+    laid_in = np.zeros(kch.shape[0])  # what each changing window cell has received
     idx = np.empty(16, np.int64)
     comp = np.empty(count)
     S_h = np.empty(64)
@@ -990,7 +1000,8 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             k = P_next[k]
         if m_in == 0:  # nothing reached this node: it lays nothing down (a gain owed to the pools)
             if lay[r] > 0.0:
-                for kk in range(ptr[s], ptr[s + 1]):
+                for c in range(cptr[s], cptr[s + 1]):
+                    kk = kch[c]
                     if new[cell[kk]] > old[kk]:
                         owed_cell[r] = kk
                         break
@@ -1027,7 +1038,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
         # lay down: what entered last first, into the node's gaining cells from the lowest up
         t, nchunk = m - 1, 0
         if lay[r] > 0.0:  # a node that gains nothing lays nothing down
-            t, nchunk, short = _lay_down(s, m - 1, ptr, cell, width, vol, old, new, S_c, S_v, parcel, offset, used,
+            t, nchunk, short = _lay_down(s, m - 1, cptr, kch, cell, width, vol, old, new, S_c, S_v, parcel, offset, used,
                                          up, heights, comp, laid_in, ch_q, ch_kk, ch_take, ch_rise)
             if short >= 0:
                 owed_cell[r] = short
@@ -1094,14 +1105,17 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             continue
         s = order[r]
         p = label[s]
-        for kk in range(owed_cell[r], ptr[s + 1]):
+        for c in range(cptr[s], cptr[s + 1]):
+            kk = kch[c]
+            if kk < owed_cell[r]:
+                continue
             j = cell[kk]
-            short = new[j] - old[kk] - laid_in[kk]
+            short = new[j] - old[kk] - laid_in[c]
             if short <= 0.0 or pool[p] <= 0.0:
                 continue
             for i in range(count):
                 comp[i] = pool_c[p, i] * (short / pool[p])
-            rise = min(max(width[kk] * ((old[kk] + laid_in[kk] + 0.5 * short) / vol[kk] - 0.5), -0.5), 0.5)
+            rise = min(max(width[kk] * ((old[kk] + laid_in[c] + 0.5 * short) / vol[kk] - 0.5), -0.5), 0.5)
             add_marker(parcel, offset, used, j, comp, rise, up, heights)
     # the changed cells hold exactly their new fill; their species volumes are their markers' sums
     for q in range(nchanged):

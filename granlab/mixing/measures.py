@@ -204,12 +204,14 @@ def _dirty_leaves(T, dirty, levels, fill, volume, count):
 
 
 @numba.njit(cache=True)
-def _changed_sums(volume, fill, last, block, b_ptr, b_cells, first, cells, c_dirty, c_levels, V, F, samples,
-                  s_dirty, s_levels):
+def _changed_sums(volume, fill, last, block, b_ptr, b_cells, first, every, candidates, cells, c_dirty, c_levels, V,
+                  F, samples, s_dirty, s_levels):
     """The cell-scale and sample-scale variances of ``volume``, ``fill``, recomputing only what changed since ``last``.
 
     ``last`` (n,): the fill of the previous call (updated here); a cell whose fill is as it
-    was holds the species it held (the transports touch no other cell).  Two trees of partial
+    was holds the species it held (the transports touch no other cell).  ``candidates``: the
+    only cells whose fill may have changed (a step's changed cells, as its transport lists
+    them), unless ``every``: then every cell is compared.  Two trees of partial
     sums kept between calls (:func:`_tree_up`), each node ``(sum v_i^2 / f, sum v_i, sum f)``
     over the entries with material: ``cells``, whose bottom nodes sum ``FAN`` cells each, and
     ``samples``, whose bottom nodes sum ``FAN`` samples each (a sample's species volumes ``V``
@@ -221,7 +223,9 @@ def _changed_sums(volume, fill, last, block, b_ptr, b_cells, first, cells, c_dir
     count, n = volume.shape
     nblocks = F.shape[0]
     b_dirty = np.zeros(nblocks, np.bool_)
-    for k in range(n):
+    every = first or every
+    for q in range(n if every else candidates.shape[0]):
+        k = q if every else candidates[q]
         if first or fill[k] != last[k]:
             c_dirty[k // FAN] = True
             b_dirty[block[k]] = True
@@ -292,13 +296,16 @@ class MixingMeter:
         var, v, f = _cell_and_sample_variance(volume, fill, self._block, self._nblocks)
         return var / self.initial, 1.0 - float(_variance(v, f)) / self.sigma0
 
-    def measure_changed(self, volume: np.ndarray, fill: np.ndarray) -> tuple[float, float]:
+    def measure_changed(self, volume: np.ndarray, fill: np.ndarray,
+                        candidates: np.ndarray | None = None) -> tuple[float, float]:
         """``intensity_and_lacey(volume, fill)`` from partial sums recomputed where the fill changed since the last call.
 
         For a run's steps: a cell whose fill a step leaves as it was keeps its species (the
         transports touch no other cell), so only the groups of cells and samples holding a
         changed cell are summed again (:func:`_changed_sums`); the same measures to round-off
-        (a sum of the groups' sums in place of one running sum).
+        (a sum of the groups' sums in place of one running sum).  ``candidates`` (open-cell
+        indices): the only cells whose fill changed since the last call, where the caller
+        knows them (the transports list a step's); without, every cell's fill is compared.
         """
         if not (self.initial > 0 and self.sigma0 > 0):
             return self.intensity_and_lacey(volume, fill)
@@ -316,7 +323,9 @@ class MixingMeter:
                           np.zeros((count, nb)), np.zeros(nb), np.zeros((s_levels[-1], 2 * count + 1)),
                           np.zeros(s_levels[-1], np.bool_), s_levels)
         last, b_ptr, b_cells, *rest = self._sums
-        var, var_b = _changed_sums(volume, fill, last, self._block, b_ptr, b_cells, first, *rest)
+        every = candidates is None
+        candidates = np.zeros(0, np.int64) if every else np.ascontiguousarray(candidates, dtype=np.int64)
+        var, var_b = _changed_sums(volume, fill, last, self._block, b_ptr, b_cells, first, every, candidates, *rest)
         return var / self.initial, 1.0 - var_b / self.sigma0
 
     def lacey(self, volume: np.ndarray, fill: np.ndarray) -> float:
@@ -387,7 +396,8 @@ class MixingRecords:
                 a[k] = a[k - 1]
             return
         self.species_volume[k] = field.volume.sum(axis=1)
-        self.segregation_intensity[k], self.lacey_index[k] = meter.measure_changed(field.volume, fill_open)
+        self.segregation_intensity[k], self.lacey_index[k] = meter.measure_changed(
+            field.volume, fill_open, field.changed_cells if k > 0 else None)
         self.unreached_volume[k] = float(field.unreached.sum())
         self.pooled_volume[k] = field.pooled if k > 0 else 0.0
 

@@ -43,7 +43,10 @@ class SpeciesRun:
         """Move the species with step ``k`` (new fill ``fill``) and record the measures; keep a snapshot if asked."""
         start = time.perf_counter()
         changed = self.field.advance(fill)
-        fill_open = fill.ravel()[self.index] if changed or snapshot else None
+        if changed:
+            fill_open = self.field.fill_open  # gathered once, by the transport
+        else:
+            fill_open = fill.ravel()[self.index] if snapshot else None
         self.records.record(k, self.meter, self.field, fill_open, changed)
         self.seconds += time.perf_counter() - start
         if snapshot:
