@@ -78,6 +78,7 @@ def test_measures_of_the_changed_cells_are_the_full_passes_to_round_off():
         full = meter.intensity_and_lacey(v, fill)
         assert got == pytest.approx(full, rel=1e-12, abs=1e-14), step
         assert listed.measure_changed(v, fill, cells) == got, step
+        np.testing.assert_allclose(meter.totals, v.sum(axis=1), rtol=1e-13)  # the species' volumes, summed alike
         cells = rng.choice(index.size, 40, replace=False)
         v = v.copy()
         v[:, cells] = rng.random((3, 40)) * (rng.random(40) < 0.8)

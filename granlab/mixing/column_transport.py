@@ -176,7 +176,11 @@ def balanced_flows(a, b, flow, size, change, S):
     r = -change - div
     out = flow.copy()
     if a.size:
-        by_weight = np.argsort(-(size + BALANCE_FLOOR), kind="stable")
+        key = -(size + BALANCE_FLOOR)
+        by_weight = np.argsort(key)  # the stable order itself where no two weights are equal, as is usual
+        ranked = key[by_weight]
+        if (ranked[1:] == ranked[:-1]).any():
+            by_weight = np.argsort(key, kind="stable")
         _tree_balance(a, b, by_weight, r, S, out)
     return out
 

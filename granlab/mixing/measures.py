@@ -218,7 +218,9 @@ def _changed_sums(volume, fill, last, block, b_ptr, b_cells, first, every, candi
     (count, nblocks) and material ``F`` summed over its cells ``b_cells[b_ptr[b]:b_ptr[b +
     1]]`` in their order).  A node is recomputed from its members where one of them changed
     (``first``: all of them), never updated by differences, so the result is the state's
-    alone.  Returns ``(cell-scale variance, sample-scale variance)``.
+    alone.  Returns ``(cell-scale variance, sample-scale variance, species totals)``, the
+    totals (count,) each species' volume over the cells holding material, the cells' tree's
+    root.
     """
     count, n = volume.shape
     nblocks = F.shape[0]
@@ -245,8 +247,9 @@ def _changed_sums(volume, fill, last, block, b_ptr, b_cells, first, every, candi
                 V[i, b] += volume[i, k]
         F[b] = fb
     _dirty_leaves(samples, s_dirty, s_levels, F, V, count)
-    return (_variance_of_root(_tree_up(cells, c_dirty, c_levels), count),
-            _variance_of_root(_tree_up(samples, s_dirty, s_levels), count))
+    root = _tree_up(cells, c_dirty, c_levels)
+    return (_variance_of_root(root, count), _variance_of_root(_tree_up(samples, s_dirty, s_levels), count),
+            root[count:2 * count].copy())
 
 
 def block_sums(a: np.ndarray, b: int) -> np.ndarray:
@@ -276,6 +279,8 @@ class MixingMeter:
         self._block = np.ascontiguousarray(np.unique(block, return_inverse=True)[1], dtype=np.int64)
         self._nblocks = int(self._block.max()) + 1 if index.size else 0
         self._sums = None  # the partial sums of measure_changed, made at its first call
+        #: each species' volume (count,) at the last ``measure_changed``, from its partial sums (None before one)
+        self.totals = None
 
     def grid(self, a: np.ndarray) -> np.ndarray:
         """Open-cell values (..., n_open) on the full grid (..., nz, ny, nx), zero outside."""
@@ -303,11 +308,14 @@ class MixingMeter:
         For a run's steps: a cell whose fill a step leaves as it was keeps its species (the
         transports touch no other cell), so only the groups of cells and samples holding a
         changed cell are summed again (:func:`_changed_sums`); the same measures to round-off
-        (a sum of the groups' sums in place of one running sum).  ``candidates`` (open-cell
-        indices): the only cells whose fill changed since the last call, where the caller
-        knows them (the transports list a step's); without, every cell's fill is compared.
+        (a sum of the groups' sums in place of one running sum), and each species' volume in
+        ``totals`` (the same sums' root: a cell with no material holds no species).
+        ``candidates`` (open-cell indices): the only cells whose fill changed since the last
+        call, where the caller knows them (the transports list a step's); without, every
+        cell's fill is compared.
         """
         if not (self.initial > 0 and self.sigma0 > 0):
+            self.totals = np.asarray(volume, dtype=float).sum(axis=1)
             return self.intensity_and_lacey(volume, fill)
         volume = np.ascontiguousarray(volume, dtype=float)
         fill = np.ascontiguousarray(fill, dtype=float)
@@ -325,7 +333,8 @@ class MixingMeter:
         last, b_ptr, b_cells, *rest = self._sums
         every = candidates is None
         candidates = np.zeros(0, np.int64) if every else np.ascontiguousarray(candidates, dtype=np.int64)
-        var, var_b = _changed_sums(volume, fill, last, self._block, b_ptr, b_cells, first, every, candidates, *rest)
+        var, var_b, self.totals = _changed_sums(volume, fill, last, self._block, b_ptr, b_cells, first, every,
+                                                candidates, *rest)
         return var / self.initial, 1.0 - var_b / self.sigma0
 
     def lacey(self, volume: np.ndarray, fill: np.ndarray) -> float:
@@ -395,9 +404,9 @@ class MixingRecords:
             for a in (self.species_volume, self.segregation_intensity, self.lacey_index, self.unreached_volume):
                 a[k] = a[k - 1]
             return
-        self.species_volume[k] = field.volume.sum(axis=1)
         self.segregation_intensity[k], self.lacey_index[k] = meter.measure_changed(
             field.volume, fill_open, field.changed_cells if k > 0 else None)
+        self.species_volume[k] = meter.totals  # summed with the measures' partial sums
         self.unreached_volume[k] = float(field.unreached.sum())
         self.pooled_volume[k] = field.pooled if k > 0 else 0.0
 
