@@ -671,11 +671,12 @@ def _lay_down(s, t, cptr, kch, cell, width, vol, old, new, S_c, S_v, parcel, off
     ``kch``: the node's changing window cells, :func:`_stratified_carry`; ``width``,
     ``vol``: each node cell's height interval and open volume; ``old``/``new``: fills
     before and after the step); the strata keep what is left (``S_c``, ``S_v``) and
-    ``laid_in`` what each changing window cell (by its place in ``kch``) received.  The parts are recorded in the chunk
-    arrays ``ch_q, ch_kk, ch_take, ch_rise`` (stratum, window cell, volume, rise) as far as
-    they have room (none: no tracers to place).  ``heights``, ``comp``: room for a cell's
-    markers' heights and a composition.  Returns the stratum left being laid down (-1:
-    none), the parts recorded and the first window cell short of material (-1: none).
+    ``laid_in`` what each changing window cell (by its place in ``kch``) received.  The
+    parts are recorded in the chunk arrays ``ch_q, ch_kk, ch_take, ch_rise`` (stratum,
+    window cell, volume, rise) as far as they have room (none: no tracers to place).
+    ``heights``, ``comp``: room for a cell's markers' heights and a composition.  Returns
+    the stratum left being laid down (-1: none), the parts recorded and the first window
+    cell short of material (-1: none).
     """
     count = S_c.shape[1]
     nchunk = 0
@@ -875,9 +876,9 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
     at the share of its flow; otherwise every stratum splits in proportion to the flows.
 
     ``kch``: the window cells (indices into ``cell``) whose fill the step changes, in
-    ascending order, and ``cptr`` (S + 1): where each node's cells start in it (``kch[cptr[s]:cptr[s +
-    1]]``, a node's changing cells in its order of height): the erosion, the lay-down and the
-    pools visit only these, the cells a step moves.  ``P_h, P_g, P_f, P_next, P_u, C``: room
+    ascending order, and ``cptr`` (S + 1): where each node's cells start in it (node ``s``'s
+    are ``kch[cptr[s]:cptr[s + 1]]``, in its order of height): the erosion, the lay-down and
+    the pools visit only these, the cells a step moves.  ``P_h, P_g, P_f, P_next, P_u, C``: room
     for the pieces and compositions (used where large enough); returned with the pooled
     volume, grown where the step needed more.
     """
@@ -1038,8 +1039,8 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
         # lay down: what entered last first, into the node's gaining cells from the lowest up
         t, nchunk = m - 1, 0
         if lay[r] > 0.0:  # a node that gains nothing lays nothing down
-            t, nchunk, short = _lay_down(s, m - 1, cptr, kch, cell, width, vol, old, new, S_c, S_v, parcel, offset, used,
-                                         up, heights, comp, laid_in, ch_q, ch_kk, ch_take, ch_rise)
+            t, nchunk, short = _lay_down(s, m - 1, cptr, kch, cell, width, vol, old, new, S_c, S_v, parcel, offset,
+                                         used, up, heights, comp, laid_in, ch_q, ch_kk, ch_take, ch_rise)
             if short >= 0:
                 owed_cell[r] = short
         if NT and tr_head[r] >= 0:
