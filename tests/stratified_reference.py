@@ -5,10 +5,10 @@ bit (``tests/test_stratified_layer.py``, random flows): the faster sweep keeps t
 (which material is laid down where) and the order of every floating-point operation.
 The physics is documented there and in ``docs/mixing.md``; this copy is not used by runs.
 Only what the faster sweep rewrote is copied here (pieces carrying their compositions, the
-strata's sums, the lateral cuts, the pass-on and the kernel's sweep); what it kept
-unchanged is imported from it: the erosion, the merges of the strata (by composition,
-``_merge_same``, and beyond ``MAX_STRATA``, ``_coarsen``), the lay-down (``_lay_down``),
-the tracers and the stream's geometry.
+strata's sums, the lateral cuts, the pass-on, the kernel's sweep and the lay-down over
+every window cell of a node); what it kept unchanged is imported from it: the erosion, the
+merges of the strata (by composition, ``_merge_same``, and beyond ``MAX_STRATA``,
+``_coarsen``), the tracers and the stream's geometry.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import numpy as np
 
 from granlab.mixing.markers import add_marker, settle_cell
 from granlab.mixing.layer import (  # the helpers the faster sweep kept as they were
-    _coarsen, _diffuse, _erode_cell, _erode_tracers, _lay_down, _lay_tracers, _merge_same, _sort_by, _sort_values,
+    _coarsen, _diffuse, _erode_cell, _erode_tracers, _lay_tracers, _merge_same, _sort_by, _sort_values,
     out_lists, stream_geometry,
 )
 
@@ -32,6 +32,60 @@ MAX_STRATA = 4096
 THIN_BRANCH = 0.02
 #: a piece's entry is its node's sweep position minus this times its height (cells): within a node, higher first
 HEIGHT_IN_ENTRY = 1e-4
+
+
+@numba.njit(cache=True)
+def _lay_down(s, t, ptr, cell, width, vol, old, new, S_c, S_v, parcel, offset, used, up, heights, comp, laid_in,
+              ch_q, ch_kk, ch_take, ch_rise):
+    """Node ``s`` lays down its strata ``0..t``, what entered last first, into its gaining cells from the lowest up.
+
+    Each part laid down is a new marker at the height of the band it fills (``width``,
+    ``vol``: each node cell's height interval and open volume; ``old``/``new``: fills
+    before and after the step); the strata keep what is left (``S_c``, ``S_v``) and
+    ``laid_in`` what each window cell received.  The parts are recorded in the chunk
+    arrays ``ch_q, ch_kk, ch_take, ch_rise`` (stratum, window cell, volume, rise) as far as
+    they have room (none: no tracers to place).  ``heights``, ``comp``: room for a cell's
+    markers' heights and a composition.  Returns the stratum left being laid down (-1:
+    none), the parts recorded and the first window cell short of material (-1: none).
+    """
+    count = S_c.shape[1]
+    nchunk = 0
+    short = -1
+    for kk in range(ptr[s], ptr[s + 1]):
+        j = cell[kk]
+        f = old[kk]
+        g = new[j]
+        if g <= f:
+            continue
+        need = g - f
+        below = f  # the cell's fill under the part being laid down
+        while need > 0.0 and t >= 0:
+            v = S_v[t]
+            if v <= 0.0:
+                t -= 1
+                continue
+            take = min(v, need)
+            share = take / v
+            for i in range(count):
+                comp[i] = S_c[t, i] * share
+            rise = width[kk] * ((below + 0.5 * take) / vol[kk] - 0.5)
+            rise = min(max(rise, -0.5), 0.5)
+            add_marker(parcel, offset, used, j, comp, rise, up, heights)
+            if nchunk < ch_q.shape[0]:
+                ch_q[nchunk], ch_kk[nchunk], ch_take[nchunk], ch_rise[nchunk] = t, kk, take, rise
+                nchunk += 1
+            for i in range(count):
+                S_c[t, i] -= comp[i]
+            S_v[t] -= take
+            if S_v[t] <= 1e-300 or take == v:
+                S_v[t] = 0.0
+                t -= 1
+            need -= take
+            below += take
+            laid_in[kk] += take
+        if need > 0.0 and short < 0:
+            short = kk
+    return t, nchunk, short
 
 
 @numba.njit(cache=True)
