@@ -265,7 +265,8 @@ def carry(model, nbr, flux, touched, h, new_open, field, up, position, position_
         change = np.add.reduceat(new_window - model.fill, model.ptr[:-1])
         change[model.ptr[1:] == model.ptr[:-1]] = 0.0
     change[~touched] = 0.0
-    field.changed_cells = model.cell[new_window != model.fill]
+    changing = np.flatnonzero(new_window != model.fill)  # the window cells whose fill the step changes
+    field.changed_cells = model.cell[changing]
     a, b, flow, size = edge_flows(nbr, flux, touched)
     flow = balanced_flows(a, b, flow, size, change, S)
     segs = np.flatnonzero(touched)
@@ -279,13 +280,13 @@ def carry(model, nbr, flux, touched, h, new_open, field, up, position, position_
     if centre_h is None:
         centre_h = np.zeros(new_open.shape[0])
     # the layer reads the heights of the eroding cells only; their rows gathered and multiplied as one matrix
-    eroding = model.cell[new_window < model.fill]
+    eroding = model.cell[changing[new_window[changing] < model.fill[changing]]]
     centre_h[eroding] = position_rows.take(eroding, axis=0) @ up
     m = field.markers
     return stratified_carry(model.ptr, model.cell, model.width, model.vol, model.fill, new_open, a, b, flow, order,
                             label, npockets, centre_h, up, m.parcel, m.offset, m.used, field.stratum, field.spread,
                             field.volume, field.unreached, *field.tracer_arrays(), position, field.lateral,
-                            field.layer_work)
+                            field.layer_work, changing)
 
 
 @numba.njit(cache=True)

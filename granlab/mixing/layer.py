@@ -834,14 +834,16 @@ class LayerWork:
 
 def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, centre_h, up,
                      parcel, offset, used, stratum, spread, volume, unreached, tr_cell, tr_off, tr_u, tr_moved,
-                     position, lateral_on, work=None):
+                     position, lateral_on, work=None, kch=None):
     """Move the markers (and ``volume``, ``unreached`` of the changed cells) with one step; returns the pooled volume.
 
     The arguments are :func:`_stratified_carry`'s; ``work``: a :class:`LayerWork` whose room
-    the kernel reuses (a new one without).
+    the kernel reuses (a new one without); ``kch``: the window cells whose fill changes,
+    where the caller has them (found here without).
     """
     work = LayerWork() if work is None else work
-    kch = np.flatnonzero(new[cell] != old)  # the window cells whose fill changes: the only ones the step moves
+    if kch is None:
+        kch = np.flatnonzero(new[cell] != old)  # the window cells whose fill changes: the only ones the step moves
     cptr = np.searchsorted(kch, ptr)
     pooled, *arrays = _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, centre_h,
                                         up, parcel, offset, used, stratum, spread, volume, unreached, tr_cell, tr_off,
