@@ -94,7 +94,7 @@ def _grow(h, c, nxt, u):
     h2 = np.empty(cap)
     c2 = np.empty((cap, c.shape[1]))
     n2 = np.empty(cap, np.int64)
-    u2 = np.empty((cap, 2))
+    u2 = np.empty((cap, u.shape[1]))
     h2[: h.shape[0]] = h
     c2[: h.shape[0]] = c
     n2[: h.shape[0]] = nxt
@@ -126,13 +126,19 @@ def _lateral_cuts(S_u, S_v, t, share, cuts, pts):
             pts[npts + 1] = S_u[q, 1]
             npts += 2
             total += S_v[q]
-    pts[npts] = 0.0
-    pts[npts + 1] = 1.0
+    lo_all = np.inf
+    hi_all = -np.inf
+    for q in range(t + 1):
+        if S_v[q] > 0.0:
+            lo_all = min(lo_all, S_u[q, 0])
+            hi_all = max(hi_all, S_u[q, 1])
+    pts[npts] = lo_all
+    pts[npts + 1] = hi_all
     npts += 2
     _sort_values(pts, npts)
-    cuts[0] = 0.0
+    cuts[0] = lo_all
     for e in range(1, nb + 1):
-        cuts[e] = 1.0
+        cuts[e] = hi_all
     e = 0
     below = 0.0
     for p in range(npts - 1):
@@ -152,19 +158,19 @@ def _lateral_cuts(S_u, S_v, t, share, cuts, pts):
         below += mass
     for e in range(1, nb + 1):
         cuts[e] = max(cuts[e], cuts[e - 1])
-    cuts[nb] = 1.0
+    cuts[nb] = hi_all
 
 
 @numba.njit(cache=True)
-def _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp, centre, cuts, share, P_h, P_c, P_next,
+def _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, perp, centre, cuts, share, P_h, P_c, P_next,
                   P_u, head, npieces, side, by, pts):
     """Node ``r`` passes its strata ``0..t`` on, each branch taking the material on its side of the stream.
 
     The branches are ordered across the stream (by the side of ``r``'s lateral direction
     ``perp[r]`` their node lies on) and cut the strata's lateral spread at the quantiles of
     their shares of the flow (:func:`_lateral_cuts`): each gets exactly its share of the
-    material, the part of every stratum that lies within its cut, and that part enters the
-    receiving node within the flow's ``band`` across its stream.  Returns the pieces' new
+    material, the part of every stratum that lies within its cut, and that part keeps its
+    place in the container (its middle along ``perp[r]``, its half-width).  Returns the pieces' new
     count and arrays (grown where needed).  ``side``, ``by``: room for the branches; ``pts``:
     for :func:`_lateral_cuts`.
     """
@@ -188,7 +194,7 @@ def _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp, ce
     share[nb - 1] = 1.0
     for q in range(t + 1):  # a stratum of no lateral extent: the narrowest interval round it
         if S_u[q, 1] - S_u[q, 0] < 1e-9:
-            mid = min(max(0.5 * (S_u[q, 0] + S_u[q, 1]), 5e-10), 1.0 - 5e-10)
+            mid = 0.5 * (S_u[q, 0] + S_u[q, 1])
             S_u[q, 0] = mid - 5e-10
             S_u[q, 1] = mid + 5e-10
     _lateral_cuts(S_u, S_v, t, share[:nb], cuts[: nb + 1], pts)
@@ -198,7 +204,6 @@ def _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp, ce
         u0, u1 = cuts[k], cuts[k + 1]
         if u1 <= u0:
             continue
-        lo, hi = band[e, 0], band[e, 1]
         for q in range(t + 1):
             if S_v[q] <= 0.0:
                 continue
@@ -210,8 +215,12 @@ def _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp, ce
             if npieces == P_h.shape[0]:
                 P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
             P_h[npieces] = S_h[q]
-            P_u[npieces, 0] = lo + (hi - lo) * (a0 - u0) / (u1 - u0)
-            P_u[npieces, 1] = lo + (hi - lo) * (a1 - u0) / (u1 - u0)
+            P_u[npieces, 0] = a0
+            P_u[npieces, 1] = a1
+            mid = 0.5 * (a0 + a1)
+            for x in range(3):
+                P_u[npieces, 2 + x] = centre[r, x] + perp[r, x] * mid
+            P_u[npieces, 5] = 0.5 * (a1 - a0)
             for i in range(count):
                 P_c[npieces, i] = S_c[q, i] * frac
             P_next[npieces] = head[b]
@@ -302,7 +311,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     P_h = np.empty(cap)
     P_c = np.empty((cap, count))
     P_next = np.empty(cap, np.int64)
-    P_u = np.empty((cap, 2))
+    P_u = np.empty((cap, 6))
     head = np.full(n, -1, np.int64)
     npieces = 0
     heights = np.empty(cap_m)
@@ -318,6 +327,13 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     tr_head = np.full(n, -1, np.int64)
     tr_next = np.full(NT, -1, np.int64)
     tr_entry = np.zeros(NT)
+    nout, dst, wt = out_lists(ea, eb, ef, pos, n)
+    if lateral_on:
+        centre, perp, lateral = stream_geometry(ptr, cell, order, position, up, nout, dst, wt)
+    else:
+        lateral = np.zeros(n, np.bool_)
+        perp = np.zeros((n, 3))
+        centre = np.zeros((n, 3))
     # erosion: every cell whose fill drops gives its highest markers to its node's layer
     for r in range(n):
         s = order[r]
@@ -337,6 +353,9 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                     P_h[npieces] = tmp_h[p]
                     P_u[npieces, 0] = 0.0
                     P_u[npieces, 1] = 1.0
+                    for x in range(3):
+                        P_u[npieces, 2 + x] = centre[r, x]
+                    P_u[npieces, 5] = 0.5
                     for i in range(count):
                         P_c[npieces, i] = tmp_c[p, i]
                     P_next[npieces] = head[r]
@@ -347,15 +366,6 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                                    tr_entry, tr_head, tr_next, tr_moved)
             elif g > f:
                 lay[r] += g - f
-    nout, dst, wt = out_lists(ea, eb, ef, pos, n)
-    if lateral_on:
-        centre, perp, lateral, band = stream_geometry(ptr, cell, order, position, up, nout, dst, wt)
-    else:
-        lateral = np.zeros(n, np.bool_)
-        band = np.zeros((dst.shape[0], 2))
-        band[:, 1] = 1.0
-        perp = np.zeros((n, 3))
-        centre = np.zeros((n, 3))
     pool = np.zeros(npockets)
     pool_c = np.zeros((npockets, count))
     owed_cell = np.full(n, -1, np.int64)  # sweep position -> first window cell short of material
@@ -409,6 +419,14 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             S_first = np.empty(2 * m_in)
             S_u = np.empty((2 * m_in, 2))
             pts_buf = np.empty(4 * m_in + 4)
+        if lateral_on:  # each piece's interval across this node's stream, from its place in the container
+            for p in range(m_in):
+                k = idx[p]
+                x = 0.0
+                for d in range(3):
+                    x += (P_u[k, 2 + d] - centre[r, d]) * perp[r, d]
+                P_u[k, 0] = x - P_u[k, 5]
+                P_u[k, 1] = x + P_u[k, 5]
         m = _strata(idx, m_in, P_h, P_c, stratum, S_h, S_c, S_v, S_first, NT == 0, P_u, S_u)
         if spread > 0.0 and m > 1:
             _diffuse(m, S_c, S_v, spread)
@@ -436,7 +454,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
         for e in range(nout[r], nout[r + 1]):
             total += wt[e]
         if total > 0.0 and lateral[r] and nout[r + 1] - nout[r] > 1:
-            npieces, P_h, P_c, P_next, P_u = _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, band, perp,
+            npieces, P_h, P_c, P_next, P_u = _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, perp,
                                                            centre,
                                                            cuts, branch_share, P_h, P_c, P_next, P_u, head, npieces,
                                                            side_buf, by_buf, pts_buf)
@@ -444,13 +462,15 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             for e in range(nout[r], nout[r + 1]):
                 part = wt[e] / total
                 b = dst[e]
-                lo, hi = band[e, 0], band[e, 1]
                 if part < THIN_BRANCH:  # a trickle: one piece of the layer's mixture, entering with its next stratum
                     if npieces == P_h.shape[0]:
                         P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
                     P_h[npieces] = S_h[t]
-                    P_u[npieces, 0] = lo
-                    P_u[npieces, 1] = hi
+                    P_u[npieces, 0] = 0.0
+                    P_u[npieces, 1] = 1.0
+                    for x in range(3):
+                        P_u[npieces, 2 + x] = centre[r, x]
+                    P_u[npieces, 5] = 0.5
                     for i in range(count):
                         P_c[npieces, i] = 0.0
                         for q in range(t + 1):
@@ -465,8 +485,12 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                     if npieces == P_h.shape[0]:
                         P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
                     P_h[npieces] = S_h[q]
-                    P_u[npieces, 0] = lo + (hi - lo) * S_u[q, 0]
-                    P_u[npieces, 1] = lo + (hi - lo) * S_u[q, 1]
+                    P_u[npieces, 0] = S_u[q, 0]
+                    P_u[npieces, 1] = S_u[q, 1]
+                    mid = 0.5 * (S_u[q, 0] + S_u[q, 1])
+                    for x in range(3):
+                        P_u[npieces, 2 + x] = centre[r, x] + perp[r, x] * mid
+                    P_u[npieces, 5] = 0.5 * (S_u[q, 1] - S_u[q, 0])
                     for i in range(count):
                         P_c[npieces, i] = S_c[q, i] * part
                     P_next[npieces] = head[b]

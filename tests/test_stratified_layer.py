@@ -205,10 +205,11 @@ def slabs_across_an_oblique_axis(n, lateral, revolutions=0.5):
 def test_the_layer_does_not_mix_across_an_oblique_stream():
     """Splitting every stratum in proportion to the flows mixes across the stream by about a node at every split (the
     crosswind diffusion of an upwind scheme) wherever the flow is oblique to the lattice; keeping each piece's place
-    across the stream much less (what is left is about a cell a pass: a node's own erosion spans its width).  Measured
-    after half a revolution at n = 16: 1 - I = 0.43 in proportion, 0.18 across the stream."""
+    across the stream, as a place in the container, much less (what is left is mostly a node's own erosion spanning its
+    width).  Measured after half a revolution at n = 16: 1 - I = 0.43 in proportion, 0.12 across the stream (0.19 with
+    the place kept as a share of each node's stream)."""
     across, proportional = (slabs_across_an_oblique_axis(16, lateral) for lateral in (True, False))
-    assert across < 0.25 and proportional > 0.35 and across < 0.6 * proportional, (across, proportional)
+    assert across < 0.15 and proportional > 0.35 and across < 0.6 * proportional, (across, proportional)
 
 
 def test_markers_keep_the_order_inside_a_cell():

@@ -21,13 +21,18 @@ the stream (below).  On a single path this is exactly last-in-first-out, whateve
 slope (an order by the height at which material eroded would be the same on a steep path,
 but a surface near the horizontal leaves its heights to the cells' sub-cell offsets).
 
-**Across the stream** (``lateral_on``).  Each piece also spans an interval ``u`` in
-[0, 1] across its node's stream (:func:`stream_geometry`: a node's lateral direction is
-``up x v``, ``v`` the direction of its outflow): what a node erodes spans its whole width,
-and a node's inflows lie side by side in the order of their sources across its stream.
-Where the flow splits, the branches, ordered across the stream, cut the strata's lateral
-spread at the quantiles of their shares of the flow (:func:`_pass_lateral`): each gets
-exactly its share, the material on its side.  Splitting every stratum in proportion to
+**Across the stream** (``lateral_on``).  Each piece also keeps its place across the
+stream as a place in the container: the middle of its lateral extent (a point, cells) and
+its half-width.  At a node it spans ``(p - centre) . perp`` plus or minus its half-width
+(:func:`stream_geometry`: a node's lateral direction ``perp`` is ``up x v``, ``v`` the
+direction of its outflow); what a node erodes spans half a cell either side of its
+centre.  Where the flow splits, the branches, ordered across the stream, cut the strata's
+lateral spread at the quantiles of their shares of the flow (:func:`_pass_lateral`): each
+gets exactly its share, the material on its side, and each part keeps the place it took.
+A place relative to each node's stream (a share of its width, its inflows side by side)
+would keep the order across one node but not the distances: every node where material is
+laid down from one side moves the next cut, a kick across the stream that no later node
+undoes.  Splitting every stratum in proportion to
 the flows instead is crosswind diffusion, about a node across the stream at every split
 of a flow oblique to the lattice; it remains where a node's flow is too near the vertical
 to have a lateral direction (``LATERAL_MIN``).
@@ -137,7 +142,7 @@ def _grow(h, g, f, nxt, u, need):
     g2 = np.empty(cap, np.int64)
     f2 = np.empty(cap)
     n2 = np.empty(cap, np.int64)
-    u2 = np.empty((cap, 2))
+    u2 = np.empty((cap, u.shape[1]))
     h2[: h.shape[0]] = h
     g2[: h.shape[0]] = g
     f2[: h.shape[0]] = f
@@ -156,7 +161,7 @@ def _room(C, n, more):
     return C2
 
 
-#: lateral intervals whose ends differ by less than this (a share of the stream's width) are one
+#: lateral intervals whose ends differ by less than this (cells across the stream) are one
 LATERAL_SAME = 0.02
 #: a node's stream has a lateral direction where its flow's horizontal part is at least this share of it
 LATERAL_MIN = 0.3
@@ -164,20 +169,17 @@ LATERAL_MIN = 0.3
 
 @numba.njit(cache=True)
 def stream_geometry(ptr, cell, order, position, up, nout, dst, wt):
-    """Each swept node's lateral direction and each flow's band across the stream it enters.
+    """Each swept node's centre and lateral direction: the frame in which the layer places its material across the stream.
 
     A node's centre is the mean of its cells' ``position`` (3, n_open, cells); its stream
     runs along ``v``, the flows' directions to the nodes it feeds weighted by their size
     (the directions from the nodes feeding it where it feeds none), and its lateral
     direction is ``up x v`` normalised: across the stream, in the free surface.
     ``lateral[r]`` is False where ``v`` is too near the vertical (``LATERAL_MIN``) to have one.
-    ``band (E, 2)``: the interval of the receiving node's stream, in [0, 1] from one side
-    (its lateral direction's negative side) to the other, that the flow ``e`` (CSR index of
-    ``out_lists``) fills: the inflows side by side in the order of their sources across
-    the stream, each as wide as its share of the inflow.
+    A piece of the layer at the point ``p`` (cells, container frame) lies at
+    ``(p - centre[r]) . perp[r]`` across node ``r``'s stream.
     """
     n = order.shape[0]
-    E = dst.shape[0]
     centre = np.zeros((n, 3))
     for r in range(n):
         s = order[r]
@@ -216,53 +218,31 @@ def stream_geometry(ptr, cell, order, position, up, nout, dst, wt):
         if wn > 0.0 and pn >= LATERAL_MIN * wn:
             lateral[r] = True
             perp[r, 0], perp[r, 1], perp[r, 2] = p0 / pn, p1 / pn, p2 / pn
-    # the inflows of every node side by side across its stream
-    key = np.empty(E)
-    src = np.empty(E, np.int64)
-    for r in range(n):
-        for e in range(nout[r], nout[r + 1]):
-            src[e] = r
-    for e in range(E):
-        b = dst[e]
-        d0 = centre[src[e], 0] - centre[b, 0]
-        d1 = centre[src[e], 1] - centre[b, 1]
-        d2 = centre[src[e], 2] - centre[b, 2]
-        norm = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-        side = (d0 * perp[b, 0] + d1 * perp[b, 1] + d2 * perp[b, 2]) / norm if norm > 0.0 else 0.0
-        key[e] = b + 0.4995 * (min(max(side, -1.0), 1.0) + 1.0)
-    by = np.argsort(key)
-    inflow = np.zeros(n)
-    for e in range(E):
-        inflow[dst[e]] += wt[e]
-    band = np.zeros((E, 2))
-    at = np.zeros(n)
-    for q in range(E):
-        e = by[q]
-        b = dst[e]
-        if inflow[b] > 0.0:
-            band[e, 0] = at[b] / inflow[b]
-            at[b] += wt[e]
-            band[e, 1] = min(at[b] / inflow[b], 1.0)
-        else:
-            band[e, 1] = 1.0
-    return centre, perp, lateral, band
+    return centre, perp, lateral
 
 
 @numba.njit(cache=True, inline="always")
 def _lateral_cuts(S_u, S_v, t, share, cuts, pts, dens):
-    """Where across the stream (``u`` in [0, 1]) the strata ``0..t``'s material reaches each cumulative ``share``.
+    """Where across the stream (cells from the node's centre) the strata ``0..t``'s material reaches each cumulative ``share``.
 
     The strata's material spreads evenly over their lateral intervals ``S_u``; ``share``
     (the branches' cumulative shares of it, the last 1) is cut at the quantiles of that
-    spread into ``cuts`` (one more than the branches: 0 first).  The density of the
+    spread into ``cuts`` (one more than the branches: the strata's lowest end first, their
+    highest last).  The density of the
     material between two neighbouring ends of the intervals is the sum of the densities
     of the strata spanning it, added in the strata's order.  ``pts``: room for the
     intervals' distinct ends (at least ``2 t + 4``); ``dens``: for a density each (as many).
     """
     nb = share.shape[0]
     total = 0.0
-    pts[0] = 0.0
-    pts[1] = 1.0
+    lo_all = np.inf
+    hi_all = -np.inf
+    for q in range(t + 1):
+        if S_v[q] > 0.0:
+            lo_all = min(lo_all, S_u[q, 0])
+            hi_all = max(hi_all, S_u[q, 1])
+    pts[0] = lo_all
+    pts[1] = hi_all
     npts = 2
     for q in range(t + 1):
         if S_v[q] > 0.0:
@@ -278,9 +258,9 @@ def _lateral_cuts(S_u, S_v, t, share, cuts, pts, dens):
             hi = S_u[q, 1]
             for p in range(npts - 1):  # the stretches the stratum spans: adding zero elsewhere leaves each sum as it is
                 dens[p] += d if (lo <= pts[p] and pts[p] < hi) else 0.0
-    cuts[0] = 0.0
+    cuts[0] = lo_all
     for e in range(1, nb + 1):
-        cuts[e] = 1.0
+        cuts[e] = hi_all
     e = 0
     below = 0.0
     for p in range(npts - 1):
@@ -294,7 +274,7 @@ def _lateral_cuts(S_u, S_v, t, share, cuts, pts, dens):
         below += mass
     for e in range(1, nb + 1):
         cuts[e] = max(cuts[e], cuts[e - 1])
-    cuts[nb] = 1.0
+    cuts[nb] = hi_all
 
 
 @numba.njit(cache=True, inline="always")
@@ -319,16 +299,17 @@ def _insert_distinct(a, n, x):
 
 
 @numba.njit(cache=True, inline="always")
-def _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, band, perp, centre, cuts, share, P_h, P_g, P_f,
+def _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, perp, centre, cuts, share, P_h, P_g, P_f,
                   P_next, P_u, head, npieces, side, by, pts, dens_q):
     """Node ``r`` passes its strata ``0..t`` on, each branch taking the material on its side of the stream.
 
     The branches are ordered across the stream (by the side of ``r``'s lateral direction
     ``perp[r]`` their node lies on) and cut the strata's lateral spread at the quantiles of
     their shares of the flow (:func:`_lateral_cuts`): each gets exactly its share of the
-    material, the part of every stratum that lies within its cut, and that part enters the
-    receiving node within the flow's ``band`` across its stream: a piece refers to its
-    stratum's composition (row ``base + q`` of the store) and the share of it it takes.
+    material, the part of every stratum that lies within its cut, and that part keeps its
+    place (``P_u[:, 2:5]``, the middle of the part put back in the container frame along
+    ``perp[r]``, and ``P_u[:, 5]``, its half-width): a piece refers to its stratum's
+    composition (row ``base + q`` of the store) and the share of it it takes.
     Returns the pieces' new count; the caller makes room for ``(t + 1)`` pieces a branch.
     ``side``, ``by``: room for the branches; ``pts``, ``dens_q``: for :func:`_lateral_cuts`.
     """
@@ -351,7 +332,7 @@ def _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, band, perp, c
     share[nb - 1] = 1.0
     for q in range(t + 1):  # a stratum of no lateral extent: the narrowest interval round it
         if S_u[q, 1] - S_u[q, 0] < 1e-9:
-            mid = min(max(0.5 * (S_u[q, 0] + S_u[q, 1]), 5e-10), 1.0 - 5e-10)
+            mid = 0.5 * (S_u[q, 0] + S_u[q, 1])
             S_u[q, 0] = mid - 5e-10
             S_u[q, 1] = mid + 5e-10
     _lateral_cuts(S_u, S_v, t, share[:nb], cuts[: nb + 1], pts, dens_q)
@@ -361,7 +342,6 @@ def _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, band, perp, c
         u0, u1 = cuts[k], cuts[k + 1]
         if u1 <= u0:
             continue
-        lo, hi = band[e, 0], band[e, 1]
         for q in range(t + 1):
             if S_v[q] <= 0.0:
                 continue
@@ -371,8 +351,12 @@ def _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, band, perp, c
                 continue
             frac = (a1 - a0) / (S_u[q, 1] - S_u[q, 0])
             P_h[npieces] = S_h[q]
-            P_u[npieces, 0] = lo + (hi - lo) * (a0 - u0) / (u1 - u0)
-            P_u[npieces, 1] = lo + (hi - lo) * (a1 - u0) / (u1 - u0)
+            P_u[npieces, 0] = a0
+            P_u[npieces, 1] = a1
+            mid = 0.5 * (a0 + a1)
+            for x in range(3):
+                P_u[npieces, 2 + x] = centre[r, x] + perp[r, x] * mid
+            P_u[npieces, 5] = 0.5 * (a1 - a0)
             P_g[npieces] = base + q
             P_f[npieces] = frac
             P_next[npieces] = head[b]
@@ -605,8 +589,9 @@ def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_sam
     ``S_e`` is a stratum's entry as it passes on (its latest piece's), ``S_first`` its
     earliest piece's (where a tracer's entry finds its stratum).  ``merge_same``: merge
     neighbours of one composition (not where tracers ride the layer: they need the order
-    whatever the species).  ``P_u``/``S_u`` (., 2): the lateral interval across the stream a
-    piece / stratum spans (:func:`_pass_lateral`); merged strata span the union.  ``tmp``,
+    whatever the species).  ``P_u[:, :2]`` / ``S_u`` (., 2): the lateral interval across this node's stream
+    a piece / stratum spans (cells from its centre; a piece's place in the container is ``P_u[:, 2:]``,
+    :func:`_pass_lateral`); merged strata span the union.  ``tmp``,
     ``ktmp``, ``runs``: for :func:`_sort_pieces`.
     """
     count = C.shape[1]
@@ -824,7 +809,7 @@ class LayerWork:
     """
 
     def __init__(self):
-        self.arrays = (np.empty(0), np.empty(0, np.int64), np.empty(0), np.empty(0, np.int64), np.empty((0, 2)),
+        self.arrays = (np.empty(0), np.empty(0, np.int64), np.empty(0), np.empty(0, np.int64), np.empty((0, 6)),
                        np.empty((0, 1)))
 
     @property
@@ -900,7 +885,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
         P_g = np.empty(cap, np.int64)
         P_f = np.empty(cap)
         P_next = np.empty(cap, np.int64)
-        P_u = np.empty((cap, 2))
+        P_u = np.empty((cap, 6))
     head = np.full(n, -1, np.int64)
     npieces = 0
     if C.shape[0] < cap or C.shape[1] != count:  # compositions: the eroded pieces', each node's strata, trickles'
@@ -921,6 +906,13 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
     tr_entry = np.zeros(NT)
     changed = np.empty(kch.shape[0], np.int64)  # the window cells whose fill changes, in sweep order
     nchanged = 0
+    nout, dst, wt = out_lists(ea, eb, ef, pos, n)
+    if lateral_on:
+        centre, perp, lateral = stream_geometry(ptr, cell, order, position, up, nout, dst, wt)
+    else:
+        lateral = np.zeros(n, np.bool_)
+        perp = np.zeros((n, 3))
+        centre = np.zeros((n, 3))
     # erosion: every cell whose fill drops gives its highest markers to its node's layer
     for r in range(n):
         s = order[r]
@@ -941,6 +933,9 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
                     P_h[npieces] = tmp_h[p]
                     P_u[npieces, 0] = 0.0
                     P_u[npieces, 1] = 1.0
+                    for x in range(3):
+                        P_u[npieces, 2 + x] = centre[r, x]
+                    P_u[npieces, 5] = 0.5
                     for i in range(count):
                         C[nrows, i] = tmp_c[p, i]
                     P_g[npieces] = nrows
@@ -954,15 +949,6 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
                                    tr_entry, tr_head, tr_next, tr_moved)
             elif g > f:
                 lay[r] += g - f
-    nout, dst, wt = out_lists(ea, eb, ef, pos, n)
-    if lateral_on:
-        centre, perp, lateral, band = stream_geometry(ptr, cell, order, position, up, nout, dst, wt)
-    else:
-        lateral = np.zeros(n, np.bool_)
-        band = np.zeros((dst.shape[0], 2))
-        band[:, 1] = 1.0
-        perp = np.zeros((n, 3))
-        centre = np.zeros((n, 3))
     pool = np.zeros(npockets)
     pool_c = np.zeros((npockets, count))
     owed_cell = np.full(n, -1, np.int64)  # sweep position -> first window cell short of material
@@ -1022,6 +1008,14 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             sort_tmp = np.empty(4 * m_in, np.int64)
             sort_key = np.empty(4 * m_in)
             sort_runs = np.empty(2 * m_in + 1, np.int64)
+        if lateral_on:  # each piece's interval across this node's stream, from its place in the container
+            for p in range(m_in):
+                k = idx[p]
+                x = 0.0
+                for d in range(3):
+                    x += (P_u[k, 2 + d] - centre[r, d]) * perp[r, d]
+                P_u[k, 0] = x - P_u[k, 5]
+                P_u[k, 1] = x + P_u[k, 5]
         nb = nout[r + 1] - nout[r]
         C = _room(C, nrows, m_in + nb)
         P_h, P_g, P_f, P_next, P_u = _grow(P_h, P_g, P_f, P_next, P_u, npieces + nb * m_in)
@@ -1058,7 +1052,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
         for e in range(nout[r], nout[r + 1]):
             total += wt[e]
         if total > 0.0 and lateral[r] and nout[r + 1] - nout[r] > 1:
-            npieces = _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, band,
+            npieces = _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total,
                                                                 perp, centre, cuts, branch_share, P_h, P_g, P_f,
                                                                 P_next, P_u, head, npieces, side_buf, by_buf, pts_buf,
                                                                 dens_buf)
@@ -1066,11 +1060,13 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             for e in range(nout[r], nout[r + 1]):
                 part = wt[e] / total
                 b = dst[e]
-                lo, hi = band[e, 0], band[e, 1]
                 if part < THIN_BRANCH:  # a trickle: one piece of the layer's mixture, entering with its next stratum
                     P_h[npieces] = S_h[t]
-                    P_u[npieces, 0] = lo
-                    P_u[npieces, 1] = hi
+                    P_u[npieces, 0] = 0.0
+                    P_u[npieces, 1] = 1.0
+                    for x in range(3):
+                        P_u[npieces, 2 + x] = centre[r, x]
+                    P_u[npieces, 5] = 0.5
                     for i in range(count):
                         C[nrows, i] = 0.0
                         for q in range(t + 1):
@@ -1086,8 +1082,12 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
                     if S_v[q] <= 0.0:
                         continue
                     P_h[npieces] = S_h[q]
-                    P_u[npieces, 0] = lo + (hi - lo) * S_u[q, 0]
-                    P_u[npieces, 1] = lo + (hi - lo) * S_u[q, 1]
+                    P_u[npieces, 0] = S_u[q, 0]
+                    P_u[npieces, 1] = S_u[q, 1]
+                    mid = 0.5 * (S_u[q, 0] + S_u[q, 1])
+                    for x in range(3):
+                        P_u[npieces, 2 + x] = centre[r, x] + perp[r, x] * mid
+                    P_u[npieces, 5] = 0.5 * (S_u[q, 1] - S_u[q, 0])
                     P_g[npieces] = base + q
                     P_f[npieces] = part
                     P_next[npieces] = head[b]
