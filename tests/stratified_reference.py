@@ -215,8 +215,6 @@ def _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, perp, centre, 
             if npieces == P_h.shape[0]:
                 P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
             P_h[npieces] = S_h[q]
-            P_u[npieces, 0] = a0
-            P_u[npieces, 1] = a1
             mid = 0.5 * (a0 + a1)
             for x in range(3):
                 P_u[npieces, 2 + x] = centre[r, x] + perp[r, x] * mid

@@ -235,20 +235,14 @@ def _lateral_cuts(S_u, S_v, t, share, cuts, pts, dens):
     """
     nb = share.shape[0]
     total = 0.0
-    lo_all = np.inf
-    hi_all = -np.inf
-    for q in range(t + 1):
-        if S_v[q] > 0.0:
-            lo_all = min(lo_all, S_u[q, 0])
-            hi_all = max(hi_all, S_u[q, 1])
-    pts[0] = lo_all
-    pts[1] = hi_all
-    npts = 2
+    npts = 0
     for q in range(t + 1):
         if S_v[q] > 0.0:
             npts = _insert_distinct(pts, npts, S_u[q, 0])
             npts = _insert_distinct(pts, npts, S_u[q, 1])
             total += S_v[q]
+    lo_all = pts[0]  # the strata's lowest and highest ends (the caller passes some material)
+    hi_all = pts[npts - 1]
     for p in range(npts - 1):
         dens[p] = 0.0
     for q in range(t + 1):
@@ -351,9 +345,7 @@ def _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, perp, centre,
                 continue
             frac = (a1 - a0) / (S_u[q, 1] - S_u[q, 0])
             P_h[npieces] = S_h[q]
-            P_u[npieces, 0] = a0
-            P_u[npieces, 1] = a1
-            mid = 0.5 * (a0 + a1)
+            mid = 0.5 * (a0 + a1)  # its interval at the receiving node follows from its place
             for x in range(3):
                 P_u[npieces, 2 + x] = centre[r, x] + perp[r, x] * mid
             P_u[npieces, 5] = 0.5 * (a1 - a0)
