@@ -109,53 +109,68 @@ LATERAL_MIN = 0.3
 
 
 @numba.njit(cache=True)
-def _lateral_cuts(S_u, S_v, t, share, cuts, pts):
-    """Where across the stream (``u`` in [0, 1]) the strata ``0..t``'s material reaches each cumulative ``share``.
+def _mass_below(S_u, S_v, t, x):
+    """The strata ``0..t``'s material below ``x`` across the stream, each spread evenly over its interval.
 
-    The strata's material spreads evenly over their lateral intervals ``S_u``; ``share``
-    (the branches' cumulative shares of it, the last 1) is cut at the quantiles of that
-    spread into ``cuts`` (one more than the branches: 0 first).  ``pts``: room for the
-    intervals' ends (at least ``2 t + 4``).
+    Summed as the kernel sums it: the strata with material in order, the ``k``-th into sum
+    ``k % 4`` (those after the last whole four into the first), the sums added in pairs.
+    """
+    n = 0
+    for q in range(t + 1):
+        n += S_v[q] > 0.0
+    whole = 4 * (n // 4)
+    sums = np.zeros(4)
+    k = 0
+    for q in range(t + 1):
+        if S_v[q] > 0.0:
+            lo, hi = S_u[q, 0], S_u[q, 1]
+            term = S_v[q] / (hi - lo) * (min(max(x, lo), hi) - lo)
+            sums[k % 4 if k < whole else 0] += term
+            k += 1
+    return (sums[0] + sums[1]) + (sums[2] + sums[3])
+
+
+@numba.njit(cache=True)
+def _lateral_cuts(S_u, S_v, t, share, cuts, pts):
+    """Where across the stream the strata ``0..t``'s material reaches each cumulative ``share``.
+
+    The cut for ``share[e]`` is the leftmost place where the material below reaches that
+    share: on the stretch from the last of the sorted ends with less below it to the next
+    end, the material below rising linearly there.  ``cuts``: one more than the branches,
+    the strata's lowest end first, their highest last; ``pts``: room for the intervals'
+    ends (at least ``2 t + 2``).
     """
     nb = share.shape[0]
     npts = 0
     total = 0.0
+    lo_all = np.inf
+    hi_all = -np.inf
     for q in range(t + 1):
         if S_v[q] > 0.0:
             pts[npts] = S_u[q, 0]
             pts[npts + 1] = S_u[q, 1]
             npts += 2
             total += S_v[q]
-    lo_all = np.inf
-    hi_all = -np.inf
-    for q in range(t + 1):
-        if S_v[q] > 0.0:
             lo_all = min(lo_all, S_u[q, 0])
             hi_all = max(hi_all, S_u[q, 1])
-    pts[npts] = lo_all
-    pts[npts + 1] = hi_all
-    npts += 2
     _sort_values(pts, npts)
     cuts[0] = lo_all
-    for e in range(1, nb + 1):
-        cuts[e] = hi_all
-    e = 0
-    below = 0.0
-    for p in range(npts - 1):
-        if e >= nb - 1:  # every cut found
-            break
-        lo, hi = pts[p], pts[p + 1]
-        if hi <= lo:
-            continue
-        dens = 0.0
-        for q in range(t + 1):
-            if S_v[q] > 0.0 and S_u[q, 0] <= lo and S_u[q, 1] >= hi:
-                dens += S_v[q] / (S_u[q, 1] - S_u[q, 0])
-        mass = dens * (hi - lo)
-        while e < nb - 1 and below + mass >= share[e] * total:
-            cuts[e + 1] = lo + (share[e] * total - below) / dens if dens > 0.0 else lo
-            e += 1
-        below += mass
+    for e in range(1, nb):
+        target = share[e - 1] * total
+        a, b, mass_a, mass_b = -np.inf, np.inf, 0.0, 0.0
+        for p in range(npts):
+            below = _mass_below(S_u, S_v, t, pts[p])
+            if below < target:
+                a, mass_a = pts[p], below
+            else:
+                b, mass_b = pts[p], below
+                break
+        if a == -np.inf:
+            cuts[e] = lo_all
+        elif b == np.inf:
+            cuts[e] = hi_all
+        else:
+            cuts[e] = min(a + (target - mass_a) / (mass_b - mass_a) * (b - a), b)
     for e in range(1, nb + 1):
         cuts[e] = max(cuts[e], cuts[e - 1])
     cuts[nb] = hi_all

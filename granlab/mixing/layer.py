@@ -222,79 +222,95 @@ def stream_geometry(ptr, cell, order, position, up, nout, dst, wt):
 
 
 @numba.njit(cache=True, inline="always")
-def _lateral_cuts(S_u, S_v, t, share, cuts, pts, dens):
+def _mass_below(lo, hi, dens, n, x):
+    """The material below ``x`` of ``n`` uniform spreads, spread ``k`` with density ``dens[k]`` over ``[lo[k], hi[k]]``.
+
+    Monotone in ``x`` in floating point as in exact arithmetic (each term is, and so is a
+    sum taken in a fixed order), which is what lets :func:`_lateral_cuts` bracket a cut by
+    comparisons alone.
+    """
+    b0 = b1 = b2 = b3 = 0.0  # four sums, four spreads at a time: independent chains of additions
+    k = 0
+    while k + 4 <= n:
+        b0 += dens[k] * (min(max(x, lo[k]), hi[k]) - lo[k])
+        b1 += dens[k + 1] * (min(max(x, lo[k + 1]), hi[k + 1]) - lo[k + 1])
+        b2 += dens[k + 2] * (min(max(x, lo[k + 2]), hi[k + 2]) - lo[k + 2])
+        b3 += dens[k + 3] * (min(max(x, lo[k + 3]), hi[k + 3]) - lo[k + 3])
+        k += 4
+    while k < n:
+        b0 += dens[k] * (min(max(x, lo[k]), hi[k]) - lo[k])
+        k += 1
+    return (b0 + b1) + (b2 + b3)
+
+
+@numba.njit(cache=True, inline="always")
+def _lateral_cuts(S_u, S_v, t, share, cuts, pts, lo, hi, dens):
     """Where across the stream (cells from the node's centre) the strata ``0..t``'s material reaches each cumulative ``share``.
 
-    The strata's material spreads evenly over their lateral intervals ``S_u``; ``share``
-    (the branches' cumulative shares of it, the last 1) is cut at the quantiles of that
-    spread into ``cuts`` (one more than the branches: the strata's lowest end first, their
-    highest last).  The density of the
-    material between two neighbouring ends of the intervals is the sum of the densities
-    of the strata spanning it, added in the strata's order.  ``pts``: room for the
-    intervals' distinct ends (at least ``2 t + 4``); ``dens``: for a density each (as many).
+    The strata's material spreads evenly over their lateral intervals ``S_u`` (none of zero
+    width), so the material below ``x``, :func:`_mass_below`, is piecewise linear between the
+    intervals' ends.  ``share`` (the branches' cumulative shares of it, the last 1) is cut at
+    its quantiles into ``cuts`` (one more than the branches: the strata's lowest end first,
+    their highest last): the cut for ``share[e]`` is the leftmost ``x`` where the material
+    below reaches ``share[e]`` of it, found on the stretch between the last end below that
+    amount and the next end (linear in between: ``mass_b > target > mass_a``).  The ends are bracketed by selection (a pivot's material
+    compared with the amount discards the ends on one side of it), so a cut costs
+    ``O(t log t)`` operations, not the ``O(t^2)`` of sorting the ends and summing the
+    densities stretch by stretch.  ``pts``, ``lo``, ``hi``, ``dens``: room for the
+    intervals' ends (at least ``2 t + 2``) and for the strata with material (``t + 1``).
     """
     nb = share.shape[0]
     total = 0.0
-    npts = 0
-    for q in range(t + 1):
+    n = 0
+    for q in range(t + 1):  # the strata with material, their intervals and densities side by side
         if S_v[q] > 0.0:
-            npts = _insert_distinct(pts, npts, S_u[q, 0])
-            npts = _insert_distinct(pts, npts, S_u[q, 1])
             total += S_v[q]
-    lo_all = pts[0]  # the strata's lowest and highest ends (the caller passes some material)
-    hi_all = pts[npts - 1]
-    for p in range(npts - 1):
-        dens[p] = 0.0
-    for q in range(t + 1):
-        if S_v[q] > 0.0:
-            d = S_v[q] / (S_u[q, 1] - S_u[q, 0])
-            lo = S_u[q, 0]
-            hi = S_u[q, 1]
-            for p in range(npts - 1):  # the stretches the stratum spans: adding zero elsewhere leaves each sum as it is
-                dens[p] += d if (lo <= pts[p] and pts[p] < hi) else 0.0
+            lo[n] = S_u[q, 0]
+            hi[n] = S_u[q, 1]
+            dens[n] = S_v[q] / (S_u[q, 1] - S_u[q, 0])
+            n += 1
+    lo_all = np.inf
+    hi_all = -np.inf
+    for k in range(n):
+        lo_all = min(lo_all, lo[k])
+        hi_all = max(hi_all, hi[k])
     cuts[0] = lo_all
-    for e in range(1, nb + 1):
-        cuts[e] = hi_all
-    e = 0
-    below = 0.0
-    for p in range(npts - 1):
-        if e >= nb - 1:  # every cut found
-            break
-        lo, hi = pts[p], pts[p + 1]
-        mass = dens[p] * (hi - lo)
-        while e < nb - 1 and below + mass >= share[e] * total:
-            cuts[e + 1] = lo + (share[e] * total - below) / dens[p] if dens[p] > 0.0 else lo
-            e += 1
-        below += mass
+    for e in range(1, nb):
+        target = share[e - 1] * total
+        for k in range(n):
+            pts[2 * k] = lo[k]
+            pts[2 * k + 1] = hi[k]
+        npts = 2 * n
+        a = -np.inf  # the largest end known to have less than ``target`` below it
+        b = np.inf  # the smallest end known to have at least ``target`` below it
+        mass_a = mass_b = 0.0
+        while npts > 0:
+            pivot = pts[npts // 2]
+            below = _mass_below(lo, hi, dens, n, pivot)
+            if below < target:
+                a, mass_a = pivot, below
+            else:
+                b, mass_b = pivot, below
+            kept = 0
+            for p in range(npts):  # the ends strictly between the two brackets remain
+                x = pts[p]
+                pts[kept] = x
+                kept += (x > a) & (x < b)
+            npts = kept
+        if a == -np.inf:
+            cuts[e] = lo_all
+        elif b == np.inf:
+            cuts[e] = hi_all
+        else:  # no end lies between a and b: the material below rises linearly from mass_a to mass_b there
+            cuts[e] = min(a + (target - mass_a) / (mass_b - mass_a) * (b - a), b)
     for e in range(1, nb + 1):
         cuts[e] = max(cuts[e], cuts[e - 1])
     cuts[nb] = hi_all
 
 
 @numba.njit(cache=True, inline="always")
-def _insert_distinct(a, n, x):
-    """Insert ``x`` into the ascending distinct values ``a[:n]`` unless it is one of them; returns the new count.
-
-    Its place is counted over all of ``a[:n]`` (no early exit: no branch to mispredict, the
-    values being few): after every value not above it.
-    """
-    above = 0
-    same = 0
-    for p in range(n):
-        above += a[p] > x
-        same += a[p] == x
-    if same:
-        return n
-    q = n - above
-    for p in range(n, q, -1):
-        a[p] = a[p - 1]
-    a[q] = x
-    return n + 1
-
-
-@numba.njit(cache=True, inline="always")
 def _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, perp, centre, cuts, share, P_h, P_g, P_f,
-                  P_next, P_u, head, npieces, side, by, pts, dens_q):
+                  P_next, P_u, head, npieces, side, by, pts, lo, hi, dens):
     """Node ``r`` passes its strata ``0..t`` on, each branch taking the material on its side of the stream.
 
     The branches are ordered across the stream (by the side of ``r``'s lateral direction
@@ -305,7 +321,7 @@ def _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, perp, centre,
     ``perp[r]``, and ``P_u[:, 5]``, its half-width): a piece refers to its stratum's
     composition (row ``base + q`` of the store) and the share of it it takes.
     Returns the pieces' new count; the caller makes room for ``(t + 1)`` pieces a branch.
-    ``side``, ``by``: room for the branches; ``pts``, ``dens_q``: for :func:`_lateral_cuts`.
+    ``side``, ``by``: room for the branches; ``pts``, ``lo``, ``hi``, ``dens``: for :func:`_lateral_cuts`.
     """
     e0, e1 = nout[r], nout[r + 1]
     nb = e1 - e0
@@ -329,7 +345,7 @@ def _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, perp, centre,
             mid = 0.5 * (S_u[q, 0] + S_u[q, 1])
             S_u[q, 0] = mid - 5e-10
             S_u[q, 1] = mid + 5e-10
-    _lateral_cuts(S_u, S_v, t, share[:nb], cuts[: nb + 1], pts, dens_q)
+    _lateral_cuts(S_u, S_v, t, share[:nb], cuts[: nb + 1], pts, lo, hi, dens)
     for k in range(nb):
         e = e0 + by[k]
         b = dst[e]
@@ -959,7 +975,9 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
     side_buf = np.empty(max_out)
     by_buf = np.empty(max_out, np.int64)
     pts_buf = np.empty(2 * 64 + 4)
-    dens_buf = np.empty(2 * 64 + 4)
+    lo_buf = np.empty(64)
+    hi_buf = np.empty(64)
+    dens_buf = np.empty(64)
     sort_tmp = np.empty(128, np.int64)
     sort_key = np.empty(128)
     sort_runs = np.empty(65, np.int64)
@@ -996,7 +1014,9 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             S_first = np.empty(2 * m_in)
             S_u = np.empty((2 * m_in, 2))
             pts_buf = np.empty(4 * m_in + 4)
-            dens_buf = np.empty(4 * m_in + 4)
+            lo_buf = np.empty(2 * m_in)
+            hi_buf = np.empty(2 * m_in)
+            dens_buf = np.empty(2 * m_in)
             sort_tmp = np.empty(4 * m_in, np.int64)
             sort_key = np.empty(4 * m_in)
             sort_runs = np.empty(2 * m_in + 1, np.int64)
@@ -1009,8 +1029,10 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
                 P_u[k, 0] = x - P_u[k, 5]
                 P_u[k, 1] = x + P_u[k, 5]
         nb = nout[r + 1] - nout[r]
-        C = _room(C, nrows, m_in + nb)
-        P_h, P_g, P_f, P_next, P_u = _grow(P_h, P_g, P_f, P_next, P_u, npieces + nb * m_in)
+        if nrows + m_in + nb > C.shape[0]:  # called only to grow: a call passes its arrays' references in and out
+            C = _room(C, nrows, m_in + nb)
+        if npieces + nb * m_in > P_h.shape[0]:
+            P_h, P_g, P_f, P_next, P_u = _grow(P_h, P_g, P_f, P_next, P_u, npieces + nb * m_in)
         base = nrows  # this node's strata: rows base.. of the store
         S_c = C[base: base + m_in]
         m = _strata(idx, m_in, P_h, P_g, P_f, C, stratum, S_h, S_c, S_v, S_first, NT == 0, P_u, S_u, sort_tmp,
@@ -1047,7 +1069,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             npieces = _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total,
                                                                 perp, centre, cuts, branch_share, P_h, P_g, P_f,
                                                                 P_next, P_u, head, npieces, side_buf, by_buf, pts_buf,
-                                                                dens_buf)
+                                   lo_buf, hi_buf, dens_buf)
         elif total > 0.0:
             for e in range(nout[r], nout[r + 1]):
                 part = wt[e] / total
