@@ -541,7 +541,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             g = new[j]
             if g == old[kk]:
                 continue
-            settle_cell(parcel, offset, used, j, g)
+            settle_cell(parcel, offset, used, j, g, np.empty(parcel.shape[2]))
             for i in range(count):
                 volume[i, j] = 0.0
             unreached[j] = 0.0

@@ -80,8 +80,9 @@ import numpy as np
 from .markers import add_marker, marker_heights, remove_marker, settle_cell
 
 # The sweep's helpers called once a node, and its smallest ones, are inlined (numba's IR
-# inlining, ``inline="always"``); the markers' helpers, called in loops with several array
-# arguments, are not: numba counts an inlined helper's array arguments in and out at each call.
+# inlining, ``inline="always"``), and so are the markers' helpers called for every cell a
+# step changes (``add_marker``, ``settle_cell``): a call passes each array argument's
+# reference in and out (an atomic count each), which inlining them saves.
 
 #: pieces that eroded at one node within this many cells of height of each other are one stratum (one cell: the
 #: grid's own resolution of where the node's material lies; docs/mixing.md, "The layer's resolution")
@@ -252,11 +253,11 @@ def _lateral_cuts(S_u, S_v, t, share, cuts, pts, lo, hi, dens):
     intervals' ends.  ``share`` (the branches' cumulative shares of it, the last 1) is cut at
     its quantiles into ``cuts`` (one more than the branches: the strata's lowest end first,
     their highest last): the cut for ``share[e]`` is the leftmost ``x`` where the material
-    below reaches ``share[e]`` of it, found on the stretch between the last end below that
-    amount and the next end (linear in between: ``mass_b > target > mass_a``).  The ends are bracketed by selection (a pivot's material
-    compared with the amount discards the ends on one side of it), so a cut costs
-    ``O(t log t)`` operations, not the ``O(t^2)`` of sorting the ends and summing the
-    densities stretch by stretch.  ``pts``, ``lo``, ``hi``, ``dens``: room for the
+    below reaches ``share[e]`` of it, on the stretch from the last end with less below it
+    to the next end, where it rises linearly.  The ends are bracketed by selection (a
+    pivot's material compared with the amount discards the ends on one side of it), so a
+    cut costs ``O(t log t)`` operations, not the ``O(t^2)`` of sorting the ends and summing
+    the densities stretch by stretch.  ``pts``, ``lo``, ``hi``, ``dens``: room for the
     intervals' ends (at least ``2 t + 2``) and for the strata with material (``t + 1``).
     """
     nb = share.shape[0]
@@ -1138,12 +1139,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
     for q in range(nchanged):
         kk = changed[q]
         j = cell[kk]
-        settle_cell(parcel, offset, used, j, new[j])
-        for i in range(count + 1):  # summed here, stored once: volume's species lie far apart in memory
-            x_buf[i] = 0.0
-        for mm in range(used[j]):
-            for i in range(count + 1):
-                x_buf[i] += parcel[j, mm, i]
+        settle_cell(parcel, offset, used, j, new[j], x_buf)  # the sums stored once: volume's species lie far apart
         for i in range(count):
             volume[i, j] = x_buf[i]
         unreached[j] = x_buf[count]

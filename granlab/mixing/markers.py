@@ -120,7 +120,7 @@ def merge_nearest(parcel, offset, used, j, up, heights):
     remove_marker(parcel, offset, used, j, b)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def add_marker(parcel, offset, used, j, composition, rise, up, heights):
     """A new marker in cell ``j`` holding ``composition`` (count,), ``rise`` cells above the centre along ``up``.
 
@@ -139,13 +139,17 @@ def add_marker(parcel, offset, used, j, composition, rise, up, heights):
     used[j] = m + 1
 
 
-@numba.njit(cache=True)
-def settle_cell(parcel, offset, used, j, target):
+@numba.njit(cache=True, inline="always")
+def settle_cell(parcel, offset, used, j, target, sums):
     """Make cell ``j``'s markers hold exactly ``target`` (its new fill): round-off scaled away, empties cleared.
 
-    Returns the cell's species sum after the scaling (``target`` to round-off).
+    ``sums`` (count + 1): the cell's species and unreached volumes after it, each its
+    markers' sum in their order (the cell's new entries of the species field); returns the
+    species' total (``target`` to round-off).
     """
     count = parcel.shape[2] - 1
+    for i in range(count + 1):
+        sums[i] = 0.0
     if target <= 0.0:
         while used[j] > 0:
             remove_marker(parcel, offset, used, j, used[j] - 1)
@@ -172,6 +176,7 @@ def settle_cell(parcel, offset, used, j, target):
         parcel[j, 0, 0] = target
         for x in range(3):
             offset[j, 0, x] = 0.0
+        sums[0] = target
         return target
     scale = target / total
     for m in range(used[j]):
@@ -182,6 +187,8 @@ def settle_cell(parcel, offset, used, j, target):
             v += parcel[j, m, i]
         if parcel[j, m, count] > v:
             parcel[j, m, count] = v
+        for i in range(count + 1):
+            sums[i] += parcel[j, m, i]
     return target
 
 
