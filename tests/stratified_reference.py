@@ -18,7 +18,7 @@ import math
 import numba
 import numpy as np
 
-from granlab.mixing.markers import add_marker, settle_cell
+from granlab.mixing.markers import add_marker, settle_cells
 from granlab.mixing.layer import (  # the helpers the faster sweep kept as they were
     _coarsen, _diffuse, _erode_cell, _erode_tracers, _lay_tracers, _merge_same, _sort_by, _sort_values,
     out_lists, stream_geometry,
@@ -541,7 +541,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             g = new[j]
             if g == old[kk]:
                 continue
-            settle_cell(parcel, offset, used, j, g, np.empty(parcel.shape[2]))
+            settle_cells(parcel, offset, used, np.array([j]), new, volume, unreached)
             for i in range(count):
                 volume[i, j] = 0.0
             unreached[j] = 0.0

@@ -77,12 +77,12 @@ import math
 import numba
 import numpy as np
 
-from .markers import add_marker, marker_heights, remove_marker, settle_cell
+from .markers import add_marker, marker_heights, merge_nearest, remove_marker, settle_cells
 
 # The sweep's helpers called once a node, and its smallest ones, are inlined (numba's IR
-# inlining, ``inline="always"``), and so are the markers' helpers called for every cell a
-# step changes (``add_marker``, ``settle_cell``): a call passes each array argument's
-# reference in and out (an atomic count each), which inlining them saves.
+# inlining, ``inline="always"``), and so is ``add_marker``, called for every part laid down;
+# the changed cells are settled by one call (``settle_cells``): a helper's call, inlined or
+# not, passes each array argument's reference in and out (an atomic count each).
 
 #: pieces that eroded at one node within this many cells of height of each other are one stratum (one cell: the
 #: grid's own resolution of where the node's material lies; docs/mixing.md, "The layer's resolution")
@@ -695,7 +695,15 @@ def _lay_down(s, t, cptr, kch, cell, width, vol, old, new, S_c, S_v, parcel, off
                 comp[i] = S_c[t, i] * share
             rise = width[kk] * ((below + 0.5 * take) / vol[kk] - 0.5)
             rise = min(max(rise, -0.5), 0.5)
-            add_marker(parcel, offset, used, j, comp, rise, up, heights)
+            if used[j] == parcel.shape[1]:  # add_marker written out (no call a part): a full cell merges two first
+                merge_nearest(parcel, offset, used, j, up, heights)
+            mk = used[j]
+            for i in range(count):
+                parcel[j, mk, i] = comp[i]
+            parcel[j, mk, count] = 0.0
+            for x in range(3):
+                offset[j, mk, x] = rise * up[x]
+            used[j] = mk + 1
             if nchunk < ch_q.shape[0]:
                 ch_q[nchunk], ch_kk[nchunk], ch_take[nchunk], ch_rise[nchunk] = t, kk, take, rise
                 nchunk += 1
@@ -982,7 +990,6 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
     sort_tmp = np.empty(128, np.int64)
     sort_key = np.empty(128)
     sort_runs = np.empty(65, np.int64)
-    x_buf = np.empty(count + 1)
     first_volume = np.empty(0)
     ch_q = np.empty(0, np.int64)
     ch_kk = np.empty(0, np.int64)
@@ -1136,13 +1143,9 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             rise = min(max(width[kk] * ((old[kk] + laid_in[c] + 0.5 * short) / vol[kk] - 0.5), -0.5), 0.5)
             add_marker(parcel, offset, used, j, comp, rise, up, heights)
     # the changed cells hold exactly their new fill; their species volumes are their markers' sums
-    for q in range(nchanged):
-        kk = changed[q]
-        j = cell[kk]
-        settle_cell(parcel, offset, used, j, new[j], x_buf)  # the sums stored once: volume's species lie far apart
-        for i in range(count):
-            volume[i, j] = x_buf[i]
-        unreached[j] = x_buf[count]
+    for q in range(nchanged):  # their open-cell indices
+        changed[q] = cell[changed[q]]
+    settle_cells(parcel, offset, used, changed[:nchanged], new, volume, unreached)
     return pooled, P_h, P_g, P_f, P_next, P_u, C
 
 

@@ -139,57 +139,68 @@ def add_marker(parcel, offset, used, j, composition, rise, up, heights):
     used[j] = m + 1
 
 
-@numba.njit(cache=True, inline="always")
-def settle_cell(parcel, offset, used, j, target, sums):
-    """Make cell ``j``'s markers hold exactly ``target`` (its new fill): round-off scaled away, empties cleared.
+@numba.njit(cache=True)
+def settle_cells(parcel, offset, used, cells, fill, volume, unreached):
+    """Make each cell ``j`` of ``cells`` hold exactly ``fill[j]`` (its new fill): round-off scaled away, empties cleared.
 
-    ``sums`` (count + 1): the cell's species and unreached volumes after it, each its
-    markers' sum in their order (the cell's new entries of the species field); returns the
-    species' total (``target`` to round-off).
+    Stores each cell's species volumes ``volume[:, j]`` (count, n_open) and unreached
+    volume ``unreached[j]``: its markers' sums, in their order.  One call settles a step's
+    changed cells, the settling written out in its loop: a helper called for each cell
+    would pass each array's reference in and out (an atomic count each), inlined or not.
     """
     count = parcel.shape[2] - 1
-    for i in range(count + 1):
-        sums[i] = 0.0
-    if target <= 0.0:
-        while used[j] > 0:
-            remove_marker(parcel, offset, used, j, used[j] - 1)
-        return 0.0
-    m = 0
-    while m < used[j]:  # drop markers left with nothing (a split's crumbs), clamp round-off negatives
-        v = 0.0
-        for i in range(count):
-            if parcel[j, m, i] < 0.0:
-                parcel[j, m, i] = 0.0
-            v += parcel[j, m, i]
-        if v <= 0.0:
-            remove_marker(parcel, offset, used, j, m)
+    sums = np.empty(count + 1)
+    for c in range(cells.shape[0]):
+        j = cells[c]
+        target = fill[j]
+        for i in range(count + 1):
+            sums[i] = 0.0
+        if target <= 0.0:  # emptied: every place cleared
+            for m in range(used[j]):
+                for i in range(count + 1):
+                    parcel[j, m, i] = 0.0
+                for x in range(3):
+                    offset[j, m, x] = 0.0
+            used[j] = 0
         else:
-            m += 1
-    total = 0.0
-    for m in range(used[j]):
+            m = 0
+            while m < used[j]:  # drop markers left with nothing (a split's crumbs), clamp round-off negatives
+                v = 0.0
+                for i in range(count):
+                    if parcel[j, m, i] < 0.0:
+                        parcel[j, m, i] = 0.0
+                    v += parcel[j, m, i]
+                if v <= 0.0:
+                    remove_marker(parcel, offset, used, j, m)
+                else:
+                    m += 1
+            total = 0.0
+            for m in range(used[j]):
+                for i in range(count):
+                    total += parcel[j, m, i]
+            if total <= 0.0:  # round-off: a gain with nothing to lay down
+                used[j] = 1
+                for i in range(count + 1):
+                    parcel[j, 0, i] = 0.0
+                parcel[j, 0, 0] = target
+                for x in range(3):
+                    offset[j, 0, x] = 0.0
+                sums[0] = target
+            else:
+                scale = target / total
+                for m in range(used[j]):
+                    for i in range(count + 1):
+                        parcel[j, m, i] *= scale
+                    v = 0.0
+                    for i in range(count):
+                        v += parcel[j, m, i]
+                    if parcel[j, m, count] > v:
+                        parcel[j, m, count] = v
+                    for i in range(count + 1):
+                        sums[i] += parcel[j, m, i]
         for i in range(count):
-            total += parcel[j, m, i]
-    if total <= 0.0:  # round-off: a gain with nothing to lay down
-        used[j] = 1
-        for i in range(count + 1):
-            parcel[j, 0, i] = 0.0
-        parcel[j, 0, 0] = target
-        for x in range(3):
-            offset[j, 0, x] = 0.0
-        sums[0] = target
-        return target
-    scale = target / total
-    for m in range(used[j]):
-        for i in range(count + 1):
-            parcel[j, m, i] *= scale
-        v = 0.0
-        for i in range(count):
-            v += parcel[j, m, i]
-        if parcel[j, m, count] > v:
-            parcel[j, m, count] = v
-        for i in range(count + 1):
-            sums[i] += parcel[j, m, i]
-    return target
+            volume[i, j] = sums[i]
+        unreached[j] = sums[count]
 
 
-__all__ = ["CAPACITY", "Markers", "marker_heights", "add_marker", "remove_marker", "merge_nearest", "settle_cell"]
+__all__ = ["CAPACITY", "Markers", "marker_heights", "add_marker", "remove_marker", "merge_nearest", "settle_cells"]
