@@ -6,8 +6,12 @@ a scratch numba cache), records the process with ``perf record`` (cpu-clock, 4 k
 assigns each sample to the numba function whose compiled code holds it (every function of
 ``granlab.mixing.layer`` and ``granlab.mixing.markers``: its entry address and compiled
 object, saved by the process) and to a source line (``addr2line -j .ltext`` on that
-object).  Samples in no such function, on the code page that holds the most of the rest,
-are numba's reference counts (``NRT_incref``/``NRT_decref``: two hot instructions).
+object).  Samples in no such function are counted on the code page that holds the most of
+them, with the helpers defined there named (numba's reference counts, ``NRT_incref`` and
+``NRT_decref``, and the overloads a debug build calls out of line).  The line tables cost
+something: with them numba's ``min`` and ``max`` of two floats are calls to its overloads,
+where the normal build inlines them as ``vminsd``/``vmaxsd``, so lines using them weigh
+more here than in a run.
 
     NUMBA_NUM_THREADS=1 python studies/mixing_layer_lines.py CAPDIR [steps rounds lines]
 
@@ -53,6 +57,36 @@ def _functions():
                     f.write(cres.library._get_compiled_object())
                 out[name] = (cres.library.get_pointer_to_function(cres.fndesc.llvm_func_name), path)
     return out
+
+
+def _helpers(seen):
+    """Entry addresses of the other functions the layer's and markers' compiled libraries define: {address: name}."""
+    out = {}
+    for module in (layer, markers):
+        for d in vars(module).values():
+            if isinstance(d, numba.core.registry.CPUDispatcher) and d.overloads:
+                library = next(iter(d.overloads.values())).library
+                for f in library._final_module.functions:
+                    if f.is_declaration or f.name in seen:
+                        continue
+                    try:
+                        out[library.get_pointer_to_function(f.name)] = f.name
+                    except Exception:  # a function the linked module no longer exports
+                        pass
+    return out
+
+
+def _helper_name(mangled):
+    """A readable name for a numba symbol: its dotted path (``numba.cpython.builtins.ol_max``) or the symbol."""
+    parts, rest = [], mangled[3:] if mangled.startswith("_ZN") else ""
+    while rest and rest[0].isdigit():
+        k = 0
+        while rest[k].isdigit():
+            k += 1
+        size = int(rest[:k])
+        parts.append(rest[k:k + size])
+        rest = rest[k + size:]
+    return ".".join(p for p in parts if not p.startswith("_3c")) or mangled
 
 
 def _regions(functions):
@@ -117,11 +151,13 @@ def main():
             if not any(start <= a < start + size for start, size, _, _ in regions):
                 jit[a >> 12] += 1
     nrt = jit.most_common(1)[0][1] if jit else 0
+    page = jit.most_common(1)[0][0] if jit else None
+    on_page = sorted({_helper_name(name) for a, name in _helpers(set()).items() if a >> 12 == page})
     total = sum(sum(c.values()) for c in inside.values()) + nrt
     print(f"{len(ips)} samples; {total} in the layer's and markers' functions and the reference counts")
     for v, name in sorted(((sum(c.values()), k[0]) for k, c in inside.items()), reverse=True):
         print(f"{100 * v / total:5.1f} %  {name}")
-    print(f"{100 * nrt / total:5.1f} %  numba's reference counts (the busiest other compiled page)")
+    print(f"{100 * nrt / total:5.1f} %  the busiest other compiled page, which holds: {', '.join(on_page) or '?'}")
     print("\nbusiest lines:")
     for (name, loc), v in lines.most_common(nlines):
         print(f"{100 * v / total:5.1f} %  {name:20s} {loc}")
