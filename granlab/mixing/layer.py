@@ -80,9 +80,9 @@ import numpy as np
 from .markers import add_marker, marker_heights, merge_nearest, remove_marker, settle_cells
 
 # The sweep's helpers called once a node, and its smallest ones, are inlined (numba's IR
-# inlining, ``inline="always"``), and so is ``add_marker``, called for every part laid down;
-# the changed cells are settled by one call (``settle_cells``): a helper's call, inlined or
-# not, passes each array argument's reference in and out (an atomic count each).
+# inlining, ``inline="always"``); the lay-down writes each new marker out and the changed
+# cells are settled by one call (``settle_cells``): a helper called for each part or cell,
+# inlined or not, would pass each array argument's reference in and out (an atomic count each).
 
 #: pieces that eroded at one node within this many cells of height of each other are one stratum (one cell: the
 #: grid's own resolution of where the node's material lies; docs/mixing.md, "The layer's resolution")

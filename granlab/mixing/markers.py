@@ -120,7 +120,7 @@ def merge_nearest(parcel, offset, used, j, up, heights):
     remove_marker(parcel, offset, used, j, b)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def add_marker(parcel, offset, used, j, composition, rise, up, heights):
     """A new marker in cell ``j`` holding ``composition`` (count,), ``rise`` cells above the centre along ``up``.
 
