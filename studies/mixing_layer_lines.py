@@ -59,7 +59,7 @@ def _functions():
     return out
 
 
-def _helpers(seen):
+def _helpers():
     """Entry addresses of the other functions the layer's and markers' compiled libraries define: {address: name}."""
     out = {}
     for module in (layer, markers):
@@ -67,7 +67,7 @@ def _helpers(seen):
             if isinstance(d, numba.core.registry.CPUDispatcher) and d.overloads:
                 library = next(iter(d.overloads.values())).library
                 for f in library._final_module.functions:
-                    if f.is_declaration or f.name in seen:
+                    if f.is_declaration:
                         continue
                     try:
                         out[library.get_pointer_to_function(f.name)] = f.name
@@ -152,7 +152,7 @@ def main():
                 jit[a >> 12] += 1
     nrt = jit.most_common(1)[0][1] if jit else 0
     page = jit.most_common(1)[0][0] if jit else None
-    on_page = sorted({_helper_name(name) for a, name in _helpers(set()).items() if a >> 12 == page})
+    on_page = sorted({_helper_name(name) for a, name in _helpers().items() if a >> 12 == page})
     total = sum(sum(c.values()) for c in inside.values()) + nrt
     print(f"{len(ips)} samples; {total} in the layer's and markers' functions and the reference counts")
     for v, name in sorted(((sum(c.values()), k[0]) for k, c in inside.items()), reverse=True):
