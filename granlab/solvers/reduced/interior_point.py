@@ -1539,11 +1539,17 @@ def interior_point(h, y, ptr, lo, width, vol, fill, nbr, gamma, tol_mass, tol_sl
         K, D, E, Ea, u, u2, U, L, Lf, inv, rhs, curv, rd, kty, dh, dh2, A, C, M = _carve(
             scratch if scratch.shape[0] >= need else np.empty(need), S, m, nrows, ncols, ptr[S])
         js, ja, jb, jq, pos, first, ent, diag, jA, jB, pjs, pjA, pjB = _plan_parts(order, S, m)
-        c0, rptr, brows, bwidth, base, sptr, seg, relptr, rel, ndiag = _dissection_parts(order, S, m)
-        if dissected:
-            if dissection is None:
+        if dissection is None:
+            if dissected:
                 raise ValueError("a dissection plan needs interior_point's dissection=True")
-            diag = ndiag
+            # the band's iteration reads none of the dissection's parts: empty views of the same type, so that
+            # _dissection_parts is not compiled for it
+            c0 = rptr = brows = bwidth = base = sptr = relptr = rel = order[0:0]
+            seg = order[0:0].reshape((0, 3))
+        else:
+            c0, rptr, brows, bwidth, base, sptr, seg, relptr, rel, ndiag = _dissection_parts(order, S, m)
+            if dissected:
+                diag = ndiag
         _neighbour_masks(ja, jb, K)
         cells, rank, rows, mass = _cell_rows(ptr, lo, width, vol, fill, C, M)
         mu = 0.0
