@@ -17,8 +17,10 @@ there to ``E``, in a subprocess of its own (``--baseline TREE`` adds TREE's code
 ``PYTHONPATH=TREE``; the two alternate scene by scene).  The first ``WARM`` steps are left
 out (the other code's first steps compile what is not cached); the rest are reported by
 phase of the turn (``--phases``): ms per step, the loose and final solves'
-iterations (mean, largest, how many reached 40), ms per iteration and the unconverged
-steps, and at the end how far the two codes' final fills lie apart (cell volumes).  The
+iterations (mean, largest, how many reached 40), ms per iteration, the ms of a step in
+its loose solves, in its final solves (a solve again with wider windows counts with its
+kind) and in the rest (the column builds, the refill), and the unconverged steps, and at
+the end how far the two codes' final fills lie apart (cell volumes).  The
 pyramid's final solves are hard at 0.30-0.40 revolutions at 1200 steps a revolution (a
 turn of 0.3 revolutions misses them).  Timings are of the computer that runs it, under its
 load at the time: compare codes within one run, as ratios.  ``--clock process`` times the
@@ -131,7 +133,7 @@ def worker(name, n, solver, steps_per_revolution, start, end, state, fill_out):
         loose = sum(it for lo, it, _ in solves if lo)
         final = [it for lo, it, _ in solves if not lo]
         rows.append((k / steps_per_revolution, seconds, loose, final, sum(x for _, _, x in solves), bool(r.converged),
-                     bool(r.moved > 0)))
+                     bool(r.moved > 0), sum(x for lo, _, x in solves if lo)))
     np.save(fill_out, fill)
     json.dump(rows, sys.stdout)
 
@@ -157,9 +159,12 @@ def summarise(rows, phases):
         final = [f for r in sel for f in r[3]]
         its = sum(r[2] + sum(r[3]) for r in sel)
         per_it = 1e3 * sum(r[4] for r in sel) / max(its, 1)
+        in_loose = 1e3 * float(np.mean([r[7] for r in sel]))
+        in_final = 1e3 * float(np.mean([r[4] - r[7] for r in sel]))
         out.append(dict(phase=f"{lo:.2f}-{hi:.2f}", steps=len(sel), ms=ms, loose=float(np.mean(loose)),
                         final=float(np.mean(final)) if final else 0.0, final_max=max(final) if final else 0,
-                        final_40=sum(f >= 40 for f in final), ms_per_iteration=per_it,
+                        final_40=sum(f >= 40 for f in final), ms_per_iteration=per_it, ms_loose=in_loose,
+                        ms_final=in_final, ms_rest=ms - in_loose - in_final,
                         unconverged=sum(not r[5] for r in sel)))
     return out
 
@@ -192,7 +197,8 @@ def side_by_side(args):
                             ratio = f"  ({same[0]['ms'] / p['ms']:.2f}x faster than base)"
                     print(f"{label:4s} {name} n={n} {p['phase']} rev: {p['steps']} flowing steps, {p['ms']:.1f} ms/step, "
                           f"loose {p['loose']:.1f} + final {p['final']:.1f} iterations (final max {p['final_max']}, "
-                          f">= 40: {p['final_40']}), {p['ms_per_iteration']:.2f} ms/iteration, "
+                          f">= 40: {p['final_40']}), {p['ms_per_iteration']:.2f} ms/iteration (a step: loose solves "
+                          f"{p['ms_loose']:.1f} + final solves {p['ms_final']:.1f} + the rest {p['ms_rest']:.1f} ms), "
                           f"{p['unconverged']} unconverged{ratio}", flush=True)
             if len(fills) == 2:
                 a, b = np.load(fills["base"]), np.load(fills["new"])
