@@ -269,6 +269,55 @@ def test_steps_where_nothing_slides_cost_no_iteration():
     assert at_rest >= 4
 
 
+def _lattice_run(container, axis, lattice, n=16, steps=6):
+    grid = Grid.around(container, n)
+    v = open_fraction(container, grid)
+    fill = settled_fill(v, grid, 0.5)[0]
+    s = NewtonSolver(grid, v, 0.7, container=container, lattice=lattice)
+    fills = []
+    for t, R in V.rotating(axis, 60, steps / 60):
+        fill = s.step(fill, R.T @ np.array([0.0, 0.0, 1.0])).fill
+        fills.append(fill)
+    return s, fills
+
+
+def test_the_flow_lattice_lies_along_a_fixed_axis():
+    """Under ``lattice = "flow"`` one lattice axis turns onto the axis gravity tilts about (a fixed horizontal axis,
+    oblique to the grid here) and stays there to round-off; the carried lattice keeps its first azimuth, 45 degrees
+    off it."""
+    from granlab.containers import Sphere
+
+    axis = np.array([1.0, 1.0, 0.0]) / math.sqrt(2.0)
+    flow, _ = _lattice_run(Sphere(1.0), axis, "flow")
+    carried, _ = _lattice_run(Sphere(1.0), axis, "carried")
+    along = max(abs(float(flow._e1 @ axis)), abs(float(flow._e2 @ axis)))
+    assert along == pytest.approx(1.0, abs=1e-12)
+    assert max(abs(float(carried._e1 @ axis)), abs(float(carried._e2 @ axis))) < 0.75
+
+
+def test_the_flow_lattice_changes_nothing_where_the_carried_one_lies_along_the_axis():
+    """A drum about its own axis y, a grid axis: the carried lattice already lies along it, and the flow lattice's
+    fills are the carried one's bit for bit."""
+    a = _lattice_run(Cylinder(1.0, 1.0), (0, 1, 0), "flow", steps=40)[1]
+    b = _lattice_run(Cylinder(1.0, 1.0), (0, 1, 0), "carried", steps=40)[1]
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+
+
+def test_auto_lattice_follows_the_flow_once_species_ride_the_solver():
+    from granlab.containers import Sphere
+
+    container = Sphere(1.0)
+    grid = Grid.around(container, 12)
+    v = open_fraction(container, grid)
+    s = NewtonSolver(grid, v, 0.7, container=container)
+    assert s.options.lattice == "auto" and s._lattice == "carried"
+    s.follow_flow()
+    assert s._lattice == "flow"
+    fixed = NewtonSolver(grid, v, 0.7, container=container, lattice="carried")
+    fixed.follow_flow()
+    assert fixed._lattice == "carried"
+
+
 def test_level_new_brings_new_full_and_empty_segments_to_their_neighbours():
     """``level_new``: a new empty segment's warm height (its bottom, far above) comes down to its neighbours' level."""
     from granlab.solvers.reduced.interior_point import level_new

@@ -183,12 +183,14 @@ def test_the_kernel_gives_its_reference_bit_for_bit(count, lateral, tracers):
         assert moved.size and np.abs(mine[19] - args[19]).max() > 0.01  # the step moved material
 
 
-def slabs_across_an_oblique_axis(n, lateral, revolutions=0.5):
+def slabs_across_an_oblique_axis(n, lateral, revolutions=0.5, lattice="carried", steps=60):
     """1 - I of four slabs across the axis of a half-full sphere turned about the horizontal axis [1, 1, 0] (oblique to
-    the lattice): the model keeps every point's distance along the axis, so I stays 1 exactly."""
+    the grid, and to the lattice where it is carried): the model keeps every point's distance along the axis, so I
+    stays 1 exactly."""
     axis = [1.0, 1.0, 0.0]
     d = {"container": {"kind": "sphere", "radius": 0.5}, "material": {"fill": 0.5}, "grid": {"n": n},
-         "rotation": {"axis": axis, "steps_per_revolution": 60, "revolutions": revolutions},
+         "solver": {"kind": "newton", "lattice": lattice},
+         "rotation": {"axis": axis, "steps_per_revolution": steps, "revolutions": revolutions},
          "species": {"kind": "layers", "axis": axis, "layers": 4}}
     scene = scene_from_dict(d)
     run = build_run(scene)
@@ -210,6 +212,15 @@ def test_the_layer_does_not_mix_across_an_oblique_stream():
     the place kept as a share of each node's stream)."""
     across, proportional = (slabs_across_an_oblique_axis(16, lateral) for lateral in (True, False))
     assert across < 0.15 and proportional > 0.35 and across < 0.6 * proportional, (across, proportional)
+
+
+def test_a_lattice_along_the_flow_mixes_less_across_an_oblique_stream():
+    """Where the lattice's axes lie along and across the flow (``lattice = "flow"``, the default for runs with species),
+    the layer no longer zigzags through the links of an oblique stream.  Measured after 2 revolutions, 1 - I = 0.107 /
+    0.070 / 0.087 / 0.033 at n = 16 / 24 / 32 / 48 with it, 0.318 / 0.238 / 0.188 / 0.143 with the lattice carried at
+    45 degrees to the flow."""
+    flow, carried = (slabs_across_an_oblique_axis(16, True, 2.0, lattice) for lattice in ("flow", "carried"))
+    assert flow < 0.15 and flow < 0.5 * carried, (flow, carried)
 
 
 def test_markers_keep_the_order_inside_a_cell():

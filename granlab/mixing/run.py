@@ -63,6 +63,9 @@ class SpeciesRun:
         part = species_variables(self.spec.names, self.records, np.stack(self.snapshots), self.spec.sample,
                                  self.config, cell, tau_bias)
         part["attrs"]["species_seconds"] = self.seconds
+        lattice = getattr(self.field.solver, "lattice_axes", None)
+        if lattice is not None:  # newton: whether its lattice followed the flow (docs/mixing.md)
+            part["attrs"]["species_lattice"] = lattice
         return part
 
 
@@ -83,6 +86,16 @@ def species_note(ds) -> str | None:
     layer = c.get("layer", "stratified")
     if layer == "mixed":
         return "species: mixed layer (an upper bound on mixing, not the model's answer)"
+    note = _species_layer_note(ds, c)
+    lattice = ds.attrs.get("species_lattice")
+    return note if lattice is None else f"{note}; lattice {LATTICE_WORDS.get(lattice, lattice)}"
+
+
+#: the run summary's words for the newton solver's lattice in a run with species
+LATTICE_WORDS = {"flow": "along the flow", "carried": "carried (not turned with the flow)"}
+
+
+def _species_layer_note(ds, c) -> str:
     D = float(c.get("diffusivity", 0.0))
     cell = float(ds.attrs.get("cell_size", 0.0)) or float(abs(ds.x.values[1] - ds.x.values[0]))
     spread = layer_spread(D, 2.0 * np.pi / int(ds.attrs["steps_per_revolution"]), cell)

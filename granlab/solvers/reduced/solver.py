@@ -8,7 +8,11 @@ form's n^3.  This solver
 
 1. bins the container-frame cells into a lab-frame lattice of vertical columns of the 3-D
    grid's spacing, cut into segments where a column crosses the container more than once
-   (``columns``: exact in material, and a column no flux reaches keeps its cells);
+   (``columns``: exact in material, and a column no flux reaches keeps its cells); the
+   lattice's axes are carried from step to step by the smallest rotation, and where species
+   ride the steps also turned about the vertical to lie along and across the axis gravity
+   tilts about (``lattice``: the species move along the lattice's links, so they then
+   follow the flow instead of zigzagging across it; the surface is as exact either way);
 2. solves for the heights (``interior_point``): the slope bound on the four one-sided
    gradients of every segment (exact for planes of any tilt, mirror-symmetric), a
    weighted projection solved by a primal-dual interior-point method on second-order
@@ -80,6 +84,13 @@ REST_TOL = 0.5
 WIDEN = 2.0
 #: Gauss-Seidel sweeps that bring the warm heights of new full and empty segments to their neighbours' level
 NEW_SWEEPS = 10
+#: ``lattice = "flow"``: the smallest tilt of gravity between two steps whose axis the lattice follows (radians), and
+#: the smallest turn of the lattice about the vertical (radians; below it the axes are kept as carried)
+FLOW_TILT = 1e-9
+FLOW_DEADBAND = 1e-9
+#: ``lattice = "flow"``: how far apart two successive tilt axes may lie (radians, modulo a quarter turn) for the
+#: lattice to follow them
+FLOW_AGREE = math.radians(10.0)
 #: the steepest surface slope carried from one step to the next (cells per cell)
 MAX_TILT = 3.0
 
@@ -104,6 +115,11 @@ class NewtonOptions:
                                            "'auto' (the dissection where the lattice holds DISSECTION_SEGMENTS "
                                            "segments or more)",
                                    choices=("auto", "band", "dissection"))
+    lattice: str = parameter("auto", "the columns' lattice axes: 'carried' (moved with the container by the "
+                                     "smallest rotation each step), 'flow' (also turned about the vertical so that "
+                                     "they lie along and across the axis gravity tilted about, which the avalanches "
+                                     "run across) or 'auto' ('flow' where the run carries species, else 'carried')",
+                             choices=("auto", "carried", "flow"))
 
     def __post_init__(self):
         check_fields(self)
@@ -265,6 +281,8 @@ class NewtonSolver:
         self._prev = None  # (seg_col, seg_b, seg_t, h, flux, col_seg_start, col_seg_count) of the last step
         self._model = None
         self._still = True  # the last step moved nothing: this one may be a step where nothing slides
+        self._lattice = "flow" if self.options.lattice == "flow" else "carried"  # "auto": follow_flow() may turn it on
+        self._tilt_axis = None  # the axis gravity tilted about in the last step (container frame), under "flow"
         #: (model, nbr, flux, touched, h) of the last step that refilled segments, else None (granlab.mixing.column_transport)
         self.last_transport = None
 
@@ -284,6 +302,51 @@ class NewtonSolver:
         if self._up is None:
             return C.initial_basis(up)
         return C.transport_basis(self._e1, self._e2, self._up, up)
+
+    @property
+    def lattice_axes(self) -> str:
+        """How the lattice's axes are taken now: ``"flow"`` or ``"carried"`` (the ``lattice`` option, resolved)."""
+        return self.__dict__.get("_lattice", "carried")
+
+    def follow_flow(self):
+        """Species ride this solver's steps: under ``lattice = "auto"`` the lattice follows the flow from now on
+        (their transport moves material along the lattice's links, ``docs/mixing.md``)."""
+        if self.options.lattice == "auto":
+            self._lattice = "flow"
+
+    def _along_flow(self, up, e1, e2):
+        """``(e1, e2)`` turned about ``up`` so that ``e1`` lies along the axis about which gravity tilted since the last
+        step (modulo a quarter turn: the lattice is the same under one), or as given.
+
+        The container's turn tilts the surface about that axis, ``old up x up``, so the avalanches it drives run across
+        it, along the lattice's other axis: exact for a fixed horizontal axis, whose tilt axis is the rotation axis.
+        The axes turn only where two successive tilt axes agree within ``FLOW_AGREE`` (modulo a quarter turn), so
+        that one step spanning two segments of a sequence does not turn the lattice there and back.
+        """
+        if self._up is None:
+            return e1, e2
+        k = np.cross(self._up, up)
+        norm = float(np.linalg.norm(k))
+        last = self.__dict__.get("_tilt_axis")
+        if norm < FLOW_TILT:
+            self._tilt_axis = None
+            return e1, e2
+        k /= norm
+        self._tilt_axis = k
+        if last is None:
+            return e1, e2
+        apart = math.acos(min(1.0, abs(float(k @ last))))
+        if min(apart, math.pi / 2 - apart) > FLOW_AGREE:
+            return e1, e2
+        angle = math.atan2(float(k @ e2), float(k @ e1))
+        angle = (angle + math.pi / 4) % (math.pi / 2) - math.pi / 4
+        if abs(angle) < FLOW_DEADBAND:
+            return e1, e2
+        c, t = math.cos(angle), math.sin(angle)
+        f1 = c * e1 + t * e2
+        f1 -= (f1 @ up) * up
+        f1 /= np.linalg.norm(f1)
+        return f1, np.cross(up, f1)
 
     def _tilt(self, up, e1, e2):
         """The last surface's slope in the new lattice, per column (zero where there was none)."""
@@ -374,6 +437,8 @@ class NewtonSolver:
         up = np.asarray(up, dtype=float)
         up = up / np.linalg.norm(up)
         e1, e2 = self._basis(up)
+        if self.__dict__.get("_lattice") == "flow":
+            e1, e2 = self._along_flow(up, e1, e2)
         fill_open = self._fill_open(fill)
         turn = 0.0 if self._up is None else math.acos(min(1.0, max(-1.0, float(up @ self._up))))
         window = self.options.window + turn * self.cells.half_width
