@@ -12,7 +12,11 @@ and bias, the largest difference of the curve from the next finer grid's and the
 that difference falls at (from three successive grids, whose refinement ratios differ:
 :func:`difference_order`).  ``--scene`` also takes the other rotations of
 ``studies/mixing_sphere.toml`` (``sphere_fixed``, ``sphere_rock``, ``sphere_180_90``,
-``sphere_45_45``), for their tau and bias at finer grids.
+``sphere_45_45``), for their tau and bias at finer grids, and ``bin_blender``: the bin
+blender of ``studies/mixing_blenders.toml`` (half full, bottom and top layers, about
+``[1, 1, 0]``).  ``--lattice carried`` or ``flow`` sets the solver's ``lattice`` (the
+default ``auto`` takes ``flow`` in these runs with species; ``docs/mixing.md``, "The
+lattice along the flow").
 
 Two scales.  The intensity of segregation of the run (``segregation_intensity``) is taken at
 the cell scale, which shrinks with the grid: even an exact transport, which keeps every
@@ -164,7 +168,20 @@ ROTATION_NAMES = {"sphere": "bi-axial 90/90", "sphere_fixed": "fixed axis", "sph
                   "sphere_180_90": "bi-axial 180/90", "sphere_45_45": "bi-axial 45/45"}
 
 
-def scene(n: int, revolutions: float, kind: str = "sphere", steps: int = 60) -> dict:
+def scene(n: int, revolutions: float, kind: str = "sphere", steps: int = 60, lattice: str | None = None) -> dict:
+    d = _scene(n, revolutions, kind, steps)
+    if lattice is not None:
+        d["solver"] = {"kind": "newton", "lattice": lattice}
+    return d
+
+
+def _scene(n: int, revolutions: float, kind: str, steps: int) -> dict:
+    if kind == "bin_blender":
+        return {"container": {"kind": "bin_blender"}, "material": {"fill": 0.5, "gamma": 0.7}, "grid": {"n": n},
+                "output": {"every": steps // FRAMES},
+                "rotation": {"axis": [1, 1, 0], "origin": [0, 0, 0.8], "steps_per_revolution": steps,
+                             "revolutions": revolutions},
+                "species": {"kind": "layers", "axis": [0, 0, 1], "layers": 2}}
     if kind in ("v_blender", "v_blender_arms"):
         species = ({"kind": "layers", "axis": [0, 0, 1], "layers": 2} if kind == "v_blender"
                    else {"kind": "halves", "normal": [1, 0, 0], "offset": 0.0})
@@ -185,10 +202,10 @@ def scene(n: int, revolutions: float, kind: str = "sphere", steps: int = 60) -> 
             "species": {"kind": "octants"}}
 
 
-def run_one(n: int, revolutions: float, kind: str, steps: int = 60) -> dict:
+def run_one(n: int, revolutions: float, kind: str, steps: int = 60, lattice: str | None = None) -> dict:
     """One grid's curves: the cell-scale series, the block-scale series, the fitted tau / bias, drift, wall seconds."""
     start = time.perf_counter()
-    ds = run_scene(scene(n, revolutions, kind, steps))
+    ds = run_scene(scene(n, revolutions, kind, steps, lattice))
     rev = ds.time.values / (2 * np.pi)
     block_volume, block_fill = fixed_blocks(ds, n)
     block_rev, block_i = ds.frame_time.values / (2 * np.pi), block_intensity(block_volume, block_fill)
@@ -253,7 +270,8 @@ TITLES = {"sphere": "half-filled sphere, bi-axial 90/90, octants", "v_blender": 
           "sphere_fixed": "half-filled sphere, fixed axis, octants",
           "sphere_rock": "half-filled sphere, rocking axis, octants",
           "sphere_180_90": "half-filled sphere, bi-axial 180/90, octants",
-          "sphere_45_45": "half-filled sphere, bi-axial 45/45, octants"}
+          "sphere_45_45": "half-filled sphere, bi-axial 45/45, octants",
+          "bin_blender": "bin blender about [1, 1, 0], half full, two layers"}
 
 
 def table(results: list[dict], kind: str, command: str) -> None:
@@ -400,7 +418,9 @@ def main():
     ap.add_argument("--n", type=int, nargs="+", default=[24, 32, 48])
     ap.add_argument("--revolutions", type=float, default=10.0)
     ap.add_argument("--steps", type=int, default=60, help="steps a revolution (of rotation angle)")
-    ap.add_argument("--scene", choices=("v_blender", "v_blender_arms", "double_cone_halves", *SPHERE_ROTATIONS), default="sphere")
+    ap.add_argument("--scene", choices=("v_blender", "v_blender_arms", "double_cone_halves", "bin_blender",
+                                        *SPHERE_ROTATIONS), default="sphere")
+    ap.add_argument("--lattice", choices=("carried", "flow"), help="the solver's lattice (default: auto)")
     ap.add_argument("--save", metavar="DIR", help="write each grid's curves to DIR/SCENE_nN.npz as it finishes")
     ap.add_argument("--load", metavar="DIR", help="tabulate the curves saved in DIR (runs nothing; cut to "
                     "--revolutions where those are fewer than were run, tau and bias refitted)")
@@ -414,18 +434,19 @@ def main():
     else:
         results = []
         for n in args.n:
-            results.append(run_one(n, args.revolutions, args.scene, args.steps))
+            results.append(run_one(n, args.revolutions, args.scene, args.steps, args.lattice))
             if args.save:
                 save(results[-1], args.save, args.scene)
     revolutions = float(results[0]["revolutions"])
     steps = int(results[0]["steps"])
     grids = " ".join(str(int(r["n"])) for r in results)
+    lattice = f" --lattice {args.lattice}" if args.lattice else ""
     command = (f"NUMBA_NUM_THREADS=1 python studies/mixing_convergence.py --scene {args.scene} --n {grids} "
-               f"--revolutions {revolutions:g}" + ("" if steps == 60 else f" --steps {steps}"))
+               f"--revolutions {revolutions:g}" + ("" if steps == 60 else f" --steps {steps}") + lattice)
     if args.load:
         run = max(float(r["revolutions"]) for r in load(args.load, args.scene, args.n))
         command = (f"NUMBA_NUM_THREADS=1 python studies/mixing_convergence.py --scene {args.scene} --n N "
-                   f"--revolutions {run:g}" + ("" if steps == 60 else f" --steps {steps}")
+                   f"--revolutions {run:g}" + ("" if steps == 60 else f" --steps {steps}") + lattice
                    + f" --save DIR` for each N, then `python studies/mixing_convergence.py --load DIR --scene "
                    f"{args.scene} --n {grids} --revolutions {revolutions:g}")
     table(results, args.scene, command)
