@@ -175,29 +175,23 @@ def scene(n: int, revolutions: float, kind: str = "sphere", steps: int = 60, lat
     return d
 
 
+#: the blenders' scenes: container, rotation axis and origin, species
+BLENDERS = {
+    "v_blender": ("v_blender", [0, 1, 0], [0, 0, 0], {"kind": "layers", "axis": [0, 0, 1], "layers": 2}),
+    "v_blender_arms": ("v_blender", [0, 1, 0], [0, 0, 0], {"kind": "halves", "normal": [1, 0, 0], "offset": 0.0}),
+    "double_cone_halves": ("double_cone", [0, 1, 0], [0, 0, 0], {"kind": "halves", "normal": [1, 0, 0], "offset": 0.0}),
+    "bin_blender": ("bin_blender", [1, 1, 0], [0, 0, 0.8], {"kind": "layers", "axis": [0, 0, 1], "layers": 2}),
+}
+
+
 def _scene(n: int, revolutions: float, kind: str, steps: int) -> dict:
-    if kind == "bin_blender":
-        return {"container": {"kind": "bin_blender"}, "material": {"fill": 0.5, "gamma": 0.7}, "grid": {"n": n},
-                "output": {"every": steps // FRAMES},
-                "rotation": {"axis": [1, 1, 0], "origin": [0, 0, 0.8], "steps_per_revolution": steps,
-                             "revolutions": revolutions},
-                "species": {"kind": "layers", "axis": [0, 0, 1], "layers": 2}}
-    if kind in ("v_blender", "v_blender_arms"):
-        species = ({"kind": "layers", "axis": [0, 0, 1], "layers": 2} if kind == "v_blender"
-                   else {"kind": "halves", "normal": [1, 0, 0], "offset": 0.0})
-        return {"container": {"kind": "v_blender"}, "material": {"fill": 0.5, "gamma": 0.7}, "grid": {"n": n},
-                "output": {"every": steps // FRAMES},
-                "rotation": {"axis": [0, 1, 0], "origin": [0, 0, 0], "steps_per_revolution": steps,
-                             "revolutions": revolutions},
+    common = {"material": {"fill": 0.5, "gamma": 0.7}, "grid": {"n": n}, "output": {"every": steps // FRAMES}}
+    if kind in BLENDERS:
+        container, axis, origin, species = BLENDERS[kind]
+        return {"container": {"kind": container}, **common,
+                "rotation": {"axis": axis, "origin": origin, "steps_per_revolution": steps, "revolutions": revolutions},
                 "species": species}
-    if kind == "double_cone_halves":
-        return {"container": {"kind": "double_cone"}, "material": {"fill": 0.5, "gamma": 0.7}, "grid": {"n": n},
-                "output": {"every": steps // FRAMES},
-                "rotation": {"axis": [0, 1, 0], "origin": [0, 0, 0], "steps_per_revolution": steps,
-                             "revolutions": revolutions},
-                "species": {"kind": "halves", "normal": [1, 0, 0], "offset": 0.0}}
-    return {"container": {"kind": "sphere", "radius": 0.5}, "material": {"fill": 0.5, "gamma": 0.7},
-            "grid": {"n": n}, "output": {"every": steps // FRAMES},
+    return {"container": {"kind": "sphere", "radius": 0.5}, **common,
             "rotation": dict(SPHERE_ROTATIONS[kind], steps_per_revolution=steps, revolutions=revolutions),
             "species": {"kind": "octants"}}
 
