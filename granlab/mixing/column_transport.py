@@ -56,6 +56,7 @@ class ColumnTransport:
 
     def __init__(self, solver):
         self.solver = solver
+        solver.follow_flow()  # the layer moves along the lattice's links: under lattice = "auto" they follow the flow
         #: the solver's open cells (flat grid indices): the species field's cells
         self.index = solver.cells.index
         #: the open cells' centres (3, n_open), cells from a reference cell: their heights along up

@@ -87,9 +87,6 @@ class SpeciesField:
         if layer not in LAYERS:
             raise ValueError(f"species layer must be one of {', '.join(LAYERS)}, got {layer!r}")
         self.solver = solver
-        follow = getattr(solver, "follow_flow", None)
-        if follow is not None:
-            follow()  # a solver whose lattice can follow the flow does so: the transport moves along its links
         self.transport = transport_for(solver)
         self.index = self.transport.index
         self.volume = np.ascontiguousarray(volume, dtype=float)

@@ -309,8 +309,8 @@ class NewtonSolver:
         return self.__dict__.get("_lattice", "carried")
 
     def follow_flow(self):
-        """Species ride this solver's steps: under ``lattice = "auto"`` the lattice follows the flow from now on
-        (their transport moves material along the lattice's links, ``docs/mixing.md``)."""
+        """Species ride this solver's steps (``granlab.mixing.column_transport``, which moves material along the
+        lattice's links): under ``lattice = "auto"`` the lattice follows the flow from now on (``docs/mixing.md``)."""
         if self.options.lattice == "auto":
             self._lattice = "flow"
 
