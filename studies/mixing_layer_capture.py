@@ -25,7 +25,7 @@ from granlab.simulation import run_scene
 sys.path.insert(0, os.path.dirname(__file__))
 from mixing_cost import SCENES  # noqa: E402
 
-NAMES = ("ptr", "cell", "width", "vol", "old", "new", "ea", "eb", "ef", "order", "label", "npockets", "centre_h", "up",
+NAMES = ("ptr", "cell", "width", "vol", "old", "new", "ea", "eb", "ef", "order", "label", "npockets", "slope", "up",
          "parcel", "offset", "used", "stratum", "spread", "volume", "unreached", "tr_cell", "tr_off", "tr_u",
          "tr_moved", "position", "lateral_on")
 

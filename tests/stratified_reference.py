@@ -21,7 +21,7 @@ import numpy as np
 from granlab.mixing.markers import add_marker, settle_cells
 from granlab.mixing.layer import (  # the helpers the faster sweep kept as they were
     _coarsen, _diffuse, _erode_cell, _erode_tracers, _lay_tracers, _merge_same, _sort_by, _sort_values,
-    out_lists, stream_geometry,
+    along_keys, out_lists, stream_geometry,
 )
 
 #: pieces of one node within this many cells of height of each other are one stratum
@@ -30,14 +30,31 @@ STRATUM = 0.05
 MAX_STRATA = 4096
 #: a branch taking less than this share of a node's outflow gets one piece of the layer's mixture, not its strata
 THIN_BRANCH = 0.02
-#: a piece's entry is its node's sweep position minus this times its height (cells): within a node, higher first
+#: a piece's entry is its node's sweep position minus this times its place along the stream: the most upstream first
 HEIGHT_IN_ENTRY = 1e-4
 
 
 @numba.njit(cache=True)
+def _lay_order(s, ptr, cell, position, centre, key, along):
+    """Node ``s``'s window cells in the order it lays down into them: along the stream the most upstream first (a
+    stable sort by the centres' places along ``key``, descending), else by height."""
+    m = ptr[s + 1] - ptr[s]
+    seq = np.arange(ptr[s], ptr[s + 1])
+    if along:
+        place = np.empty(m)
+        for q in range(m):
+            j = cell[ptr[s] + q]
+            place[q] = ((position[0, j] - centre[0]) * key[0] + (position[1, j] - centre[1]) * key[1]
+                        + (position[2, j] - centre[2]) * key[2])
+        seq = seq[np.argsort(-place, kind="mergesort")]
+    return seq
+
+
+@numba.njit(cache=True)
 def _lay_down(s, t, ptr, cell, width, vol, old, new, S_c, S_v, parcel, offset, used, up, heights, comp, laid_in,
-              ch_q, ch_kk, ch_take, ch_rise):
-    """Node ``s`` lays down its strata ``0..t``, what entered last first, into its gaining cells from the lowest up.
+              ch_q, ch_kk, ch_take, ch_rise, seq, along):
+    """Node ``s`` lays down its strata ``0..t``, what entered last first, into its gaining cells in the order
+    ``seq`` (along the stream each band from its top down, else from the lowest up).
 
     Each part laid down is a new marker at the height of the band it fills (``width``,
     ``vol``: each node cell's height interval and open volume; ``old``/``new``: fills
@@ -46,12 +63,14 @@ def _lay_down(s, t, ptr, cell, width, vol, old, new, S_c, S_v, parcel, offset, u
     arrays ``ch_q, ch_kk, ch_take, ch_rise`` (stratum, window cell, volume, rise) as far as
     they have room (none: no tracers to place).  ``heights``, ``comp``: room for a cell's
     markers' heights and a composition.  Returns the stratum left being laid down (-1:
-    none), the parts recorded and the first window cell short of material (-1: none).
+    none), the parts recorded and the place in ``seq`` of the first window cell short of
+    material (-1: none).
     """
     count = S_c.shape[1]
     nchunk = 0
     short = -1
-    for kk in range(ptr[s], ptr[s + 1]):
+    for qq in range(seq.shape[0]):
+        kk = seq[qq]
         j = cell[kk]
         f = old[kk]
         g = new[j]
@@ -68,8 +87,8 @@ def _lay_down(s, t, ptr, cell, width, vol, old, new, S_c, S_v, parcel, offset, u
             share = take / v
             for i in range(count):
                 comp[i] = S_c[t, i] * share
-            rise = width[kk] * ((below + 0.5 * take) / vol[kk] - 0.5)
-            rise = min(max(rise, -0.5), 0.5)
+            level = (g - (below - f) - 0.5 * take) if along else (below + 0.5 * take)
+            rise = min(max(width[kk] * (level / vol[kk] - 0.5), -0.5), 0.5)
             add_marker(parcel, offset, used, j, comp, rise, up, heights)
             if nchunk < ch_q.shape[0]:
                 ch_q[nchunk], ch_kk[nchunk], ch_take[nchunk], ch_rise[nchunk] = t, kk, take, rise
@@ -84,7 +103,7 @@ def _lay_down(s, t, ptr, cell, width, vol, old, new, S_c, S_v, parcel, offset, u
             below += take
             laid_in[kk] += take
         if need > 0.0 and short < 0:
-            short = kk
+            short = qq
     return t, nchunk, short
 
 
@@ -287,14 +306,14 @@ def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v, S_first, merge_same, P_u, 
 
 
 @numba.njit(cache=True)
-def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, centre_h, up,
+def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, slope, up,
                      parcel, offset, used, stratum, spread, volume, unreached, tr_cell, tr_off, tr_u, tr_moved,
                      position, lateral_on):
     """Move the markers (and ``volume``, ``unreached`` of the changed cells) with one step; returns the pooled volume.
 
     Tracers (``tr_cell``, ``tr_off``: each one's open cell and place in it, cells from the
     centre; may be empty) ride the layer with the material around them: one in the part of
-    its cell that erodes enters the layer at its own height and is laid down with its
+    its cell that erodes enters the layer at its own place along the stream and is laid down with its
     stratum, at a place within the stratum's volume, or the branch of a split, drawn from
     its ``tr_u`` (a number in [0, 1) each tracer carries, advanced at each draw, so a run is
     reproducible); ``tr_moved`` is set for the tracers the step carried.
@@ -303,7 +322,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     ``vol``, ``old``: each node cell's height interval (cells), open volume and fill before
     the step; ``new``: every open cell's fill after it; ``ea, eb, ef``: the balanced flows
     between nodes; ``order``: the nodes swept (flows run down the order); ``label``: each
-    node's pocket; ``centre_h``: every open cell's centre height along ``up`` (cells).
+    node's pocket; ``slope``: the angle of repose's tangent (a piece's place along the stream).
 
     ``lateral_on``: the layer keeps its material's place across the stream
     (:func:`stream_geometry`, ``position`` (3, n_open): the open cells' centres, cells):
@@ -341,12 +360,9 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     tr_next = np.full(NT, -1, np.int64)
     tr_entry = np.zeros(NT)
     nout, dst, wt = out_lists(ea, eb, ef, pos, n)
-    if lateral_on:
-        centre, perp, lateral = stream_geometry(ptr, cell, order, position, up, nout, dst, wt)
-    else:
-        lateral = np.zeros(n, np.bool_)
-        perp = np.zeros((n, 3))
-        centre = np.zeros((n, 3))
+    centre, perp, has_dir = stream_geometry(ptr, cell, order, position, up, nout, dst, wt)
+    lateral = has_dir if lateral_on else np.zeros(n, np.bool_)
+    key = along_keys(up, perp, has_dir, slope)
     # erosion: every cell whose fill drops gives its highest markers to its node's layer
     for r in range(n):
         s = order[r]
@@ -356,8 +372,10 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             g = new[j]
             if g < f:
                 erode[r] += f - g
-                got = _erode_cell(parcel, offset, used, j, f - g, g <= 0.0, up, centre_h[j], heights, order_buf,
-                                  tmp_h, tmp_c, 0, gone_buf)
+                base = ((position[0, j] - centre[r, 0]) * key[r, 0] + (position[1, j] - centre[r, 1]) * key[r, 1]
+                        + (position[2, j] - centre[r, 2]) * key[r, 2])
+                got = _erode_cell(parcel, offset, used, j, f - g, g <= 0.0, up, base, heights, order_buf,
+                                  tmp_h, tmp_c, 0, gone_buf, key[r])
                 for p in range(got):
                     tmp_h[p] = r - HEIGHT_IN_ENTRY * tmp_h[p]
                 for p in range(got):
@@ -375,8 +393,8 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                     head[r] = npieces
                     npieces += 1
                 if NT:
-                    _erode_tracers(tr_keys, tr_sorted, j, f, g, vol[k], width[k], up, centre_h[j], r, tr_off,
-                                   tr_entry, tr_head, tr_next, tr_moved)
+                    _erode_tracers(tr_keys, tr_sorted, j, f, g, vol[k], width[k], up, base, r, tr_off,
+                                   tr_entry, tr_head, tr_next, tr_moved, key[r])
             elif g > f:
                 lay[r] += g - f
     pool = np.zeros(npockets)
@@ -417,10 +435,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             k = P_next[k]
         if m_in == 0:  # nothing reached this node: it lays nothing down (a gain owed to the pools)
             if lay[r] > 0.0:
-                for kk in range(ptr[s], ptr[s + 1]):
-                    if new[cell[kk]] > old[kk]:
-                        owed_cell[r] = kk
-                        break
+                owed_cell[r] = 0
             if NT and tr_head[r] >= 0:
                 _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_h, 0, first_volume, ch_q,
                              ch_kk, ch_take, ch_rise, 0, cell, up, nout, dst, wt)
@@ -449,9 +464,10 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             ch_kk = np.empty_like(ch_q)
             ch_take = np.empty(ch_q.shape[0])
             ch_rise = np.empty(ch_q.shape[0])
-        # lay down: what entered last first, into the node's gaining cells from the lowest up
+        # lay down: what entered last first, into the node's gaining cells, the most upstream first
+        seq = _lay_order(s, ptr, cell, position, centre[r], key[r], has_dir[r])
         t, nchunk, short = _lay_down(s, m - 1, ptr, cell, width, vol, old, new, S_c, S_v, parcel, offset, used, up,
-                                     heights, comp, laid_in, ch_q, ch_kk, ch_take, ch_rise)
+                                     heights, comp, laid_in, ch_q, ch_kk, ch_take, ch_rise, seq, has_dir[r])
         if short >= 0:
             owed_cell[r] = short
         if NT and tr_head[r] >= 0:
@@ -524,14 +540,17 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             continue
         s = order[r]
         p = label[s]
-        for kk in range(owed_cell[r], ptr[s + 1]):
+        seq = _lay_order(s, ptr, cell, position, centre[r], key[r], has_dir[r])
+        for qq in range(owed_cell[r], seq.shape[0]):
+            kk = seq[qq]
             j = cell[kk]
             short = new[j] - old[kk] - laid_in[kk]
             if short <= 0.0 or pool[p] <= 0.0:
                 continue
             for i in range(count):
                 comp[i] = pool_c[p, i] * (short / pool[p])
-            rise = min(max(width[kk] * ((old[kk] + laid_in[kk] + 0.5 * short) / vol[kk] - 0.5), -0.5), 0.5)
+            below = old[kk] if has_dir[r] else old[kk] + laid_in[kk]
+            rise = min(max(width[kk] * ((below + 0.5 * short) / vol[kk] - 0.5), -0.5), 0.5)
             add_marker(parcel, offset, used, j, comp, rise, up, heights)
     # the changed cells hold exactly their new fill; their species volumes are their markers' sums
     for r in range(n):

@@ -200,8 +200,8 @@ def test_alg2_and_newton_mix_the_drum_alike():
     the same material (measured unreached fractions, newton and alg2: 0.6942 and 0.6948 after a quarter revolution,
     0.1942 and 0.1947 after half); allowed: 0.01 of the material, about a third of a cell layer of the surface at
     n = 12.  The intensity of segregation differs by the transports' numerical diffusion, both laying the layer down
-    column by column (measured after half a revolution: newton 0.976, alg2 0.977; reports/mixing_alg2 for n = 16 and
-    24); allowed: 0.1, alg2 not the slower to mix by more than 0.01."""
+    column by column (measured after half a revolution: newton 0.975, alg2 0.989, where the exact answer is 1: the
+    halves reflect onto themselves; reports/mixing_alg2 for n = 16 and 24); allowed: 0.1."""
     from granlab.simulation import run_scene
 
     runs = {}
@@ -216,7 +216,7 @@ def test_alg2_and_newton_mix_the_drum_alike():
         assert 0.05 < reach["newton"] < 0.95 and abs(reach["alg2"] - reach["newton"]) <= 0.01, (step, reach)
     newton, cells = (float(runs[k].segregation_intensity.values[-1]) for k in ("newton", "alg2"))
     assert newton < 0.99 and cells < 0.99  # both mixed something
-    assert abs(cells - newton) <= 0.1 and cells <= newton + 0.01, (newton, cells)
+    assert abs(cells - newton) <= 0.1, (newton, cells)
 
 
 def test_band_columns_stack_the_cells_along_gravity():

@@ -43,7 +43,7 @@ def chain(old, new, flows, edges=None, position=None):
     unreached = old.copy()
     pooled = stratified_carry(np.arange(S + 1), np.arange(S), np.ones(S), np.ones(S), old, new, ea, eb,
                               np.asarray(flows, dtype=float), np.arange(S), np.zeros(S, np.int64), 1,
-                              -np.arange(S, dtype=float), np.array([0.0, 0.0, 1.0]), markers.parcel, markers.offset,
+                              0.7, np.array([0.0, 0.0, 1.0]), markers.parcel, markers.offset,
                               markers.used, 0.05, 0.0, volume, unreached, np.zeros(0, np.int64), np.zeros((0, 3)),
                               np.zeros(0), np.zeros(0, np.bool_),
                               np.zeros((3, S)) if position is None else np.asarray(position, dtype=float),
@@ -128,12 +128,10 @@ def random_step(seed, count, lateral, tracers):
     up /= np.linalg.norm(up)
     node_xy = rng.random((S, 2)) * 10
     position = rng.random((3, n_open))
-    height = np.zeros(n_open)
     for s in range(S):
         for k in range(ptr[s], ptr[s + 1]):
             position[:2, cell[k]] = node_xy[s] + 0.1 * rng.random(2)
-            height[cell[k]] = rng.random() * 5 + (k - ptr[s])
-    centre_h = height.copy()
+            position[2, cell[k]] = rng.random() * 5 + (k - ptr[s])  # a node's cells stacked in height
     markers = Markers.initial(np.zeros((count, n_open)))
     parcel, offset, used = markers.parcel, markers.offset, markers.used
     for k in range(ptr[-1]):
@@ -155,7 +153,7 @@ def random_step(seed, count, lateral, tracers):
     tr_cell = cell[rng.integers(0, ptr[-1], nt)].astype(np.int64)
     tr_off = (rng.random((nt, 3)) - 0.5) * 0.5
     return (ptr, cell, np.ones(ptr[-1]), np.ones(ptr[-1]), old, new, ea, eb, ef, order,
-            rng.integers(0, 3, S).astype(np.int64), 3, centre_h, up, parcel, offset, used, 0.05, 0.0, volume, unreached,
+            rng.integers(0, 3, S).astype(np.int64), 3, 0.7, up, parcel, offset, used, 0.05, 0.0, volume, unreached,
             tr_cell, tr_off, rng.random(nt), np.zeros(nt, np.bool_), position, lateral)
 
 
@@ -234,7 +232,8 @@ def test_markers_keep_the_order_inside_a_cell():
     assert markers.parcel[2, top, 0] == pytest.approx(0.5)  # node 0's material, laid last, is on top
     out_h, out_c = np.empty(8), np.empty((8, 3))
     got = _erode_cell(markers.parcel, markers.offset, markers.used, 2, 0.5, False, np.array([0.0, 0.0, 1.0]), 0.0,
-                      np.empty(8), np.empty(8, np.int64), out_h, out_c, 0)
+                      np.empty(8), np.empty(8, np.int64), out_h, out_c, 0, np.zeros(8, np.bool_),
+                      np.array([0.0, 0.0, 1.0]))
     assert got == 1 and out_c[0, 0] == pytest.approx(0.5) and out_c[0, 1] == 0.0  # eroding takes the top stratum
 
 
@@ -273,11 +272,12 @@ def intensity_after_a_revolution(n, layer, solver="newton", steps=60):
 
 def test_a_coaxial_core_does_not_mix_with_its_shell():
     """The layer keeps every particle's distance from a drum's axis, so the intensity of segregation of a coaxial
-    core stays 1 in the limit.  Measured after one revolution (two passes through the layer): 1 - I = 0.64 / 0.41 /
-    0.31 / 0.24 at n = 16 / 24 / 32 / 48 (about first order in the cell size: the interface smears by about a cell a
-    pass); the mixed layer's I is 0.006-0.009 at every n."""
+    core stays 1 in the limit.  Measured after one revolution (two passes through the layer): 1 - I = 0.32 / 0.17 /
+    0.14 / 0.099 at n = 16 / 24 / 32 / 48 (about first order in the cell size: the interface smears by about a third
+    of a cell a pass); the mixed layer's I is 0.006-0.009 at every n.  With the former order within a node (by height,
+    strata of a cell) 0.64 / 0.41 / 0.31 / 0.24: the bound at n = 24 tells the two apart."""
     coarse, fine = (intensity_after_a_revolution(n, "stratified") for n in (16, 24))
-    assert fine > 0.5 and (1 - fine) < 0.8 * (1 - coarse)
+    assert fine > 0.75 and (1 - fine) < 0.8 * (1 - coarse)
     assert intensity_after_a_revolution(16, "mixed") < 0.05
 
 
@@ -301,10 +301,11 @@ def reflection_mismatch(n, layer, spr=240, t0=0.25):
 def test_a_half_full_drum_reflects_its_species_through_the_axis_in_half_a_revolution():
     """What enters the layer at s from the middle of the surface leaves it at -s: over half a revolution every
     particle passes the layer once, so the container-frame field is the earlier one reflected through the axis (the
-    lab-frame picture has period half a revolution).  Measured at 240 steps a revolution: 0.046 / 0.023 / 0.022 /
-    0.013 of the material differs at n = 16 / 24 / 32 / 48; the mixed layer 0.18."""
+    lab-frame picture has period half a revolution).  Measured at 240 steps a revolution: 0.020 / 0.011 / 0.0063 /
+    0.0037 of the material differs at n = 16 / 24 / 32 / 48 (with the former order within a node, by height, 0.046
+    / 0.023 / 0.022 / 0.013); the mixed layer 0.18."""
     coarse, fine = (reflection_mismatch(n, "stratified") for n in (16, 32))
-    assert fine < 0.035 and fine < 0.7 * coarse
+    assert fine < 0.012 and fine < 0.7 * coarse
     assert reflection_mismatch(16, "mixed") > 0.15
 
 
@@ -359,12 +360,13 @@ def sphere_mismatch(n, segments, cycles, layer, gamma=0.02, spr=120):
                          ids=["90-90", "90-57"])
 def test_a_half_full_sphere_follows_the_thin_layer_map(segments):
     """An off-centre ball of species (13 % of the material) under a bi-axial protocol, gamma 0.02 (the map assumes a
-    horizontal surface): measured after one cycle of (90, 90) at 120 steps a revolution, 0.014 / 0.012 / 0.011 of the
-    material differs from the map at n = 16 / 24 / 32 (what remains is the map's idealisation, not the grid's: 0.0095
-    at gamma 0.01, 0.0101 at 240 steps, n = 24); the mixed layer 0.093; (90, 57): 0.012 against 0.086."""
+    horizontal surface): measured after one cycle of (90, 90) at 120 steps a revolution, 0.0042 / 0.0048 / 0.0045 /
+    0.0049 of the material differs from the map at n = 16 / 24 / 32 / 48 (what remains is the map's idealisation, not
+    the grid's: 0.0027 at gamma 0.01, 0.0043 at 240 steps, n = 24); the mixed layer 0.093; (90, 57): 0.0037 against
+    0.086.  With the former order within a node (by height) 0.014 / 0.012 / 0.011 and 0.012."""
     stratified = sphere_mismatch(16, segments, 1, "stratified")
     mixed = sphere_mismatch(16, segments, 1, "mixed")
-    assert stratified < 0.025 and stratified < 0.3 * mixed, (stratified, mixed)
+    assert stratified < 0.008 and stratified < 0.3 * mixed, (stratified, mixed)
 
 
 # -- diffusion, explicit and optional ------------------------------------------------------
@@ -390,10 +392,10 @@ def core_shell_with_diffusion(diffusivity, n=16):
 def test_diffusion_across_the_layer_mixes_faster_the_larger_it_is():
     """With diffusivity 0 the flow alone sets the mixing; a diffusivity mixes the strata of the layer, so the core and
     the shell that pass it together mix, the faster the larger it is (m^2 per radian of rotation).  Measured at
-    n = 16 after a revolution: I = 0.36 / 0.36 / 0.23 / 0.023 / 0.007 for D = 0 / 1e-4 / 1e-3 / 3e-3 / 1e-2.  The
-    diffusion acts between the layer's strata: D = 1e-3 spreads 0.23 cells a step here, less than a stratum of a
-    node's erosion (up to a cell of height), so part of it is lost inside the strata (with strata of 0.05 cells
-    I was 0.16 there); the run summary calls a spread below a cell swamped by the grid's own mixing."""
+    n = 16 after a revolution: I = 0.68 / 0.67 / 0.24 / 0.024 / 0.008 for D = 0 / 1e-4 / 1e-3 / 3e-3 / 1e-2.  The
+    diffusion acts between the layer's strata (a quarter cell along the stream): D = 1e-3 spreads 0.23 cells a step
+    here; the run summary calls a spread below the grid's own mixing (``GRID_MIXING``, a third of a cell a pass)
+    swamped by it."""
     none, some, more = (core_shell_with_diffusion(D) for D in (0.0, 1e-3, 1e-2))
     assert none > 0.3 and some < 0.8 * none and more < 0.1 * some
 
@@ -435,10 +437,10 @@ def tracer_radius_change(n, revolutions=0.5):
 
 def test_tracers_keep_their_distance_from_a_drums_axis():
     """The mirror map moves a tracer along the surface to its own distance from the axis: over half a revolution every
-    tracer passes the layer, and its distance from the axis changes by about a cell, falling with the cell size.
-    Measured: rms 0.048 / 0.035 / 0.026 m at n = 16 / 24 / 32 (0.77-0.85 cells); a tracer laid down anywhere on the
-    deposit would move by about 0.14 m."""
+    tracer passes the layer, and its distance from the axis changes by about a third of a cell, falling with the cell
+    size.  Measured: rms 0.024 / 0.015 / 0.011 m at n = 16 / 24 / 32 (0.36-0.39 cells; 0.77-0.85 with the former
+    order within a node, by height); a tracer laid down anywhere on the deposit would move by about 0.14 m."""
     share, coarse = tracer_radius_change(16)
     assert share > 0.95
     share, fine = tracer_radius_change(32)
-    assert share > 0.95 and fine < 0.75 * coarse and fine < 1.2 / 32
+    assert share > 0.95 and fine < 0.75 * coarse and fine < 0.5 / 32

@@ -147,14 +147,12 @@ def carry_cells(local, old, new_open, a, b, flow, size, height, field, up=None, 
     np.maximum.at(top, column[present], height[present])
     columns = np.arange(nc)
     order = downhill_order(columns[np.lexsort((columns, -top))], ca, cb, cflow, nc)
-    centre_h = np.zeros(new_open.shape[0])
-    centre_h[local] = up @ position[:, local]
     cell = local[member]
     vol = np.asarray(field.transport.open_volume[cell], dtype=float)
     width = np.ones(cell.shape[0])  # a cell's height along its column: unit volume over a unit cross-section
     m = field.markers
     return stratified_carry(ptr, cell, width, vol, np.ascontiguousarray(old[member]), new_open, ca, cb, cflow,
-                            order, np.zeros(nc, np.int64), 1, centre_h, up, m.parcel, m.offset, m.used,
+                            order, np.zeros(nc, np.int64), 1, float(field.solver.gamma), up, m.parcel, m.offset, m.used,
                             field.stratum, field.spread, field.volume, field.unreached, *field.tracer_arrays(),
                             np.ascontiguousarray(position, dtype=float), field.lateral, field.layer_work)
 

@@ -59,12 +59,8 @@ class ColumnTransport:
         solver.follow_flow()  # the layer moves along the lattice's links: under lattice = "auto" they follow the flow
         #: the solver's open cells (flat grid indices): the species field's cells
         self.index = solver.cells.index
-        #: the open cells' centres (3, n_open), cells from a reference cell: their heights along up
+        #: the open cells' centres (3, n_open), cells from a reference cell: their places along the stream
         self.position = solver.cells.position
-        #: the same centres one row a cell (n_open, 3): a step's eroding cells gathered as rows
-        self.position_rows = np.ascontiguousarray(self.position.T)
-        #: the eroding cells' centre heights of the last step (n_open,; other cells hold stale heights)
-        self.centre_h = np.zeros(self.position.shape[1])
 
     def advance(self, fill: np.ndarray, field, up=None) -> float | None:
         """Move ``field``'s species with the solver's last step (new fill ``fill``, z, y, x); None if it refilled nothing."""
@@ -75,8 +71,7 @@ class ColumnTransport:
         new_open = np.ascontiguousarray(fill.ravel()[self.index], dtype=float)
         field.fill_open = new_open
         up = np.ascontiguousarray(model.up if up is None else up, dtype=float)
-        return carry(model, nbr, flux, touched, h, new_open, field, up, self.position, self.position_rows,
-                     self.centre_h)
+        return carry(model, nbr, flux, touched, h, new_open, field, up, self.position)
 
 
 #: the quadrants (q, component) whose flux runs to the neighbour in each compass slot (west, east, south, north)
@@ -245,12 +240,11 @@ def _tree_balance(a, b, by_weight, r, S, flow):
             sub[a[e]] += sub[u]
 
 
-def carry(model, nbr, flux, touched, h, new_open, field, up, position, position_rows=None, centre_h=None) -> float:
+def carry(model, nbr, flux, touched, h, new_open, field, up, position) -> float:
     """Move ``field``'s species with one refill, in place, by its layer rule (``field.layer``).
 
-    ``position_rows`` (n_open, 3): ``position`` transposed and contiguous, and ``centre_h``
-    (n_open,): room for the cells' heights, kept by the caller between steps (made here
-    without); the layer reads the heights of the step's eroding cells only, the only ones set.
+    ``position`` (3, n_open): the open cells' centres (cells); the layer places material
+    along each node's stream on a surface of the solver's slope ``gamma``.
 
     ``stratified`` (the default): the flowing layer lays down what entered it last first
     (:func:`granlab.mixing.layer.stratified_carry`, on the field's markers); ``mixed``: the
@@ -276,16 +270,9 @@ def carry(model, nbr, flux, touched, h, new_open, field, up, position, position_
     if field.layer == "mixed":
         return _carry(model.ptr, model.cell, model.fill, new_open, a, b, flow, order, label, npockets,
                       field.volume, field.unreached)
-    if position_rows is None:
-        position_rows = np.ascontiguousarray(position.T)
-    if centre_h is None:
-        centre_h = np.zeros(new_open.shape[0])
-    # the layer reads the heights of the eroding cells only; their rows gathered and multiplied as one matrix
-    eroding = model.cell[changing[new_window[changing] < model.fill[changing]]]
-    centre_h[eroding] = position_rows.take(eroding, axis=0) @ up
     m = field.markers
     return stratified_carry(model.ptr, model.cell, model.width, model.vol, model.fill, new_open, a, b, flow, order,
-                            label, npockets, centre_h, up, m.parcel, m.offset, m.used, field.stratum, field.spread,
+                            label, npockets, float(field.solver.gamma), up, m.parcel, m.offset, m.used, field.stratum, field.spread,
                             field.volume, field.unreached, *field.tracer_arrays(), position, field.lateral,
                             field.layer_work, changing)
 

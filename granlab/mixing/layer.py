@@ -14,8 +14,10 @@ surface is laid down at -s, at its own distance from the axis).
 from an earlier node to a later one (``downhill_order``, with the flows balanced to each
 node's change of material: ``balanced_flows``).  That order is the order in which the
 layer picks its material up, so each piece of the layer carries its *entry*: the sweep
-position of the node where it eroded (within one node, material higher up enters first).
-A node lays down the material that entered last first; where flows merge, their strata
+position of the node where it eroded, and within one node its place along the stream
+(:func:`along_keys`: its foot on a surface of slope ``gamma`` through the node, the most
+upstream first).  A node lays down the material that entered last first, into its most
+upstream gaining cell first, each cell's band from its top down; where flows merge, their strata
 interleave by entry; where the flow splits, each branch takes the material on its side of
 the stream (below).  On a single path this is exactly last-in-first-out, whatever the
 slope (an order by the height at which material eroded would be the same on a steep path,
@@ -37,11 +39,11 @@ the flows instead is crosswind diffusion, about a node across the stream at ever
 of a flow oblique to the lattice; it remains where a node's flow is too near the vertical
 to have a lateral direction (``LATERAL_MIN``).
 
-**Resolution.**  Pieces that eroded at one node within ``STRATUM`` cells of height of each
-other are one stratum at every node they reach (pieces of different nodes never are: the order along the flow
-is kept whatever ``STRATUM``; within one node the order by height is the sub-cell part of
-the order along the path, which one cell of height bounds by the grid's own scale:
-``docs/mixing.md``, "The layer's resolution"), neighbouring
+**Resolution.**  Pieces that eroded at one node within ``STRATUM`` cells of each other
+along its stream are one stratum at every node they reach (pieces of different nodes never
+are: the order along the flow is kept whatever ``STRATUM``; within one node the place along
+the stream is the sub-cell part of the order along the path: ``docs/mixing.md``, "Within a
+node" and "The layer's resolution"), neighbouring
 strata (in entry order) of one composition are one where they lie side by side across
 the stream (``LATERAL_SAME``; nothing is lost: the order among them does not matter to
 the species; where tracers ride the layer they are kept apart), and a layer of more than
@@ -84,9 +86,10 @@ from .markers import add_marker, marker_heights, merge_nearest, remove_marker, s
 # cells are settled by one call (``settle_cells``): a helper called for each part or cell,
 # inlined or not, would pass each array argument's reference in and out (an atomic count each).
 
-#: pieces that eroded at one node within this many cells of height of each other are one stratum (one cell: the
-#: grid's own resolution of where the node's material lies; docs/mixing.md, "The layer's resolution")
-STRATUM = 1.0
+#: pieces that eroded at one node within this many cells of each other along its stream are one stratum (a quarter
+#: cell: below the grid's own scale, where the order along the stream still tells the pieces' places apart;
+#: docs/mixing.md, "The layer's resolution")
+STRATUM = 0.25
 #: neighbouring strata whose concentrations differ by less than this are one
 SAME_COMPOSITION = 1e-9
 #: the most strata a node's layer keeps (neighbours in entry order merge beyond it): a bound on the layer's work in
@@ -94,7 +97,8 @@ SAME_COMPOSITION = 1e-9
 MAX_STRATA = 4096
 #: a branch taking less than this share of a node's outflow gets one piece of the layer's mixture, not its strata
 THIN_BRANCH = 0.02
-#: a piece's entry is its node's sweep position minus this times its height (cells): within a node, higher first
+#: a piece's entry is its node's sweep position minus this times its place along the node's stream (cells,
+#: ``along_keys``): within a node, the most upstream first
 HEIGHT_IN_ENTRY = 1e-4
 
 
@@ -220,6 +224,59 @@ def stream_geometry(ptr, cell, order, position, up, nout, dst, wt):
             lateral[r] = True
             perp[r, 0], perp[r, 1], perp[r, 2] = p0 / pn, p1 / pn, p2 / pn
     return centre, perp, lateral
+
+
+@numba.njit(cache=True)
+def along_keys(up, perp, has_dir, slope):
+    """Each swept node's direction along its stream: a piece at ``p`` lies at ``(p - centre[r]) . key[r]`` (cells).
+
+    The place along a surface of slope ``slope`` (the angle of repose's tangent, ``b = atan
+    slope``) through the node, larger upstream: ``sin(b) up - cos(b) v``, ``v = perp x up``
+    the stream's horizontal direction.  Material crosses the surface along its normal where
+    the bed rises into the layer (a drum turned about its axis: the bed's velocity at the
+    surface of a half-full drum is normal to it), so a piece's place is its foot on the
+    surface.  A node with no stream direction (``has_dir`` False) keeps the height (``up``).
+    """
+    n = perp.shape[0]
+    key = np.empty((n, 3))
+    c = 1.0 / math.sqrt(1.0 + slope * slope)
+    sn = slope * c
+    for r in range(n):
+        if has_dir[r]:
+            v0 = perp[r, 1] * up[2] - perp[r, 2] * up[1]
+            v1 = perp[r, 2] * up[0] - perp[r, 0] * up[2]
+            v2 = perp[r, 0] * up[1] - perp[r, 1] * up[0]
+            key[r, 0] = sn * up[0] - c * v0
+            key[r, 1] = sn * up[1] - c * v1
+            key[r, 2] = sn * up[2] - c * v2
+        else:
+            for x in range(3):
+                key[r, x] = up[x]
+    return key
+
+
+@numba.njit(cache=True)
+def lay_order(ks, m, cell, position, centre, key, along, seq, kbuf):
+    """The order in which a node lays down into its window cells ``ks[:m]``: ``seq[:m]``, places in ``ks``.
+
+    Along the stream (``along``): the most upstream cell first (by its centre's place along
+    ``key`` from ``centre``, ties in the given order); otherwise the given order (the cells'
+    heights, lowest first).
+    """
+    for q in range(m):
+        seq[q] = q
+    if not along:
+        return
+    for q in range(m):
+        j = cell[ks[q]]
+        kbuf[q] = ((position[0, j] - centre[0]) * key[0] + (position[1, j] - centre[1]) * key[1]
+                   + (position[2, j] - centre[2]) * key[2])
+    for p in range(1, m):  # insertion sort, descending (a node has a few cells)
+        q = p
+        while q > 0 and kbuf[q - 1] < kbuf[q]:
+            kbuf[q - 1], kbuf[q] = kbuf[q], kbuf[q - 1]
+            seq[q - 1], seq[q] = seq[q], seq[q - 1]
+            q -= 1
 
 
 @numba.njit(cache=True, inline="always")
@@ -376,10 +433,12 @@ def _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total, perp, centre,
 
 @numba.njit(cache=True)
 def _erode_cell(parcel, offset, used, j, amount, everything, up, base, heights, order_buf, out_h, out_c, n_out,
-                gone=None):
+                gone, key):
     """Take ``amount`` (cell volumes) from the top of cell ``j``'s markers into pieces ``out_*`` from ``n_out``.
 
-    Returns the new number of pieces; the caller makes room for ``capacity`` more.
+    A piece's ``out_h`` is its place along the stream, ``base`` (the cell centre's) plus its
+    marker's offset along ``key`` (:func:`along_keys`).  Returns the new number of pieces;
+    the caller makes room for ``capacity`` more.
     """
     count = parcel.shape[2] - 1
     n = used[j]
@@ -407,7 +466,7 @@ def _erode_cell(parcel, offset, used, j, amount, everything, up, base, heights, 
             gone[m] = True
             continue
         take = 1.0 if (everything or v <= need) else need / v
-        out_h[n_out] = base + heights[m]
+        out_h[n_out] = base + offset[j, m, 0] * key[0] + offset[j, m, 1] * key[1] + offset[j, m, 2] * key[2]
         for i in range(count):
             out_c[n_out, i] = parcel[j, m, i] * take
         n_out += 1
@@ -658,8 +717,10 @@ def _coarsen(m, S_e, S_c, S_v, S_first, S_u):
 
 @numba.njit(cache=True)
 def _lay_down(s, t, cptr, kch, cell, width, vol, old, new, S_c, S_v, parcel, offset, used, up, heights, comp, laid_in,
-              ch_q, ch_kk, ch_take, ch_rise):
-    """Node ``s`` lays down its strata ``0..t``, what entered last first, into its gaining cells from the lowest up.
+              ch_q, ch_kk, ch_take, ch_rise, seq, along):
+    """Node ``s`` lays down its strata ``0..t``, what entered last first, into its gaining cells in the order
+    ``seq`` (:func:`lay_order`: along the stream, the most upstream first, each cell's band from its top down; else
+    from the lowest up).
 
     Each part laid down is a new marker at the height of the band it fills (``cptr``,
     ``kch``: the node's changing window cells, :func:`_stratified_carry`; ``width``,
@@ -669,13 +730,15 @@ def _lay_down(s, t, cptr, kch, cell, width, vol, old, new, S_c, S_v, parcel, off
     parts are recorded in the chunk arrays ``ch_q, ch_kk, ch_take, ch_rise`` (stratum,
     window cell, volume, rise) as far as they have room (none: no tracers to place).
     ``heights``, ``comp``: room for a cell's markers' heights and a composition.  Returns
-    the stratum left being laid down (-1: none), the parts recorded and the first window
-    cell short of material (-1: none).
+    the stratum left being laid down (-1: none), the parts recorded and the place in ``seq``
+    of the first window cell short of material (-1: none).
     """
     count = S_c.shape[1]
     nchunk = 0
     short = -1
-    for c in range(cptr[s], cptr[s + 1]):
+    c0 = cptr[s]
+    for qq in range(cptr[s + 1] - c0):
+        c = c0 + seq[qq]
         kk = kch[c]
         j = cell[kk]
         f = old[kk]
@@ -693,8 +756,9 @@ def _lay_down(s, t, cptr, kch, cell, width, vol, old, new, S_c, S_v, parcel, off
             share = take / v
             for i in range(count):
                 comp[i] = S_c[t, i] * share
-            rise = width[kk] * ((below + 0.5 * take) / vol[kk] - 0.5)
-            rise = min(max(rise, -0.5), 0.5)
+            # along the stream the band fills from its top down (the first part laid the most upstream)
+            level = (g - (below - f) - 0.5 * take) if along else (below + 0.5 * take)
+            rise = min(max(width[kk] * (level / vol[kk] - 0.5), -0.5), 0.5)
             if used[j] == parcel.shape[1]:  # add_marker written out (no call a part): a full cell merges two first
                 merge_nearest(parcel, offset, used, j, up, heights)
             mk = used[j]
@@ -717,7 +781,7 @@ def _lay_down(s, t, cptr, kch, cell, width, vol, old, new, S_c, S_v, parcel, off
             below += take
             laid_in[c] += take
         if need > 0.0 and short < 0:
-            short = kk
+            short = qq
     return t, nchunk, short
 
 
@@ -759,8 +823,10 @@ def _draw(u):
 
 
 @numba.njit(cache=True)
-def _erode_tracers(keys, sorted_idx, j, f, g, vol, width, up, base, r, tr_off, tr_entry, tr_head, tr_next, moved):
-    """Send the tracers of cell ``j`` that sit in its eroded part (above the fill ``g`` of its slab) into node ``r``."""
+def _erode_tracers(keys, sorted_idx, j, f, g, vol, width, up, base, r, tr_off, tr_entry, tr_head, tr_next, moved,
+                   key):
+    """Send the tracers of cell ``j`` that sit in its eroded part (above the fill ``g`` of its slab) into node ``r``,
+    each entering at its place along the stream (``base``, the cell centre's, plus its offset along ``key``)."""
     a = np.searchsorted(keys, j)
     while a < keys.shape[0] and keys[a] == j:
         i = sorted_idx[a]
@@ -768,7 +834,8 @@ def _erode_tracers(keys, sorted_idx, j, f, g, vol, width, up, base, r, tr_off, t
         rise = tr_off[i, 0] * up[0] + tr_off[i, 1] * up[1] + tr_off[i, 2] * up[2]
         below = (rise / width + 0.5) * vol  # the cell's material under the tracer
         if g <= 0.0 or below >= g:
-            tr_entry[i] = r - HEIGHT_IN_ENTRY * (base + rise)
+            tr_entry[i] = r - HEIGHT_IN_ENTRY * (base + tr_off[i, 0] * key[0] + tr_off[i, 1] * key[1]
+                                                 + tr_off[i, 2] * key[2])
             tr_next[i] = tr_head[r]
             tr_head[r] = i
             moved[i] = True
@@ -834,7 +901,7 @@ class LayerWork:
         return sum(a.nbytes for a in self.arrays)
 
 
-def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, centre_h, up,
+def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, slope, up,
                      parcel, offset, used, stratum, spread, volume, unreached, tr_cell, tr_off, tr_u, tr_moved,
                      position, lateral_on, work=None, kch=None):
     """Move the markers (and ``volume``, ``unreached`` of the changed cells) with one step; returns the pooled volume.
@@ -847,7 +914,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     if kch is None:
         kch = np.flatnonzero(new[cell] != old)  # the window cells whose fill changes: the only ones the step moves
     cptr = np.searchsorted(kch, ptr)
-    pooled, *arrays = _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, centre_h,
+    pooled, *arrays = _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, slope,
                                         up, parcel, offset, used, stratum, spread, volume, unreached, tr_cell, tr_off,
                                         tr_u, tr_moved, position, lateral_on, cptr, kch, *work.arrays)
     work.arrays = tuple(arrays)
@@ -855,14 +922,14 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
 
 
 @numba.njit(cache=True)
-def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, centre_h, up,
+def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, npockets, slope, up,
                       parcel, offset, used, stratum, spread, volume, unreached, tr_cell, tr_off, tr_u, tr_moved,
                       position, lateral_on, cptr, kch, P_h, P_g, P_f, P_next, P_u, C):
     """Move the markers (and ``volume``, ``unreached`` of the changed cells) with one step; returns the pooled volume.
 
     Tracers (``tr_cell``, ``tr_off``: each one's open cell and place in it, cells from the
     centre; may be empty) ride the layer with the material around them: one in the part of
-    its cell that erodes enters the layer at its own height and is laid down with its
+    its cell that erodes enters the layer at its own place along the stream and is laid down with its
     stratum, at a place within the stratum's volume, or the branch of a split, drawn from
     its ``tr_u`` (a number in [0, 1) each tracer carries, advanced at each draw, so a run is
     reproducible); ``tr_moved`` is set for the tracers the step carried.
@@ -871,8 +938,9 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
     ``vol``, ``old``: each node cell's height interval (cells), open volume and fill before
     the step; ``new``: every open cell's fill after it; ``ea, eb, ef``: the balanced flows
     between nodes; ``order``: the nodes swept (flows run down the order); ``label``: each
-    node's pocket; ``centre_h``: the open cells' centre heights along ``up`` (cells; read at the
-    eroding cells only).
+    node's pocket; ``slope``: the material's angle of repose as a slope (``gamma``), which
+    sets a piece's place along the stream within a node (:func:`along_keys`; ``position``
+    (3, n_open): the open cells' centres, cells).
 
     ``lateral_on``: the layer keeps its material's place across the stream
     (:func:`stream_geometry`, ``position`` (3, n_open): the open cells' centres, cells):
@@ -924,13 +992,11 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
     changed = np.empty(kch.shape[0], np.int64)  # the window cells whose fill changes, in sweep order
     nchanged = 0
     nout, dst, wt = out_lists(ea, eb, ef, pos, n)
-    if lateral_on:
-        centre, perp, lateral = stream_geometry(ptr, cell, order, position, up, nout, dst, wt)
-    else:
-        lateral = np.zeros(n, np.bool_)
-        perp = np.zeros((n, 3))
-        centre = np.zeros((n, 3))
-    # erosion: every cell whose fill drops gives its highest markers to its node's layer
+    centre, perp, has_dir = stream_geometry(ptr, cell, order, position, up, nout, dst, wt)
+    lateral = has_dir if lateral_on else np.zeros(n, np.bool_)
+    key = along_keys(up, perp, has_dir, slope)
+    # erosion: every cell whose fill drops gives its highest markers to its node's layer, each piece entering at its
+    # place along the stream, the most upstream first
     for r in range(n):
         s = order[r]
         for c in range(cptr[s], cptr[s + 1]):
@@ -942,8 +1008,10 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             nchanged += g != f
             if g < f:
                 erode[r] += f - g
-                got = _erode_cell(parcel, offset, used, j, f - g, g <= 0.0, up, centre_h[j], heights, order_buf,
-                                  tmp_h, tmp_c, 0, gone_buf)
+                base = ((position[0, j] - centre[r, 0]) * key[r, 0] + (position[1, j] - centre[r, 1]) * key[r, 1]
+                        + (position[2, j] - centre[r, 2]) * key[r, 2])
+                got = _erode_cell(parcel, offset, used, j, f - g, g <= 0.0, up, base, heights, order_buf,
+                                  tmp_h, tmp_c, 0, gone_buf, key[r])
                 for p in range(got):
                     tmp_h[p] = r - HEIGHT_IN_ENTRY * tmp_h[p]
                 for p in range(got):  # room: at most cap_m pieces and rows a window cell, made above
@@ -962,13 +1030,18 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
                     head[r] = npieces
                     npieces += 1
                 if NT:
-                    _erode_tracers(tr_keys, tr_sorted, j, f, g, vol[k], width[k], up, centre_h[j], r, tr_off,
-                                   tr_entry, tr_head, tr_next, tr_moved)
+                    _erode_tracers(tr_keys, tr_sorted, j, f, g, vol[k], width[k], up, base, r, tr_off,
+                                   tr_entry, tr_head, tr_next, tr_moved, key[r])
             elif g > f:
                 lay[r] += g - f
     pool = np.zeros(npockets)
     pool_c = np.zeros((npockets, count))
-    owed_cell = np.full(n, -1, np.int64)  # sweep position -> first window cell short of material
+    owed_cell = np.full(n, -1, np.int64)  # sweep position -> place in its lay order of its first cell short of material
+    most = 1
+    for r in range(n):
+        most = max(most, cptr[order[r] + 1] - cptr[order[r]])
+    seq = np.empty(most, np.int64)
+    seq_key = np.empty(most)
     laid_in = np.zeros(kch.shape[0])  # what each changing window cell has received
     idx = np.empty(16, np.int64)
     comp = np.empty(count)
@@ -1005,13 +1078,9 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             idx[m_in] = k
             m_in += 1
             k = P_next[k]
-        if m_in == 0:  # nothing reached this node: it lays nothing down (a gain owed to the pools)
+        if m_in == 0:  # nothing reached this node: it lays nothing down (a gain owed to the pools, every cell short)
             if lay[r] > 0.0:
-                for c in range(cptr[s], cptr[s + 1]):
-                    kk = kch[c]
-                    if new[cell[kk]] > old[kk]:
-                        owed_cell[r] = kk
-                        break
+                owed_cell[r] = 0
             if NT and tr_head[r] >= 0:
                 _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_h, 0, first_volume, ch_q,
                              ch_kk, ch_take, ch_rise, 0, cell, up, nout, dst, wt)
@@ -1054,11 +1123,14 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             ch_kk = np.empty_like(ch_q)
             ch_take = np.empty(ch_q.shape[0])
             ch_rise = np.empty(ch_q.shape[0])
-        # lay down: what entered last first, into the node's gaining cells from the lowest up
+        # lay down: what entered last first, into the node's gaining cells, the most upstream first
         t, nchunk = m - 1, 0
         if lay[r] > 0.0:  # a node that gains nothing lays nothing down
+            lay_order(kch[cptr[s]:], cptr[s + 1] - cptr[s], cell, position, centre[r], key[r], has_dir[r], seq,
+                      seq_key)
             t, nchunk, short = _lay_down(s, m - 1, cptr, kch, cell, width, vol, old, new, S_c, S_v, parcel, offset,
-                                         used, up, heights, comp, laid_in, ch_q, ch_kk, ch_take, ch_rise)
+                                         used, up, heights, comp, laid_in, ch_q, ch_kk, ch_take, ch_rise, seq,
+                                         has_dir[r])
             if short >= 0:
                 owed_cell[r] = short
         if NT and tr_head[r] >= 0:
@@ -1130,17 +1202,19 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             continue
         s = order[r]
         p = label[s]
-        for c in range(cptr[s], cptr[s + 1]):
+        lay_order(kch[cptr[s]:], cptr[s + 1] - cptr[s], cell, position, centre[r], key[r], has_dir[r], seq, seq_key)
+        for qq in range(owed_cell[r], cptr[s + 1] - cptr[s]):
+            c = cptr[s] + seq[qq]
             kk = kch[c]
-            if kk < owed_cell[r]:
-                continue
             j = cell[kk]
             short = new[j] - old[kk] - laid_in[c]
             if short <= 0.0 or pool[p] <= 0.0:
                 continue
             for i in range(count):
                 comp[i] = pool_c[p, i] * (short / pool[p])
-            rise = min(max(width[kk] * ((old[kk] + laid_in[c] + 0.5 * short) / vol[kk] - 0.5), -0.5), 0.5)
+            # the gap left under the parts laid down along the stream (from the band's top), else above them
+            below = old[kk] if has_dir[r] else old[kk] + laid_in[c]
+            rise = min(max(width[kk] * ((below + 0.5 * short) / vol[kk] - 0.5), -0.5), 0.5)
             add_marker(parcel, offset, used, j, comp, rise, up, heights)
     # the changed cells hold exactly their new fill; their species volumes are their markers' sums
     for q in range(nchanged):  # their open-cell indices

@@ -72,9 +72,9 @@ class SpeciesRun:
 def species_note(ds) -> str | None:
     """The run summary's word on its species: the layer, the diffusivity, and whether the grid's own mixing exceeds it.
 
-    The stratified layer's own mixing is about one cell a pass through the layer (the
-    interface between two species smears by about a cell, measured on the drum's exact
-    cases); a diffusivity whose spread in a step, ``sqrt(2 D dt)``, is below a cell is
+    The stratified layer's own mixing is below a cell a pass through the layer (the
+    interface between two species smears by about a third of a cell, measured on the drum's
+    exact cases); a diffusivity whose spread in a step, ``sqrt(2 D dt)``, is below a cell is
     therefore swamped by the grid's.  None for a run without species.
     """
     config = ds.attrs.get("species_config")
@@ -91,6 +91,10 @@ def species_note(ds) -> str | None:
     return note if lattice is None else f"{note}; lattice {LATTICE_WORDS.get(lattice, lattice)}"
 
 
+#: the stratified layer's own mixing a pass through the layer, in cells: the rms change of a tracer's distance from a
+#: drum's axis in one pass (docs/mixing.md, "Within a node"), which a diffusivity's spread a step must exceed to show
+GRID_MIXING = 0.35
+
 #: the run summary's words for the newton solver's lattice in a run with species
 LATTICE_WORDS = {"flow": "along the flow", "carried": "carried (not turned with the flow)"}
 
@@ -100,11 +104,12 @@ def _species_layer_note(ds, c) -> str:
     cell = float(ds.attrs.get("cell_size", 0.0)) or float(abs(ds.x.values[1] - ds.x.values[0]))
     spread = layer_spread(D, 2.0 * np.pi / int(ds.attrs["steps_per_revolution"]), cell)
     if D == 0:
-        return (f"species: stratified layer, no diffusion (the flow alone); the grid's own mixing is about a cell "
-                f"(h = {cell:.3g} m) a pass")
-    if spread < 1.0:
+        return (f"species: stratified layer, no diffusion (the flow alone); the grid's own mixing is about "
+                f"{GRID_MIXING:g} of a cell ({GRID_MIXING * cell:.2g} m) a pass")
+    if spread < GRID_MIXING:
         return (f"species: stratified layer, diffusivity {D:g} m2/rad; its spread a step ({spread * cell:.2g} m) is "
-                f"below the grid's own mixing, about a cell (h = {cell:.3g} m) a pass: refine the grid to see it")
+                f"below the grid's own mixing, about {GRID_MIXING:g} of a cell ({GRID_MIXING * cell:.2g} m) a pass: "
+                "refine the grid to see it")
     return f"species: stratified layer, diffusivity {D:g} m2/rad (spread {spread * cell:.2g} m a step)"
 
 
