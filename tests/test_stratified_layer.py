@@ -272,10 +272,10 @@ def intensity_after_a_revolution(n, layer, solver="newton", steps=60):
 
 def test_a_coaxial_core_does_not_mix_with_its_shell():
     """The layer keeps every particle's distance from a drum's axis, so the intensity of segregation of a coaxial
-    core stays 1 in the limit.  Measured after one revolution (two passes through the layer): 1 - I = 0.32 / 0.17 /
-    0.14 / 0.099 at n = 16 / 24 / 32 / 48 (about first order in the cell size: the interface smears by about a third
+    core stays 1 in the limit.  Measured after one revolution (two passes through the layer): 1 - I = 0.35 / 0.20 /
+    0.15 / 0.11 at n = 16 / 24 / 32 / 48 (about first order in the cell size: the interface smears by about a third
     of a cell a pass); the mixed layer's I is 0.006-0.009 at every n.  With the former order within a node (by height,
-    strata of a cell) 0.64 / 0.41 / 0.31 / 0.24: the bound at n = 24 tells the two apart."""
+    strata of a cell) 0.64 / 0.41 / 0.31 / 0.25: the bound at n = 24 tells the two apart."""
     coarse, fine = (intensity_after_a_revolution(n, "stratified") for n in (16, 24))
     assert fine > 0.75 and (1 - fine) < 0.8 * (1 - coarse)
     assert intensity_after_a_revolution(16, "mixed") < 0.05
@@ -301,8 +301,8 @@ def reflection_mismatch(n, layer, spr=240, t0=0.25):
 def test_a_half_full_drum_reflects_its_species_through_the_axis_in_half_a_revolution():
     """What enters the layer at s from the middle of the surface leaves it at -s: over half a revolution every
     particle passes the layer once, so the container-frame field is the earlier one reflected through the axis (the
-    lab-frame picture has period half a revolution).  Measured at 240 steps a revolution: 0.020 / 0.011 / 0.0063 /
-    0.0037 of the material differs at n = 16 / 24 / 32 / 48 (with the former order within a node, by height, 0.046
+    lab-frame picture has period half a revolution).  Measured at 240 steps a revolution: 0.020 / 0.012 / 0.0079 /
+    0.0046 of the material differs at n = 16 / 24 / 32 / 48 (with the former order within a node, by height, 0.046
     / 0.023 / 0.022 / 0.013); the mixed layer 0.18."""
     coarse, fine = (reflection_mismatch(n, "stratified") for n in (16, 32))
     assert fine < 0.012 and fine < 0.7 * coarse
@@ -360,9 +360,9 @@ def sphere_mismatch(n, segments, cycles, layer, gamma=0.02, spr=120):
                          ids=["90-90", "90-57"])
 def test_a_half_full_sphere_follows_the_thin_layer_map(segments):
     """An off-centre ball of species (13 % of the material) under a bi-axial protocol, gamma 0.02 (the map assumes a
-    horizontal surface): measured after one cycle of (90, 90) at 120 steps a revolution, 0.0042 / 0.0048 / 0.0045 /
-    0.0049 of the material differs from the map at n = 16 / 24 / 32 / 48 (what remains is the map's idealisation, not
-    the grid's: 0.0027 at gamma 0.01, 0.0043 at 240 steps, n = 24); the mixed layer 0.093; (90, 57): 0.0037 against
+    horizontal surface): measured after one cycle of (90, 90) at 120 steps a revolution, 0.0047 / 0.0054 / 0.0052 /
+    0.0057 of the material differs from the map at n = 16 / 24 / 32 / 48 (what remains is the map's idealisation, not
+    the grid's: 0.0033 at gamma 0.01, 0.0048 at 240 steps, n = 24); the mixed layer 0.093; (90, 57): 0.0042 against
     0.086.  With the former order within a node (by height) 0.014 / 0.012 / 0.011 and 0.012."""
     stratified = sphere_mismatch(16, segments, 1, "stratified")
     mixed = sphere_mismatch(16, segments, 1, "mixed")
@@ -392,8 +392,8 @@ def core_shell_with_diffusion(diffusivity, n=16):
 def test_diffusion_across_the_layer_mixes_faster_the_larger_it_is():
     """With diffusivity 0 the flow alone sets the mixing; a diffusivity mixes the strata of the layer, so the core and
     the shell that pass it together mix, the faster the larger it is (m^2 per radian of rotation).  Measured at
-    n = 16 after a revolution: I = 0.68 / 0.67 / 0.24 / 0.024 / 0.008 for D = 0 / 1e-4 / 1e-3 / 3e-3 / 1e-2.  The
-    diffusion acts between the layer's strata (a quarter cell along the stream): D = 1e-3 spreads 0.23 cells a step
+    n = 16 after a revolution: I = 0.65 / 0.66 / 0.30 / 0.023 / 0.008 for D = 0 / 1e-4 / 1e-3 / 3e-3 / 1e-2.  The
+    diffusion acts between the layer's strata (half a cell along the stream): D = 1e-3 spreads 0.23 cells a step
     here; the run summary calls a spread below the grid's own mixing (``GRID_MIXING``, a third of a cell a pass)
     swamped by it."""
     none, some, more = (core_shell_with_diffusion(D) for D in (0.0, 1e-3, 1e-2))
@@ -438,7 +438,7 @@ def tracer_radius_change(n, revolutions=0.5):
 def test_tracers_keep_their_distance_from_a_drums_axis():
     """The mirror map moves a tracer along the surface to its own distance from the axis: over half a revolution every
     tracer passes the layer, and its distance from the axis changes by about a third of a cell, falling with the cell
-    size.  Measured: rms 0.024 / 0.015 / 0.011 m at n = 16 / 24 / 32 (0.36-0.39 cells; 0.77-0.85 with the former
+    size.  Measured: rms 0.025 / 0.016 / 0.011 m at n = 16 / 24 / 32 (0.34-0.40 cells; 0.77-0.85 with the former
     order within a node, by height); a tracer laid down anywhere on the deposit would move by about 0.14 m."""
     share, coarse = tracer_radius_change(16)
     assert share > 0.95

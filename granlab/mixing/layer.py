@@ -86,10 +86,10 @@ from .markers import add_marker, marker_heights, merge_nearest, remove_marker, s
 # cells are settled by one call (``settle_cells``): a helper called for each part or cell,
 # inlined or not, would pass each array argument's reference in and out (an atomic count each).
 
-#: pieces that eroded at one node within this many cells of each other along its stream are one stratum (a quarter
-#: cell: below the grid's own scale, where the order along the stream still tells the pieces' places apart;
-#: docs/mixing.md, "The layer's resolution")
-STRATUM = 0.25
+#: pieces that eroded at one node within this many cells of each other along its stream are one stratum (half a
+#: cell: below the grid's own scale, where the order along the stream still tells the pieces' places apart; a
+#: quarter cell keeps a little more and costs a tenth more time; docs/mixing.md, "Within a node")
+STRATUM = 0.5
 #: neighbouring strata whose concentrations differ by less than this are one
 SAME_COMPOSITION = 1e-9
 #: the most strata a node's layer keeps (neighbours in entry order merge beyond it): a bound on the layer's work in

@@ -93,7 +93,7 @@ def species_note(ds) -> str | None:
 
 #: the stratified layer's own mixing a pass through the layer, in cells: the rms change of a tracer's distance from a
 #: drum's axis in one pass (docs/mixing.md, "Within a node"), which a diffusivity's spread a step must exceed to show
-GRID_MIXING = 0.35
+GRID_MIXING = 0.36
 
 #: the run summary's words for the newton solver's lattice in a run with species
 LATTICE_WORDS = {"flow": "along the flow", "carried": "carried (not turned with the flow)"}
