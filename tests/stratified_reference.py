@@ -21,7 +21,7 @@ import numpy as np
 from granlab.mixing.markers import add_marker, settle_cells
 from granlab.mixing.layer import (  # the helpers the faster sweep kept as they were
     _coarsen, _diffuse, _erode_cell, _erode_tracers, _lay_tracers, _merge_same, _sort_by, _sort_values,
-    along_keys, out_lists, stream_geometry,
+    along_keys, out_lists, place_along, stream_geometry,
 )
 
 #: pieces of one node within this many cells of height of each other are one stratum
@@ -43,9 +43,7 @@ def _lay_order(s, ptr, cell, position, centre, key, along):
     if along:
         place = np.empty(m)
         for q in range(m):
-            j = cell[ptr[s] + q]
-            place[q] = ((position[0, j] - centre[0]) * key[0] + (position[1, j] - centre[1]) * key[1]
-                        + (position[2, j] - centre[2]) * key[2])
+            place[q] = place_along(position, cell[ptr[s] + q], centre, key)
         seq = seq[np.argsort(-place, kind="mergesort")]
     return seq
 
@@ -372,8 +370,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             g = new[j]
             if g < f:
                 erode[r] += f - g
-                base = ((position[0, j] - centre[r, 0]) * key[r, 0] + (position[1, j] - centre[r, 1]) * key[r, 1]
-                        + (position[2, j] - centre[r, 2]) * key[r, 2])
+                base = place_along(position, j, centre[r], key[r])
                 got = _erode_cell(parcel, offset, used, j, f - g, g <= 0.0, up, base, heights, order_buf,
                                   tmp_h, tmp_c, 0, gone_buf, key[r])
                 for p in range(got):
@@ -399,7 +396,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                 lay[r] += g - f
     pool = np.zeros(npockets)
     pool_c = np.zeros((npockets, count))
-    owed_cell = np.full(n, -1, np.int64)  # sweep position -> first window cell short of material
+    owed_from = np.full(n, -1, np.int64)  # sweep position -> place in its lay order of its first cell short of material
     laid_in = np.zeros(ptr[S] if S > 0 else 0)  # what each window cell has received
     idx = np.empty(16, np.int64)
     comp = np.empty(count)
@@ -435,7 +432,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
             k = P_next[k]
         if m_in == 0:  # nothing reached this node: it lays nothing down (a gain owed to the pools)
             if lay[r] > 0.0:
-                owed_cell[r] = 0
+                owed_from[r] = 0
             if NT and tr_head[r] >= 0:
                 _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_h, 0, first_volume, ch_q,
                              ch_kk, ch_take, ch_rise, 0, cell, up, nout, dst, wt)
@@ -469,7 +466,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
         t, nchunk, short = _lay_down(s, m - 1, ptr, cell, width, vol, old, new, S_c, S_v, parcel, offset, used, up,
                                      heights, comp, laid_in, ch_q, ch_kk, ch_take, ch_rise, seq, has_dir[r])
         if short >= 0:
-            owed_cell[r] = short
+            owed_from[r] = short
         if NT and tr_head[r] >= 0:
             _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_first, m, first_volume, ch_q,
                          ch_kk, ch_take, ch_rise, nchunk, cell, up, nout, dst, wt)
@@ -536,12 +533,12 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
         pooled += pool[p]
     # the pools: laid down where material was lacking, as one mixed marker a cell
     for r in range(n):
-        if owed_cell[r] < 0:
+        if owed_from[r] < 0:
             continue
         s = order[r]
         p = label[s]
         seq = _lay_order(s, ptr, cell, position, centre[r], key[r], has_dir[r])
-        for qq in range(owed_cell[r], seq.shape[0]):
+        for qq in range(owed_from[r], seq.shape[0]):
             kk = seq[qq]
             j = cell[kk]
             short = new[j] - old[kk] - laid_in[kk]

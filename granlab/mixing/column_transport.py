@@ -272,8 +272,8 @@ def carry(model, nbr, flux, touched, h, new_open, field, up, position) -> float:
                       field.volume, field.unreached)
     m = field.markers
     return stratified_carry(model.ptr, model.cell, model.width, model.vol, model.fill, new_open, a, b, flow, order,
-                            label, npockets, float(field.solver.gamma), up, m.parcel, m.offset, m.used, field.stratum, field.spread,
-                            field.volume, field.unreached, *field.tracer_arrays(), position, field.lateral,
+                            label, npockets, float(field.solver.gamma), up, m.parcel, m.offset, m.used, field.stratum,
+                            field.spread, field.volume, field.unreached, *field.tracer_arrays(), position, field.lateral,
                             field.layer_work, changing)
 
 

@@ -255,6 +255,13 @@ def along_keys(up, perp, has_dir, slope):
     return key
 
 
+@numba.njit(cache=True, inline="always")
+def place_along(position, j, centre, key):
+    """Open cell ``j``'s centre's place along a node's stream: ``(position[:, j] - centre) . key`` (cells)."""
+    return ((position[0, j] - centre[0]) * key[0] + (position[1, j] - centre[1]) * key[1]
+            + (position[2, j] - centre[2]) * key[2])
+
+
 @numba.njit(cache=True)
 def lay_order(ks, m, cell, position, centre, key, along, seq, kbuf):
     """The order in which a node lays down into its window cells ``ks[:m]``: ``seq[:m]``, places in ``ks``.
@@ -268,9 +275,7 @@ def lay_order(ks, m, cell, position, centre, key, along, seq, kbuf):
     if not along:
         return
     for q in range(m):
-        j = cell[ks[q]]
-        kbuf[q] = ((position[0, j] - centre[0]) * key[0] + (position[1, j] - centre[1]) * key[1]
-                   + (position[2, j] - centre[2]) * key[2])
+        kbuf[q] = place_along(position, cell[ks[q]], centre, key)
     for p in range(1, m):  # insertion sort, descending (a node has a few cells)
         q = p
         while q > 0 and kbuf[q - 1] < kbuf[q]:
@@ -1008,8 +1013,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             nchanged += g != f
             if g < f:
                 erode[r] += f - g
-                base = ((position[0, j] - centre[r, 0]) * key[r, 0] + (position[1, j] - centre[r, 1]) * key[r, 1]
-                        + (position[2, j] - centre[r, 2]) * key[r, 2])
+                base = place_along(position, j, centre[r], key[r])
                 got = _erode_cell(parcel, offset, used, j, f - g, g <= 0.0, up, base, heights, order_buf,
                                   tmp_h, tmp_c, 0, gone_buf, key[r])
                 for p in range(got):
@@ -1036,7 +1040,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
                 lay[r] += g - f
     pool = np.zeros(npockets)
     pool_c = np.zeros((npockets, count))
-    owed_cell = np.full(n, -1, np.int64)  # sweep position -> place in its lay order of its first cell short of material
+    owed_from = np.full(n, -1, np.int64)  # sweep position -> place in its lay order of its first cell short of material
     most = 1
     for r in range(n):
         most = max(most, cptr[order[r] + 1] - cptr[order[r]])
@@ -1080,7 +1084,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
             k = P_next[k]
         if m_in == 0:  # nothing reached this node: it lays nothing down (a gain owed to the pools, every cell short)
             if lay[r] > 0.0:
-                owed_cell[r] = 0
+                owed_from[r] = 0
             if NT and tr_head[r] >= 0:
                 _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_h, 0, first_volume, ch_q,
                              ch_kk, ch_take, ch_rise, 0, cell, up, nout, dst, wt)
@@ -1132,7 +1136,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
                                          used, up, heights, comp, laid_in, ch_q, ch_kk, ch_take, ch_rise, seq,
                                          has_dir[r])
             if short >= 0:
-                owed_cell[r] = short
+                owed_from[r] = short
         if NT and tr_head[r] >= 0:
             _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_first, m, first_volume, ch_q,
                          ch_kk, ch_take, ch_rise, nchunk, cell, up, nout, dst, wt)
@@ -1198,12 +1202,12 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
         pooled += pool[p]
     # the pools: laid down where material was lacking, as one mixed marker a cell
     for r in range(n):
-        if owed_cell[r] < 0:
+        if owed_from[r] < 0:
             continue
         s = order[r]
         p = label[s]
         lay_order(kch[cptr[s]:], cptr[s + 1] - cptr[s], cell, position, centre[r], key[r], has_dir[r], seq, seq_key)
-        for qq in range(owed_cell[r], cptr[s + 1] - cptr[s]):
+        for qq in range(owed_from[r], cptr[s + 1] - cptr[s]):
             c = cptr[s] + seq[qq]
             kk = kch[c]
             j = cell[kk]

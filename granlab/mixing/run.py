@@ -72,10 +72,10 @@ class SpeciesRun:
 def species_note(ds) -> str | None:
     """The run summary's word on its species: the layer, the diffusivity, and whether the grid's own mixing exceeds it.
 
-    The stratified layer's own mixing is below a cell a pass through the layer (the
-    interface between two species smears by about a third of a cell, measured on the drum's
-    exact cases); a diffusivity whose spread in a step, ``sqrt(2 D dt)``, is below a cell is
-    therefore swamped by the grid's.  None for a run without species.
+    The stratified layer's own mixing is about a third of a cell a pass through the layer
+    (``GRID_MIXING``, measured on the drum's exact cases); a diffusivity whose spread in a
+    step, ``sqrt(2 D dt)``, is below it is therefore swamped by the grid's.  None for a run
+    without species.
     """
     config = ds.attrs.get("species_config")
     if config is None:
