@@ -31,7 +31,7 @@ MAX_STRATA = 4096
 #: a branch taking less than this share of a node's outflow gets one piece of the layer's mixture, not its strata
 THIN_BRANCH = 0.02
 #: a piece's entry is its node's sweep position minus this times its place along the stream: the most upstream first
-HEIGHT_IN_ENTRY = 1e-4
+PLACE_IN_ENTRY = 1e-4
 
 
 @numba.njit(cache=True)
@@ -282,7 +282,7 @@ def _strata(idx, n, P_e, P_c, stratum, S_e, S_c, S_v, S_first, merge_same, P_u, 
         v = 0.0
         for i in range(count):
             v += P_c[k, i]
-        if m < 0 or P_e[k] - first > stratum * HEIGHT_IN_ENTRY:
+        if m < 0 or P_e[k] - first > stratum * PLACE_IN_ENTRY:
             m += 1
             first = P_e[k]
             S_e[m] = P_e[k]
@@ -374,7 +374,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                 got = _erode_cell(parcel, offset, used, j, f - g, g <= 0.0, up, base, heights, order_buf,
                                   tmp_h, tmp_c, 0, gone_buf, key[r])
                 for p in range(got):
-                    tmp_h[p] = r - HEIGHT_IN_ENTRY * tmp_h[p]
+                    tmp_h[p] = r - PLACE_IN_ENTRY * tmp_h[p]
                 for p in range(got):
                     if npieces == P_h.shape[0]:
                         P_h, P_c, P_next, P_u = _grow(P_h, P_c, P_next, P_u)
@@ -390,8 +390,8 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                     head[r] = npieces
                     npieces += 1
                 if NT:
-                    _erode_tracers(tr_keys, tr_sorted, j, f, g, vol[k], width[k], up, base, r, tr_off,
-                                   tr_entry, tr_head, tr_next, tr_moved, key[r])
+                    _erode_tracers(tr_keys, tr_sorted, j, f, g, vol[k], width[k], up, r, tr_off, tr_entry, tr_head,
+                                   tr_next, tr_moved, tmp_h, tmp_c, got)
             elif g > f:
                 lay[r] += g - f
     pool = np.zeros(npockets)

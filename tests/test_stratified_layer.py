@@ -404,8 +404,8 @@ def test_diffusion_across_the_layer_mixes_faster_the_larger_it_is():
 
 
 def tracer_radius_change(n, revolutions=0.5):
-    """Tracers in a drum filled 0.3 turned about its axis: (share carried by the layer, rms change of their distance
-    from the axis in metres), 200 tracers seeded in full cells, each followed with its place in its cell."""
+    """Tracers in a drum filled 0.3 turned about its axis: (share carried by the layer, rms and mean change of their
+    distance from the axis in metres), 1000 tracers seeded at random in full cells, each followed with its place in its cell."""
     from granlab.mixing.motion import tracer_motion
 
     d = {"container": {"kind": "cylinder", "radius": 0.5, "length": 1.0}, "material": {"fill": 0.3}, "grid": {"n": n},
@@ -414,8 +414,9 @@ def tracer_radius_change(n, revolutions=0.5):
     run = build_run(scene)
     motion = tracer_motion(run)
     f0 = run.initial_fill.ravel()[motion.index]
-    cell = np.random.default_rng(0).choice(np.flatnonzero(f0 > 0.99), 200, replace=False).astype(np.int64)
-    offset = np.zeros((cell.size, 3))
+    rng = np.random.default_rng(0)
+    cell = rng.choice(np.flatnonzero(f0 > 0.99), 1000).astype(np.int64)
+    offset = rng.uniform(-0.5, 0.5, (cell.size, 3))  # anywhere in the cell: off the place of its one marker
     x, y, z = run.grid.centres()
     centres = np.stack([np.broadcast_to(c, run.initial_fill.shape).ravel()[motion.index]
                         for c in (x, y, z)], axis=1)
@@ -432,15 +433,54 @@ def tracer_radius_change(n, revolutions=0.5):
         carried |= motion.move(cell, offset, fill)
         assert (fill.ravel()[motion.index][cell] > 0).all()  # every tracer sits in material
     change = (radius() - start)[carried]
-    return carried.mean(), float(np.sqrt((change**2).mean()))
+    return carried.mean(), float(np.sqrt((change**2).mean())), float(change.mean())
 
 
 def test_tracers_keep_their_distance_from_a_drums_axis():
     """The mirror map moves a tracer along the surface to its own distance from the axis: over half a revolution every
-    tracer passes the layer, and its distance from the axis changes by about a third of a cell, falling with the cell
-    size.  Measured: rms 0.025 / 0.016 / 0.011 m at n = 16 / 24 / 32 (0.34-0.40 cells; 0.77-0.85 with the former
-    order within a node, by height); a tracer laid down anywhere on the deposit would move by about 0.14 m."""
-    share, coarse = tracer_radius_change(16)
-    assert share > 0.95
-    share, fine = tracer_radius_change(32)
-    assert share > 0.95 and fine < 0.75 * coarse and fine < 0.5 / 32
+    tracer passes the layer, and its distance from the axis changes by about half a cell, falling with the cell size,
+    with no drift.  Measured (1000 tracers at random places in full cells): rms 0.031 / 0.019 / 0.015 m at n = 16 /
+    24 / 32 (0.46-0.49 cells, of which about 0.3 is the place in its cell that the cell's one marker does not keep),
+    mean -0.004 / -0.009 / +0.009 cells.  Tracers that entered the layer at their own place along the stream, which
+    can lie upstream of every piece their cell gives, drifted outward by +0.29 / +0.25 / +0.24 cells; a tracer laid
+    down anywhere on the deposit would move by about 0.14 m."""
+    share, coarse, drift_coarse = tracer_radius_change(16)
+    assert share > 0.95 and abs(drift_coarse) < 0.06 / 16
+    share, fine, drift_fine = tracer_radius_change(32)
+    assert share > 0.95 and fine < 0.75 * coarse and fine < 0.55 / 32
+    assert abs(drift_fine) < 0.06 / 32  # four standard errors of the mean
+
+def tracer_share_near_the_axis(n, count=100000, revolutions=1.0, within=2.0):
+    """A half-full drum turned about its axis: the tracers' share within ``within`` cells of the axis after
+    ``revolutions``, over the material's share there (1: distributed as the material is); ``count`` tracers seeded in
+    proportion to the material, at random places in their cells."""
+    from granlab.mixing.motion import tracer_motion
+
+    d = {"container": {"kind": "cylinder", "radius": 0.5, "length": 1.0}, "material": {"fill": 0.5}, "grid": {"n": n},
+         "rotation": {"axis": [0, 1, 0], "steps_per_revolution": 60, "revolutions": revolutions}}
+    scene = scene_from_dict(d)
+    run = build_run(scene)
+    motion = tracer_motion(run)
+    f0 = run.initial_fill.ravel()[motion.index]
+    rng = np.random.default_rng(1)
+    cell = rng.choice(f0.size, count, p=f0 / f0.sum()).astype(np.int64)
+    offset = rng.uniform(-0.5, 0.5, (count, 3))
+    x, y, z = run.grid.centres()
+    centres = np.stack([np.broadcast_to(c, run.initial_fill.shape).ravel()[motion.index] for c in (x, z)], axis=1)
+    near = np.hypot(centres[:, 0], centres[:, 1]) < within * run.grid.h
+    fill = run.initial_fill.copy()
+    for k in range(1, scene.n_steps + 1):
+        fill = run.solver.step(fill, np.asarray(scene.schedule.up(2 * math.pi * k / 60), dtype=float)).fill
+        motion.move(cell, offset, fill)
+    material = fill.ravel()[motion.index]
+    return float(near[cell].mean() / (material[near].sum() / material.sum()))
+
+
+def test_tracers_stay_distributed_as_the_material_is():
+    """A tracer is a sample of the material: seeded in proportion to it, the tracers stay so.  Near a drum's axis the
+    surface's pieces are thin, and a tracer that entered the layer at its own place along the stream (upstream of
+    every piece its cell gave) joined an earlier stratum and was laid down farther out: within two cells of the axis
+    the tracers' share fell to 0.66 of the material's in one revolution at n = 32 (0.59 after two).  Entering with the
+    piece it sits in, 1.02-1.06 at n = 32 over two revolutions (the start's sampling: 1.03).  Measured here at n = 24:
+    1.006 (before: 0.68)."""
+    assert abs(tracer_share_near_the_axis(24) - 1.0) < 0.1

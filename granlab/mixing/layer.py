@@ -99,7 +99,7 @@ MAX_STRATA = 4096
 THIN_BRANCH = 0.02
 #: a piece's entry is its node's sweep position minus this times its place along the node's stream (cells,
 #: ``along_keys``): within a node, the most upstream first
-HEIGHT_IN_ENTRY = 1e-4
+PLACE_IN_ENTRY = 1e-4
 
 
 @numba.njit(cache=True)
@@ -675,7 +675,7 @@ def _strata(idx, n, P_e, P_g, P_f, C, stratum, S_e, S_c, S_v, S_first, merge_sam
     for p in range(n):
         k = idx[p]
         e = ktmp[at + p]  # P_e[k]
-        if c < 0 or e - first > stratum * HEIGHT_IN_ENTRY:
+        if c < 0 or e - first > stratum * PLACE_IN_ENTRY:
             c += 1
             first = e
             S_e[c] = e
@@ -828,10 +828,19 @@ def _draw(u):
 
 
 @numba.njit(cache=True)
-def _erode_tracers(keys, sorted_idx, j, f, g, vol, width, up, base, r, tr_off, tr_entry, tr_head, tr_next, moved,
-                   key):
-    """Send the tracers of cell ``j`` that sit in its eroded part (above the fill ``g`` of its slab) into node ``r``,
-    each entering at its place along the stream (``base``, the cell centre's, plus its offset along ``key``)."""
+def _erode_tracers(keys, sorted_idx, j, f, g, vol, width, up, r, tr_off, tr_entry, tr_head, tr_next, moved,
+                   piece_entry, piece_c, got):
+    """Send the tracers of cell ``j`` that sit in its eroded part (above the fill ``g`` of its slab) into node ``r``.
+
+    Each enters with the piece of the cell's eroded material it sits in (``piece_entry``,
+    ``piece_c``: the entries and compositions of the ``got`` pieces :func:`_erode_cell` took
+    from the cell, highest first, from its fill ``f`` down), found by the cell's material
+    below the tracer.  A tracer's own place along the stream would not do: where it lies
+    upstream of every piece its cell gave (a tracer off its marker's place, as after a
+    merge of markers or at the start), it would fall into an earlier stratum and be laid
+    down downstream of its material: an outward drift in a drum.
+    """
+    count = piece_c.shape[1]
     a = np.searchsorted(keys, j)
     while a < keys.shape[0] and keys[a] == j:
         i = sorted_idx[a]
@@ -839,8 +848,17 @@ def _erode_tracers(keys, sorted_idx, j, f, g, vol, width, up, base, r, tr_off, t
         rise = tr_off[i, 0] * up[0] + tr_off[i, 1] * up[1] + tr_off[i, 2] * up[2]
         below = (rise / width + 0.5) * vol  # the cell's material under the tracer
         if g <= 0.0 or below >= g:
-            tr_entry[i] = r - HEIGHT_IN_ENTRY * (base + tr_off[i, 0] * key[0] + tr_off[i, 1] * key[1]
-                                                 + tr_off[i, 2] * key[2])
+            entry = float(r)
+            top = f
+            for p in range(got):  # the piece whose span of the cell's volume holds the tracer (else the lowest)
+                entry = piece_entry[p]
+                v = 0.0
+                for x in range(count):
+                    v += piece_c[p, x]
+                top -= v
+                if below >= top:
+                    break
+            tr_entry[i] = entry
             tr_next[i] = tr_head[r]
             tr_head[r] = i
             moved[i] = True
@@ -934,7 +952,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
 
     Tracers (``tr_cell``, ``tr_off``: each one's open cell and place in it, cells from the
     centre; may be empty) ride the layer with the material around them: one in the part of
-    its cell that erodes enters the layer at its own place along the stream and is laid down with its
+    its cell that erodes enters the layer with the piece of its cell's material it sits in and is laid down with its
     stratum, at a place within the stratum's volume, or the branch of a split, drawn from
     its ``tr_u`` (a number in [0, 1) each tracer carries, advanced at each draw, so a run is
     reproducible); ``tr_moved`` is set for the tracers the step carried.
@@ -1017,7 +1035,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
                 got = _erode_cell(parcel, offset, used, j, f - g, g <= 0.0, up, base, heights, order_buf,
                                   tmp_h, tmp_c, 0, gone_buf, key[r])
                 for p in range(got):
-                    tmp_h[p] = r - HEIGHT_IN_ENTRY * tmp_h[p]
+                    tmp_h[p] = r - PLACE_IN_ENTRY * tmp_h[p]
                 for p in range(got):  # room: at most cap_m pieces and rows a window cell, made above
                     P_h[npieces] = tmp_h[p]
                     P_u[npieces, 0] = 0.0
@@ -1034,8 +1052,8 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
                     head[r] = npieces
                     npieces += 1
                 if NT:
-                    _erode_tracers(tr_keys, tr_sorted, j, f, g, vol[k], width[k], up, base, r, tr_off,
-                                   tr_entry, tr_head, tr_next, tr_moved, key[r])
+                    _erode_tracers(tr_keys, tr_sorted, j, f, g, vol[k], width[k], up, r, tr_off, tr_entry, tr_head,
+                                   tr_next, tr_moved, tmp_h, tmp_c, got)
             elif g > f:
                 lay[r] += g - f
     pool = np.zeros(npockets)

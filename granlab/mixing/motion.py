@@ -3,7 +3,8 @@
 A tracer is a point of the material: its open cell and its place in the cell (cells from
 the cell's centre, container frame).  At rest it turns with the container, so neither
 changes; when a step erodes the part of its cell it sits in, it enters the flowing layer
-at its own place along the stream and is laid down with the stratum it entered in
+with the piece of its cell's eroded material it sits in (by the cell's material below
+it), so at that material's place along the stream, and is laid down with the stratum it entered in
 (:func:`granlab.mixing.layer.stratified_carry`): at a place within that stratum's volume,
 and into one branch where the flow splits, each drawn from a number the tracer carries
 (reproducible, and distributed as the material is).  A tracer thus goes where the
