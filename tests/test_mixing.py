@@ -199,3 +199,28 @@ def test_report_draws_the_mixing_of_every_run(tmp_path, pictures):
             assert (out / run["dir"] / m["files"][key]).stat().st_size > 1000
         if images:
             assert len(m["files"]["surfaces"]) == 4
+
+
+def _species_summary(cells: int, steps: int, layer: str = "stratified") -> str:
+    """The run summary's species note of a run on ``cells`` cells a side turned ``steps`` steps a revolution."""
+    from granlab.mixing.run import species_note
+
+    axis = np.arange(cells) * 0.1
+    ds = xr.Dataset(coords={"x": axis, "y": axis, "z": axis},
+                    attrs={"species_config": json.dumps({"kind": "halves", "layer": layer}),
+                           "steps_per_revolution": steps, "cell_size": 0.1})
+    return species_note(ds)
+
+
+def test_the_run_summary_says_when_a_step_turns_the_rim_by_more_than_the_layer_orders():
+    """A step of 2 pi / steps turns the rim, half the grid's widest extent from the axis, by that many cells; the layer
+    orders material within a step only to about half a cell (``WEDGE_MAX``), so the summary names a thicker wedge and
+    the steps a revolution that keep it below: 32 cells and 60 steps turn the rim by 1.7 cells; 240 steps by 0.42."""
+    from granlab.mixing.run import WEDGE_MAX, step_wedge
+
+    assert step_wedge(32, 60) == pytest.approx(16 * 2 * math.pi / 60)
+    coarse = _species_summary(32, 60)
+    assert "turns the rim by 1.7 cells" in coarse and "steps_per_revolution >= 202" in coarse
+    assert step_wedge(32, 202) <= WEDGE_MAX < step_wedge(32, 201)
+    assert "rim" not in _species_summary(32, 240)
+    assert _species_summary(32, 60, layer="mixed").startswith("species: mixed layer")

@@ -70,7 +70,8 @@ class SpeciesRun:
 
 
 def species_note(ds) -> str | None:
-    """The run summary's word on its species: the layer, the diffusivity, and whether the grid's own mixing exceeds it.
+    """The run summary's word on its species: the layer, the diffusivity, whether the grid's own mixing exceeds it, and
+    whether a step's wedge is thicker than the layer orders (:func:`step_wedge`, ``WEDGE_MAX``).
 
     The stratified layer's own mixing is about a third of a cell a pass through the layer
     (``GRID_MIXING``, measured on the drum's exact cases); a diffusivity whose spread in a
@@ -88,12 +89,20 @@ def species_note(ds) -> str | None:
         return "species: mixed layer (an upper bound on mixing, not the model's answer)"
     note = _species_layer_note(ds, c)
     lattice = ds.attrs.get("species_lattice")
-    return note if lattice is None else f"{note}; lattice {LATTICE_WORDS.get(lattice, lattice)}"
+    if lattice is not None:
+        note = f"{note}; lattice {LATTICE_WORDS.get(lattice, lattice)}"
+    wedge = _wedge_note(ds)
+    return note if wedge is None else f"{note}; {wedge}"
 
 
 #: the stratified layer's own mixing a pass through the layer, in cells: the rms change of a tracer's distance from a
 #: drum's axis in one pass (docs/mixing.md, "Within a node"), which a diffusivity's spread a step must exceed to show
 GRID_MIXING = 0.36
+
+#: the thickest wedge a step may erode at the rim before the step adds to the layer's own mixing, in cells: the layer
+#: orders material node by node, and a node (a column of the solver's lattice) holds its cells only to about a cell,
+#: so a wedge thicker than this is laid down out of order across nodes (docs/mixing.md, "The step's wedge")
+WEDGE_MAX = 0.5
 
 #: the run summary's words for the newton solver's lattice in a run with species
 LATTICE_WORDS = {"flow": "along the flow", "carried": "carried (not turned with the flow)"}
@@ -111,6 +120,24 @@ def _species_layer_note(ds, c) -> str:
                 f"below the grid's own mixing, about {GRID_MIXING:g} of a cell ({GRID_MIXING * cell:.2g} m) a pass: "
                 "refine the grid to see it")
     return f"species: stratified layer, diffusivity {D:g} m2/rad (spread {spread * cell:.2g} m a step)"
+
+
+def step_wedge(cells_across: int, steps_per_revolution: int) -> float:
+    """The wedge a step erodes at the rim, in cells: a turn of ``2 pi / steps`` at half the grid's widest extent."""
+    return 0.5 * cells_across * 2.0 * np.pi / steps_per_revolution
+
+
+def _wedge_note(ds) -> str | None:
+    """The summary's word where a step's wedge at the rim exceeds ``WEDGE_MAX`` cells (None where it does not)."""
+    across = max(int(ds.sizes.get(d, 0)) for d in ("x", "y", "z"))
+    steps = int(ds.attrs["steps_per_revolution"])
+    wedge = step_wedge(across, steps)
+    if wedge <= WEDGE_MAX:
+        return None
+    enough = int(np.ceil(0.5 * across * 2.0 * np.pi / WEDGE_MAX))
+    return (f"a step turns the rim by {wedge:.2g} cells, more than the layer orders within a step "
+            f"(about {WEDGE_MAX:g}): the step adds to the grid's own mixing; steps_per_revolution >= {enough} "
+            "keeps it below")
 
 
 def species_run(scene, run) -> SpeciesRun | None:
