@@ -403,17 +403,24 @@ def test_diffusion_across_the_layer_mixes_faster_the_larger_it_is():
 # -- tracers ride the layer ------------------------------------------------------------------
 
 
-def tracer_radius_change(n, revolutions=0.5):
-    """Tracers in a drum filled 0.3 turned about its axis: (share carried by the layer, rms and mean change of their
-    distance from the axis in metres), 1000 tracers seeded at random in full cells, each followed with its place in its cell."""
+def drum_with_tracers(n, fill, revolutions):
+    """A drum (radius 0.5, length 1) filled ``fill`` turned about its axis at 60 steps a revolution: (scene, run, the
+    tracers' motion, the open cells' starting fill)."""
     from granlab.mixing.motion import tracer_motion
 
-    d = {"container": {"kind": "cylinder", "radius": 0.5, "length": 1.0}, "material": {"fill": 0.3}, "grid": {"n": n},
+    d = {"container": {"kind": "cylinder", "radius": 0.5, "length": 1.0}, "material": {"fill": fill}, "grid": {"n": n},
          "rotation": {"axis": [0, 1, 0], "steps_per_revolution": 60, "revolutions": revolutions}}
     scene = scene_from_dict(d)
     run = build_run(scene)
     motion = tracer_motion(run)
-    f0 = run.initial_fill.ravel()[motion.index]
+    return scene, run, motion, run.initial_fill.ravel()[motion.index]
+
+
+def tracer_radius_change(n, revolutions=0.5):
+    """Tracers in a drum filled 0.3 turned about its axis: (share carried by the layer, rms and mean change of their
+    distance from the axis in metres), 1000 tracers seeded at random in full cells, each followed with its place in
+    its cell."""
+    scene, run, motion, f0 = drum_with_tracers(n, 0.3, revolutions)
     rng = np.random.default_rng(0)
     cell = rng.choice(np.flatnonzero(f0 > 0.99), 1000).astype(np.int64)
     offset = rng.uniform(-0.5, 0.5, (cell.size, 3))  # anywhere in the cell: off the place of its one marker
@@ -454,14 +461,7 @@ def tracer_share_near_the_axis(n, count=100000, revolutions=1.0, within=2.0):
     """A half-full drum turned about its axis: the tracers' share within ``within`` cells of the axis after
     ``revolutions``, over the material's share there (1: distributed as the material is); ``count`` tracers seeded in
     proportion to the material, at random places in their cells."""
-    from granlab.mixing.motion import tracer_motion
-
-    d = {"container": {"kind": "cylinder", "radius": 0.5, "length": 1.0}, "material": {"fill": 0.5}, "grid": {"n": n},
-         "rotation": {"axis": [0, 1, 0], "steps_per_revolution": 60, "revolutions": revolutions}}
-    scene = scene_from_dict(d)
-    run = build_run(scene)
-    motion = tracer_motion(run)
-    f0 = run.initial_fill.ravel()[motion.index]
+    scene, run, motion, f0 = drum_with_tracers(n, 0.5, revolutions)
     rng = np.random.default_rng(1)
     cell = rng.choice(f0.size, count, p=f0 / f0.sum()).astype(np.int64)
     offset = rng.uniform(-0.5, 0.5, (count, 3))
