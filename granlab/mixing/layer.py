@@ -456,10 +456,7 @@ def _erode_cell(parcel, offset, used, j, amount, everything, up, base, heights, 
             order_buf[q - 1], order_buf[q] = order_buf[q], order_buf[q - 1]
             q -= 1
     need = amount
-    if gone is None:
-        gone = np.zeros(n, np.bool_)
-    else:
-        gone[:n] = False
+    gone[:n] = False
     for p in range(n):
         if need <= 0.0 and not everything:
             break

@@ -134,7 +134,7 @@ def _wedge_note(ds) -> str | None:
     wedge = step_wedge(across, steps)
     if wedge <= WEDGE_MAX:
         return None
-    enough = int(np.ceil(0.5 * across * 2.0 * np.pi / WEDGE_MAX))
+    enough = int(np.ceil(step_wedge(across, 1) / WEDGE_MAX))  # the steps a revolution whose wedge is WEDGE_MAX
     return (f"a step turns the rim by {wedge:.2g} cells, more than the layer orders within a step "
             f"(about {WEDGE_MAX:g}): the step adds to the grid's own mixing; steps_per_revolution >= {enough} "
             "keeps it below")
