@@ -299,10 +299,28 @@ class Sequence:
                 return k * self.cycle
         return None
 
+    def _place(self, t: float) -> tuple[int, int, float]:
+        """``(cycles, i, r)``: the whole cycles before ``t``, the segment running at ``t`` and the angle into the cycle.
+
+        ``r`` lies in ``[0, cycle)`` and ``i`` among the segments for every ``t``.  Where ``t`` is a whole number of
+        cycles up to round-off, ``t / cycle`` may round up to it while ``t - cycles * cycle`` is just below zero: that
+        is taken as the end of the cycle before (the same orientation up to round-off), never as a segment index of -1,
+        which would place the container a whole segment's turn away for that one instant.
+        """
+        cycles = math.floor(t / self.cycle)
+        r = t - cycles * self.cycle
+        if r < 0.0:
+            cycles -= 1
+            r += self.cycle
+        elif r >= self.cycle:
+            cycles += 1
+            r -= self.cycle
+        i = int(np.searchsorted(self._starts, r, side="right")) - 1
+        return cycles, min(max(i, 0), len(self.segments) - 1), r
+
     def segment_at(self, t: float) -> int:
         """Index of the segment running at ``t``."""
-        r = t - math.floor(t / self.cycle) * self.cycle
-        return int(min(np.searchsorted(self._starts, r, side="right") - 1, len(self.segments) - 1))
+        return self._place(t)[1]
 
     def angular_velocity(self, t: float) -> np.ndarray:
         """omega(t), lab frame: the current segment's axis."""
@@ -310,9 +328,7 @@ class Sequence:
 
     def orientation(self, t: float) -> np.ndarray:
         """R(t): container frame to lab frame."""
-        cycles = math.floor(t / self.cycle)
-        r = t - cycles * self.cycle
-        i = self.segment_at(t)
+        cycles, i, r = self._place(t)
         seg = self.segments[i]
         R = rotation_matrix(seg.axis, r - self._starts[i]) @ self._start_orientations[i]
         if cycles:

@@ -22,7 +22,9 @@ Containers (:func:`check_container` runs the first four):
 The other kinds:
 
 - :func:`check_schedule`: ``orientation(t)`` is a rotation, the identity at t = 0, ``up(t)``
-  is its transpose applied to lab z, and the orientation repeats after ``period``;
+  is its transpose applied to lab z, the orientation repeats after ``period``, and it
+  turns smoothly between the times a run steps to (no jump at a segment's or a cycle's
+  end);
 - :func:`check_solver`: on a small half-filled drum, the solver leaves material at rest
   alone, keeps every step's fill within the open fractions, conserves the material to
   round-off, returns a well-formed ``StepResult`` and moves material once the drum is
@@ -204,12 +206,20 @@ def check_container(container, symmetries: Iterable[Symmetry] = (), n: int = 60,
 # -- schedules ---------------------------------------------------------------------------
 
 
-def check_schedule(schedule, samples: int = 64, seed: int = 3, atol: float = 1e-9) -> None:
-    """``orientation(t)`` is a rotation, the identity at t = 0; ``up(t) = orientation(t).T @ e_z``; it repeats after ``period``.
+def check_schedule(schedule, samples: int = 64, seed: int = 3, atol: float = 1e-9, max_rate: float = 10.0,
+                   steps_per_revolution: tuple[int, ...] = (24, 60, 360), revolutions: int = 20) -> None:
+    """``orientation(t)`` is a rotation, the identity at t = 0; ``up(t) = orientation(t).T @ e_z``; it repeats after ``period``; it has no jumps.
 
     Checked at t = 0 and ``samples`` random angles in [0, 4 pi); ``atol`` is on matrix
     entries (round-off of a few trigonometric evaluations; a period's check allows it
     scaled by the period in revolutions, as errors of an accumulated angle grow with it).
+
+    No jumps: at the times a run steps to, ``t_k = 2 pi k / N`` for each ``N`` of
+    ``steps_per_revolution`` over ``revolutions``, the container turns from one step to
+    the next by at most ``max_rate`` times the step's angle (radians of turn per radian of
+    rotation angle; a schedule whose angular velocity is larger says so).  These are the
+    instants where a piecewise schedule's segments and cycles end, up to round-off, and a
+    jump there is one step's gravity a whole segment away.
     """
     e_z = np.array([0.0, 0.0, 1.0])
     R0 = np.asarray(schedule.orientation(0.0), dtype=float)
@@ -233,6 +243,24 @@ def check_schedule(schedule, samples: int = 64, seed: int = 3, atol: float = 1e-
             assert np.allclose(later, R, atol=tol), (
                 f"orientation(t + period) differs from orientation(t) at t = {t:.6g} by "
                 f"{np.abs(later - R).max():.1e} (period {period:.6g} rad)")
+    for steps in steps_per_revolution:
+        _check_steps_turn_smoothly(schedule, steps, revolutions, max_rate)
+
+
+def _check_steps_turn_smoothly(schedule, steps: int, revolutions: int, max_rate: float) -> None:
+    """Each of a run's steps (``t = 2 pi k / steps``, as ``granlab.simulation`` takes them) turns the container by at
+    most ``max_rate`` times the step's angle."""
+    step = 2.0 * math.pi / steps
+    last = np.asarray(schedule.orientation(0.0), dtype=float)
+    for k in range(1, steps * revolutions + 1):
+        t = 2.0 * math.pi * k / steps
+        R = np.asarray(schedule.orientation(t), dtype=float)
+        turn = math.acos(min(1.0, max(-1.0, (float(np.trace(R @ last.T)) - 1.0) / 2.0)))
+        assert turn <= max_rate * step, (
+            f"orientation turns by {math.degrees(turn):.4g} degrees between t = {2.0 * math.pi * (k - 1) / steps:.9g} "
+            f"and {t:.9g} (step {k} of {steps} a revolution), more than {max_rate:g} times the step's "
+            f"{math.degrees(step):.4g} degrees: a jump")
+        last = R
 
 
 # -- solvers ----------------------------------------------------------------------------

@@ -53,9 +53,20 @@ class _WrongPeriod(FixedAxis):
         return np.pi
 
 
+@dataclass(frozen=True)
+class _Jumping(FixedAxis):
+    """A quarter turn away at the instant t = 3 pi, as a piecewise schedule's round-off at a segment's end can be."""
+
+    kind = "jumping"
+
+    def orientation(self, t):
+        return super().orientation(t + (np.pi / 2 if abs(t - 3 * np.pi) < 1e-9 else 0.0))
+
+
 @pytest.mark.parametrize("schedule, message", [(_Shifted(), "orientation\\(0\\) must be the identity"),
                                                (_WrongUp(axis=(1.0, 0.0, 0.0)), "up\\("),
-                                               (_WrongPeriod(), "orientation\\(t \\+ period\\) differs")])
+                                               (_WrongPeriod(), "orientation\\(t \\+ period\\) differs"),
+                                               (_Jumping(), "a jump")])
 def test_a_broken_schedule_fails(schedule, message):
     with pytest.raises(AssertionError, match=message):
         testing.check_schedule(schedule)
