@@ -34,6 +34,7 @@ import numpy as np
 
 from granlab.mixing.field import SpeciesField
 from granlab.mixing.layer import STRATUM
+from granlab.mixing.measures import reflected_through_y_axis, share_off
 from granlab.scene import scene_from_dict
 from granlab.simulation import build_run
 
@@ -78,11 +79,7 @@ def reflection(n, steps, stratum, t0=0.25):
     for k, scene, run, field, fill, up in turn(n, steps, t0 + 0.5, species, stratum):
         if k == k0:
             v0 = field.volume.copy()
-    count = v0.shape[0]
-    grid0 = np.zeros((count, fill.size))
-    grid0[:, field.index] = v0
-    mirror = grid0.reshape((count,) + fill.shape)[:, ::-1, :, ::-1].reshape(count, -1)[:, field.index]
-    off = np.abs(field.volume - mirror).sum(axis=0) / 2
+    off = share_off(field.volume, reflected_through_y_axis(v0, field.index, fill.shape))
     total = field.volume.sum()
     r = radii(run, field, fill)
     edges = np.linspace(0, n / 2, 5)

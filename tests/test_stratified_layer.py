@@ -15,7 +15,7 @@ import pytest
 
 from granlab.mixing.layer import _erode_cell, stratified_carry
 from granlab.mixing.markers import Markers
-from granlab.mixing.measures import MixingMeter
+from granlab.mixing.measures import MixingMeter, reflected_through_y_axis, share_off
 from granlab.schedules import rotation_matrix
 from granlab.scene import scene_from_dict
 from granlab.simulation import build_run
@@ -291,12 +291,27 @@ def reflection_mismatch(n, layer, spr=240, t0=0.25):
     for k, scene, run, field, fill in run_species(d, layer):
         if k == k0:
             v0 = field.volume.copy()
-    count = v0.shape[0]
-    grid0 = np.zeros((count, fill.size))
-    grid0[:, field.index] = v0
-    reflected = grid0.reshape((count,) + fill.shape)[:, ::-1, :, ::-1].reshape(count, -1)[:, field.index]
-    return float(np.abs(field.volume - reflected).sum() / 2 / field.volume.sum())
+    reflected = reflected_through_y_axis(v0, field.index, fill.shape)
+    return float(share_off(field.volume, reflected).sum() / field.volume.sum())
 
+
+
+def test_the_reflection_through_the_y_axis_takes_each_cell_to_its_image():
+    """On a drum's grid (symmetric about its axis) the reflected field of a cell at (x, y, z) is the field of the cell at
+    (-x, y, -z); reflecting twice gives the field back, and a field off its reflection by one species swap counts it."""
+    run = build_run(scene_from_dict({"container": {"kind": "cylinder", "radius": 0.5, "length": 1.0},
+                                     "grid": {"n": 10}}))
+    shape = run.initial_fill.shape
+    index = np.arange(run.initial_fill.size)
+    x, y, z = (np.broadcast_to(c, shape).ravel() for c in run.grid.centres())
+    volume = np.stack([x + 2 * y + 3 * z, x * z + y])
+    image = reflected_through_y_axis(volume, index, shape)
+    np.testing.assert_allclose(image, np.stack([-x + 2 * y - 3 * z, x * z + y]), atol=1e-12)
+    np.testing.assert_array_equal(reflected_through_y_axis(image, index, shape), volume)
+    some = index[x > 0]  # a cell whose image is not among the given ones gets none
+    assert not reflected_through_y_axis(volume[:, x > 0], some, shape).any()
+    a, b = np.array([[1.0, 0.0], [0.0, 1.0]]), np.array([[0.0, 0.0], [1.0, 1.0]])
+    np.testing.assert_array_equal(share_off(a, b), [1.0, 0.0])
 
 def test_a_half_full_drum_reflects_its_species_through_the_axis_in_half_a_revolution():
     """What enters the layer at s from the middle of the surface leaves it at -s: over half a revolution every

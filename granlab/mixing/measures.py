@@ -262,6 +262,27 @@ def block_sums(a: np.ndarray, b: int) -> np.ndarray:
     return a.reshape(*lead, nz // b, b, ny // b, b, nx // b, b).sum(axis=(-5, -3, -1))
 
 
+
+def reflected_through_y_axis(volume: np.ndarray, index: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
+    """A species field reflected through the grid's central y axis, ``(x, z) -> (-x, -z)``.
+
+    ``volume`` is (species, open cells), the open cells being the cells ``index`` of a grid
+    of ``shape``; a cell whose image is not open gets none.  Over half a revolution the
+    stratified layer maps a half-full drum turned about y this way (``docs/mixing.md``,
+    "The stratified layer"), so the share of the material by which a field differs from
+    the earlier one reflected is the layer's error (:func:`share_off`).
+    """
+    count = volume.shape[0]
+    full = np.zeros((count, int(np.prod(shape))))
+    full[:, index] = volume
+    return full.reshape((count,) + tuple(shape))[:, ::-1, :, ::-1].reshape(count, -1)[:, index]
+
+
+def share_off(volume: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Per open cell, the volume of material whose species differs between two fields (species, open cells) of the
+    same material: half the summed absolute difference; ``share_off(...).sum() / volume.sum()`` is the share."""
+    return np.abs(volume - reference).sum(axis=0) / 2
+
 class MixingMeter:
     """The measures of one run's species field (open cells ``index`` of a grid of ``shape``)."""
 
@@ -411,4 +432,5 @@ class MixingRecords:
         self.pooled_volume[k] = field.pooled if k > 0 else 0.0
 
 
-__all__ = ["segregated_variance", "variance", "block_sums", "MixingMeter", "fit_tau_bias", "MixingRecords"]
+__all__ = ["segregated_variance", "variance", "block_sums", "reflected_through_y_axis", "share_off", "MixingMeter",
+           "fit_tau_bias", "MixingRecords"]
