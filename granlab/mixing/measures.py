@@ -262,7 +262,6 @@ def block_sums(a: np.ndarray, b: int) -> np.ndarray:
     return a.reshape(*lead, nz // b, b, ny // b, b, nx // b, b).sum(axis=(-5, -3, -1))
 
 
-
 def reflected_through_y_axis(volume: np.ndarray, index: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
     """A species field reflected through the grid's central y axis, ``(x, z) -> (-x, -z)``.
 
@@ -282,6 +281,7 @@ def share_off(volume: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """Per open cell, the volume of material whose species differs between two fields (species, open cells) of the
     same material: half the summed absolute difference; ``share_off(...).sum() / volume.sum()`` is the share."""
     return np.abs(volume - reference).sum(axis=0) / 2
+
 
 class MixingMeter:
     """The measures of one run's species field (open cells ``index`` of a grid of ``shape``)."""
