@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from granlab import testing
 from granlab.scene import SceneError, scene_from_dict
 from granlab.schedules import FixedAxis, ScheduleError, Segment, Sequence, WobbledAxis, rotation_matrix
 from granlab.simulation import run_scene
@@ -106,11 +107,6 @@ def test_sequence_rotates_about_lab_fixed_axes_in_turn():
 
 
 
-def turn_between(R1, R2) -> float:
-    """The angle of the rotation taking R1 to R2, radians."""
-    return math.acos(min(1.0, max(-1.0, (float(np.trace(R2 @ R1.T)) - 1.0) / 2.0)))
-
-
 @pytest.mark.parametrize("angles", [(90.0, 90.0), (45.0, 45.0), (180.0, 90.0), (30.0, 60.0)])
 @pytest.mark.parametrize("steps", [24, 60, 360])
 def test_a_sequence_turns_by_one_step_angle_at_every_step_across_its_segments_ends(angles, steps):
@@ -119,13 +115,9 @@ def test_a_sequence_turns_by_one_step_angle_at_every_step_across_its_segments_en
     number while ``t - cycles * cycle`` is just below zero (90/90 at 360 steps: step 3060; 45/45 at 60 steps: 1065),
     which once took the segment index -1 and turned the container a segment's angle away for one step."""
     s = Sequence(({"axis": [1, 0, 0], "angle": angles[0]}, {"axis": [0, 1, 0], "angle": angles[1]}))
-    step = 2.0 * math.pi / steps
-    last = s.orientation(0.0)
-    for k in range(1, 20 * steps + 1):
-        R = s.orientation(2.0 * math.pi * k / steps)
-        assert turn_between(last, R) <= step * (1 + 1e-6), k
-        last = R
+    testing.check_schedule(s, max_rate=1 + 1e-6, steps_per_revolution=(steps,), revolutions=20)
     assert s.segment_at(2.0 * math.pi * 3060 / 360) in (0, 1)
+
 
 def test_scenes_with_the_new_schedules_resolve_and_run():
     base = {"container": {"kind": "sphere", "radius": 0.5}, "grid": {"n": 8}}

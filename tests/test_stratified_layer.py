@@ -295,7 +295,6 @@ def reflection_mismatch(n, layer, spr=240, t0=0.25):
     return float(share_off(field.volume, reflected).sum() / field.volume.sum())
 
 
-
 def test_the_reflection_through_the_y_axis_takes_each_cell_to_its_image():
     """On a drum's grid (symmetric about its axis) the reflected field of a cell at (x, y, z) is the field of the cell at
     (-x, y, -z); reflecting twice gives the field back, and a field off its reflection by one species swap counts it."""
@@ -312,6 +311,7 @@ def test_the_reflection_through_the_y_axis_takes_each_cell_to_its_image():
     assert not reflected_through_y_axis(volume[:, x > 0], some, shape).any()
     a, b = np.array([[1.0, 0.0], [0.0, 1.0]]), np.array([[0.0, 0.0], [1.0, 1.0]])
     np.testing.assert_array_equal(share_off(a, b), [1.0, 0.0])
+
 
 def test_a_half_full_drum_reflects_its_species_through_the_axis_in_half_a_revolution():
     """What enters the layer at s from the middle of the surface leaves it at -s: over half a revolution every

@@ -2,28 +2,16 @@
 
 Usage: python studies/solver_trials/clarabel_reference.py stalls/fail_stress_059.pkl 0
 """
-import sys, pickle, numpy as np, cvxpy as cp, math
+import sys, pickle, numpy as np
 from granlab.solvers.reduced import interior_point as Hs
+from long_solves_clarabel import clarabel
 caps = pickle.load(open(sys.argv[1], "rb")); c = caps[int(sys.argv[2])]
 ptr, lo, width, vol, fill, nbr, g = c["ptr"], c["lo"], c["width"], c["vol"], c["fill"], c["nbr"], c["gamma"]
 S = nbr.shape[0]
 seg = np.repeat(np.arange(S), np.diff(ptr))
-h = cp.Variable(S)
-x = (h[seg] - lo) / width - 0.5
-F = cp.sum(cp.multiply(vol * width, 0.5 * cp.huber(x, 0.5) + 0.5 * x + 0.125)) - fill @ h[seg]
+status, hv, con = clarabel(c)  # the same problem as long_solves_clarabel.py
+print(status)
 js, ja, jb, jq = Hs._constraints(nbr)
-A = np.zeros((len(js), S)); Bm = np.zeros((len(js), S))
-A[np.arange(len(js)), js] = 1; Bm[np.arange(len(js)), js] = 1
-A[np.arange(len(js))[ja >= 0], ja[ja >= 0]] = -1; A[ja < 0] = 0
-Bm[np.arange(len(js))[jb >= 0], jb[jb >= 0]] = -1; Bm[jb < 0] = 0
-import scipy.sparse as sp
-A = sp.csr_matrix(A); Bm = sp.csr_matrix(Bm)
-gx = A @ h; gy = Bm @ h
-con = cp.SOC(g * np.ones(len(js)), cp.vstack([gx, gy]), axis=0)
-prob = cp.Problem(cp.Minimize(F), [con])
-prob.solve(solver="CLARABEL", tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10, max_iter=500)
-print(prob.status)
-hv = h.value
 # duals of the SOC: (t, x) -> flux = x part
 d = con.dual_value
 print(type(d), [np.shape(v) for v in d] if isinstance(d, list) else np.shape(d))

@@ -27,6 +27,7 @@ def volume_below(c, h):
 
 
 def clarabel(c):
+    """Clarabel's optimum of the captured solve ``c``: (status, heights, the slope cones' constraint with its duals)."""
     seg, S = segments(c), c["nbr"].shape[0]
     h = cp.Variable(S)
     x = (h[seg] - c["lo"]) / c["width"] - 0.5
@@ -43,16 +44,22 @@ def clarabel(c):
     cone = cp.SOC(c["gamma"] * np.ones(len(js)), cp.vstack([A.tocsr() @ h, B.tocsr() @ h]), axis=0)
     problem = cp.Problem(cp.Minimize(F), [cone])
     problem.solve(solver="CLARABEL", tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10, max_iter=500)
-    return problem.status, h.value
+    return problem.status, h.value, cone
 
 
-with open(sys.argv[1], "rb") as f:
-    captures = pickle.load(f)["captures"]
-for c in captures:
-    material = np.bincount(segments(c), c["fill"], minlength=c["nbr"].shape[0])
-    total = material.sum()
-    status, h = clarabel(c)
-    ipm, exact = volume_below(c, c["h"]), volume_below(c, h)
-    print(f"solve {c['k']}: {c['iters']} iterations, up {np.round(c['up'], 4)}; moved between segments: "
-          f"interior point {np.abs(ipm - material).sum() / 2 / total:.4f}, Clarabel {np.abs(exact - material).sum() / 2 / total:.4f} "
-          f"({status}); largest fill difference {np.abs(ipm - exact).max():.2e} cell volumes")
+def main(path):
+    with open(path, "rb") as f:
+        captures = pickle.load(f)["captures"]
+    for c in captures:
+        material = np.bincount(segments(c), c["fill"], minlength=c["nbr"].shape[0])
+        total = material.sum()
+        status, h, _ = clarabel(c)
+        ipm, exact = volume_below(c, c["h"]), volume_below(c, h)
+        print(f"solve {c['k']}: {c['iters']} iterations, up {np.round(c['up'], 4)}; moved between segments: "
+              f"interior point {np.abs(ipm - material).sum() / 2 / total:.4f}, "
+              f"Clarabel {np.abs(exact - material).sum() / 2 / total:.4f} ({status}); "
+              f"largest fill difference {np.abs(ipm - exact).max():.2e} cell volumes")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])
