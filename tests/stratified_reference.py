@@ -20,7 +20,8 @@ import numpy as np
 
 from granlab.mixing.markers import add_marker, settle_cells
 from granlab.mixing.layer import (  # the helpers the faster sweep kept as they were
-    _coarsen, _diffuse, _erode_cell, _erode_tracers, _lay_tracers, _merge_same, _sort_by, _sort_values,
+    _coarsen, _diffuse, _erode_cell, _erode_tracers, _lay_tracers, _merge_same, _route_across, _route_by_flow,
+    _sort_by, _sort_values,
     along_keys, out_lists, place_along, stream_geometry,
 )
 
@@ -357,6 +358,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     tr_head = np.full(n, -1, np.int64)
     tr_next = np.full(NT, -1, np.int64)
     tr_entry = np.zeros(NT)
+    tr_place = np.zeros((NT, 3))
     nout, dst, wt = out_lists(ea, eb, ef, pos, n)
     centre, perp, has_dir = stream_geometry(ptr, cell, order, position, up, nout, dst, wt)
     lateral = has_dir if lateral_on else np.zeros(n, np.bool_)
@@ -391,7 +393,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                     npieces += 1
                 if NT:
                     _erode_tracers(tr_keys, tr_sorted, j, f, g, vol[k], width[k], up, r, tr_off, tr_entry, tr_head,
-                                   tr_next, tr_moved, tmp_h, tmp_c, got)
+                                   tr_next, tr_moved, tmp_h, tmp_c, got, position, tr_place)
             elif g > f:
                 lay[r] += g - f
     pool = np.zeros(npockets)
@@ -435,7 +437,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                 owed_from[r] = 0
             if NT and tr_head[r] >= 0:
                 _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_h, 0, first_volume, ch_q,
-                             ch_kk, ch_take, ch_rise, 0, cell, up, nout, dst, wt)
+                             ch_kk, ch_take, ch_rise, 0, cell, up, nout, dst, wt, True)
             continue
         if m_in > S_h.shape[0]:
             S_h = np.empty(2 * m_in)
@@ -467,23 +469,32 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                                      heights, comp, laid_in, ch_q, ch_kk, ch_take, ch_rise, seq, has_dir[r])
         if short >= 0:
             owed_from[r] = short
+        total = 0.0
+        for e in range(nout[r], nout[r + 1]):
+            total += wt[e]
+        split = total > 0.0 and lateral[r] and nout[r + 1] - nout[r] > 1
+        pending = -1
         if NT and tr_head[r] >= 0:
-            _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_first, m, first_volume, ch_q,
-                         ch_kk, ch_take, ch_rise, nchunk, cell, up, nout, dst, wt)
+            pending = _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_first, m, first_volume,
+                                   ch_q, ch_kk, ch_take, ch_rise, nchunk, cell, up, nout, dst, wt, not split)
         # what is left flows on: each branch its side of the stream, or every stratum in proportion to the flows
         rest = 0.0
         for q in range(t + 1):
             rest += S_v[q]
         if rest <= 0.0:
+            while pending >= 0:
+                after = tr_next[pending]
+                _route_by_flow(pending, r, tr_u, nout, dst, wt, tr_next, tr_head)
+                pending = after
             continue
-        total = 0.0
-        for e in range(nout[r], nout[r + 1]):
-            total += wt[e]
-        if total > 0.0 and lateral[r] and nout[r + 1] - nout[r] > 1:
+        if split:
             npieces, P_h, P_c, P_next, P_u = _pass_lateral(r, t, S_h, S_c, S_v, S_u, nout, dst, wt, total, perp,
                                                            centre,
                                                            cuts, branch_share, P_h, P_c, P_next, P_u, head, npieces,
                                                            side_buf, by_buf, pts_buf)
+            if pending >= 0:
+                _route_across(pending, r, t, tr_entry, tr_u, tr_place, S_first, m, S_u, cuts, by_buf, nout, dst, wt,
+                              perp, centre, tr_next, tr_head)
         elif total > 0.0:
             for e in range(nout[r], nout[r + 1]):
                 part = wt[e] / total

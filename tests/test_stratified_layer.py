@@ -499,3 +499,45 @@ def test_tracers_stay_distributed_as_the_material_is():
     piece it sits in, 1.02-1.06 at n = 32 over two revolutions (the start's sampling: 1.03).  Measured here at n = 24:
     1.006 (before: 0.68)."""
     assert abs(tracer_share_near_the_axis(24) - 1.0) < 0.1
+
+
+def tracer_axial_change(n, revolutions=0.5, count=3000):
+    """Tracers in a half-full sphere turned about the horizontal axis [1, 1, 0], with the solver's lattice carried (at
+    45 degrees to the flow, so the flow splits at almost every node): the rms change of the carried tracers' place
+    along the axis, in cells.  The model keeps every point's place along the axis."""
+    from granlab.mixing.motion import tracer_motion
+
+    d = {"container": {"kind": "sphere", "radius": 0.5}, "material": {"fill": 0.5}, "grid": {"n": n},
+         "solver": {"kind": "newton", "lattice": "carried"},
+         "rotation": {"axis": [1.0, 1.0, 0.0], "steps_per_revolution": 60, "revolutions": revolutions}}
+    scene = scene_from_dict(d)
+    run = build_run(scene)
+    motion = tracer_motion(run)
+    f0 = run.initial_fill.ravel()[motion.index]
+    rng = np.random.default_rng(0)
+    cell = rng.choice(np.flatnonzero(f0 > 0.99), count).astype(np.int64)
+    offset = rng.uniform(-0.5, 0.5, (cell.size, 3))
+    x, y, z = run.grid.centres()
+    centres = np.stack([np.broadcast_to(c, run.initial_fill.shape).ravel()[motion.index] for c in (x, y, z)], axis=1)
+    axis = np.array([1.0, 1.0, 0.0]) / math.sqrt(2.0)
+
+    def along():
+        return (centres[cell] + offset * run.grid.h) @ axis / run.grid.h
+
+    start = along()
+    carried = np.zeros(cell.size, bool)
+    fill = run.initial_fill.copy()
+    for k in range(1, scene.n_steps + 1):
+        fill = run.solver.step(fill, np.asarray(scene.schedule.up(2 * math.pi * k / 60), dtype=float)).fill
+        carried |= motion.move(cell, offset, fill)
+    change = (along() - start)[carried]
+    return float(np.sqrt((change**2).mean()))
+
+
+def test_tracers_take_their_side_of_the_stream_where_the_flow_splits():
+    """Where the flow splits, each branch takes the material on its side of the stream, and so must the tracers in it:
+    a tracer goes to the branch whose cut of its stratum holds its own place across the stream.  Drawn into a branch
+    in proportion to the flows instead, a tracer crossed the stream at every split of a flow oblique to the lattice.
+    Measured over half a revolution at n = 16 / 24: 0.43 / 0.44 cells along the axis (rms), against 1.97 / 2.50 cells
+    with the draw (which grew with the splits a path crosses)."""
+    assert tracer_axial_change(16) < 0.8

@@ -826,8 +826,12 @@ def _draw(u):
 
 @numba.njit(cache=True)
 def _erode_tracers(keys, sorted_idx, j, f, g, vol, width, up, r, tr_off, tr_entry, tr_head, tr_next, moved,
-                   piece_entry, piece_c, got):
+                   piece_entry, piece_c, got, position, tr_place):
     """Send the tracers of cell ``j`` that sit in its eroded part (above the fill ``g`` of its slab) into node ``r``.
+
+    Each keeps its place in the container, ``tr_place`` (cells: its cell's centre in
+    ``position`` plus its offset), for its side of the stream where the flow splits
+    (:func:`_route_across`).
 
     Each enters with the piece of the cell's eroded material it sits in (``piece_entry``,
     ``piece_c``: the entries and compositions of the ``got`` pieces :func:`_erode_cell` took
@@ -856,6 +860,8 @@ def _erode_tracers(keys, sorted_idx, j, f, g, vol, width, up, r, tr_off, tr_entr
                 if below >= top:
                     break
             tr_entry[i] = entry
+            for x in range(3):
+                tr_place[i, x] = position[x, j] + tr_off[i, x]
             tr_next[i] = tr_head[r]
             tr_head[r] = i
             moved[i] = True
@@ -863,8 +869,15 @@ def _erode_tracers(keys, sorted_idx, j, f, g, vol, width, up, r, tr_off, tr_entr
 
 @numba.njit(cache=True)
 def _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_e, m, first_volume, ch_q, ch_kk, ch_take,
-                 ch_rise, nchunk, cell, up, nout, dst, wt):
-    """The tracers in node ``r``'s layer: laid down with the part of their stratum they sit in, or passed on."""
+                 ch_rise, nchunk, cell, up, nout, dst, wt, route):
+    """The tracers in node ``r``'s layer: laid down with the part of their stratum they sit in, or passed on.
+
+    ``route``: pass those not laid down on to a branch drawn by the flows' shares
+    (:func:`_route_by_flow`); otherwise they are returned as a list (its first tracer, -1
+    for none, linked by ``tr_next``) for :func:`_route_across` once the node's strata are cut
+    across the stream.
+    """
+    pending = -1
     i = tr_head[r]
     tr_head[r] = -1
     while i >= 0:
@@ -887,21 +900,76 @@ def _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_e, m, f
                     placed = True
                     break
         if not placed:
-            total = 0.0
-            for e in range(nout[r], nout[r + 1]):
-                total += wt[e]
-            if total > 0.0:
-                pick = tr_u[i] * total
-                tr_u[i] = _draw(tr_u[i])
-                seen = 0.0
-                for e in range(nout[r], nout[r + 1]):
-                    seen += wt[e]
-                    if pick < seen or e == nout[r + 1] - 1:
-                        b = dst[e]
-                        tr_next[i] = tr_head[b]
-                        tr_head[b] = i
-                        break
-            # else: nowhere to go (round-off); the tracer stays where it was
+            if route:
+                _route_by_flow(i, r, tr_u, nout, dst, wt, tr_next, tr_head)
+            else:
+                tr_next[i] = pending
+                pending = i
+        i = after
+    return pending
+
+
+@numba.njit(cache=True)
+def _route_by_flow(i, r, tr_u, nout, dst, wt, tr_next, tr_head):
+    """Pass tracer ``i`` on from node ``r`` into a branch drawn in proportion to the flows (none: round-off, it stays
+    where it was)."""
+    total = 0.0
+    for e in range(nout[r], nout[r + 1]):
+        total += wt[e]
+    if total > 0.0:
+        pick = tr_u[i] * total
+        tr_u[i] = _draw(tr_u[i])
+        seen = 0.0
+        for e in range(nout[r], nout[r + 1]):
+            seen += wt[e]
+            if pick < seen or e == nout[r + 1] - 1:
+                b = dst[e]
+                tr_next[i] = tr_head[b]
+                tr_head[b] = i
+                break
+
+
+@numba.njit(cache=True)
+def _route_across(pending, r, t, tr_entry, tr_u, tr_place, S_e, m, S_u, cuts, by, nout, dst, wt, perp, centre,
+                  tr_next, tr_head):
+    """Pass node ``r``'s tracers not laid down (the list from ``pending``) on to the branch on their side of the stream.
+
+    The material of a split goes branch by branch across the stream, each taking the part of
+    every stratum within its cut (``cuts``, in the order ``by`` of :func:`_pass_lateral`); a
+    tracer goes with the material at its own place across the stream, its ``tr_place``
+    along ``perp[r]``, held within its stratum's interval ``S_u``, and keeps that place.
+    Drawn in proportion instead, a tracer would cross the stream at every split: the
+    crosswind mixing the strata's cuts avoid.  A tracer whose stratum was laid down here to
+    the last (round-off) goes by the flows' shares.
+    """
+    nb = nout[r + 1] - nout[r]
+    i = pending
+    while i >= 0:
+        after = tr_next[i]
+        q = np.searchsorted(S_e[:m], tr_entry[i], side="right") - 1
+        q = min(max(q, 0), m - 1)
+        if q > t:
+            _route_by_flow(i, r, tr_u, nout, dst, wt, tr_next, tr_head)
+            i = after
+            continue
+        u = 0.0
+        for x in range(3):
+            u += (tr_place[i, x] - centre[r, x]) * perp[r, x]
+        u = min(max(u, S_u[q, 0]), S_u[q, 1])
+        pick = -1
+        for k in range(nb):
+            if cuts[k + 1] > cuts[k]:
+                pick = k
+                if u < cuts[k + 1]:
+                    break
+        if pick < 0:
+            _route_by_flow(i, r, tr_u, nout, dst, wt, tr_next, tr_head)
+        else:
+            b = dst[nout[r] + by[pick]]
+            for x in range(3):
+                tr_place[i, x] = centre[r, x] + perp[r, x] * u
+            tr_next[i] = tr_head[b]
+            tr_head[b] = i
         i = after
 
 
@@ -950,9 +1018,11 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
     Tracers (``tr_cell``, ``tr_off``: each one's open cell and place in it, cells from the
     centre; may be empty) ride the layer with the material around them: one in the part of
     its cell that erodes enters the layer with the piece of its cell's material it sits in and is laid down with its
-    stratum, at a place within the stratum's volume, or the branch of a split, drawn from
-    its ``tr_u`` (a number in [0, 1) each tracer carries, advanced at each draw, so a run is
-    reproducible); ``tr_moved`` is set for the tracers the step carried.
+    stratum, at a place within the stratum's volume drawn from its ``tr_u`` (a number in
+    [0, 1) each tracer carries, advanced at each draw, so a run is reproducible); where the
+    flow splits it takes the branch on its side of the stream (:func:`_route_across`; drawn
+    by the flows' shares where the strata split in proportion); ``tr_moved`` is set for the
+    tracers the step carried.
 
     ``ptr``/``cell``: each node's cells (open-cell indices) in order of height; ``width``,
     ``vol``, ``old``: each node cell's height interval (cells), open volume and fill before
@@ -1009,6 +1079,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
     tr_head = np.full(n, -1, np.int64)
     tr_next = np.full(NT, -1, np.int64)
     tr_entry = np.zeros(NT)
+    tr_place = np.zeros((NT, 3))  # a tracer's place in the container while the layer carries it (cells)
     changed = np.empty(kch.shape[0], np.int64)  # the window cells whose fill changes, in sweep order
     nchanged = 0
     nout, dst, wt = out_lists(ea, eb, ef, pos, n)
@@ -1050,7 +1121,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
                     npieces += 1
                 if NT:
                     _erode_tracers(tr_keys, tr_sorted, j, f, g, vol[k], width[k], up, r, tr_off, tr_entry, tr_head,
-                                   tr_next, tr_moved, tmp_h, tmp_c, got)
+                                   tr_next, tr_moved, tmp_h, tmp_c, got, position, tr_place)
             elif g > f:
                 lay[r] += g - f
     pool = np.zeros(npockets)
@@ -1102,7 +1173,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
                 owed_from[r] = 0
             if NT and tr_head[r] >= 0:
                 _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_h, 0, first_volume, ch_q,
-                             ch_kk, ch_take, ch_rise, 0, cell, up, nout, dst, wt)
+                             ch_kk, ch_take, ch_rise, 0, cell, up, nout, dst, wt, True)
             continue
         if m_in > S_h.shape[0]:
             S_h = np.empty(2 * m_in)
@@ -1152,23 +1223,32 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
                                          has_dir[r])
             if short >= 0:
                 owed_from[r] = short
+        total = 0.0
+        for e in range(nout[r], nout[r + 1]):
+            total += wt[e]
+        split = total > 0.0 and lateral[r] and nout[r + 1] - nout[r] > 1  # each branch takes its side of the stream
+        pending = -1
         if NT and tr_head[r] >= 0:
-            _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_first, m, first_volume, ch_q,
-                         ch_kk, ch_take, ch_rise, nchunk, cell, up, nout, dst, wt)
+            pending = _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_first, m, first_volume,
+                                   ch_q, ch_kk, ch_take, ch_rise, nchunk, cell, up, nout, dst, wt, not split)
         # what is left flows on: each branch its side of the stream, or every stratum in proportion to the flows
         rest = 0.0
         for q in range(t + 1):
             rest += S_v[q]
         if rest <= 0.0:
+            while pending >= 0:  # (round-off) nothing left to cut: by the flows' shares
+                after = tr_next[pending]
+                _route_by_flow(pending, r, tr_u, nout, dst, wt, tr_next, tr_head)
+                pending = after
             continue
-        total = 0.0
-        for e in range(nout[r], nout[r + 1]):
-            total += wt[e]
-        if total > 0.0 and lateral[r] and nout[r + 1] - nout[r] > 1:
+        if split:
             npieces = _pass_lateral(r, t, S_h, S_v, S_u, base, nout, dst, wt, total,
                                                                 perp, centre, cuts, branch_share, P_h, P_g, P_f,
                                                                 P_next, P_u, head, npieces, side_buf, by_buf, pts_buf,
                                    lo_buf, hi_buf, dens_buf)
+            if pending >= 0:
+                _route_across(pending, r, t, tr_entry, tr_u, tr_place, S_first, m, S_u, cuts, by_buf, nout, dst, wt,
+                              perp, centre, tr_next, tr_head)
         elif total > 0.0:
             for e in range(nout[r], nout[r + 1]):
                 part = wt[e] / total

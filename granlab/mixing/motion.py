@@ -6,9 +6,10 @@ changes; when a step erodes the part of its cell it sits in, it enters the flowi
 with the piece of its cell's eroded material it sits in (by the cell's material below
 it), so at that material's place along the stream, and is laid down with the stratum it entered in
 (:func:`granlab.mixing.layer.stratified_carry`): at a place within that stratum's volume,
-and into one branch where the flow splits, each drawn from a number the tracer carries
-(reproducible, and distributed as the material is).  A tracer thus goes where the
-material around it goes.
+drawn from a number the tracer carries (reproducible, and distributed as the material
+is).  Where the flow splits it goes into the branch that takes the material at its own
+place across the stream (the branch drawn by the flows' shares only where the layer
+splits its strata in proportion).  A tracer thus goes where the material around it goes.
 
 The layer needs the step's markers, so the motion keeps a field of its own: one species,
 all the material, carried exactly as a run's species are (a run with tracers and no
