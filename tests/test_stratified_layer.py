@@ -431,29 +431,44 @@ def drum_with_tracers(n, fill, revolutions):
     return scene, run, motion, run.initial_fill.ravel()[motion.index]
 
 
+def seeded_tracers(run, motion, count, seed=0):
+    """``count`` tracers at random places in full cells of ``run``: their open cells, offsets (cells) and the open
+    cells' centres (metres)."""
+    f0 = run.initial_fill.ravel()[motion.index]
+    rng = np.random.default_rng(seed)
+    cell = rng.choice(np.flatnonzero(f0 > 0.99), count).astype(np.int64)
+    offset = rng.uniform(-0.5, 0.5, (cell.size, 3))  # anywhere in the cell: off the place of its one marker
+    x, y, z = run.grid.centres()
+    centres = np.stack([np.broadcast_to(c, run.initial_fill.shape).ravel()[motion.index]
+                        for c in (x, y, z)], axis=1)
+    return cell, offset, centres
+
+
+def carry_tracers(scene, run, motion, cell, offset):
+    """Turn the scene through its steps, the tracers carried along (in place); returns which the layer carried."""
+    carried = np.zeros(cell.size, bool)
+    fill = run.initial_fill.copy()
+    steps = scene.steps_per_revolution
+    for k in range(1, scene.n_steps + 1):
+        fill = run.solver.step(fill, np.asarray(scene.schedule.up(2 * math.pi * k / steps), dtype=float)).fill
+        carried |= motion.move(cell, offset, fill)
+        assert (fill.ravel()[motion.index][cell] > 0).all()  # every tracer sits in material
+    return carried
+
+
 def tracer_radius_change(n, revolutions=0.5):
     """Tracers in a drum filled 0.3 turned about its axis: (share carried by the layer, rms and mean change of their
     distance from the axis in metres), 1000 tracers seeded at random in full cells, each followed with its place in
     its cell."""
     scene, run, motion, f0 = drum_with_tracers(n, 0.3, revolutions)
-    rng = np.random.default_rng(0)
-    cell = rng.choice(np.flatnonzero(f0 > 0.99), 1000).astype(np.int64)
-    offset = rng.uniform(-0.5, 0.5, (cell.size, 3))  # anywhere in the cell: off the place of its one marker
-    x, y, z = run.grid.centres()
-    centres = np.stack([np.broadcast_to(c, run.initial_fill.shape).ravel()[motion.index]
-                        for c in (x, y, z)], axis=1)
+    cell, offset, centres = seeded_tracers(run, motion, 1000)
 
     def radius():
         p = centres[cell] + offset * run.grid.h
         return np.hypot(p[:, 0], p[:, 2])
 
     start = radius()
-    carried = np.zeros(cell.size, bool)
-    fill = run.initial_fill.copy()
-    for k in range(1, scene.n_steps + 1):
-        fill = run.solver.step(fill, np.asarray(scene.schedule.up(2 * math.pi * k / 60), dtype=float)).fill
-        carried |= motion.move(cell, offset, fill)
-        assert (fill.ravel()[motion.index][cell] > 0).all()  # every tracer sits in material
+    carried = carry_tracers(scene, run, motion, cell, offset)
     change = (radius() - start)[carried]
     return carried.mean(), float(np.sqrt((change**2).mean())), float(change.mean())
 
@@ -513,23 +528,14 @@ def tracer_axial_change(n, revolutions=0.5, count=3000):
     scene = scene_from_dict(d)
     run = build_run(scene)
     motion = tracer_motion(run)
-    f0 = run.initial_fill.ravel()[motion.index]
-    rng = np.random.default_rng(0)
-    cell = rng.choice(np.flatnonzero(f0 > 0.99), count).astype(np.int64)
-    offset = rng.uniform(-0.5, 0.5, (cell.size, 3))
-    x, y, z = run.grid.centres()
-    centres = np.stack([np.broadcast_to(c, run.initial_fill.shape).ravel()[motion.index] for c in (x, y, z)], axis=1)
+    cell, offset, centres = seeded_tracers(run, motion, count)
     axis = np.array([1.0, 1.0, 0.0]) / math.sqrt(2.0)
 
     def along():
         return (centres[cell] + offset * run.grid.h) @ axis / run.grid.h
 
     start = along()
-    carried = np.zeros(cell.size, bool)
-    fill = run.initial_fill.copy()
-    for k in range(1, scene.n_steps + 1):
-        fill = run.solver.step(fill, np.asarray(scene.schedule.up(2 * math.pi * k / 60), dtype=float)).fill
-        carried |= motion.move(cell, offset, fill)
+    carried = carry_tracers(scene, run, motion, cell, offset)
     change = (along() - start)[carried]
     return float(np.sqrt((change**2).mean()))
 
