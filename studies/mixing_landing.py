@@ -1,6 +1,6 @@
 """Where the stratified layer lands what it carries, against the drum's mirror map, and what sets its error.
 
-    NUMBA_NUM_THREADS=1 python studies/mixing_landing.py            # every table (about 15 minutes)
+    NUMBA_NUM_THREADS=1 python studies/mixing_landing.py            # every table (a few minutes)
     NUMBA_NUM_THREADS=1 python studies/mixing_landing.py --only landing --n 24 48 --steps-per-n 7.5
 
 A drum (radius 0.5, length 1) a third full, turned about its own axis y. In the model a
