@@ -25,6 +25,7 @@ import warnings
 import numpy as np
 
 from granlab.mixing.field import SpeciesField
+from granlab.mixing.measures import variance
 from granlab.mixing.motion import SharedMotion
 from granlab.scene import scene_from_dict
 from granlab.simulation import build_run
@@ -47,15 +48,6 @@ def block_of(p: np.ndarray) -> np.ndarray:
     return (k[:, 2] * BLOCKS + k[:, 1]) * BLOCKS + k[:, 0]
 
 
-def variance(amount: np.ndarray) -> float:
-    """The weighted variance over the blocks of the shares in ``amount`` (labels, blocks)."""
-    total = amount.sum(axis=0)
-    full = total > 0
-    share = amount[:, full] / total[full]
-    mean = amount.sum(axis=1) / total.sum()
-    return float((((share - mean[:, None]) ** 2) * total[full]).sum() / total.sum())
-
-
 def main(n: int, steps: int, revolutions: float, count: int) -> None:
     scene = scene_from_dict(sphere(n, steps, revolutions))
     run = build_run(scene)
@@ -76,12 +68,12 @@ def main(n: int, steps: int, revolutions: float, count: int) -> None:
         amount = np.zeros((scene.species.count, BLOCKS**3))
         for s in range(scene.species.count):
             np.add.at(amount[s], cell_block, field.volume[s])
-        return variance(amount)
+        return variance(amount, amount.sum(axis=0))
 
     def of_tracers() -> float:
         amount = np.zeros((8, BLOCKS**3))
         np.add.at(amount, (label, block_of(centres[cell] + offset * run.grid.h)), 1.0)
-        return variance(amount)
+        return variance(amount, amount.sum(axis=0))
 
     species0, tracers0 = of_species(), of_tracers()
     at = {int(round(r * steps)): r for r in AT if r <= revolutions}
