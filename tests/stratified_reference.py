@@ -437,7 +437,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
                 owed_from[r] = 0
             if NT and tr_head[r] >= 0:
                 _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_h, 0, first_volume, ch_q,
-                             ch_kk, ch_take, ch_rise, 0, cell, up, nout, dst, wt, True)
+                             ch_kk, ch_take, ch_rise, 0, cell, up, nout, dst, wt, True, width, vol)
             continue
         if m_in > S_h.shape[0]:
             S_h = np.empty(2 * m_in)
@@ -476,7 +476,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
         pending = -1
         if NT and tr_head[r] >= 0:
             pending = _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_first, m, first_volume,
-                                   ch_q, ch_kk, ch_take, ch_rise, nchunk, cell, up, nout, dst, wt, not split)
+                                   ch_q, ch_kk, ch_take, ch_rise, nchunk, cell, up, nout, dst, wt, not split, width, vol)
         # what is left flows on: each branch its side of the stream, or every stratum in proportion to the flows
         rest = 0.0
         for q in range(t + 1):

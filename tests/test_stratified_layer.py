@@ -476,15 +476,16 @@ def tracer_radius_change(n, revolutions=0.5):
 def test_tracers_keep_their_distance_from_a_drums_axis():
     """The mirror map moves a tracer along the surface to its own distance from the axis: over half a revolution every
     tracer passes the layer, and its distance from the axis changes by about half a cell, falling with the cell size,
-    with no drift.  Measured (1000 tracers at random places in full cells): rms 0.031 / 0.019 / 0.015 m at n = 16 /
-    24 / 32 (0.46-0.49 cells, of which about 0.3 is the place in its cell that the cell's one marker does not keep),
-    mean -0.004 / -0.009 / +0.009 cells.  Tracers that entered the layer at their own place along the stream, which
+    with no drift.  Measured (1000 tracers at random places in full cells): rms 0.032 / 0.021 / 0.016 m at n = 16 /
+    24 / 32 (0.50-0.53 cells, of which about 0.3 is the place in its cell that the cell's one marker does not keep and
+    the place drawn in the band a tracer is laid down in; 0.46-0.49 with every tracer laid at its band's centre),
+    mean +0.004 / -0.006 / +0.005 cells.  Tracers that entered the layer at their own place along the stream, which
     can lie upstream of every piece their cell gives, drifted outward by +0.29 / +0.25 / +0.24 cells; a tracer laid
     down anywhere on the deposit would move by about 0.14 m."""
     share, coarse, drift_coarse = tracer_radius_change(16)
     assert share > 0.95 and abs(drift_coarse) < 0.06 / 16
     share, fine, drift_fine = tracer_radius_change(32)
-    assert share > 0.95 and fine < 0.75 * coarse and fine < 0.55 / 32
+    assert share > 0.95 and fine < 0.75 * coarse and fine < 0.6 / 32
     assert abs(drift_fine) < 0.06 / 32  # four standard errors of the mean
 
 def tracer_share_near_the_axis(n, count=100000, revolutions=1.0, within=2.0):
@@ -512,8 +513,44 @@ def test_tracers_stay_distributed_as_the_material_is():
     every piece its cell gave) joined an earlier stratum and was laid down farther out: within two cells of the axis
     the tracers' share fell to 0.66 of the material's in one revolution at n = 32 (0.59 after two).  Entering with the
     piece it sits in, 1.02-1.06 at n = 32 over two revolutions (the start's sampling: 1.03).  Measured here at n = 24:
-    1.006 (before: 0.68)."""
+    0.996 (before: 0.68)."""
     assert abs(tracer_share_near_the_axis(24) - 1.0) < 0.1
+
+
+def tracer_count_dispersion(n, revolutions, count=20000):
+    """Tracers in a half-full sphere (gamma 0.7) under the bi-axial sequence 90/90: the mean over cells (those expecting
+    more than 5) of ``(tracers - expected)**2 / expected``, the tracers expected in proportion to the material, after
+    ``revolutions``.  Tracers that sample the material independently give 1 (Poisson counts)."""
+    from granlab.mixing.motion import tracer_motion
+
+    d = {"container": {"kind": "sphere", "radius": 0.5}, "material": {"fill": 0.5, "gamma": 0.7}, "grid": {"n": n},
+         "rotation": {"kind": "sequence", "steps_per_revolution": 60, "revolutions": revolutions,
+                      "segments": [{"axis": [1, 0, 0], "angle": 90.0}, {"axis": [0, 1, 0], "angle": 90.0}]}}
+    scene = scene_from_dict(d)
+    run = build_run(scene)
+    motion = tracer_motion(run)
+    f0 = run.initial_fill.ravel()[motion.index]
+    rng = np.random.default_rng(1)
+    cell = rng.choice(f0.size, count, p=f0 / f0.sum()).astype(np.int64)
+    offset = rng.uniform(-0.5, 0.5, (count, 3))
+    fill = run.initial_fill.copy()
+    for k in range(1, scene.n_steps + 1):
+        fill = run.solver.step(fill, np.asarray(scene.schedule.up(2 * math.pi * k / 60), dtype=float)).fill
+        motion.move(cell, offset, fill)
+    material = fill.ravel()[motion.index]
+    expected = material / material.sum() * count
+    counts = np.bincount(cell, minlength=material.size)
+    big = expected > 5
+    return float(((counts[big] - expected[big]) ** 2 / expected[big]).mean())
+
+
+def test_tracers_laid_down_sample_the_band_they_fill_not_its_centre():
+    """A tracer laid down takes a random place in the band its part of the layer fills.  Laid at the band's centre,
+    every tracer of one part sat at one point; once the container turned about another axis they shared one height
+    and left their cell all together or not at all while the material left from the top in proportion, so the tracers
+    clumped: at n = 16 the count dispersion over cells rose to 2.45 / 3.98 after 1 / 2 revolutions (20,000 tracers;
+    1 is independent sampling), and 1.31 / 1.43 with the place drawn in the band."""
+    assert tracer_count_dispersion(16, 2.0) < 2.0
 
 
 def tracer_axial_change(n, revolutions=0.5, count=3000):
@@ -544,6 +581,7 @@ def test_tracers_take_their_side_of_the_stream_where_the_flow_splits():
     """Where the flow splits, each branch takes the material on its side of the stream, and so must the tracers in it:
     a tracer goes to the branch whose cut of its stratum holds its own place across the stream.  Drawn into a branch
     in proportion to the flows instead, a tracer crossed the stream at every split of a flow oblique to the lattice.
-    Measured over half a revolution at n = 16 / 24: 0.43 / 0.44 cells along the axis (rms), against 1.97 / 2.50 cells
-    with the draw (which grew with the splits a path crosses)."""
+    Measured over half a revolution at n = 16 / 24: 0.51 / 0.51 cells along the axis (rms; the place across the cell
+    that a tracer laid down draws is 0.29 of it), against 1.97 / 2.50 cells with the draw (which grew with the splits a
+    path crosses)."""
     assert tracer_axial_change(16) < 0.8

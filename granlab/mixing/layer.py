@@ -868,9 +868,43 @@ def _erode_tracers(keys, sorted_idx, j, f, g, vol, width, up, r, tr_off, tr_entr
 
 
 @numba.njit(cache=True)
+def _unit_hash(u, k):
+    """A number in [0, 1) from the draw ``u`` and a stream ``k`` (splitmix64 of their bits): independent-looking
+    numbers for one tracer's several coordinates, reproducible, with no generator state."""
+    z = np.uint64(int(u * 4503599627370496.0)) + np.uint64(k + 1) * np.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    z = z ^ (z >> np.uint64(31))
+    return float(z >> np.uint64(11)) * 1.1102230246251565e-16
+
+
+@numba.njit(cache=True, inline="always")
+def _place_in_band(tr_off, i, rise, half, up, u):
+    """Put tracer ``i`` at a point of its cell drawn from ``u``: across the cell uniformly, at a height uniform
+    within ``rise +- half`` (cells, along ``up``), each coordinate held within the cell.
+
+    A tracer samples the material of the part it was laid down with, which fills a band of
+    the cell; the band's centre would put every tracer of one part at one point, and once
+    the container has turned they would share one height and leave the cell all together
+    or not at all, where the material leaves from the top in proportion.
+    """
+    level = rise + half * (2.0 * _unit_hash(u, 3) - 1.0)
+    h = 0.0
+    for x in range(3):
+        tr_off[i, x] = _unit_hash(u, x) - 0.5
+        h += tr_off[i, x] * up[x]
+    for x in range(3):
+        tr_off[i, x] = min(max(tr_off[i, x] + (level - h) * up[x], -0.5), 0.5)
+
+
+@numba.njit(cache=True)
 def _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_e, m, first_volume, ch_q, ch_kk, ch_take,
-                 ch_rise, nchunk, cell, up, nout, dst, wt, route):
+                 ch_rise, nchunk, cell, up, nout, dst, wt, route, width, vol):
     """The tracers in node ``r``'s layer: laid down with the part of their stratum they sit in, or passed on.
+
+    A tracer laid down takes a place in the band its part fills (:func:`_place_in_band`;
+    ``width``, ``vol``: each node cell's height interval and open volume, by its place in
+    the node's cells, as ``ch_kk`` gives it).
 
     ``route``: pass those not laid down on to a branch drawn by the flows' shares
     (:func:`_route_by_flow`); otherwise they are returned as a list (its first tracer, -1
@@ -895,8 +929,8 @@ def _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_e, m, f
                 seen += ch_take[c]
                 if target < seen:
                     tr_cell[i] = cell[ch_kk[c]]
-                    for x in range(3):
-                        tr_off[i, x] = ch_rise[c] * up[x]
+                    kk = ch_kk[c]
+                    _place_in_band(tr_off, i, ch_rise[c], 0.5 * width[kk] * ch_take[c] / vol[kk], up, tr_u[i])
                     placed = True
                     break
         if not placed:
@@ -1173,7 +1207,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
                 owed_from[r] = 0
             if NT and tr_head[r] >= 0:
                 _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_h, 0, first_volume, ch_q,
-                             ch_kk, ch_take, ch_rise, 0, cell, up, nout, dst, wt, True)
+                             ch_kk, ch_take, ch_rise, 0, cell, up, nout, dst, wt, True, width, vol)
             continue
         if m_in > S_h.shape[0]:
             S_h = np.empty(2 * m_in)
@@ -1230,7 +1264,7 @@ def _stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label,
         pending = -1
         if NT and tr_head[r] >= 0:
             pending = _lay_tracers(r, tr_head, tr_next, tr_entry, tr_u, tr_cell, tr_off, S_first, m, first_volume,
-                                   ch_q, ch_kk, ch_take, ch_rise, nchunk, cell, up, nout, dst, wt, not split)
+                                   ch_q, ch_kk, ch_take, ch_rise, nchunk, cell, up, nout, dst, wt, not split, width, vol)
         # what is left flows on: each branch its side of the stream, or every stratum in proportion to the flows
         rest = 0.0
         for q in range(t + 1):

@@ -27,7 +27,10 @@ between) and an offset from that cell's centre in cells, each component in
 of :func:`tracer_motion`: ``motion.move(cell, offset, fill, up=up)`` updates both arrays
 in place and returns which tracers the step's flowing layer carried.  The motion is the
 stratified layer's (:mod:`granlab.mixing.motion`): a tracer at rest turns with the
-container, one the step erodes is laid down with the stratum it entered the layer in.
+container, one the step erodes is laid down with the stratum it entered the layer in, at a
+place drawn in the band of its new cell that its part of the stratum fills (across the
+whole cell, and within the band's height), so that the tracers stay a sample of the
+material they sit in.
 
 **Surface and layer.**  A tracer is *at the surface* after a step when its cell holds
 material and lies within one cell of the free surface: the cell is only partly full, or
