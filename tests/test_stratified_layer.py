@@ -553,6 +553,25 @@ def test_tracers_laid_down_sample_the_band_they_fill_not_its_centre():
     assert tracer_count_dispersion(16, 2.0) < 2.0
 
 
+def test_the_tracers_hash_gives_independent_uniform_numbers():
+    """The place a tracer draws in its band comes from ``_unit_hash`` of its draw, one stream a coordinate: each
+    stream uniform on [0, 1) (Kolmogorov-Smirnov against scipy's uniform) and the streams uncorrelated, over the
+    draws the layer's own sequence makes."""
+    from scipy import stats
+
+    from granlab.mixing.layer import _draw, _unit_hash
+
+    u, draws = 0.5, []
+    for _ in range(20000):
+        u = _draw(u)
+        draws.append([_unit_hash(u, k) for k in range(4)])
+    draws = np.array(draws)
+    assert ((draws >= 0.0) & (draws < 1.0)).all()
+    for k in range(4):
+        assert stats.kstest(draws[:, k], "uniform").pvalue > 1e-3
+    assert np.abs(np.corrcoef(draws.T) - np.eye(4)).max() < 0.03
+
+
 def tracer_axial_change(n, revolutions=0.5, count=3000):
     """Tracers in a half-full sphere turned about the horizontal axis [1, 1, 0], with the solver's lattice carried (at
     45 degrees to the flow, so the flow splits at almost every node): the rms change of the carried tracers' place
