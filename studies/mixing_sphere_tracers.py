@@ -12,7 +12,8 @@ by the octant it starts in, and ride the species' own layer
 (:class:`granlab.mixing.motion.SharedMotion`). At 1, 2, 5, 10, 15 and 20 revolutions it
 prints the intensity of segregation over ``--blocks`` blocks a side (default 4: a quarter
 of the grid's side; faces through the centre), from the species' volumes and from the
-tracers' labels, each relative to its start. With ``--fit`` it also takes both every
+tracers' labels, each relative to its start (``--at`` other revolutions). ``--diffusivity``
+sets ``species.diffusivity`` (m^2 per radian). With ``--fit`` it also takes both every
 quarter revolution and fits tau and bias to each curve as the mixing reports do
 (:func:`granlab.mixing.measures.fit_tau_bias`).
 
@@ -31,7 +32,7 @@ import warnings
 
 import numpy as np
 
-from granlab.mixing.field import SpeciesField
+from granlab.mixing.field import SpeciesField, layer_spread
 from granlab.mixing.measures import fit_tau_bias, variance
 from granlab.mixing.motion import SharedMotion
 from granlab.scene import scene_from_dict
@@ -43,10 +44,10 @@ AT = (1, 2, 5, 10, 15, 20)
 FRAMES = 4
 
 
-def sphere(n: int, steps: int, revolutions: float, rotation: str = "sphere") -> dict:
+def sphere(n: int, steps: int, revolutions: float, rotation: str = "sphere", diffusivity: float = 0.0) -> dict:
     return {"container": {"kind": "sphere", "radius": 0.5}, "material": {"fill": 0.5, "gamma": 0.7}, "grid": {"n": n},
             "rotation": dict(SPHERE_ROTATIONS[rotation], steps_per_revolution=steps, revolutions=revolutions),
-            "species": {"kind": "octants"}}
+            "species": {"kind": "octants", "diffusivity": diffusivity}}
 
 
 def block_of(p: np.ndarray, blocks: int) -> np.ndarray:
@@ -55,11 +56,14 @@ def block_of(p: np.ndarray, blocks: int) -> np.ndarray:
     return (k[:, 2] * blocks + k[:, 1]) * blocks + k[:, 0]
 
 
-def main(n: int, steps: int, revolutions: float, count: int, rotation: str, blocks: int, fit: bool) -> None:
-    scene = scene_from_dict(sphere(n, steps, revolutions, rotation))
+def main(n: int, steps: int, revolutions: float, count: int, rotation: str, blocks: int, fit: bool,
+         diffusivity: float = 0.0, at_revolutions=AT) -> None:
+    scene = scene_from_dict(sphere(n, steps, revolutions, rotation, diffusivity))
     run = build_run(scene)
     fill = run.initial_fill.copy()
-    field = SpeciesField.initial(run.solver, scene.species.pattern, scene.species.count, fill, run.grid)
+    spread = layer_spread(scene.species.diffusivity, 2.0 * math.pi / steps, run.grid.h)
+    field = SpeciesField.initial(run.solver, scene.species.pattern, scene.species.count, fill, run.grid,
+                                 layer=scene.species.layer, spread=spread)
     material = fill.ravel()[field.index]
     rng = np.random.default_rng(1)
     cell = rng.choice(material.size, count, p=material / material.sum()).astype(np.int64)
@@ -83,9 +87,10 @@ def main(n: int, steps: int, revolutions: float, count: int, rotation: str, bloc
         return variance(amount, amount.sum(axis=0))
 
     species0, tracers0 = of_species(), of_tracers()
-    at = {int(round(r * steps)): r for r in AT if r <= revolutions}
+    at = {int(round(r * steps)): r for r in at_revolutions if r <= revolutions}
     curve = [(0.0, 1.0, 1.0)]
-    print(f"rotation {rotation}, blocks of n / {blocks} cells")
+    print(f"rotation {rotation}, blocks of n / {blocks} cells, diffusivity {diffusivity:g} m^2/rad "
+          f"(the strata spread {spread:.3f} cells a step)")
     print("| n | steps | revolutions | I, species | I, tracers | seconds |")
     print("|---|---|---|---|---|---|")
     clock = time.perf_counter()
@@ -116,5 +121,7 @@ if __name__ == "__main__":
     ap.add_argument("--rotation", choices=tuple(SPHERE_ROTATIONS), default="sphere")
     ap.add_argument("--blocks", type=int, default=4, help="blocks a side (4: a quarter of the grid's side)")
     ap.add_argument("--fit", action="store_true", help="fit tau and bias to both curves (every quarter revolution)")
+    ap.add_argument("--diffusivity", type=float, default=0.0, help="species.diffusivity, m^2 per radian (0)")
+    ap.add_argument("--at", type=float, nargs="+", default=list(AT), help="revolutions to print at")
     a = ap.parse_args()
-    main(a.n, a.steps, a.revolutions, a.tracers, a.rotation, a.blocks, a.fit)
+    main(a.n, a.steps, a.revolutions, a.tracers, a.rotation, a.blocks, a.fit, a.diffusivity, a.at)
