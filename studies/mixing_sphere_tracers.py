@@ -35,6 +35,7 @@ import numpy as np
 from granlab.mixing.field import SpeciesField, layer_spread
 from granlab.mixing.measures import fit_tau_bias, variance
 from granlab.mixing.motion import SharedMotion
+from granlab.mixing.tracers import open_cell_centres
 from granlab.scene import scene_from_dict
 from granlab.simulation import build_run
 from mixing_convergence import SPHERE_ROTATIONS
@@ -69,8 +70,7 @@ def main(n: int, steps: int, revolutions: float, count: int, rotation: str, bloc
     cell = rng.choice(material.size, count, p=material / material.sum()).astype(np.int64)
     offset = rng.uniform(-0.5, 0.5, (count, 3))
     SharedMotion(field).attach(cell, offset)
-    x, y, z = run.grid.centres()
-    centres = np.stack([np.broadcast_to(c, fill.shape).ravel()[field.index] for c in (x, y, z)], axis=1)
+    centres = open_cell_centres(run.grid, field.index)
     start = centres[cell] + offset * run.grid.h
     label = (start[:, 0] > 0) * 1 + (start[:, 1] > 0) * 2 + (start[:, 2] > 0) * 4
     cell_block = block_of(centres, blocks)

@@ -7,8 +7,7 @@ The half-filled sphere (radius 0.5) under the bi-axial sequence 90/90 (90 degree
 then 90 about y, repeated) for two revolutions at two grids, each with ``steps-per-n``
 times its n steps a revolution (the same wedge at the rim, in cells, at both grids). 20,000
 tracers start at the same points of the material at both grids: points drawn uniformly in
-the ball of radius 0.45 below the plane z = -0.05, kept where both grids' cells there are
-full. Every twentieth of a revolution the study prints the distance between each point's
+the ball of radius 0.45 below the plane z = -0.05, inside the settled half at any n. Every twentieth of a revolution the study prints the distance between each point's
 two places (metres): rms, median and 90th percentile.
 
 Each grid lands a tracer that passes the flowing layer within about a cell of where the
@@ -28,6 +27,7 @@ import warnings
 import numpy as np
 
 from granlab.mixing.motion import tracer_motion
+from granlab.mixing.tracers import open_cell_centres, seed_points
 from granlab.scene import scene_from_dict
 from granlab.simulation import build_run
 
@@ -53,29 +53,12 @@ class Grid:
         self.steps = steps
         self.fill = self.run.initial_fill.copy()
         self.k = 0
-        x, y, z = self.run.grid.centres()
-        shape = self.run.initial_fill.shape
-        self.centres = np.stack([np.broadcast_to(c, shape).ravel()[self.motion.index] for c in (x, y, z)], axis=1)
+        self.centres = open_cell_centres(self.run.grid, self.motion.index)
 
-    def place(self, points: np.ndarray) -> np.ndarray:
-        """Put the tracers at ``points`` (N, 3, m); returns which lie in a full cell (the others are dropped later)."""
-        grid = self.run.grid
-        nz, ny, nx = self.run.initial_fill.shape
-        first = np.array([grid.axis("x")[0], grid.axis("y")[0], grid.axis("z")[0]])
-        ijk = np.floor((points - first) / grid.h + 0.5).astype(int)
-        inside = (ijk >= 0).all(axis=1) & (ijk[:, 0] < nx) & (ijk[:, 1] < ny) & (ijk[:, 2] < nz)
-        ijk = np.where(inside[:, None], ijk, 0)
-        open_of = -np.ones(self.run.initial_fill.size, np.int64)
-        open_of[self.motion.index] = np.arange(self.motion.index.size)
-        cell = open_of[(ijk[:, 2] * ny + ijk[:, 1]) * nx + ijk[:, 0]]
-        full = inside & (cell >= 0)
-        full[full] = self.run.initial_fill.ravel()[self.motion.index[cell[full]]] > 0.999
-        self.cell = np.maximum(cell, 0)
-        self.offset = (points - self.centres[self.cell]) / grid.h
-        return full
-
-    def keep(self, which: np.ndarray) -> None:
-        self.cell, self.offset = self.cell[which].copy(), self.offset[which].copy()
+    def place(self, points: np.ndarray) -> None:
+        """Put the tracers at ``points`` (N, 3, m; each in the material at the start)."""
+        fill_open = self.run.initial_fill.ravel()[self.motion.index]
+        self.cell, self.offset = seed_points(points, self.run.grid, self.motion.index, fill_open)
 
     def turn_to(self, revolutions: float) -> None:
         """Step the run (and its tracers) up to ``revolutions``."""
@@ -102,11 +85,10 @@ def main() -> None:
     rng = np.random.default_rng(2)
     points = rng.uniform(-0.5, 0.5, (20 * COUNT, 3))
     points = points[(np.linalg.norm(points, axis=1) < INNER_RADIUS) & (points[:, 2] < BELOW)][:COUNT]
-    both = grids[0].place(points) & grids[1].place(points)
     for g in grids:
-        g.keep(both)
+        g.place(points)
     print(f"sphere 90/90, gamma {a.gamma}, n = {a.coarse} / {a.fine}, {grids[0].steps} / {grids[1].steps} steps a "
-          f"revolution, {int(both.sum())} points")
+          f"revolution, {len(points)} points")
     print("| revolutions | rms (m) | median (m) | 90th percentile (m) |")
     print("|---|---|---|---|")
     for t in range(1, int(REVOLUTIONS * PRINTS_PER_REVOLUTION) + 1):
