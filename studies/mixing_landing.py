@@ -39,6 +39,7 @@ import warnings
 import numpy as np
 
 from granlab.mixing.motion import tracer_motion
+from granlab.mixing.tracers import open_cell_centres
 from granlab.scene import scene_from_dict
 from granlab.simulation import build_run, run_scene
 
@@ -70,8 +71,7 @@ def landing(n: int, steps: int, count: int = 4000, seed: int = 0) -> dict:
     rng = np.random.default_rng(seed)
     cell = rng.choice(np.flatnonzero(f0 > 0.99), count).astype(np.int64)
     offset = rng.uniform(-0.5, 0.5, (cell.size, 3))
-    x, y, z = run.grid.centres()
-    centres = np.stack([np.broadcast_to(c, run.initial_fill.shape).ravel()[motion.index] for c in (x, y, z)], axis=1)
+    centres = open_cell_centres(run.grid, motion.index)
     h = run.grid.h
     fill = run.initial_fill.copy()
     before, after = [], []
