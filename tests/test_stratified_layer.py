@@ -445,7 +445,8 @@ def seeded_tracers(run, motion, count, seed=0):
 
 
 def carry_tracers(scene, run, motion, cell, offset):
-    """Turn the scene through its steps, the tracers carried along (in place); returns which the layer carried."""
+    """Turn the scene through its steps, the tracers carried along (in place); returns which the layer carried and
+    the open cells' fill at the end."""
     carried = np.zeros(cell.size, bool)
     fill = run.initial_fill.copy()
     steps = scene.steps_per_revolution
@@ -453,7 +454,16 @@ def carry_tracers(scene, run, motion, cell, offset):
         fill = run.solver.step(fill, np.asarray(scene.schedule.up(2 * math.pi * k / steps), dtype=float)).fill
         carried |= motion.move(cell, offset, fill)
         assert (fill.ravel()[motion.index][cell] > 0).all()  # every tracer sits in material
-    return carried
+    return carried, fill.ravel()[motion.index]
+
+
+def tracers_like_the_material(run, motion, count, seed=1):
+    """``count`` tracers drawn in proportion to the material at the start, at random places in their cells (the
+    scene's own ``[tracers]`` seeding, ``tracers.seed_random``): their open cells and offsets (cells)."""
+    from granlab.mixing.tracers import TracerSpec, seed_random
+
+    f0 = run.initial_fill.ravel()[motion.index]
+    return seed_random(TracerSpec(count=count, seed=seed), f0, None, run.grid.h)
 
 
 def tracer_radius_change(n, revolutions=0.5):
@@ -468,7 +478,7 @@ def tracer_radius_change(n, revolutions=0.5):
         return np.hypot(p[:, 0], p[:, 2])
 
     start = radius()
-    carried = carry_tracers(scene, run, motion, cell, offset)
+    carried, _ = carry_tracers(scene, run, motion, cell, offset)
     change = (radius() - start)[carried]
     return carried.mean(), float(np.sqrt((change**2).mean())), float(change.mean())
 
@@ -493,17 +503,11 @@ def tracer_share_near_the_axis(n, count=100000, revolutions=1.0, within=2.0):
     ``revolutions``, over the material's share there (1: distributed as the material is); ``count`` tracers seeded in
     proportion to the material, at random places in their cells."""
     scene, run, motion, f0 = drum_with_tracers(n, 0.5, revolutions)
-    rng = np.random.default_rng(1)
-    cell = rng.choice(f0.size, count, p=f0 / f0.sum()).astype(np.int64)
-    offset = rng.uniform(-0.5, 0.5, (count, 3))
+    cell, offset = tracers_like_the_material(run, motion, count)
     x, y, z = run.grid.centres()
     centres = np.stack([np.broadcast_to(c, run.initial_fill.shape).ravel()[motion.index] for c in (x, z)], axis=1)
     near = np.hypot(centres[:, 0], centres[:, 1]) < within * run.grid.h
-    fill = run.initial_fill.copy()
-    for k in range(1, scene.n_steps + 1):
-        fill = run.solver.step(fill, np.asarray(scene.schedule.up(2 * math.pi * k / 60), dtype=float)).fill
-        motion.move(cell, offset, fill)
-    material = fill.ravel()[motion.index]
+    _, material = carry_tracers(scene, run, motion, cell, offset)
     return float(near[cell].mean() / (material[near].sum() / material.sum()))
 
 
@@ -529,15 +533,8 @@ def tracer_count_dispersion(n, revolutions, count=20000):
     scene = scene_from_dict(d)
     run = build_run(scene)
     motion = tracer_motion(run)
-    f0 = run.initial_fill.ravel()[motion.index]
-    rng = np.random.default_rng(1)
-    cell = rng.choice(f0.size, count, p=f0 / f0.sum()).astype(np.int64)
-    offset = rng.uniform(-0.5, 0.5, (count, 3))
-    fill = run.initial_fill.copy()
-    for k in range(1, scene.n_steps + 1):
-        fill = run.solver.step(fill, np.asarray(scene.schedule.up(2 * math.pi * k / 60), dtype=float)).fill
-        motion.move(cell, offset, fill)
-    material = fill.ravel()[motion.index]
+    cell, offset = tracers_like_the_material(run, motion, count)
+    _, material = carry_tracers(scene, run, motion, cell, offset)
     expected = material / material.sum() * count
     counts = np.bincount(cell, minlength=material.size)
     big = expected > 5
@@ -591,7 +588,7 @@ def tracer_axial_change(n, revolutions=0.5, count=3000):
         return (centres[cell] + offset * run.grid.h) @ axis / run.grid.h
 
     start = along()
-    carried = carry_tracers(scene, run, motion, cell, offset)
+    carried, _ = carry_tracers(scene, run, motion, cell, offset)
     change = (along() - start)[carried]
     return float(np.sqrt((change**2).mean()))
 
