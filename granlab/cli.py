@@ -41,7 +41,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from . import __version__, compile_notice, plugins, store_command
+from . import __version__, compile_ahead, compile_notice, plugins, store_command
 from .containers import ContainerError
 from .schedules import ScheduleError
 from .scene import SceneError, embedded_scenes, load_scene
@@ -220,6 +220,7 @@ def _run(args, argv) -> int:
             warnings.simplefilter("ignore", SolverWarningSummary)
             if not args.quiet:
                 compile_notice.enable()
+            compile_ahead.start(scene)
             ds = run_scene(scene, progress=show_progress(args))
     except SceneError as e:
         _error(str(e))
@@ -384,8 +385,14 @@ def _study(args) -> int:
     how = (f" on dask ({args.scheduler})" if args.scheduler else f", {args.jobs} at once" if args.jobs > 1 else "")
     rerun = f"; {len(broken)} broken (its dataset is damaged; rerun)" if broken and not args.force else ""
     print(f"running {todo} run{'s' if todo != 1 else ''}{how}; {total - todo} already in the store{rerun}", flush=True)
-    if not args.quiet and args.jobs == 1 and not args.scheduler:
-        compile_notice.enable()  # runs in worker processes compile there, out of this listener's sight
+    if args.jobs == 1 and not args.scheduler:
+        # runs in worker processes compile there, out of this listener's sight
+        if not args.quiet:
+            compile_notice.enable()
+        todo_keys = set(keys) if args.force else set(keys) - set(done)
+        first = next((scene for scene, key in zip(study.runs, keys) if key in todo_keys), None)
+        if first is not None:
+            compile_ahead.start(first)
     try:
         outcome = run_study(study, store, force=args.force, jobs=args.jobs, scheduler=args.scheduler,
                             progress=show_progress(args), echo=lambda line: print("  " + line, flush=True))

@@ -61,6 +61,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ... import compile_ahead
 from ...parameters import check_fields, parameter
 from ..base import SolverError, StepResult
 from . import columns as C
@@ -224,6 +225,7 @@ def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iteration
     iterate it met.  Returns the :class:`~granlab.solvers.reduced.interior_point.HeightResult`
     (the iterations of both solves) and the cones the last solve ended on.
     """
+    compile_ahead.wait()  # a kernel compiled ahead by the command line's worker is loaded, not compiled again
     h_start, flux_start = h.copy(), flux.copy()
     if scratch is None:
         scratch = np.empty(0)

@@ -1,0 +1,182 @@
+"""The interior-point method compiled by two processes at once while a run's first steps compile.
+
+A run from an empty compile cache spends most of its first minute in numba (the first
+run after installing granlab, or after a change to a kernel's source).  numba compiles
+under one lock a process, so a process compiles one kernel at a time; most of that
+compile is the interior-point method of the reduced form (``interior_point.interior_point``
+and its callees), which a run needs only at its first flowing step, and the rest (the
+column model, the test for a surface at rest) is what it needs before.  So the command
+line (``granlab run``, ``granlab study`` in one process) calls :func:`start`: a worker
+process compiles ``interior_point`` into numba's cache (its typing compiles the callees
+in the order the body calls them, and loads from the cache each one already there),
+while this process compiles the callees that the worker reaches last (:data:`HERE`, in
+the reverse order) and then the run's own first kernels.  The run's first solve
+(:func:`wait`, called by ``solve_heights``) waits for the worker and loads the kernel from
+the cache instead of compiling it.
+
+Nothing depends on the worker: where it is not started (the kernel already cached, a
+single usable processor, ``alg2``, ``NUMBA_DISABLE_JIT``, ``GRANLAB_COMPILE_AHEAD=0``),
+where it fails, or where it compiled another signature than the solver calls, the run
+compiles what it lacks itself, as it would have without it.  Both processes compile the
+same code with the same options (``band_cholesky`` registers its compile listener on
+import, in the worker too) and the kernels carry no licence to reassociate (``FAST`` is
+off), so the answers are the same bit for bit whichever process compiled what.
+``reports/cold_start/`` measures the gain.
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import subprocess
+import sys
+
+#: set to "0" to never start the worker
+ENV = "GRANLAB_COMPILE_AHEAD"
+
+#: seconds the first solve waits for the worker at most (then it compiles the kernel itself)
+WAIT_AT_MOST = 600.0
+
+#: the worker of this process, until a solve has waited for it
+_worker: subprocess.Popen | None = None
+
+#: callees of the band's ``interior_point`` that this process compiles while the worker compiles the rest: the ones
+#: the worker's typing of ``interior_point`` reaches last, in the reverse of that order, so that each is in the cache
+#: by the time the worker needs it (one the worker reaches first it compiles itself as well: the same code, no harm).
+#: Their argument types in :func:`types_of`'s letters; ``tests/test_compile_ahead.py`` checks them against what
+#: ``interior_point`` calls.
+HERE = (
+    ("_centrality_u", "f2 f2 f2 f f f f2"),
+    ("_corrector_rc", "f2 f2 f f2"),
+    ("_complementarity", "f2 f2 f"),
+    ("_direction", "i1 i1 i1 i1 i1 i1 i1 f2 f2 f1 f2 i i1 f1 f1 f1 f2 f2 f2 none f1 i1 i1 i1 i1 i1"),
+    ("_flux", "i1 i1 f2 f3"),
+    ("band_cholesky", "f2 i i1 f1"),
+    ("_linearise", "f1 f2 i1 i1 i1 i1 i1 i1 f1 f1 f2 i1 i1 f1 f f f1 f1 f2 f1 i2 i1 f f3 f1 f2 f2"),
+    ("_cell_rows", "i1 f1 f1 f1 f1 f2 f1"),
+)
+
+
+def signature(dissection: bool = False) -> tuple:
+    """The numba argument types ``solve_heights`` calls ``interior_point.interior_point`` with: C-contiguous float64
+    and int64 arrays, Python floats and an int, and ``dissection`` (None for the band's iteration, True for the
+    nested dissection's)."""
+    import numba
+    import numpy as np
+
+    f1, i1 = np.zeros(1), np.zeros(1, np.int64)
+    args = (f1, np.zeros((1, 4, 2)), i1, f1, f1, f1, f1, np.zeros((1, 4), np.int64), 0.7, 1e-9, 1e-9, 100, f1,
+            np.zeros((0, 6)), i1, f1, True if dissection else None)
+    return tuple(numba.typeof(a) for a in args)
+
+
+def types_of(spec: str) -> tuple:
+    """numba argument types from letters: ``f1``/``f2``/``f3`` a C-contiguous float64 array of 1/2/3 dimensions,
+    ``i1``/``i2`` int64 arrays, ``b1`` a bool array, ``f`` float64, ``i`` int64, ``none`` None."""
+    from numba import types
+
+    scalars = {"f": types.float64, "i": types.int64, "none": types.none}
+    dtypes = {"f": types.float64, "i": types.int64, "b": types.boolean}
+    return tuple(scalars[t] if t in scalars else types.Array(dtypes[t[0]], int(t[1:]), "C") for t in spec.split())
+
+
+def is_cached(dispatcher, sig: tuple) -> bool:
+    """Whether numba's cache holds machine code of ``dispatcher`` for ``sig`` that this process would load (the
+    index's key: the signature, this machine's code generator, the function's bytecode).  False where that cannot
+    be told (a dispatcher without a cache)."""
+    try:
+        cache = dispatcher._cache
+        key = cache._index_key(sig, dispatcher.targetctx.codegen())
+        return key in cache._cache_file._load_index()
+    except Exception:  # noqa: BLE001 - numba's cache internals: an answer of "no" only costs the worker's start
+        return False
+
+
+def wanted(scene) -> bool | None:
+    """The ``dissection`` flag of the interior-point kernel that ``scene`` will solve with first, or ``None`` where
+    its solver is not the reduced form (``newton``, or ``auto``, which is ``newton`` but for walls thinner than three
+    cells).  ``factorisation = "auto"`` is taken as the band below 80 cells a side (the lattices of up to about
+    ``DISSECTION_SEGMENTS`` segments); a wrong guess costs the run its own compile."""
+    if getattr(scene, "solver_kind", None) not in ("newton", "auto"):
+        return None
+    choice = (getattr(scene, "solver_options", None) or {}).get("factorisation", "auto")
+    return choice == "dissection" or (choice == "auto" and scene.n > 80)
+
+
+def _processors() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def start(scene) -> bool:
+    """Start the worker for ``scene`` where it would help (see the module's docstring); returns whether it started.
+    One worker a process: a second call while one is pending starts none."""
+    global _worker
+    dissection = wanted(scene)
+    if (_worker is not None or dissection is None or os.environ.get(ENV, "1") == "0"
+            or os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0") or _processors() < 2):
+        return False
+    from granlab.solvers.reduced import interior_point as Hs
+
+    if is_cached(Hs.interior_point, signature(dissection)):
+        return False
+    command = [sys.executable, "-m", "granlab.compile_ahead"] + (["--dissection"] if dissection else [])
+    try:
+        _worker = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                   stderr=subprocess.DEVNULL)
+    except OSError:
+        return False
+    if not dissection:
+        compile_here()
+    return True
+
+
+def compile_here() -> None:
+    """This process's share of the interior-point method (:data:`HERE`), compiled into the cache now."""
+    from granlab.solvers.reduced import interior_point as Hs
+
+    for name, spec in HERE:
+        getattr(Hs, name).compile(types_of(spec))
+
+
+def wait() -> None:
+    """Before the first solve: wait for the worker, if one was started (at most ``WAIT_AT_MOST`` seconds)."""
+    global _worker
+    if _worker is None:
+        return
+    worker, _worker = _worker, None
+    try:
+        worker.wait(WAIT_AT_MOST)
+    except subprocess.TimeoutExpired:
+        worker.kill()
+        worker.wait()
+
+
+def _stop() -> None:
+    """At exit: a worker no solve waited for (a run that never flowed, or that failed) is stopped, not left behind
+    (numba writes each cache file whole, by renaming a finished one into place)."""
+    global _worker
+    if _worker is not None and _worker.poll() is None:
+        _worker.terminate()
+        _worker.wait()
+    _worker = None
+
+
+atexit.register(_stop)
+
+
+def compile_kernel(dissection: bool = False) -> None:
+    """The worker's job: compile ``interior_point.interior_point`` for :func:`signature` into numba's cache."""
+    from numba.core import event
+
+    from granlab.compile_notice import CollectLess
+    from granlab.solvers.reduced import interior_point as Hs
+
+    event.register("numba:compile", CollectLess())
+    Hs.interior_point.compile(signature(dissection))
+
+
+if __name__ == "__main__":
+    compile_kernel("--dissection" in sys.argv[1:])

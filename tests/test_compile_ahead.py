@@ -1,0 +1,138 @@
+"""The interior-point method compiled ahead in a worker process (``granlab.compile_ahead``)."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+
+import numba
+import numpy as np
+import pytest
+
+from granlab import compile_ahead
+from granlab.containers import Pyramid
+from granlab.geometry import Grid, open_fraction, settled_fill
+from granlab.scene import load_scene
+from granlab.solvers.reduced import interior_point as Hs
+from granlab.solvers.reduced.solver import NewtonSolver
+
+
+def flowing_steps(count=3, n=10):
+    """A half-full pyramid tipped past its angle of repose and stepped ``count`` times (the solves iterate)."""
+    c = Pyramid(1.0, 1.0)
+    grid = Grid.around(c, n)
+    v = open_fraction(c, grid)
+    fill, _ = settled_fill(v, grid, 0.5)
+    s = NewtonSolver(grid, v, 0.7, container=c)
+    for k in range(count):
+        a = 0.8 + 0.05 * k
+        fill = s.step(fill, np.array([math.sin(a), 0.0, math.cos(a)])).fill
+
+
+def test_the_worker_compiles_the_signature_the_solver_calls(monkeypatch):
+    """The worker is of use only if its machine code is the solver's: the argument types ``solve_heights`` passes
+    are ``signature()``'s (a kernel compiled for other types would be compiled again by the run)."""
+    seen = []
+    kernel = Hs.interior_point
+
+    def recording(*args):
+        seen.append(tuple(numba.typeof(a) for a in args))
+        return kernel(*args)
+
+    monkeypatch.setattr(Hs, "interior_point", recording)
+    flowing_steps()
+    assert seen, "no solve iterated"
+    assert set(seen) == {compile_ahead.signature(False)}
+
+
+def test_a_kernel_in_the_cache_is_not_compiled_again(monkeypatch):
+    """Once the solver's kernel is in numba's cache (the test above, or any earlier run, put it there), no worker
+    starts: a warm run costs nothing more."""
+    flowing_steps(1)
+    assert compile_ahead.is_cached(Hs.interior_point, compile_ahead.signature(False))
+    monkeypatch.setattr(compile_ahead, "_worker", None)
+    monkeypatch.setattr(compile_ahead, "_processors", lambda: 4)
+    assert not compile_ahead.start(load_scene("pyramid_diag", overrides=["grid.n=12"]))
+    assert compile_ahead._worker is None
+
+
+def test_which_kernel_a_scene_wants():
+    scene = load_scene("pyramid_diag", overrides=["grid.n=12"])
+    assert compile_ahead.wanted(scene) is False  # auto is newton here; a small lattice factors in the band
+    assert compile_ahead.wanted(load_scene("pyramid_diag", overrides=["grid.n=120"])) is True
+    assert compile_ahead.wanted(load_scene("pyramid_diag", overrides=["grid.n=12",
+                                                                      'solver.factorisation="dissection"'])) is True
+    assert compile_ahead.wanted(load_scene("pyramid_diag", overrides=['solver.factorisation="band"'])) is False
+    assert compile_ahead.wanted(load_scene("pyramid_diag", overrides=['solver.kind="alg2"'])) is None
+
+
+@pytest.mark.parametrize("env", [{"GRANLAB_COMPILE_AHEAD": "0"}, {"NUMBA_DISABLE_JIT": "1"}])
+def test_no_worker_where_told_not_or_where_nothing_compiles(monkeypatch, env):
+    for key, value in env.items():
+        monkeypatch.setenv(key, value)
+    monkeypatch.setattr(compile_ahead, "_worker", None)
+    monkeypatch.setattr(compile_ahead, "is_cached", lambda *a: False)
+    monkeypatch.setattr(compile_ahead, "_processors", lambda: 4)
+    assert not compile_ahead.start(load_scene("pyramid_diag", overrides=["grid.n=12"]))
+
+
+def test_no_worker_on_a_single_processor(monkeypatch):
+    monkeypatch.setattr(compile_ahead, "_worker", None)
+    monkeypatch.setattr(compile_ahead, "is_cached", lambda *a: False)
+    monkeypatch.setattr(compile_ahead, "_processors", lambda: 1)
+    assert not compile_ahead.start(load_scene("pyramid_diag", overrides=["grid.n=12"]))
+
+
+def test_the_first_solve_waits_for_the_worker_and_then_no_more(monkeypatch):
+    """``wait`` blocks until the worker has ended, once; without a worker it returns at once."""
+    worker = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(0.3)"])
+    monkeypatch.setattr(compile_ahead, "_worker", worker)
+    flowing_steps(1)  # solve_heights waits before its first solve
+    assert worker.poll() == 0 and compile_ahead._worker is None
+    compile_ahead.wait()
+
+
+def test_a_worker_no_solve_waited_for_is_stopped_at_exit(monkeypatch):
+    worker = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    monkeypatch.setattr(compile_ahead, "_worker", worker)
+    compile_ahead._stop()
+    assert worker.poll() is not None and compile_ahead._worker is None
+
+
+def test_the_worker_compiles_into_an_empty_cache_what_this_process_does_not(tmp_path):
+    """``python -m granlab.compile_ahead``, as the command line starts it, into an empty cache: it writes the kernel
+    of :func:`signature`, and its typing compiled each callee of :data:`HERE` for exactly the types listed there
+    (this process's share is of use only if the worker's ``interior_point`` asks for those very signatures; a
+    kernel whose arguments changed fails here).  About 20 s: the whole interior-point method compiles."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    code = ("import sys; from granlab import compile_ahead as ca; from granlab.solvers.reduced import interior_point"
+            " as Hs; ca.compile_kernel(False); print(ca.is_cached(Hs.interior_point, ca.signature(False)), "
+            "[name for name, spec in ca.HERE if not ca.is_cached(getattr(Hs, name), ca.types_of(spec))])")
+    done = subprocess.run([sys.executable, "-m", "granlab.compile_ahead"], env=env, capture_output=True, text=True,
+                          timeout=900)
+    assert done.returncode == 0, done.stderr
+    check = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=900)
+    assert check.returncode == 0, check.stderr
+    assert check.stdout.strip() == "True []", check.stdout
+
+
+def test_this_processs_share_compiles_for_the_listed_types(monkeypatch):
+    """``compile_here`` asks each kernel of :data:`HERE` for its listed types (cached: loaded, not compiled)."""
+    compiled = []
+    for name, _ in compile_ahead.HERE:
+        monkeypatch.setattr(Hs, name, type("K", (), {"compile": lambda self, sig, name=name: compiled.append(
+            (name, sig))})())
+    compile_ahead.compile_here()
+    assert compiled == [(name, compile_ahead.types_of(spec)) for name, spec in compile_ahead.HERE]
+
+
+def test_granlab_run_starts_the_worker_for_its_scene(monkeypatch, tmp_path):
+    from conftest import run_cli
+
+    started = []
+    monkeypatch.setattr(compile_ahead, "start", lambda scene: started.append(scene.name) or False)
+    status, _, _ = run_cli(["run", "pyramid_diag", "--set", "grid.n=8", "--set", "rotation.steps_per_revolution=12",
+                            "--set", "rotation.revolutions=0.25", "-o", str(tmp_path / "x.nc"), "--quiet"])
+    assert status == 0 and started == ["pyramid_diag"]
