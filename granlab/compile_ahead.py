@@ -34,8 +34,9 @@ import sys
 #: set to "0" to never start the worker
 ENV = "GRANLAB_COMPILE_AHEAD"
 
-#: seconds the first solve waits for the worker at most (then it compiles the kernel itself)
-WAIT_AT_MOST = 600.0
+#: seconds the first solve waits for the worker at most (then it compiles the kernel itself): several times the
+#: worker's compile on a loaded machine
+WAIT_AT_MOST = 300.0
 
 #: the worker of this process, until a solve has waited for it
 _worker: subprocess.Popen | None = None
@@ -134,11 +135,16 @@ def start(scene) -> bool:
 
 
 def compile_here() -> None:
-    """This process's share of the interior-point method (:data:`HERE`), compiled into the cache now."""
+    """This process's share of the interior-point method (:data:`HERE`), compiled into the cache now.  A kernel whose
+    listed types no longer fit its arguments (a stale entry) is left to the worker: the share is a saving, never a
+    condition of the run."""
     from granlab.solvers.reduced import interior_point as Hs
 
     for name, spec in HERE:
-        getattr(Hs, name).compile(types_of(spec))
+        try:
+            getattr(Hs, name).compile(types_of(spec))
+        except Exception:  # noqa: BLE001 - numba's typing and signature errors alike
+            continue
 
 
 def wait() -> None:

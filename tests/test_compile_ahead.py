@@ -128,6 +128,14 @@ def test_this_processs_share_compiles_for_the_listed_types(monkeypatch):
     assert compiled == [(name, compile_ahead.types_of(spec)) for name, spec in compile_ahead.HERE]
 
 
+def test_a_stale_entry_of_this_processs_share_is_skipped(monkeypatch):
+    """An entry of :data:`HERE` whose types no longer fit its kernel (here one argument short) does not stop the
+    command: the others compile, and the worker compiles that one itself."""
+    name, spec = compile_ahead.HERE[0]
+    monkeypatch.setattr(compile_ahead, "HERE", ((name, spec.rsplit(" ", 1)[0]),) + compile_ahead.HERE[1:2])
+    compile_ahead.compile_here()
+
+
 def test_granlab_run_starts_the_worker_for_its_scene(monkeypatch, tmp_path):
     from conftest import run_cli
 
