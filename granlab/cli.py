@@ -385,14 +385,21 @@ def _study(args) -> int:
     how = (f" on dask ({args.scheduler})" if args.scheduler else f", {args.jobs} at once" if args.jobs > 1 else "")
     rerun = f"; {len(broken)} broken (its dataset is damaged; rerun)" if broken and not args.force else ""
     print(f"running {todo} run{'s' if todo != 1 else ''}{how}; {total - todo} already in the store{rerun}", flush=True)
+    todo_keys = set(keys) if args.force else set(keys) - set(done)
+    first = next((scene for scene, key in zip(study.runs, keys) if key in todo_keys), None)
     if args.jobs == 1 and not args.scheduler:
         # runs in worker processes compile there, out of this listener's sight
         if not args.quiet:
             compile_notice.enable()
-        todo_keys = set(keys) if args.force else set(keys) - set(done)
-        first = next((scene for scene, key in zip(study.runs, keys) if key in todo_keys), None)
         if first is not None:
             compile_ahead.start(first)
+    elif not args.scheduler and first is not None:
+        # each run process would compile the whole interior-point method from an empty cache, all at once: it is
+        # compiled into the cache here first (in two processes), and the runs load it
+        if not args.quiet:
+            compile_notice.enable()
+        if compile_ahead.start(first):
+            compile_ahead.wait()
     try:
         outcome = run_study(study, store, force=args.force, jobs=args.jobs, scheduler=args.scheduler,
                             progress=show_progress(args), echo=lambda line: print("  " + line, flush=True))

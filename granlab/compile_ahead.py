@@ -12,7 +12,9 @@ in the order the body calls them, and loads from the cache each one already ther
 while this process compiles the callees that the worker reaches last (:data:`HERE`, in
 the reverse order) and then the run's own first kernels.  The run's first solve
 (:func:`wait`, called by ``solve_heights``) waits for the worker and loads the kernel from
-the cache instead of compiling it.
+the cache instead of compiling it.  ``granlab study --jobs N`` calls :func:`start` and
+:func:`wait` before it starts its run processes, which would otherwise each compile the
+whole method at the same time, and which then load it.
 
 Nothing depends on the worker: where it is not started (the kernel already cached, a
 single usable processor, ``alg2``, ``NUMBA_DISABLE_JIT``, ``GRANLAB_COMPILE_AHEAD=0``),

@@ -144,3 +144,24 @@ def test_granlab_run_starts_the_worker_for_its_scene(monkeypatch, tmp_path):
     status, _, _ = run_cli(["run", "pyramid_diag", "--set", "grid.n=8", "--set", "rotation.steps_per_revolution=12",
                             "--set", "rotation.revolutions=0.25", "-o", str(tmp_path / "x.nc"), "--quiet"])
     assert status == 0 and started == ["pyramid_diag"]
+
+
+def test_a_study_in_processes_compiles_the_method_once_before_its_runs(monkeypatch, tmp_path):
+    """``granlab study --jobs 2``: the run processes would each compile the whole method from an empty cache; the
+    command compiles it first (worker and its share), waits, and only then starts them.  One process: the worker
+    runs beside the command's own run, which waits at its first solve."""
+    from conftest import TINY_SCENE_TOML, run_cli
+
+    calls = []
+    monkeypatch.setattr(compile_ahead, "start", lambda scene: calls.append(("start", scene.name)) or True)
+    monkeypatch.setattr(compile_ahead, "wait", lambda: calls.append(("wait",)))
+    path = tmp_path / "study.toml"
+    path.write_text('[study]\nname = "s"\n' + TINY_SCENE_TOML + '\n[sweep]\n"material.fill" = [0.3, 0.4]\n')
+    status, out, err = run_cli(["study", str(path), "--store", str(tmp_path / "a"), "-q", "--no-report", "--jobs",
+                                "2"])
+    assert status == 0, (out, err)
+    assert calls == [("start", "s_1"), ("wait",)]  # the first run of the sweep
+    calls.clear()
+    status, out, err = run_cli(["study", str(path), "--store", str(tmp_path / "b"), "-q", "--no-report"])
+    assert status == 0, (out, err)
+    assert calls == [("start", "s_1")]  # no wait before the run: its first solve waits (alg2 has none)
