@@ -399,7 +399,8 @@ def _study(args) -> int:
         if not args.quiet:
             compile_notice.enable()
         if compile_ahead.start(first):
-            compile_ahead.wait()
+            compile_ahead.wait("solver")
+            compile_ahead.wait("layer")
     try:
         outcome = run_study(study, store, force=args.force, jobs=args.jobs, scheduler=args.scheduler,
                             progress=show_progress(args), echo=lambda line: print("  " + line, flush=True))

@@ -12,9 +12,12 @@ in the order the body calls them, and loads from the cache each one already ther
 while this process compiles the callees that the worker reaches last (:data:`HERE`, in
 the reverse order) and then the run's own first kernels.  The run's first solve
 (:func:`wait`, called by ``solve_heights``) waits for the worker and loads the kernel from
-the cache instead of compiling it.  ``granlab study --jobs N`` calls :func:`start` and
+the cache instead of compiling it.  A scene with ``[species]`` also starts a second worker
+for the stratified layer's kernel (``layer._stratified_carry``, the longest compile of all),
+which a species run needs only after its first flowing step (:func:`wait` with ``"layer"``,
+called by ``layer.stratified_carry``).  ``granlab study --jobs N`` calls :func:`start` and
 :func:`wait` before it starts its run processes, which would otherwise each compile the
-whole method at the same time, and which then load it.
+same kernels at the same time, and which then load them.
 
 Nothing depends on the worker: where it is not started (the kernel already cached, a
 single usable processor, ``alg2``, ``NUMBA_DISABLE_JIT``, ``GRANLAB_COMPILE_AHEAD=0``),
@@ -40,8 +43,13 @@ ENV = "GRANLAB_COMPILE_AHEAD"
 #: worker's compile on a loaded machine
 WAIT_AT_MOST = 300.0
 
-#: the worker of this process, until a solve has waited for it
-_worker: subprocess.Popen | None = None
+#: the workers of this process by job ("solver": the interior-point method; "layer": the stratified layer's kernel),
+#: each until the first call that needs its kernel has waited for it
+_workers: dict[str, subprocess.Popen] = {}
+
+#: the argument types ``layer.stratified_carry`` calls ``layer._stratified_carry`` with (:func:`types_of`'s letters;
+#: ``tests/test_compile_ahead.py`` checks them against a species run)
+LAYER = ("i1 i1 f1 f1 f1 f1 i1 i1 f1 i1 i1 i f f1 f3 f3 i1 f f f2 f1 i1 f2 f1 b1 f2 b i1 i1 f1 i1 f1 i1 f2 f2")
 
 #: callees of the band's ``interior_point`` that this process compiles while the worker compiles the rest: the ones
 #: the worker's typing of ``interior_point`` reaches last, in the reverse of that order, so that each is in the cache
@@ -75,10 +83,10 @@ def signature(dissection: bool = False) -> tuple:
 
 def types_of(spec: str) -> tuple:
     """numba argument types from letters: ``f1``/``f2``/``f3`` a C-contiguous float64 array of 1/2/3 dimensions,
-    ``i1``/``i2`` int64 arrays, ``b1`` a bool array, ``f`` float64, ``i`` int64, ``none`` None."""
+    ``i1``/``i2`` int64 arrays, ``b1`` a bool array, ``f`` float64, ``i`` int64, ``b`` bool, ``none`` None."""
     from numba import types
 
-    scalars = {"f": types.float64, "i": types.int64, "none": types.none}
+    scalars = {"f": types.float64, "i": types.int64, "b": types.boolean, "none": types.none}
     dtypes = {"f": types.float64, "i": types.int64, "b": types.boolean}
     return tuple(scalars[t] if t in scalars else types.Array(dtypes[t[0]], int(t[1:]), "C") for t in spec.split())
 
@@ -114,25 +122,37 @@ def _processors() -> int:
 
 
 def start(scene) -> bool:
-    """Start the worker for ``scene`` where it would help (see the module's docstring); returns whether it started.
-    One worker a process: a second call while one is pending starts none."""
-    global _worker
+    """Start the workers for ``scene`` where they would help (see the module's docstring); returns whether one
+    started.  The interior-point method's for the reduced form; the stratified layer's kernel's for a scene with
+    ``[species]`` (its compile is the longest of all, and a species run needs it only after its first flowing
+    step).  One worker a job and process: a call while one is pending starts no other for that job."""
+    if (os.environ.get(ENV, "1") == "0" or os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0")
+            or _processors() < 2):
+        return False
+    started = False
     dissection = wanted(scene)
-    if (_worker is not None or dissection is None or os.environ.get(ENV, "1") == "0"
-            or os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0") or _processors() < 2):
-        return False
-    from granlab.solvers.reduced import interior_point as Hs
+    if dissection is not None and "solver" not in _workers:
+        from granlab.solvers.reduced import interior_point as Hs
 
-    if is_cached(Hs.interior_point, signature(dissection)):
-        return False
-    command = [sys.executable, "-m", "granlab.compile_ahead"] + (["--dissection"] if dissection else [])
+        if not is_cached(Hs.interior_point, signature(dissection)):
+            started = _spawn("solver", ["--dissection"] if dissection else [])
+            if started and not dissection:
+                compile_here()
+    if getattr(scene, "species", None) is not None and "layer" not in _workers:
+        from granlab.mixing import layer
+
+        if not is_cached(layer._stratified_carry, types_of(LAYER)):
+            started = _spawn("layer", ["--layer"]) or started
+    return started
+
+
+def _spawn(job: str, options: list) -> bool:
+    """A worker process for ``job`` (``python -m granlab.compile_ahead OPTIONS``), kept in :data:`_workers`."""
     try:
-        _worker = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                   stderr=subprocess.DEVNULL)
+        _workers[job] = subprocess.Popen([sys.executable, "-m", "granlab.compile_ahead", *options],
+                                         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     except OSError:
         return False
-    if not dissection:
-        compile_here()
     return True
 
 
@@ -149,12 +169,12 @@ def compile_here() -> None:
             continue
 
 
-def wait() -> None:
-    """Before the first solve: wait for the worker, if one was started (at most ``WAIT_AT_MOST`` seconds)."""
-    global _worker
-    if _worker is None:
+def wait(job: str = "solver") -> None:
+    """Before the first call of ``job``'s kernel: wait for its worker, if one was started (at most
+    ``WAIT_AT_MOST`` seconds)."""
+    worker = _workers.pop(job, None)
+    if worker is None:
         return
-    worker, _worker = _worker, None
     try:
         worker.wait(WAIT_AT_MOST)
     except subprocess.TimeoutExpired:
@@ -163,20 +183,20 @@ def wait() -> None:
 
 
 def _stop() -> None:
-    """At exit: a worker no solve waited for (a run that never flowed, or that failed) is stopped, not left behind
+    """At exit: a worker no call waited for (a run that never flowed, or that failed) is stopped, not left behind
     (numba writes each cache file whole, by renaming a finished one into place)."""
-    global _worker
-    if _worker is not None and _worker.poll() is None:
-        _worker.terminate()
-        _worker.wait()
-    _worker = None
+    for job in list(_workers):
+        worker = _workers.pop(job)
+        if worker.poll() is None:
+            worker.terminate()
+            worker.wait()
 
 
 atexit.register(_stop)
 
 
 def compile_kernel(dissection: bool = False) -> None:
-    """The worker's job: compile ``interior_point.interior_point`` for :func:`signature` into numba's cache."""
+    """The solver worker's job: compile ``interior_point.interior_point`` for :func:`signature` into numba's cache."""
     from numba.core import event
 
     from granlab.compile_notice import CollectLess
@@ -186,5 +206,19 @@ def compile_kernel(dissection: bool = False) -> None:
     Hs.interior_point.compile(signature(dissection))
 
 
+def compile_layer() -> None:
+    """The layer worker's job: compile ``layer._stratified_carry`` for :data:`LAYER` into numba's cache."""
+    from numba.core import event
+
+    from granlab.compile_notice import CollectLess
+    from granlab.mixing import layer
+
+    event.register("numba:compile", CollectLess())
+    layer._stratified_carry.compile(types_of(LAYER))
+
+
 if __name__ == "__main__":
-    compile_kernel("--dissection" in sys.argv[1:])
+    if "--layer" in sys.argv[1:]:
+        compile_layer()
+    else:
+        compile_kernel("--dissection" in sys.argv[1:])

@@ -52,10 +52,10 @@ def test_a_kernel_in_the_cache_is_not_compiled_again(monkeypatch):
     starts: a warm run costs nothing more."""
     flowing_steps(1)
     assert compile_ahead.is_cached(Hs.interior_point, compile_ahead.signature(False))
-    monkeypatch.setattr(compile_ahead, "_worker", None)
+    monkeypatch.setattr(compile_ahead, "_workers", {})
     monkeypatch.setattr(compile_ahead, "_processors", lambda: 4)
     assert not compile_ahead.start(load_scene("pyramid_diag", overrides=["grid.n=12"]))
-    assert compile_ahead._worker is None
+    assert compile_ahead._workers == {}
 
 
 def test_which_kernel_a_scene_wants():
@@ -72,14 +72,14 @@ def test_which_kernel_a_scene_wants():
 def test_no_worker_where_told_not_or_where_nothing_compiles(monkeypatch, env):
     for key, value in env.items():
         monkeypatch.setenv(key, value)
-    monkeypatch.setattr(compile_ahead, "_worker", None)
+    monkeypatch.setattr(compile_ahead, "_workers", {})
     monkeypatch.setattr(compile_ahead, "is_cached", lambda *a: False)
     monkeypatch.setattr(compile_ahead, "_processors", lambda: 4)
     assert not compile_ahead.start(load_scene("pyramid_diag", overrides=["grid.n=12"]))
 
 
 def test_no_worker_on_a_single_processor(monkeypatch):
-    monkeypatch.setattr(compile_ahead, "_worker", None)
+    monkeypatch.setattr(compile_ahead, "_workers", {})
     monkeypatch.setattr(compile_ahead, "is_cached", lambda *a: False)
     monkeypatch.setattr(compile_ahead, "_processors", lambda: 1)
     assert not compile_ahead.start(load_scene("pyramid_diag", overrides=["grid.n=12"]))
@@ -88,17 +88,18 @@ def test_no_worker_on_a_single_processor(monkeypatch):
 def test_the_first_solve_waits_for_the_worker_and_then_no_more(monkeypatch):
     """``wait`` blocks until the worker has ended, once; without a worker it returns at once."""
     worker = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(0.3)"])
-    monkeypatch.setattr(compile_ahead, "_worker", worker)
+    monkeypatch.setattr(compile_ahead, "_workers", {"solver": worker})
     flowing_steps(1)  # solve_heights waits before its first solve
-    assert worker.poll() == 0 and compile_ahead._worker is None
+    assert worker.poll() == 0 and compile_ahead._workers == {}
     compile_ahead.wait()
 
 
 def test_a_worker_no_solve_waited_for_is_stopped_at_exit(monkeypatch):
-    worker = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
-    monkeypatch.setattr(compile_ahead, "_worker", worker)
+    workers = {job: subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+               for job in ("solver", "layer")}
+    monkeypatch.setattr(compile_ahead, "_workers", dict(workers))
     compile_ahead._stop()
-    assert worker.poll() is not None and compile_ahead._worker is None
+    assert all(w.poll() is not None for w in workers.values()) and compile_ahead._workers == {}
 
 
 def test_the_worker_compiles_into_an_empty_cache_what_this_process_does_not(tmp_path):
@@ -154,14 +155,71 @@ def test_a_study_in_processes_compiles_the_method_once_before_its_runs(monkeypat
 
     calls = []
     monkeypatch.setattr(compile_ahead, "start", lambda scene: calls.append(("start", scene.name)) or True)
-    monkeypatch.setattr(compile_ahead, "wait", lambda: calls.append(("wait",)))
+    monkeypatch.setattr(compile_ahead, "wait", lambda job="solver": calls.append(("wait", job)))
     path = tmp_path / "study.toml"
     path.write_text('[study]\nname = "s"\n' + TINY_SCENE_TOML + '\n[sweep]\n"material.fill" = [0.3, 0.4]\n')
     status, out, err = run_cli(["study", str(path), "--store", str(tmp_path / "a"), "-q", "--no-report", "--jobs",
                                 "2"])
     assert status == 0, (out, err)
-    assert calls == [("start", "s_1"), ("wait",)]  # the first run of the sweep
+    assert calls == [("start", "s_1"), ("wait", "solver"), ("wait", "layer")]  # the first run of the sweep
     calls.clear()
     status, out, err = run_cli(["study", str(path), "--store", str(tmp_path / "b"), "-q", "--no-report"])
     assert status == 0, (out, err)
     assert calls == [("start", "s_1")]  # no wait before the run: its first solve waits (alg2 has none)
+
+
+SPECIES_DRUM = {"container": {"kind": "cylinder", "radius": 0.5, "length": 1.0}, "material": {"fill": 0.5},
+                "grid": {"n": 10}, "rotation": {"axis": [0, 1, 0], "steps_per_revolution": 24, "revolutions": 0.5},
+                "species": {"kind": "halves", "normal": [1.0, 0.0, 0.0]}}
+
+
+def test_the_layer_worker_compiles_the_types_the_layer_calls_with(monkeypatch):
+    """A species run calls ``layer._stratified_carry`` with :data:`LAYER`'s types, every step (so the layer
+    worker's machine code is the run's)."""
+    from granlab.mixing import layer
+    from granlab.simulation import run_scene
+
+    seen = []
+    kernel = layer._stratified_carry
+
+    def recording(*args):
+        seen.append(tuple(numba.typeof(a) for a in args))
+        return kernel(*args)
+
+    monkeypatch.setattr(layer, "_stratified_carry", recording)
+    run_scene(SPECIES_DRUM)
+    assert seen and set(seen) == {compile_ahead.types_of(compile_ahead.LAYER)}
+
+
+def test_a_species_scene_starts_the_layer_worker_and_the_layer_waits_for_it(monkeypatch):
+    spawned = []
+    monkeypatch.setattr(compile_ahead, "_workers", {})
+    monkeypatch.setattr(compile_ahead, "_processors", lambda: 4)
+    monkeypatch.setattr(compile_ahead, "is_cached", lambda *a: False)
+    monkeypatch.setattr(compile_ahead, "compile_here", lambda: None)
+    monkeypatch.setattr(compile_ahead, "_spawn", lambda job, options: spawned.append((job, options)) or True)
+    from granlab.scene import scene_from_dict
+
+    assert compile_ahead.start(scene_from_dict(SPECIES_DRUM))
+    assert spawned == [("solver", []), ("layer", ["--layer"])]
+    spawned.clear()
+    assert compile_ahead.start(load_scene("pyramid_diag", overrides=["grid.n=12"]))
+    assert spawned == [("solver", [])]  # no species: no layer worker
+
+    worker = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(0.3)"])
+    monkeypatch.setattr(compile_ahead, "_workers", {"layer": worker})
+    from granlab.simulation import run_scene
+
+    run_scene(SPECIES_DRUM)  # its first species step waits for the layer worker
+    assert worker.poll() == 0 and compile_ahead._workers == {}
+
+
+def test_the_layer_workers_entry_point_runs():
+    """``python -m granlab.compile_ahead --layer``, as :func:`start` starts it (here the cache holds the kernel, which
+    the test above compiled, so it loads it and ends)."""
+    from granlab.simulation import run_scene
+
+    run_scene(SPECIES_DRUM)
+    done = subprocess.run([sys.executable, "-m", "granlab.compile_ahead", "--layer"], capture_output=True, text=True,
+                          timeout=900)
+    assert done.returncode == 0, done.stderr

@@ -79,6 +79,7 @@ import math
 import numba
 import numpy as np
 
+from .. import compile_ahead
 from .markers import add_marker, marker_heights, merge_nearest, remove_marker, settle_cells
 
 # The sweep's helpers called once a node, and its smallest ones, are inlined (numba's IR
@@ -1032,6 +1033,7 @@ def stratified_carry(ptr, cell, width, vol, old, new, ea, eb, ef, order, label, 
     the kernel reuses (a new one without); ``kch``: the window cells whose fill changes,
     where the caller has them (found here without).
     """
+    compile_ahead.wait("layer")  # a kernel compiled ahead by the command line's worker is loaded, not compiled again
     work = LayerWork() if work is None else work
     if kch is None:
         kch = np.flatnonzero(new[cell] != old)  # the window cells whose fill changes: the only ones the step moves
