@@ -31,17 +31,24 @@ def flowing_steps(count=3, n=10):
         fill = s.step(fill, np.array([math.sin(a), 0.0, math.cos(a)])).fill
 
 
-def test_the_worker_compiles_the_signature_the_solver_calls(monkeypatch):
-    """The worker is of use only if its machine code is the solver's: the argument types ``solve_heights`` passes
-    are ``signature()``'s (a kernel compiled for other types would be compiled again by the run)."""
+def record_types(monkeypatch, module, name):
+    """Replace the kernel ``module.name`` by a wrapper that records the numba types of every call's arguments (the
+    list returned) and calls it."""
     seen = []
-    kernel = Hs.interior_point
+    kernel = getattr(module, name)
 
     def recording(*args):
         seen.append(tuple(numba.typeof(a) for a in args))
         return kernel(*args)
 
-    monkeypatch.setattr(Hs, "interior_point", recording)
+    monkeypatch.setattr(module, name, recording)
+    return seen
+
+
+def test_the_worker_compiles_the_signature_the_solver_calls(monkeypatch):
+    """The worker is of use only if its machine code is the solver's: the argument types ``solve_heights`` passes
+    are ``signature()``'s (a kernel compiled for other types would be compiled again by the run)."""
+    seen = record_types(monkeypatch, Hs, "interior_point")
     flowing_steps()
     assert seen, "no solve iterated"
     assert set(seen) == {compile_ahead.signature(False)}
@@ -179,14 +186,7 @@ def test_the_layer_worker_compiles_the_types_the_layer_calls_with(monkeypatch):
     from granlab.mixing import layer
     from granlab.simulation import run_scene
 
-    seen = []
-    kernel = layer._stratified_carry
-
-    def recording(*args):
-        seen.append(tuple(numba.typeof(a) for a in args))
-        return kernel(*args)
-
-    monkeypatch.setattr(layer, "_stratified_carry", recording)
+    seen = record_types(monkeypatch, layer, "_stratified_carry")
     run_scene(SPECIES_DRUM)
     assert seen and set(seen) == {compile_ahead.types_of(compile_ahead.LAYER)}
 
