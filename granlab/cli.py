@@ -387,18 +387,13 @@ def _study(args) -> int:
     print(f"running {todo} run{'s' if todo != 1 else ''}{how}; {total - todo} already in the store{rerun}", flush=True)
     todo_keys = set(keys) if args.force else set(keys) - set(done)
     first = next((scene for scene, key in zip(study.runs, keys) if key in todo_keys), None)
-    if args.jobs == 1 and not args.scheduler:
-        # runs in worker processes compile there, out of this listener's sight
+    if not args.scheduler:
+        # runs in worker processes compile there, out of this listener's sight (it sees this process's share)
         if not args.quiet:
             compile_notice.enable()
-        if first is not None:
-            compile_ahead.start(first)
-    elif not args.scheduler and first is not None:
-        # each run process would compile the whole interior-point method from an empty cache, all at once: it is
-        # compiled into the cache here first (in two processes), and the runs load it
-        if not args.quiet:
-            compile_notice.enable()
-        if compile_ahead.start(first):
+        if first is not None and compile_ahead.start(first) and args.jobs > 1:
+            # each run process would compile the same kernels from an empty cache, all at once: they are compiled
+            # into the cache here first, and the runs load them
             compile_ahead.wait("solver")
             compile_ahead.wait("layer")
     try:

@@ -72,13 +72,7 @@ def signature(dissection: bool = False) -> tuple:
     """The numba argument types ``solve_heights`` calls ``interior_point.interior_point`` with: C-contiguous float64
     and int64 arrays, Python floats and an int, and ``dissection`` (None for the band's iteration, True for the
     nested dissection's)."""
-    import numba
-    import numpy as np
-
-    f1, i1 = np.zeros(1), np.zeros(1, np.int64)
-    args = (f1, np.zeros((1, 4, 2)), i1, f1, f1, f1, f1, np.zeros((1, 4), np.int64), 0.7, 1e-9, 1e-9, 100, f1,
-            np.zeros((0, 6)), i1, f1, True if dissection else None)
-    return tuple(numba.typeof(a) for a in args)
+    return types_of("f1 f3 i1 f1 f1 f1 f1 i2 f f f i f1 f2 i1 f1 " + ("b" if dissection else "none"))
 
 
 def types_of(spec: str) -> tuple:
@@ -93,8 +87,8 @@ def types_of(spec: str) -> tuple:
 
 def is_cached(dispatcher, sig: tuple) -> bool:
     """Whether numba's cache holds machine code of ``dispatcher`` for ``sig`` that this process would load (the
-    index's key: the signature, this machine's code generator, the function's bytecode).  False where that cannot
-    be told (a dispatcher without a cache)."""
+    index's key: the signature, the code generator's target processor and features, the function's bytecode).
+    False where that cannot be told (a dispatcher without a cache)."""
     try:
         cache = dispatcher._cache
         key = cache._index_key(sig, dispatcher.targetctx.codegen())
@@ -195,26 +189,29 @@ def _stop() -> None:
 atexit.register(_stop)
 
 
-def compile_kernel(dissection: bool = False) -> None:
-    """The solver worker's job: compile ``interior_point.interior_point`` for :func:`signature` into numba's cache."""
+def _compile_into_cache(kernel, sig: tuple) -> None:
+    """A worker's job: ``kernel`` compiled for ``sig`` into numba's cache, with the command line's garbage-collector
+    thresholds (:class:`~granlab.compile_notice.CollectLess`)."""
     from numba.core import event
 
     from granlab.compile_notice import CollectLess
-    from granlab.solvers.reduced import interior_point as Hs
 
     event.register("numba:compile", CollectLess())
-    Hs.interior_point.compile(signature(dissection))
+    kernel.compile(sig)
+
+
+def compile_kernel(dissection: bool = False) -> None:
+    """The solver worker's job: ``interior_point.interior_point`` for :func:`signature`."""
+    from granlab.solvers.reduced import interior_point as Hs
+
+    _compile_into_cache(Hs.interior_point, signature(dissection))
 
 
 def compile_layer() -> None:
-    """The layer worker's job: compile ``layer._stratified_carry`` for :data:`LAYER` into numba's cache."""
-    from numba.core import event
-
-    from granlab.compile_notice import CollectLess
+    """The layer worker's job: ``layer._stratified_carry`` for :data:`LAYER`."""
     from granlab.mixing import layer
 
-    event.register("numba:compile", CollectLess())
-    layer._stratified_carry.compile(types_of(LAYER))
+    _compile_into_cache(layer._stratified_carry, types_of(LAYER))
 
 
 if __name__ == "__main__":
