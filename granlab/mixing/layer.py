@@ -86,6 +86,8 @@ from .markers import add_marker, marker_heights, merge_nearest, remove_marker, s
 # inlining, ``inline="always"``); the lay-down writes each new marker out and the changed
 # cells are settled by one call (``settle_cells``): a helper called for each part or cell,
 # inlined or not, would pass each array argument's reference in and out (an atomic count each).
+# Arrays are copied and cleared by loops rather than slice assignments: numba compiles each slice
+# assignment's shape check with its error message, the larger part of these helpers' compile time.
 
 #: pieces that eroded at one node within this many cells of each other along its stream are one stratum (half a
 #: cell: below the grid's own scale, where the order along the stream still tells the pieces' places apart; a
@@ -149,11 +151,13 @@ def _grow(h, g, f, nxt, u, need):
     f2 = np.empty(cap)
     n2 = np.empty(cap, np.int64)
     u2 = np.empty((cap, u.shape[1]))
-    h2[: h.shape[0]] = h
-    g2[: h.shape[0]] = g
-    f2[: h.shape[0]] = f
-    n2[: h.shape[0]] = nxt
-    u2[: h.shape[0]] = u
+    for i in range(h.shape[0]):
+        h2[i] = h[i]
+        g2[i] = g[i]
+        f2[i] = f[i]
+        n2[i] = nxt[i]
+        for k in range(u.shape[1]):
+            u2[i, k] = u[i, k]
     return h2, g2, f2, n2, u2
 
 
@@ -163,7 +167,9 @@ def _room(C, n, more):
     if n + more <= C.shape[0]:
         return C
     C2 = np.empty((max(2 * C.shape[0], n + more), C.shape[1]))
-    C2[:n] = C[:n]
+    for i in range(n):
+        for k in range(C.shape[1]):
+            C2[i, k] = C[i, k]
     return C2
 
 
@@ -457,7 +463,8 @@ def _erode_cell(parcel, offset, used, j, amount, everything, up, base, heights, 
             order_buf[q - 1], order_buf[q] = order_buf[q], order_buf[q - 1]
             q -= 1
     need = amount
-    gone[:n] = False
+    for i in range(n):
+        gone[i] = False
     for p in range(n):
         if need <= 0.0 and not everything:
             break
@@ -515,7 +522,9 @@ def _sort_by(idx, n, key):
 def _sort_values(a, n):
     """Sort ``a[:n]`` in place, ascending."""
     if n > SHORT_SORT:
-        a[:n] = np.sort(a[:n])
+        b = np.sort(a[:n])
+        for i in range(n):
+            a[i] = b[i]
         return
     for p in range(1, n):
         v = a[p]
