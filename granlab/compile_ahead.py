@@ -13,9 +13,9 @@ while this process compiles the callees that the worker reaches last (:data:`HER
 the reverse order) and then the run's own first kernels.  The run's first solve
 (:func:`wait`, called by ``solve_heights``) waits for the worker and loads the kernel from
 the cache instead of compiling it.  A scene with ``[species]`` also starts a second worker
-for the stratified layer's kernel (``layer._stratified_carry``, the longest compile of all),
-which a species run needs only after its first flowing step (:func:`wait` with ``"layer"``,
-called by ``layer.stratified_carry``).  ``granlab study --jobs N`` calls :func:`start` and
+for the stratified layer's kernel (``layer._stratified_carry``, about as long a compile as
+the interior-point method's), which a species run needs only after its first flowing step
+(:func:`wait` with ``"layer"``, called by ``layer.stratified_carry``).  ``granlab study --jobs N`` calls :func:`start` and
 :func:`wait` before it starts its run processes, which would otherwise each compile the
 same kernels at the same time, and which then load them.
 
