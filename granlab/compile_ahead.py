@@ -10,7 +10,8 @@ line (``granlab run``, ``granlab study`` in one process) calls :func:`start`: a 
 process compiles ``interior_point`` into numba's cache (its typing compiles the callees
 in the order the body calls them, and loads from the cache each one already there),
 while this process compiles the callees that the worker reaches last (:data:`HERE`, in
-the reverse order) and then the run's own first kernels.  The run's first solve
+the reverse order; :data:`HERE_DISSECTION` for the nested dissection's) and then the run's
+own first kernels.  The run's first solve
 (:func:`wait`, called by ``solve_heights``) waits for the worker and loads the kernel from
 the cache instead of compiling it.  A scene with ``[species]`` also starts a second worker
 for the stratified layer's kernel (``layer._stratified_carry``, about as long a compile as
@@ -66,6 +67,11 @@ HERE = (
     ("_linearise", "f1 f2 i1 i1 i1 i1 i1 i1 f1 f1 f2 i1 i1 f1 f f f1 f1 f2 f1 i2 i1 f f3 f1 f2 f2"),
     ("_cell_rows", "i1 f1 f1 f1 f1 f2 f1"),
 )
+
+#: this process's share where the worker compiles the nested dissection's ``interior_point``: the correctors and
+#: ``_direction`` for a ``True`` flag (the dissection's solve with the band's), only these because this process then
+#: compiles the dissection's plan (``interior_point.dissection_plan``, about as long again) before its first solve
+HERE_DISSECTION = HERE[:3] + (("_direction", HERE[3][1].replace(" none ", " b ")),)
 
 
 def signature(dissection: bool = False) -> tuple:
@@ -130,8 +136,8 @@ def start(scene) -> bool:
 
         if not is_cached(Hs.interior_point, signature(dissection)):
             started = _spawn("solver", ["--dissection"] if dissection else [])
-            if started and not dissection:
-                compile_here()
+            if started:
+                compile_here(HERE_DISSECTION if dissection else HERE)
     if getattr(scene, "species", None) is not None and "layer" not in _workers:
         from granlab.mixing import layer
 
@@ -150,13 +156,13 @@ def _spawn(job: str, options: list) -> bool:
     return True
 
 
-def compile_here() -> None:
-    """This process's share of the interior-point method (:data:`HERE`), compiled into the cache now.  A kernel whose
-    listed types no longer fit its arguments (a stale entry) is left to the worker: the share is a saving, never a
-    condition of the run."""
+def compile_here(share=None) -> None:
+    """This process's share of the interior-point method (``share``: :data:`HERE` where None, or
+    :data:`HERE_DISSECTION`), compiled into the cache now.  A kernel whose listed types no longer fit its arguments
+    (a stale entry) is left to the worker: the share is a saving, never a condition of the run."""
     from granlab.solvers.reduced import interior_point as Hs
 
-    for name, spec in HERE:
+    for name, spec in HERE if share is None else share:
         try:
             getattr(Hs, name).compile(types_of(spec))
         except Exception:  # noqa: BLE001 - numba's typing and signature errors alike

@@ -126,14 +126,46 @@ def test_the_worker_compiles_into_an_empty_cache_what_this_process_does_not(tmp_
     assert check.stdout.strip() == "True []", check.stdout
 
 
-def test_this_processs_share_compiles_for_the_listed_types(monkeypatch):
-    """``compile_here`` asks each kernel of :data:`HERE` for its listed types (cached: loaded, not compiled)."""
+def test_the_dissection_worker_compiles_what_this_process_does_not(tmp_path):
+    """The same for the nested dissection's ``interior_point`` (``--dissection``) and :data:`HERE_DISSECTION`, whose
+    ``_direction`` takes the dissection's flag.  About 30 s."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    code = ("import sys; from granlab import compile_ahead as ca; from granlab.solvers.reduced import interior_point"
+            " as Hs; print(ca.is_cached(Hs.interior_point, ca.signature(True)), "
+            "[name for name, spec in ca.HERE_DISSECTION if not ca.is_cached(getattr(Hs, name), ca.types_of(spec))])")
+    done = subprocess.run([sys.executable, "-m", "granlab.compile_ahead", "--dissection"], env=env,
+                          capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr
+    check = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=900)
+    assert check.returncode == 0, check.stderr
+    assert check.stdout.strip() == "True []", check.stdout
+
+
+@pytest.mark.parametrize("share", ["HERE", "HERE_DISSECTION"])
+def test_this_processs_share_compiles_for_the_listed_types(monkeypatch, share):
+    """``compile_here`` asks each kernel of the share for its listed types (cached: loaded, not compiled)."""
+    listed = getattr(compile_ahead, share)
     compiled = []
-    for name, _ in compile_ahead.HERE:
+    for name, _ in listed:
         monkeypatch.setattr(Hs, name, type("K", (), {"compile": lambda self, sig, name=name: compiled.append(
             (name, sig))})())
-    compile_ahead.compile_here()
-    assert compiled == [(name, compile_ahead.types_of(spec)) for name, spec in compile_ahead.HERE]
+    compile_ahead.compile_here(None if share == "HERE" else listed)
+    assert compiled == [(name, compile_ahead.types_of(spec)) for name, spec in listed]
+
+
+def test_a_dissection_scene_compiles_its_share_beside_the_worker(monkeypatch):
+    """A scene solved by the nested dissection starts the ``--dissection`` worker and compiles
+    :data:`HERE_DISSECTION` meanwhile."""
+    spawned, shares = [], []
+    monkeypatch.setattr(compile_ahead, "_workers", {})
+    monkeypatch.setattr(compile_ahead, "_processors", lambda: 2)
+    monkeypatch.setattr(compile_ahead, "is_cached", lambda *a: False)
+    monkeypatch.setattr(compile_ahead, "_spawn", lambda job, options: spawned.append((job, options)) or True)
+    monkeypatch.setattr(compile_ahead, "compile_here", lambda share=None: shares.append(share))
+    monkeypatch.delenv(compile_ahead.ENV, raising=False)
+    monkeypatch.delenv("NUMBA_DISABLE_JIT", raising=False)
+    assert compile_ahead.start(load_scene("pyramid_diag", overrides=["grid.n=12", 'solver.factorisation="dissection"']))
+    assert spawned == [("solver", ["--dissection"])] and shares == [compile_ahead.HERE_DISSECTION]
 
 
 def test_a_stale_entry_of_this_processs_share_is_skipped(monkeypatch):
@@ -196,7 +228,7 @@ def test_a_species_scene_starts_the_layer_worker_and_the_layer_waits_for_it(monk
     monkeypatch.setattr(compile_ahead, "_workers", {})
     monkeypatch.setattr(compile_ahead, "_processors", lambda: 4)
     monkeypatch.setattr(compile_ahead, "is_cached", lambda *a: False)
-    monkeypatch.setattr(compile_ahead, "compile_here", lambda: None)
+    monkeypatch.setattr(compile_ahead, "compile_here", lambda share=None: None)
     monkeypatch.setattr(compile_ahead, "_spawn", lambda job, options: spawned.append((job, options)) or True)
     from granlab.scene import scene_from_dict
 
