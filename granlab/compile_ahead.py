@@ -11,14 +11,14 @@ process compiles ``interior_point`` into numba's cache (its typing compiles the 
 in the order the body calls them, and loads from the cache each one already there),
 while this process compiles the callees that the worker reaches last (:data:`HERE`, in
 the reverse order; :data:`HERE_DISSECTION` for the nested dissection's) and then the run's
-own first kernels.  The run's first solve
-(:func:`wait`, called by ``solve_heights``) waits for the worker and loads the kernel from
-the cache instead of compiling it.  A scene with ``[species]`` also starts a second worker
-for the stratified layer's kernel (``layer._stratified_carry``, about as long a compile as
-the interior-point method's), which a species run needs only after its first flowing step
-(:func:`wait` with ``"layer"``, called by ``layer.stratified_carry``).  ``granlab study --jobs N`` calls :func:`start` and
-:func:`wait` before it starts its run processes, which would otherwise each compile the
-same kernels at the same time, and which then load them.
+own first kernels.  The run's first solve (:func:`wait`, called by ``solve_heights``)
+waits for the worker and loads the kernel from the cache instead of compiling it.  A scene
+with ``[species]`` also starts a second worker for the stratified layer's kernel
+(``layer._stratified_carry``, about as long a compile as the interior-point method's),
+which a species run needs only after its first flowing step (:func:`wait` with
+``"layer"``, called by ``layer.stratified_carry``).  ``granlab study --jobs N`` calls
+:func:`start` and :func:`wait` before it starts its run processes, which would otherwise
+each compile the same kernels at the same time, and which then load them.
 
 Nothing depends on the worker: where it is not started (the kernel already cached, a
 single usable processor, ``alg2``, ``NUMBA_DISABLE_JIT``, ``GRANLAB_COMPILE_AHEAD=0``),
@@ -124,8 +124,10 @@ def _processors() -> int:
 def start(scene) -> bool:
     """Start the workers for ``scene`` where they would help (see the module's docstring); returns whether one
     started.  The interior-point method's for the reduced form; the stratified layer's kernel's for a scene with
-    ``[species]`` (its compile is the longest of all, and a species run needs it only after its first flowing
-    step).  One worker a job and process: a call while one is pending starts no other for that job."""
+    ``[species]`` (about as long a compile as the interior-point method's, and a species run needs it only
+    after its first flowing step).  The interior-point method's worker has this process compile a share beside it
+    (:func:`compile_here`).  One worker a job and process: a call while one is pending starts no other for that
+    job."""
     if (os.environ.get(ENV, "1") == "0" or os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0")
             or _processors() < 2):
         return False
