@@ -370,6 +370,29 @@ def test_a_warm_solve_that_stalled_converges_to_the_cold_solves_answer():
     assert np.abs(held(h) - held(cold_h)).max() < 2 * tol_mass
 
 
+def test_a_solve_that_stops_short_is_restarted_unless_told_not():
+    # the captured stalled solve of the test above with a budget it cannot converge in: the final solves' restart
+    # (cones of their own, RESTART_BUDGET times the budget) runs after it; a loose solve's (restart=False) does not,
+    # and hands back the best iterate it met
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    from granlab.solvers.reduced.interior_point import plan_size
+    from granlab.solvers.reduced.solver import solve_heights
+
+    d = dict(np.load(Path(__file__).parent / "data" / "stalled_warm_solve.npz"))
+    model = SimpleNamespace(ptr=d["ptr"], lo=d["lo"], width=d["width"], vol=d["vol"], fill=d["fill"])
+    counts = {}
+    for restart in (True, False):
+        h, flux = d["h"].copy(), d["flux"].copy()
+        order = np.full(plan_size(d["nbr"]), -1, np.int64)
+        result, _ = solve_heights(h, flux, model, d["nbr"], float(d["gamma"]), float(d["tol_mass"]),
+                                  float(d["tol_slope"]), 2, d["cones"], order, restart=restart)
+        counts[restart] = result.iterations
+        assert np.isfinite(h).all() and np.isfinite(flux).all()
+    assert counts[False] == 2 < counts[True]
+
+
 def test_a_pocket_whose_heights_all_leave_their_windows_does_not_jump_away():
     # a loose solve the stress study caught (the slender pyramid, base 0.2, gamma 0.3, fill 0.02, n = 40, before the
     # height moves were bounded): after 12 iterations every height had left the window of cells where F_s curves, so the

@@ -204,7 +204,8 @@ DISSECTION_SEGMENTS = 6000
 RESTART_BUDGET = 4
 
 
-def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iterations, cones, order, scratch=None):
+def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iterations, cones, order, scratch=None,
+                  restart=True):
     """The step's heights and fluxes, in place in ``h`` and ``flux``, by ``interior_point.interior_point``.
 
     ``cones`` (the slacks and duals a solve with the same constraints ended on, or empty)
@@ -222,7 +223,11 @@ def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iteration
     rounding as the solve converges, with ``RESTART_BUDGET`` times the iterations (such a
     restart needs more iterations than a warm solve, rarely more than the normal budget).
     A solve that started from cones of its own already goes on instead, from the best
-    iterate it met.  Returns the :class:`~granlab.solvers.reduced.interior_point.HeightResult`
+    iterate it met.  ``restart`` False: no second solve.  A step's loose solves take it:
+    they only find the step's slope, a loose solve that stops short hands back its best
+    iterate, and the final solve goes on from there with cones of its own, so a restart
+    would spend up to ``RESTART_BUDGET`` times the iterations on a start the final solve
+    does not need (``docs/numerics-details.md``).  Returns the :class:`~granlab.solvers.reduced.interior_point.HeightResult`
     (the iterations of both solves) and the cones the last solve ended on.
     """
     compile_ahead.wait()  # a kernel compiled ahead by the command line's worker is loaded, not compiled again
@@ -234,7 +239,7 @@ def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iteration
     ended = Hs.interior_point(h, flux, model.ptr, model.lo, model.width, model.vol, model.fill, nbr, gamma, tol_mass,
                               tol_slope, max_iterations, out, cones, order, scratch, dissection)
     iterations = int(out[0])
-    if not out[3]:
+    if not out[3] and restart:
         if cones.shape[0]:
             h[:] = h_start
             flux[:] = flux_start
@@ -534,7 +539,7 @@ class NewtonSolver:
                 start = cones
                 scratch = getattr(self, "_ipm_scratch", None)
                 result, cones = solve_heights(h, flux, model, nbr, self.gamma, loose * o.tol_mass, loose * o.tol_slope,
-                                              o.max_iterations, cones, order[1], scratch)
+                                              o.max_iterations, cones, order[1], scratch, restart=final)
                 if scratch is None or order[1][3] > scratch.shape[0]:
                     # the solves' float memory, kept for the next ones (a little more than this one needed)
                     self._ipm_scratch = np.empty(int(1.25 * max(order[1][3], 0)))
