@@ -71,7 +71,8 @@ HERE = (
 #: this process's share where the worker compiles the nested dissection's ``interior_point``: the correctors and
 #: ``_direction`` for a ``True`` flag (the dissection's solve with the band's), only these because this process then
 #: compiles the dissection's plan (``interior_point.dissection_plan``, about as long again) before its first solve
-HERE_DISSECTION = HERE[:3] + (("_direction", HERE[3][1].replace(" none ", " b ")),)
+HERE_DISSECTION = tuple((name, spec.replace(" none ", " b ")) for name, spec in HERE
+                        if name in ("_centrality_u", "_corrector_rc", "_complementarity", "_direction"))
 
 
 def signature(dissection: bool = False) -> tuple:

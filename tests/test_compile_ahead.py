@@ -109,36 +109,37 @@ def test_a_worker_no_solve_waited_for_is_stopped_at_exit(monkeypatch):
     assert all(w.poll() is not None for w in workers.values()) and compile_ahead._workers == {}
 
 
-def test_the_worker_compiles_into_an_empty_cache_what_this_process_does_not(tmp_path):
-    """``python -m granlab.compile_ahead``, as the command line starts it, into an empty cache: it writes the kernel
-    of :func:`signature`, and its typing compiled each callee of :data:`HERE` for exactly the types listed there
-    (this process's share is of use only if the worker's ``interior_point`` asks for those very signatures; a
-    kernel whose arguments changed fails here).  About 20 s: the whole interior-point method compiles."""
+def worker_into_an_empty_cache(tmp_path, dissection):
+    """``python -m granlab.compile_ahead`` (with ``--dissection`` for the dissection's kernel), as the command line
+    starts it, into the empty cache ``tmp_path``; then, in a fresh process, whether the cache holds the kernel of
+    :func:`signature` and which entries of this process's share it lacks for their listed types (the printed line)."""
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
-    code = ("import sys; from granlab import compile_ahead as ca; from granlab.solvers.reduced import interior_point"
-            " as Hs; ca.compile_kernel(False); print(ca.is_cached(Hs.interior_point, ca.signature(False)), "
-            "[name for name, spec in ca.HERE if not ca.is_cached(getattr(Hs, name), ca.types_of(spec))])")
-    done = subprocess.run([sys.executable, "-m", "granlab.compile_ahead"], env=env, capture_output=True, text=True,
-                          timeout=900)
+    share = "HERE_DISSECTION" if dissection else "HERE"
+    code = ("from granlab import compile_ahead as ca; from granlab.solvers.reduced import interior_point as Hs; "
+            f"print(ca.is_cached(Hs.interior_point, ca.signature({dissection})), "
+            f"[name for name, spec in ca.{share} if not ca.is_cached(getattr(Hs, name), ca.types_of(spec))])")
+    done = subprocess.run([sys.executable, "-m", "granlab.compile_ahead"] + (["--dissection"] if dissection else []),
+                          env=env, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr
     check = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=900)
     assert check.returncode == 0, check.stderr
-    assert check.stdout.strip() == "True []", check.stdout
+    return check.stdout.strip()
+
+
+def test_the_worker_compiles_into_an_empty_cache_what_this_process_does_not(tmp_path):
+    """The worker writes the kernel of :func:`signature`, and its typing compiled each callee of :data:`HERE` for
+    exactly the types listed there (this process's share is of use only if the worker's ``interior_point`` asks for
+    those very signatures; a kernel whose arguments changed fails here).  About 20 s: the whole interior-point
+    method compiles."""
+    out = worker_into_an_empty_cache(tmp_path, False)
+    assert out == "True []", out
 
 
 def test_the_dissection_worker_compiles_what_this_process_does_not(tmp_path):
     """The same for the nested dissection's ``interior_point`` (``--dissection``) and :data:`HERE_DISSECTION`, whose
     ``_direction`` takes the dissection's flag.  About 30 s."""
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
-    code = ("import sys; from granlab import compile_ahead as ca; from granlab.solvers.reduced import interior_point"
-            " as Hs; print(ca.is_cached(Hs.interior_point, ca.signature(True)), "
-            "[name for name, spec in ca.HERE_DISSECTION if not ca.is_cached(getattr(Hs, name), ca.types_of(spec))])")
-    done = subprocess.run([sys.executable, "-m", "granlab.compile_ahead", "--dissection"], env=env,
-                          capture_output=True, text=True, timeout=900)
-    assert done.returncode == 0, done.stderr
-    check = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=900)
-    assert check.returncode == 0, check.stderr
-    assert check.stdout.strip() == "True []", check.stdout
+    out = worker_into_an_empty_cache(tmp_path, True)
+    assert out == "True []", out
 
 
 @pytest.mark.parametrize("share", ["HERE", "HERE_DISSECTION"])

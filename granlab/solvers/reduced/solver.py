@@ -227,8 +227,9 @@ def solve_heights(h, flux, model, nbr, gamma, tol_mass, tol_slope, max_iteration
     they only find the step's slope, a loose solve that stops short hands back its best
     iterate, and the final solve goes on from there with cones of its own, so a restart
     would spend up to ``RESTART_BUDGET`` times the iterations on a start the final solve
-    does not need (``docs/numerics-details.md``).  Returns the :class:`~granlab.solvers.reduced.interior_point.HeightResult`
-    (the iterations of both solves) and the cones the last solve ended on.
+    does not need (``docs/numerics-details.md``).  Returns the
+    :class:`~granlab.solvers.reduced.interior_point.HeightResult` (the iterations of both
+    solves) and the cones the last solve ended on.
     """
     compile_ahead.wait()  # a kernel compiled ahead by the command line's worker is loaded, not compiled again
     h_start, flux_start = h.copy(), flux.copy()
